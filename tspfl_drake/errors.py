@@ -50,3 +50,15 @@ class PlanFileError(TspflError, ValueError):
 
 class ScenarioError(TspflError, ValueError):
     """A scenario YAML file has an unknown key, a wrong type, or names a missing file."""
+
+
+class BrowserNotFoundError(MissingDependencyError):
+    """No Chromium-family browser to screenshot a Meshcat HTML recording (see ``recording``)."""
+
+
+class RecordingError(TspflError, OSError):
+    """A Meshcat recording (HTML) could not be written; no partial file is left behind."""
+
+
+class ScreenshotError(TspflError, RuntimeError):
+    """The headless browser failed, timed out or wrote no image."""
