@@ -3,6 +3,8 @@
 tspfl                      # the main job: default swing-up (PAAAA), see `tspfl swingup -h`
 tspfl models               # load every model, print joints/actuators/masses
 tspfl swingup [PATTERN] [--out DIR] [--seed S] [--restarts R] [--config FILE]
+tspfl run diagrams/NAME.yaml [--meshcat] [--html FILE] [--out DIR] [--duration T]
+tspfl diagram diagrams/NAME.yaml --out FILE.svg
 """
 
 from __future__ import annotations
@@ -292,6 +294,29 @@ def _write_json(path, data) -> None:
     os.replace(tmp, path)
 
 
+def run_scenario(args) -> int:
+    """``tspfl run``: runs a scenario; with ``--meshcat`` live at real time, then waits."""
+    from tspfl_drake import scenario
+
+    meshcat = None
+    if args.meshcat:
+        from pydrake.geometry import Meshcat
+
+        meshcat = Meshcat()
+        print(f"Meshcat: {meshcat.web_url()}", flush=True)
+    scenario.run(
+        args.scenario,
+        out=args.out,
+        meshcat=meshcat,
+        html=args.html,
+        duration=args.duration,
+        realtime=1.0 if args.meshcat else 0.0,
+    )
+    if args.meshcat and sys.stdin.isatty():
+        input("The run is published to Meshcat as an animation; press Enter to quit. ")
+    return 0
+
+
 def main(argv=None) -> int:
     from tspfl_drake.errors import TspflError
 
@@ -315,6 +340,15 @@ def main(argv=None) -> int:
     sw.add_argument("--config", default=None, help="PlannerConfig YAML (yaml_load_typed)")
     sw.add_argument("--preset", default="tuned", choices=["paper", "tuned"])
     sw.add_argument("--no-progress", action="store_true")
+    rn = sub.add_parser("run", help="run a scenario file (diagrams/*.yaml)")
+    rn.add_argument("scenario", help="scenario YAML file")
+    rn.add_argument("--out", default=None, help="output folder (default out/<scenario name>)")
+    rn.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat")
+    rn.add_argument("--html", default=None, help="save a self-contained HTML recording")
+    rn.add_argument("--duration", type=float, default=None, help="override simulated time, s")
+    dg = sub.add_parser("diagram", help="render a scenario's Drake diagram (GraphViz SVG)")
+    dg.add_argument("scenario", help="scenario YAML file")
+    dg.add_argument("--out", required=True, help="SVG file to write")
     args = ap.parse_args(argv)
     try:
         if args.command == "models":
@@ -334,6 +368,14 @@ def main(argv=None) -> int:
                 progress=not args.no_progress,
             )
             return 0 if rep["success"] and rep["resim"]["passed"] else 1
+        if args.command == "run":
+            return run_scenario(args)
+        if args.command == "diagram":
+            from tspfl_drake import scenario
+
+            path = scenario.render_diagram(args.scenario, args.out)
+            print(f"wrote {path}")
+            return 0
     except TspflError as e:
         print(f"tspfl: error: {e}", file=sys.stderr)
         return 2

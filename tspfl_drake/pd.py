@@ -104,3 +104,47 @@ class PosturePD(LeafSystem):
         q2 = x[: self._nq][self._idx]
         v2 = x[self._nq :][self._idx]
         output.SetFromVector(self._kp * (self._q2 - q2) - self._kd * v2)
+
+
+class PostureTrackingPD(LeafSystem):
+    """Secondary task of Theorem 2 along a trajectory: q̈2_ref = q̈2d + Kd (q̇2d − q̇2) + Kp (q2d − q2).
+
+    With the plan's own actuated-joint trajectory as q2d(t), TS-PFL tracks the plan's task
+    output y_d(t) exactly (the primary task) and, in J̄'s null space, also the plan's internal
+    motion, which the minimum-norm solution would otherwise replace by a different one (with
+    different, often saturating, torques).
+
+    .. pydrake_system::
+
+        name: PostureTrackingPD
+        input_ports:
+        - state
+        - desired
+        output_ports:
+        - q2dd_ref
+
+    The ``desired`` input stacks [q2d; q̇2d; q̈2d] (3 × actuated joints), the output of
+    ``TrajectorySource(PiecewisePolynomial, output_derivative_order=2)``.
+    """
+
+    def __init__(self, plant, *, kp: float, kd: float):
+        super().__init__()
+        from tspfl_drake.models import actuated_velocity_mask
+
+        self._idx = np.flatnonzero(actuated_velocity_mask(plant))
+        self._nq = plant.num_positions()
+        self._kp, self._kd = float(kp), float(kd)
+        na = len(self._idx)
+        self._state = self.DeclareVectorInputPort("state", plant.num_multibody_states())
+        self._desired = self.DeclareVectorInputPort("desired", 3 * na)
+        self.DeclareVectorOutputPort("q2dd_ref", na, self._calc)
+
+    def _calc(self, context, output):
+        x = self._state.Eval(context)
+        d = self._desired.Eval(context)
+        na = len(self._idx)
+        q2 = x[: self._nq][self._idx]
+        v2 = x[self._nq :][self._idx]
+        output.SetFromVector(
+            d[2 * na :] + self._kd * (d[na : 2 * na] - v2) + self._kp * (d[:na] - q2)
+        )

@@ -1,0 +1,177 @@
+"""Scenario files (diagrams/*.yaml): every one smoke-runs; broken ones name field and file."""
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tspfl_drake import cli, scenario
+from tspfl_drake.errors import NoPathFoundError, ScenarioError
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = sorted((ROOT / "diagrams").glob("*.yaml"))
+
+
+def test_there_is_a_scenario_per_experiment():
+    names = {p.stem for p in SCENARIOS}
+    assert {"acrobot_tip", "acrobot_tip_sine", "acrobot_com"} <= names
+    assert {f"swingup_{p}" for p in ("AAAAA", "PAAAA", "PAPAA", "PAPAP")} <= names
+
+
+@pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
+def test_every_scenario_smoke_runs(path, tmp_path):
+    sc = scenario.load(path)
+    if "PAPAP" in path.stem:
+        # No PAPAP swing-up is known (issue #4); one seed is enough to see the planner's
+        # diagnostic error instead of a crash.
+        text = path.read_text().replace("restarts: 4", "restarts: 0")
+        path = tmp_path / path.name
+        path.write_text(text)
+        try:
+            rep = scenario.run(path, out=tmp_path / "out", duration=0.3)
+        except NoPathFoundError as e:
+            assert "PAPAP" in str(e)
+            return
+    else:
+        rep = scenario.run(path, out=tmp_path / "out", duration=0.3)
+    data = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert data["scenario"] == sc.name and rep["duration_s"] == pytest.approx(0.3)
+    log = np.load(tmp_path / "out" / "log.npz")
+    assert log["t"][-1] == pytest.approx(0.3) and np.all(np.isfinite(log["x"]))
+    assert (tmp_path / "out" / Path(data["figure"]).name).is_file()
+
+
+def _broken(tmp_path, text, name="broken.yaml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize(
+    "text, field",
+    [
+        ("name: x\nexperiment: !SwingupExperiment\n  patern: PAAAA\n", "experiment.patern"),
+        ("name: x\nexperiment: !SwingupExperiment\n  hold: lots\n", "experiment.hold"),
+        ("name: x\nexperiment: !SwingupExperiment\n  kp: [1.0, fast]\n", "experiment.kp[1]"),
+        ("name: x\nexperiment: !SwingupExperiment\n  mode: telepathy\n", "experiment.mode"),
+        ("name: x\nexperiment: !SwingupExperiment\n  pattern: PAXAA\n", "experiment.pattern"),
+        (
+            "name: x\nexperiment: !SwingupExperiment\n  plan_file: nowhere/plan.npz\n",
+            "experiment.plan_file",
+        ),
+        ("name: x\nexperiment: !Teleport {}\n", "experiment"),
+        ("name: x\nrecord: {publish_period: -1}\n", "record.publish_period"),
+        ("name: x\nbogus: 1\n", "bogus"),
+        ("name: x\nexperiment: !TaskTrackingExperiment\n  task: tip\n", "experiment.task"),
+    ],
+)
+def test_broken_scenario_names_field_and_file(tmp_path, text, field):
+    p = _broken(tmp_path, text)
+    with pytest.raises(ScenarioError) as e:
+        scenario.load(p)
+    assert str(p) in str(e.value) and f"'{field}'" in str(e.value)
+
+
+def test_cli_reports_broken_scenario_and_missing_file(tmp_path, capsys):
+    p = _broken(tmp_path, "name: x\nexperiment: !SwingupExperiment\n  patern: PAAAA\n")
+    assert cli.main(["run", str(p)]) == 2
+    err = capsys.readouterr().err
+    assert "experiment.patern" in err and str(p) in err
+    assert cli.main(["run", str(tmp_path / "absent.yaml")]) == 2
+    assert "no such scenario file" in capsys.readouterr().err
+
+
+def test_wrong_initial_state_length_is_named(tmp_path):
+    p = _broken(
+        tmp_path,
+        "name: x\nexperiment: !TaskTrackingExperiment\n  initial_state: [0.1, 0.2]\n",
+    )
+    with pytest.raises(ScenarioError, match="experiment.initial_state"):
+        scenario.run(p, out=tmp_path / "o", duration=0.1)
+
+
+def test_plan_file_scenario_loads_the_plan(tmp_path):
+    """A scenario with plan_file replays that plan (no planning): same result as the plan's
+    own open-loop Drake re-simulation at the plan's end."""
+    from tspfl_drake import models
+    from tspfl_drake.plan import plan_from_search, resimulate
+    from tspfl_drake.planner import PlannerConfig, plan_swingup
+
+    plant = models.make_pendulum_plant("AAAAA")
+    res = plan_swingup(plant, PlannerConfig.preset("tuned", pattern="AAAAA", seed=0))
+    plan = plan_from_search(plant, res, meta=dict(seed=0))
+    plan.save(tmp_path / "plan.npz")
+    p = _broken(
+        tmp_path,
+        "name: replay\nexperiment: !SwingupExperiment\n  pattern: AAAAA\n"
+        "  plan_file: plan.npz\n  mode: open_loop\n  balance: false\n  hold: 0.0\n"
+        "record: {plots: false}\n",
+        "replay.yaml",
+    )
+    rep = scenario.run(p, out=tmp_path / "o", duration=plan.duration + 0.01)
+    assert rep["plan"]["source"].endswith("plan.npz")
+    rs = resimulate(plant, plan)
+    assert rep["com_angle_error_at_plan_end"] == pytest.approx(rs.final_com_angle_error, abs=1e-4)
+    wrong = _broken(
+        tmp_path,
+        "name: w\nexperiment: !SwingupExperiment\n  pattern: PAAAA\n  plan_file: plan.npz\n",
+        "wrong.yaml",
+    )
+    with pytest.raises(ScenarioError, match="AAAAA plan"):
+        scenario.run(wrong, out=tmp_path / "o2", duration=0.1)
+
+
+@pytest.mark.skipif(shutil.which("dot") is None, reason="GraphViz dot (CI installs graphviz)")
+def test_diagram_renders_to_svg(tmp_path):
+    out = tmp_path / "d.svg"
+    assert (
+        cli.main(["diagram", str(ROOT / "diagrams" / "acrobot_tip.yaml"), "--out", str(out)]) == 0
+    )
+    svg = out.read_text()
+    assert svg.lstrip().startswith("<?xml") or "<svg" in svg[:500]
+    for system in ("tspfl", "task_pd", "y_desired", "plant"):
+        assert system in svg
+
+
+def test_swingup_scenario_html_shows_the_swingup_in_chromium(tmp_path):
+    """``tspfl run diagrams/swingup_PAAAA.yaml --html``: plan, track, record; the recording's
+    last frame (the plan's end, hold: 0) drawn by real headless Chromium shows the chain up:
+    robot pixels at every joint of the logged final state, mostly above the pivot.
+
+    BROWSER TEST: fails (does not skip) without Chromium; .ci/run installs Debian's chromium.
+    """
+    import matplotlib.image
+
+    from tspfl_drake import models, recording
+
+    text = (ROOT / "diagrams" / "swingup_PAAAA.yaml").read_text().replace("hold: 3.0", "hold: 0.0")
+    assert "hold: 0.0" in text
+    path = _broken(tmp_path, text, "swingup_PAAAA.yaml")
+    html = tmp_path / "out.html"
+    assert cli.main(["run", str(path), "--html", str(html), "--out", str(tmp_path / "o")]) == 0
+    rep = json.loads((tmp_path / "o" / "report.json").read_text())
+    assert rep["com_angle_error_at_plan_end"] < 0.1 and rep["html"] == str(html)
+    try:
+        browser = recording.find_browser()
+    except Exception as e:  # noqa: BLE001
+        pytest.fail(f"BROWSER TEST needs Chromium: {e}")
+    W, H = 800, 600
+    png = recording.screenshot_html(html, tmp_path / "shot.png", width=W, height=H, browser=browser)
+    rgb = matplotlib.image.imread(png)[..., :3].astype(float)
+    rgb[:32] = 1.0  # meshcat's controls bar
+    robot = np.abs(rgb - 1.0).max(axis=-1) > 0.15
+    rows, cols = np.nonzero(robot)
+    assert robot.sum() > 1000, robot.sum()
+    # The view run() sets: the chain's reach (1.05 m) each way, aspect 4:3.
+    view = recording.PlanarView(-1.05 * 4 / 3, 1.05 * 4 / 3, -1.05, 1.05)
+    plant = models.make_pendulum_plant("PAAAA")
+    ctx = plant.CreateDefaultContext()
+    plant.SetPositionsAndVelocities(ctx, np.load(tmp_path / "o" / "log.npz")["x"][-1])
+    for k in range(1, 6):
+        p = plant.GetFrameByName(f"link_{k}").CalcPoseInWorld(ctx).translation()
+        col, row = view.to_pixel(p[0], p[2], W, H)
+        assert np.hypot(cols - col, rows - row).min() < 8.0, f"nothing drawn at joint {k}"
+    _, pivot_row = view.to_pixel(0.0, 0.0, W, H)
+    assert (rows < pivot_row).mean() > 0.8  # swung up: most of the robot above the pivot

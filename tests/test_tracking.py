@@ -1,0 +1,169 @@
+"""Plan execution: tracking diagrams, LQR catch at the top, robustness (issue #5)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from tspfl_drake import balance, models
+from tspfl_drake.diagrams import (
+    StateNoise,
+    build_plan_tracking,
+    plan_reference,
+    simulate_plan_tracking,
+)
+from tspfl_drake.plan import plan_from_search, resimulate
+from tspfl_drake.planner import PlannerConfig, plan_swingup
+from tspfl_drake.robustness import evaluate, scaled_masses
+
+
+def _plan(pattern, seed=0):
+    plant = models.make_pendulum_plant(pattern)
+    res = plan_swingup(plant, PlannerConfig.preset("tuned", pattern=pattern, seed=seed))
+    return plant, plan_from_search(plant, res, meta=dict(seed=seed))
+
+
+@pytest.fixture(scope="module")
+def paaaa():
+    plant, plan = _plan("PAAAA")
+    return plant, plan, plan_reference(plant, plan)
+
+
+@pytest.fixture(scope="module")
+def aaaaa():
+    return _plan("AAAAA")
+
+
+def test_reference_matches_plan_knots(paaaa):
+    plant, plan, ref = paaaa
+    # The dense reference passes through the plan's (Drake-verified) knot states and y.
+    for k, tk in enumerate(plan.t):
+        i = int(np.argmin(np.abs(ref.t - tk)))
+        assert abs(ref.t[i] - tk) < 1e-9
+        assert np.max(np.abs(ref.x[i] - plan.x[k])) < 1e-6
+        assert np.max(np.abs(ref.y[i] - plan.y[k])) < 1e-6
+    # ẏ is J q̇: check it against a finite difference of the sampled y.
+    dy = np.gradient(ref.y[:, 0], ref.t)
+    assert np.max(np.abs(dy[5:-5] - ref.ydot[5:-5, 0])) < 0.05 * np.max(np.abs(ref.ydot[:, 0]))
+
+
+@pytest.mark.parametrize("mode", ["open_loop", "joint", "task"])
+def test_every_mode_reproduces_the_plan_on_the_nominal_model(paaaa, mode):
+    plant, plan, ref = paaaa
+    rs = resimulate(plant, plan)
+    systems = build_plan_tracking(plan=plan, mode=mode, reference=ref)
+    run = simulate_plan_tracking(systems, plan.duration + 0.01)
+    s = run.summary([2.0] * 4, plan.duration)
+    # Same end state as Drake's open-loop re-simulation, torques within the 2 N m limit.
+    assert s["com_angle_error_at_plan_end"] == pytest.approx(rs.final_com_angle_error, abs=1e-3)
+    assert s["com_angle_error_at_plan_end"] <= 0.1
+    assert s["torque_within_limits"] and s["max_abs_torque"] <= 2.0 + 1e-12
+    # The controllers add (almost) nothing on the nominal model: demand stays at the limit.
+    assert s["max_abs_torque_demanded"] < 2.2
+
+
+def test_plan_tracking_rejects_a_plan_for_another_model(paaaa):
+    _, plan, ref = paaaa
+    with pytest.raises(ValueError, match="PAAAA"):
+        build_plan_tracking(plan=plan, spec="AAAAA", reference=ref)
+    with pytest.raises(ValueError, match="mode"):
+        build_plan_tracking(plan=plan, mode="bogus", reference=ref)
+
+
+@pytest.mark.parametrize("scale", [0.95, 1.05])
+def test_tracking_survives_5_percent_mass_error(paaaa, scale):
+    """The robustness table's ±5 % rows: both feedback modes end within 0.2 rad of upright
+    within the torque limit; open-loop replay of the same plan ends farther from upright."""
+    _, plan, ref = paaaa
+    ends = {}
+    for mode in ("open_loop", "task", "joint"):
+        r = evaluate(plan, mode, mass_scale=scale, reference=ref)
+        assert r["torque_within_limits"]
+        ends[mode] = r["com_angle_error_at_plan_end"]
+    assert ends["task"] < 0.2 and ends["joint"] < 0.2
+    assert ends["open_loop"] > max(ends["task"], ends["joint"])
+
+
+def test_scaled_masses_scale_the_plant():
+    spec = models.paper_pendulum("PAAAA")
+    heavy = models.make_pendulum_plant(scaled_masses(spec, 1.1))
+    base = models.make_pendulum_plant(spec)
+    m = [p.CalcTotalMass(p.CreateDefaultContext()) for p in (base, heavy)]
+    assert m[1] == pytest.approx(1.1 * m[0], rel=1e-12)
+    with pytest.raises(ValueError):
+        scaled_masses(spec, 0.0)
+
+
+def test_measurement_noise_is_seeded(paaaa):
+    _, plan, ref = paaaa
+    sysn = build_plan_tracking(plan=plan, mode="joint", reference=ref, noise=StateNoise())
+    a = simulate_plan_tracking(sysn, 1.0, seed=3)
+    b = simulate_plan_tracking(sysn, 1.0, seed=3)
+    c = simulate_plan_tracking(sysn, 1.0, seed=4)
+    clean = simulate_plan_tracking(build_plan_tracking(plan=plan, mode="joint", reference=ref), 1.0)
+    np.testing.assert_array_equal(a.x, b.x)
+    assert np.max(np.abs(a.x - c.x)) > 0
+    # 1e-3 rad of measurement noise moves the tracked joints by about that much, not more.
+    dev = np.max(np.abs(a.x[:, :5] - clean.x[:, :5]))
+    assert 1e-5 < dev < 0.05
+
+
+@pytest.mark.parametrize("pattern", ["AAAAA", "PAAAA", "PAPAA", "PAPAP"])
+def test_upright_linearization_is_controllable(pattern):
+    plant = models.make_pendulum_plant(pattern)
+    lqr = balance.upright_lqr(plant)
+    # Drake's linearization at the upright straight pose: an unstable equilibrium ...
+    assert np.max(np.linalg.eigvals(lqr.A).real) > 1.0
+    # ... controllable even through passive joints (full-rank controllability matrix) ...
+    assert lqr.controllability_rank == 2 * plant.num_positions() and lqr.controllable
+    # ... and stabilized by the LQR gain.
+    assert np.max(lqr.closed_loop_poles.real) < 0
+
+
+def test_balance_controller_clamps_and_wraps():
+    plant = models.make_pendulum_plant("PAAAA")
+    lqr = balance.upright_lqr(plant)
+    ctrl = balance.BalanceController(lqr)
+    ctx = ctrl.CreateDefaultContext()
+    x = lqr.x_star.copy()
+    x[1] = 0.5  # far from upright: the LQR asks for more than 2 N m
+    ctrl.get_input_port().FixValue(ctx, x)
+    u = ctrl.get_output_port().Eval(ctx)
+    assert np.max(np.abs(u)) == pytest.approx(2.0) and np.all(np.abs(u) <= 2.0)
+    # Upright modulo 2π is the same upright: zero torque at q1 = π + 2π and q1 = -π.
+    for q1 in (3 * math.pi, -math.pi):
+        x = lqr.x_star.copy()
+        x[0] = q1
+        ctrl.get_input_port().FixValue(ctx, x)
+        np.testing.assert_allclose(ctrl.get_output_port().Eval(ctx), 0.0, atol=1e-9)
+
+
+def test_lqr_catches_the_aaaaa_plan_and_holds_it_up(aaaaa):
+    """AAAAA: from the plan's actual end state (Drake re-simulation), the switch to LQR keeps
+    the COM within 0.1 rad of upright for the full 10 s, within the torque limit."""
+    plant, plan = aaaaa
+    systems = build_plan_tracking(plan=plan, mode="joint", balance=True)
+    run = simulate_plan_tracking(systems, plan.duration + 10.0)
+    s = run.summary([2.0] * 5, plan.duration)
+    assert s["upright_hold_s"] == pytest.approx(10.0, abs=0.02)
+    assert s["final_com_angle_error"] < 1e-3
+    assert s["torque_within_limits"]
+    # The chain ends straight and at rest.
+    n = plant.num_positions()
+    err = balance.wrapped_error(run.x[-1], balance.upright_state(plant), n)
+    assert np.max(np.abs(err)) < 1e-3
+
+
+def test_lqr_catch_fails_for_paaaa_from_its_plan_end(paaaa):
+    """PAAAA reaches the goal with the COM moving at ~2.5 rad/s and the chain bent: 2 N m of
+    LQR cannot catch it (reported, not hidden); near upright the same LQR does hold it."""
+    plant, plan, ref = paaaa
+    systems = build_plan_tracking(plan=plan, mode="joint", balance=True, reference=ref)
+    s = simulate_plan_tracking(systems, plan.duration + 3.0).summary([2.0] * 4, plan.duration)
+    assert s["upright_hold_s"] < 1.0
+    near = balance.upright_state(plant)
+    near[:3] += [0.05, 0.05, -0.05]
+    t, x, u = balance.simulate_balance("PAAAA", near, 5.0)
+    err = balance.com_angle_error(plant, x)
+    assert balance.hold_time(t, err) == pytest.approx(5.0, abs=0.02)
+    assert err[-1] < 1e-4 and np.max(np.abs(u)) <= 2.0

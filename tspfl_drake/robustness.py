@@ -1,0 +1,65 @@
+"""Robustness of plan execution: model error (link masses) and state-measurement noise.
+
+:func:`evaluate` runs one plan in one execution mode (open-loop replay, task-space tracking,
+joint-space tracking; :func:`~tspfl_drake.diagrams.build_plan_tracking`) on a simulated plant
+whose link masses (and, with them, inertias: same shape, different density) are scaled by
+``mass_scale``, while every controller keeps the nominal model. ``benchmarks/bench_robustness.py``
+prints the table; ``tests/test_robustness.py`` asserts its ±5 % row.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from tspfl_drake import models
+from tspfl_drake.diagrams import (
+    PlanReference,
+    StateNoise,
+    build_plan_tracking,
+    plan_reference,
+    simulate_plan_tracking,
+)
+from tspfl_drake.plan import Plan
+
+
+def scaled_masses(spec: models.PendulumSpec, mass_scale: float) -> models.PendulumSpec:
+    """``spec`` with every link's mass and rotational inertia multiplied by ``mass_scale``."""
+    if not mass_scale > 0:
+        raise ValueError(f"mass_scale must be positive, got {mass_scale!r}")
+    return replace(
+        spec,
+        masses=tuple(m * mass_scale for m in spec.link("masses")),
+        inertias=tuple(i * mass_scale for i in spec.link("inertias")),
+        name=f"{spec.model_name}_mass_x{mass_scale:g}",
+    )
+
+
+def evaluate(
+    plan: Plan,
+    mode: str,
+    *,
+    mass_scale: float = 1.0,
+    noise: StateNoise | None = None,
+    seed: int = 0,
+    reference: PlanReference | None = None,
+    extra_time: float = 0.01,
+    **options,
+) -> dict:
+    """Executes ``plan`` in ``mode`` on the perturbed plant; returns the run's summary dict."""
+    spec = models.paper_pendulum(plan.pattern)
+    if reference is None:
+        reference = plan_reference(models.make_pendulum_plant(spec), plan)
+    systems = build_plan_tracking(
+        plan=plan,
+        mode=mode,
+        spec=spec,
+        simulated_spec=scaled_masses(spec, mass_scale),
+        noise=noise,
+        reference=reference,
+        **options,
+    )
+    run = simulate_plan_tracking(systems, plan.duration + extra_time, seed=seed)
+    limits = [spec.torque_limit] * systems.plant.num_actuators()
+    out = run.summary(limits, plan.duration)
+    out.update(mode=mode, mass_scale=mass_scale, noise=noise is not None, seed=seed)
+    return out

@@ -1,0 +1,606 @@
+"""Declarative experiments: the YAML files in ``diagrams/`` and the code that runs them.
+
+A scenario file is read with ``pydrake.common.yaml.yaml_load_typed`` into :class:`Scenario`;
+its ``experiment`` is one of the tagged variants below (YAML tag ``!ClassName``)::
+
+    name: swingup_PAAAA
+    description: Fig. 6 - plan, track with TS-PFL, catch with LQR.
+    experiment: !SwingupExperiment
+      pattern: PAAAA
+      mode: task
+      balance: true
+    record: {publish_period: 0.01}
+
+Relative file names inside a scenario (``plan_file``, ``planner_config``) are relative to the
+scenario file's folder. Unknown keys, wrong types and missing files raise
+:class:`~tspfl_drake.errors.ScenarioError` naming the field (``experiment.kp[1]``) and the file.
+
+``tspfl run FILE [--meshcat] [--html FILE] [--out DIR]`` runs one (:func:`run`);
+``tspfl diagram FILE --out FILE.svg`` draws its Drake diagram (:func:`render_diagram`).
+"""
+
+import dataclasses
+import json
+import os
+import sys
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from tspfl_drake.errors import ScenarioError
+
+# No ``from __future__ import annotations`` here: yaml_load_typed reads the dataclass fields'
+# types at run time.
+
+
+@dataclass
+class Setpoint:
+    """y_d(t) = offset + amplitude · sin(frequency · t) (rad, rad, rad/s)."""
+
+    offset: float = 1.0
+    amplitude: float = 0.0
+    frequency: float = 0.0
+
+
+@dataclass
+class TaskTrackingExperiment:
+    """TS-PFL tracking of a given task trajectory, no planning (the Acrobot of Fig. 2).
+
+    Attributes:
+      model: ``"acrobot"`` or a pendulum pattern (the paper's link parameters).
+      task: ``"tip_angle"`` (base pivot to the tip, 0 hanging down) or ``"com_angle"``.
+      setpoint: the desired task output.
+      kp, kd: task-space PD gains.
+      initial_state: [q, v] at t = 0.
+      torque_limit: 0 keeps the model's limit (the Acrobot has none).
+      duration: simulated time, s.
+    """
+
+    model: str = "acrobot"
+    task: str = "tip_angle"
+    setpoint: Setpoint = field(default_factory=Setpoint)
+    kp: float = 25.0
+    kd: float = 10.0
+    initial_state: list[float] = field(default_factory=lambda: [0.1, 0.1, 0.0, 0.0])
+    duration: float = 10.0
+
+
+@dataclass
+class SwingupExperiment:
+    """Plan (or load) a swing-up, execute it, optionally catch it at the top with LQR.
+
+    Attributes:
+      pattern: pendulum pattern (the paper's parameters, 2 N m).
+      plan_file: a saved plan.npz to load instead of planning ("" = plan).
+      preset: planner preset (``tuned`` or ``paper``) when planning.
+      planner_config: optional PlannerConfig YAML overriding the preset ("" = none).
+      seed, restarts: the first seed and how many next seeds to try.
+      mode: ``task`` (TS-PFL + task PD + the plan's posture in the null space), ``joint``
+        (PD on the actuated joints + feedforward) or ``open_loop``.
+      kp, kd: PD gains (empty = the mode's defaults, see diagrams.build_plan_tracking).
+      balance: switch to the upright LQR when the plan ends.
+      hold: simulated time after the plan ends, s.
+    """
+
+    pattern: str = "PAAAA"
+    plan_file: str = ""
+    preset: str = "tuned"
+    planner_config: str = ""
+    seed: int = 0
+    restarts: int = 4
+    mode: str = "task"
+    kp: list[float] = field(default_factory=list)
+    kd: list[float] = field(default_factory=list)
+    balance: bool = True
+    hold: float = 3.0
+
+
+@dataclass
+class LittleDogRearUpExperiment:
+    """Sec. VII-C: a rear-up planned on the sagittal template, executed on the 3-D LittleDog.
+
+    Attributes:
+      seed: planner seed.
+      hold: simulated time after the plan ends, s.
+    """
+
+    seed: int = 0
+    hold: float = 1.0
+
+
+@dataclass
+class Record:
+    """What to record: log period (s) and whether to draw figures."""
+
+    publish_period: float = 0.01
+    plots: bool = True
+
+
+@dataclass
+class Scenario:
+    """One experiment of the paper as data (see the module docstring)."""
+
+    name: str = ""
+    description: str = ""
+    experiment: TaskTrackingExperiment | SwingupExperiment | LittleDogRearUpExperiment = field(
+        default_factory=SwingupExperiment
+    )
+    record: Record = field(default_factory=Record)
+
+
+_VARIANTS = (TaskTrackingExperiment, SwingupExperiment, LittleDogRearUpExperiment)
+
+
+# --------------------------------------------------------------------------------------------
+# Loading and validation
+
+
+def _describe(v) -> str:
+    return f"{v!r} ({type(v).__name__})"
+
+
+def _check_value(value, typ, where: str) -> str | None:
+    origin, args = typing.get_origin(typ), typing.get_args(typ)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        classes = [a for a in args if dataclasses.is_dataclass(a)]
+        if classes and isinstance(value, dict):
+            tag = value.get("_tag")
+            names = [f"!{c.__name__}" for c in classes]
+            if tag is None:
+                return _check_fields(value, classes[0], where)
+            if tag not in names:
+                return f"field '{where}' has tag {tag}; expected one of {', '.join(names)}"
+            return _check_fields(value, classes[names.index(tag)], where)
+        errors = [_check_value(value, a, where) for a in args if a is not type(None)]
+        return None if any(e is None for e in errors) else errors[0]
+    if origin in (list, list):
+        if not isinstance(value, list):
+            return f"field '{where}' must be a list, got {_describe(value)}"
+        for i, item in enumerate(value):
+            msg = _check_value(item, args[0], f"{where}[{i}]")
+            if msg:
+                return msg
+        return None
+    if dataclasses.is_dataclass(typ):
+        if not isinstance(value, dict):
+            return f"field '{where}' must be a mapping of {typ.__name__} fields, got {value!r}"
+        return _check_fields(value, typ, where)
+    if typ is float:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    elif typ is int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    else:
+        ok = isinstance(value, typ)
+    return None if ok else f"field '{where}' must be {typ.__name__}, got {_describe(value)}"
+
+
+def _check_fields(raw: dict, schema, where: str) -> str | None:
+    hints = typing.get_type_hints(schema)
+    names = [f.name for f in dataclasses.fields(schema)]
+    prefix = f"{where}." if where else ""
+    for key, value in raw.items():
+        if key == "_tag":
+            continue
+        if key not in names:
+            return f"unknown field '{prefix}{key}' ({schema.__name__} has: {', '.join(names)})"
+        msg = _check_value(value, hints[key], f"{prefix}{key}")
+        if msg:
+            return msg
+    return None
+
+
+def check_yaml_fields(path: Path, schema) -> str | None:
+    """The first unknown or mistyped field of the YAML file ``path`` against ``schema``."""
+    from pydrake.common.yaml import yaml_load
+
+    try:
+        raw = yaml_load(filename=str(path))
+    except Exception as e:  # noqa: BLE001 - report the parser's own message
+        return f"not valid YAML: {e}"
+    if not isinstance(raw, dict):
+        return f"expected a mapping of {schema.__name__} fields, got {type(raw).__name__}"
+    return _check_fields(raw, schema, "")
+
+
+def load(path) -> Scenario:
+    """Reads and validates a scenario file (see the module docstring)."""
+    from pydrake.common.yaml import yaml_load_typed
+
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError(f"{path}: no such scenario file")
+    problem = check_yaml_fields(path, Scenario)
+    if problem:
+        raise ScenarioError(f"{path}: {problem}")
+    try:
+        sc = yaml_load_typed(schema=Scenario, filename=str(path))
+    except (RuntimeError, ValueError, TypeError) as e:
+        raise ScenarioError(f"{path}: {e}") from None
+    _validate(sc, path)
+    return sc
+
+
+def _resolve(path: Path, name: str) -> Path:
+    p = Path(name)
+    return p if p.is_absolute() else path.parent / p
+
+
+def _validate(sc: Scenario, path: Path) -> None:
+    from tspfl_drake.models import validate_pattern
+
+    def bad(field_name, msg):
+        raise ScenarioError(f"{path}: field '{field_name}' {msg}")
+
+    e = sc.experiment
+    if sc.record.publish_period <= 0:
+        bad("record.publish_period", f"must be positive, got {sc.record.publish_period}")
+    if isinstance(e, TaskTrackingExperiment):
+        if e.model != "acrobot":
+            try:
+                validate_pattern(e.model)
+            except Exception as err:  # noqa: BLE001
+                bad("experiment.model", f"is not 'acrobot' or a joint pattern: {err}")
+        if e.task not in ("tip_angle", "com_angle"):
+            bad("experiment.task", f"must be 'tip_angle' or 'com_angle', got {e.task!r}")
+        if e.duration <= 0:
+            bad("experiment.duration", f"must be positive, got {e.duration}")
+    elif isinstance(e, SwingupExperiment):
+        try:
+            validate_pattern(e.pattern)
+        except Exception as err:  # noqa: BLE001
+            bad("experiment.pattern", str(err))
+        if e.mode not in ("task", "joint", "open_loop"):
+            bad("experiment.mode", f"must be task, joint or open_loop, got {e.mode!r}")
+        if e.preset not in ("tuned", "paper"):
+            bad("experiment.preset", f"must be 'tuned' or 'paper', got {e.preset!r}")
+        for name in ("plan_file", "planner_config"):
+            value = getattr(e, name)
+            if value and not _resolve(path, value).is_file():
+                bad(f"experiment.{name}", f"names a missing file: {_resolve(path, value)}")
+        if e.hold < 0 or e.restarts < 0:
+            bad("experiment.hold/restarts", "must not be negative")
+
+
+# --------------------------------------------------------------------------------------------
+# Running
+
+
+def _write_json(path: Path, data) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=float))
+    os.replace(tmp, path)
+
+
+def _save_npz(path: Path, **arrays) -> None:
+    tmp = path.with_name(f".{path.stem}.tmp.npz")
+    np.savez(tmp, **arrays)
+    os.replace(tmp, path)
+
+
+@dataclass
+class Built:
+    """A scenario's assembled diagram plus what is needed to run it."""
+
+    diagram: object
+    plant: object
+    duration: float
+    run: typing.Callable  # (duration, on_simulator) -> dict of results
+    extent: float  # half-size of the picture, m
+    report: dict = field(default_factory=dict)
+
+
+def build(sc: Scenario, path: Path, *, meshcat=None, stream=sys.stdout) -> Built:
+    """Assembles the scenario's diagram (planning first if it needs a plan)."""
+    e = sc.experiment
+    if isinstance(e, TaskTrackingExperiment):
+        return _build_task_tracking(sc, e, meshcat)
+    if isinstance(e, SwingupExperiment):
+        return _build_swingup(sc, e, path, meshcat, stream)
+    return _build_littledog(sc, e, meshcat)
+
+
+def _build_task_tracking(sc, e: TaskTrackingExperiment, meshcat) -> Built:
+    from pydrake.systems.analysis import Simulator
+    from pydrake.trajectories import PiecewisePolynomial
+
+    from tspfl_drake import models, task_space
+    from tspfl_drake.diagrams import build_task_tracking
+
+    spec = models.acrobot_spec() if e.model == "acrobot" else models.paper_pendulum(e.model)
+    make = {
+        "tip_angle": task_space.TipAngle,
+        "com_angle": lambda p: task_space.ComAngle(p, zero="down"),
+    }[e.task]
+    T = e.duration
+    t = np.linspace(0.0, T, int(200 * T) + 1)
+    s = e.setpoint
+    y = s.offset + s.amplitude * np.sin(s.frequency * t)
+    yd = s.amplitude * s.frequency * np.cos(s.frequency * t)
+    traj = PiecewisePolynomial.CubicHermite(t, y.reshape(1, -1), yd.reshape(1, -1))
+    sys_ = build_task_tracking(
+        spec=spec,
+        task_factory=make,
+        y_desired=traj,
+        kp=e.kp,
+        kd=e.kd,
+        meshcat=meshcat,
+        publish_period=sc.record.publish_period,
+    )
+    x0 = np.asarray(e.initial_state, float)
+    if x0.shape != (sys_.plant.num_multibody_states(),):
+        raise ScenarioError(
+            f"field 'experiment.initial_state' needs {sys_.plant.num_multibody_states()} "
+            f"values for {spec.pattern}, got {x0.size}"
+        )
+
+    def run(duration, on_simulator=None):
+        import time
+
+        sim = Simulator(sys_.diagram)
+        ctx = sim.get_mutable_context()
+        sys_.plant.SetPositionsAndVelocities(sys_.plant.GetMyMutableContextFromRoot(ctx), x0)
+        sim.get_mutable_integrator().set_target_accuracy(1e-6)
+        sim.Initialize()
+        if on_simulator:
+            on_simulator(sim)
+        t0 = time.perf_counter()
+        sim.AdvanceTo(duration)
+        wall = time.perf_counter() - t0
+        ylog, slog = sys_.y_log.FindLog(ctx), sys_.state_log.FindLog(ctx)
+        ulog = sys_.actuation_log.FindLog(ctx)
+        ty = ylog.sample_times()
+        err = ylog.data()[0] - traj.vector_values(np.clip(ty, 0, T))[0]
+        tail = ty >= max(0.0, duration - 5.0)
+        report = dict(
+            model=spec.model_name,
+            task=e.task,
+            duration_s=float(duration),
+            wall_s=wall,
+            tracking_rms_last_5s=float(np.sqrt(np.mean(err[tail] ** 2))),
+            max_abs_torque=float(np.max(np.abs(ulog.data()))),
+            max_abs_joint_position=float(np.max(np.abs(slog.data()[: spec.n]))),
+        )
+        arrays = dict(t=slog.sample_times(), x=slog.data().T, u=ulog.data().T, y=ylog.data().T)
+        return report, arrays
+
+    return Built(sys_.diagram, sys_.plant, T, run, extent=1.05 * sum(spec.link("lengths")))
+
+
+def _plan_for(e: SwingupExperiment, path: Path, stream):
+    """The experiment's plan: loaded from plan_file, or planned (with restarts)."""
+    from tspfl_drake import models
+    from tspfl_drake.cli import load_planner_config
+    from tspfl_drake.errors import NoPathFoundError
+    from tspfl_drake.plan import Plan, plan_from_search
+    from tspfl_drake.planner import PlannerConfig, plan_swingup
+
+    if e.plan_file:
+        plan = Plan.load(_resolve(path, e.plan_file))
+        if plan.pattern != e.pattern:
+            raise ScenarioError(
+                f"{path}: field 'experiment.plan_file' holds a {plan.pattern} plan, "
+                f"but experiment.pattern is {e.pattern}"
+            )
+        return plan, dict(source=str(_resolve(path, e.plan_file)))
+    cfg = PlannerConfig.preset(e.preset)
+    if e.planner_config:
+        cfg = load_planner_config(_resolve(path, e.planner_config), cfg)
+    plant = models.make_pendulum_plant(e.pattern)
+    failures = []
+    for attempt in range(e.restarts + 1):
+        c = dataclasses.replace(cfg, pattern=e.pattern, seed=e.seed + attempt)
+        try:
+            result = plan_swingup(plant, c)
+        except NoPathFoundError as err:
+            failures.append(dict(seed=c.seed, message=str(err)))
+            print(f"{e.pattern} seed {c.seed}: {err}", file=stream)
+            continue
+        meta = dict(
+            problem=dict(pattern=e.pattern, start="hanging at rest", goal="COM upright"),
+            planner=dataclasses.asdict(c),
+            seed=c.seed,
+            stats={k: v for k, v in result.stats.items() if k != "leaves_per_depth"},
+        )
+        plan = plan_from_search(plant, result, meta=json.loads(json.dumps(meta)))
+        return plan, dict(source="planned", seed=c.seed, failures=failures, **meta["stats"])
+    raise NoPathFoundError(
+        f"no {e.pattern} swing-up found with seeds {e.seed}..{e.seed + e.restarts}",
+        stats=dict(failures=failures),
+    )
+
+
+def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Built:
+    from tspfl_drake import models
+    from tspfl_drake.diagrams import build_plan_tracking, simulate_plan_tracking
+
+    plan, plan_info = _plan_for(e, path, stream)
+    systems = build_plan_tracking(
+        plan=plan,
+        mode=e.mode,
+        kp=e.kp or None,
+        kd=e.kd or None,
+        balance=e.balance,
+        meshcat=meshcat,
+        publish_period=sc.record.publish_period,
+    )
+    spec = models.paper_pendulum(e.pattern)
+    limits = [spec.torque_limit] * systems.plant.num_actuators()
+    lqr = systems.balance
+    report = dict(
+        pattern=e.pattern,
+        mode=e.mode,
+        plan=dict(duration_s=plan.duration, depth=len(plan.u), **plan_info),
+        balance=None
+        if lqr is None
+        else dict(
+            controllability_rank=lqr.controllability_rank,
+            controllable=lqr.controllable,
+            slowest_closed_loop_pole=float(np.max(lqr.closed_loop_poles.real)),
+        ),
+    )
+
+    def run(duration, on_simulator=None):
+        r = simulate_plan_tracking(systems, duration, on_simulator=on_simulator)
+        out = dict(report)
+        out.update(duration_s=float(duration), plan_completed=bool(duration >= plan.duration))
+        out.update(r.summary(limits, plan.duration))
+        arrays = dict(t=r.t, x=r.x, u=r.u, u_demanded=r.u_demanded, com_error=r.com_angle_error)
+        arrays["_plan"] = plan
+        return out, arrays
+
+    return Built(
+        systems.diagram,
+        systems.plant,
+        plan.duration + e.hold,
+        run,
+        extent=1.05 * sum(spec.link("lengths")),
+        report=report,
+    )
+
+
+def _build_littledog(sc, e: LittleDogRearUpExperiment, meshcat) -> Built:
+    raise ScenarioError("the LittleDog rear-up scenario is not available yet")
+
+
+def run(
+    path,
+    *,
+    out=None,
+    meshcat=None,
+    html=None,
+    duration=None,
+    realtime: float = 0.0,
+    stream=sys.stdout,
+) -> dict:
+    """Runs the scenario file ``path``; writes DIR/report.json, DIR/log.npz (+ figure, HTML).
+
+    Args:
+      out: output folder (default ``out/<scenario name>``).
+      meshcat: a Meshcat to draw into while simulating; the run is also published to it as a
+        replayable animation. Created here (never by the library's builders) if ``html`` is
+        given without one.
+      html: write a self-contained HTML recording of the run there.
+      duration: override the simulated time (smoke tests).
+      realtime: Simulator target real-time rate (0 = as fast as possible).
+    Returns the report dict.
+    """
+    from tspfl_drake import recording
+
+    path = Path(path)
+    sc = load(path)
+    out = Path(out if out is not None else Path("out") / (sc.name or path.stem))
+    out.mkdir(parents=True, exist_ok=True)
+    if html is not None and meshcat is None:
+        from pydrake.geometry import Meshcat
+
+        meshcat = Meshcat()
+    b = build(sc, path, meshcat=meshcat, stream=stream)
+    T = float(duration) if duration is not None else b.duration
+
+    def on_simulator(sim):
+        if realtime > 0:
+            sim.set_target_realtime_rate(realtime)
+
+    if meshcat is not None:
+        ext = b.extent
+        recording.set_planar_camera(meshcat, xlim=(-ext, ext), zlim=(-ext, ext))
+        vis = next(
+            (s for s in b.diagram.GetSystems() if type(s).__name__.startswith("MeshcatVis")),
+            None,
+        )
+        with recording.record_html(meshcat, vis, html):
+            report, arrays = b.run(T, on_simulator)
+    else:
+        report, arrays = b.run(T, on_simulator)
+    plan = arrays.pop("_plan", None)
+    report = dict(scenario=sc.name or path.stem, file=str(path), **report)
+    if html is not None:
+        report["html"] = str(html)
+    _save_npz(out / "log.npz", **arrays)
+    if sc.record.plots:
+        report["figure"] = str(_plot(sc, out, arrays, plan))
+    _write_json(out / "report.json", report)
+    print(_one_line(report), file=stream)
+    written = [out / "report.json", out / "log.npz"] + ([html] if html else [])
+    print("wrote " + ", ".join(str(w) for w in written), file=stream)
+    return report
+
+
+def _one_line(r: dict) -> str:
+    keys = (
+        "com_angle_error_at_plan_end",
+        "upright_hold_s",
+        "max_abs_torque",
+        "tracking_rms_last_5s",
+        "final_com_angle_error",
+    )
+    parts = [f"{k}={r[k]:.4g}" for k in keys if isinstance(r.get(k), (int, float))]
+    return f"{r['scenario']}: " + ", ".join(parts)
+
+
+def _plot(sc: Scenario, out: Path, arrays: dict, plan) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from tspfl_drake.viz import plot_com
+
+    if plan is not None:
+        from tspfl_drake import models
+        from tspfl_drake.task_space import ComAngleLength
+
+        plant = models.make_pendulum_plant(plan.pattern)
+        task, ctx = ComAngleLength(plant), plant.CreateDefaultContext()
+        ys = []
+        for x in arrays["x"]:
+            plant.SetPositionsAndVelocities(ctx, x)
+            ys.append(task.EvalY(plant, ctx))
+        return plot_com(
+            [("plan", plan.t, plan.y), ("executed", arrays["t"], np.array(ys))],
+            out / "com.png",
+            title=f"{sc.name}: COM angle and length",
+        )
+    fig, ax = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    ax[0].plot(arrays["t"], arrays["y"][:, 0])
+    ax[0].set_ylabel("task output y (rad)")
+    ax[1].plot(arrays["t"], arrays["x"][:, : arrays["x"].shape[1] // 2])
+    ax[1].set_ylabel("joint angles (rad)")
+    ax[1].set_xlabel("t (s)")
+    fig.suptitle(sc.name)
+    fig.tight_layout()
+    path = out / "tracking.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def render_diagram(path, out_svg, *, stream=sys.stdout) -> Path:
+    """Writes the scenario's assembled Drake diagram as SVG (GraphViz ``dot``)."""
+    import shutil
+    import subprocess
+
+    from tspfl_drake.errors import MissingDependencyError
+
+    path, out_svg = Path(path), Path(out_svg)
+    sc = load(path)
+    b = build(sc, path, stream=stream)
+    dot = shutil.which("dot")
+    if dot is None:
+        raise MissingDependencyError(
+            "GraphViz 'dot' is needed to render diagrams (Debian: apt-get install graphviz)"
+        )
+    src = b.diagram.GetGraphvizString(max_depth=1)
+    res = subprocess.run([dot, "-Tsvg"], input=src.encode(), capture_output=True, check=False)
+    if res.returncode != 0 or not res.stdout:
+        raise RuntimeError(f"dot failed: {res.stderr.decode(errors='replace')[-500:]}")
+    out_svg.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out_svg.with_name(f".{out_svg.name}.tmp")
+    tmp.write_bytes(res.stdout)
+    os.replace(tmp, out_svg)
+    return out_svg
