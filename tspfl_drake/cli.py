@@ -299,11 +299,12 @@ def run_scenario(args) -> int:
     from tspfl_drake import scenario
 
     meshcat = None
-    if args.meshcat:
+    if args.meshcat or args.html:
         from pydrake.geometry import Meshcat
 
         meshcat = Meshcat()
-        print(f"Meshcat: {meshcat.web_url()}", flush=True)
+        if args.meshcat:
+            print(f"Meshcat: {meshcat.web_url()}", flush=True)
     scenario.run(
         args.scenario,
         out=args.out,

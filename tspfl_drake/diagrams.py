@@ -33,7 +33,7 @@ from tspfl_drake import models
 from tspfl_drake.pd import PosturePD, PostureTrackingPD, TaskSpacePD
 from tspfl_drake.pfl import TaskSpacePFL
 from tspfl_drake.plan import Plan, resimulate
-from tspfl_drake.task_space import TaskSpace
+from tspfl_drake.task_space import TaskOutput, TaskSpace
 
 
 @dataclass
@@ -212,6 +212,7 @@ class PlanTracking:
     state_log: VectorLogSink  # true plant state
     actuation_log: VectorLogSink  # torque applied (after the effort-limit clamp)
     demanded_log: VectorLogSink  # torque demanded by the controller (before the clamp)
+    y_log: VectorLogSink  # true COM angle and length (from the plant's state)
     controller: object | None = None  # TaskSpacePFL in "task" mode
     balance: object | None = None  # UprightLqr when a balance phase follows the plan
     visualizer: object | None = None
@@ -374,10 +375,13 @@ def build_plan_tracking(
     sat = builder.AddNamedSystem("effort_limits", Saturation(-limits, limits))
     builder.Connect(command, sat.get_input_port())
     builder.Connect(sat.get_output_port(), plant.get_actuation_input_port())
+    true_y = builder.AddNamedSystem("com_task_output", TaskOutput(plant, ComAngleLength(plant)))
+    builder.Connect(plant.get_state_output_port(), true_y.get_input_port())
     logs = dict(
         state_log=LogVectorOutput(plant.get_state_output_port(), builder, publish_period),
         actuation_log=LogVectorOutput(sat.get_output_port(), builder, publish_period),
         demanded_log=LogVectorOutput(command, builder, publish_period),
+        y_log=LogVectorOutput(true_y.GetOutputPort("y"), builder, publish_period),
     )
     for name, sink in logs.items():
         sink.set_name(name)
@@ -406,6 +410,7 @@ class TrackingRun:
     x: np.ndarray
     u: np.ndarray
     u_demanded: np.ndarray
+    y: np.ndarray  # true COM angle (unwrapped, 0 = upright) and length
     com_angle_error: np.ndarray  # wrapped, rad, from the true state
     wall_s: float
 
@@ -458,8 +463,6 @@ def simulate_plan_tracking(
     from pydrake.common import RandomGenerator
     from pydrake.systems.analysis import Simulator
 
-    from tspfl_drake.balance import com_angle_error
-
     sim = Simulator(systems.diagram)
     ctx = sim.get_mutable_context()
     systems.diagram.SetRandomContext(ctx, RandomGenerator(int(seed)))
@@ -476,11 +479,13 @@ def simulate_plan_tracking(
     wall = time.perf_counter() - t0
     sl = systems.state_log.FindLog(ctx)
     X = sl.data().T
+    y = systems.y_log.FindLog(ctx).data().T.copy()
     return TrackingRun(
         t=sl.sample_times().copy(),
         x=X.copy(),
         u=systems.actuation_log.FindLog(ctx).data().T.copy(),
         u_demanded=systems.demanded_log.FindLog(ctx).data().T.copy(),
-        com_angle_error=com_angle_error(systems.plant, X),
+        y=y,
+        com_angle_error=np.abs((y[:, 0] + np.pi) % (2 * np.pi) - np.pi),
         wall_s=wall,
     )

@@ -449,7 +449,9 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
         out = dict(report)
         out.update(duration_s=float(duration), plan_completed=bool(duration >= plan.duration))
         out.update(r.summary(limits, plan.duration))
-        arrays = dict(t=r.t, x=r.x, u=r.u, u_demanded=r.u_demanded, com_error=r.com_angle_error)
+        arrays = dict(
+            t=r.t, x=r.x, u=r.u, u_demanded=r.u_demanded, y=r.y, com_error=r.com_angle_error
+        )
         arrays["_plan"] = plan
         return out, arrays
 
@@ -481,9 +483,8 @@ def run(
 
     Args:
       out: output folder (default ``out/<scenario name>``).
-      meshcat: a Meshcat to draw into while simulating; the run is also published to it as a
-        replayable animation. Created here (never by the library's builders) if ``html`` is
-        given without one.
+      meshcat: a Meshcat to draw into while simulating (the library never starts one; the CLI
+        does); the run is also published to it as a replayable animation.
       html: write a self-contained HTML recording of the run there.
       duration: override the simulated time (smoke tests).
       realtime: Simulator target real-time rate (0 = as fast as possible).
@@ -496,9 +497,7 @@ def run(
     out = Path(out if out is not None else Path("out") / (sc.name or path.stem))
     out.mkdir(parents=True, exist_ok=True)
     if html is not None and meshcat is None:
-        from pydrake.geometry import Meshcat
-
-        meshcat = Meshcat()
+        raise ValueError("an HTML recording needs a Meshcat: run(..., meshcat=Meshcat(), html=...)")
     b = build(sc, path, meshcat=meshcat, stream=stream)
     T = float(duration) if duration is not None else b.duration
 
@@ -552,17 +551,8 @@ def _plot(sc: Scenario, out: Path, arrays: dict, plan) -> Path:
     from tspfl_drake.viz import plot_com
 
     if plan is not None:
-        from tspfl_drake import models
-        from tspfl_drake.task_space import ComAngleLength
-
-        plant = models.make_pendulum_plant(plan.pattern)
-        task, ctx = ComAngleLength(plant), plant.CreateDefaultContext()
-        ys = []
-        for x in arrays["x"]:
-            plant.SetPositionsAndVelocities(ctx, x)
-            ys.append(task.EvalY(plant, ctx))
         return plot_com(
-            [("plan", plan.t, plan.y), ("executed", arrays["t"], np.array(ys))],
+            [("plan", plan.t, plan.y), ("executed", arrays["t"], arrays["y"])],
             out / "com.png",
             title=f"{sc.name}: COM angle and length",
         )

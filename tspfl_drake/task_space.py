@@ -22,6 +22,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 from pydrake.multibody.tree import Frame, JacobianWrtVariable, RevoluteJoint
+from pydrake.systems.framework import LeafSystem
 
 from tspfl_drake.models import actuated_velocity_mask
 
@@ -320,3 +321,38 @@ class UserTaskSpace(TaskSpace):
         )
         Jdv = np.asarray(self._jdv(plant, context), dtype=float).reshape(self.p)
         return y, J, Jdv
+
+
+class TaskOutput(LeafSystem):
+    """y = f(q) and ẏ = J(q) q̇ of a task, as a system (for logging the true task output).
+
+    .. pydrake_system::
+
+        name: TaskOutput
+        input_ports:
+        - state
+        output_ports:
+        - y
+        - ydot
+    """
+
+    def __init__(self, plant, task: TaskSpace):
+        super().__init__()
+        self._plant, self._task = plant, task
+        self._ctx = plant.CreateDefaultContext()
+        self._nq = plant.num_positions()
+        self._state = self.DeclareVectorInputPort("state", plant.num_multibody_states())
+        self.DeclareVectorOutputPort("y", task.p, self._calc_y)
+        self.DeclareVectorOutputPort("ydot", task.p, self._calc_ydot)
+
+    def _eval(self, context):
+        x = self._state.Eval(context)
+        self._plant.SetPositionsAndVelocities(self._ctx, x)
+        y, J, _ = self._task.Eval(self._plant, self._ctx)
+        return y, J @ x[self._nq :]
+
+    def _calc_y(self, context, output):
+        output.SetFromVector(self._eval(context)[0])
+
+    def _calc_ydot(self, context, output):
+        output.SetFromVector(self._eval(context)[1])
