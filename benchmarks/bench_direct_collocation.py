@@ -52,6 +52,7 @@ import numpy as np
 # Task-space planner
 # ---------------------------------------------------------------------------------------------
 
+
 def _planner_seed(plant, pattern: str, seed: int) -> dict:
     """One seed of the task-space planner: wall time to a plan and its re-simulation."""
     from tspfl_drake.errors import NoPathFoundError
@@ -66,11 +67,23 @@ def _planner_seed(plant, pattern: str, seed: int) -> dict:
         return dict(seed=seed, wall_s=time.perf_counter() - t0, found=False, passed=False)
     plan_s = time.perf_counter() - t0
     plan = plan_from_search(plant, result, meta=dict(seed=seed))
-    rs = resimulate(plant, plan, goal_angle_tol=cfg.goal_angle_tol,
-                    goal_distance_fraction=cfg.goal_distance_fraction)
-    return dict(seed=seed, wall_s=time.perf_counter() - t0, plan_s=plan_s, found=True,
-                passed=rs.passed, angle_err=rs.final_com_angle_error,
-                max_u=rs.max_abs_torque, duration=plan.duration, steps=len(plan.u))
+    rs = resimulate(
+        plant,
+        plan,
+        goal_angle_tol=cfg.goal_angle_tol,
+        goal_distance_fraction=cfg.goal_distance_fraction,
+    )
+    return dict(
+        seed=seed,
+        wall_s=time.perf_counter() - t0,
+        plan_s=plan_s,
+        found=True,
+        passed=rs.passed,
+        angle_err=rs.final_com_angle_error,
+        max_u=rs.max_abs_torque,
+        duration=plan.duration,
+        steps=len(plan.u),
+    )
 
 
 def run_planner(plant, pattern: str, seeds: list[int], restarts: int) -> dict:
@@ -99,21 +112,27 @@ def run_planner(plant, pattern: str, seeds: list[int], restarts: int) -> dict:
                 break
         runs.append(dict(start_seed=s, tried=tried, wall_s=total, verified=verified))
     ok = [r["wall_s"] for r in runs if r["verified"]]
-    return dict(warmup_s=warmup_s, runs=runs, seeds=cache,
-                median_s=statistics.median(ok) if ok else math.inf)
+    return dict(
+        warmup_s=warmup_s,
+        runs=runs,
+        seeds=cache,
+        median_s=statistics.median(ok) if ok else math.inf,
+    )
 
 
 # ---------------------------------------------------------------------------------------------
 # DirectCollocation + SNOPT
 # ---------------------------------------------------------------------------------------------
 
+
 def dc_plan(plant, pattern: str, h: np.ndarray, X: np.ndarray, utraj, zoh: int, meta: dict):
     """A Plan from a DC solution: FOH input sampled at sub-interval midpoints, held (ZOH)."""
     from tspfl_drake.plan import FORMAT_VERSION, Plan
     from tspfl_drake.task_space import ComAngleLength
 
-    t_u = np.concatenate([np.linspace(h[k], h[k + 1], zoh + 1)[:-1] for k in range(len(h) - 1)]
-                         + [h[-1:]])
+    t_u = np.concatenate(
+        [np.linspace(h[k], h[k + 1], zoh + 1)[:-1] for k in range(len(h) - 1)] + [h[-1:]]
+    )
     mid = 0.5 * (t_u[:-1] + t_u[1:])
     u = np.array([utraj.value(float(tm)).ravel() for tm in mid])
     task, ctx = ComAngleLength(plant), plant.CreateDefaultContext()
@@ -121,9 +140,16 @@ def dc_plan(plant, pattern: str, h: np.ndarray, X: np.ndarray, utraj, zoh: int, 
     for x in X:
         plant.SetPositionsAndVelocities(ctx, x)
         y.append(task.EvalY(plant, ctx))
-    return Plan(pattern=pattern, t_u=t_u, u=u, t=h.copy(), x=X.copy(), y=np.array(y),
-                v=np.zeros((len(u), 2)),
-                meta={"format_version": FORMAT_VERSION, **meta}).validate("DC plan")
+    return Plan(
+        pattern=pattern,
+        t_u=t_u,
+        u=u,
+        t=h.copy(),
+        x=X.copy(),
+        y=np.array(y),
+        v=np.zeros((len(u), 2)),
+        meta={"format_version": FORMAT_VERSION, **meta},
+    ).validate("DC plan")
 
 
 def solve_dc(setting: dict) -> dict:
@@ -141,21 +167,28 @@ def solve_dc(setting: dict) -> dict:
     context = plant.CreateDefaultContext()
     nq = plant.num_positions()
     t0 = time.perf_counter()
-    dc = DirectCollocation(plant, context, num_time_samples=N,
-                           minimum_time_step=T_lo / (N - 1), maximum_time_step=T_hi / (N - 1),
-                           input_port_index=plant.get_actuation_input_port().get_index())
+    dc = DirectCollocation(
+        plant,
+        context,
+        num_time_samples=N,
+        minimum_time_step=T_lo / (N - 1),
+        maximum_time_step=T_hi / (N - 1),
+        input_port_index=plant.get_actuation_input_port().get_index(),
+    )
     prog = dc.prog()
     dc.AddEqualTimeIntervalsConstraints()
     dc.AddDurationBounds(T_lo, T_hi)
-    effort = np.array([plant.get_joint_actuator(a).effort_limit()
-                       for a in plant.GetJointActuatorIndices()])
+    effort = np.array(
+        [plant.get_joint_actuator(a).effort_limit() for a in plant.GetJointActuatorIndices()]
+    )
     lo, hi = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
     limited = np.isfinite(hi)
     margin = setting["joint_margin"]  # DC constrains the knots only, the replay checks between
     for i in range(N):
         prog.AddBoundingBoxConstraint(-effort, effort, dc.input(i))
-        prog.AddBoundingBoxConstraint(lo[limited] + margin, hi[limited] - margin,
-                                      dc.state(i)[:nq][limited])
+        prog.AddBoundingBoxConstraint(
+            lo[limited] + margin, hi[limited] - margin, dc.state(i)[:nq][limited]
+        )
     x0 = np.zeros(2 * nq)  # hanging at rest
     prog.AddBoundingBoxConstraint(x0, x0, dc.initial_state())
     x_up = np.zeros(2 * nq)
@@ -173,8 +206,12 @@ def solve_dc(setting: dict) -> dict:
             com = p.CalcCenterOfMassPositionInWorld(c)
             return np.array([com[0], com[2]])
 
-        prog.AddConstraint(com_xz, [0.0, setting["distance_fraction"] * r_max],
-                           [0.0, np.inf], dc.final_state()[:nq])
+        prog.AddConstraint(
+            com_xz,
+            [0.0, setting["distance_fraction"] * r_max],
+            [0.0, np.inf],
+            dc.final_state()[:nq],
+        )
     u = dc.input()
     dc.AddRunningCost(u.dot(u))
     if setting["time_weight"] > 0:
@@ -182,7 +219,8 @@ def solve_dc(setting: dict) -> dict:
     T_guess = 0.5 * (T_lo + T_hi)
     dc.SetInitialTrajectory(
         PiecewisePolynomial.FirstOrderHold([0.0, T_guess], np.zeros((len(effort), 2))),
-        PiecewisePolynomial.FirstOrderHold([0.0, T_guess], np.column_stack([x0, x_up])))
+        PiecewisePolynomial.FirstOrderHold([0.0, T_guess], np.column_stack([x0, x_up])),
+    )
     evaluations = [0]  # SNOPT's print file stays empty in Drake's build: count evaluations
 
     def count(_):
@@ -192,29 +230,44 @@ def solve_dc(setting: dict) -> dict:
     solver = SnoptSolver()
     options = SolverOptions()
     options.SetOption(solver.solver_id(), "Iterations limit", setting["iterations_limit"])
-    options.SetOption(solver.solver_id(), "Major iterations limit",
-                      setting["major_iterations_limit"])
+    options.SetOption(
+        solver.solver_id(), "Major iterations limit", setting["major_iterations_limit"]
+    )
     t1 = time.perf_counter()
     result = solver.Solve(prog, None, options)
     t2 = time.perf_counter()
-    out = dict(setting, setup_s=t1 - t0, solve_s=t2 - t1, success=result.is_success(),
-               status=result.get_solution_result().name,
-               snopt_info=int(result.get_solver_details().info),
-               infeasible=len(result.GetInfeasibleConstraintNames(prog, 1e-6)),
-               evaluations=evaluations[0])
+    out = dict(
+        setting,
+        setup_s=t1 - t0,
+        solve_s=t2 - t1,
+        success=result.is_success(),
+        status=result.get_solution_result().name,
+        snopt_info=int(result.get_solver_details().info),
+        infeasible=len(result.GetInfeasibleConstraintNames(prog, 1e-6)),
+        evaluations=evaluations[0],
+    )
     h = dc.GetSampleTimes(result)
     X = dc.GetStateSamples(result).T
     utraj = dc.ReconstructInputTrajectory(result)
     out.update(T=float(h[-1]), dc_max_u=float(np.max(np.abs(dc.GetInputSamples(result)))))
     attempts = []
     for zoh in setting["zoh"]:
-        plan = dc_plan(plant, pattern, h, X, utraj, zoh,
-                       dict(method="DirectCollocation", samples=N, zoh=zoh))
+        plan = dc_plan(
+            plant, pattern, h, X, utraj, zoh, dict(method="DirectCollocation", samples=N, zoh=zoh)
+        )
         rs = resimulate(plant, plan, samples_per_step=max(1, 10 // zoh))
-        attempts.append(dict(zoh=zoh, passed=rs.passed, angle_err=rs.final_com_angle_error,
-                             com_distance=rs.final_com_distance, max_u=rs.max_abs_torque,
-                             joint_ok=rs.joint_limits_ok, excursion=rs.max_joint_excursion,
-                             deviation=rs.max_state_deviation))
+        attempts.append(
+            dict(
+                zoh=zoh,
+                passed=rs.passed,
+                angle_err=rs.final_com_angle_error,
+                com_distance=rs.final_com_distance,
+                max_u=rs.max_abs_torque,
+                joint_ok=rs.joint_limits_ok,
+                excursion=rs.max_joint_excursion,
+                deviation=rs.max_state_deviation,
+            )
+        )
         if rs.passed:
             break
     out.update(resims=attempts, wall_s=time.perf_counter() - t0)
@@ -253,6 +306,7 @@ def run_dc_setting(setting: dict, budget_s: float) -> dict:
 # Report
 # ---------------------------------------------------------------------------------------------
 
+
 def _f(x, fmt="{:.3f}") -> str:
     return "-" if x is None else fmt.format(x)
 
@@ -261,29 +315,57 @@ def print_table(planner: dict, dc_runs: list[dict]) -> None:
     rows = []
     for r in planner["runs"]:
         v = r["verified"]
-        rows.append(("task-space (tuned)", f"start seed {r['start_seed']}, seeds tried "
-                     f"{r['tried']}" + (f", {v['steps']} x 0.15 s" if v else ""),
-                     _f(r["wall_s"], "{:.2f}"), "yes" if v else "no",
-                     _f(v and v["angle_err"]), _f(v and v["max_u"]), "-"))
+        rows.append(
+            (
+                "task-space (tuned)",
+                f"start seed {r['start_seed']}, seeds tried "
+                f"{r['tried']}" + (f", {v['steps']} x 0.15 s" if v else ""),
+                _f(r["wall_s"], "{:.2f}"),
+                "yes" if v else "no",
+                _f(v and v["angle_err"]),
+                _f(v and v["max_u"]),
+                "-",
+            )
+        )
     for d in dc_runs:
-        s = (f"N={d['samples']}, T in {d['duration'][0]:g}-{d['duration'][1]:g} s, "
-             f"terminal {d['terminal']}")
+        s = (
+            f"N={d['samples']}, T in {d['duration'][0]:g}-{d['duration'][1]:g} s, "
+            f"terminal {d['terminal']}"
+        )
         if d.get("timed_out"):
-            rows.append(("DirectCollocation", s, f">{d['wall_s']:.1f}", "timeout", "-", "-",
-                         "killed"))
+            rows.append(
+                ("DirectCollocation", s, f">{d['wall_s']:.1f}", "timeout", "-", "-", "killed")
+            )
             continue
         if "error" in d:
             rows.append(("DirectCollocation", s, "-", "error", "-", "-", d["error"][:40]))
             continue
         last = d["resims"][-1]
         s += f", T={d['T']:.2f} s, zoh {last['zoh']}"
-        status = (f"{d['status']} (info {d['snopt_info']}, {d['evaluations']} evals, "
-                  f"{d['infeasible']} infeasible, {d['solve_s']:.1f} s)")
-        rows.append(("DirectCollocation", s, _f(d["wall_s"], "{:.2f}"),
-                     "yes" if last["passed"] else "no", _f(last["angle_err"]),
-                     _f(last["max_u"]), status))
-    head = ("method", "settings", "wall s to solution", "resim passed",
-            "final COM angle err (rad)", "max |u| (N m)", "SNOPT")
+        status = (
+            f"{d['status']} (info {d['snopt_info']}, {d['evaluations']} evals, "
+            f"{d['infeasible']} infeasible, {d['solve_s']:.1f} s)"
+        )
+        rows.append(
+            (
+                "DirectCollocation",
+                s,
+                _f(d["wall_s"], "{:.2f}"),
+                "yes" if last["passed"] else "no",
+                _f(last["angle_err"]),
+                _f(last["max_u"]),
+                status,
+            )
+        )
+    head = (
+        "method",
+        "settings",
+        "wall s to solution",
+        "resim passed",
+        "final COM angle err (rad)",
+        "max |u| (N m)",
+        "SNOPT",
+    )
     widths = [max(len(head[i]), *(len(r[i]) for r in rows)) for i in range(len(head))]
     for r in (head, *rows):
         print("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip())
@@ -292,29 +374,66 @@ def print_table(planner: dict, dc_runs: list[dict]) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--pattern", default="PAAAA")
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4],
-                    help="start seeds of the task-space planner runs")
-    ap.add_argument("--restarts", type=int, default=4,
-                    help="next seeds tried when a planner seed fails")
-    ap.add_argument("--timeout", type=float, default=600.0,
-                    help="overall wall limit (s) of all DirectCollocation runs")
-    ap.add_argument("--samples", type=int, nargs="+", default=[31, 51, 81],
-                    help="DirectCollocation num_time_samples settings, tried in order")
-    ap.add_argument("--all-samples", action="store_true",
-                    help="keep trying the remaining settings after one passes")
+    ap.add_argument(
+        "--seeds",
+        type=int,
+        nargs="+",
+        default=[0, 1, 2, 3, 4],
+        help="start seeds of the task-space planner runs",
+    )
+    ap.add_argument(
+        "--restarts", type=int, default=4, help="next seeds tried when a planner seed fails"
+    )
+    ap.add_argument(
+        "--timeout",
+        type=float,
+        default=600.0,
+        help="overall wall limit (s) of all DirectCollocation runs",
+    )
+    ap.add_argument(
+        "--samples",
+        type=int,
+        nargs="+",
+        default=[31, 51, 81],
+        help="DirectCollocation num_time_samples settings, tried in order",
+    )
+    ap.add_argument(
+        "--all-samples",
+        action="store_true",
+        help="keep trying the remaining settings after one passes",
+    )
     ap.add_argument("--terminal", choices=["com", "upright"], default="com")
-    ap.add_argument("--dc-distance-fraction", type=float, default=0.94,
-                    help="terminal z_com >= this x straight-chain COM distance (terminal com)")
-    ap.add_argument("--joint-margin", type=float, default=0.05,
-                    help="DC keeps the knots this far (rad) inside the joint limits")
-    ap.add_argument("--duration", type=float, nargs=2, default=[2.0, 10.0],
-                    metavar=("T_MIN", "T_MAX"))
-    ap.add_argument("--time-weight", type=float, default=1.0,
-                    help="weight of the duration T in DC's cost (0: effort only)")
-    ap.add_argument("--zoh", type=int, nargs="+", default=[10, 40],
-                    help="ZOH sub-intervals per DC knot interval, finer ones tried on failure")
-    ap.add_argument("--iterations-limit", type=int, default=1_000_000,
-                    help="SNOPT minor iterations limit")
+    ap.add_argument(
+        "--dc-distance-fraction",
+        type=float,
+        default=0.94,
+        help="terminal z_com >= this x straight-chain COM distance (terminal com)",
+    )
+    ap.add_argument(
+        "--joint-margin",
+        type=float,
+        default=0.05,
+        help="DC keeps the knots this far (rad) inside the joint limits",
+    )
+    ap.add_argument(
+        "--duration", type=float, nargs=2, default=[2.0, 10.0], metavar=("T_MIN", "T_MAX")
+    )
+    ap.add_argument(
+        "--time-weight",
+        type=float,
+        default=1.0,
+        help="weight of the duration T in DC's cost (0: effort only)",
+    )
+    ap.add_argument(
+        "--zoh",
+        type=int,
+        nargs="+",
+        default=[10, 40],
+        help="ZOH sub-intervals per DC knot interval, finer ones tried on failure",
+    )
+    ap.add_argument(
+        "--iterations-limit", type=int, default=1_000_000, help="SNOPT minor iterations limit"
+    )
     ap.add_argument("--major-iterations-limit", type=int, default=3000)
     ap.add_argument("--skip-planner", action="store_true", help="DC only (ratio not printed)")
     args = ap.parse_args(argv)
@@ -328,10 +447,15 @@ def main(argv=None) -> int:
         planner = run_planner(plant, args.pattern, args.seeds, args.restarts)
         print(f"task-space planner: numba warm-up {planner['warmup_s']:.2f} s (not counted)")
         for seed, r in sorted(planner["seeds"].items()):
-            print(f"  seed {seed}: {'plan' if r['found'] else 'no plan'} "
-                  f"{r['wall_s']:.2f} s" + (f" (search {r['plan_s']:.2f} s), resim "
-                                            f"{'PASSED' if r['passed'] else 'FAILED'}"
-                                            if r["found"] else ""))
+            print(
+                f"  seed {seed}: {'plan' if r['found'] else 'no plan'} "
+                f"{r['wall_s']:.2f} s"
+                + (
+                    f" (search {r['plan_s']:.2f} s), resim {'PASSED' if r['passed'] else 'FAILED'}"
+                    if r["found"]
+                    else ""
+                )
+            )
 
     deadline = time.perf_counter() + args.timeout
     dc_runs, dc_elapsed, dc_verified_s = [], 0.0, None
@@ -339,12 +463,18 @@ def main(argv=None) -> int:
         budget = deadline - time.perf_counter()
         if budget <= 0:
             break
-        setting = dict(pattern=args.pattern, samples=n, duration=tuple(args.duration),
-                       terminal=args.terminal, joint_margin=args.joint_margin,
-                       distance_fraction=args.dc_distance_fraction,
-                       time_weight=args.time_weight, zoh=args.zoh,
-                       iterations_limit=args.iterations_limit,
-                       major_iterations_limit=args.major_iterations_limit)
+        setting = dict(
+            pattern=args.pattern,
+            samples=n,
+            duration=tuple(args.duration),
+            terminal=args.terminal,
+            joint_margin=args.joint_margin,
+            distance_fraction=args.dc_distance_fraction,
+            time_weight=args.time_weight,
+            zoh=args.zoh,
+            iterations_limit=args.iterations_limit,
+            major_iterations_limit=args.major_iterations_limit,
+        )
         print(f"DirectCollocation N={n}: solving (budget {budget:.0f} s) ...", flush=True)
         d = run_dc_setting(setting, budget)
         dc_runs.append(d)
@@ -352,12 +482,14 @@ def main(argv=None) -> int:
         passed = bool(d.get("resims")) and d["resims"][-1]["passed"]
         if d.get("resims"):
             for a in d["resims"]:
-                print(f"  zoh {a['zoh']}: resim {'PASSED' if a['passed'] else 'FAILED'}, "
-                      f"final COM angle err {a['angle_err']:.3f} rad, COM distance "
-                      f"{a['com_distance']:.3f} m, joint limits "
-                      f"{'ok' if a['joint_ok'] else 'VIOLATED'} (max |q_rel| "
-                      f"{a['excursion']:.3f}), max knot deviation "
-                      f"{a['deviation']:.3g} rad")
+                print(
+                    f"  zoh {a['zoh']}: resim {'PASSED' if a['passed'] else 'FAILED'}, "
+                    f"final COM angle err {a['angle_err']:.3f} rad, COM distance "
+                    f"{a['com_distance']:.3f} m, joint limits "
+                    f"{'ok' if a['joint_ok'] else 'VIOLATED'} (max |q_rel| "
+                    f"{a['excursion']:.3f}), max knot deviation "
+                    f"{a['deviation']:.3g} rad"
+                )
         if passed and dc_verified_s is None:
             dc_verified_s = dc_elapsed
             if not args.all_samples:
@@ -372,21 +504,29 @@ def main(argv=None) -> int:
     if planner is None:
         return 0
     tp = planner["median_s"]
-    print(f"task-space planner: median wall time to a verified plan {tp:.2f} s "
-          f"(start seeds {args.seeds}, restarts {args.restarts})")
+    print(
+        f"task-space planner: median wall time to a verified plan {tp:.2f} s "
+        f"(start seeds {args.seeds}, restarts {args.restarts})"
+    )
     if dc_verified_s is not None:
         best = min(d["wall_s"] for d in dc_runs if d.get("resims") and d["resims"][-1]["passed"])
-        print(f"DirectCollocation: {dc_verified_s:.2f} s to the first verified plan, settings "
-              f"tried in order {args.samples[:len(dc_runs)]} (fastest verified setting alone: "
-              f"{best:.2f} s)")
-        print(f"ratio DC / task-space = {dc_verified_s / tp:.1f}x "
-              f"(fastest DC setting alone: {best / tp:.1f}x)")
+        print(
+            f"DirectCollocation: {dc_verified_s:.2f} s to the first verified plan, settings "
+            f"tried in order {args.samples[: len(dc_runs)]} (fastest verified setting alone: "
+            f"{best:.2f} s)"
+        )
+        print(
+            f"ratio DC / task-space = {dc_verified_s / tp:.1f}x "
+            f"(fastest DC setting alone: {best / tp:.1f}x)"
+        )
     else:
         hit = any(d.get("timed_out") for d in dc_runs) or len(dc_runs) < len(args.samples)
         bound = args.timeout if hit else dc_elapsed
-        print(f"DirectCollocation: no verified plan within {args.timeout:.0f} s "
-              f"({dc_elapsed:.1f} s used; "
-              f"{'timeout reached' if hit else 'every setting finished and failed'})")
+        print(
+            f"DirectCollocation: no verified plan within {args.timeout:.0f} s "
+            f"({dc_elapsed:.1f} s used; "
+            f"{'timeout reached' if hit else 'every setting finished and failed'})"
+        )
         print(f"ratio DC / task-space >= {bound:.0f} / {tp:.2f} = {bound / tp:.1f}x")
     return 0
 

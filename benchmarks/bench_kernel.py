@@ -76,8 +76,10 @@ def plant_rk4(plant, q, v, u, dt: float, substeps: int):
 
 
 def run(nodes: int = 242, grid: int = 11, reference_children: int = 20) -> None:
-    print(f"numba {numba.__version__}, threading layer {numba.config.THREADING_LAYER!r}, "
-          f"{numba.get_num_threads()} thread(s)")
+    print(
+        f"numba {numba.__version__}, threading layer {numba.config.THREADING_LAYER!r}, "
+        f"{numba.get_num_threads()} thread(s)"
+    )
     t0 = time.perf_counter()
     plant = make_pendulum_plant("PAAAA")
     kernel = PlanarChainKernel.from_plant(plant)
@@ -89,11 +91,14 @@ def run(nodes: int = 242, grid: int = 11, reference_children: int = 20) -> None:
     print(f"kernel ready (compile or cache load) in {time.perf_counter() - t0:.2f} s")
 
     children = nodes * V.shape[0]
-    print(f"\nPAAAA expansion: {nodes} nodes x {V.shape[0]} actions = {children} children, "
-          f"dt = {DT} s")
+    print(
+        f"\nPAAAA expansion: {nodes} nodes x {V.shape[0]} actions = {children} children, "
+        f"dt = {DT} s"
+    )
     t = best_time(lambda: kernel.pfl_com_task(q, v, V, SIGMA_TH))
-    print(f"(a) pfl_com_task, all torques:      {t * 1e3:8.2f} ms  "
-          f"{children / t:12,.0f} children/s")
+    print(
+        f"(a) pfl_com_task, all torques:      {t * 1e3:8.2f} ms  {children / t:12,.0f} children/s"
+    )
     tau, _ = kernel.pfl_com_task(q, v, V, SIGMA_TH)
     qc = np.repeat(q, V.shape[0], axis=0)
     vc = np.repeat(v, V.shape[0], axis=0)
@@ -104,13 +109,16 @@ def run(nodes: int = 242, grid: int = 11, reference_children: int = 20) -> None:
         t = best_time(lambda s=substeps: kernel.integrate(qc, vc, uc, DT, s))
         rates[substeps] = children / t
         ok = kernel.integrate(qc, vc, uc, DT, substeps)[2]
-        print(f"(b) integrate, substeps {substeps:2d}:         {t * 1e3:8.2f} ms  "
-              f"{children / t:12,.0f} children/s  ({ok.mean():.0%} within limits)")
+        print(
+            f"(b) integrate, substeps {substeps:2d}:         {t * 1e3:8.2f} ms  "
+            f"{children / t:12,.0f} children/s  ({ok.mean():.0%} within limits)"
+        )
     for substeps in (5, 10, 15):
-        t = best_time(lambda s=substeps: kernel.pfl_com_task_integrate(qc, vc, Vc, DT, s,
-                                                                       SIGMA_TH))
-        print(f"(c) pfl_com_task_integrate, subst. {substeps:2d}: {t * 1e3:6.2f} ms  "
-              f"{children / t:12,.0f} children/s")
+        t = best_time(lambda s=substeps: kernel.pfl_com_task_integrate(qc, vc, Vc, DT, s, SIGMA_TH))
+        print(
+            f"(c) pfl_com_task_integrate, subst. {substeps:2d}: {t * 1e3:6.2f} ms  "
+            f"{children / t:12,.0f} children/s"
+        )
 
     m = reference_children
     for substeps in (5, 10):
@@ -119,19 +127,24 @@ def run(nodes: int = 242, grid: int = 11, reference_children: int = 20) -> None:
         x_ref = plant_rk4(plant, qc[:m], vc[:m], uc[:m], DT, substeps)
         qk, vk, _ = kernel.integrate(qc[:m], vc[:m], uc[:m], DT, substeps)
         err = np.abs(np.hstack([qk, vk]) - x_ref).max()
-        print(f"reference MultibodyPlant RK4, substeps {substeps:2d} ({m} children, scaled): "
-              f"{ref:10,.1f} children/s -> kernel is {rates[substeps] / ref:,.0f}x faster "
-              f"(max state difference {err:.1e})")
+        print(
+            f"reference MultibodyPlant RK4, substeps {substeps:2d} ({m} children, scaled): "
+            f"{ref:10,.1f} children/s -> kernel is {rates[substeps] / ref:,.0f}x faster "
+            f"(max state difference {err:.1e})"
+        )
 
-    print("\nper-call cost by chain length, one thread (pattern P + A..., paper link parameters;"
-          " 10 RK4 substeps):")
+    print(
+        "\nper-call cost by chain length, one thread (pattern P + A..., paper link parameters;"
+        " 10 RK4 substeps):"
+    )
     print("  links | forward_dynamics | integrate        | pfl_com_task    | pfl_com_task_integr.")
     threads = numba.get_num_threads()
     numba.set_num_threads(1)
     try:
         for n in (3, 5, 7, 10):
             k = PlanarChainKernel.from_plant(
-                make_pendulum_plant(paper_pendulum("P" + "A" * (n - 1))))
+                make_pendulum_plant(paper_pendulum("P" + "A" * (n - 1)))
+            )
             qn, vn, Vn = expansion(k, nodes, grid, seed=n)
             rng = np.random.default_rng(n)
             rows = 4096
@@ -141,13 +154,17 @@ def run(nodes: int = 242, grid: int = 11, reference_children: int = 20) -> None:
             Vb = np.tile(Vn, (rows // len(Vn) + 1, 1))[:rows]
             t_fd = best_time(lambda k=k, qb=qb, vb=vb, ub=ub: k.forward_dynamics(qb, vb, ub))
             t_int = best_time(lambda k=k, qb=qb, vb=vb, ub=ub: k.integrate(qb, vb, ub, DT, 10))
-            t_pfl = best_time(lambda k=k, qn=qn, vn=vn, Vn=Vn: k.pfl_com_task(qn, vn, Vn,
-                                                                             SIGMA_TH))
-            t_pi = best_time(lambda k=k, qb=qb, vb=vb, Vb=Vb: k.pfl_com_task_integrate(
-                qb, vb, Vb, DT, 10, SIGMA_TH))
-            print(f"  {n:5d} | {t_fd / rows * 1e9:8.0f} ns/state | "
-                  f"{t_int / rows * 1e6:6.2f} us/child | {t_pfl / nodes * 1e6:6.2f} us/node  | "
-                  f"{t_pi / rows * 1e6:6.2f} us/child")
+            t_pfl = best_time(lambda k=k, qn=qn, vn=vn, Vn=Vn: k.pfl_com_task(qn, vn, Vn, SIGMA_TH))
+            t_pi = best_time(
+                lambda k=k, qb=qb, vb=vb, Vb=Vb: k.pfl_com_task_integrate(
+                    qb, vb, Vb, DT, 10, SIGMA_TH
+                )
+            )
+            print(
+                f"  {n:5d} | {t_fd / rows * 1e9:8.0f} ns/state | "
+                f"{t_int / rows * 1e6:6.2f} us/child | {t_pfl / nodes * 1e6:6.2f} us/node  | "
+                f"{t_pi / rows * 1e6:6.2f} us/child"
+            )
     finally:
         numba.set_num_threads(threads)
 

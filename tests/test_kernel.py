@@ -67,23 +67,34 @@ def generic_chain(*, unlimited: bool = False, pattern: str = "PAPA", seed: int =
             ),
         )
         p_F = [0.03, 0.0, 0.02] if i == 0 else [rng.uniform(-0.05, 0.05), 0.0, -0.3]
-        F = plant.AddFrame(FixedOffsetFrame(
-            f"F_{i}", parent, RigidTransform(RotationMatrix.MakeYRotation(rng.uniform(-1, 1)), p_F)
-        ))
-        M = plant.AddFrame(FixedOffsetFrame(
-            f"M_{i}", body.body_frame(),
-            RigidTransform(RotationMatrix.MakeYRotation(rng.uniform(-1, 1)),
-                           [rng.uniform(-0.02, 0.02), 0.0, rng.uniform(-0.02, 0.02)]),
-        ))
+        F = plant.AddFrame(
+            FixedOffsetFrame(
+                f"F_{i}",
+                parent,
+                RigidTransform(RotationMatrix.MakeYRotation(rng.uniform(-1, 1)), p_F),
+            )
+        )
+        M = plant.AddFrame(
+            FixedOffsetFrame(
+                f"M_{i}",
+                body.body_frame(),
+                RigidTransform(
+                    RotationMatrix.MakeYRotation(rng.uniform(-1, 1)),
+                    [rng.uniform(-0.02, 0.02), 0.0, rng.uniform(-0.02, 0.02)],
+                ),
+            )
+        )
         axis = [0.0, -1.0 if i % 3 == 1 else 1.0, 0.0]
-        joints.append(plant.AddJoint(RevoluteJoint(f"joint_{i}", F, M, axis,
-                                                   damping=rng.uniform(0.0, 0.1))))
+        joints.append(
+            plant.AddJoint(RevoluteJoint(f"joint_{i}", F, M, axis, damping=rng.uniform(0.0, 0.1)))
+        )
         parent = body.body_frame()
     for i in reversed(range(len(pattern))):
         if pattern[i] == "A":
             limit = rng.uniform(1, 3)
-            a = plant.AddJointActuator(f"act_{i}", joints[i],
-                                       effort_limit=math.inf if unlimited else limit)
+            a = plant.AddJointActuator(
+                f"act_{i}", joints[i], effort_limit=math.inf if unlimited else limit
+            )
             a.set_default_rotor_inertia(rng.uniform(1e-4, 1e-3))
             a.set_default_gear_ratio(rng.uniform(1.0, 5.0))
     plant.mutable_gravity_field().set_gravity_vector([1.5, 0.0, -9.0])
@@ -215,13 +226,18 @@ def test_dynamics_terms_match_plant(name):
         a = plant.CalcBiasCenterOfMassTranslationalAcceleration(ctx, JacobianWrtVariable.kV, W, W)
         assert_close(ac[b], a[[0, 2]], what="com bias")
         plant.get_actuation_input_port().FixValue(ctx, u[b])
-        assert_close(vdot[b], plant.EvalTimeDerivatives(ctx).CopyToVector()[k.n:], what="vdot")
+        assert_close(vdot[b], plant.EvalTimeDerivatives(ctx).CopyToVector()[k.n :], what="vdot")
 
 
 def test_sincos_matches_libm():
     rng = np.random.default_rng(0)
-    x = np.concatenate([rng.uniform(-40, 40, 3000), np.arange(-64, 65) * (math.pi / 4),
-                        [0.0, -0.0, 1e-300, 9.9e4, -2e5, 1e12]])
+    x = np.concatenate(
+        [
+            rng.uniform(-40, 40, 3000),
+            np.arange(-64, 65) * (math.pi / 4),
+            [0.0, -0.0, 1e-300, 9.9e4, -2e5, 1e12],
+        ]
+    )
     sc = np.array([_sincos(float(t)) for t in x])
     np.testing.assert_allclose(sc[:, 0], np.sin(x), rtol=0, atol=2.3e-16)
     np.testing.assert_allclose(sc[:, 1], np.cos(x), rtol=0, atol=2.3e-16)
@@ -250,7 +266,7 @@ def test_parameters_come_from_the_context():
     vdot = k.forward_dynamics(q, v, u)
     for b in range(3):
         set_state(plant, ctx, q[b], v[b])
-        assert_close(k.mass_matrix(q[b:b + 1])[0], plant.CalcMassMatrix(ctx), what="M")
+        assert_close(k.mass_matrix(q[b : b + 1])[0], plant.CalcMassMatrix(ctx), what="M")
         plant.get_actuation_input_port().FixValue(ctx, u[b])
         assert_close(vdot[b], plant.EvalTimeDerivatives(ctx).CopyToVector()[5:], what="vdot")
 
@@ -297,7 +313,7 @@ def test_pfl_com_task_linearizes_the_task(name):
             _, J, Jdv = com_task(plant, ctx)
             for a in range(V.shape[0]):
                 plant.get_actuation_input_port().FixValue(ctx, tau[b, a])
-                vdot = plant.EvalTimeDerivatives(ctx).CopyToVector()[k.n:]
+                vdot = plant.EvalTimeDerivatives(ctx).CopyToVector()[k.n :]
                 np.testing.assert_allclose(J @ vdot + Jdv, V[a], rtol=0, atol=1e-8)
                 linearized += 1
     if k.pattern.count("A") >= 2:
@@ -308,8 +324,9 @@ def test_pfl_com_task_linearizes_the_task(name):
 
 def test_pfl_com_task_is_finite_at_the_singular_pivot():
     # Two links; folding the second one up puts the COM exactly on the pivot (r = 0).
-    spec = PendulumSpec(pattern="AA", lengths=(0.2, 0.4), com_fractions=(0.5, 0.75),
-                        joint_limit=math.inf)
+    spec = PendulumSpec(
+        pattern="AA", lengths=(0.2, 0.4), com_fractions=(0.5, 0.75), joint_limit=math.inf
+    )
     k = PlanarChainKernel.from_plant(make_pendulum_plant(spec))
     q = np.array([[0.0, math.pi], [0.3, 2.0]])
     v = np.array([[0.5, -1.0], [0.0, 0.0]])
@@ -336,7 +353,7 @@ def test_pfl_com_task_integrate_matches_stagewise_plant_rk4():
         tau, _ = k.pfl_com_task(qs[None], vs[None], Va[None], SIGMA_TH)
         set_state(plant, ctx, qs, vs)
         plant.get_actuation_input_port().FixValue(ctx, tau[0, 0])
-        return plant.EvalTimeDerivatives(ctx).CopyToVector()[k.n:], np.max(np.abs(tau) / lim)
+        return plant.EvalTimeDerivatives(ctx).CopyToVector()[k.n :], np.max(np.abs(tau) / lim)
 
     h = dt / substeps
     for b in range(q.shape[0]):
@@ -424,8 +441,13 @@ def test_results_do_not_depend_on_thread_count():
     try:
         for threads in sorted({1, numba.config.NUMBA_NUM_THREADS}):
             numba.set_num_threads(threads)
-            outs.append((*k.integrate(q, v, u, 0.15, 5), *k.pfl_com_task(q, v, V, SIGMA_TH),
-                         *k.pfl_com_task_integrate(q, v, V[:1].repeat(200, 0), 0.1, 3, SIGMA_TH)))
+            outs.append(
+                (
+                    *k.integrate(q, v, u, 0.15, 5),
+                    *k.pfl_com_task(q, v, V, SIGMA_TH),
+                    *k.pfl_com_task_integrate(q, v, V[:1].repeat(200, 0), 0.1, 3, SIGMA_TH),
+                )
+            )
     finally:
         numba.set_num_threads(before)
     for a, b in zip(outs[0], outs[-1], strict=True):
@@ -447,7 +469,8 @@ def test_bad_arguments_raise():
         k.pfl_com_task(q, q, np.zeros((1, 2)), -1.0)
     with pytest.raises(ValueError, match="actuator"):
         PlanarChainKernel.from_plant(make_pendulum_plant("PP")).pfl_com_task(
-            np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 2)), 0.1)
+            np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 2)), 0.1
+        )
 
 
 def _plant_with(build):
@@ -458,26 +481,66 @@ def _plant_with(build):
 
 
 def _rod(plant, name):
-    return plant.AddRigidBody(name, SpatialInertia.SolidCylinderWithMass(0.2, 0.01, 0.2,
-                                                                          [0, 0, 1]))
+    return plant.AddRigidBody(name, SpatialInertia.SolidCylinderWithMass(0.2, 0.01, 0.2, [0, 0, 1]))
 
 
-@pytest.mark.parametrize("build, match", [
-    (lambda p: _rod(p, "free"), "velocities"),
-    (lambda p: p.AddJoint(PrismaticJoint("slide", p.world_frame(), _rod(p, "b").body_frame(),
-                                         [0, 0, 1])), "prismatic"),
-    (lambda p: p.AddJoint(RevoluteJoint("rx", p.world_frame(), _rod(p, "b").body_frame(),
-                                        [1, 0, 0])), "about"),
-    (lambda p: [p.AddJoint(RevoluteJoint(f"j{i}", p.world_frame(),
-                                         _rod(p, f"b{i}").body_frame(), [0, 1, 0]))
-                for i in range(2)], "no branches"),
-    (lambda p: p.AddJoint(RevoluteJoint("tilted", p.AddFrame(FixedOffsetFrame(
-        "F", p.world_frame(), RigidTransform(RotationMatrix.MakeXRotation(0.3), [0, 0, 0])
-    )), _rod(p, "b").body_frame(), [0, 1, 0])), "out of the x-z plane"),
-    (lambda p: p.AddJoint(RevoluteJoint("off", p.AddFrame(FixedOffsetFrame(
-        "F", p.world_frame(), RigidTransform([0, 0.1, 0])
-    )), _rod(p, "b").body_frame(), [0, 1, 0])), "y offset"),
-])
+@pytest.mark.parametrize(
+    "build, match",
+    [
+        (lambda p: _rod(p, "free"), "velocities"),
+        (
+            lambda p: p.AddJoint(
+                PrismaticJoint("slide", p.world_frame(), _rod(p, "b").body_frame(), [0, 0, 1])
+            ),
+            "prismatic",
+        ),
+        (
+            lambda p: p.AddJoint(
+                RevoluteJoint("rx", p.world_frame(), _rod(p, "b").body_frame(), [1, 0, 0])
+            ),
+            "about",
+        ),
+        (
+            lambda p: [
+                p.AddJoint(
+                    RevoluteJoint(
+                        f"j{i}", p.world_frame(), _rod(p, f"b{i}").body_frame(), [0, 1, 0]
+                    )
+                )
+                for i in range(2)
+            ],
+            "no branches",
+        ),
+        (
+            lambda p: p.AddJoint(
+                RevoluteJoint(
+                    "tilted",
+                    p.AddFrame(
+                        FixedOffsetFrame(
+                            "F",
+                            p.world_frame(),
+                            RigidTransform(RotationMatrix.MakeXRotation(0.3), [0, 0, 0]),
+                        )
+                    ),
+                    _rod(p, "b").body_frame(),
+                    [0, 1, 0],
+                )
+            ),
+            "out of the x-z plane",
+        ),
+        (
+            lambda p: p.AddJoint(
+                RevoluteJoint(
+                    "off",
+                    p.AddFrame(FixedOffsetFrame("F", p.world_frame(), RigidTransform([0, 0.1, 0]))),
+                    _rod(p, "b").body_frame(),
+                    [0, 1, 0],
+                )
+            ),
+            "y offset",
+        ),
+    ],
+)
 def test_rejects_non_planar_chains(build, match):
     with pytest.raises(NotPlanarChainError, match=match):
         PlanarChainKernel.from_plant(_plant_with(build))

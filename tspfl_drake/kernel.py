@@ -193,8 +193,13 @@ def _composite(prm, w):
         rlx = w[_RLX, k]
         rlz = w[_RLZ, k]
         # Shift the outboard composite from J_{k+1} to J_k = J_{k+1} - R ℓ_k, then add body k.
-        ic = (prm[_ICM, k] + m * (rdx * rdx + rdz * rdz) + ic
-              + 2.0 * (rlx * hx + rlz * hz) + mo * (rlx * rlx + rlz * rlz))
+        ic = (
+            prm[_ICM, k]
+            + m * (rdx * rdx + rdz * rdz)
+            + ic
+            + 2.0 * (rlx * hx + rlz * hz)
+            + mo * (rlx * rlx + rlz * rlz)
+        )
         hx = m * rdx + mo * rlx + hx
         hz = m * rdz + mo * rlz + hz
         w[_HX, k] = hx
@@ -415,8 +420,9 @@ def _damped_pinv(jb, sig_th, K):
 
 
 @njit(cache=True, fastmath=False, error_model="numpy", inline="always")
-def _pfl_node(q, v, prm, sc, pidx, aidx, b2p, sig_th, w, M, h, pc, Jc, A11, X, jt, jb, K, aq,
-              bq, au, bu):
+def _pfl_node(
+    q, v, prm, sc, pidx, aidx, b2p, sig_th, w, M, h, pc, Jc, A11, X, jt, jb, K, aq, bq, au, bu
+):
     """One node's TS-PFL map: q̈ = aq V + bq (n x 2, n) and u = au V + bu; returns σ_min.
 
     The arrays from ``w`` on are scratch (see :func:`_pfl_rows` for their shapes).
@@ -619,13 +625,13 @@ def _forward_dynamics_rows(lo, hi, q, v, u, prm, sc, bmat, elim, out):
 def _forward_dynamics_batch(q, v, u, prm, sc, bmat, elim, out):
     nb = q.shape[0]
     for ch in prange((nb + _CHUNK - 1) // _CHUNK):
-        _forward_dynamics_rows(ch * _CHUNK, min(nb, (ch + 1) * _CHUNK), q, v, u, prm, sc, bmat,
-                               elim, out)
+        _forward_dynamics_rows(
+            ch * _CHUNK, min(nb, (ch + 1) * _CHUNK), q, v, u, prm, sc, bmat, elim, out
+        )
 
 
 @njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
-def _integrate_rows(lo, hi, q, v, u, hh, substeps, prm, sc, bmat, elim, qlo, qhi, qout, vout,
-                    ok):
+def _integrate_rows(lo, hi, q, v, u, hh, substeps, prm, sc, bmat, elim, qlo, qhi, qout, vout, ok):
     """RK4 with B u held for rows [lo, hi); stops a row at the first substep end out of limits."""
     n = q.shape[1]
     w = np.empty((_NW, n))
@@ -672,8 +678,24 @@ def _integrate_batch(q, v, u, dt, substeps, prm, sc, bmat, elim, qlo, qhi, qout,
     nb = q.shape[0]
     hh = dt / substeps
     for ch in prange((nb + _CHUNK - 1) // _CHUNK):
-        _integrate_rows(ch * _CHUNK, min(nb, (ch + 1) * _CHUNK), q, v, u, hh, substeps, prm, sc,
-                        bmat, elim, qlo, qhi, qout, vout, ok)
+        _integrate_rows(
+            ch * _CHUNK,
+            min(nb, (ch + 1) * _CHUNK),
+            q,
+            v,
+            u,
+            hh,
+            substeps,
+            prm,
+            sc,
+            bmat,
+            elim,
+            qlo,
+            qhi,
+            qout,
+            vout,
+            ok,
+        )
 
 
 @njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
@@ -697,8 +719,119 @@ def _pfl_rows(lo, hi, q, v, V, prm, sc, pidx, aidx, b2p, sig_th, tau, sig):
     au = np.empty((na, 2))
     bu = np.empty(na)
     for b in range(lo, hi):
-        sig[b] = _pfl_node(q[b], v[b], prm, sc, pidx, aidx, b2p, sig_th, w, M, h, pc, Jc, A11, X,
-                           jt, jb, K, aq, bq, au, bu)
+        sig[b] = _pfl_node(
+            q[b],
+            v[b],
+            prm,
+            sc,
+            pidx,
+            aidx,
+            b2p,
+            sig_th,
+            w,
+            M,
+            h,
+            pc,
+            Jc,
+            A11,
+            X,
+            jt,
+            jb,
+            K,
+            aq,
+            bq,
+            au,
+            bu,
+        )
+        for ia in range(V.shape[0]):
+            v0 = V[ia, 0]
+            v1 = V[ia, 1]
+            for k in range(na):
+                tau[b, ia, k] = au[k, 0] * v0 + au[k, 1] * v1 + bu[k]
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+def _null_space_term(r, M, X, jb, K, pidx, aidx, b2p, dq, bu):
+    """Adds Theorem 2's α (I - J̄⁺J̄) q̈2_ref (``r``, α folded in) to a node's map (bu).
+
+    δq̈2 = r - K (J̄ r), δq̈1 = -M11⁻¹ M12 δq̈2 (= -X12 δq̈2), δτ2 = [M21 M22] δq̈, δu = B2⁺ δτ2;
+    ``dq`` is scratch (n,). The task acceleration is unchanged: J̄ δq̈2 = 0 exactly where λ = 0.
+    """
+    n = M.shape[0]
+    nm = pidx.shape[0]
+    nl = aidx.shape[0]
+    na = b2p.shape[0]
+    t0 = 0.0
+    t1 = 0.0
+    for c in range(nl):
+        t0 += jb[0, c] * r[c]
+        t1 += jb[1, c] * r[c]
+    for c in range(nl):
+        dq[aidx[c]] = r[c] - (K[c, 0] * t0 + K[c, 1] * t1)
+    for a in range(nm):
+        t = 0.0
+        for c in range(nl):
+            t += X[a, c] * dq[aidx[c]]
+        dq[pidx[a]] = -t
+    for c in range(nl):
+        i = aidx[c]
+        t = 0.0
+        for j in range(n):
+            t += M[i, j] * dq[j]
+        for k in range(na):
+            bk = b2p[k, c]
+            if bk != 0.0:
+                bu[k] += bk * t
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+def _pfl_ref_rows(lo, hi, q, v, V, R, prm, sc, pidx, aidx, b2p, sig_th, tau, sig):
+    """As :func:`_pfl_rows`, plus the null-space reference R[b] (nl,) of every node."""
+    n = q.shape[1]
+    nm = pidx.shape[0]
+    nl = aidx.shape[0]
+    na = b2p.shape[0]
+    w = np.empty((_NW, n))
+    M = np.empty((n, n))
+    h = np.empty(n)
+    pc = np.empty(4)
+    Jc = np.empty((2, n))
+    A11 = np.empty((nm, nm))
+    X = np.empty((nm, nl + 1))
+    jt = np.empty((2, n))
+    jb = np.empty((2, nl))
+    K = np.empty((nl, 2))
+    aq = np.empty((n, 2))
+    bq = np.empty(n)
+    au = np.empty((na, 2))
+    bu = np.empty(na)
+    dq = np.empty(n)
+    for b in range(lo, hi):
+        sig[b] = _pfl_node(
+            q[b],
+            v[b],
+            prm,
+            sc,
+            pidx,
+            aidx,
+            b2p,
+            sig_th,
+            w,
+            M,
+            h,
+            pc,
+            Jc,
+            A11,
+            X,
+            jt,
+            jb,
+            K,
+            aq,
+            bq,
+            au,
+            bu,
+        )
+        _null_space_term(R[b], M, X, jb, K, pidx, aidx, b2p, dq, bu)
         for ia in range(V.shape[0]):
             v0 = V[ia, 0]
             v1 = V[ia, 1]
@@ -707,16 +840,71 @@ def _pfl_rows(lo, hi, q, v, V, prm, sc, pidx, aidx, b2p, sig_th, tau, sig):
 
 
 @njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
-def _pfl_batch(q, v, V, prm, sc, pidx, aidx, b2p, sig_th, tau, sig):
+def _pfl_ref_batch(q, v, V, R, prm, sc, pidx, aidx, b2p, sig_th, tau, sig):
     nb = q.shape[0]
     for ch in prange((nb + _CHUNK - 1) // _CHUNK):
-        _pfl_rows(ch * _CHUNK, min(nb, (ch + 1) * _CHUNK), q, v, V, prm, sc, pidx, aidx, b2p,
-                  sig_th, tau, sig)
+        _pfl_ref_rows(
+            ch * _CHUNK,
+            min(nb, (ch + 1) * _CHUNK),
+            q,
+            v,
+            V,
+            R,
+            prm,
+            sc,
+            pidx,
+            aidx,
+            b2p,
+            sig_th,
+            tau,
+            sig,
+        )
 
 
 @njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
-def _pfl_integrate_rows(lo, hi, q, v, vsel, hh, substeps, prm, sc, pidx, aidx, b2p, sig_th,
-                        elim, qlo, qhi, qout, vout, ok, ratio):
+def _pfl_batch(q, v, V, prm, sc, pidx, aidx, b2p, sig_th, tau, sig):
+    nb = q.shape[0]
+    for ch in prange((nb + _CHUNK - 1) // _CHUNK):
+        _pfl_rows(
+            ch * _CHUNK,
+            min(nb, (ch + 1) * _CHUNK),
+            q,
+            v,
+            V,
+            prm,
+            sc,
+            pidx,
+            aidx,
+            b2p,
+            sig_th,
+            tau,
+            sig,
+        )
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+def _pfl_integrate_rows(
+    lo,
+    hi,
+    q,
+    v,
+    vsel,
+    hh,
+    substeps,
+    prm,
+    sc,
+    pidx,
+    aidx,
+    b2p,
+    sig_th,
+    elim,
+    qlo,
+    qhi,
+    qout,
+    vout,
+    ok,
+    ratio,
+):
     """RK4 under the TS-PFL law, re-evaluated at every stage for the held command."""
     n = q.shape[1]
     nm = pidx.shape[0]
@@ -758,8 +946,30 @@ def _pfl_integrate_rows(lo, hi, q, v, vsel, hh, substeps, prm, sc, pidx, aidx, b
                 sq[i] = 0.0
                 sv[i] = 0.0
             for st in range(4):  # one call site: _pfl_node is inlined once
-                _pfl_node(qs, vs, prm, sc, pidx, aidx, b2p, sig_th, w, M, h, pc, Jc, A11, X, jt,
-                          jb, K, aq, bq, au, bu)
+                _pfl_node(
+                    qs,
+                    vs,
+                    prm,
+                    sc,
+                    pidx,
+                    aidx,
+                    b2p,
+                    sig_th,
+                    w,
+                    M,
+                    h,
+                    pc,
+                    Jc,
+                    A11,
+                    X,
+                    jt,
+                    jb,
+                    K,
+                    aq,
+                    bq,
+                    au,
+                    bu,
+                )
                 for i in range(n):
                     a[i] = aq[i, 0] * c0 + aq[i, 1] * c1 + bq[i]
                 for k in range(na):
@@ -785,14 +995,51 @@ def _pfl_integrate_rows(lo, hi, q, v, vsel, hh, substeps, prm, sc, pidx, aidx, b
 
 
 @njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
-def _pfl_integrate_batch(q, v, vsel, dt, substeps, prm, sc, pidx, aidx, b2p, sig_th, elim,
-                         qlo, qhi, qout, vout, ok, ratio):
+def _pfl_integrate_batch(
+    q,
+    v,
+    vsel,
+    dt,
+    substeps,
+    prm,
+    sc,
+    pidx,
+    aidx,
+    b2p,
+    sig_th,
+    elim,
+    qlo,
+    qhi,
+    qout,
+    vout,
+    ok,
+    ratio,
+):
     nb = q.shape[0]
     hh = dt / substeps
     for ch in prange((nb + _CHUNK - 1) // _CHUNK):
-        _pfl_integrate_rows(ch * _CHUNK, min(nb, (ch + 1) * _CHUNK), q, v, vsel, hh, substeps,
-                            prm, sc, pidx, aidx, b2p, sig_th, elim, qlo, qhi, qout, vout, ok,
-                            ratio)
+        _pfl_integrate_rows(
+            ch * _CHUNK,
+            min(nb, (ch + 1) * _CHUNK),
+            q,
+            v,
+            vsel,
+            hh,
+            substeps,
+            prm,
+            sc,
+            pidx,
+            aidx,
+            b2p,
+            sig_th,
+            elim,
+            qlo,
+            qhi,
+            qout,
+            vout,
+            ok,
+            ratio,
+        )
 
 
 _STARTED: set = set()
@@ -809,8 +1056,11 @@ def _run(kernel, *args) -> None:
             kernel(*args)
             return
         with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message=r"(?s).*parallel=True.*no transformation",
-                                    category=NumbaPerformanceWarning)
+            warnings.filterwarnings(
+                "ignore",
+                message=r"(?s).*parallel=True.*no transformation",
+                category=NumbaPerformanceWarning,
+            )
             kernel(*args)
         _STARTED.add(kernel)
     finally:
@@ -862,8 +1112,10 @@ def _planar_pose(X, what: str, tol: float) -> tuple[float, np.ndarray]:
     """(β, (x, z)) of a RigidTransform that is a y-rotation and an x-z translation."""
     R = X.rotation().matrix()
     p = X.translation()
-    if (abs(R[1, 1] - 1.0) > PLANAR_TOL or max(abs(R[0, 1]), abs(R[1, 0]), abs(R[1, 2]),
-                                                abs(R[2, 1])) > PLANAR_TOL):
+    if (
+        abs(R[1, 1] - 1.0) > PLANAR_TOL
+        or max(abs(R[0, 1]), abs(R[1, 0]), abs(R[1, 2]), abs(R[2, 1])) > PLANAR_TOL
+    ):
         raise NotPlanarChainError(
             f"{what} is rotated out of the x-z plane (rotation matrix {R.tolist()}); the kernel "
             "needs every joint frame to differ from its body frame by a rotation about y only"
@@ -998,9 +1250,17 @@ def _read_chain(plant: MultibodyPlant, context) -> tuple[ChainParameters, list]:
         refl[a.joint().velocity_start()] += a.calc_reflected_inertia(context)
     damping = np.array([j.GetDamping(context) for j in chain], dtype=float)
     params = ChainParameters(
-        axis_sign=sign, angle_offset=gam, joint_origin=pF[0].copy(), link_vector=link,
-        com_vector=dcom, mass=mass, inertia=inertia, reflected_inertia=refl, damping=damping,
-        gravity=gravity, actuation_matrix=np.asarray(plant.MakeActuationMatrix(), dtype=float),
+        axis_sign=sign,
+        angle_offset=gam,
+        joint_origin=pF[0].copy(),
+        link_vector=link,
+        com_vector=dcom,
+        mass=mass,
+        inertia=inertia,
+        reflected_inertia=refl,
+        damping=damping,
+        gravity=gravity,
+        actuation_matrix=np.asarray(plant.MakeActuationMatrix(), dtype=float),
         position_lower=np.asarray(plant.GetPositionLowerLimits(), dtype=float),
         position_upper=np.asarray(plant.GetPositionUpperLimits(), dtype=float),
         effort_limit=np.array([a.effort_limit() for a in actuators], dtype=float),
@@ -1061,8 +1321,11 @@ class PlanarChainKernel:
         prm[_REFL] = p.reflected_inertia
         prm[_DAMP] = p.damping
         self._prm = prm
-        reach = (np.linalg.norm(p.joint_origin) + np.linalg.norm(p.link_vector, axis=1).sum()
-                 + np.linalg.norm(p.com_vector, axis=1).max())
+        reach = (
+            np.linalg.norm(p.joint_origin)
+            + np.linalg.norm(p.link_vector, axis=1).sum()
+            + np.linalg.norm(p.com_vector, axis=1).max()
+        )
         sc = np.zeros(_NSC)
         sc[_J0X], sc[_J0Z] = p.joint_origin
         sc[_GX], sc[_GZ] = p.gravity
@@ -1170,8 +1433,23 @@ class PlanarChainKernel:
         qo = np.empty_like(q)
         vo = np.empty_like(v)
         ok = np.empty(q.shape[0], dtype=np.bool_)
-        _run(_integrate_batch, q, v, u, dt, substeps, self._prm, self._sc, self._bmat,
-             self._elim, self._qlo, self._qhi, qo, vo, ok)
+        _run(
+            _integrate_batch,
+            q,
+            v,
+            u,
+            dt,
+            substeps,
+            self._prm,
+            self._sc,
+            self._bmat,
+            self._elim,
+            self._qlo,
+            self._qhi,
+            qo,
+            vo,
+            ok,
+        )
         return qo, vo, ok
 
     # -- TS-PFL with the COM angle + distance task --------------------------------------------
@@ -1184,13 +1462,16 @@ class PlanarChainKernel:
             raise ValueError(f"sigma_threshold must be a finite number >= 0, got {s!r}")
         return s
 
-    def pfl_com_task(self, q, v, V, sigma_threshold: float):
+    def pfl_com_task(self, q, v, V, sigma_threshold: float, q2dd_ref=None):
         """TS-PFL torques for the task y = [COM angle from up, COM distance] (Theorem 1).
 
         Args:
           q, v: node states, shape (B, n).
           V: task accelerations, shape (A, 2): [θ̈ in rad/s², r̈ in m/s²] per action.
           sigma_threshold: σ_min below which J̄⁺ is damped (see the module docstring).
+          q2dd_ref: optional null-space reference α q̈2_ref of Theorem 2 per node, shape
+            (B, number of actuated joints), in rad/s², actuated joints in velocity order: adds
+            (I - J̄⁺J̄) q̈2_ref to q̈2, which leaves ÿ = V unchanged (where J̄ has full rank).
 
         Returns:
           ``(tau, sigma_min)``: actuator inputs (B, A, num_actuators) in actuator order, in N m,
@@ -1204,12 +1485,43 @@ class PlanarChainKernel:
             raise ValueError(f"q and v must have the same shape, got {q.shape} and {v.shape}")
         tau = np.empty((q.shape[0], V.shape[0], self.num_actuators))
         sig = np.empty(q.shape[0])
-        _run(_pfl_batch, q, v, V, self._prm, self._sc, self.passive_indices,
-             self.actuated_indices, self._b2p, s, tau, sig)
+        if q2dd_ref is None:
+            _run(
+                _pfl_batch,
+                q,
+                v,
+                V,
+                self._prm,
+                self._sc,
+                self.passive_indices,
+                self.actuated_indices,
+                self._b2p,
+                s,
+                tau,
+                sig,
+            )
+            return tau, sig
+        R = _as_batch("q2dd_ref", q2dd_ref, len(self.actuated_indices))
+        if R.shape[0] != q.shape[0]:
+            raise ValueError(f"q2dd_ref must have one row per state, got {R.shape} for {q.shape}")
+        _run(
+            _pfl_ref_batch,
+            q,
+            v,
+            V,
+            R,
+            self._prm,
+            self._sc,
+            self.passive_indices,
+            self.actuated_indices,
+            self._b2p,
+            s,
+            tau,
+            sig,
+        )
         return tau, sig
 
-    def pfl_com_task_integrate(self, q, v, Vsel, dt: float, substeps: int,
-                               sigma_threshold: float):
+    def pfl_com_task_integrate(self, q, v, Vsel, dt: float, substeps: int, sigma_threshold: float):
         """RK4 rollout with the TS-PFL torque re-evaluated at every stage for the held command.
 
         Each stage uses the TS-PFL accelerations (q̈1, q̈2) themselves, which are exactly the
@@ -1241,7 +1553,25 @@ class PlanarChainKernel:
         vo = np.empty_like(v)
         ok = np.empty(q.shape[0], dtype=np.bool_)
         ratio = np.empty(q.shape[0])
-        _run(_pfl_integrate_batch, q, v, Vsel, dt, substeps, self._prm, self._sc,
-             self.passive_indices, self.actuated_indices, self._b2p, s, self._elim, self._qlo,
-             self._qhi, qo, vo, ok, ratio)
+        _run(
+            _pfl_integrate_batch,
+            q,
+            v,
+            Vsel,
+            dt,
+            substeps,
+            self._prm,
+            self._sc,
+            self.passive_indices,
+            self.actuated_indices,
+            self._b2p,
+            s,
+            self._elim,
+            self._qlo,
+            self._qhi,
+            qo,
+            vo,
+            ok,
+            ratio,
+        )
         return qo, vo, ok, ratio

@@ -10,6 +10,10 @@ sort by (α H/2 + (1 − α)) · rand and keep the best. The search stops at the
 a leaf satisfies the goal test.
 
 Dynamics come from a :class:`~tspfl_drake.rollout.RolloutModel`; the search only sees arrays.
+What is being planned -- start state, goal test, metric, constraints beyond the joint limits,
+an optional null-space reference (Theorem 2) -- comes from a :class:`PlanningProblem`:
+:func:`plan` is the search, :func:`plan_swingup` runs it on :class:`ChainProblem` (the pendulum
+swing-up of Sec. VI), and :mod:`tspfl_drake.rear_up` runs it on LittleDog's rear-up.
 """
 
 import math
@@ -165,8 +169,58 @@ class SearchResult:
             self.durations = np.full(len(self.u), self.dt)
 
 
-class ChainProblem:
-    """Goal test and metric of the N-link swing-up, from the plant (nothing retyped)."""
+class PlanningProblem:
+    """What :func:`plan` searches for; subclass it (see :class:`ChainProblem`).
+
+    Every method works on batches: ``q``, ``v`` of shape (B, n) in the plant's velocity order,
+    ``kernel`` the rollout's :class:`~tspfl_drake.kernel.PlanarChainKernel`. ``assess`` returns
+    ``(goal, info)``: the goal mask (B,) and whatever the other methods need about the batch.
+    """
+
+    def start(self) -> tuple[np.ndarray, np.ndarray]:
+        """The root state (q0, v0), each of shape (n,)."""
+        raise NotImplementedError
+
+    def initial_stats(self) -> dict:
+        """Problem-specific entries of the search statistics (updated by the methods below)."""
+        return {}
+
+    def assess(self, kernel, q, v) -> tuple[np.ndarray, object]:
+        raise NotImplementedError
+
+    def record(self, stats: dict, info) -> None:
+        """Updates the statistics with a new depth's children (before the goal is tested)."""
+
+    def metric(self, q, v, info, stats: dict) -> np.ndarray:
+        """Algorithm 2's H in [0, 1] per child (1 = closest to the goal)."""
+        raise NotImplementedError
+
+    def near_goal(self, info) -> np.ndarray | None:
+        """Mask of the children worth a goal test between nodes (``PlannerConfig.goal_substeps``);
+        None tests none."""
+        return None
+
+    def admissible(self, kernel, q, v, u, q_next, v_next) -> np.ndarray | None:
+        """Constraints beyond the joint limits on an interval (parent state, held torque,
+        child state); a mask (B,) of the children that keep them, or None (no constraints)."""
+        return None
+
+    def q2dd_ref(self, q, v) -> np.ndarray | None:
+        """Null-space reference α q̈2_ref (B, l) of Theorem 2 per node, or None."""
+        return None
+
+    def failure_summary(self, stats: dict) -> str:
+        """How close the search came, for :class:`NoPathFoundError` messages."""
+        return ""
+
+
+class ChainProblem(PlanningProblem):
+    """Goal test and metric of the N-link swing-up, from the plant (nothing retyped).
+
+    Start: hanging straight down at rest. Goal: wrapped COM angle from upright within
+    ``goal_angle_tol`` and COM distance at least ``goal_distance_fraction`` of the straight
+    chain's. Metric: energy difference to the goal plus the straightness penalty.
+    """
 
     def __init__(self, plant, config: PlannerConfig):
         ctx = plant.CreateDefaultContext()  # all angles zero: hanging straight down at rest
@@ -184,13 +238,42 @@ class ChainProblem:
             w[1:] = config.straight_weight * (self.n - np.arange(1, self.n)) / (self.n - 1)
         self.straight_weights = w
 
+    def start(self):
+        return np.zeros(self.n), np.zeros(self.n)
+
+    def initial_stats(self):
+        return dict(best_metric_cost=math.inf, min_angle_error=math.inf)
+
+    def assess(self, kernel, q, v):
+        energy, angle, r = _energy_and_com(kernel, q, v)
+        return self.goal_reached(angle, r), (energy, angle, r)
+
+    def record(self, stats, info):
+        _, angle, _ = info
+        stats["min_angle_error"] = min(stats["min_angle_error"], float(np.min(np.abs(angle))))
+
+    def near_goal(self, info):
+        return np.abs(info[1]) < 1.0
+
+    def metric(self, q, v, info, stats):
+        energy = info[0]
+        cost_raw = np.abs(energy - self.energy_goal) / self.energy_span
+        stats["best_metric_cost"] = min(stats["best_metric_cost"], float(cost_raw.min()))
+        return self.energy_metric(energy, q)
+
+    def failure_summary(self, stats):
+        return (
+            f"closest wrapped COM angle {stats['min_angle_error']:.3f} rad, best energy cost "
+            f"{stats['best_metric_cost']:.3f}"
+        )
+
     def goal_reached(self, com_angle_wrapped: np.ndarray, r: np.ndarray) -> np.ndarray:
         c = self.config
         return (np.abs(com_angle_wrapped) <= c.goal_angle_tol) & (
             r >= c.goal_distance_fraction * self.r_max
         )
 
-    def metric(self, energy: np.ndarray, q: np.ndarray) -> np.ndarray:
+    def energy_metric(self, energy: np.ndarray, q: np.ndarray) -> np.ndarray:
         """H in [0, 1]: 1 closest. Energy difference (normalized) plus the straightness penalty."""
         cost = np.abs(energy - self.energy_goal) / self.energy_span
         cost = cost + np.abs(q) @ self.straight_weights
@@ -229,18 +312,23 @@ def _energy_and_com(kernel, q, v):
 CHILD_CHUNK = 1 << 18
 
 
-def _expand(rollout, config, q, v, V, limits, stats, depth, t0):
+def _expand(rollout, kernel, problem, config, q, v, V, limits, stats, depth, t0):
     """Lines 4-15 of Algorithm 1 for one depth: every node under every action.
 
     Returns the (node, action) pairs within the torque limits, their torques, the simulated
-    children and the joint-limit flags. Works in chunks of nodes so memory stays bounded when
-    the action set is large (the joint-space comparison has 11^4 actions).
+    children and the validity flags (joint limits, and the problem's own constraints). Works in
+    chunks of nodes so memory stays bounded when the action set is large (the joint-space
+    comparison has 11^4 actions).
     """
     chunk = max(1, CHILD_CHUNK // max(1, len(V)))
     out = []
     for s0 in range(0, len(q), chunk):
         qs, vs = q[s0 : s0 + chunk], v[s0 : s0 + chunk]
-        tau, _sigma = rollout.torques(qs, vs, V)  # line 6: (nodes, A, nu)
+        ref = problem.q2dd_ref(qs, vs)
+        if ref is None:
+            tau, _sigma = rollout.torques(qs, vs, V)  # line 6: (nodes, A, nu)
+        else:
+            tau, _sigma = rollout.torques(qs, vs, V, q2dd_ref=ref)
         within = np.all(np.abs(tau) < limits, axis=2)  # line 7
         stats["rejected_torque"] += int(within.size - within.sum())
         nodes, acts = np.nonzero(within)
@@ -252,13 +340,19 @@ def _expand(rollout, config, q, v, V, limits, stats, depth, t0):
             ok = ok & (ratio < 1.0)
         stats["nodes_simulated"] += len(nodes)
         stats["rejected_joint_limit"] += int(len(ok) - ok.sum())  # line 9
+        extra = problem.admissible(kernel, qs[nodes], vs[nodes], u_child, qc, vc)
+        if extra is not None:
+            stats["rejected_constraint"] = stats.get("rejected_constraint", 0) + int(
+                (ok & ~extra).sum()
+            )
+            ok = ok & extra
         out.append((nodes + s0, acts, u_child, qc, vc, ok))
         if config.max_nodes and stats["nodes_simulated"] > config.max_nodes:
             stats["depth_reached"] = depth
             stats["wall_s"] = time.perf_counter() - t0
             raise NoPathFoundError(
-                f"no path found within the node budget {config.max_nodes}: closest wrapped COM "
-                f"angle {stats['min_angle_error']:.3f} rad",
+                f"no path found within the node budget {config.max_nodes}: "
+                f"{problem.failure_summary(stats)}",
                 stats,
             )
     if sum(len(o[0]) for o in out) == 0:
@@ -292,6 +386,38 @@ def plan_swingup(
         child is rejected.
     """
     config.validate()
+    return plan(
+        plant,
+        ChainProblem(plant, config),
+        config,
+        rollout=rollout,
+        actions=actions,
+        progress=progress,
+    )
+
+
+def plan(
+    plant,
+    problem: PlanningProblem,
+    config: PlannerConfig,
+    *,
+    rollout: RolloutModel | None = None,
+    actions: np.ndarray | None = None,
+    progress: Callable[[int, dict], None] | None = None,
+) -> SearchResult:
+    """Algorithm 1 + 2 from ``problem.start()`` to the first node passing ``problem``'s goal.
+
+    Args:
+      plant: the finalized (continuous) planar-chain plant the rollout is built from.
+      problem: start, goal, metric and constraints (see :class:`PlanningProblem`).
+      config: planner settings (validated here; ``pattern`` and the goal fields are only read
+        by :class:`ChainProblem`).
+      rollout, actions, progress: as in :func:`plan_swingup`.
+    Raises:
+      NoPathFoundError: with diagnostics in ``.stats`` if the depth limit is reached or every
+        child is rejected (torque limits, joint limits or the problem's constraints).
+    """
+    config.validate()
     t0 = time.perf_counter()
     rollout = rollout or KernelRollout(
         plant, dt=config.dt, substeps=config.substeps, sigma_threshold=config.sigma_threshold
@@ -301,15 +427,14 @@ def plan_swingup(
         if hasattr(rollout, "kernel")
         else KernelRollout(plant, dt=config.dt, substeps=1).kernel
     )
-    problem = ChainProblem(plant, config)
     rng = np.random.default_rng(config.seed)
     V = config.actions() if actions is None else np.asarray(actions, dtype=float)
-    n = problem.n
     limits = rollout.effort_limits * config.torque_limit_scale
     B = config.leaves
 
-    q = np.zeros((1, n))
-    v = np.zeros((1, n))
+    q0, v0 = problem.start()
+    q = np.asarray(q0, dtype=float).reshape(1, -1)
+    v = np.asarray(v0, dtype=float).reshape(1, -1)
     # Tree, one level per depth: parent index into the previous level, action, torque, state.
     levels = [
         dict(parent=np.array([-1]), action=np.array([-1]), u=np.zeros((1, len(limits))), q=q, v=v)
@@ -319,21 +444,22 @@ def plan_swingup(
         rejected_torque=0,
         rejected_joint_limit=0,
         depth_reached=0,
-        best_metric_cost=math.inf,
         leaves_per_depth=[],
-        min_angle_error=math.inf,
         dedup_dropped=0,
+        **problem.initial_stats(),
     )
     for depth in range(1, config.depth_limit + 1):
         nodes, acts, u_child, qc, vc, ok = _expand(
-            rollout, config, q, v, V, limits, stats, depth, t0
+            rollout, kern, problem, config, q, v, V, limits, stats, depth, t0
         )
         keep = np.flatnonzero(ok)  # line 9
         nodes, acts, u_child, qc, vc = nodes[keep], acts[keep], u_child[keep], qc[keep], vc[keep]
         stats["depth_reached"] = depth
         if len(keep) == 0:
             raise NoPathFoundError(
-                f"no path found: every child at depth {depth} violates a joint limit", stats
+                f"no path found: every child at depth {depth} violates a joint limit"
+                + (" or a constraint" if stats.get("rejected_constraint") else ""),
+                stats,
             )
         if config.dedup_resolution > 0:
             cells = np.round(np.hstack([qc, vc]) / config.dedup_resolution).astype(np.int64)
@@ -341,16 +467,15 @@ def plan_swingup(
             first.sort()
             stats["dedup_dropped"] += len(keep) - len(first)
             nodes, acts, u_child, qc, vc = (a[first] for a in (nodes, acts, u_child, qc, vc))
-        energy, angle, r = _energy_and_com(kern, qc, vc)
-        goal = problem.goal_reached(angle, r)
-        stats["min_angle_error"] = min(stats["min_angle_error"], float(np.min(np.abs(angle))))
+        goal, info = problem.assess(kern, qc, vc)
+        problem.record(stats, info)
         level = dict(parent=nodes, action=acts, u=u_child, q=qc, v=vc)
         candidates = [(levels + [level], int(h), None) for h in np.flatnonzero(goal)]
         if not candidates and config.goal_substeps > 0 and config.torque_mode == "hold":
             candidates = [
                 (levels + [one], 0, last)
                 for one, last in _goal_between_nodes(
-                    kern, problem, config, levels[-1], level, angle
+                    kern, problem, config, levels[-1], level, problem.near_goal(info)
                 )
             ]
         if candidates:  # line 16: the first node that reaches the goal
@@ -377,9 +502,7 @@ def plan_swingup(
                 if progress:
                     progress(depth, stats)
                 return found
-        H = problem.metric(energy, qc)
-        cost_raw = np.abs(energy - problem.energy_goal) / problem.energy_span
-        stats["best_metric_cost"] = min(stats["best_metric_cost"], float(cost_raw.min()))
+        H = problem.metric(qc, vc, info, stats)
         if len(qc) > B:  # line 22-23, Algorithm 2
             score = (config.alpha * (H / 2.0) + (1.0 - config.alpha)) * rng.random(len(qc))
             best = np.sort(np.argsort(-score, kind="stable")[:B])
@@ -391,19 +514,21 @@ def plan_swingup(
             progress(depth, stats)
     stats["wall_s"] = time.perf_counter() - t0
     raise NoPathFoundError(
-        f"no path found within the depth limit {config.depth_limit}: closest wrapped COM angle "
-        f"{stats['min_angle_error']:.3f} rad, best energy cost {stats['best_metric_cost']:.3f}",
+        f"no path found within the depth limit {config.depth_limit}: "
+        f"{problem.failure_summary(stats)}",
         stats,
     )
 
 
-def _goal_between_nodes(kernel, problem, config, parents, level, angle):
-    """Children near upright re-integrated in ``goal_substeps`` pieces; goal hits inside Δt.
+def _goal_between_nodes(kernel, problem, config, parents, level, near_mask):
+    """Children near the goal re-integrated in ``goal_substeps`` pieces; goal hits inside Δt.
 
     Returns ``(level, last_duration)`` pairs in child order: a one-entry tree level holding the
     child's state at the hit, and the shortened length of its interval.
     """
-    near = np.flatnonzero(np.abs(angle) < 1.0)
+    if near_mask is None:
+        return []
+    near = np.flatnonzero(near_mask)
     if len(near) == 0:
         return []
     G = config.goal_substeps
@@ -414,11 +539,16 @@ def _goal_between_nodes(kernel, problem, config, parents, level, angle):
     hit_at = np.full(len(near), -1)
     hq, hv = np.zeros_like(q), np.zeros_like(v)
     alive = np.ones(len(near), dtype=bool)
+    q_prev, v_prev = q, v
     for g in range(G):
         q, v, ok = kernel.integrate(q, v, u, config.dt / G, sub)
         alive &= ok
-        _, a, r = _energy_and_com(kernel, q, v)
-        new = alive & (hit_at < 0) & problem.goal_reached(a, r)
+        extra = problem.admissible(kernel, q_prev, v_prev, u, q, v)
+        if extra is not None:
+            alive &= extra
+        q_prev, v_prev = q, v
+        goal, _ = problem.assess(kernel, q, v)
+        new = alive & (hit_at < 0) & goal
         hit_at[new], hq[new], hv[new] = g, q[new], v[new]
     out = []
     for i in np.flatnonzero(hit_at >= 0):
@@ -436,17 +566,21 @@ def _goal_between_nodes(kernel, problem, config, parents, level, angle):
 
 def _refine(kernel, problem, found: SearchResult, config) -> SearchResult | None:
     """Re-integrates a found path's torques accurately (see PlannerConfig.refine_substeps)."""
-    n = problem.n
+    n = found.x.shape[1] // 2
     q, v = found.x[:1, :n].copy(), found.x[:1, n:].copy()
     xs = [found.x[0]]
     for u, d in zip(found.u, found.durations):
         steps = max(1, int(np.ceil(config.refine_substeps * d / config.dt - 1e-9)))
+        q_prev, v_prev = q, v
         q, v, ok = kernel.integrate(q, v, u[None, :], float(d), steps)
         if not ok[0]:
             return None
+        extra = problem.admissible(kernel, q_prev, v_prev, u[None, :], q, v)
+        if extra is not None and not extra[0]:
+            return None
         xs.append(np.concatenate([q[0], v[0]]))
-    _, angle, r = _energy_and_com(kernel, q, v)
-    if not problem.goal_reached(angle, r)[0]:
+    goal, _ = problem.assess(kernel, q, v)
+    if not goal[0]:
         return None
     x = np.array(xs)
     stats = dict(found.stats)

@@ -2,8 +2,9 @@
 
 The planner never evaluates dynamics itself; it asks a :class:`RolloutModel` for
 
-* ``torques(q, v, V)``: the TS-PFL actuator inputs of every node (B) under every discrete task
-  command (A), shape (B, A, nu), and σ_min of J̄ per node;
+* ``torques(q, v, V, q2dd_ref=None)``: the TS-PFL actuator inputs of every node (B) under every
+  discrete task command (A), shape (B, A, nu), and σ_min of J̄ per node; ``q2dd_ref`` (B, l) is
+  an optional null-space reference per node (Theorem 2, α folded in);
 * ``step(q, v, u)``: the children after Δt with the torque held (Algorithm 1, lines 6-8);
 * ``step_pfl(q, v, Vsel)``: the children after Δt with TS-PFL re-evaluated at every integration
   stage and the task command held (the other reading of Algorithm 1);
@@ -33,7 +34,7 @@ class RolloutModel:
     position_lower: np.ndarray
     position_upper: np.ndarray
 
-    def torques(self, q, v, V):  # pragma: no cover - interface
+    def torques(self, q, v, V, q2dd_ref=None):  # pragma: no cover - interface
         raise NotImplementedError
 
     def step(self, q, v, u):  # pragma: no cover - interface
@@ -59,8 +60,8 @@ class KernelRollout(RolloutModel):
         self.position_lower = plant.GetPositionLowerLimits()
         self.position_upper = plant.GetPositionUpperLimits()
 
-    def torques(self, q, v, V):
-        return self.kernel.pfl_com_task(q, v, V, self.sigma_threshold)
+    def torques(self, q, v, V, q2dd_ref=None):
+        return self.kernel.pfl_com_task(q, v, V, self.sigma_threshold, q2dd_ref)
 
     def step(self, q, v, u):
         return self.kernel.integrate(q, v, u, self.dt, self.substeps)
@@ -87,7 +88,7 @@ class PlantRollout(RolloutModel):
         self.position_upper = plant.GetPositionUpperLimits()
         self._B = plant.MakeActuationMatrix()
 
-    def _solve(self, q, v, V):
+    def _solve(self, q, v, V, q2dd_ref=None):
         t = self.terms
         t.Set(np.concatenate([q, v]))
         _, J, Jdv = t.task.Eval(t.plant, t.context)
@@ -100,17 +101,19 @@ class PlantRollout(RolloutModel):
             J,
             Jdv,
             V,
+            q2dd_ref=q2dd_ref,
             sigma_threshold=self.sigma_threshold,
             effort_limits=t.effort_limits,
         )
 
-    def torques(self, q, v, V):
+    def torques(self, q, v, V, q2dd_ref=None):
         q, v, V = np.atleast_2d(q), np.atleast_2d(v), np.atleast_2d(V)
         tau = np.empty((len(q), len(V), self.num_actuators))
         sig = np.empty(len(q))
         for b in range(len(q)):
+            ref = None if q2dd_ref is None else np.asarray(q2dd_ref[b], dtype=float)
             for a in range(len(V)):
-                r = self._solve(q[b], v[b], V[a])
+                r = self._solve(q[b], v[b], V[a], ref)
                 tau[b, a] = r.u
             sig[b] = r.sigma_min
         return tau, sig
