@@ -27,6 +27,7 @@ from pydrake.multibody.tree import (
 from pydrake.systems.analysis import Simulator
 
 from tspfl_drake.kernel import NotPlanarChainError, PlanarChainKernel, _sincos
+from tspfl_drake.littledog import add_littledog_sagittal
 from tspfl_drake.models import (
     PendulumSpec,
     acrobot_spec,
@@ -109,7 +110,20 @@ def _pendulum(spec):
     return make
 
 
+def _littledog_sagittal(*, unlimited=False):
+    """LittleDog's sagittal PAAAA model: links lumped from the 3-D robot, offset COMs, frames
+    at the joints with non-collinear link vectors (the rear-up planner's model)."""
+    plant = MultibodyPlant(0.0)
+    add_littledog_sagittal(plant)
+    if unlimited:
+        for a in plant.GetJointActuatorIndices():
+            plant.get_joint_actuator(a).set_effort_limit(math.inf)
+    plant.Finalize()
+    return plant
+
+
 MODELS = {
+    "littledog_sagittal": _littledog_sagittal,
     "PA": _pendulum(paper_pendulum("PA")),
     "AAAAA": _pendulum(paper_pendulum("AAAAA")),
     "PAAAA": _pendulum(paper_pendulum("PAAAA")),
@@ -320,6 +334,32 @@ def test_pfl_com_task_linearizes_the_task(name):
         assert linearized >= 5 * 4, "too few states had sigma_min above the threshold"
     else:
         assert np.all(sig == 0.0)  # one actuator cannot control a 2-D task
+
+
+@pytest.mark.parametrize("name", ["littledog_sagittal", "PAPAA", "AAAAA"])
+def test_null_space_reference_matches_theorem_2(name):
+    """q2dd_ref adds (I - J̄⁺J̄) q̈2_ref: torques equal solve_tspfl's (through the plant), and
+    where σ_min is above the threshold the task acceleration is still V."""
+    from tspfl_drake.rollout import PlantRollout
+
+    plant, k = model(name, unlimited=True)
+    ref_rollout = PlantRollout(plant, dt=0.1, substeps=1, sigma_threshold=SIGMA_TH)
+    q, v, _ = random_states(k, 4, seed=12, q_scale=1.0, v_scale=1.0)
+    V = np.random.default_rng(3).uniform(-2, 2, (3, 2))
+    R = np.random.default_rng(5).uniform(-20, 20, (4, len(k.actuated_indices)))
+    tau, sig = k.pfl_com_task(q, v, V, SIGMA_TH, R)
+    tau_ref, _ = ref_rollout.torques(q, v, V, q2dd_ref=R)
+    assert_close(tau, tau_ref, what="tau with q2dd_ref vs solve_tspfl")
+    tau0, _ = k.pfl_com_task(q, v, V, SIGMA_TH)
+    assert np.abs(tau - tau0).max() > 1e-3  # the reference changes the torques ...
+    ctx = plant.CreateDefaultContext()
+    for b in np.flatnonzero(sig > SIGMA_TH):
+        set_state(plant, ctx, q[b], v[b])
+        _, J, Jdv = com_task(plant, ctx)
+        for a in range(len(V)):
+            plant.get_actuation_input_port().FixValue(ctx, tau[b, a])
+            vdot = plant.EvalTimeDerivatives(ctx).CopyToVector()[k.n :]
+            np.testing.assert_allclose(J @ vdot + Jdv, V[a], rtol=0, atol=1e-8)  # ... not ÿ
 
 
 def test_pfl_com_task_is_finite_at_the_singular_pivot():

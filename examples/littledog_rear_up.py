@@ -1,0 +1,133 @@
+"""LittleDog rears up (the paper's Sec. VII-C): sagittal-template plan, 3-D execution with contact.
+
+Plans the rear-up on the sagittal PAAAA model with the COM angle + length template and the
+front-foot task in the null space, executes it on the 3-D LittleDog (discrete plant, ground
+contact, JointActuator PD + the plan's feedforward), re-simulates it on the sagittal plant and
+writes, to --out:
+
+* ``log.npz`` and ``report.json`` (see :meth:`tspfl_drake.rear_up.RearUpResult.save`);
+* ``rear_up.png``: front-foot clearance, body pitch and back-foot slip of the 3-D robot and of
+  the sagittal model over time, and the front-foot path with and without the null-space task
+  next to the (identical) COM paths.
+
+    python examples/littledog_rear_up.py --out out/littledog_rear_up [--seed 0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from tspfl_drake.littledog import LEGS, LITTLEDOG_MODEL_NAME, make_littledog_plant
+from tspfl_drake.rear_up import (
+    RearUpConfig,
+    RearUpProblem,
+    make_sagittal_plant,
+    null_space_comparison,
+    rear_up_planner_config,
+    run_rear_up,
+)
+
+
+def littledog_curves(result, config: RearUpConfig) -> dict[str, np.ndarray]:
+    """Front-foot clearance (min of the two), nose-up pitch and back-foot slip per log sample."""
+    from pydrake.math import RollPitchYaw
+
+    from tspfl_drake.littledog import sagittal_parameters
+
+    _, plant, _ = make_littledog_plant(config.time_step)
+    inst = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
+    ctx = plant.CreateDefaultContext()
+    body = plant.GetBodyByName("body", inst)
+    frames = {leg: plant.GetFrameByName(f"{leg}_foot_center", inst) for leg in LEGS}
+    r = sagittal_parameters().foot_radius
+    clear, pitch, back = [], [], []
+    for x in result.x:
+        plant.SetPositions(ctx, x[: plant.num_positions()])
+        p = {leg: f.CalcPoseInWorld(ctx).translation() for leg, f in frames.items()}
+        clear.append(min(p["front_left"][2], p["front_right"][2]) - r)
+        pitch.append(-RollPitchYaw(plant.EvalBodyPoseInWorld(ctx, body).rotation()).pitch_angle())
+        back.append([p["back_left"][:2], p["back_right"][:2]])
+    back = np.array(back)
+    slip = np.linalg.norm(back - back[0], axis=2).max(axis=1)
+    return dict(t=result.t, clearance=np.array(clear), pitch=np.array(pitch), slip=slip)
+
+
+def sagittal_curves(result, config: RearUpConfig) -> dict[str, np.ndarray]:
+    problem = RearUpProblem(make_sagittal_plant(), config)
+    n = 5
+    g = problem.goal_parts(result.sagittal["x"][:, :n])
+    return dict(t=result.sagittal["t"], clearance=g["foot_clearance"], pitch=g["body_pitch"])
+
+
+def figure(result, config: RearUpConfig, comparison: dict, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    dog, sag = littledog_curves(result, config), sagittal_curves(result, config)
+    T = result.plan.duration
+    fig, ax = plt.subplots(1, 4, figsize=(17, 3.8))
+    ax[0].plot(dog["t"], 100 * dog["clearance"], label="3-D LittleDog")
+    ax[0].plot(sag["t"], 100 * sag["clearance"], "--", label="sagittal model")
+    ax[0].axhline(100 * config.foot_clearance, color="k", lw=0.8, ls=":", label="goal")
+    ax[0].set(xlabel="t (s)", ylabel="front-foot clearance (cm)", title="front feet")
+    ax[1].plot(dog["t"], np.degrees(dog["pitch"]), label="3-D LittleDog")
+    ax[1].plot(sag["t"], np.degrees(sag["pitch"]), "--", label="sagittal model")
+    ax[1].set(xlabel="t (s)", ylabel="body pitch, nose up (deg)", title="body pitch")
+    ax[2].plot(dog["t"], 1000 * dog["slip"], label="3-D back feet")
+    ax[2].axhline(10, color="k", lw=0.8, ls=":", label="1 cm")
+    ax[2].set(xlabel="t (s)", ylabel="horizontal displacement (mm)", title="back-foot slip")
+    for a in ax[:3]:
+        a.axvspan(0, T, color="0.9", zorder=0)
+        a.legend(fontsize=8)
+    for label, style in (("minimum_norm", "-"), ("null_space", "--")):
+        c = comparison[label]
+        name = "min-norm" if label == "minimum_norm" else "null-space foot task"
+        ax[3].plot(100 * c["foot"][:, 0], 100 * c["foot"][:, 1], style, label=f"foot, {name}")
+        ax[3].plot(100 * c["com"][:, 0], 100 * c["com"][:, 1], style, label=f"COM, {name}")
+    ax[3].set(xlabel="x (cm)", ylabel="z (cm)", title="Theorem 2: same COM, other foot path")
+    ax[3].set_aspect("equal", adjustable="datalim")
+    ax[3].legend(fontsize=7)
+    fig.suptitle("LittleDog rear-up: plan (grey band) in the sagittal template, 3-D execution")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("out/littledog_rear_up"))
+    ap.add_argument("--seed", type=int, default=0, help="planner seed")
+    args = ap.parse_args(argv)
+    config = RearUpConfig(planner=rear_up_planner_config(seed=args.seed))
+    result = run_rear_up(config)
+    result.save(args.out)
+    comparison = null_space_comparison(result.plan, config, samples=4)
+    png = figure(result, config, comparison, args.out / "rear_up.png")
+    summary = {k: result.report[k] for k in ("plan", "gap")}
+    summary["littledog"] = {
+        k: result.report["littledog"][k]
+        for k in (
+            "max_front_foot_height",
+            "max_body_pitch",
+            "max_back_foot_slip",
+            "max_back_foot_slip_during_plan",
+            "min_body_geometry_height",
+            "fell",
+            "max_joint_torque",
+            "max_torque_ratio",
+        )
+    }
+    print(json.dumps(summary, indent=2))
+    print("wrote", args.out / "log.npz", args.out / "report.json", png)
+
+
+if __name__ == "__main__":
+    main()

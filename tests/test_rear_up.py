@@ -1,0 +1,201 @@
+"""LittleDog rear-up: planned in the sagittal template, executed on the 3-D robot with contact.
+
+One plan and one 3-D run serve the module (fixture); every check recomputes its physical
+quantity from the logged states or the plant rather than trusting the report.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from tspfl_drake.errors import NoPathFoundError
+from tspfl_drake.littledog import (
+    GROUND_FRICTION,
+    LEGS,
+    LITTLEDOG_MODEL_NAME,
+    SAGITTAL_JOINT_NAMES,
+    make_littledog_plant,
+    sagittal_parameters,
+)
+from tspfl_drake.rear_up import (
+    RearUpConfig,
+    RearUpProblem,
+    chain_points,
+    make_sagittal_plant,
+    null_space_comparison,
+    pivot_force,
+    plan_rear_up,
+    rear_up_planner_config,
+    run_rear_up,
+)
+
+CONFIG = RearUpConfig()
+
+
+@pytest.fixture(scope="module")
+def result():
+    return run_rear_up(CONFIG)
+
+
+@pytest.fixture(scope="module")
+def dog_plant():
+    _, plant, _ = make_littledog_plant(CONFIG.time_step)
+    return plant
+
+
+def _feet(plant, x):
+    """World positions of the four foot centres per logged state, {leg: (T, 3)}."""
+    inst = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
+    ctx = plant.CreateDefaultContext()
+    frames = {leg: plant.GetFrameByName(f"{leg}_foot_center", inst) for leg in LEGS}
+    out = {leg: [] for leg in LEGS}
+    for xi in x:
+        plant.SetPositions(ctx, xi[: plant.num_positions()])
+        for leg, f in frames.items():
+            out[leg].append(f.CalcPoseInWorld(ctx).translation())
+    return {leg: np.array(p) for leg, p in out.items()}
+
+
+def test_template_kinematics_and_pivot_force_match_the_plant():
+    """chain_points and pivot_force (used by the planner's goal and contact checks) equal the
+    plant's frame poses and its reaction force at the back-foot joint."""
+    plant = make_sagittal_plant()
+    problem = RearUpProblem(plant, CONFIG)
+    k = problem.kernel
+    rng = np.random.default_rng(0)
+    ctx = plant.CreateDefaultContext()
+    joint = plant.GetJointByName(SAGITTAL_JOINT_NAMES[0])
+    for _ in range(4):
+        q = problem.q0 + rng.uniform(-0.5, 0.5, 5)
+        v = rng.uniform(-3, 3, 5)
+        u = rng.uniform(-3, 3, 4)
+        plant.SetPositions(ctx, q)
+        plant.SetVelocities(ctx, v)
+        plant.get_actuation_input_port().FixValue(ctx, u)
+        pts = chain_points(k, q[None], problem.points)[0]
+        for i, name in (
+            (0, "front_foot_center"),
+            (1, "front_shank"),
+            (2, "front_thigh"),
+            (3, "body"),
+            (4, "back_thigh"),
+            (5, "body_center"),
+        ):
+            p = plant.GetFrameByName(name).CalcPoseInWorld(ctx).translation()[[0, 2]]
+            np.testing.assert_allclose(pts[i], p, rtol=0, atol=1e-12, err_msg=name)
+        # Drake's reaction force: the world's force on the back shank at the joint frame.
+        F_Jc = plant.get_reaction_forces_output_port().Eval(ctx)[int(joint.index())]
+        R_WJc = joint.frame_on_child().CalcPoseInWorld(ctx).rotation()
+        F_W = (R_WJc @ F_Jc.translational())[[0, 2]]
+        np.testing.assert_allclose(
+            pivot_force(k, q[None], v[None], u[None])[0], F_W, rtol=0, atol=1e-9
+        )
+
+
+def test_sagittal_plan_reaches_the_goal_within_limits_and_contact(result):
+    """Drake's re-simulation of the plan (open loop) on the sagittal plant: front foot >= 0.10 m
+    up and ahead of the front hip, body pitched up, torques and joint limits kept, and the back
+    foot never pulled or slid (pivot force inside the friction cone)."""
+    plant = make_sagittal_plant()
+    problem = RearUpProblem(plant, CONFIG)
+    x, u = result.sagittal["x"], result.sagittal["u"]
+    n = plant.num_positions()
+    g = problem.goal_parts(x[-1:, :n])
+    assert g["foot_clearance"][0] >= CONFIG.foot_clearance
+    assert g["foot_ahead"][0] > 0.0
+    assert g["body_pitch"][0] >= CONFIG.min_body_pitch
+    assert np.all(np.abs(u) <= 6.0)  # 2 x 3 N m, the lumped left + right actuators
+    lo, hi = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
+    assert np.all(x[:, :n] >= lo) and np.all(x[:, :n] <= hi)
+    F = pivot_force(problem.kernel, x[:, :n], x[:, n:], u)
+    assert np.all(F[:, 1] > 0.0)
+    assert np.all(np.abs(F[:, 0]) <= GROUND_FRICTION * F[:, 1] + 1e-9)
+    # The planner's refined rollout is what Drake integrates.
+    knots = np.searchsorted(result.sagittal["t"], result.plan.t - 1e-12)
+    np.testing.assert_allclose(x[knots], result.plan.x, rtol=0, atol=1e-6)
+
+
+def test_littledog_rears_up_without_slipping_or_touching_the_ground(result, dog_plant):
+    """The 3-D run: both front feet clear 0.10 m, the back feet hold (< 1 cm) while the robot
+    rears up, the body mesh stays above the ground and the robot does not fall."""
+    radius = sagittal_parameters().foot_radius
+    feet = _feet(dog_plant, result.x)
+    clearance = np.minimum(feet["front_left"][:, 2], feet["front_right"][:, 2]) - radius
+    assert clearance.max() > 0.10
+    during = result.t <= result.plan.duration + 1e-9
+    for leg in ("back_left", "back_right"):
+        slip = np.linalg.norm(feet[leg][:, :2] - feet[leg][0, :2], axis=1)
+        assert slip[during].max() < 0.01, (leg, slip[during].max())
+    dog = result.report["littledog"]
+    assert dog["min_body_geometry_height"] > 0.0
+    assert not dog["fell"]
+    # Legs mirrored: left and right feet move alike (hip roll held at 0).
+    np.testing.assert_allclose(
+        feet["front_left"][:, [0, 2]], feet["front_right"][:, [0, 2]], atol=5e-3
+    )
+
+
+def test_over_limit_rear_up_is_rejected_by_the_planner(result):
+    """Below the torque the rear-up needs, the planner raises its diagnostic error instead of
+    returning a plan: at 2 % of the effort limits every first command is over the limit (nothing
+    is even simulated); at half the limits (the found plan uses > 90 %) the search runs dry."""
+    config = RearUpConfig(planner=rear_up_planner_config(torque_limit_scale=0.02))
+    with pytest.raises(NoPathFoundError, match="exceeds the torque limits") as e:
+        plan_rear_up(config)
+    assert e.value.stats["nodes_simulated"] == 0
+    assert e.value.stats["rejected_torque"] == config.planner.n_values**2
+    assert np.abs(result.plan.u).max() > 0.5 * 6.0
+    with pytest.raises(NoPathFoundError, match="no path found") as e:
+        plan_rear_up(RearUpConfig(planner=rear_up_planner_config(torque_limit_scale=0.5)))
+    assert e.value.stats["best_foot_clearance"] < CONFIG.foot_clearance
+
+
+def test_minimum_norm_solution_alone_cannot_rear_up():
+    """Without the null-space foot task the minimum-norm solution leaves the light front leg to
+    gravity: the search never lifts the foot to 0.10 m before the template falls forward."""
+    with pytest.raises(NoPathFoundError) as e:
+        plan_rear_up(RearUpConfig(null_space=False))
+    st = e.value.stats
+    assert st["best_foot_clearance"] < CONFIG.foot_clearance
+    assert st["rejected_constraint"] > 0.5 * st["nodes_simulated"]
+
+
+def test_null_space_moves_the_foot_not_the_com(result):
+    """Theorem 2 on the sagittal plant: the plan's template commands under TaskSpacePFL give the
+    same COM path with and without the front-foot task in the null space; the foot path moves
+    by centimetres."""
+    c = null_space_comparison(result.plan, CONFIG, samples=2)
+    a, b = c["minimum_norm"], c["null_space"]
+    assert min(a["sigma_min"].min(), b["sigma_min"].min()) > CONFIG.planner.sigma_threshold
+    np.testing.assert_allclose(a["com"], b["com"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(a["y"], b["y"], rtol=0, atol=1e-9)
+    assert np.abs(a["foot"] - b["foot"]).max() > 0.02
+    assert b["foot"][-1, 1] > a["foot"][-1, 1] + 0.02  # the foot task lifts the foot
+
+
+def test_save_writes_log_and_report(result, dog_plant, tmp_path):
+    log_path, report_path = result.save(tmp_path / "out")
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["log.npz", "report.json"]
+    with np.load(log_path) as z:
+        assert set(z.files) == {"t", "x", "position_names"}
+        names = [str(s) for s in z["position_names"]]
+        assert names == list(dog_plant.GetPositionNames())
+        assert z["x"].shape == (len(z["t"]), dog_plant.num_multibody_states())
+        np.testing.assert_array_equal(z["x"], result.x)
+    report = json.loads(report_path.read_text())
+    for side in ("littledog", "sagittal"):
+        for key in (
+            "max_front_foot_height",
+            "max_body_pitch",
+            "max_back_foot_slip",
+            "fell",
+            "max_joint_torque",
+            "max_torque_ratio",
+        ):
+            assert key in report[side], (side, key)
+    assert report["plan"]["nodes_simulated"] > 0 and math.isfinite(report["plan"]["wall_s"])
+    assert report["sagittal"]["max_back_foot_slip"] == 0.0  # pinned pivot
