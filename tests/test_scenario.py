@@ -18,6 +18,7 @@ def test_there_is_a_scenario_per_experiment():
     names = {p.stem for p in SCENARIOS}
     assert {"acrobot_tip", "acrobot_tip_sine", "acrobot_com"} <= names
     assert {f"swingup_{p}" for p in ("AAAAA", "PAAAA", "PAPAA", "PAPAP")} <= names
+    assert "littledog_rear" in names
 
 
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)

@@ -21,6 +21,7 @@ scenario file's folder. Unknown keys, wrong types and missing files raise
 
 import dataclasses
 import json
+import math
 import os
 import sys
 import types
@@ -100,15 +101,18 @@ class SwingupExperiment:
 
 @dataclass
 class LittleDogRearUpExperiment:
-    """Sec. VII-C: a rear-up planned on the sagittal template, executed on the 3-D LittleDog.
+    """Sec. VII-C: a rear-up planned on the sagittal template, executed on the 3-D LittleDog
+    (:mod:`tspfl_drake.rear_up`).
 
     Attributes:
       seed: planner seed.
-      hold: simulated time after the plan ends, s.
+      foot_clearance: required front-foot height above the ground, m.
+      hold: simulated time after the motion, s.
     """
 
     seed: int = 0
-    hold: float = 1.0
+    foot_clearance: float = 0.10
+    hold: float = 0.5
 
 
 @dataclass
@@ -466,7 +470,29 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
 
 
 def _build_littledog(sc, e: LittleDogRearUpExperiment, meshcat) -> Built:
-    raise ScenarioError("the LittleDog rear-up scenario is not available yet")
+    from tspfl_drake import rear_up
+
+    base = rear_up.RearUpConfig()
+    config = dataclasses.replace(
+        base,
+        foot_clearance=e.foot_clearance,
+        hold=e.hold,
+        planner=dataclasses.replace(base.planner, seed=e.seed),
+    ).validate()
+
+    def run(duration, on_simulator=None):
+        result = rear_up.run_rear_up(config, meshcat=meshcat)
+        keep = result.t <= duration + 1e-9 if duration is not None else slice(None)
+        report = dict(result.report)
+        report["duration_s"] = float(result.t[keep][-1])
+        arrays = dict(
+            t=result.t[keep],
+            x=result.x[keep],
+            position_names=np.array(result.position_names, dtype=str),
+        )
+        return report, arrays
+
+    return Built(None, None, math.inf, run, extent=0.5)
 
 
 def run(
@@ -500,6 +526,7 @@ def run(
         raise ValueError("an HTML recording needs a Meshcat: run(..., meshcat=Meshcat(), html=...)")
     b = build(sc, path, meshcat=meshcat, stream=stream)
     T = float(duration) if duration is not None else b.duration
+    T = None if math.isinf(T) else T  # runs to its own end (LittleDog)
 
     def on_simulator(sim):
         if realtime > 0:
@@ -507,10 +534,17 @@ def run(
 
     if meshcat is not None:
         ext = b.extent
-        recording.set_planar_camera(meshcat, xlim=(-ext, ext), zlim=(-ext, ext))
-        vis = next(
-            (s for s in b.diagram.GetSystems() if type(s).__name__.startswith("MeshcatVis")),
-            None,
+        if b.plant is None:  # LittleDog: side view of the robot around the back feet
+            recording.set_planar_camera(meshcat, xlim=(-0.15, 0.6), zlim=(-0.05, 0.45))
+        else:
+            recording.set_planar_camera(meshcat, xlim=(-ext, ext), zlim=(-ext, ext))
+        vis = (
+            None
+            if b.diagram is None
+            else next(
+                (s for s in b.diagram.GetSystems() if type(s).__name__.startswith("MeshcatVis")),
+                None,
+            )
         )
         with recording.record_html(meshcat, vis, html):
             report, arrays = b.run(T, on_simulator)
@@ -539,6 +573,12 @@ def _one_line(r: dict) -> str:
         "final_com_angle_error",
     )
     parts = [f"{k}={r[k]:.4g}" for k in keys if isinstance(r.get(k), (int, float))]
+    dog = r.get("littledog")
+    if isinstance(dog, dict):
+        for k in ("max_front_foot_height", "max_back_foot_slip", "max_body_pitch", "fell"):
+            if k in dog:
+                v = dog[k]
+                parts.append(f"3-D {k}={v:.4g}" if isinstance(v, float) else f"3-D {k}={v}")
     return f"{r['scenario']}: " + ", ".join(parts)
 
 
@@ -550,6 +590,8 @@ def _plot(sc: Scenario, out: Path, arrays: dict, plan) -> Path:
 
     from tspfl_drake.viz import plot_com
 
+    if "position_names" in arrays:
+        return _plot_littledog(sc, out, arrays)
     if plan is not None:
         return plot_com(
             [("plan", plan.t, plan.y), ("executed", arrays["t"], arrays["y"])],
@@ -570,6 +612,40 @@ def _plot(sc: Scenario, out: Path, arrays: dict, plan) -> Path:
     return path
 
 
+def _plot_littledog(sc: Scenario, out: Path, arrays: dict) -> Path:
+    """Foot heights (sphere centres) and body pitch of the 3-D run."""
+    import matplotlib.pyplot as plt
+    from pydrake.math import RollPitchYaw
+
+    from tspfl_drake.littledog import LEGS, LITTLEDOG_MODEL_NAME, make_littledog_plant
+
+    _, plant, _ = make_littledog_plant(1e-3)
+    inst = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
+    ctx = plant.CreateDefaultContext()
+    feet = {leg: plant.GetFrameByName(f"{leg}_foot_center", inst) for leg in LEGS}
+    body = plant.GetBodyByName("body", inst)
+    z, pitch = {leg: [] for leg in LEGS}, []
+    for x in arrays["x"]:
+        plant.SetPositions(ctx, x[: plant.num_positions()])
+        for leg, f in feet.items():
+            z[leg].append(f.CalcPoseInWorld(ctx).translation()[2])
+        pitch.append(RollPitchYaw(body.EvalPoseInWorld(ctx).rotation()).pitch_angle())
+    fig, ax = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    for leg in LEGS:
+        ax[0].plot(arrays["t"], z[leg], label=leg)
+    ax[0].set_ylabel("foot centre height (m)")
+    ax[0].legend(fontsize=8)
+    ax[1].plot(arrays["t"], pitch)
+    ax[1].set_ylabel("body pitch (rad)")
+    ax[1].set_xlabel("t (s)")
+    fig.suptitle(sc.name)
+    fig.tight_layout()
+    path = out / "rear_up.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
 def render_diagram(path, out_svg, *, stream=sys.stdout) -> Path:
     """Writes the scenario's assembled Drake diagram as SVG (GraphViz ``dot``)."""
     import shutil
@@ -580,6 +656,10 @@ def render_diagram(path, out_svg, *, stream=sys.stdout) -> Path:
     path, out_svg = Path(path), Path(out_svg)
     sc = load(path)
     b = build(sc, path, stream=stream)
+    if b.diagram is None:
+        raise ScenarioError(
+            f"{path}: this experiment assembles its diagrams while it runs; nothing to draw"
+        )
     dot = shutil.which("dot")
     if dot is None:
         raise MissingDependencyError(
