@@ -6,7 +6,10 @@ long the COM stays within 0.1 rad of upright over 10 s of LQR (2 N m clamp) from
 state as Drake's open-loop re-simulation reaches it; plus the COM rate and the largest relative
 joint angle there (why a catch fails).
 
-    python benchmarks/bench_balance.py [--seeds 5]
+    python benchmarks/bench_balance.py [--seeds 5] [--preset catch]
+
+``--preset catch`` ends every plan inside the LQR's estimated region of attraction
+(``PlannerConfig.goal_lqr_cost_max``).
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--patterns", nargs="+", default=["AAAAA", "PAAAA", "PAPAA", "PAPAP"])
+    ap.add_argument("--preset", default="tuned", help="planner preset (tuned, catch, paper)")
     args = ap.parse_args()
     for pattern in args.patterns:
         plant = models.make_pendulum_plant(pattern)
@@ -38,7 +42,9 @@ def main():
         holds = []
         for seed in range(args.seeds):
             try:
-                res = plan_swingup(plant, PlannerConfig.preset("tuned", pattern=pattern, seed=seed))
+                res = plan_swingup(
+                    plant, PlannerConfig.preset(args.preset, pattern=pattern, seed=seed)
+                )
             except NoPathFoundError:
                 print(f"  seed {seed}: no plan")
                 continue

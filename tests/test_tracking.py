@@ -167,3 +167,40 @@ def test_lqr_catch_fails_for_paaaa_from_its_plan_end(paaaa):
     err = balance.com_angle_error(plant, x)
     assert balance.hold_time(t, err) == pytest.approx(5.0, abs=0.02)
     assert err[-1] < 1e-4 and np.max(np.abs(u)) <= 2.0
+
+
+def test_com_angular_rate_matches_the_plant():
+    from tspfl_drake.kernel import PlanarChainKernel
+    from tspfl_drake.planner import com_angular_rate
+    from tspfl_drake.task_space import ComAngleLength
+
+    plant = models.make_pendulum_plant("PAPAA")
+    kern = PlanarChainKernel.from_plant(plant)
+    rng = np.random.default_rng(7)
+    q, v = rng.uniform(-2, 2, (20, 5)), rng.uniform(-3, 3, (20, 5))
+    rate = com_angular_rate(kern, q, v)
+    task, ctx = ComAngleLength(plant), plant.CreateDefaultContext()
+    for i in range(20):
+        plant.SetPositionsAndVelocities(ctx, np.r_[q[i], v[i]])
+        _, J, _ = task.Eval(plant, ctx)
+        assert rate[i] == pytest.approx((J @ v[i])[0], abs=1e-9)
+
+
+def test_catch_preset_plan_is_held_up_by_lqr():
+    """PAAAA with the "catch" preset (goal inside the LQR's region of attraction): the plan
+    passes Drake's re-simulation, ends with LQR cost-to-go <= 12, and TS-PFL tracking followed
+    by the LQR keeps the COM within 0.1 rad of upright for 10 s within the 2 N m limit."""
+    plant = models.make_pendulum_plant("PAAAA")
+    cfg = PlannerConfig.preset("catch", pattern="PAAAA", seed=0)
+    res = plan_swingup(plant, cfg)
+    plan = plan_from_search(plant, res, meta=dict(seed=0))
+    rs = resimulate(plant, plan)
+    assert rs.passed
+    lqr = balance.upright_lqr(plant)
+    e = balance.wrapped_error(rs.x[-1], lqr.x_star, 5)
+    assert e @ lqr.S @ e <= 12.0 + 1e-6
+    systems = build_plan_tracking(plan=plan, mode="task", balance=True)
+    run = simulate_plan_tracking(systems, plan.duration + 10.0)
+    s = run.summary([2.0] * 4, plan.duration)
+    assert s["upright_hold_s"] == pytest.approx(10.0, abs=0.02)
+    assert s["torque_within_limits"] and s["final_com_angle_error"] < 1e-3

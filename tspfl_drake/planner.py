@@ -65,6 +65,16 @@ class PlannerConfig:
     # goal_distance_fraction of the straight chain's.
     goal_angle_tol: float = 0.1
     goal_distance_fraction: float = 0.9
+    # Improvement beyond the paper (0 = off): the goal also requires the COM's angular rate
+    # about the pivot to be at most goal_rate_max (rad/s), so the plan ends slowly enough for a
+    # balance controller to catch it (the paper's goal, and ours by default, bounds only where
+    # the COM is, not how fast it moves).
+    goal_rate_max: float = 0.0
+    # Improvement beyond the paper (0 = off): the goal also requires the state's cost-to-go
+    # x̃ᵀ S x̃ under the upright LQR (tspfl_drake.balance.upright_lqr, default weights; angles
+    # wrapped) to be at most goal_lqr_cost_max: an estimate of the balance controller's region
+    # of attraction, so the plan ends where the LQR can catch it.
+    goal_lqr_cost_max: float = 0.0
     # σ_min threshold of J̄ for the damped pseudo-inverse.
     sigma_threshold: float = 1e-2
     # Torque limits: scale the plant's effort limits by this factor in the planner's test
@@ -104,6 +114,8 @@ class PlannerConfig:
             ("angle_accel_max", self.angle_accel_max > 0),
             ("distance_accel_max", self.distance_accel_max >= 0),
             ("goal_angle_tol", self.goal_angle_tol > 0),
+            ("goal_rate_max", self.goal_rate_max >= 0),
+            ("goal_lqr_cost_max", self.goal_lqr_cost_max >= 0),
             ("torque_mode", self.torque_mode in ("hold", "pfl")),
             ("torque_limit_scale", self.torque_limit_scale > 0),
         ]
@@ -115,11 +127,13 @@ class PlannerConfig:
     @classmethod
     def preset(cls, name: str, **overrides) -> "PlannerConfig":
         """Named settings: ``"paper"`` is Algorithms 1 + 2 exactly as published (the class
-        defaults); ``"tuned"`` adds this project's measured choices: state de-duplication (the
-        one change to the algorithm: it removes the identical copies of the rest state that
-        otherwise fill the tree, since every command with zero angle acceleration maps to zero
-        torque at the singular hanging pose) and settings the paper leaves open (action ranges,
-        σ threshold, α, metric weight), chosen from seed sweeps on AAAAA/PAAAA/PAPAA."""
+        defaults); ``"catch"`` is ``"tuned"`` with a goal the upright LQR can catch
+        (``goal_lqr_cost_max``); ``"tuned"`` adds this project's measured choices: state
+        de-duplication (the one change to the algorithm: it removes the identical copies of
+        the rest state that otherwise fill the tree, since every command with zero angle
+        acceleration maps to zero torque at the singular hanging pose) and settings the paper
+        leaves open (action ranges, σ threshold, α, metric weight), chosen from seed sweeps
+        on AAAAA/PAAAA/PAPAA."""
         if name not in PRESETS:
             raise ValueError(f"unknown planner preset {name!r}; choose from {sorted(PRESETS)}")
         return cls(**{**PRESETS[name], **overrides})
@@ -150,6 +164,10 @@ PRESETS: dict[str, dict] = {
         goal_substeps=10,
     ),
 }
+#: "catch": "tuned" plus a goal inside the upright LQR's estimated region of attraction
+#: (cost-to-go <= 12, measured: PAAAA plans ending below ~15 are held by the 2 N m LQR, above
+#: ~30 they fall), so a balance controller can keep the chain up after the plan.
+PRESETS["catch"] = dict(PRESETS["tuned"], goal_lqr_cost_max=12.0)
 
 
 @dataclass
@@ -225,6 +243,7 @@ class ChainProblem(PlanningProblem):
     def __init__(self, plant, config: PlannerConfig):
         ctx = plant.CreateDefaultContext()  # all angles zero: hanging straight down at rest
         self.n = plant.num_positions()
+        self._plant, self._lqr = plant, None
         pivot = _chain_pivot(plant)
         # The straight chain's COM distance from the pivot is the same hanging and upright.
         self.r_max = float(np.linalg.norm(plant.CalcCenterOfMassPositionInWorld(ctx) - pivot))
@@ -246,7 +265,25 @@ class ChainProblem(PlanningProblem):
 
     def assess(self, kernel, q, v):
         energy, angle, r = _energy_and_com(kernel, q, v)
-        return self.goal_reached(angle, r), (energy, angle, r)
+        goal = self.goal_reached(angle, r)
+        if self.config.goal_rate_max > 0 and goal.any():
+            hit = np.flatnonzero(goal)
+            rate = np.abs(com_angular_rate(kernel, q[hit], v[hit]))
+            goal[hit[rate > self.config.goal_rate_max]] = False
+        if self.config.goal_lqr_cost_max > 0 and goal.any():
+            hit = np.flatnonzero(goal)
+            goal[hit[self.lqr_cost(q[hit], v[hit]) > self.config.goal_lqr_cost_max]] = False
+        return goal, (energy, angle, r)
+
+    def lqr_cost(self, q, v) -> np.ndarray:
+        """Cost-to-go x̃ᵀ S x̃ of the upright LQR for a batch (angles wrapped)."""
+        if self._lqr is None:
+            from tspfl_drake.balance import upright_lqr
+
+            self._lqr = upright_lqr(self._plant)
+        e = np.hstack([q, v]) - self._lqr.x_star
+        e[:, : self.n] = (e[:, : self.n] + math.pi) % (2 * math.pi) - math.pi
+        return np.einsum("bi,ij,bj->b", e, self._lqr.S, e)
 
     def record(self, stats, info):
         _, angle, _ = info
@@ -292,6 +329,14 @@ def _chain_pivot(plant) -> np.ndarray:
                 joint.frame_on_parent().CalcPoseInWorld(plant.CreateDefaultContext()).translation()
             )
     raise ValueError("the plant has no joint attached to the world (no pivot)")
+
+
+def com_angular_rate(kernel, q, v) -> np.ndarray:
+    """d/dt of the COM angle about the pivot (rad/s) for a batch: ComAngleLength's ẏ[0]
+    (equal to J q̇ of that task, checked against the plant in tests/test_tracking.py)."""
+    d = kernel.com(q) - kernel.params.joint_origin
+    dd = np.einsum("bij,bj->bi", kernel.com_jacobian(q), v)
+    return (d[:, 1] * dd[:, 0] - d[:, 0] * dd[:, 1]) / np.maximum(np.sum(d * d, axis=1), 1e-300)
 
 
 def _energy_and_com(kernel, q, v):

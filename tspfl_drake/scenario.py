@@ -76,7 +76,8 @@ class SwingupExperiment:
     Attributes:
       pattern: pendulum pattern (the paper's parameters, 2 N m).
       plan_file: a saved plan.npz to load instead of planning ("" = plan).
-      preset: planner preset (``tuned`` or ``paper``) when planning.
+      preset: planner preset (``tuned``, ``catch`` or ``paper``) when planning; ``catch`` ends
+        the plan inside the upright LQR's region of attraction.
       planner_config: optional PlannerConfig YAML overriding the preset ("" = none).
       seed, restarts: the first seed and how many next seeds to try.
       mode: ``task`` (TS-PFL + task PD + the plan's posture in the null space), ``joint``
@@ -260,8 +261,10 @@ def _validate(sc: Scenario, path: Path) -> None:
             bad("experiment.pattern", str(err))
         if e.mode not in ("task", "joint", "open_loop"):
             bad("experiment.mode", f"must be task, joint or open_loop, got {e.mode!r}")
-        if e.preset not in ("tuned", "paper"):
-            bad("experiment.preset", f"must be 'tuned' or 'paper', got {e.preset!r}")
+        from tspfl_drake.planner import PRESETS
+
+        if e.preset not in PRESETS:
+            bad("experiment.preset", f"must be one of {sorted(PRESETS)}, got {e.preset!r}")
         for name in ("plan_file", "planner_config"):
             value = getattr(e, name)
             if value and not _resolve(path, value).is_file():
