@@ -159,7 +159,11 @@ def test_swingup_scenario_html_shows_the_swingup_in_chromium(tmp_path):
     except Exception as e:  # noqa: BLE001
         pytest.fail(f"BROWSER TEST needs Chromium: {e}")
     W, H = 800, 600
-    png = recording.screenshot_html(html, tmp_path / "shot.png", width=W, height=H, browser=browser)
+    # The animation plays in (virtual) real time: wait past its end, so its last frame shows.
+    wait = int(1000 * rep["duration_s"]) + 2000
+    png = recording.screenshot_html(
+        html, tmp_path / "shot.png", width=W, height=H, browser=browser, wait_ms=wait
+    )
     rgb = matplotlib.image.imread(png)[..., :3].astype(float)
     rgb[:32] = 1.0  # meshcat's controls bar
     robot = np.abs(rgb - 1.0).max(axis=-1) > 0.15
