@@ -71,6 +71,8 @@ def figure(result, config: RearUpConfig, comparison: dict, path: Path) -> Path:
 
     dog, sag = littledog_curves(result, config), sagittal_curves(result, config)
     T = result.plan.duration
+    t0 = float(result.report["littledog"].get("plan_start_time", 0.0))  # after the weight shift
+    sag["t"] = sag["t"] + t0
     fig, ax = plt.subplots(1, 4, figsize=(17, 3.8))
     ax[0].plot(dog["t"], 100 * dog["clearance"], label="3-D LittleDog")
     ax[0].plot(sag["t"], 100 * sag["clearance"], "--", label="sagittal model")
@@ -83,7 +85,7 @@ def figure(result, config: RearUpConfig, comparison: dict, path: Path) -> Path:
     ax[2].axhline(10, color="k", lw=0.8, ls=":", label="1 cm")
     ax[2].set(xlabel="t (s)", ylabel="horizontal displacement (mm)", title="back-foot slip")
     for a in ax[:3]:
-        a.axvspan(0, T, color="0.9", zorder=0)
+        a.axvspan(t0, t0 + T, color="0.9", zorder=0)
         a.legend(fontsize=8)
     for label, style in (("minimum_norm", "-"), ("null_space", "--")):
         c = comparison[label]
@@ -93,7 +95,9 @@ def figure(result, config: RearUpConfig, comparison: dict, path: Path) -> Path:
     ax[3].set(xlabel="x (cm)", ylabel="z (cm)", title="Theorem 2: same COM, other foot path")
     ax[3].set_aspect("equal", adjustable="datalim")
     ax[3].legend(fontsize=7)
-    fig.suptitle("LittleDog rear-up: plan (grey band) in the sagittal template, 3-D execution")
+    fig.suptitle(
+        "LittleDog: weight shift, rear-up planned in the sagittal template (grey band), landing"
+    )
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)

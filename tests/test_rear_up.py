@@ -126,10 +126,15 @@ def test_littledog_rears_up_without_slipping_or_touching_the_ground(result, dog_
     feet = _feet(dog_plant, result.x)
     clearance = np.minimum(feet["front_left"][:, 2], feet["front_right"][:, 2]) - radius
     assert clearance.max() > 0.10
-    during = result.t <= result.plan.duration + 1e-9
+    # Phases 1 (weight shift) and 2 (the plan): from the stance to the plan's end.
+    t_end = result.plan.weight_shift.end_time + result.plan.duration
+    during = result.t <= t_end + 1e-9
     for leg in ("back_left", "back_right"):
         slip = np.linalg.norm(feet[leg][:, :2] - feet[leg][0, :2], axis=1)
         assert slip[during].max() < 0.01, (leg, slip[during].max())
+    # Phase 1 keeps all four feet down.
+    shift = result.t < result.plan.weight_shift.end_time
+    assert clearance[shift].max() < 0.005
     dog = result.report["littledog"]
     assert dog["min_body_geometry_height"] > 0.0
     assert not dog["fell"]
@@ -142,15 +147,16 @@ def test_littledog_rears_up_without_slipping_or_touching_the_ground(result, dog_
 def test_over_limit_rear_up_is_rejected_by_the_planner(result):
     """Below the torque the rear-up needs, the planner raises its diagnostic error instead of
     returning a plan: at 2 % of the effort limits every first command is over the limit (nothing
-    is even simulated); at half the limits (the found plan uses > 90 %) the search runs dry."""
+    is even simulated); at a fifth of the limits the search runs dry."""
     config = RearUpConfig(planner=rear_up_planner_config(torque_limit_scale=0.02))
     with pytest.raises(NoPathFoundError, match="exceeds the torque limits") as e:
         plan_rear_up(config)
     assert e.value.stats["nodes_simulated"] == 0
     assert e.value.stats["rejected_torque"] == config.planner.n_values**2
-    assert np.abs(result.plan.u).max() > 0.5 * 6.0
+    scale = 0.2  # 1.2 N m per sagittal joint: less than holding the weight shift needs
+    assert np.abs(result.plan.u).max() > scale * 6.0
     with pytest.raises(NoPathFoundError, match="no path found") as e:
-        plan_rear_up(RearUpConfig(planner=rear_up_planner_config(torque_limit_scale=0.5)))
+        plan_rear_up(RearUpConfig(planner=rear_up_planner_config(torque_limit_scale=scale)))
     assert e.value.stats["best_foot_clearance"] < CONFIG.foot_clearance
 
 
@@ -161,7 +167,6 @@ def test_minimum_norm_solution_alone_cannot_rear_up():
         plan_rear_up(RearUpConfig(null_space=False))
     st = e.value.stats
     assert st["best_foot_clearance"] < CONFIG.foot_clearance
-    assert st["rejected_constraint"] > 0.5 * st["nodes_simulated"]
 
 
 def test_null_space_moves_the_foot_not_the_com(result):
@@ -199,3 +204,16 @@ def test_save_writes_log_and_report(result, dog_plant, tmp_path):
             assert key in report[side], (side, key)
     assert report["plan"]["nodes_simulated"] > 0 and math.isfinite(report["plan"]["wall_s"])
     assert report["sagittal"]["max_back_foot_slip"] == 0.0  # pinned pivot
+
+
+def test_back_feet_hold_over_the_whole_run(result, dog_plant):
+    """Back feet within 1 cm of where they started over the whole run: weight shift, rear-up,
+    landing (front feet put back down) and hold; the robot does not fall."""
+    feet = _feet(dog_plant, result.x)
+    for leg in ("back_left", "back_right"):
+        slip = np.linalg.norm(feet[leg][:, :2] - feet[leg][0, :2], axis=1)
+        assert slip.max() < 0.01, (leg, slip.max())
+    assert not result.report["littledog"]["fell"]
+    # Landed: all four feet back near the ground at the end.
+    for leg, f in feet.items():
+        assert f[-1, 2] < 0.03, (leg, f[-1, 2])

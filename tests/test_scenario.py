@@ -180,3 +180,13 @@ def test_swingup_scenario_html_shows_the_swingup_in_chromium(tmp_path):
         assert np.hypot(cols - col, rows - row).min() < 8.0, f"nothing drawn at joint {k}"
     _, pivot_row = view.to_pixel(0.0, 0.0, W, H)
     assert (rows < pivot_row).mean() > 0.8  # swung up: most of the robot above the pivot
+
+
+def test_littledog_diagram_renders(tmp_path):
+    assert shutil.which("dot"), "GraphViz 'dot' is not installed"
+    out = tmp_path / "dog.svg"
+    src = str(ROOT / "diagrams" / "littledog_rear.yaml")
+    assert cli.main(["diagram", src, "--out", str(out)]) == 0
+    svg = out.read_text()
+    for system in ("desired_joint_state", "feedforward", "state_log"):
+        assert system in svg

@@ -296,6 +296,16 @@ def _leg_geometry(params: SagittalParameters) -> dict[str, tuple[np.ndarray, np.
     }
 
 
+def littledog_leg_geometry() -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Per leg end (``front``/``back``), in LittleDog's joint convention: the knee in the thigh
+    frame and the foot centre in the shank frame, (x, z) in m (left and right legs alike).
+
+    A foot then sits at R(hip) (p_HK + R(knee) p_KF) from its hip pitch axis, in body axes, with
+    R the y-rotation and (hip, knee) the LittleDog joint angles.
+    """
+    return _leg_geometry(sagittal_parameters())
+
+
 def littledog_standing_joint_angles(knee_bend: float = NOMINAL_KNEE_BEND) -> dict[str, float]:
     """Joint angles (rad) of the nominal stance: hip roll 0, knees bent, each foot under its hip.
 

@@ -6,28 +6,40 @@ the COM angle + length template (:class:`~tspfl_drake.task_space.ComAngleLength`
 task-space planner (:func:`tspfl_drake.planner.plan`), with the null space of J̄ used for foot
 placement (Theorem 2).
 
-**Planning problem** (:class:`RearUpProblem`). Start: the nominal stance at rest
-(:func:`~tspfl_drake.littledog.sagittal_standing_pose`). Goal: the front foot's sphere at least
-``foot_clearance`` above the ground, its centre ahead of the front hip ("in front of the body"),
-and the body pitched nose-up by at least ``min_body_pitch``. The sagittal pivot is the back
-foot's centre, so the ground is at z = -foot_radius and the front foot's clearance (the sphere's
-bottom above the ground) equals its centre's z. The template ignores contact, so the problem
-adds, on every interval (at its start and end, with the held torque):
+The motion has three parts, as a quadruped rears up:
 
-* the ground only pushes on the back feet: with the COM acceleration a = J_c v̇ + J̇_c v, the
-  pivot force is F = m (a - g) and must satisfy F_z >= 0 and |F_x| <= μ F_z (μ the ground's
-  friction, :data:`~tspfl_drake.littledog.GROUND_FRICTION`);
-* nothing enters the ground: the front foot centre stays above z = -``foot_tolerance``, the
-  knees above ``knee_clearance`` and the hips and body centre above ``hip_clearance``.
+1. **Weight shift** (:func:`weight_shift_trajectory`, four feet on the ground, quasi-static,
+   ``weight_shift_duration`` s plus a ``weight_shift_settle``): the body moves back and pitches
+   nose-up until the whole-robot COM is just ahead of the back feet (at most
+   ``weight_shift_com_x``), solved by analytic two-link leg IK (:func:`leg_ik`) with both feet
+   fixed, within joint-limit margins. From the nominal stance the COM is far ahead of the back
+   feet, so a template pinned there would start falling forward at once; after the shift
+   gravity's moment about the back feet is small.
+2. **Rear-up** (:class:`RearUpProblem`, the paper's template): from the weight-shift pose at
+   rest, Algorithms 1 + 2 on the sagittal chain plan until the front foot's sphere is at least
+   ``foot_clearance`` above the ground, its centre ahead of the front hip ("in front of the
+   body"), the body pitched nose-up by at least ``min_body_pitch``, every joint slower than
+   ``goal_joint_speed`` and the COM turning slower than ``goal_com_rate`` about the back feet.
+   The sagittal pivot is the back foot's centre, so the ground is at z = -foot_radius and the
+   front foot's clearance equals its centre's z. The template ignores contact, so the problem
+   adds, on every interval (at its start and end, with the held torque):
 
-Without a front-foot support the template starts falling forward: gravity's moment about the
-pivot, m g x_COM > 0, makes the angular momentum about the back feet grow nose-down whatever the
-joints do, so any nose-up body rotation must be paid for by the COM moving forward and down. The
-minimum-norm TS-PFL solution leaves the light front leg to gravity (its foot sinks into the
-ground in the first interval for every template command), so the null space does the foot
-placement: a PD law on the front foot's position relative to the front hip (target ahead of the
-hip) and a weak posture PD on the back leg give q̈2_ref, which enters as α (I - J̄⁺J̄) q̈2_ref
-and leaves the COM motion untouched (:func:`null_space_comparison` shows it).
+   * the ground only pushes on the back feet: with the COM acceleration a = J_c v̇ + J̇_c v, the
+     pivot force is F = m (a - g) and must satisfy F_z >= 0 and |F_x| <= μ F_z (μ the ground's
+     friction, :data:`~tspfl_drake.littledog.GROUND_FRICTION`);
+   * nothing enters the ground: the front foot centre stays above z = -``foot_tolerance``, the
+     knees above ``knee_clearance``, the hips and body centre above ``hip_clearance`` and the
+     body's outline (:func:`body_outline`) above ``body_clearance``.
+
+   The minimum-norm TS-PFL solution leaves the light front leg to gravity (its foot sinks into
+   the ground for every template command), so the null space does the foot placement: a PD law
+   on the front foot's position relative to the front hip (target ahead of the hip, its
+   acceleration capped at ``null_space_accel_max``) and a weak posture PD on the back leg give
+   q̈2_ref, which enters as α (I - J̄⁺J̄) q̈2_ref and leaves the COM motion untouched
+   (:func:`null_space_comparison` shows it).
+3. **Landing** (``land_time`` s): the front hip and knee return to their weight-shift angles
+   (back legs held as the plan ends), putting the front feet down before the forward drift
+   lands the robot on them; then the pose is held for ``hold`` s.
 
 **Execution** (:func:`simulate_littledog`): the discrete 3-D plant (SAP contact, ground box) with
 LittleDog's joints position-controlled by MultibodyPlant's own JointActuator PD gains; the
@@ -41,6 +53,7 @@ on the sagittal plant and reports the metrics of both (:class:`RearUpResult`).
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -67,6 +80,8 @@ from tspfl_drake.littledog import (
     SAGITTAL_LINK_NAMES,
     add_littledog_sagittal,
     littledog_joint_type,
+    littledog_leg_geometry,
+    littledog_standing_joint_angles,
     make_littledog_plant,
     sagittal_parameters,
     sagittal_standing_pose,
@@ -85,10 +100,10 @@ _FRONT_SHANK = SAGITTAL_LINK_NAMES.index("front_shank")
 #: and the unsupported chain falls forward at ~35 rad/s² in COM angle -- so the step is short
 #: (20 ms) and the command grid wide; de-duplication and refinement as in the "tuned" preset.
 REAR_UP_PLANNER = dict(
-    angle_accel_max=60.0,
-    distance_accel_max=20.0,
-    dt=0.02,
-    depth_limit=40,
+    angle_accel_max=8.0,
+    distance_accel_max=2.0,
+    dt=0.04,
+    depth_limit=30,
     substeps=10,
     dedup_resolution=1e-6,
     refine_substeps=100,
@@ -118,31 +133,55 @@ class RearUpConfig:
     # Joint-speed cap of the actuated joints (rad/s) in the plan: a motion the 3-D robot's
     # position servos, limited to their effort limits, can follow.
     max_joint_speed: float = 25.0
+    # Goal of phase 2 beyond the pose: the robot nearly at rest, every actuated joint slower
+    # than goal_joint_speed (rad/s) and the COM angle about the back feet turning slower than
+    # goal_com_rate (rad/s), so it is not already falling hard when the plan ends.
+    goal_joint_speed: float = 5.0
+    goal_com_rate: float = 1.5
     # Null-space task (Theorem 2): front foot toward foot_target (relative to the front hip,
     # body frame: x forward, z up) with foot_kp, foot_kd (1/s², 1/s); back leg toward the stance
     # with posture_kp, posture_kd. null_space=False plans with the minimum-norm solution only.
     null_space: bool = True
-    foot_target: tuple[float, float] = (0.12, 0.0)
-    foot_kp: float = 400.0
-    foot_kd: float = 40.0
-    posture_kp: float = 100.0
-    posture_kd: float = 20.0
+    foot_target: tuple[float, float] = (0.10, 0.03)
+    foot_kp: float = 64.0
+    foot_kd: float = 16.0
+    posture_kp: float = 36.0
+    posture_kd: float = 12.0
+    # Bound on each joint's null-space reference acceleration |q̈2_ref| (rad/s²).
+    null_space_accel_max: float = 80.0
     # Planner settings (seed included).
     planner: PlannerConfig = field(default_factory=rear_up_planner_config)
     # 3-D execution: plant step, actuator PD gains (N m/rad, N m s/rad), feedforward on/off,
     # the time to bring the joints to rest after the plan, how long that pose is then held, and
     # the log period.
     time_step: float = 1e-3
-    pd_kp: float = 100.0
-    pd_kd: float = 1.0
+    pd_kp: float = 300.0
+    pd_kd: float = 3.0
     feedforward: bool = True
     stop_time: float = 0.1
+    # After a two-phase plan: put the front feet back down, returning to the weight-shift pose
+    # in land_time s (0 = bring the joints to rest in stop_time s and hold that pose instead).
+    land_time: float = 0.12
     hold: float = 0.5
     log_period: float = 2e-3
     # "Fell": body frame below fall_height, or |roll| / |pitch| beyond these.
     fall_height: float = 0.06
     fall_roll: float = 0.6
     fall_pitch: float = 1.2
+    # Phase 1 (weight shift, four feet down): motion time, rest before phase 2, sample period
+    # (s); the end pose's COM is at most weight_shift_com_x (m) ahead of the back feet, with
+    # pitch up to weight_shift_max_pitch (rad), joint-limit margin (rad), knees bent at least
+    # weight_shift_min_knee (rad) and the body outline body_clearance (m) above the ground.
+    # weight_shift=False starts phase 2 from the nominal stance (the first cut's problem).
+    weight_shift: bool = True
+    weight_shift_duration: float = 1.5
+    weight_shift_settle: float = 0.3
+    weight_shift_sample: float = 0.01
+    weight_shift_com_x: float = 0.004
+    weight_shift_max_pitch: float = 0.6
+    weight_shift_joint_margin: float = 0.15
+    weight_shift_min_knee: float = 0.4
+    body_clearance: float = 0.015
 
     def validate(self) -> RearUpConfig:
         checks = [
@@ -206,6 +245,250 @@ def pivot_force(kernel: PlanarChainKernel, q, v, u) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------
+# Phase 1: the weight shift (four feet on the ground, kinematic)
+# ---------------------------------------------------------------------------------------------
+
+
+def _wrap(a):
+    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
+
+
+def leg_ik(p_HF: np.ndarray, p_HK, p_KF, knee_ref: float) -> tuple[np.ndarray, np.ndarray]:
+    """Analytic IK of a LittleDog leg in the sagittal plane, batched.
+
+    Solves p_HF = R(h) (p_HK + R(k) p_KF) for the hip pitch h and knee k (LittleDog's joint
+    angles; R the y-rotation of :func:`_rot`). With w(k) = p_HK + R(k) p_KF,
+    |w|² = |p_HK|² + |p_KF|² + 2 p_HK·R(k) p_KF and p_HK·R(k) p_KF = A cos k + B sin k
+    = ρ cos(k - β), so k = β ± acos(C / ρ), C = (|p_HF|² - |p_HK|² - |p_KF|²) / 2; the branch
+    nearer ``knee_ref`` (the stance's knee) is kept. R(h) turns a vector's angle
+    atan2(x, -z) down by h, so h = ∠w(k) - ∠p_HF.
+
+    Args:
+      p_HF: foot centre relative to the hip pitch axis, body axes (x, z), shape (B, 2), in m.
+      p_HK: knee in the thigh frame; p_KF: foot centre in the shank frame (x, z), in m.
+      knee_ref: knee angle (rad) whose branch is wanted.
+    Returns:
+      ``(hip, knee)`` (B,) each, in rad; NaN where the foot is out of reach.
+    """
+    p_HF = np.atleast_2d(p_HF)
+    t, s = np.asarray(p_HK, dtype=float), np.asarray(p_KF, dtype=float)
+    A, B = t @ s, t[0] * s[1] - t[1] * s[0]
+    rho, beta = math.hypot(A, B), math.atan2(B, A)
+    C = (np.sum(p_HF**2, axis=1) - t @ t - s @ s) / 2.0
+    with np.errstate(invalid="ignore"):
+        d = np.arccos(C / rho)  # NaN out of reach
+    k = np.stack([_wrap(beta + d), _wrap(beta - d)], axis=1)
+    knee = k[np.arange(len(k)), np.argmin(np.abs(k - knee_ref), axis=1)]
+    w = t[:, None] + np.stack(
+        [np.cos(knee) * s[0] + np.sin(knee) * s[1], -np.sin(knee) * s[0] + np.cos(knee) * s[1]]
+    )
+    hip = _wrap(np.arctan2(w[0], -w[1]) - np.arctan2(p_HF[:, 0], -p_HF[:, 1]))
+    return hip, knee
+
+
+@functools.lru_cache(maxsize=1)
+def body_outline() -> np.ndarray:
+    """Convex hull (x, z) of LittleDog's body mesh, in its body frame (N, 2), in m.
+
+    LittleDog's ``body`` has no collision geometry, so the template and the 3-D metrics judge
+    "the body touches the ground" on this outline of its visual mesh (see :func:`_mesh_vertices`).
+    """
+    parts = make_littledog_plant(finalize=False)
+    parts.plant.Finalize()
+    V = _mesh_vertices(parts.scene_graph, parts.plant, parts.plant.GetBodyByName("body"))
+    pts = sorted({(round(float(x), 6), round(float(z), 6)) for x, z in V[:, [0, 2]]})
+
+    def half(points):  # Andrew's monotone chain
+        h = []
+        for p in points:
+            while (
+                len(h) >= 2
+                and (
+                    (h[-1][0] - h[-2][0]) * (p[1] - h[-2][1])
+                    - (h[-1][1] - h[-2][1]) * (p[0] - h[-2][0])
+                )
+                <= 0
+            ):
+                h.pop()
+            h.append(p)
+        return h[:-1]
+
+    return np.array(half(pts) + half(pts[::-1]))
+
+
+@dataclass
+class WeightShift:
+    """Phase 1: the body moved back and pitched nose-up over the fixed four feet, at rest at
+    both ends (times in s, sagittal q in rad, ``SAGITTAL_JOINT_NAMES`` order).
+
+    Attributes:
+      t: sample times (K,), from 0; the last ``settle`` seconds hold the final pose.
+      q, v: sagittal positions and rates (K, 5); both feet stay on their stance points.
+      body: the body frame's pose per sample (K, 3): x, z (m, relative to the back-foot centre)
+        and nose-up pitch (rad).
+      com: the whole robot's COM (x, z) per sample (K, 2), m, relative to the back-foot centre.
+      duration: motion time; settle: rest time at the final pose (s).
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    body: np.ndarray
+    com: np.ndarray
+    duration: float
+    settle: float
+
+    @property
+    def end_time(self) -> float:
+        return float(self.t[-1])
+
+
+class _WeightShiftKinematics:
+    """Sagittal IK of a body pose with both feet fixed where the nominal stance puts them."""
+
+    def __init__(self, kernel: PlanarChainKernel):
+        self.kernel = kernel
+        params = sagittal_parameters()
+        self.geometry = littledog_leg_geometry()
+        self.p_BodyLo_Bo = np.array(params.p_BodyLo_Bo)
+        half = self.p_BodyLo_Bo[0]  # back hip at (-half, 0) in the body frame
+        self.hips = {"back": np.array([-half, 0.0]), "front": np.array([half, 0.0])}
+        stance = littledog_standing_joint_angles()
+        self.knee_ref = {end: stance[f"{end}_left_knee"] for end in ("back", "front")}
+        q0 = sagittal_standing_pose()
+        front = (_FRONT_SHANK, tuple(params.links[_FRONT_SHANK].p_LoNext))
+        body = (_BODY, tuple(params.p_BodyLo_Bo))
+        pts = chain_points(kernel, q0[None], [front, body])[0]
+        self.feet = {"back": np.zeros(2), "front": pts[0]}
+        self.stance_body = np.array([pts[1, 0], pts[1, 1], 0.0])
+
+    def q(self, body: np.ndarray) -> np.ndarray:
+        """Sagittal q (B, 5) of body poses (B, 3) [x, z, pitch nose-up]; NaN if unreachable."""
+        body = np.atleast_2d(body)
+        theta = -body[:, 2]  # the chain's absolute body angle (about +y)
+        q = np.zeros((len(body), 5))
+        joints = {}
+        for end in ("back", "front"):
+            hip_W = body[:, :2] + _rot(theta, self.hips[end])
+            p_HF = _rot(-theta, (self.feet[end] - hip_W).T)
+            joints[end] = leg_ik(p_HF, *self.geometry[end], self.knee_ref[end])
+        # The joint map of tspfl_drake.littledog: back_knee = -q2, back_hip = -q3, front + q4, q5.
+        q[:, 1], q[:, 2] = -joints["back"][1], -joints["back"][0]
+        q[:, 3], q[:, 4] = joints["front"][0], joints["front"][1]
+        q[:, 0] = theta - q[:, 1] - q[:, 2]
+        return q
+
+
+def _weight_shift_margins(
+    kin: _WeightShiftKinematics, plant: MultibodyPlant, body: np.ndarray, config
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per body pose: sagittal q and whether it keeps the phase-1 margins (see the config)."""
+    c = config
+    q = kin.q(body)
+    ok = np.all(np.isfinite(q), axis=1)
+    qs = np.where(np.isfinite(q), q, 0.0)
+    lo, hi = plant.GetPositionLowerLimits()[1:], plant.GetPositionUpperLimits()[1:]
+    m = c.weight_shift_joint_margin
+    ok &= np.all((qs[:, 1:] >= lo + m) & (qs[:, 1:] <= hi - m), axis=1)
+    # Knees kept bent (away from the straight-leg singularity where IK and servos misbehave).
+    ok &= (np.abs(qs[:, 1]) >= c.weight_shift_min_knee) & (
+        np.abs(qs[:, 4]) >= c.weight_shift_min_knee
+    )
+    knees = chain_points(kin.kernel, qs, [(_FRONT_SHANK, (0.0, 0.0)), (_BODY - 1, (0.0, 0.0))])
+    ok &= knees[:, :, 1].min(axis=1) >= c.knee_clearance
+    ok &= _body_low(kin.kernel, qs, kin.p_BodyLo_Bo) >= c.body_clearance
+    return q, ok
+
+
+def _body_low(kernel, q, p_BodyLo_Bo) -> np.ndarray:
+    """Lowest point of the body outline above the ground (z = -foot_radius), m, per q."""
+    radius = sagittal_parameters().foot_radius
+    pts = [(_BODY, tuple(p_BodyLo_Bo + v)) for v in body_outline()]
+    return chain_points(kernel, q, pts)[:, :, 1].min(axis=1) + radius
+
+
+def weight_shift_target(config: RearUpConfig | None = None) -> np.ndarray:
+    """Phase 1's end pose of the body frame [x, z, pitch nose-up] (m, m, rad), feet fixed.
+
+    A deterministic grid search over the body's backward shift, height change and pitch: among
+    the poses that keep the margins of :func:`_weight_shift_margins` (joint limits, bent knees,
+    knees and body outline above the ground) and whose whole-robot COM lies within
+    ``weight_shift_com_x`` ahead of the back-foot centres, the one with the largest nose-up pitch
+    (ties: the highest body). Gravity's moment about the back feet is then at most
+    m g ``weight_shift_com_x`` when the front feet lift off.
+    """
+    c = (config or RearUpConfig()).validate()
+    plant = make_sagittal_plant()
+    kin = _WeightShiftKinematics(PlanarChainKernel.from_plant(plant))
+    dx = np.arange(0.0, 0.16 + 1e-9, 0.005)
+    dz = np.arange(-0.05, 0.05 + 1e-9, 0.005)
+    pitch = np.arange(0.0, c.weight_shift_max_pitch + 1e-9, 0.025)
+    D, Z, P = (a.ravel() for a in np.meshgrid(dx, dz, pitch, indexing="ij"))
+    body = np.column_stack([kin.stance_body[0] - D, kin.stance_body[1] + Z, P])
+    q, ok = _weight_shift_margins(kin, plant, body, c)
+    com = kin.kernel.com(np.where(np.isfinite(q), q, 0.0))
+    ok &= (com[:, 0] <= c.weight_shift_com_x) & (com[:, 0] >= 0.0)
+    if not ok.any():
+        raise ModelParameterError(
+            "no weight-shift pose keeps the margins with the COM within "
+            f"weight_shift_com_x = {c.weight_shift_com_x} m of the back feet"
+        )
+    idx = np.flatnonzero(ok)
+    best = idx[np.lexsort((-body[idx, 1], -body[idx, 2]))[0]]
+    return body[best]
+
+
+def weight_shift_trajectory(config: RearUpConfig | None = None) -> WeightShift:
+    """Phase 1: the body pose path from the nominal stance to :func:`weight_shift_target`.
+
+    The pose moves along a straight line in (x, z, pitch) timed by the quintic smoothstep
+    s(τ) = 10τ³ - 15τ⁴ + 6τ⁵ (τ = t / ``weight_shift_duration``: zero rate and acceleration at
+    both ends, so it starts and ends at rest and stays quasi-static); each sample's legs come
+    from :func:`leg_ik` with both feet fixed. Rates are dq/ds ṡ (dq/ds by central differences).
+    The final pose is then held for ``weight_shift_settle`` seconds.
+
+    Raises:
+      ModelParameterError: if a pose on the way breaks the margins (joint limits, knees, body).
+    """
+    c = (config or RearUpConfig()).validate()
+    plant = make_sagittal_plant()
+    kin = _WeightShiftKinematics(PlanarChainKernel.from_plant(plant))
+    goal = weight_shift_target(c)
+    T, period = c.weight_shift_duration, c.weight_shift_sample
+    K = max(2, int(math.ceil(T / period)) + 1)
+    tau = np.linspace(0.0, 1.0, K)
+    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    sdot = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / T
+    pose = lambda ss: kin.stance_body + np.asarray(ss)[:, None] * (goal - kin.stance_body)  # noqa: E731
+    q, ok = _weight_shift_margins(kin, plant, pose(s), c)
+    if not ok.all():
+        raise ModelParameterError(
+            f"the weight-shift path breaks a margin at s = {s[np.flatnonzero(~ok)[0]]:.3f}"
+        )
+    h = 1e-6
+    dq_ds = (kin.q(pose(s + h)) - kin.q(pose(s - h))) / (2 * h)
+    v = dq_ds * sdot[:, None]
+    t = tau * T
+    if c.weight_shift_settle > 0:
+        n_hold = max(1, int(math.ceil(c.weight_shift_settle / period)))
+        t_hold = T + np.linspace(0, c.weight_shift_settle, n_hold + 1)[1:]
+        t = np.concatenate([t, t_hold])
+        q = np.vstack([q, np.repeat(q[-1:], n_hold, axis=0)])
+        v = np.vstack([v, np.zeros((n_hold, 5))])
+        s = np.concatenate([s, np.ones(n_hold)])
+    v[-1] = 0.0
+    return WeightShift(
+        t=t,
+        q=q,
+        v=v,
+        body=pose(s),
+        com=kin.kernel.com(q),
+        duration=float(T),
+        settle=float(c.weight_shift_settle),
+    )
+
+
+# ---------------------------------------------------------------------------------------------
 # Planning
 # ---------------------------------------------------------------------------------------------
 
@@ -229,7 +512,9 @@ class RearUpProblem(PlanningProblem):
     (front foot, front knee, front hip, back hip, back knee, body centre) and body pitch.
     """
 
-    def __init__(self, plant: MultibodyPlant, config: RearUpConfig):
+    def __init__(
+        self, plant: MultibodyPlant, config: RearUpConfig, q_start: np.ndarray | None = None
+    ):
         self.config = config
         self.kernel = PlanarChainKernel.from_plant(plant)
         if self.kernel.pattern != "PAAAA" or self.kernel.n != len(SAGITTAL_LINK_NAMES):
@@ -248,7 +533,14 @@ class RearUpProblem(PlanningProblem):
             (_BODY - 1, (0.0, 0.0)),  # 4: back knee
             (_BODY, tuple(params.p_BodyLo_Bo)),  # 5: body centre (LittleDog's body frame)
         ]
-        self.q0 = sagittal_standing_pose()
+        if q_start is None:
+            q_start = (
+                weight_shift_trajectory(config).q[-1]
+                if config.weight_shift
+                else sagittal_standing_pose()
+            )
+        self.q0 = np.array(q_start, dtype=float)
+        self._p_BodyLo_Bo = np.array(params.p_BodyLo_Bo)
         self._actuated = self.kernel.actuated_indices
         self._front = np.array([_FRONT_THIGH, _FRONT_SHANK])
         self._front_cols = np.searchsorted(self._actuated, self._front)
@@ -259,7 +551,11 @@ class RearUpProblem(PlanningProblem):
         return self.q0.copy(), np.zeros_like(self.q0)
 
     def initial_stats(self):
-        return dict(best_foot_clearance=-math.inf, best_body_pitch=-math.inf)
+        return dict(
+            best_foot_clearance=-math.inf,
+            best_body_pitch=-math.inf,
+            best_goal_cost=math.inf,
+        )
 
     def features(self, q) -> tuple[np.ndarray, np.ndarray]:
         """Key points (B, 6, 2) and body pitch nose-up (B,) of configurations q."""
@@ -267,21 +563,48 @@ class RearUpProblem(PlanningProblem):
         pitch = -link_angles(self.kernel, q)[:, _BODY]
         return chain_points(self.kernel, q, self.points), pitch
 
-    def goal_parts(self, q) -> dict[str, np.ndarray]:
+    def goal_parts(self, q, v=None) -> dict[str, np.ndarray]:
+        """Goal quantities: front-foot clearance and lead over the front hip (m), nose-up body
+        pitch (rad), the COM's x ahead of the back feet (m); with ``v`` also the largest actuated
+        joint speed (rad/s) and the COM angle's rate θ̇ = (z ẋ - x ż) / r² (rad/s)."""
+        q = np.atleast_2d(q)
         pts, pitch = self.features(q)
-        return dict(
+        com = self.kernel.com(q)
+        out = dict(
             foot_clearance=pts[:, 0, 1],
             foot_ahead=pts[:, 0, 0] - pts[:, 2, 0],
             body_pitch=pitch,
+            com_x=com[:, 0],
+        )
+        if v is not None:
+            v = np.atleast_2d(v)
+            cdot = np.einsum("bij,bj->bi", self.kernel.com_jacobian(q), v)
+            r2 = np.sum(com**2, axis=1)
+            out["joint_speed"] = np.abs(v[:, self._actuated]).max(axis=1)
+            out["com_rate"] = (com[:, 1] * cdot[:, 0] - com[:, 0] * cdot[:, 1]) / r2
+        return out
+
+    def goal_costs(self, g) -> np.ndarray:
+        """How far each state is from the goal (0 = reached): each unmet requirement's shortfall
+        over its scale, summed."""
+        c = self.config
+        return (
+            np.maximum(0.0, c.foot_clearance - g["foot_clearance"]) / c.foot_clearance
+            + np.maximum(0.0, -g["foot_ahead"]) / 0.05
+            + np.maximum(0.0, c.min_body_pitch - g["body_pitch"]) / max(c.min_body_pitch, 0.1)
+            + np.maximum(0.0, g["joint_speed"] - c.goal_joint_speed) / max(c.goal_joint_speed, 1)
+            + np.maximum(0.0, np.abs(g["com_rate"]) - c.goal_com_rate) / max(c.goal_com_rate, 0.1)
         )
 
     def assess(self, kernel, q, v):
-        g = self.goal_parts(q)
+        g = self.goal_parts(q, v)
         c = self.config
         goal = (
             (g["foot_clearance"] >= c.foot_clearance)
             & (g["foot_ahead"] >= 0.0)
             & (g["body_pitch"] >= c.min_body_pitch)
+            & (g["joint_speed"] <= c.goal_joint_speed)
+            & (np.abs(g["com_rate"]) <= c.goal_com_rate)
         )
         return goal, g
 
@@ -290,14 +613,10 @@ class RearUpProblem(PlanningProblem):
             stats["best_foot_clearance"], float(info["foot_clearance"].max())
         )
         stats["best_body_pitch"] = max(stats["best_body_pitch"], float(info["body_pitch"].max()))
+        stats["best_goal_cost"] = min(stats["best_goal_cost"], float(self.goal_costs(info).min()))
 
     def metric(self, q, v, info, stats):
-        c = self.config
-        cost = (
-            np.maximum(0.0, c.foot_clearance - info["foot_clearance"]) / c.foot_clearance
-            + np.maximum(0.0, -info["foot_ahead"]) / 0.05
-            + np.maximum(0.0, c.min_body_pitch - info["body_pitch"]) / max(c.min_body_pitch, 0.1)
-        )
+        cost = self.goal_costs(info)
         lo, hi = float(cost.min()), float(cost.max())
         if hi - lo < 1e-15:
             return np.ones_like(cost)
@@ -311,6 +630,7 @@ class RearUpProblem(PlanningProblem):
             foot_z=pts[:, 0, 1],
             knee_z=pts[:, 1, 1],
             hips_z=pts[:, 2:, 1].min(axis=1),
+            body_low=_body_low(self.kernel, q, self._p_BodyLo_Bo),
         )
 
     def admissible(self, kernel, q, v, u, q_next, v_next):
@@ -324,6 +644,7 @@ class RearUpProblem(PlanningProblem):
             ok &= np.all(np.abs(vv[:, self._actuated]) <= c.max_joint_speed, axis=1)
             ok &= m["foot_z"] >= -c.foot_tolerance
             ok &= (m["knee_z"] >= c.knee_clearance) & (m["hips_z"] >= c.hip_clearance)
+            ok &= m["body_low"] >= c.body_clearance
         return ok
 
     def q2dd_ref(self, q, v):
@@ -334,7 +655,7 @@ class RearUpProblem(PlanningProblem):
     def failure_summary(self, stats):
         return (
             f"best front-foot clearance {stats['best_foot_clearance']:.3f} m, best body pitch "
-            f"{stats['best_body_pitch']:.3f} rad"
+            f"{stats['best_body_pitch']:.3f} rad, best goal cost {stats['best_goal_cost']:.3f}"
         )
 
     # -- the null-space task -----------------------------------------------------------------
@@ -366,7 +687,11 @@ class RearUpProblem(PlanningProblem):
         idx = self._actuated
         ref = c.posture_kp * (self.q0[idx] - q[:, idx]) - c.posture_kd * v[:, idx]
         ref[:, self._front_cols] = front
-        return ref
+        # Saturated: a servo-friendly, bounded joint acceleration (the foot's error is large at
+        # lift-off, and the leg's Jacobian is poorly conditioned near the stretched stance).
+        # Scaled as a whole per node, so the foot keeps its direction (lifts off the ground).
+        peak = np.abs(ref).max(axis=1, keepdims=True)
+        return ref * np.minimum(1.0, c.null_space_accel_max / np.maximum(peak, 1e-12))
 
 
 @dataclass
@@ -384,9 +709,13 @@ class RearUpPlan:
     v: np.ndarray
     stats: dict
     wall_s: float
+    # Phase 1 (four feet down) that brings the robot from the stance to x[0]; None if phase 2
+    # starts from the stance (RearUpConfig.weight_shift = False).
+    weight_shift: WeightShift | None = None
 
     @property
     def duration(self) -> float:
+        """Phase 2's duration (the planned rear-up), s."""
         return float(self.t[-1])
 
 
@@ -404,8 +733,10 @@ def plan_rear_up(
     """
     config = (config or RearUpConfig()).validate()
     plant = plant or make_sagittal_plant()
+    shift = weight_shift_trajectory(config) if config.weight_shift else None
+    q_start = shift.q[-1] if shift is not None else sagittal_standing_pose()
     t0 = time.perf_counter()
-    result: SearchResult = plan(plant, RearUpProblem(plant, config), config.planner)
+    result: SearchResult = plan(plant, RearUpProblem(plant, config, q_start), config.planner)
     t = np.concatenate([[0.0], np.cumsum(result.durations)])
     return RearUpPlan(
         t=t,
@@ -414,6 +745,7 @@ def plan_rear_up(
         v=result.v,
         stats=result.stats,
         wall_s=time.perf_counter() - t0,
+        weight_shift=shift,
     )
 
 
@@ -547,11 +879,26 @@ def _desired_littledog(rear_up_plan: RearUpPlan, joint_names: list[str], config:
         m = sagittal_to_littledog_joints(vec)
         return [m[j] for j in joint_names]
 
-    t = list(rear_up_plan.t)
+    ws = rear_up_plan.weight_shift
+    t1 = ws.end_time if ws is not None else 0.0  # phase 2 starts here
+    t = list(rear_up_plan.t + t1)
     Q = [mapped(x[:n]) for x in rear_up_plan.x]
     Vd = [mapped(x[n:]) for x in rear_up_plan.x]
+    if ws is not None:  # phase 1's samples; its last one is the plan's start (both at rest)
+        t = list(ws.t[:-1]) + t
+        Q = [mapped(q) for q in ws.q[:-1]] + Q
+        Vd = [mapped(v) for v in ws.v[:-1]] + Vd
     t_plan = float(t[-1])
-    if config.stop_time > 0:
+    if ws is not None and config.land_time > 0:
+        # Landing: one Hermite segment from the plan's end (its rates included) back to the
+        # weight-shift pose, all four feet on the ground, at rest: the front feet are put
+        # down before the forward drift lands the robot on them.
+        q_land = rear_up_plan.x[-1][:n].copy()
+        q_land[_FRONT_THIGH:] = ws.q[-1][_FRONT_THIGH:]  # front hip and knee as in phase 1
+        t.append(t_plan + config.land_time)
+        Q.append(mapped(q_land))
+        Vd.append([0.0] * len(joint_names))
+    elif config.stop_time > 0:
         # Uniform deceleration from the plan's final joint rates to rest: a sudden stop would
         # jerk the body and make the back feet slide. Sagittal joint limits keep it in range.
         x_end = rear_up_plan.x[-1]
@@ -572,9 +919,23 @@ def _desired_littledog(rear_up_plan: RearUpPlan, joint_names: list[str], config:
             tau = np.zeros(n)
             tau[1:] = u  # the actuated sagittal joints 2..5, in actuator order
             U[:, k] = 0.5 * np.array(mapped(tau))
-    u_traj = PiecewisePolynomial.ZeroOrderHold(
-        np.append(rear_up_plan.t, t_final), np.column_stack([U[:, :-1], np.zeros((len(U), 2))])
-    )
+    knots = np.append(rear_up_plan.t + t1, t_final)
+    values = np.column_stack([U[:, :-1], np.zeros((len(U), 2))])
+    if ws is not None and config.feedforward and ws.settle > 0:
+        # Phase 1: no feedforward while the body moves (the four-foot load split is the PD's);
+        # during the settle the plan's first torque is ramped in, moving the load onto the
+        # back legs before the front feet lift.
+        ramp = np.linspace(t1 - ws.settle, t1, 11)[:-1]
+        knots = np.concatenate([[0.0], ramp, knots])
+        values = np.column_stack(
+            [np.zeros((len(U), 1)), np.outer(U[:, 0], (ramp - ramp[0]) / ws.settle), values]
+        )
+        u_traj = PiecewisePolynomial.FirstOrderHold(knots, values)
+        return q_traj, t_motion, u_traj, t_plan, t_final
+    if ws is not None:
+        knots = np.concatenate([[0.0], knots])
+        values = np.column_stack([np.zeros((len(U), 1)), values])
+    u_traj = PiecewisePolynomial.ZeroOrderHold(knots, values)
     return q_traj, t_motion, u_traj, t_plan, t_final
 
 
@@ -603,6 +964,51 @@ class _DesiredState(LeafSystem):
         output.SetFromVector(np.concatenate([q, v]))
 
 
+@dataclass
+class LittleDogExecution:
+    """The assembled 3-D execution diagram of a rear-up (:func:`build_littledog_execution`)."""
+
+    diagram: object
+    plant: MultibodyPlant
+    desired: object  # _DesiredState: q_d(t), v_d(t) for the actuator PD
+    logger: VectorLogSink
+    u_traj: PiecewisePolynomial  # feedforward torque
+    joint_names: list[str]
+    t_final: float
+
+
+def build_littledog_execution(
+    rear_up_plan: RearUpPlan, config: RearUpConfig | None = None, *, meshcat=None
+) -> LittleDogExecution:
+    """The discrete 3-D LittleDog with its actuator PD driven by the plan (see the module
+    docstring): desired state and feedforward sources, a state logger, an optional Meshcat."""
+    config = (config or RearUpConfig()).validate()
+    builder, plant, scene_graph = make_littledog_plant(config.time_step, finalize=False)
+    instance = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
+    gains = PdControllerGains(p=config.pd_kp, d=config.pd_kd)
+    for a in plant.GetJointActuatorIndices():
+        plant.get_joint_actuator(a).set_controller_gains(gains)
+    plant.Finalize()
+    actuators = [plant.get_joint_actuator(a) for a in plant.GetJointActuatorIndices(instance)]
+    joint_names = [a.joint().name() for a in actuators]
+    q_traj, t_motion, u_traj, _, t_final = _desired_littledog(rear_up_plan, joint_names, config)
+    desired = builder.AddNamedSystem("desired_joint_state", _DesiredState(q_traj, t_motion))
+    builder.Connect(desired.get_output_port(), plant.get_desired_state_input_port(instance))
+    ff = builder.AddNamedSystem("feedforward", TrajectorySource(u_traj))
+    builder.Connect(ff.get_output_port(), plant.get_actuation_input_port(instance))
+    logger = builder.AddNamedSystem(
+        "state_log", VectorLogSink(plant.num_multibody_states(), config.log_period)
+    )
+    builder.Connect(plant.get_state_output_port(), logger.get_input_port())
+    if meshcat is not None:
+        from pydrake.geometry import MeshcatVisualizer
+
+        MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)
+    diagram = builder.Build()
+    diagram.set_name("littledog_rear_up")
+    return LittleDogExecution(diagram, plant, desired, logger, u_traj, joint_names, t_final)
+
+
 def simulate_littledog(
     rear_up_plan: RearUpPlan, config: RearUpConfig | None = None, *, meshcat=None
 ) -> LittleDogLog:
@@ -614,31 +1020,17 @@ def simulate_littledog(
       meshcat: an optional ``pydrake.geometry.Meshcat``; a MeshcatVisualizer is added if given
         (this function never starts a Meshcat server itself).
     """
-    config = (config or RearUpConfig()).validate()
-    builder, plant, scene_graph = make_littledog_plant(config.time_step, finalize=False)
-    instance = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
-    gains = PdControllerGains(p=config.pd_kp, d=config.pd_kd)
-    for a in plant.GetJointActuatorIndices():
-        plant.get_joint_actuator(a).set_controller_gains(gains)
-    plant.Finalize()
-    actuators = [plant.get_joint_actuator(a) for a in plant.GetJointActuatorIndices(instance)]
-    joint_names = [a.joint().name() for a in actuators]
-    q_traj, t_motion, u_traj, _, t_final = _desired_littledog(rear_up_plan, joint_names, config)
-    desired = builder.AddSystem(_DesiredState(q_traj, t_motion))
-    builder.Connect(desired.get_output_port(), plant.get_desired_state_input_port(instance))
-    ff = builder.AddSystem(TrajectorySource(u_traj))
-    builder.Connect(ff.get_output_port(), plant.get_actuation_input_port(instance))
-    logger = builder.AddSystem(VectorLogSink(plant.num_multibody_states(), config.log_period))
-    builder.Connect(plant.get_state_output_port(), logger.get_input_port())
-    if meshcat is not None:
-        from pydrake.geometry import MeshcatVisualizer
-
-        MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)
-    diagram = builder.Build()
+    ex = build_littledog_execution(rear_up_plan, config, meshcat=meshcat)
+    diagram, plant, desired, logger = ex.diagram, ex.plant, ex.desired, ex.logger
+    u_traj, joint_names, t_final = ex.u_traj, ex.joint_names, ex.t_final
     sim = Simulator(diagram)
     ctx = plant.GetMyMutableContextFromRoot(sim.get_mutable_context())
     n = len(sagittal_standing_pose())
-    set_littledog_from_sagittal(plant, ctx, rear_up_plan.x[0][:n], rear_up_plan.x[0][n:])
+    ws = rear_up_plan.weight_shift
+    if ws is not None:  # phase 1 starts from the nominal stance at rest
+        set_littledog_from_sagittal(plant, ctx, ws.q[0], ws.v[0])
+    else:
+        set_littledog_from_sagittal(plant, ctx, rear_up_plan.x[0][:n], rear_up_plan.x[0][n:])
     sim.Initialize()
     sim.AdvanceTo(t_final)
     log = logger.FindLog(sim.get_context())
@@ -697,7 +1089,9 @@ def _torque_report(demanded: np.ndarray, limits: np.ndarray) -> dict:
     )
 
 
-def littledog_report(log: LittleDogLog, config: RearUpConfig, plan_duration: float) -> dict:
+def littledog_report(
+    log: LittleDogLog, config: RearUpConfig, plan_duration: float, plan_start: float = 0.0
+) -> dict:
     """Metrics of the 3-D run: front-foot height, pitch, back-foot slip, falls, torques.
 
     Heights are of the foot sphere's bottom above the ground (z = 0); pitch is the body's
@@ -737,7 +1131,9 @@ def littledog_report(log: LittleDogLog, config: RearUpConfig, plan_duration: flo
         or np.any(np.abs(rpy[:, 0]) > config.fall_roll)
         or np.any(np.abs(rpy[:, 1]) > config.fall_pitch)
     )
-    in_plan = log.t <= plan_duration + 1e-9
+    # plan_duration is the log time at which the plan (phase 2) ends; it starts at plan_start.
+    in_plan = (log.t >= plan_start - 1e-9) & (log.t <= plan_duration + 1e-9)
+    in_shift = log.t < plan_start - 1e-9
     # Demanded actuation: u_ff + kp (q_d - q) + kd (v_d - v), actuator order.
     q_act = np.array(
         [[plant.GetJointByName(j, inst).position_start() for j in log.actuator_joint_names]]
@@ -754,7 +1150,26 @@ def littledog_report(log: LittleDogLog, config: RearUpConfig, plan_duration: flo
         [plant.GetJointActuatorByName(j, inst).effort_limit() for j in log.actuator_joint_names]
     )
     i_peak = int(np.argmax(front_h))
+    phases = {}
+    for name, mask in (
+        ("weight_shift", in_shift),
+        ("rear_up", in_plan),
+        ("after", ~in_plan & ~in_shift),
+    ):
+        if mask.any():
+            tr = _torque_report(demanded[mask], limits)
+            phases[name] = dict(
+                max_back_foot_slip=float(slip[mask].max()),
+                max_front_foot_height=float(front_h[mask].max()),
+                max_body_pitch=float(pitch_up[mask].max()),
+                max_joint_torque=tr["max_joint_torque"],
+                max_torque_ratio=tr["max_torque_ratio"],
+                time_fraction_saturated=tr["time_fraction_saturated"],
+            )
     return dict(
+        phases=phases,
+        plan_start_time=float(plan_start),
+        plan_end_time=float(plan_duration),
         max_front_foot_height=float(front_h.max()),
         time_of_max_front_foot_height=float(log.t[i_peak]),
         front_foot_height_at_plan_end=float(np.interp(plan_duration, log.t, front_h)),
@@ -936,7 +1351,9 @@ def run_rear_up(
     rear_up_plan = rear_up_plan or plan_rear_up(config)
     log = simulate_littledog(rear_up_plan, config, meshcat=meshcat)
     resim = simulate_sagittal(rear_up_plan)
-    dog = littledog_report(log, config, rear_up_plan.duration)
+    ws = rear_up_plan.weight_shift
+    t1 = ws.end_time if ws is not None else 0.0
+    dog = littledog_report(log, config, t1 + rear_up_plan.duration, t1)
     sag = sagittal_report(rear_up_plan, config, resim)
     stats = rear_up_plan.stats
     plan_report = dict(
@@ -944,6 +1361,14 @@ def run_rear_up(
         nodes_simulated=stats["nodes_simulated"],
         depth=len(rear_up_plan.u),
         duration=rear_up_plan.duration,
+        weight_shift_duration=ws.duration if ws is not None else 0.0,
+        weight_shift_settle=ws.settle if ws is not None else 0.0,
+        weight_shift_body_end=ws.body[-1] if ws is not None else None,
+        com_x_at_plan_start=float(
+            RearUpProblem(make_sagittal_plant(), config, rear_up_plan.x[0, :5]).goal_parts(
+                rear_up_plan.x[:1, :5]
+            )["com_x"][0]
+        ),
         seed=config.planner.seed,
         max_torque=float(np.max(np.abs(rear_up_plan.u))),
         rejected_torque=stats["rejected_torque"],

@@ -293,7 +293,7 @@ def _save_npz(path: Path, **arrays) -> None:
 class Built:
     """A scenario's assembled diagram plus what is needed to run it."""
 
-    diagram: object
+    diagram: object  # a Diagram, or a callable that plans and assembles one
     plant: object
     duration: float
     run: typing.Callable  # (duration, on_simulator) -> dict of results
@@ -483,6 +483,10 @@ def _build_littledog(sc, e: LittleDogRearUpExperiment, meshcat) -> Built:
         planner=dataclasses.replace(base.planner, seed=e.seed),
     ).validate()
 
+    def diagram():
+        """Plans, then assembles the 3-D execution diagram (for ``tspfl diagram``)."""
+        return rear_up.build_littledog_execution(rear_up.plan_rear_up(config), config).diagram
+
     def run(duration, on_simulator=None):
         result = rear_up.run_rear_up(config, meshcat=meshcat)
         keep = result.t <= duration + 1e-9 if duration is not None else slice(None)
@@ -495,7 +499,7 @@ def _build_littledog(sc, e: LittleDogRearUpExperiment, meshcat) -> Built:
         )
         return report, arrays
 
-    return Built(None, None, math.inf, run, extent=0.5)
+    return Built(diagram, None, math.inf, run, extent=0.5)
 
 
 def run(
@@ -538,12 +542,12 @@ def run(
     if meshcat is not None:
         ext = b.extent
         if b.plant is None:  # LittleDog: side view of the robot around the back feet
-            recording.set_planar_camera(meshcat, xlim=(-0.15, 0.6), zlim=(-0.05, 0.45))
+            recording.set_planar_camera(meshcat, xlim=(-0.38, 0.38), zlim=(-0.02, 0.42))
         else:
             recording.set_planar_camera(meshcat, xlim=(-ext, ext), zlim=(-ext, ext))
         vis = (
             None
-            if b.diagram is None
+            if callable(b.diagram)  # LittleDog: its visualizer lives in the run's own diagram
             else next(
                 (s for s in b.diagram.GetSystems() if type(s).__name__.startswith("MeshcatVis")),
                 None,
@@ -659,16 +663,13 @@ def render_diagram(path, out_svg, *, stream=sys.stdout) -> Path:
     path, out_svg = Path(path), Path(out_svg)
     sc = load(path)
     b = build(sc, path, stream=stream)
-    if b.diagram is None:
-        raise ScenarioError(
-            f"{path}: this experiment assembles its diagrams while it runs; nothing to draw"
-        )
+    diagram = b.diagram() if callable(b.diagram) else b.diagram
     dot = shutil.which("dot")
     if dot is None:
         raise MissingDependencyError(
             "GraphViz 'dot' is needed to render diagrams (Debian: apt-get install graphviz)"
         )
-    src = b.diagram.GetGraphvizString(max_depth=1)
+    src = diagram.GetGraphvizString(max_depth=1)
     res = subprocess.run([dot, "-Tsvg"], input=src.encode(), capture_output=True, check=False)
     if res.returncode != 0 or not res.stdout:
         raise RuntimeError(f"dot failed: {res.stderr.decode(errors='replace')[-500:]}")
