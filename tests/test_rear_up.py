@@ -214,6 +214,8 @@ def test_back_feet_hold_over_the_whole_run(result, dog_plant):
         slip = np.linalg.norm(feet[leg][:, :2] - feet[leg][0, :2], axis=1)
         assert slip.max() < 0.01, (leg, slip.max())
     assert not result.report["littledog"]["fell"]
+    # Part of that displacement is the spherical foot rolling; what is left is sliding.
+    assert result.report["littledog"]["max_back_foot_sliding"] < 0.01
     # Landed: all four feet back near the ground at the end.
     for leg, f in feet.items():
         assert f[-1, 2] < 0.03, (leg, f[-1, 2])

@@ -1096,7 +1096,8 @@ def littledog_report(
 
     Heights are of the foot sphere's bottom above the ground (z = 0); pitch is the body's
     nose-up pitch (-RollPitchYaw pitch about +y); slip is the largest horizontal displacement of
-    a back foot centre from its start; the demanded torque is the actuator PD law plus the
+    a back foot centre from its start (rolling included), sliding the part of the x
+    displacement that rolling does not explain; the demanded torque is the actuator PD law plus the
     feedforward at each log sample, before MultibodyPlant clamps it at the effort limit.
     """
     parts = make_littledog_plant(config.time_step, finalize=False)
@@ -1109,10 +1110,15 @@ def littledog_report(
     verts = _mesh_vertices(scene_graph, plant, body)
     feet = {leg: plant.GetFrameByName(f"{leg}_foot_center", inst) for leg in LEGS}
     nq = plant.num_positions()
-    front_h, back_xy, rpy, height, body_low = [], [], [], [], []
+    front_h, back_xy, rpy, height, body_low, back_tilt = [], [], [], [], [], []
     for x in log.x:
         plant.SetPositions(ctx, x[:nq])
         p = {leg: f.CalcPoseInWorld(ctx).translation() for leg, f in feet.items()}
+        tilt = []
+        for leg in ("back_left", "back_right"):
+            R = feet[leg].body().EvalPoseInWorld(ctx).rotation().matrix()
+            tilt.append(math.atan2(R[0, 2], R[2, 2]))  # the lower leg's rotation about +y
+        back_tilt.append(tilt)
         front_h.append(min(p["front_left"][2], p["front_right"][2]) - radius)
         back_xy.append([p["back_left"][:2], p["back_right"][:2]])
         X_WB = plant.EvalBodyPoseInWorld(ctx, body)
@@ -1124,6 +1130,11 @@ def littledog_report(
     front_h, rpy = np.array(front_h), np.array(rpy)
     back_xy = np.array(back_xy)
     slip = np.linalg.norm(back_xy - back_xy[0], axis=2).max(axis=1)
+    # Sliding: a spherical foot that rolls without slipping moves its centre by r Δφ (φ its
+    # lower leg's rotation about +y), so the centre's displacement minus that is true sliding.
+    tilt = np.unwrap(np.array(back_tilt), axis=0)
+    rolled = radius * (tilt - tilt[0])
+    sliding = np.abs(back_xy[:, :, 0] - back_xy[0, :, 0] - rolled).max(axis=1)
     pitch_up = -rpy[:, 1]
     height = np.array(height)
     fell = bool(
@@ -1179,6 +1190,7 @@ def littledog_report(
         max_abs_roll=float(np.abs(rpy[:, 0]).max()),
         max_back_foot_slip=float(slip.max()),
         max_back_foot_slip_during_plan=float(slip[in_plan].max()),
+        max_back_foot_sliding=float(sliding.max()),
         min_body_height=float(height.min()),
         min_body_geometry_height=float(min(body_low)),
         fell=fell,
