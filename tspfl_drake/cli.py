@@ -286,12 +286,9 @@ def swingup(
 
 
 def _write_json(path, data) -> None:
-    import json
-    import os
+    from tspfl_drake.files import write_json
 
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=float))
-    os.replace(tmp, path)
+    write_json(path, data)
 
 
 def run_scenario(args) -> int:

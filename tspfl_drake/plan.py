@@ -25,8 +25,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -93,30 +91,20 @@ class Plan:
     def save(self, path: str | Path) -> Path:
         """Writes ``path`` atomically (validates first)."""
         self.validate("plan to save")
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(
-                    f,
-                    pattern=np.array(self.pattern),
-                    t_u=self.t_u,
-                    u=self.u,
-                    t=self.t,
-                    x=self.x,
-                    y=self.y,
-                    v=self.v,
-                    meta=np.array(json.dumps(self.meta)),
-                )
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
-        return path
+        from tspfl_drake.files import save_npz
+
+        save_npz(
+            path,
+            pattern=np.array(self.pattern),
+            t_u=self.t_u,
+            u=self.u,
+            t=self.t,
+            x=self.x,
+            y=self.y,
+            v=self.v,
+            meta=np.array(json.dumps(self.meta)),
+        )
+        return Path(path)
 
     @classmethod
     def load(cls, path: str | Path) -> Plan:

@@ -56,8 +56,6 @@ from __future__ import annotations
 import functools
 import json
 import math
-import os
-import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -1299,31 +1297,17 @@ class RearUpResult:
     def save(self, out_dir: str | Path) -> tuple[Path, Path]:
         """Writes ``out_dir/log.npz`` (t, x, position_names) and ``out_dir/report.json``, each
         atomically (a temporary file in ``out_dir``, then ``os.replace``)."""
+        from tspfl_drake.files import atomic_write, save_npz
+
         out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-
-        def atomic(path: Path, write) -> Path:
-            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=out)
-            try:
-                with os.fdopen(fd, "wb") as f:
-                    write(f)
-                    f.flush()
-                    os.fsync(f.fileno())
-                os.replace(tmp, path)
-            except BaseException:
-                if os.path.exists(tmp):
-                    os.unlink(tmp)
-                raise
-            return path
-
-        log_path = atomic(
+        log_path = save_npz(
             out / "log.npz",
-            lambda f: np.savez(
-                f, t=self.t, x=self.x, position_names=np.array(self.position_names, dtype=str)
-            ),
+            t=self.t,
+            x=self.x,
+            position_names=np.array(self.position_names, dtype=str),
         )
         text = json.dumps(self.report, indent=2, sort_keys=True) + "\n"
-        report_path = atomic(out / "report.json", lambda f: f.write(text.encode()))
+        report_path = atomic_write(out / "report.json", text)
         return log_path, report_path
 
 

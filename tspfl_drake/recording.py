@@ -169,28 +169,16 @@ def set_planar_camera(
 
 
 def _atomic_write(path: str | os.PathLike, data: bytes | str, *, what: str) -> Path:
-    """Writes ``data`` to ``path`` through a temporary sibling file and :func:`os.replace`."""
+    """:func:`tspfl_drake.files.atomic_write`, its errors as :class:`RecordingError`."""
+    from tspfl_drake.files import atomic_write
+
     path = Path(path)
-    mode = "wb" if isinstance(data, bytes) else "w"
-    tmp: str | None = None
+    if not path.parent.is_dir():  # a recording never creates folders
+        raise RecordingError(f"cannot write {what} to {str(path)!r}: no folder {path.parent}")
     try:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        encoding = None if mode == "wb" else "utf-8"
-        with open(fd, mode, encoding=encoding) as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-        tmp = None
+        return atomic_write(path, data)
     except OSError as e:
         raise RecordingError(f"cannot write {what} to {str(path)!r}: {e}") from e
-    finally:  # also on KeyboardInterrupt: never leave the temporary file behind.
-        if tmp is not None:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-    return path
 
 
 def save_html(meshcat: Meshcat, path: str | os.PathLike) -> Path:

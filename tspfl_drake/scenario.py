@@ -22,7 +22,6 @@ scenario file's folder. Unknown keys, wrong types and missing files raise
 import dataclasses
 import json
 import math
-import os
 import sys
 import types
 import typing
@@ -32,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from tspfl_drake.errors import ScenarioError
+from tspfl_drake.files import atomic_write, save_npz, write_json
 
 # No ``from __future__ import annotations`` here: yaml_load_typed reads the dataclass fields'
 # types at run time.
@@ -275,18 +275,6 @@ def _validate(sc: Scenario, path: Path) -> None:
 
 # --------------------------------------------------------------------------------------------
 # Running
-
-
-def _write_json(path: Path, data) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=float))
-    os.replace(tmp, path)
-
-
-def _save_npz(path: Path, **arrays) -> None:
-    tmp = path.with_name(f".{path.stem}.tmp.npz")
-    np.savez(tmp, **arrays)
-    os.replace(tmp, path)
 
 
 @dataclass
@@ -561,10 +549,10 @@ def run(
     report = dict(scenario=sc.name or path.stem, file=str(path), **report)
     if html is not None:
         report["html"] = str(html)
-    _save_npz(out / "log.npz", **arrays)
+    save_npz(out / "log.npz", **arrays)
     if sc.record.plots:
         report["figure"] = str(_plot(sc, out, arrays, plan))
-    _write_json(out / "report.json", report)
+    write_json(out / "report.json", report)
     print(_one_line(report), file=stream)
     written = [out / "report.json", out / "log.npz"] + ([html] if html else [])
     print("wrote " + ", ".join(str(w) for w in written), file=stream)
@@ -673,8 +661,4 @@ def render_diagram(path, out_svg, *, stream=sys.stdout) -> Path:
     res = subprocess.run([dot, "-Tsvg"], input=src.encode(), capture_output=True, check=False)
     if res.returncode != 0 or not res.stdout:
         raise RuntimeError(f"dot failed: {res.stderr.decode(errors='replace')[-500:]}")
-    out_svg.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out_svg.with_name(f".{out_svg.name}.tmp")
-    tmp.write_bytes(res.stdout)
-    os.replace(tmp, out_svg)
-    return out_svg
+    return atomic_write(out_svg, res.stdout)

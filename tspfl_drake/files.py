@@ -1,0 +1,53 @@
+"""Atomic file output: every file the toolkit writes goes through :func:`atomic_write`.
+
+The data is written to a temporary file in the target's folder, flushed and fsynced, then
+moved over the target with :func:`os.replace` (atomic on POSIX and Windows). An error or a
+Ctrl-C at any point leaves the previous file (if any) untouched and no temporary file behind.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import BinaryIO
+
+
+def atomic_write(path: str | os.PathLike, data: bytes | str | Callable[[BinaryIO], None]) -> Path:
+    """Writes ``data`` (bytes, text as UTF-8, or a callable writing to a binary file object) to
+    ``path`` atomically; creates the parent folder. Returns the path; raises ``OSError``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp: str | None = None
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        with os.fdopen(fd, "wb") as f:
+            if callable(data):
+                data(f)
+            else:
+                f.write(data.encode("utf-8") if isinstance(data, str) else data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+        tmp = None
+    finally:  # also on KeyboardInterrupt
+        if tmp is not None:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+    return path
+
+
+def write_json(path: str | os.PathLike, data) -> Path:
+    """``data`` as indented JSON (numpy scalars via ``float``), atomically."""
+    return atomic_write(path, json.dumps(data, indent=2, default=float) + "\n")
+
+
+def save_npz(path: str | os.PathLike, **arrays) -> Path:
+    """``numpy.savez`` of ``arrays``, atomically."""
+    import numpy as np
+
+    return atomic_write(path, lambda f: np.savez(f, **arrays))
