@@ -322,3 +322,35 @@ def test_cli_pattern_and_seed_come_from_the_config_unless_given(tmp_path):
     )
     rep = json.loads((tmp_path / "b" / "report.json").read_text())
     assert (rep["pattern"], rep["seed"]) == ("PAAAA", 1)
+
+
+def test_planner_posture_task_acts_in_the_null_space_only():
+    """posture_kp/kd (Theorem 2's redundancy task in the planner): a PAAAA plan is still found
+    and verified in Drake, its torques differ from the minimum-norm plan's, and at the knots
+    the plant's COM accelerations under the held torque are the commanded ones."""
+    import numpy as np
+
+    from tspfl_drake import models
+    from tspfl_drake.plan import plan_from_search, resimulate
+    from tspfl_drake.planner import PlannerConfig, plan_swingup
+    from tspfl_drake.task_space import ComAngleLength
+
+    plant = models.make_pendulum_plant("PAAAA")
+    base = PlannerConfig.preset("tuned", pattern="PAAAA", seed=1)
+    plain = plan_swingup(plant, base)
+    cfg = PlannerConfig.preset("tuned", pattern="PAAAA", seed=1, posture_kp=4.0, posture_kd=2.0)
+    res = plan_swingup(plant, cfg)
+    assert resimulate(plant, plan_from_search(plant, res, meta={})).passed
+    k = min(len(plain.u), len(res.u))
+    assert np.max(np.abs(plain.u[:k] - res.u[:k])) > 1e-3
+    # The held torque at a knot reproduces the knot's command: ÿ = v at that instant.
+    task, ctx = ComAngleLength(plant), plant.CreateDefaultContext()
+    n = plant.num_positions()
+    for i in range(1, min(6, len(res.u))):
+        x = res.x[i]
+        plant.SetPositionsAndVelocities(ctx, x)
+        plant.get_actuation_input_port().FixValue(ctx, res.u[i])
+        vdot = plant.EvalTimeDerivatives(ctx).get_vector().CopyToVector()[n:]
+        _, J, Jdv = task.Eval(plant, ctx)
+        # (to 1e-4: the tuned preset damps J̄'s pseudo-inverse where σ_min < 0.003)
+        np.testing.assert_allclose(J @ vdot + Jdv, res.v[i], atol=1e-4)

@@ -75,6 +75,12 @@ class PlannerConfig:
     # wrapped) to be at most goal_lqr_cost_max: an estimate of the balance controller's region
     # of attraction, so the plan ends where the LQR can catch it.
     goal_lqr_cost_max: float = 0.0
+    # Improvement beyond the paper (0 = off): Theorem 2's redundancy task in the planner's
+    # TS-PFL, q̈2_ref = -posture_kp q2 - posture_kd q̇2 on the actuated joints (toward the
+    # straight chain), acting only in J̄'s null space: the COM command is unchanged, the
+    # internal motion is pulled straight instead of left to the minimum-norm solution.
+    posture_kp: float = 0.0
+    posture_kd: float = 0.0
     # σ_min threshold of J̄ for the damped pseudo-inverse.
     sigma_threshold: float = 1e-2
     # Torque limits: scale the plant's effort limits by this factor in the planner's test
@@ -116,6 +122,8 @@ class PlannerConfig:
             ("goal_angle_tol", self.goal_angle_tol > 0),
             ("goal_rate_max", self.goal_rate_max >= 0),
             ("goal_lqr_cost_max", self.goal_lqr_cost_max >= 0),
+            ("posture_kp", self.posture_kp >= 0),
+            ("posture_kd", self.posture_kd >= 0),
             ("torque_mode", self.torque_mode in ("hold", "pfl")),
             ("torque_limit_scale", self.torque_limit_scale > 0),
         ]
@@ -244,6 +252,9 @@ class ChainProblem(PlanningProblem):
         ctx = plant.CreateDefaultContext()  # all angles zero: hanging straight down at rest
         self.n = plant.num_positions()
         self._plant, self._lqr = plant, None
+        from tspfl_drake.models import actuated_velocity_mask
+
+        self._actuated = np.flatnonzero(actuated_velocity_mask(plant))
         pivot = _chain_pivot(plant)
         # The straight chain's COM distance from the pivot is the same hanging and upright.
         self.r_max = float(np.linalg.norm(plant.CalcCenterOfMassPositionInWorld(ctx) - pivot))
@@ -274,6 +285,13 @@ class ChainProblem(PlanningProblem):
             hit = np.flatnonzero(goal)
             goal[hit[self.lqr_cost(q[hit], v[hit]) > self.config.goal_lqr_cost_max]] = False
         return goal, (energy, angle, r)
+
+    def q2dd_ref(self, q, v):
+        c = self.config
+        if c.posture_kp <= 0 and c.posture_kd <= 0:
+            return None
+        a = self._actuated
+        return -c.posture_kp * q[:, a] - c.posture_kd * v[:, a]
 
     def lqr_cost(self, q, v) -> np.ndarray:
         """Cost-to-go x̃ᵀ S x̃ of the upright LQR for a batch (angles wrapped)."""
