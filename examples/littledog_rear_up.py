@@ -109,9 +109,23 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("out/littledog_rear_up"))
     ap.add_argument("--seed", type=int, default=0, help="planner seed")
+    ap.add_argument("--meshcat", action="store_true", help="show the 3-D run in Meshcat")
+    ap.add_argument("--html", type=Path, default=None, help="save a Meshcat HTML recording")
     args = ap.parse_args(argv)
     config = RearUpConfig(planner=rear_up_planner_config(seed=args.seed))
-    result = run_rear_up(config)
+    meshcat = None
+    if args.meshcat or args.html:
+        from pydrake.geometry import Meshcat
+
+        from tspfl_drake import recording
+
+        meshcat = Meshcat()
+        print("Meshcat:", meshcat.web_url())
+        recording.set_planar_camera(meshcat, xlim=(-0.38, 0.38), zlim=(-0.02, 0.42))
+        with recording.record_html(meshcat, None, args.html):
+            result = run_rear_up(config, meshcat=meshcat)
+    else:
+        result = run_rear_up(config)
     result.save(args.out)
     comparison = null_space_comparison(result.plan, config, samples=4)
     png = figure(result, config, comparison, args.out / "rear_up.png")
@@ -130,7 +144,7 @@ def main(argv=None):
         )
     }
     print(json.dumps(summary, indent=2))
-    print("wrote", args.out / "log.npz", args.out / "report.json", png)
+    print("wrote", args.out / "log.npz", args.out / "report.json", png, args.html or "")
 
 
 if __name__ == "__main__":
