@@ -121,6 +121,8 @@ def main(argv=None):
 
         meshcat = Meshcat()
         print("Meshcat:", meshcat.web_url())
+        if args.html:
+            args.html.parent.mkdir(parents=True, exist_ok=True)
         recording.set_planar_camera(meshcat, xlim=(-0.38, 0.38), zlim=(-0.02, 0.42))
         with recording.record_html(meshcat, None, args.html):
             result = run_rear_up(config, meshcat=meshcat)

@@ -519,6 +519,8 @@ def run(
     out.mkdir(parents=True, exist_ok=True)
     if html is not None and meshcat is None:
         raise ValueError("an HTML recording needs a Meshcat: run(..., meshcat=Meshcat(), html=...)")
+    if html is not None:  # before the run, so a long simulation is not lost at the end
+        Path(html).parent.mkdir(parents=True, exist_ok=True)
     b = build(sc, path, meshcat=meshcat, stream=stream)
     T = float(duration) if duration is not None else b.duration
     T = None if math.isinf(T) else T  # runs to its own end (LittleDog)
