@@ -354,3 +354,22 @@ def test_planner_posture_task_acts_in_the_null_space_only():
         _, J, Jdv = task.Eval(plant, ctx)
         # (to 1e-4: the tuned preset damps J̄'s pseudo-inverse where σ_min < 0.003)
         np.testing.assert_allclose(J @ vdot + Jdv, res.v[i], atol=1e-4)
+
+
+def test_papap_swingup_found_and_verified_by_drake(plants):
+    """PAPAP (three passive joints): the "papap" preset (the COM-height metric term, a finer
+    search integrator) finds a swing-up with seed 0 that Drake's re-simulation passes; the
+    plain "tuned" preset reaches the top only folded (COM distance ~0.31-0.38 m < 0.45 m)."""
+    assert PlannerConfig().height_weight == 0.0  # off by default, and in the other presets
+    assert all(PlannerConfig.preset(p).height_weight == 0.0 for p in ("paper", "tuned", "catch"))
+    plant = plants["PAPAP"]
+    cfg = PlannerConfig.preset("papap", seed=0)
+    assert cfg.pattern == "PAPAP"
+    result = plan_swingup(plant, cfg)
+    assert result.success
+    rs = resimulate(plant, plan_from_search(plant, result, meta={"seed": cfg.seed}))
+    assert rs.torque_within_limits and rs.max_abs_torque <= 2.0
+    assert rs.joint_limits_ok and rs.max_joint_excursion <= models.PAPER_JOINT_LIMIT
+    assert rs.final_com_angle_error <= 0.1
+    assert rs.final_com_distance >= 0.9 * 0.5
+    assert rs.passed, rs.summary()

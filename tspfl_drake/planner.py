@@ -103,6 +103,12 @@ class PlannerConfig:
     # 0.3-0.6 rad per Δt, more than the ±0.1 rad goal window, so node-only tests step over it;
     # a hit ends the plan with a shortened last interval.
     goal_substeps: int = 0
+    # Improvement beyond the paper (0 = off): add height_weight·(r_max − h)/(2 r_max) to the
+    # metric's cost, h = r·cos(COM angle from up) the COM's height above the pivot. The energy
+    # term alone is satisfied by a folded chain spinning through the top (PAPAP: r ≈ 0.31-0.38 m
+    # there vs 0.45 m required); rewarding the COM's height favours leaves that arrive high,
+    # i.e. straight, instead of merely energetic.
+    height_weight: float = 0.0
     # Stop (NoPathFoundError) once this many children were simulated; 0 = no budget.
     max_nodes: int = 0
 
@@ -121,6 +127,7 @@ class PlannerConfig:
             ("distance_accel_max", self.distance_accel_max >= 0),
             ("goal_angle_tol", self.goal_angle_tol > 0),
             ("goal_rate_max", self.goal_rate_max >= 0),
+            ("height_weight", self.height_weight >= 0),
             ("goal_lqr_cost_max", self.goal_lqr_cost_max >= 0),
             ("posture_kp", self.posture_kp >= 0),
             ("posture_kd", self.posture_kd >= 0),
@@ -176,6 +183,10 @@ PRESETS: dict[str, dict] = {
 #: (cost-to-go <= 12, measured: PAAAA plans ending below ~15 are held by the 2 N m LQR, above
 #: ~30 they fall), so a balance controller can keep the chain up after the plan.
 PRESETS["catch"] = dict(PRESETS["tuned"], goal_lqr_cost_max=12.0)
+#: "papap": "tuned" plus the COM-height term in the metric (height_weight) and a finer search
+#: integrator (30 RK4 sub-steps per Δt, so fewer goal leaves are integration artefacts that the
+#: accurate refinement rejects): the settings of the first verified PAPAP swing-up (seed 0).
+PRESETS["papap"] = dict(PRESETS["tuned"], pattern="PAPAP", height_weight=1.0, substeps=30)
 
 
 @dataclass
@@ -314,7 +325,7 @@ class ChainProblem(PlanningProblem):
         energy = info[0]
         cost_raw = np.abs(energy - self.energy_goal) / self.energy_span
         stats["best_metric_cost"] = min(stats["best_metric_cost"], float(cost_raw.min()))
-        return self.energy_metric(energy, q)
+        return self.energy_metric(energy, q, com=info[1:])
 
     def failure_summary(self, stats):
         return (
@@ -328,9 +339,16 @@ class ChainProblem(PlanningProblem):
             r >= c.goal_distance_fraction * self.r_max
         )
 
-    def energy_metric(self, energy: np.ndarray, q: np.ndarray) -> np.ndarray:
-        """H in [0, 1]: 1 closest. Energy difference (normalized) plus the straightness penalty."""
+    def energy_metric(self, energy: np.ndarray, q: np.ndarray, com=None) -> np.ndarray:
+        """H in [0, 1]: 1 closest. Energy difference (normalized) plus the straightness penalty,
+        plus the COM-height term (``PlannerConfig.height_weight``) if ``com`` = (wrapped COM
+        angle, COM distance) is given."""
         cost = np.abs(energy - self.energy_goal) / self.energy_span
+        if self.config.height_weight > 0 and com is not None:
+            angle, r = com
+            cost = cost + self.config.height_weight * (self.r_max - r * np.cos(angle)) / (
+                2.0 * self.r_max
+            )
         cost = cost + np.abs(q) @ self.straight_weights
         lo, hi = float(cost.min()), float(cost.max())
         if hi - lo < 1e-15:
