@@ -27,7 +27,6 @@ from pydrake.multibody.tree import (
 from pydrake.systems.analysis import Simulator
 
 from tspfl_drake.kernel import NotPlanarChainError, PlanarChainKernel, _sincos
-from tspfl_drake.littledog import add_littledog_sagittal
 from tspfl_drake.models import (
     PendulumSpec,
     acrobot_spec,
@@ -113,13 +112,9 @@ def _pendulum(spec):
 def _littledog_sagittal(*, unlimited=False):
     """LittleDog's sagittal PAAAA model: links lumped from the 3-D robot, offset COMs, frames
     at the joints with non-collinear link vectors (the rear-up planner's model)."""
-    plant = MultibodyPlant(0.0)
-    add_littledog_sagittal(plant)
-    if unlimited:
-        for a in plant.GetJointActuatorIndices():
-            plant.get_joint_actuator(a).set_effort_limit(math.inf)
-    plant.Finalize()
-    return plant
+    from tspfl_drake.rear_up import make_sagittal_plant
+
+    return make_sagittal_plant(unlimited=unlimited)
 
 
 MODELS = {
