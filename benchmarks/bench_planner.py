@@ -172,7 +172,7 @@ def main():
     )
     ap.add_argument("--patterns", nargs="+", default=["AAAAA", "PAAAA", "PAPAA", "PAPAP"])
     ap.add_argument("--seeds", type=int, default=10)
-    ap.add_argument("--preset", default="tuned", choices=["tuned", "paper"])
+    ap.add_argument("--preset", default="tuned", choices=["tuned", "paper", "catch", "papap"])
     args = ap.parse_args()
     # Warm the numba cache so the first timed run does not include compilation.
     _warm()
