@@ -699,94 +699,9 @@ def _integrate_batch(q, v, u, dt, substeps, prm, sc, bmat, elim, qlo, qhi, qout,
 
 
 @njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
-def _pfl_rows(lo, hi, q, v, V, prm, sc, pidx, aidx, b2p, sig_th, tau, sig):
-    n = q.shape[1]
-    nm = pidx.shape[0]
-    nl = aidx.shape[0]
-    na = b2p.shape[0]
-    w = np.empty((_NW, n))
-    M = np.empty((n, n))
-    h = np.empty(n)
-    pc = np.empty(4)
-    Jc = np.empty((2, n))
-    A11 = np.empty((nm, nm))
-    X = np.empty((nm, nl + 1))
-    jt = np.empty((2, n))
-    jb = np.empty((2, nl))
-    K = np.empty((nl, 2))
-    aq = np.empty((n, 2))
-    bq = np.empty(n)
-    au = np.empty((na, 2))
-    bu = np.empty(na)
-    for b in range(lo, hi):
-        sig[b] = _pfl_node(
-            q[b],
-            v[b],
-            prm,
-            sc,
-            pidx,
-            aidx,
-            b2p,
-            sig_th,
-            w,
-            M,
-            h,
-            pc,
-            Jc,
-            A11,
-            X,
-            jt,
-            jb,
-            K,
-            aq,
-            bq,
-            au,
-            bu,
-        )
-        for ia in range(V.shape[0]):
-            v0 = V[ia, 0]
-            v1 = V[ia, 1]
-            for k in range(na):
-                tau[b, ia, k] = au[k, 0] * v0 + au[k, 1] * v1 + bu[k]
-
-
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
-def _null_space_term(r, M, X, jb, K, pidx, aidx, b2p, dq, bu):
-    """Adds Theorem 2's α (I - J̄⁺J̄) q̈2_ref (``r``, α folded in) to a node's map (bu).
-
-    δq̈2 = r - K (J̄ r), δq̈1 = -M11⁻¹ M12 δq̈2 (= -X12 δq̈2), δτ2 = [M21 M22] δq̈, δu = B2⁺ δτ2;
-    ``dq`` is scratch (n,). The task acceleration is unchanged: J̄ δq̈2 = 0 exactly where λ = 0.
-    """
-    n = M.shape[0]
-    nm = pidx.shape[0]
-    nl = aidx.shape[0]
-    na = b2p.shape[0]
-    t0 = 0.0
-    t1 = 0.0
-    for c in range(nl):
-        t0 += jb[0, c] * r[c]
-        t1 += jb[1, c] * r[c]
-    for c in range(nl):
-        dq[aidx[c]] = r[c] - (K[c, 0] * t0 + K[c, 1] * t1)
-    for a in range(nm):
-        t = 0.0
-        for c in range(nl):
-            t += X[a, c] * dq[aidx[c]]
-        dq[pidx[a]] = -t
-    for c in range(nl):
-        i = aidx[c]
-        t = 0.0
-        for j in range(n):
-            t += M[i, j] * dq[j]
-        for k in range(na):
-            bk = b2p[k, c]
-            if bk != 0.0:
-                bu[k] += bk * t
-
-
-@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
-def _pfl_ref_rows(lo, hi, q, v, V, R, prm, sc, pidx, aidx, b2p, sig_th, tau, sig):
-    """As :func:`_pfl_rows`, plus the null-space reference R[b] (nl,) of every node."""
+def _pfl_rows(lo, hi, q, v, V, R, use_ref, prm, sc, pidx, aidx, b2p, sig_th, tau, sig):
+    """Torques of nodes lo..hi-1 under every action; with ``use_ref`` plus Theorem 2's
+    null-space reference R[b] (nl,) of every node (R is ignored otherwise)."""
     n = q.shape[1]
     nm = pidx.shape[0]
     nl = aidx.shape[0]
@@ -831,7 +746,8 @@ def _pfl_ref_rows(lo, hi, q, v, V, R, prm, sc, pidx, aidx, b2p, sig_th, tau, sig
             au,
             bu,
         )
-        _null_space_term(R[b], M, X, jb, K, pidx, aidx, b2p, dq, bu)
+        if use_ref:
+            _null_space_term(R[b], M, X, jb, K, pidx, aidx, b2p, dq, bu)
         for ia in range(V.shape[0]):
             v0 = V[ia, 0]
             v1 = V[ia, 1]
@@ -839,30 +755,42 @@ def _pfl_ref_rows(lo, hi, q, v, V, R, prm, sc, pidx, aidx, b2p, sig_th, tau, sig
                 tau[b, ia, k] = au[k, 0] * v0 + au[k, 1] * v1 + bu[k]
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
-def _pfl_ref_batch(q, v, V, R, prm, sc, pidx, aidx, b2p, sig_th, tau, sig):
-    nb = q.shape[0]
-    for ch in prange((nb + _CHUNK - 1) // _CHUNK):
-        _pfl_ref_rows(
-            ch * _CHUNK,
-            min(nb, (ch + 1) * _CHUNK),
-            q,
-            v,
-            V,
-            R,
-            prm,
-            sc,
-            pidx,
-            aidx,
-            b2p,
-            sig_th,
-            tau,
-            sig,
-        )
+@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+def _null_space_term(r, M, X, jb, K, pidx, aidx, b2p, dq, bu):
+    """Adds Theorem 2's α (I - J̄⁺J̄) q̈2_ref (``r``, α folded in) to a node's map (bu).
+
+    δq̈2 = r - K (J̄ r), δq̈1 = -M11⁻¹ M12 δq̈2 (= -X12 δq̈2), δτ2 = [M21 M22] δq̈, δu = B2⁺ δτ2;
+    ``dq`` is scratch (n,). The task acceleration is unchanged: J̄ δq̈2 = 0 exactly where λ = 0.
+    """
+    n = M.shape[0]
+    nm = pidx.shape[0]
+    nl = aidx.shape[0]
+    na = b2p.shape[0]
+    t0 = 0.0
+    t1 = 0.0
+    for c in range(nl):
+        t0 += jb[0, c] * r[c]
+        t1 += jb[1, c] * r[c]
+    for c in range(nl):
+        dq[aidx[c]] = r[c] - (K[c, 0] * t0 + K[c, 1] * t1)
+    for a in range(nm):
+        t = 0.0
+        for c in range(nl):
+            t += X[a, c] * dq[aidx[c]]
+        dq[pidx[a]] = -t
+    for c in range(nl):
+        i = aidx[c]
+        t = 0.0
+        for j in range(n):
+            t += M[i, j] * dq[j]
+        for k in range(na):
+            bk = b2p[k, c]
+            if bk != 0.0:
+                bu[k] += bk * t
 
 
 @njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
-def _pfl_batch(q, v, V, prm, sc, pidx, aidx, b2p, sig_th, tau, sig):
+def _pfl_batch(q, v, V, R, use_ref, prm, sc, pidx, aidx, b2p, sig_th, tau, sig):
     nb = q.shape[0]
     for ch in prange((nb + _CHUNK - 1) // _CHUNK):
         _pfl_rows(
@@ -871,6 +799,8 @@ def _pfl_batch(q, v, V, prm, sc, pidx, aidx, b2p, sig_th, tau, sig):
             q,
             v,
             V,
+            R,
+            use_ref,
             prm,
             sc,
             pidx,
@@ -1486,30 +1416,20 @@ class PlanarChainKernel:
         tau = np.empty((q.shape[0], V.shape[0], self.num_actuators))
         sig = np.empty(q.shape[0])
         if q2dd_ref is None:
-            _run(
-                _pfl_batch,
-                q,
-                v,
-                V,
-                self._prm,
-                self._sc,
-                self.passive_indices,
-                self.actuated_indices,
-                self._b2p,
-                s,
-                tau,
-                sig,
-            )
-            return tau, sig
-        R = _as_batch("q2dd_ref", q2dd_ref, len(self.actuated_indices))
-        if R.shape[0] != q.shape[0]:
-            raise ValueError(f"q2dd_ref must have one row per state, got {R.shape} for {q.shape}")
+            R, use_ref = np.zeros((q.shape[0], len(self.actuated_indices))), False
+        else:
+            R, use_ref = _as_batch("q2dd_ref", q2dd_ref, len(self.actuated_indices)), True
+            if R.shape[0] != q.shape[0]:
+                raise ValueError(
+                    f"q2dd_ref must have one row per state, got {R.shape} for {q.shape}"
+                )
         _run(
-            _pfl_ref_batch,
+            _pfl_batch,
             q,
             v,
             V,
             R,
+            use_ref,
             self._prm,
             self._sc,
             self.passive_indices,
