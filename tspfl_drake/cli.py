@@ -127,7 +127,6 @@ def swingup(
     ``pattern`` and ``seed`` override the config file when given; the config file overrides the
     preset. ``out`` defaults to ``out/swingup_<PATTERN>``.
     """
-    import json
     import time
     from dataclasses import asdict, replace
     from pathlib import Path
@@ -136,9 +135,8 @@ def swingup(
     from tqdm import tqdm
 
     from tspfl_drake import models, viz
-    from tspfl_drake.errors import NoPathFoundError
-    from tspfl_drake.plan import plan_from_search, resimulate
-    from tspfl_drake.planner import PlannerConfig, plan_swingup
+    from tspfl_drake.plan import plan_from_search, resimulate, swingup_meta
+    from tspfl_drake.planner import PlannerConfig, plan_swingup_with_restarts
 
     cfg = PlannerConfig.preset(preset)
     if config:
@@ -149,10 +147,9 @@ def swingup(
     out.mkdir(parents=True, exist_ok=True)
     plant = models.make_pendulum_plant(cfg.pattern)
     t0 = time.perf_counter()
-    result, tried, failures = None, [], []
-    for attempt in range(restarts + 1):
-        c = replace(cfg, seed=cfg.seed + attempt)
-        tried.append(c.seed)
+    bars = []
+
+    def progress_for(c):
         bar = tqdm(
             total=c.depth_limit,
             desc=f"{c.pattern} seed {c.seed}",
@@ -161,8 +158,9 @@ def swingup(
             file=sys.stderr,
             leave=False,
         )
+        bars.append(bar)
 
-        def tick(depth, st, bar=bar):
+        def tick(depth, st):
             bar.update(depth - bar.n)
             bar.set_postfix(
                 best=f"{st['best_metric_cost']:.3f}",
@@ -171,30 +169,17 @@ def swingup(
                 rejJ=st["rejected_joint_limit"],
             )
 
-        try:
-            result = plan_swingup(plant, c, progress=tick)
-            cfg = c
-            bar.close()
-            break
-        except NoPathFoundError as e:
-            bar.close()
-            failures.append(
-                dict(
-                    seed=c.seed,
-                    message=str(e),
-                    **{
-                        k: e.stats[k]
-                        for k in (
-                            "depth_reached",
-                            "nodes_simulated",
-                            "rejected_torque",
-                            "rejected_joint_limit",
-                            "min_angle_error",
-                        )
-                    },
-                )
-            )
-            print(f"seed {c.seed}: {e}", file=stream)
+        return tick
+
+    def on_failure(c, e):
+        print(f"seed {c.seed}: {e}", file=stream)
+
+    result, cfg, failures = plan_swingup_with_restarts(
+        plant, cfg, restarts, progress_for=progress_for, on_failure=on_failure
+    )
+    for bar in bars:
+        bar.close()
+    tried = [f["seed"] for f in failures] + ([cfg.seed] if result is not None else [])
     wall = time.perf_counter() - t0
     report = dict(
         pattern=cfg.pattern,
@@ -219,23 +204,7 @@ def swingup(
             file=stream,
         )
         return report
-    spec = models.paper_pendulum(cfg.pattern)
-    meta = dict(
-        problem=dict(
-            pattern=cfg.pattern,
-            masses=spec.link("masses"),
-            lengths=spec.link("lengths"),
-            inertias=spec.link("inertias"),
-            torque_limit=spec.torque_limit,
-            joint_limit=spec.joint_limit,
-            start="hanging at rest",
-            goal=dict(angle_tol=cfg.goal_angle_tol, distance_fraction=cfg.goal_distance_fraction),
-        ),
-        planner=asdict(cfg),
-        seed=cfg.seed,
-        stats={k: v for k, v in result.stats.items() if k != "leaves_per_depth"},
-    )
-    plan = plan_from_search(plant, result, meta=json.loads(json.dumps(meta)))
+    plan = plan_from_search(plant, result, meta=swingup_meta(cfg, result))
     plan.save(out / "plan.npz")
     rs = resimulate(
         plant,

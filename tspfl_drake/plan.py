@@ -157,6 +157,34 @@ def plan_from_search(plant, result, *, meta: dict) -> Plan:
     ).validate("new plan")
 
 
+def swingup_meta(config, result) -> dict:
+    """``meta`` of a swing-up plan: the problem (the paper's pendulum of ``config.pattern``,
+    start, goal), the planner parameters, the seed and the search statistics (JSON-ready)."""
+    from dataclasses import asdict
+
+    from tspfl_drake.models import paper_pendulum
+
+    spec = paper_pendulum(config.pattern)
+    meta = dict(
+        problem=dict(
+            pattern=config.pattern,
+            masses=spec.link("masses"),
+            lengths=spec.link("lengths"),
+            inertias=spec.link("inertias"),
+            torque_limit=spec.torque_limit,
+            joint_limit=spec.joint_limit,
+            start="hanging at rest",
+            goal=dict(
+                angle_tol=config.goal_angle_tol, distance_fraction=config.goal_distance_fraction
+            ),
+        ),
+        planner=asdict(config),
+        seed=config.seed,
+        stats={k: v for k, v in result.stats.items() if k != "leaves_per_depth"},
+    )
+    return json.loads(json.dumps(meta))
+
+
 @dataclass
 class Resimulation:
     """Drake's verdict on a plan (open-loop replay of ``u`` on the MultibodyPlant)."""

@@ -689,3 +689,48 @@ def _extract(levels, hit, V, dt, stats) -> SearchResult:
         dt=dt,
         stats=stats,
     )
+
+
+#: Diagnostics kept per failed attempt of :func:`plan_swingup_with_restarts`.
+FAILURE_KEYS = (
+    "depth_reached",
+    "nodes_simulated",
+    "rejected_torque",
+    "rejected_joint_limit",
+    "min_angle_error",
+)
+
+
+def plan_swingup_with_restarts(
+    plant,
+    config: PlannerConfig,
+    restarts: int,
+    *,
+    progress_for: Callable[[PlannerConfig], Callable | None] | None = None,
+    on_failure: Callable[[PlannerConfig, NoPathFoundError], None] | None = None,
+):
+    """:func:`plan_swingup` with ``config.seed``, then the next ``restarts`` seeds.
+
+    Args:
+      progress_for: called with each attempt's config; returns its ``progress`` callback.
+      on_failure: called with the config and the error of each failed attempt.
+    Returns:
+      ``(result, config_used, failures)``: ``result`` is None if every seed failed; each
+      failure is a dict with ``seed``, ``message`` and the :data:`FAILURE_KEYS` statistics.
+    """
+    from dataclasses import replace
+
+    failures = []
+    for attempt in range(int(restarts) + 1):
+        c = replace(config, seed=config.seed + attempt)
+        try:
+            result = plan_swingup(plant, c, progress=progress_for(c) if progress_for else None)
+        except NoPathFoundError as e:
+            failures.append(
+                dict(seed=c.seed, message=str(e), **{k: e.stats.get(k) for k in FAILURE_KEYS})
+            )
+            if on_failure:
+                on_failure(c, e)
+            continue
+        return result, c, failures
+    return None, config, failures

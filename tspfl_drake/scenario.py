@@ -20,7 +20,6 @@ scenario file's folder. Unknown keys, wrong types and missing files raise
 """
 
 import dataclasses
-import json
 import math
 import sys
 import types
@@ -371,8 +370,8 @@ def _plan_for(e: SwingupExperiment, path: Path, stream):
     from tspfl_drake import models
     from tspfl_drake.cli import load_planner_config
     from tspfl_drake.errors import NoPathFoundError
-    from tspfl_drake.plan import Plan, plan_from_search
-    from tspfl_drake.planner import PlannerConfig, plan_swingup
+    from tspfl_drake.plan import Plan, plan_from_search, swingup_meta
+    from tspfl_drake.planner import PlannerConfig, plan_swingup_with_restarts
 
     if e.plan_file:
         plan = Plan.load(_resolve(path, e.plan_file))
@@ -386,27 +385,21 @@ def _plan_for(e: SwingupExperiment, path: Path, stream):
     if e.planner_config:
         cfg = load_planner_config(_resolve(path, e.planner_config), cfg)
     plant = models.make_pendulum_plant(e.pattern)
-    failures = []
-    for attempt in range(e.restarts + 1):
-        c = dataclasses.replace(cfg, pattern=e.pattern, seed=e.seed + attempt)
-        try:
-            result = plan_swingup(plant, c)
-        except NoPathFoundError as err:
-            failures.append(dict(seed=c.seed, message=str(err)))
-            print(f"{e.pattern} seed {c.seed}: {err}", file=stream)
-            continue
-        meta = dict(
-            problem=dict(pattern=e.pattern, start="hanging at rest", goal="COM upright"),
-            planner=dataclasses.asdict(c),
-            seed=c.seed,
-            stats={k: v for k, v in result.stats.items() if k != "leaves_per_depth"},
-        )
-        plan = plan_from_search(plant, result, meta=json.loads(json.dumps(meta)))
-        return plan, dict(source="planned", seed=c.seed, failures=failures, **meta["stats"])
-    raise NoPathFoundError(
-        f"no {e.pattern} swing-up found with seeds {e.seed}..{e.seed + e.restarts}",
-        stats=dict(failures=failures),
+    cfg = dataclasses.replace(cfg, pattern=e.pattern, seed=e.seed)
+    result, used, failures = plan_swingup_with_restarts(
+        plant,
+        cfg,
+        e.restarts,
+        on_failure=lambda c, err: print(f"{e.pattern} seed {c.seed}: {err}", file=stream),
     )
+    if result is None:
+        raise NoPathFoundError(
+            f"no {e.pattern} swing-up found with seeds {e.seed}..{e.seed + e.restarts}",
+            stats=dict(failures=failures),
+        )
+    meta = swingup_meta(used, result)
+    plan = plan_from_search(plant, result, meta=meta)
+    return plan, dict(source="planned", seed=used.seed, failures=failures, **meta["stats"])
 
 
 def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Built:
