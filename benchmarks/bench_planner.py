@@ -24,7 +24,7 @@ import numpy as np
 from tspfl_drake import models
 from tspfl_drake.errors import NoPathFoundError
 from tspfl_drake.plan import plan_from_search, resimulate
-from tspfl_drake.planner import PlannerConfig, plan_swingup
+from tspfl_drake.planner import PRESETS, PlannerConfig, plan_swingup
 from tspfl_drake.rollout import KernelRollout
 
 
@@ -128,18 +128,22 @@ def run_jointspace(pattern="PAAAA", seed=0, accel_max=20.0):
 
 
 def run_invariance(ns=(3, 5, 7, 10), seeds=3):
+    """Cost per depth = children simulated per depth (the search's cost, which the paper says
+    is invariant to the number of links) x wall time per simulated child (the dynamics' cost,
+    O(n) per evaluation with the articulated-body kernel)."""
     print("\n== invariance: P + (n-1)A ==")
     print(
-        f"{'n':>3} {'torque':>9} {'ms/depth':>9} {'success':>8} {'med nodes':>10} {'med depth':>9}"
+        f"{'n':>3} {'torque':>9} {'ms/depth':>9} {'children/depth':>14} {'us/child':>9} "
+        f"{'success':>8} {'med nodes':>10} {'med depth':>9}"
     )
-    per_depth = {}
+    rows = {}
     for n in ns:
         pattern = "P" + "A" * (n - 1)
         for label, limit in (("scaled", 2.0 * (n / 5.0) ** 2), ("2 N m", 2.0)):
             plant = models.make_pendulum_plant(
                 models.PendulumSpec(pattern=pattern, torque_limit=limit)
             )
-            times, nodes, depths, ok = [], [], [], 0
+            times, per_depth, per_child, nodes, depths, ok = [], [], [], [], [], 0
             for seed in range(seeds):
                 cfg = PlannerConfig.preset("tuned", pattern=pattern, seed=seed)
                 t0 = time.perf_counter()
@@ -149,19 +153,29 @@ def run_invariance(ns=(3, 5, 7, 10), seeds=3):
                     st, d = res.stats, len(res.u)
                 except NoPathFoundError as e:
                     st, d = e.stats, e.stats["depth_reached"]
-                times.append((time.perf_counter() - t0) / max(1, d))
+                wall = time.perf_counter() - t0
+                times.append(wall / max(1, d))
+                per_depth.append(st["nodes_simulated"] / max(1, d))
+                per_child.append(wall / max(1, st["nodes_simulated"]))
                 nodes.append(st["nodes_simulated"])
                 depths.append(d)
-            ms = 1e3 * statistics.median(times)
-            per_depth[(n, label)] = ms
-            print(
-                f"{n:>3} {label:>9} {ms:>9.1f} {ok:>5}/{seeds:<2} "
-                f"{statistics.median(nodes):>10.0f} {statistics.median(depths):>9.0f}"
+            r = rows[(n, label)] = dict(
+                ms=1e3 * statistics.median(times),
+                children=statistics.median(per_depth),
+                us=1e6 * statistics.median(per_child),
             )
-    if (3, "scaled") in per_depth and (10, "scaled") in per_depth:
+            print(
+                f"{n:>3} {label:>9} {r['ms']:>9.1f} {r['children']:>14.0f} {r['us']:>9.2f} "
+                f"{ok:>5}/{seeds:<2} {statistics.median(nodes):>10.0f} "
+                f"{statistics.median(depths):>9.0f}"
+            )
+    if (3, "scaled") in rows and (10, "scaled") in rows:
+        hi, lo = rows[(10, "scaled")], rows[(3, "scaled")]
         print(
-            f"per-depth cost ratio 10 links / 3 links (scaled torque): "
-            f"{per_depth[(10, 'scaled')] / per_depth[(3, 'scaled')]:.2f}x (target <= 2x)"
+            "10 links / 3 links (scaled torque): "
+            f"cost per depth {hi['ms'] / lo['ms']:.2f}x (target <= 2x) = "
+            f"children per depth {hi['children'] / lo['children']:.2f}x "
+            f"x wall per child {hi['us'] / lo['us']:.2f}x"
         )
 
 
@@ -172,7 +186,7 @@ def main():
     )
     ap.add_argument("--patterns", nargs="+", default=["AAAAA", "PAAAA", "PAPAA", "PAPAP"])
     ap.add_argument("--seeds", type=int, default=10)
-    ap.add_argument("--preset", default="tuned", choices=["tuned", "paper", "catch", "papap"])
+    ap.add_argument("--preset", default="tuned", choices=sorted(PRESETS))
     args = ap.parse_args()
     # Warm the numba cache so the first timed run does not include compilation.
     _warm()

@@ -134,9 +134,10 @@ def test_config_validation_and_yaml(tmp_path):
     with pytest.raises(ValueError, match="preset"):
         PlannerConfig.preset("nope")
     f = tmp_path / "cfg.yaml"
-    f.write_text("pattern: PAPAA\nseed: 3\ndt: 0.1\n")
+    f.write_text("pattern: PAPAA\nseed: 3\ndt: 0.1\ndiversity_resolution: [0.1, 0.02, 1, 0.1]\n")
     cfg = yaml_load_typed(schema=PlannerConfig, filename=str(f), defaults=PlannerConfig())
     assert (cfg.pattern, cfg.seed, cfg.dt, cfg.n_values) == ("PAPAA", 3, 0.1, 11)
+    assert cfg.diversity_resolution == [0.1, 0.02, 1.0, 0.1]
     assert PlannerConfig().leaves == 242 and len(PlannerConfig().actions()) == 121
 
 
@@ -373,3 +374,56 @@ def test_papap_swingup_found_and_verified_by_drake(plants):
     assert rs.final_com_angle_error <= 0.1
     assert rs.final_com_distance >= 0.9 * 0.5
     assert rs.passed, rs.summary()
+
+
+def test_task_state_matches_the_plants_com_task(plants):
+    """The diversity bins use [θ, r, θ̇, ṙ]: equal to ComAngleLength's y and J v on the plant."""
+    from tspfl_drake.planner import ChainProblem
+    from tspfl_drake.task_space import ComAngleLength
+
+    plant = plants["PAPAA"]
+    problem = ChainProblem(plant, PlannerConfig.preset("diverse", pattern="PAPAA"))
+    kernel = KernelRollout(plant, dt=0.15, substeps=1).kernel
+    task, ctx = ComAngleLength(plant), plant.CreateDefaultContext()
+    rng = np.random.default_rng(3)
+    q, v = rng.uniform(-3, 3, (6, 5)), rng.uniform(-5, 5, (6, 5))
+    ts = problem.task_state(kernel, q, v)
+    for i in range(len(q)):
+        plant.SetPositionsAndVelocities(ctx, np.concatenate([q[i], v[i]]))
+        y, J, _ = task.Eval(plant, ctx)
+        wrapped = (y[0] + math.pi) % (2 * math.pi) - math.pi
+        np.testing.assert_allclose(ts[i], [wrapped, y[1], *(J @ v[i])], rtol=1e-9, atol=1e-9)
+
+
+def test_diversity_pruning_puts_each_cells_best_first():
+    from tspfl_drake.planner import _one_per_cell_first
+
+    order = np.array([4, 0, 3, 1, 2, 5])  # children, best score first
+    cell = np.array([7, 7, 8, 7, 8, 9])  # cell of child 0..5
+    # The best child of cell 8 is 4, of cell 7 is 0, of cell 9 is 5; then 3, 1, 2 in order.
+    assert _one_per_cell_first(order, cell).tolist() == [4, 0, 5, 3, 1, 2]
+
+
+def test_diversity_pruning_config_errors(plants):
+    with pytest.raises(ValueError, match="diversity_resolution"):
+        PlannerConfig(diversity_resolution=[0.1, 0.0, 0.1, 0.1]).validate()
+    cfg = PlannerConfig.preset("diverse", pattern="PAAAA", diversity_resolution=[0.1, 0.1])
+    with pytest.raises(ValueError, match="has 2 entries.*has 4"):
+        plan_swingup(plants["PAAAA"], cfg)
+
+
+def test_diverse_preset_finds_papaa_where_tuned_fails(plants):
+    """Seed 2: with "tuned" every PAPAA leaf soon descends from one early node and the tree
+    dies at depth 42 (all children rejected); "diverse" (one leaf per task-state cell first,
+    K = 6) finds a swing-up that Drake's re-simulation passes. Over seeds 0-29 the measured
+    rates are 27/30 vs 10/30 (benchmarks/bench_planner.py)."""
+    plant = plants["PAPAA"]
+    with pytest.raises(NoPathFoundError):
+        plan_swingup(plant, PlannerConfig.preset("tuned", pattern="PAPAA", seed=2))
+    cfg = PlannerConfig.preset("diverse", pattern="PAPAA", seed=2)
+    assert PlannerConfig().diversity_resolution == []  # off by default (the paper's pruning)
+    result = plan_swingup(plant, cfg)
+    rs = resimulate(plant, plan_from_search(plant, result, meta={"seed": 2}))
+    assert rs.passed, rs.summary()
+    assert rs.max_abs_torque <= 2.0 and rs.final_com_angle_error <= 0.1
+    assert rs.final_com_distance >= 0.45

@@ -305,7 +305,9 @@ def main(argv=None) -> int:
     sw.add_argument("--seed", type=int, default=None, help="(default: the config's, else 0)")
     sw.add_argument("--restarts", type=int, default=0, help="retry with the next seeds")
     sw.add_argument("--config", default=None, help="PlannerConfig YAML (yaml_load_typed)")
-    sw.add_argument("--preset", default="tuned", choices=["paper", "tuned", "catch", "papap"])
+    from tspfl_drake.planner import PRESETS
+
+    sw.add_argument("--preset", default="tuned", choices=sorted(PRESETS))
     sw.add_argument("--no-progress", action="store_true")
     rn = sub.add_parser("run", help="run a scenario file (diagrams/*.yaml)")
     rn.add_argument("scenario", help="scenario YAML file")

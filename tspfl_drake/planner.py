@@ -109,6 +109,14 @@ class PlannerConfig:
     # there vs 0.45 m required); rewarding the COM's height favours leaves that arrive high,
     # i.e. straight, instead of merely energetic.
     height_weight: float = 0.0
+    # Improvement beyond the paper (empty = off): diversity in Algorithm 2's pruning. Children
+    # are binned by their task state (the problem's PlanningProblem.task_state; for the swing-up
+    # [COM angle, COM distance, their rates]) in cells of these sizes (rad, m, rad/s, m/s), and
+    # only the best-scored child of each cell competes for the B leaf slots; the others fill
+    # the slots left over, in score order. Without it the kept leaves soon all descend from one
+    # node a few depths back (measured: by depth 20 every PAPAA leaf shares its depth-5
+    # ancestor), so a seed's fate is settled early; near-identical children also waste slots.
+    diversity_resolution: list[float] = field(default_factory=list)
     # Stop (NoPathFoundError) once this many children were simulated; 0 = no budget.
     max_nodes: int = 0
 
@@ -133,6 +141,7 @@ class PlannerConfig:
             ("posture_kd", self.posture_kd >= 0),
             ("torque_mode", self.torque_mode in ("hold", "pfl")),
             ("torque_limit_scale", self.torque_limit_scale > 0),
+            ("diversity_resolution", all(r > 0 for r in self.diversity_resolution)),
         ]
         for name, ok in checks:
             if not ok:
@@ -148,7 +157,9 @@ class PlannerConfig:
         the rest state that otherwise fill the tree, since every command with zero angle
         acceleration maps to zero torque at the singular hanging pose) and settings the paper
         leaves open (action ranges, σ threshold, α, metric weight), chosen from seed sweeps
-        on AAAAA/PAAAA/PAPAA."""
+        on AAAAA/PAAAA/PAPAA; ``"diverse"`` is ``"tuned"`` with diversity pruning
+        (``diversity_resolution``) and K = 6, the reliable choice for PAPAA; ``"papap"`` is the
+        setting of the first verified PAPAP swing-up."""
         if name not in PRESETS:
             raise ValueError(f"unknown planner preset {name!r}; choose from {sorted(PRESETS)}")
         return cls(**{**PRESETS[name], **overrides})
@@ -183,6 +194,11 @@ PRESETS: dict[str, dict] = {
 #: (cost-to-go <= 12, measured: PAAAA plans ending below ~15 are held by the 2 N m LQR, above
 #: ~30 they fall), so a balance controller can keep the chain up after the plan.
 PRESETS["catch"] = dict(PRESETS["tuned"], goal_lqr_cost_max=12.0)
+#: "diverse": "tuned" with diversity pruning (one leaf per task-state cell first) and a wider
+#: tree (K = 6, B = 726): PAPAA 27/30 seeds (0-29) against 10/30 for "tuned" (K = 6 alone: 18/30).
+PRESETS["diverse"] = dict(
+    PRESETS["tuned"], branching=6, diversity_resolution=[0.15, 0.03, 0.6, 0.15]
+)
 #: "papap": "tuned" plus the COM-height term in the metric (height_weight) and a finer search
 #: integrator (30 RK4 sub-steps per Δt, so fewer goal leaves are integration artefacts that the
 #: accurate refinement rejects): the settings of the first verified PAPAP swing-up (seed 0).
@@ -231,6 +247,14 @@ class PlanningProblem:
     def metric(self, q, v, info, stats: dict) -> np.ndarray:
         """Algorithm 2's H in [0, 1] per child (1 = closest to the goal)."""
         raise NotImplementedError
+
+    #: Names of the columns of :meth:`task_state`.
+    task_state_names: tuple[str, ...] = ()
+
+    def task_state(self, kernel, q, v) -> np.ndarray | None:
+        """The task-space state (B, k) that ``PlannerConfig.diversity_resolution`` bins
+        children by, or None (the problem does not support diversity pruning)."""
+        return None
 
     def near_goal(self, info) -> np.ndarray | None:
         """Mask of the children worth a goal test between nodes (``PlannerConfig.goal_substeps``);
@@ -320,6 +344,18 @@ class ChainProblem(PlanningProblem):
 
     def near_goal(self, info):
         return np.abs(info[1]) < 1.0
+
+    task_state_names = ("COM angle (rad)", "COM distance (m)", "its rate (rad/s)", "rate (m/s)")
+
+    def task_state(self, kernel, q, v):
+        """[wrapped COM angle from up, COM distance, their time derivatives] per child."""
+        d = kernel.com(q) - kernel.params.joint_origin
+        dd = np.einsum("bij,bj->bi", kernel.com_jacobian(q), v)
+        r2 = np.maximum(np.sum(d * d, axis=1), 1e-300)
+        r = np.sqrt(r2)
+        angle = np.arctan2(d[:, 0], d[:, 1])  # = atan2(-x, -z) - pi, wrapped to (-pi, pi]
+        angle_rate = (d[:, 1] * dd[:, 0] - d[:, 0] * dd[:, 1]) / r2
+        return np.column_stack([angle, r, angle_rate, np.sum(d * dd, axis=1) / r])
 
     def metric(self, q, v, info, stats):
         energy = info[0]
@@ -516,6 +552,8 @@ def plan(
     q0, v0 = problem.start()
     q = np.asarray(q0, dtype=float).reshape(1, -1)
     v = np.asarray(v0, dtype=float).reshape(1, -1)
+    if config.diversity_resolution:
+        _cells(problem, kern, dict(q=q, v=v), config)  # a bad setting fails before the search
     # Tree, one level per depth: parent index into the previous level, action, torque, state.
     levels = [
         dict(parent=np.array([-1]), action=np.array([-1]), u=np.zeros((1, len(limits))), q=q, v=v)
@@ -586,7 +624,10 @@ def plan(
         H = problem.metric(qc, vc, info, stats)
         if len(qc) > B:  # line 22-23, Algorithm 2
             score = (config.alpha * (H / 2.0) + (1.0 - config.alpha)) * rng.random(len(qc))
-            best = np.sort(np.argsort(-score, kind="stable")[:B])
+            order = np.argsort(-score, kind="stable")
+            if config.diversity_resolution:
+                order = _one_per_cell_first(order, _cells(problem, kern, level, config))
+            best = np.sort(order[:B])
             level = {k: a[best] for k, a in level.items()}
         levels.append(level)
         q, v = level["q"], level["v"]
@@ -599,6 +640,33 @@ def plan(
         f"{problem.failure_summary(stats)}",
         stats,
     )
+
+
+def _cells(problem, kernel, level, config) -> np.ndarray:
+    """Cell index per child of ``level`` on the problem's task-state grid."""
+    ts = problem.task_state(kernel, level["q"], level["v"])
+    if ts is None:
+        raise ValueError(
+            f"PlannerConfig.diversity_resolution is set but {type(problem).__name__} defines no "
+            "task_state to bin children by"
+        )
+    res = np.asarray(config.diversity_resolution, dtype=float)
+    if ts.shape[1] != len(res):
+        raise ValueError(
+            f"PlannerConfig.diversity_resolution has {len(res)} entries, but the task state of "
+            f"{type(problem).__name__} has {ts.shape[1]} ({problem.task_state_names})"
+        )
+    _, cell = np.unique(np.floor(ts / res).astype(np.int64), axis=0, return_inverse=True)
+    return cell.ravel()
+
+
+def _one_per_cell_first(order: np.ndarray, cell: np.ndarray) -> np.ndarray:
+    """``order`` (children, best first) with every child but the best of its cell moved behind
+    all the cells' best ones (keeping score order within both groups)."""
+    _, first = np.unique(cell[order], return_index=True)  # first = best in each cell
+    lead = np.zeros(len(order), dtype=bool)
+    lead[first] = True
+    return np.concatenate([order[lead], order[~lead]])
 
 
 def _goal_between_nodes(kernel, problem, config, parents, level, near_mask):
