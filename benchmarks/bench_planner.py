@@ -5,11 +5,13 @@
 
 Sections:
   seeds       per pattern over seeds 0..S-1: success rate, nodes simulated, wall s, duration,
-              Drake re-simulation verdict (tuned preset; --preset paper for the exact paper)
+              Drake re-simulation verdict (tuned preset; --preset paper for the exact paper,
+              --preset diverse for diversity pruning, --first-seed to move the seed window)
   jointspace  Sec. VI-B: the same search with actions in full joint space (N values per
               actuated joint, collocated PFL y = q2) under the task-space run's node budget
   invariance  patterns P + (n-1)A for n = 3, 5, 7, 10: cost per depth, nodes, success, with the
-              torque limit scaled to equal authority 2 (n/5)^2 N m and with a fixed 2 N m
+              torque limit scaled to equal authority 2 (n/5)^2 N m, a fixed 2 N m and none;
+              cost per depth is split into children per depth x wall time per child
 Child rollouts/s of the kernel vs the MultibodyPlant reference: benchmarks/bench_kernel.py.
 DirectCollocation + SNOPT on the same swing-up: benchmarks/bench_direct_collocation.py.
 """
@@ -32,23 +34,27 @@ def _med(a):
     return statistics.median(a) if a else float("nan")
 
 
-def run_seeds(patterns, seeds, preset, verify=True):
-    print(f"\n== seeds: preset '{preset}', seeds 0..{seeds - 1} ==")
+def run_seeds(patterns, seeds, preset, verify=True, first=0):
+    print(f"\n== seeds: preset '{preset}', seeds {first}..{first + seeds - 1} ==")
     print(
         f"{'pattern':8} {'success':>8} {'verified':>9} {'med nodes':>10} {'med wall s':>10} "
-        f"{'med dur s':>9}  failures (seed: closest wrapped COM angle)"
+        f"{'med dur s':>9}  failures (seed: closest wrapped COM angle/best r fraction in it)"
     )
     rows = {}
     for pattern in patterns:
         plant = models.make_pendulum_plant(pattern)
         ok, verified, nodes, wall, dur, fails = 0, 0, [], [], [], []
-        for seed in range(seeds):
+        for seed in range(first, first + seeds):
             cfg = PlannerConfig.preset(preset, pattern=pattern, seed=seed)
             t0 = time.perf_counter()
             try:
                 res = plan_swingup(plant, cfg)
             except NoPathFoundError as e:
-                fails.append(f"{seed}:{e.stats['min_angle_error']:.2f}")
+                st = e.stats
+                fails.append(
+                    f"{seed}:{st['min_angle_error']:.2f}"
+                    + (f"/r{st['upright_distance_fraction']:.2f}" if st["depth_reached"] else "")
+                )
                 continue
             wall.append(time.perf_counter() - t0)
             ok += 1
@@ -130,7 +136,9 @@ def run_jointspace(pattern="PAAAA", seed=0, accel_max=20.0):
 def run_invariance(ns=(3, 5, 7, 10), seeds=3):
     """Cost per depth = children simulated per depth (the search's cost, which the paper says
     is invariant to the number of links) x wall time per simulated child (the dynamics' cost,
-    O(n) per evaluation with the articulated-body kernel)."""
+    O(n) per evaluation with the articulated-body kernel). Torque limits: scaled to equal
+    authority 2 (n/5)^2 N m, a fixed 2 N m, and none (1e4 N m), where no child is rejected on
+    torque and the trees of every n are as wide as the search allows."""
     print("\n== invariance: P + (n-1)A ==")
     print(
         f"{'n':>3} {'torque':>9} {'ms/depth':>9} {'children/depth':>14} {'us/child':>9} "
@@ -139,7 +147,11 @@ def run_invariance(ns=(3, 5, 7, 10), seeds=3):
     rows = {}
     for n in ns:
         pattern = "P" + "A" * (n - 1)
-        for label, limit in (("scaled", 2.0 * (n / 5.0) ** 2), ("2 N m", 2.0)):
+        for label, limit in (
+            ("scaled", 2.0 * (n / 5.0) ** 2),
+            ("2 N m", 2.0),
+            ("none", 1e4),  # no torque rejections: every tree is as wide as the search allows
+        ):
             plant = models.make_pendulum_plant(
                 models.PendulumSpec(pattern=pattern, torque_limit=limit)
             )
@@ -169,14 +181,15 @@ def run_invariance(ns=(3, 5, 7, 10), seeds=3):
                 f"{ok:>5}/{seeds:<2} {statistics.median(nodes):>10.0f} "
                 f"{statistics.median(depths):>9.0f}"
             )
-    if (3, "scaled") in rows and (10, "scaled") in rows:
-        hi, lo = rows[(10, "scaled")], rows[(3, "scaled")]
-        print(
-            "10 links / 3 links (scaled torque): "
-            f"cost per depth {hi['ms'] / lo['ms']:.2f}x (target <= 2x) = "
-            f"children per depth {hi['children'] / lo['children']:.2f}x "
-            f"x wall per child {hi['us'] / lo['us']:.2f}x"
-        )
+    for label in ("scaled", "2 N m", "none"):
+        if (3, label) in rows and (max(ns), label) in rows:
+            hi, lo = rows[(max(ns), label)], rows[(3, label)]
+            print(
+                f"{max(ns)} links / 3 links (torque {label}): "
+                f"cost per depth {hi['ms'] / lo['ms']:.2f}x (target <= 2x) = "
+                f"children per depth {hi['children'] / lo['children']:.2f}x "
+                f"x wall per child {hi['us'] / lo['us']:.2f}x"
+            )
 
 
 def main():
@@ -186,12 +199,13 @@ def main():
     )
     ap.add_argument("--patterns", nargs="+", default=["AAAAA", "PAAAA", "PAPAA", "PAPAP"])
     ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--preset", default="tuned", choices=sorted(PRESETS))
     args = ap.parse_args()
     # Warm the numba cache so the first timed run does not include compilation.
     _warm()
     if args.section in ("seeds", "all"):
-        run_seeds(args.patterns, args.seeds, args.preset)
+        run_seeds(args.patterns, args.seeds, args.preset, first=args.first_seed)
     if args.section in ("jointspace", "all"):
         run_jointspace()
     if args.section in ("invariance", "all"):

@@ -105,6 +105,7 @@ def test_no_path_found_carries_diagnostics(plants):
     assert st["depth_reached"] == 6
     assert st["rejected_torque"] > 0 and st["nodes_simulated"] > 0
     assert math.isfinite(st["best_metric_cost"]) and st["min_angle_error"] > 2.5
+    assert st["upright_distance_fraction"] == 0.0  # never inside the goal's angle window
     # No feasible action at all: every command needs more than 1 % of the torque limit.
     cfg = PlannerConfig(pattern="PAAAA", torque_limit_scale=0.01)
     actions = np.array([[5.0, 0.0], [-5.0, 0.0]])
@@ -418,8 +419,11 @@ def test_diverse_preset_finds_papaa_where_tuned_fails(plants):
     K = 6) finds a swing-up that Drake's re-simulation passes. Over seeds 0-29 the measured
     rates are 27/30 vs 10/30 (benchmarks/bench_planner.py)."""
     plant = plants["PAPAA"]
-    with pytest.raises(NoPathFoundError):
+    with pytest.raises(NoPathFoundError, match="arrived folded") as e:
         plan_swingup(plant, PlannerConfig.preset("tuned", pattern="PAPAA", seed=2))
+    # It did reach the angle window, but never straight enough (0.9 of the straight chain).
+    assert e.value.stats["min_angle_error"] <= 0.1
+    assert 0.5 < e.value.stats["upright_distance_fraction"] < 0.9
     cfg = PlannerConfig.preset("diverse", pattern="PAPAA", seed=2)
     assert PlannerConfig().diversity_resolution == []  # off by default (the paper's pruning)
     result = plan_swingup(plant, cfg)

@@ -307,7 +307,11 @@ class ChainProblem(PlanningProblem):
         return np.zeros(self.n), np.zeros(self.n)
 
     def initial_stats(self):
-        return dict(best_metric_cost=math.inf, min_angle_error=math.inf)
+        # upright_distance_fraction: the largest COM distance (over the straight chain's) of any
+        # child inside the goal's angle window; below goal_distance_fraction = arrived folded.
+        return dict(
+            best_metric_cost=math.inf, min_angle_error=math.inf, upright_distance_fraction=0.0
+        )
 
     def assess(self, kernel, q, v):
         energy, angle, r = _energy_and_com(kernel, q, v)
@@ -339,8 +343,13 @@ class ChainProblem(PlanningProblem):
         return np.einsum("bi,ij,bj->b", e, self._lqr.S, e)
 
     def record(self, stats, info):
-        _, angle, _ = info
+        _, angle, r = info
         stats["min_angle_error"] = min(stats["min_angle_error"], float(np.min(np.abs(angle))))
+        up = np.abs(angle) <= self.config.goal_angle_tol
+        if up.any():
+            stats["upright_distance_fraction"] = max(
+                stats["upright_distance_fraction"], float(r[up].max() / self.r_max)
+            )
 
     def near_goal(self, info):
         return np.abs(info[1]) < 1.0
@@ -364,10 +373,17 @@ class ChainProblem(PlanningProblem):
         return self.energy_metric(energy, q, com=info[1:])
 
     def failure_summary(self, stats):
-        return (
+        text = (
             f"closest wrapped COM angle {stats['min_angle_error']:.3f} rad, best energy cost "
             f"{stats['best_metric_cost']:.3f}"
         )
+        if stats["upright_distance_fraction"] > 0:
+            text += (
+                f"; inside the angle window the COM distance reached only "
+                f"{stats['upright_distance_fraction']:.3f} of the straight chain's "
+                f"({self.config.goal_distance_fraction} needed: the chain arrived folded)"
+            )
+        return text
 
     def goal_reached(self, com_angle_wrapped: np.ndarray, r: np.ndarray) -> np.ndarray:
         c = self.config
@@ -475,7 +491,9 @@ def _expand(rollout, kernel, problem, config, q, v, V, limits, stats, depth, t0)
     if sum(len(o[0]) for o in out) == 0:
         stats["depth_reached"] = depth
         raise NoPathFoundError(
-            f"no path found: every child at depth {depth} exceeds the torque limits", stats
+            f"no path found: every child at depth {depth} exceeds the torque limits"
+            + _summary(problem, stats),
+            stats,
         )
     return tuple(np.concatenate([o[i] for o in out]) for i in range(6))
 
@@ -577,7 +595,8 @@ def plan(
         if len(keep) == 0:
             raise NoPathFoundError(
                 f"no path found: every child at depth {depth} violates a joint limit"
-                + (" or a constraint" if stats.get("rejected_constraint") else ""),
+                + (" or a constraint" if stats.get("rejected_constraint") else "")
+                + _summary(problem, stats),
                 stats,
             )
         if config.dedup_resolution > 0:
@@ -640,6 +659,12 @@ def plan(
         f"{problem.failure_summary(stats)}",
         stats,
     )
+
+
+def _summary(problem, stats) -> str:
+    """``"; "`` + the problem's account of how close the search came, if it gives one."""
+    text = problem.failure_summary(stats)
+    return f"; {text}" if text else ""
 
 
 def _cells(problem, kernel, level, config) -> np.ndarray:
@@ -766,6 +791,7 @@ FAILURE_KEYS = (
     "rejected_torque",
     "rejected_joint_limit",
     "min_angle_error",
+    "upright_distance_fraction",
 )
 
 
