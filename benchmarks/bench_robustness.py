@@ -1,4 +1,5 @@
-"""Robustness table (issue #5): open-loop replay vs task-space vs joint-space tracking.
+"""Robustness table (issue #5): open-loop replay vs task-space vs joint-space tracking vs
+time-varying LQR along the plan.
 
 For a PAAAA and a PAPAA plan (tuned preset, first seed from --seed that plans), the simulated
 plant's link masses (and inertias) are scaled by 0.90, 0.95, 1.05, 1.10 while every controller
@@ -21,8 +22,9 @@ from tspfl_drake.diagrams import StateNoise, plan_reference
 from tspfl_drake.plan import plan_from_search
 from tspfl_drake.planner import PlannerConfig, plan_swingup
 from tspfl_drake.robustness import evaluate
+from tspfl_drake.tvlqr import plan_tvlqr
 
-MODES = ("open_loop", "task", "joint")
+MODES = ("open_loop", "task", "joint", "tvlqr")
 SCALES = (1.0, 0.90, 0.95, 1.05, 1.10)
 
 
@@ -46,8 +48,13 @@ def main():
     print("pattern  case         mode       end_err  max|tau|dem  excursion  wall_s")
     for pattern in args.patterns:
         plan, s = first_plan(pattern, args.seed)
-        ref = plan_reference(models.make_pendulum_plant(pattern), plan)
-        print(f"# {pattern}: plan seed {s}, {plan.duration:.2f} s")
+        model = models.make_pendulum_plant(pattern)
+        ref = plan_reference(model, plan)
+        design = plan_tvlqr(model, ref)
+        print(
+            f"# {pattern}: plan seed {s}, {plan.duration:.2f} s; TVLQR design "
+            f"{design.wall_s:.1f} s (once, reused below)"
+        )
         cases = [(f"mass x{k:.2f}", dict(mass_scale=k)) for k in SCALES]
         cases += [
             (f"noise #{i}", dict(noise=StateNoise(), seed=i)) for i in range(args.noise_seeds)
@@ -55,7 +62,8 @@ def main():
         for label, kw in cases:
             for mode in MODES:
                 t0 = time.perf_counter()
-                r = evaluate(plan, mode, reference=ref, **kw)
+                extra = dict(tvlqr=design) if mode == "tvlqr" else {}
+                r = evaluate(plan, mode, reference=ref, **kw, **extra)
                 print(
                     f"{pattern:7s}  {label:11s}  {mode:9s}  {r['com_angle_error_at_plan_end']:7.3f}"
                     f"  {r['max_abs_torque_demanded']:11.2f}  {r['max_joint_excursion']:9.2f}"

@@ -47,7 +47,7 @@ def test_reference_matches_plan_knots(paaaa):
     assert np.max(np.abs(dy[5:-5] - ref.ydot[5:-5, 0])) < 0.05 * np.max(np.abs(ref.ydot[:, 0]))
 
 
-@pytest.mark.parametrize("mode", ["open_loop", "joint", "task"])
+@pytest.mark.parametrize("mode", ["open_loop", "joint", "task", "tvlqr"])
 def test_every_mode_reproduces_the_plan_on_the_nominal_model(paaaa, mode):
     plant, plan, ref = paaaa
     rs = resimulate(plant, plan)
@@ -204,3 +204,46 @@ def test_catch_preset_plan_is_held_up_by_lqr():
     s = run.summary([2.0] * 4, plan.duration)
     assert s["upright_hold_s"] == pytest.approx(10.0, abs=0.02)
     assert s["torque_within_limits"] and s["final_com_angle_error"] < 1e-3
+
+
+def test_tvlqr_tracks_the_papaa_plan_through_model_error():
+    """PAPAA (two passive joints): with 5 % heavier links the task-space tracker ends far from
+    upright (measured 2.1 rad), while the time-varying LQR along the plan, designed on the
+    nominal model, ends within 0.05 rad; the design's gains are finite along the horizon."""
+    from tspfl_drake.tvlqr import plan_tvlqr
+
+    plant, plan = _plan("PAPAA")
+    ref = plan_reference(plant, plan)
+    design = plan_tvlqr(plant, ref)
+    assert design.result.K.start_time() == pytest.approx(0.0)
+    assert design.result.K.end_time() == pytest.approx(plan.duration)
+    assert all(np.all(np.isfinite(design.gain(t))) for t in np.linspace(0, plan.duration, 50))
+    ends = {}
+    for mode in ("task", "tvlqr"):
+        extra = dict(tvlqr=design) if mode == "tvlqr" else {}
+        r = evaluate(plan, mode, mass_scale=1.05, reference=ref, **extra)
+        assert r["torque_within_limits"]
+        ends[mode] = r["com_angle_error_at_plan_end"]
+    assert ends["tvlqr"] < 0.05, ends
+    assert ends["task"] > 0.5, ends
+
+
+def test_tvlqr_bad_input():
+    from tspfl_drake.errors import NoActuatorsError, NonFiniteStateError
+    from tspfl_drake.tvlqr import TvlqrController, plan_tvlqr
+
+    plant, plan = _plan("AAAAA")
+    ref = plan_reference(plant, plan)
+    with pytest.raises(ValueError, match="r_weight"):
+        plan_tvlqr(plant, ref, r_weight=0.0)
+    with pytest.raises(ValueError, match="final_cost"):
+        plan_tvlqr(plant, ref, final_cost="nope")
+    with pytest.raises(NoActuatorsError):
+        plan_tvlqr(models.make_pendulum_plant("PP"), ref)
+    ctrl = TvlqrController(plan_tvlqr(plant, ref, final_cost="running"))
+    ctx = ctrl.CreateDefaultContext()
+    x = np.zeros(10)
+    x[3] = np.nan
+    ctrl.get_input_port().FixValue(ctx, x)
+    with pytest.raises(NonFiniteStateError, match="indices \\[3\\]"):
+        ctrl.get_output_port().Eval(ctx)

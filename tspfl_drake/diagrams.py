@@ -1,13 +1,16 @@
 """Diagram builders: plant + controller + trajectory source (+ balance, noise, Meshcat, logs).
 
 * :func:`build_task_tracking`: any task y = f(q) tracking a given y_d(t) (the Acrobot of Fig. 2).
-* :func:`build_plan_tracking`: follow a :class:`~tspfl_drake.plan.Plan` in one of three modes,
+* :func:`build_plan_tracking`: follow a :class:`~tspfl_drake.plan.Plan` in one of four modes,
 
   - ``"task"``: ``TrajectorySource`` of the plan's y_d (with ẏ_d, ÿ_d) → :class:`TaskSpacePD`
     → :class:`TaskSpacePFL` → plant;
   - ``"joint"``: the plan's actuated-joint trajectory → Drake's ``PidController`` (PD) on the
     actuated joints, plus the plan's feedforward torque (position-controlled robots);
   - ``"open_loop"``: replay of the plan's ``u``;
+  - ``"tvlqr"``: time-varying LQR along the plan (:mod:`tspfl_drake.tvlqr`, Drake's
+    ``FiniteHorizonLinearQuadraticRegulator``), the plan's torque plus K(t) times the state
+    error;
 
   optionally switching to the LQR :class:`~tspfl_drake.balance.BalanceController` when the plan
   ends, with Gaussian state-measurement noise, and with a simulated plant that differs from the
@@ -213,13 +216,14 @@ class PlanTracking:
     actuation_log: VectorLogSink  # torque applied (after the effort-limit clamp)
     demanded_log: VectorLogSink  # torque demanded by the controller (before the clamp)
     y_log: VectorLogSink  # true COM angle and length (from the plant's state)
-    controller: object | None = None  # TaskSpacePFL in "task" mode
+    controller: object | None = None  # TaskSpacePFL ("task") or TvlqrController ("tvlqr")
     balance: object | None = None  # UprightLqr when a balance phase follows the plan
     visualizer: object | None = None
     t_switch: float | None = None
+    tvlqr: object | None = None  # the PlanTvlqr design in "tvlqr" mode (reusable)
 
 
-MODES = ("task", "joint", "open_loop")
+MODES = ("task", "joint", "open_loop", "tvlqr")
 
 
 def build_plan_tracking(
@@ -237,14 +241,16 @@ def build_plan_tracking(
     noise: StateNoise | None = None,
     reference: PlanReference | None = None,
     controller_options: dict | None = None,
+    tvlqr=None,
+    tvlqr_weights: tuple = (10.0, 1.0, 1.0),
     meshcat: Meshcat | None = None,
     publish_period: float = 0.01,
 ) -> PlanTracking:
-    """Tracks ``plan`` (see the module docstring for the three modes).
+    """Tracks ``plan`` (see the module docstring for the four modes).
 
     Args:
       plan: the plan (its ``pattern`` selects the pendulum unless ``spec`` is given).
-      mode: ``"task"``, ``"joint"`` or ``"open_loop"``.
+      mode: ``"task"``, ``"joint"``, ``"open_loop"`` or ``"tvlqr"``.
       spec: the controller's model (default: the paper's pendulum of ``plan.pattern``).
       simulated_spec: the simulated plant (default: ``spec``); e.g. with perturbed masses.
       kp, kd: PD gains: task space (p entries) in ``"task"`` mode, per actuated joint in
@@ -259,6 +265,9 @@ def build_plan_tracking(
         it through ``diagram.SetRandomContext`` (see :func:`simulate_plan_tracking`).
       reference: a precomputed :func:`plan_reference` (it costs one re-simulation).
       controller_options: keyword options of :class:`TaskSpacePFL`.
+      tvlqr: a precomputed :func:`~tspfl_drake.tvlqr.plan_tvlqr` design for ``"tvlqr"`` mode
+        (its Riccati integration costs about 2 s per second of plan).
+      tvlqr_weights: ``(q_weight, v_weight, r_weight)`` of that design when it is computed here.
       meshcat: if given, a MeshcatVisualizer is added.
       publish_period: logging period, in s.
     Every controller's output passes a ``Saturation`` at the actuators' effort limits before the
@@ -337,6 +346,15 @@ def build_plan_tracking(
             builder.Connect(measured, post.GetInputPort("state"))
             builder.Connect(post.GetOutputPort("q2dd_ref"), ctrl.GetInputPort("q2dd_ref"))
         command = ctrl.GetOutputPort("actuation")
+    elif mode == "tvlqr":
+        from tspfl_drake.tvlqr import TvlqrController, plan_tvlqr
+
+        if tvlqr is None:
+            qw, vw, rw = tvlqr_weights
+            tvlqr = plan_tvlqr(model, reference, q_weight=qw, v_weight=vw, r_weight=rw)
+        ctrl = builder.AddNamedSystem("tvlqr", TvlqrController(tvlqr))
+        builder.Connect(measured, ctrl.get_input_port())
+        command = ctrl.get_output_port()
     else:
         ff = builder.AddNamedSystem("u_plan", TrajectorySource(reference.u_trajectory()))
         command = ff.get_output_port()
@@ -398,6 +416,7 @@ def build_plan_tracking(
         balance=lqr,
         visualizer=vis,
         t_switch=t_switch,
+        tvlqr=tvlqr,
         **logs,
     )
 

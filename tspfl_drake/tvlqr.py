@@ -1,0 +1,147 @@
+"""Time-varying LQR along a plan: Drake's ``FiniteHorizonLinearQuadraticRegulator``.
+
+A plan through passive joints is fragile: with a 5 % link-mass error the PAPAA plan's fixed-gain
+task-space and joint-space PD trackers end 0.16-2.1 rad from upright (benchmarks/
+bench_robustness.py). The time-varying LQR linearizes the plant along the plan's own nominal
+trajectory x0(t), u0(t) and integrates the Riccati equation backward from a final cost Qf, so its
+gain K(t) knows how each passive joint responds to the actuators at every instant of the motion:
+
+    u(t) = u0(t) - K(t) (x - x0(t)) - k0(t),
+
+with angle errors wrapped to [-π, π). :func:`plan_tvlqr` does the design on the controller's
+model (Drake's autodiff linearization of the MultibodyPlant, its Riccati integrator);
+:class:`TvlqrController` is the LeafSystem that applies it in a diagram (``mode="tvlqr"`` in
+:func:`~tspfl_drake.diagrams.build_plan_tracking`). The nominal x0(t) is a cubic Hermite through
+Drake's dense re-simulation of the plan (:func:`~tspfl_drake.diagrams.plan_reference`) with the
+plant's own time derivatives at the samples, u0(t) the plan's held torques. The default final
+cost is the upright LQR's cost-to-go S (:func:`~tspfl_drake.balance.upright_lqr`), so the gains
+near the end already steer toward the balance controller that takes over.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.controllers import (
+    FiniteHorizonLinearQuadraticRegulator,
+    FiniteHorizonLinearQuadraticRegulatorOptions,
+    FiniteHorizonLinearQuadraticRegulatorResult,
+)
+from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.trajectories import PiecewisePolynomial
+
+from tspfl_drake.errors import NonFiniteStateError
+from tspfl_drake.models import require_actuators
+
+
+@dataclass
+class PlanTvlqr:
+    """A time-varying LQR design along a plan.
+
+    Attributes:
+      result: Drake's result (``K``, ``S``, ``k0``, ``x0``, ``u0`` trajectories).
+      Q, R, Qf: the running state and input weights and the final cost.
+      t0, tf: the horizon (the plan's start and end).
+      wall_s: time the Riccati integration took.
+    """
+
+    result: FiniteHorizonLinearQuadraticRegulatorResult
+    Q: np.ndarray
+    R: np.ndarray
+    Qf: np.ndarray
+    t0: float
+    tf: float
+    wall_s: float
+
+    def gain(self, t: float) -> np.ndarray:
+        """K(t), held at the horizon's ends outside [t0, tf]."""
+        return self.result.K.value(min(max(t, self.t0), self.tf))
+
+
+def plan_tvlqr(
+    model,
+    reference,
+    *,
+    q_weight: float = 10.0,
+    v_weight: float = 1.0,
+    r_weight: float = 1.0,
+    final_cost: str = "upright",
+) -> PlanTvlqr:
+    """Time-varying LQR along ``reference`` (a :class:`~tspfl_drake.diagrams.PlanReference`).
+
+    Args:
+      model: the controller's (continuous, finalized) pendulum plant.
+      q_weight, v_weight, r_weight: Q = diag(q_weight on angles, v_weight on rates),
+        R = r_weight I.
+      final_cost: ``"upright"`` (Qf = the upright LQR's S with the same weights) or
+        ``"running"`` (Qf = Q).
+    Raises:
+      ValueError: for non-positive weights or an unknown ``final_cost``;
+      NoActuatorsError: if the model has no actuators.
+    """
+    from tspfl_drake import balance
+
+    require_actuators(model)
+    for name, w in (("q_weight", q_weight), ("v_weight", v_weight), ("r_weight", r_weight)):
+        if not (w > 0 and math.isfinite(w)):
+            raise ValueError(f"{name} must be positive and finite, got {w!r}")
+    if final_cost not in ("upright", "running"):
+        raise ValueError(f"final_cost must be 'upright' or 'running', got {final_cost!r}")
+    n, nu = model.num_positions(), model.num_actuators()
+    Q = np.diag(np.r_[np.full(n, q_weight), np.full(n, v_weight)])
+    R = r_weight * np.eye(nu)
+    if final_cost == "upright":
+        S = balance.upright_lqr(model, q_weight=q_weight, v_weight=v_weight, r_weight=r_weight).S
+        Qf = 0.5 * (S + S.T)  # symmetric to round-off, as Drake's check requires
+    else:
+        Qf = Q.copy()
+    u0 = reference.u_trajectory()
+    ctx = model.CreateDefaultContext()
+    xdot = []
+    for t, x in zip(reference.t, reference.x):
+        model.SetPositionsAndVelocities(ctx, x)
+        model.get_actuation_input_port().FixValue(ctx, u0.value(t).ravel())
+        xdot.append(model.EvalTimeDerivatives(ctx).CopyToVector())
+    options = FiniteHorizonLinearQuadraticRegulatorOptions()
+    options.x0 = PiecewisePolynomial.CubicHermite(reference.t, reference.x.T, np.array(xdot).T)
+    options.u0 = u0
+    options.Qf = Qf
+    options.input_port_index = model.get_actuation_input_port().get_index()
+    t0, tf = float(reference.t[0]), float(reference.t[-1])
+    start = time.perf_counter()
+    result = FiniteHorizonLinearQuadraticRegulator(
+        model, model.CreateDefaultContext(), t0, tf, Q, R, options
+    )
+    return PlanTvlqr(result, Q, R, Qf, t0, tf, time.perf_counter() - start)
+
+
+class TvlqrController(LeafSystem):
+    """u = u0(t) − K(t) (x − x0(t)) − k0(t) from a :class:`PlanTvlqr`; angle errors wrapped.
+
+    Input ``state`` [q, v]; output ``actuation`` (not clamped: the diagram saturates it).
+    Outside [t0, tf] the design is held at its ends (u0, x0, K of the final instant).
+    Raises :class:`~tspfl_drake.errors.NonFiniteStateError` on a non-finite state instead of
+    producing a NaN torque.
+    """
+
+    def __init__(self, design: PlanTvlqr):
+        super().__init__()
+        self._d = design
+        r = design.result
+        self._n = r.x0.rows() // 2
+        self.DeclareVectorInputPort("state", 2 * self._n)
+        self.DeclareVectorOutputPort("actuation", r.u0.rows(), self._calc)
+
+    def _calc(self, context, output: BasicVector):
+        x = self.get_input_port().Eval(context)
+        if not np.all(np.isfinite(x)):
+            bad = np.flatnonzero(~np.isfinite(x)).tolist()
+            raise NonFiniteStateError(f"state has non-finite entries at indices {bad}: {x}")
+        d, r = self._d, self._d.result
+        t = min(max(context.get_time(), d.t0), d.tf)
+        e = x - r.x0.value(t).ravel()
+        e[: self._n] = (e[: self._n] + math.pi) % (2 * math.pi) - math.pi
+        output.SetFromVector(r.u0.value(t).ravel() - r.K.value(t) @ e - r.k0.value(t).ravel())
