@@ -117,6 +117,13 @@ class PlannerConfig:
     # node a few depths back (measured: by depth 20 every PAPAA leaf shares its depth-5
     # ancestor), so a seed's fate is settled early; near-identical children also waste slots.
     diversity_resolution: list[float] = field(default_factory=list)
+    # Improvement beyond the paper (0 = off): after pruning, re-integrate every kept leaf from
+    # its parent with this many RK4 sub-steps per Δt (dropping any that then breaks a joint
+    # limit), so the tree holds accurate states and the search integrator only screens the
+    # children. On chaotic chains (PAPAP) the search integrator's error otherwise grows over
+    # the depths until goal leaves are integration artefacts that refine_substeps rejects.
+    # Costs leaf_substeps / (N^p · substeps) of the expansion: ~17 % at 200 vs 121 · 10.
+    leaf_substeps: int = 0
     # Stop (NoPathFoundError) once this many children were simulated; 0 = no budget.
     max_nodes: int = 0
 
@@ -141,6 +148,7 @@ class PlannerConfig:
             ("posture_kd", self.posture_kd >= 0),
             ("torque_mode", self.torque_mode in ("hold", "pfl")),
             ("torque_limit_scale", self.torque_limit_scale > 0),
+            ("leaf_substeps", self.leaf_substeps >= 0),
             ("diversity_resolution", all(r > 0 for r in self.diversity_resolution)),
         ]
         for name, ok in checks:
@@ -648,6 +656,8 @@ def plan(
                 order = _one_per_cell_first(order, _cells(problem, kern, level, config))
             best = np.sort(order[:B])
             level = {k: a[best] for k, a in level.items()}
+        if config.leaf_substeps > 0 and config.torque_mode == "hold":
+            level = _reintegrate(kern, problem, config, levels[-1], level, stats, depth)
         levels.append(level)
         q, v = level["q"], level["v"]
         stats["leaves_per_depth"].append(int(len(q)))
@@ -659,6 +669,34 @@ def plan(
         f"{problem.failure_summary(stats)}",
         stats,
     )
+
+
+def _reintegrate(kernel, problem, config, parents, level, stats, depth):
+    """The kept leaves re-integrated from their parents (PlannerConfig.leaf_substeps)."""
+    par = level["parent"]
+    qp, vp = parents["q"][par], parents["v"][par]
+    q, v, ok = kernel.integrate(qp, vp, level["u"], config.dt, config.leaf_substeps)
+    extra = problem.admissible(kernel, qp, vp, level["u"], q, v)
+    if extra is not None:
+        ok = ok & extra
+    stats["leaf_reintegration_dropped"] = stats.get("leaf_reintegration_dropped", 0) + int(
+        len(ok) - ok.sum()
+    )
+    stats["leaf_reintegration_max_change"] = max(
+        stats.get("leaf_reintegration_max_change", 0.0),
+        float(np.max(np.abs(q - level["q"]), initial=0.0)),
+    )
+    if not ok.any():
+        stats["depth_reached"] = depth
+        raise NoPathFoundError(
+            f"no path found: every kept leaf at depth {depth} breaks a joint limit or constraint "
+            f"when re-integrated accurately{_summary(problem, stats)}",
+            stats,
+        )
+    keep = np.flatnonzero(ok)
+    out = {k: a[keep] for k, a in level.items()}
+    out["q"], out["v"] = q[keep], v[keep]
+    return out
 
 
 def _summary(problem, stats) -> str:

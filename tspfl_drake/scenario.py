@@ -75,12 +75,14 @@ class SwingupExperiment:
     Attributes:
       pattern: pendulum pattern (the paper's parameters, 2 N m).
       plan_file: a saved plan.npz to load instead of planning ("" = plan).
-      preset: planner preset (``tuned``, ``catch`` or ``paper``) when planning; ``catch`` ends
-        the plan inside the upright LQR's region of attraction.
+      preset: planner preset (``planner.PRESETS``: ``tuned``, ``diverse``, ``catch``,
+        ``papap`` or ``paper``) when planning; ``catch`` ends the plan inside the upright
+        LQR's region of attraction.
       planner_config: optional PlannerConfig YAML overriding the preset ("" = none).
       seed, restarts: the first seed and how many next seeds to try.
       mode: ``task`` (TS-PFL + task PD + the plan's posture in the null space), ``joint``
-        (PD on the actuated joints + feedforward) or ``open_loop``.
+        (PD on the actuated joints + feedforward), ``open_loop`` or ``tvlqr`` (time-varying
+        LQR along the plan, Drake's FiniteHorizonLinearQuadraticRegulator).
       kp, kd: PD gains (empty = the mode's defaults, see diagrams.build_plan_tracking).
       balance: switch to the upright LQR when the plan ends.
       hold: simulated time after the plan ends, s.
@@ -258,8 +260,10 @@ def _validate(sc: Scenario, path: Path) -> None:
             validate_pattern(e.pattern)
         except Exception as err:  # noqa: BLE001
             bad("experiment.pattern", str(err))
-        if e.mode not in ("task", "joint", "open_loop"):
-            bad("experiment.mode", f"must be task, joint or open_loop, got {e.mode!r}")
+        from tspfl_drake.diagrams import MODES
+
+        if e.mode not in MODES:
+            bad("experiment.mode", f"must be one of {', '.join(MODES)}, got {e.mode!r}")
         from tspfl_drake.planner import PRESETS
 
         if e.preset not in PRESETS:
