@@ -1,18 +1,19 @@
-# PAPAA swing-up executed by a time-varying LQR along the plan: plan in the COM task space with
-# the "diverse" preset (diversity pruning, K = 6), design Drake's FiniteHorizonLinearQuadratic-
-# Regulator on the plant along the plan (final cost: the upright LQR's cost-to-go), run it, then
-# switch to the upright LQR when the plan ends. Where fixed-gain task tracking of a PAPAA plan
-# fails with a 5 % mass error (2.1 rad off at the end), the TVLQR ends within 0.05 rad
-# (benchmarks/bench_robustness.py). The catch still fails: the plan ends outside the upright
-# LQR's small region of attraction for two passive joints.
+# PAPAA swing-up caught at the top. Plan in the COM task space ("diverse" preset: diversity
+# pruning, K = 6), re-optimize the plan's last second or so into the upright equilibrium at rest
+# (finish: bridge; Drake's DirectCollocation + SNOPT from the plan's state, the plan's tail as
+# the initial guess, 90 % of the torque limit), track plan + tail with a time-varying LQR
+# (Drake's FiniteHorizonLinearQuadraticRegulator along that nominal, final cost the upright
+# LQR's), then switch to the upright LQR where the tail ends. Without the bridge the LQR holds
+# the PAPAA plan's end for 0.09 s; with it, indefinitely (also with ±5 % link masses).
 name: swingup_PAPAA_tvlqr
-description: "PAPAA swing-up: plan (diverse preset), track with time-varying LQR, try the catch"
+description: "PAPAA swing-up: plan (diverse), bridge the tail to upright, TVLQR, LQR catch"
 experiment: !SwingupExperiment
   pattern: PAPAA
   preset: diverse
   seed: 0
   restarts: 4
   mode: tvlqr
+  finish: bridge
   balance: true
   hold: 3.0
 record: {publish_period: 0.01, plots: true}

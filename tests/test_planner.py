@@ -359,11 +359,13 @@ def test_planner_posture_task_acts_in_the_null_space_only():
 
 
 def test_papap_swingup_found_and_verified_by_drake(plants):
-    """PAPAP (three passive joints): the "papap" preset (the COM-height metric term, a finer
-    search integrator) finds a swing-up with seed 0 that Drake's re-simulation passes; the
-    plain "tuned" preset reaches the top only folded (COM distance ~0.31-0.38 m < 0.45 m)."""
+    """PAPAP (three passive joints): the "papap" preset (diversity pruning with K = 12, the
+    COM-height metric term, accurate re-integration of the kept leaves) finds a swing-up with
+    seed 0 that Drake's re-simulation passes; the plain "tuned" preset reaches the goal's angle
+    window only folded (COM distance 0.57-0.84 of the straight chain's, 0.9 needed)."""
     assert PlannerConfig().height_weight == 0.0  # off by default, and in the other presets
     assert all(PlannerConfig.preset(p).height_weight == 0.0 for p in ("paper", "tuned", "catch"))
+    assert PlannerConfig().leaf_substeps == 0
     plant = plants["PAPAP"]
     cfg = PlannerConfig.preset("papap", seed=0)
     assert cfg.pattern == "PAPAP"
@@ -431,3 +433,20 @@ def test_diverse_preset_finds_papaa_where_tuned_fails(plants):
     assert rs.passed, rs.summary()
     assert rs.max_abs_torque <= 2.0 and rs.final_com_angle_error <= 0.1
     assert rs.final_com_distance >= 0.45
+
+
+def test_leaf_reintegration_makes_the_tree_accurate(plants):
+    """leaf_substeps: the kept leaves are re-integrated from their parents with 200 sub-steps,
+    so the found path's states agree with an accurate re-integration of its torques from the
+    start to ~1e-7 rad (only the last, screened interval is coarse), against ~2e-5 without."""
+    dev = {}
+    for ls in (0, 200):
+        cfg = PlannerConfig.preset("tuned", pattern="PAAAA", seed=0, leaf_substeps=ls)
+        res = plan_swingup(plants["PAAAA"], cfg)
+        dev[ls] = res.stats["refine_max_deviation"]
+        if ls:
+            assert res.stats["leaf_reintegration_dropped"] == 0
+            assert 0 < res.stats["leaf_reintegration_max_change"] < 1e-4
+    assert dev[200] < 1e-6 < dev[0], dev
+    with pytest.raises(ValueError, match="leaf_substeps"):
+        PlannerConfig(leaf_substeps=-1).validate()

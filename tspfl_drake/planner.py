@@ -207,10 +207,13 @@ PRESETS["catch"] = dict(PRESETS["tuned"], goal_lqr_cost_max=12.0)
 PRESETS["diverse"] = dict(
     PRESETS["tuned"], branching=6, diversity_resolution=[0.15, 0.03, 0.6, 0.15]
 )
-#: "papap": "tuned" plus the COM-height term in the metric (height_weight) and a finer search
-#: integrator (30 RK4 sub-steps per Δt, so fewer goal leaves are integration artefacts that the
-#: accurate refinement rejects): the settings of the first verified PAPAP swing-up (seed 0).
-PRESETS["papap"] = dict(PRESETS["tuned"], pattern="PAPAP", height_weight=1.0, substeps=30)
+#: "papap": "diverse" with a wider tree (K = 12), the COM-height term in the metric
+#: (height_weight) and accurate re-integration of the kept leaves (leaf_substeps), for the
+#: chaotic PAPAP chain: 6 of seeds 0-19 give verified swing-ups (seeds 0, 2, 9, 11, 12, 14); the
+#: earlier setting (tuned + height term + 30 search sub-steps) found 1 in 40.
+PRESETS["papap"] = dict(
+    PRESETS["diverse"], pattern="PAPAP", branching=12, height_weight=1.0, leaf_substeps=200
+)
 
 
 @dataclass

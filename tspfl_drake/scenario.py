@@ -86,6 +86,9 @@ class SwingupExperiment:
       kp, kd: PD gains (empty = the mode's defaults, see diagrams.build_plan_tracking).
       balance: switch to the upright LQR when the plan ends.
       hold: simulated time after the plan ends, s.
+      finish: ``none``, or ``bridge``: re-optimize the plan's tail into the upright equilibrium
+        at rest (DirectCollocation, :mod:`tspfl_drake.bridge`) and track plan + tail with the
+        time-varying LQR (needs ``mode: tvlqr``), so the upright LQR can take over there.
     """
 
     pattern: str = "PAAAA"
@@ -99,6 +102,7 @@ class SwingupExperiment:
     kd: list[float] = field(default_factory=list)
     balance: bool = True
     hold: float = 3.0
+    finish: str = "none"
 
 
 @dataclass
@@ -264,6 +268,10 @@ def _validate(sc: Scenario, path: Path) -> None:
 
         if e.mode not in MODES:
             bad("experiment.mode", f"must be one of {', '.join(MODES)}, got {e.mode!r}")
+        if e.finish not in ("none", "bridge"):
+            bad("experiment.finish", f"must be none or bridge, got {e.finish!r}")
+        elif e.finish == "bridge" and e.mode != "tvlqr":
+            bad("experiment.finish", f"bridge needs mode: tvlqr, got mode: {e.mode}")
         from tspfl_drake.planner import PRESETS
 
         if e.preset not in PRESETS:
@@ -411,12 +419,30 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
     from tspfl_drake.diagrams import build_plan_tracking, simulate_plan_tracking
 
     plan, plan_info = _plan_for(e, path, stream)
+    design, bridge_info = None, None
+    if e.finish == "bridge":
+        from tspfl_drake.tvlqr import bridged_tvlqr
+
+        if stream:
+            print("re-optimizing the plan's tail into the upright equilibrium ...", file=stream)
+        br, design = bridged_tvlqr(models.make_pendulum_plant(e.pattern), plan)
+        plan = br.plan
+        bridge_info = dict(
+            lead_steps=br.lead_steps,
+            t_start=br.t_start,
+            t_end=br.t_end,
+            max_abs_torque=br.max_abs_torque,
+            solve_s=br.solve_s,
+            tvlqr_design_s=design.wall_s,
+            attempts=br.attempts,
+        )
     systems = build_plan_tracking(
         plan=plan,
         mode=e.mode,
         kp=e.kp or None,
         kd=e.kd or None,
         balance=e.balance,
+        tvlqr=design,
         meshcat=meshcat,
         publish_period=sc.record.publish_period,
     )
@@ -427,6 +453,7 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
         pattern=e.pattern,
         mode=e.mode,
         plan=dict(duration_s=plan.duration, depth=len(plan.u), **plan_info),
+        bridge=bridge_info,
         balance=None
         if lqr is None
         else dict(

@@ -16,6 +16,10 @@ Drake's dense re-simulation of the plan (:func:`~tspfl_drake.diagrams.plan_refer
 plant's own time derivatives at the samples, u0(t) the plan's held torques. The default final
 cost is the upright LQR's cost-to-go S (:func:`~tspfl_drake.balance.upright_lqr`), so the gains
 near the end already steer toward the balance controller that takes over.
+
+:func:`design_tvlqr` takes any nominal x0(t), u0(t); :func:`bridged_tvlqr` designs along a plan
+whose tail :func:`~tspfl_drake.bridge.bridge_to_upright` re-optimized into the upright
+equilibrium at rest, so that the upright LQR can take over exactly there (the PAPAA catch).
 """
 
 from __future__ import annotations
@@ -61,27 +65,7 @@ class PlanTvlqr:
         return self.result.K.value(min(max(t, self.t0), self.tf))
 
 
-def plan_tvlqr(
-    model,
-    reference,
-    *,
-    q_weight: float = 10.0,
-    v_weight: float = 1.0,
-    r_weight: float = 1.0,
-    final_cost: str = "upright",
-) -> PlanTvlqr:
-    """Time-varying LQR along ``reference`` (a :class:`~tspfl_drake.diagrams.PlanReference`).
-
-    Args:
-      model: the controller's (continuous, finalized) pendulum plant.
-      q_weight, v_weight, r_weight: Q = diag(q_weight on angles, v_weight on rates),
-        R = r_weight I.
-      final_cost: ``"upright"`` (Qf = the upright LQR's S with the same weights) or
-        ``"running"`` (Qf = Q).
-    Raises:
-      ValueError: for non-positive weights or an unknown ``final_cost``;
-      NoActuatorsError: if the model has no actuators.
-    """
+def _weights(model, q_weight, v_weight, r_weight, final_cost):
     from tspfl_drake import balance
 
     require_actuators(model)
@@ -98,24 +82,88 @@ def plan_tvlqr(
         Qf = 0.5 * (S + S.T)  # symmetric to round-off, as Drake's check requires
     else:
         Qf = Q.copy()
-    u0 = reference.u_trajectory()
-    ctx = model.CreateDefaultContext()
-    xdot = []
-    for t, x in zip(reference.t, reference.x):
-        model.SetPositionsAndVelocities(ctx, x)
-        model.get_actuation_input_port().FixValue(ctx, u0.value(t).ravel())
-        xdot.append(model.EvalTimeDerivatives(ctx).CopyToVector())
+    return Q, R, Qf
+
+
+def design_tvlqr(
+    model,
+    x0: PiecewisePolynomial,
+    u0: PiecewisePolynomial,
+    *,
+    q_weight: float = 10.0,
+    v_weight: float = 1.0,
+    r_weight: float = 1.0,
+    final_cost: str = "upright",
+    riccati_accuracy: float = 1e-2,
+) -> PlanTvlqr:
+    """Time-varying LQR along the nominal ``x0(t)``, ``u0(t)`` (Drake's Riccati integration in
+    its square-root form, which stays finite on the long, nearly uncontrollable stretches of
+    passive-joint motions where the plain form's step size collapsed).
+
+    Args:
+      model: the controller's (continuous, finalized) plant.
+      q_weight, v_weight, r_weight: Q = diag(q_weight on angles, v_weight on rates),
+        R = r_weight I.
+      final_cost: ``"upright"`` (Qf = the upright LQR's S with the same weights) or
+        ``"running"`` (Qf = Q).
+      riccati_accuracy: target accuracy of Drake's error-controlled RK3 on the Riccati
+        equation. Drake's default, 1e-4, took 48 s for the bridged 9.1 s PAPAA motion, 1e-2
+        took 11 s, and both gains held the same catches (nominal and ±5 % mass).
+    Raises:
+      ValueError: for non-positive weights or accuracy, or an unknown ``final_cost``;
+      NoActuatorsError: if the model has no actuators.
+    """
+    from pydrake.systems.analysis import SimulatorConfig
+
+    if not (riccati_accuracy > 0 and math.isfinite(riccati_accuracy)):
+        raise ValueError(f"riccati_accuracy must be positive, got {riccati_accuracy!r}")
+    Q, R, Qf = _weights(model, q_weight, v_weight, r_weight, final_cost)
+    if (x0.rows(), u0.rows()) != (model.num_multibody_states(), model.num_actuators()):
+        raise ValueError(
+            f"nominal has {x0.rows()} states and {u0.rows()} inputs, the model "
+            f"{model.num_multibody_states()} and {model.num_actuators()}"
+        )
     options = FiniteHorizonLinearQuadraticRegulatorOptions()
-    options.x0 = PiecewisePolynomial.CubicHermite(reference.t, reference.x.T, np.array(xdot).T)
+    options.x0 = x0
     options.u0 = u0
     options.Qf = Qf
+    options.use_square_root_method = True
+    options.simulator_config = SimulatorConfig(
+        integration_scheme="runge_kutta3", accuracy=riccati_accuracy, max_step_size=0.1
+    )
     options.input_port_index = model.get_actuation_input_port().get_index()
-    t0, tf = float(reference.t[0]), float(reference.t[-1])
+    t0, tf = float(x0.start_time()), float(x0.end_time())
     start = time.perf_counter()
     result = FiniteHorizonLinearQuadraticRegulator(
         model, model.CreateDefaultContext(), t0, tf, Q, R, options
     )
     return PlanTvlqr(result, Q, R, Qf, t0, tf, time.perf_counter() - start)
+
+
+def plan_tvlqr(model, reference, **weights) -> PlanTvlqr:
+    """:func:`design_tvlqr` along ``reference`` (a :class:`~tspfl_drake.diagrams.PlanReference`):
+    x0 a cubic Hermite through its states with the plant's own ẋ, u0 the plan's held torques.
+    ``weights``: the keyword arguments of :func:`design_tvlqr`."""
+    from tspfl_drake.bridge import _hermite_prefix
+
+    require_actuators(model)
+    if reference.x.shape[1] != model.num_multibody_states():
+        raise ValueError(
+            f"the reference has {reference.x.shape[1]} states, the model "
+            f"{model.num_multibody_states()}: it is not this model's plan"
+        )
+    x0 = _hermite_prefix(model, reference, float(reference.t[-1]))
+    return design_tvlqr(model, x0, reference.u_trajectory(), **weights)
+
+
+def bridged_tvlqr(model, plan, reference=None, *, weights: dict | None = None, **bridge):
+    """:func:`~tspfl_drake.bridge.bridge_to_upright`, then :func:`design_tvlqr` along the
+    bridged nominal. Returns ``(bridge, design)``; execute with ``build_plan_tracking(
+    plan=bridge.plan, mode="tvlqr", tvlqr=design, balance=True)``."""
+    from tspfl_drake.bridge import bridge_to_upright
+
+    br = bridge_to_upright(model, plan, reference, **bridge)
+    return br, design_tvlqr(model, br.x, br.u, **(weights or {}))
 
 
 class TvlqrController(LeafSystem):

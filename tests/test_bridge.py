@@ -1,0 +1,77 @@
+"""The PAPAA catch: the plan's tail re-optimized into the upright equilibrium (DirectCollocation),
+tracked by a time-varying LQR, then held by the upright LQR."""
+
+import numpy as np
+import pytest
+
+from tspfl_drake import models
+from tspfl_drake.bridge import BridgeInfeasibleError, bridge_to_upright
+from tspfl_drake.diagrams import build_plan_tracking, plan_reference, simulate_plan_tracking
+from tspfl_drake.plan import Plan, plan_from_search
+from tspfl_drake.planner import PlannerConfig, plan_swingup
+from tspfl_drake.robustness import scaled_masses
+from tspfl_drake.tvlqr import bridged_tvlqr
+
+
+@pytest.fixture(scope="module")
+def papaa():
+    plant = models.make_pendulum_plant("PAPAA")
+    res = plan_swingup(plant, PlannerConfig.preset("tuned", pattern="PAPAA", seed=0))
+    plan = plan_from_search(plant, res, meta={"seed": 0})
+    return plant, plan, plan_reference(plant, plan)
+
+
+@pytest.fixture(scope="module")
+def bridged(papaa):
+    plant, plan, ref = papaa
+    return bridged_tvlqr(plant, plan, ref)
+
+
+def test_bridge_ends_at_rest_upright_within_limits(papaa, bridged, tmp_path):
+    plant, plan, _ = papaa
+    br, design = bridged
+    assert br.lead_steps in (7, 14, 21) and br.t_start == pytest.approx(
+        plan.t_u[len(plan.u) - br.lead_steps]
+    )
+    # The nominal is continuous where the tail starts and ends straight up at rest.
+    eps = 1e-9
+    assert np.allclose(br.x.value(br.t_start - eps), br.x.value(br.t_start + eps), atol=1e-6)
+    x_end = br.x.value(br.t_end).ravel()
+    assert abs(np.cos(x_end[0]) + 1.0) < 1e-9 and np.allclose(x_end[1:], 0.0, atol=1e-9)
+    assert br.max_abs_torque <= 0.9 * 2.0 + 1e-6  # the margin left for feedback
+    # Up to the tail the bridged plan is the original; it saves and reloads.
+    k = len(plan.u) - br.lead_steps
+    assert np.array_equal(br.plan.u[:k], plan.u[:k]) and br.plan.meta["bridge"]["lead_steps"]
+    back = Plan.load(br.plan.save(tmp_path / "bridged.npz"))
+    assert np.array_equal(back.u, br.plan.u) and back.duration == pytest.approx(br.t_end)
+    assert design.tf == pytest.approx(br.t_end)
+
+
+@pytest.mark.parametrize("mass_scale", [1.0, 1.05])
+def test_bridged_tvlqr_then_lqr_holds_papaa_upright(papaa, bridged, mass_scale):
+    """Without the bridge the LQR holds the PAPAA plan's end for 0.09 s (scenario
+    swingup_PAPAA_tvlqr before this change); with it, 10 s, also with 5 % heavier links."""
+    br, design = bridged
+    spec = models.paper_pendulum("PAPAA")
+    systems = build_plan_tracking(
+        plan=br.plan,
+        mode="tvlqr",
+        tvlqr=design,
+        balance=True,
+        simulated_spec=scaled_masses(spec, mass_scale),
+    )
+    s = simulate_plan_tracking(systems, br.t_end + 10.0).summary([2.0] * 3, br.t_end)
+    assert s["torque_within_limits"]
+    assert s["com_angle_error_at_plan_end"] < 1e-3
+    assert s["upright_hold_s"] == pytest.approx(10.0, abs=0.02)
+    assert s["final_com_angle_error"] < 1e-6
+
+
+def test_bridge_bad_input_and_infeasible(papaa):
+    plant, plan, ref = papaa
+    with pytest.raises(ValueError, match="duration"):
+        bridge_to_upright(plant, plan, ref, duration=(2.0, 1.0))
+    # A tail of at most 0.2 s cannot stop the swinging chain: every lead is infeasible.
+    with pytest.raises(BridgeInfeasibleError, match="lead 7") as e:
+        bridge_to_upright(plant, plan, ref, lead_steps=(7,), duration=(0.1, 0.2))
+    assert e.value.attempts[0]["success"] is False

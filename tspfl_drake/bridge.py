@@ -1,0 +1,254 @@
+"""Finishing a swing-up at rest: re-optimize the plan's tail into the upright equilibrium.
+
+The planner stops at the first node inside the goal region (COM within 0.1 rad of upright, at
+least 0.9 of the straight chain's distance), still moving and bent. With two or more passive
+joints no such end lies inside the upright LQR's region of attraction under 2 N m (about
+0.02 rad), so the LQR cannot catch it. :func:`bridge_to_upright` keeps the plan up to
+``lead_steps`` intervals before its end and replaces the rest by Drake's
+``DirectCollocation`` (solved with SNOPT) from the plan's state there to the straight upright
+pose at rest, within a margin of the torque limits and the joint limits. The plan's own tail,
+then a straight line to upright, is the initial guess: the task-space search has already found
+the hard part (the swing), the optimizer only has to finish it. Leads are tried in turn until
+one solves.
+
+The result is a nominal state and input trajectory (the plan's dense re-simulation, then the
+collocation's) that a time-varying LQR (:func:`tspfl_drake.tvlqr.design_tvlqr`) tracks and that
+ends exactly where the upright LQR takes over; :func:`tspfl_drake.tvlqr.bridged_tvlqr` does both
+steps. The bridged motion as a :class:`~tspfl_drake.plan.Plan` (torques held on sub-intervals
+of the collocation's knot intervals) is there for saving and plotting; open loop it would not
+stay up (the upright equilibrium is unstable), so execute it with ``mode="tvlqr"``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.trajectories import PiecewisePolynomial
+
+from tspfl_drake.errors import TspflError
+from tspfl_drake.plan import FORMAT_VERSION, Plan
+
+
+class BridgeInfeasibleError(TspflError, RuntimeError):
+    """No lead gave a collocation solution from the plan into the upright equilibrium."""
+
+    def __init__(self, message: str, attempts: list[dict]):
+        super().__init__(message)
+        self.attempts = attempts
+
+
+@dataclass
+class UprightBridge:
+    """A plan whose tail is re-optimized to end at the upright equilibrium at rest.
+
+    Attributes:
+      x, u: the nominal state and input trajectories over [0, t_end] (continuous in x).
+      t_start: where the collocated tail begins (a knot of the plan).
+      t_end: where it reaches upright at rest (the time to hand over to the upright LQR).
+      lead_steps: how many plan intervals before the plan's end the tail begins.
+      plan: the bridged motion as a Plan (metadata: the original plan's plus ``bridge``).
+      max_abs_torque: the largest torque of the collocated tail.
+      attempts: every lead tried (lead_steps, success, solver status, seconds).
+      solve_s: total time spent in the optimizer.
+    """
+
+    x: PiecewisePolynomial
+    u: PiecewisePolynomial
+    t_start: float
+    t_end: float
+    lead_steps: int
+    plan: Plan
+    max_abs_torque: float
+    attempts: list[dict] = field(default_factory=list)
+    solve_s: float = 0.0
+
+
+def _nearest_upright(base_angle: float) -> float:
+    """The upright base angle π + 2πk nearest to ``base_angle``."""
+    return base_angle + (math.pi - base_angle + math.pi) % (2 * math.pi) - math.pi
+
+
+def _hermite_prefix(model, reference, t_stop: float) -> PiecewisePolynomial:
+    """Cubic Hermite through the reference states up to ``t_stop`` with the plant's ẋ."""
+    sel = reference.t <= t_stop + 1e-9
+    u = reference.u_trajectory()
+    ctx = model.CreateDefaultContext()
+    xdot = []
+    for t, x in zip(reference.t[sel], reference.x[sel]):
+        model.SetPositionsAndVelocities(ctx, x)
+        model.get_actuation_input_port().FixValue(ctx, u.value(t).ravel())
+        xdot.append(model.EvalTimeDerivatives(ctx).CopyToVector())
+    return PiecewisePolynomial.CubicHermite(reference.t[sel], reference.x[sel].T, np.array(xdot).T)
+
+
+def bridge_to_upright(
+    model,
+    plan: Plan,
+    reference=None,
+    *,
+    lead_steps=(7, 14, 21),
+    duration: tuple[float, float] = (1.5, 5.0),
+    samples: int = 31,
+    torque_fraction: float = 0.9,
+    joint_margin: float = 0.05,
+    zoh: int = 4,
+) -> UprightBridge:
+    """Re-optimizes the end of ``plan`` into the upright equilibrium (see the module docstring).
+
+    Args:
+      model: the (continuous, finalized) pendulum plant of ``plan``.
+      reference: the plan's :func:`~tspfl_drake.diagrams.plan_reference` (computed if None).
+      lead_steps: plan intervals before the end at which the tail may start, tried in order.
+      duration: bounds on the tail's length, s.
+      samples: collocation knots on the tail.
+      torque_fraction: the tail's torques stay within this fraction of the effort limits, so
+        that feedback along it has room.
+      joint_margin: the tail's knots keep this much (rad) inside the joint limits.
+      zoh: torque pieces per knot interval in the returned Plan.
+    Raises:
+      BridgeInfeasibleError: if no lead gives a solution (``.attempts`` says what was tried).
+      ValueError: for out-of-range arguments.
+    """
+    from pydrake.planning import DirectCollocation
+    from pydrake.solvers import SnoptSolver
+
+    from tspfl_drake.diagrams import plan_reference
+
+    lo_T, hi_T = (float(d) for d in duration)
+    if not (0 < lo_T <= hi_T) or samples < 3 or not (0 < torque_fraction <= 1) or zoh < 1:
+        raise ValueError(
+            f"bridge_to_upright: need 0 < duration[0] <= duration[1], samples >= 3, "
+            f"0 < torque_fraction <= 1, zoh >= 1; got {duration}, {samples}, "
+            f"{torque_fraction}, {zoh}"
+        )
+    reference = reference if reference is not None else plan_reference(model, plan)
+    n, M = model.num_positions(), len(plan.u)
+    effort = np.array(
+        [model.get_joint_actuator(a).effort_limit() for a in model.GetJointActuatorIndices()]
+    )
+    lo, hi = model.GetPositionLowerLimits(), model.GetPositionUpperLimits()
+    limited = np.isfinite(hi)
+    attempts, solver = [], SnoptSolver()
+    for lead in lead_steps:
+        k = M - int(lead)
+        if k < 1:
+            attempts.append(dict(lead_steps=int(lead), success=False, status="plan too short"))
+            continue
+        tb = float(plan.t_u[k])
+        tail = reference.t >= tb - 1e-9
+        tt, XX = reference.t[tail] - tb, reference.x[tail]
+        xb = XX[0]
+        x_up = np.zeros(2 * n)
+        x_up[0] = _nearest_upright(XX[-1, 0])
+        t_guess = float(np.clip(tt[-1] + 1.0, lo_T, hi_T))
+        start = time.perf_counter()
+        dc = DirectCollocation(
+            model,
+            model.CreateDefaultContext(),
+            num_time_samples=samples,
+            minimum_time_step=lo_T / (samples - 1),
+            maximum_time_step=hi_T / (samples - 1),
+            input_port_index=model.get_actuation_input_port().get_index(),
+        )
+        prog = dc.prog()
+        dc.AddEqualTimeIntervalsConstraints()
+        dc.AddDurationBounds(lo_T, hi_T)
+        for i in range(samples):
+            prog.AddBoundingBoxConstraint(
+                -torque_fraction * effort, torque_fraction * effort, dc.input(i)
+            )
+            prog.AddBoundingBoxConstraint(
+                lo[limited] + joint_margin, hi[limited] - joint_margin, dc.state(i)[:n][limited]
+            )
+        prog.AddBoundingBoxConstraint(xb, xb, dc.initial_state())
+        prog.AddBoundingBoxConstraint(x_up, x_up, dc.final_state())
+        u = dc.input()
+        dc.AddRunningCost(sum(ui * ui for ui in u))
+        # Initial guess: the plan's own tail (states and held torques), then a line to upright.
+        ts = np.r_[tt, max(t_guess, tt[-1] + 0.5)]
+        guess_u = np.vstack([plan.u[k:], np.zeros((2, len(effort)))])
+        dc.SetInitialTrajectory(
+            PiecewisePolynomial.ZeroOrderHold(np.r_[plan.t_u[k:] - tb, ts[-1]], guess_u.T),
+            PiecewisePolynomial.FirstOrderHold(ts, np.vstack([XX, x_up]).T),
+        )
+        result = solver.Solve(prog)
+        took = time.perf_counter() - start
+        attempts.append(
+            dict(
+                lead_steps=int(lead),
+                success=bool(result.is_success()),
+                status=result.get_solution_result().name,
+                seconds=took,
+            )
+        )
+        if not result.is_success():
+            continue
+        xs, us = dc.ReconstructStateTrajectory(result), dc.ReconstructInputTrajectory(result)
+        xs.shiftRight(tb)
+        us.shiftRight(tb)
+        x_nom = _hermite_prefix(model, reference, tb)
+        x_nom.ConcatenateInTime(xs)
+        u_nom = PiecewisePolynomial.ZeroOrderHold(
+            plan.t_u[: k + 1], np.vstack([plan.u[:k], plan.u[k - 1 : k]]).T
+        )
+        u_nom.ConcatenateInTime(us)
+        h = dc.GetSampleTimes(result) + tb
+        bridged = _bridged_plan(model, plan, k, h, dc.GetStateSamples(result).T, us, zoh, lead)
+        return UprightBridge(
+            x=x_nom,
+            u=u_nom,
+            t_start=tb,
+            t_end=float(h[-1]),
+            lead_steps=int(lead),
+            plan=bridged,
+            max_abs_torque=float(np.max(np.abs(dc.GetInputSamples(result)))),
+            attempts=attempts,
+            solve_s=sum(a.get("seconds", 0.0) for a in attempts),
+        )
+    raise BridgeInfeasibleError(
+        f"no collocated tail from the {plan.pattern} plan into the upright equilibrium: "
+        + ", ".join(f"lead {a['lead_steps']}: {a['status']}" for a in attempts),
+        attempts,
+    )
+
+
+def _bridged_plan(model, plan, k, h, X, us, zoh, lead) -> Plan:
+    """The plan's first k intervals, then the tail's input sampled on ``zoh`` sub-intervals."""
+    from tspfl_drake.task_space import ComAngleLength
+
+    sub = np.concatenate(
+        [np.linspace(h[i], h[i + 1], zoh + 1)[:-1] for i in range(len(h) - 1)] + [h[-1:]]
+    )
+    mid = 0.5 * (sub[:-1] + sub[1:])
+    u_tail = np.array([us.value(float(t)).ravel() for t in mid])
+    task, ctx = ComAngleLength(model), model.CreateDefaultContext()
+    X_all = np.vstack([plan.x[:k], X])
+    y = []
+    for x in X_all:
+        model.SetPositionsAndVelocities(ctx, x)
+        y.append(task.EvalY(model, ctx))
+    meta = dict(plan.meta)
+    meta.update(
+        format_version=FORMAT_VERSION,
+        bridge=dict(
+            method="DirectCollocation+SNOPT",
+            lead_steps=int(lead),
+            t_start=float(h[0]),
+            knots=len(h),
+            zoh=zoh,
+            note="v is 0 on the collocated tail (no task command there)",
+        ),
+    )
+    return Plan(
+        pattern=plan.pattern,
+        t_u=np.r_[plan.t_u[:k], sub],
+        u=np.vstack([plan.u[:k], u_tail]),
+        t=np.r_[plan.t[:k], h],
+        x=X_all,
+        y=np.array(y),
+        v=np.vstack([plan.v[:k], np.zeros((len(u_tail), plan.v.shape[1]))]),
+        meta=meta,
+    ).validate("bridged plan")
