@@ -1,0 +1,80 @@
+"""Catching swing-ups at the top: the plan's tail re-optimized into the upright equilibrium
+(DirectCollocation + SNOPT, :mod:`tspfl_drake.bridge`), tracked by the time-varying LQR, then
+held by the upright LQR. Prints, per seed with a plan: the bridge's lead and cost, the Riccati
+design time, and how long the COM stays within 0.1 rad of upright over 10 s after the tail ends,
+at nominal masses and with every link 5 % heavier (the controllers keep the nominal model).
+
+    python benchmarks/bench_catch.py [--pattern PAPAA] [--preset diverse] [--seeds 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from tspfl_drake import models
+from tspfl_drake.bridge import BridgeInfeasibleError
+from tspfl_drake.diagrams import build_plan_tracking, plan_reference, simulate_plan_tracking
+from tspfl_drake.errors import NoPathFoundError
+from tspfl_drake.plan import plan_from_search
+from tspfl_drake.planner import PRESETS, PlannerConfig, plan_swingup
+from tspfl_drake.robustness import scaled_masses
+from tspfl_drake.tvlqr import bridged_tvlqr
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--pattern", default="PAPAA")
+    ap.add_argument("--preset", default="diverse", choices=sorted(PRESETS))
+    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--hold", type=float, default=10.0)
+    args = ap.parse_args()
+    model = models.make_pendulum_plant(args.pattern)
+    spec = models.paper_pendulum(args.pattern)
+    limits = [spec.torque_limit] * model.num_actuators()
+    print(
+        f"{args.pattern}, preset {args.preset}: seed, plan s, bridge lead / tail s / max|u| / "
+        f"solve s, design s, held s (nominal, mass x1.05)"
+    )
+    caught = {1.0: 0, 1.05: 0}
+    plans = 0
+    for seed in range(args.seeds):
+        cfg = PlannerConfig.preset(args.preset, pattern=args.pattern, seed=seed)
+        try:
+            plan = plan_from_search(model, plan_swingup(model, cfg), meta=dict(seed=seed))
+        except NoPathFoundError:
+            print(f"{seed:3d}  no plan")
+            continue
+        plans += 1
+        t0 = time.perf_counter()
+        try:
+            br, design = bridged_tvlqr(model, plan, plan_reference(model, plan))
+        except BridgeInfeasibleError as e:
+            print(f"{seed:3d}  {plan.duration:5.2f}  bridge infeasible: {e}")
+            continue
+        held = {}
+        for scale in caught:
+            systems = build_plan_tracking(
+                plan=br.plan,
+                mode="tvlqr",
+                tvlqr=design,
+                balance=True,
+                simulated_spec=scaled_masses(spec, scale),
+            )
+            run = simulate_plan_tracking(systems, br.t_end + args.hold)
+            held[scale] = run.summary(limits, br.t_end)["upright_hold_s"]
+            caught[scale] += int(held[scale] >= args.hold - 0.02)
+        print(
+            f"{seed:3d}  {plan.duration:5.2f}  {br.lead_steps:2d} / {br.t_end - br.t_start:4.2f} / "
+            f"{br.max_abs_torque:4.2f} / {br.solve_s:5.1f}  {design.wall_s:5.1f}  "
+            f"{held[1.0]:5.2f}  {held[1.05]:5.2f}   ({time.perf_counter() - t0:.0f} s)",
+            flush=True,
+        )
+    print(
+        f"held {args.hold:g} s: {caught[1.0]}/{plans} plans at nominal masses, "
+        f"{caught[1.05]}/{plans} with 5 % heavier links"
+    )
+
+
+if __name__ == "__main__":
+    main()
