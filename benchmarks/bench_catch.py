@@ -14,11 +14,11 @@ import time
 
 from tspfl_drake import models
 from tspfl_drake.bridge import BridgeInfeasibleError
-from tspfl_drake.diagrams import build_plan_tracking, plan_reference, simulate_plan_tracking
+from tspfl_drake.diagrams import plan_reference
 from tspfl_drake.errors import NoPathFoundError
 from tspfl_drake.plan import plan_from_search
 from tspfl_drake.planner import PRESETS, PlannerConfig, plan_swingup
-from tspfl_drake.robustness import scaled_masses
+from tspfl_drake.robustness import evaluate
 from tspfl_drake.tvlqr import bridged_tvlqr
 
 
@@ -30,8 +30,6 @@ def main():
     ap.add_argument("--hold", type=float, default=10.0)
     args = ap.parse_args()
     model = models.make_pendulum_plant(args.pattern)
-    spec = models.paper_pendulum(args.pattern)
-    limits = [spec.torque_limit] * model.num_actuators()
     print(
         f"{args.pattern}, preset {args.preset}: seed, plan s, bridge lead / tail s / max|u| / "
         f"solve s, design s, held s (nominal, mass x1.05)"
@@ -54,15 +52,14 @@ def main():
             continue
         held = {}
         for scale in caught:
-            systems = build_plan_tracking(
-                plan=br.plan,
-                mode="tvlqr",
+            held[scale] = evaluate(
+                br.plan,
+                "tvlqr",
+                mass_scale=scale,
                 tvlqr=design,
                 balance=True,
-                simulated_spec=scaled_masses(spec, scale),
-            )
-            run = simulate_plan_tracking(systems, br.t_end + args.hold)
-            held[scale] = run.summary(limits, br.t_end)["upright_hold_s"]
+                extra_time=args.hold,
+            )["upright_hold_s"]
             caught[scale] += int(held[scale] >= args.hold - 0.02)
         print(
             f"{seed:3d}  {plan.duration:5.2f}  {br.lead_steps:2d} / {br.t_end - br.t_start:4.2f} / "

@@ -154,10 +154,10 @@ def dc_plan(plant, pattern: str, h: np.ndarray, X: np.ndarray, utraj, zoh: int, 
 
 def solve_dc(setting: dict) -> dict:
     """Sets up DirectCollocation for one setting, solves it with SNOPT, re-simulates."""
-    from pydrake.planning import DirectCollocation
     from pydrake.solvers import SnoptSolver, SolverOptions
     from pydrake.trajectories import PiecewisePolynomial
 
+    from tspfl_drake.bridge import collocation
     from tspfl_drake.models import make_pendulum_plant
     from tspfl_drake.plan import resimulate
 
@@ -167,28 +167,12 @@ def solve_dc(setting: dict) -> dict:
     context = plant.CreateDefaultContext()
     nq = plant.num_positions()
     t0 = time.perf_counter()
-    dc = DirectCollocation(
-        plant,
-        context,
-        num_time_samples=N,
-        minimum_time_step=T_lo / (N - 1),
-        maximum_time_step=T_hi / (N - 1),
-        input_port_index=plant.get_actuation_input_port().get_index(),
-    )
+    # DC constrains the knots only, the replay checks between: hence the joint margin.
+    dc = collocation(plant, samples=N, duration=(T_lo, T_hi), joint_margin=setting["joint_margin"])
     prog = dc.prog()
-    dc.AddEqualTimeIntervalsConstraints()
-    dc.AddDurationBounds(T_lo, T_hi)
     effort = np.array(
         [plant.get_joint_actuator(a).effort_limit() for a in plant.GetJointActuatorIndices()]
     )
-    lo, hi = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
-    limited = np.isfinite(hi)
-    margin = setting["joint_margin"]  # DC constrains the knots only, the replay checks between
-    for i in range(N):
-        prog.AddBoundingBoxConstraint(-effort, effort, dc.input(i))
-        prog.AddBoundingBoxConstraint(
-            lo[limited] + margin, hi[limited] - margin, dc.state(i)[:nq][limited]
-        )
     x0 = np.zeros(2 * nq)  # hanging at rest
     prog.AddBoundingBoxConstraint(x0, x0, dc.initial_state())
     x_up = np.zeros(2 * nq)

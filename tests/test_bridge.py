@@ -6,10 +6,10 @@ import pytest
 
 from tspfl_drake import models
 from tspfl_drake.bridge import BridgeInfeasibleError, bridge_to_upright
-from tspfl_drake.diagrams import build_plan_tracking, plan_reference, simulate_plan_tracking
+from tspfl_drake.diagrams import plan_reference
 from tspfl_drake.plan import Plan, plan_from_search
 from tspfl_drake.planner import PlannerConfig, plan_swingup
-from tspfl_drake.robustness import scaled_masses
+from tspfl_drake.robustness import evaluate
 from tspfl_drake.tvlqr import bridged_tvlqr
 
 
@@ -52,15 +52,9 @@ def test_bridged_tvlqr_then_lqr_holds_papaa_upright(papaa, bridged, mass_scale):
     """Without the bridge the LQR holds the PAPAA plan's end for 0.09 s (scenario
     swingup_PAPAA_tvlqr before this change); with it, 10 s, also with 5 % heavier links."""
     br, design = bridged
-    spec = models.paper_pendulum("PAPAA")
-    systems = build_plan_tracking(
-        plan=br.plan,
-        mode="tvlqr",
-        tvlqr=design,
-        balance=True,
-        simulated_spec=scaled_masses(spec, mass_scale),
+    s = evaluate(
+        br.plan, "tvlqr", mass_scale=mass_scale, tvlqr=design, balance=True, extra_time=10.0
     )
-    s = simulate_plan_tracking(systems, br.t_end + 10.0).summary([2.0] * 3, br.t_end)
     assert s["torque_within_limits"]
     assert s["com_angle_error_at_plan_end"] < 1e-3
     assert s["upright_hold_s"] == pytest.approx(10.0, abs=0.02)

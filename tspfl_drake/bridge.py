@@ -84,6 +84,43 @@ def _hermite_prefix(model, reference, t_stop: float) -> PiecewisePolynomial:
     return PiecewisePolynomial.CubicHermite(reference.t[sel], reference.x[sel].T, np.array(xdot).T)
 
 
+def collocation(
+    model, *, samples: int, duration, torque_fraction: float = 1.0, joint_margin: float = 0.05
+):
+    """Drake's ``DirectCollocation`` on ``model`` with equal steps, the duration bounds, the
+    torques within ``torque_fraction`` of the effort limits and the limited joints within their
+    limits less ``joint_margin`` at every knot (between knots nothing is constrained, hence the
+    margin). Boundary conditions and costs are the caller's."""
+    from pydrake.planning import DirectCollocation
+
+    lo_T, hi_T = duration
+    dc = DirectCollocation(
+        model,
+        model.CreateDefaultContext(),
+        num_time_samples=samples,
+        minimum_time_step=lo_T / (samples - 1),
+        maximum_time_step=hi_T / (samples - 1),
+        input_port_index=model.get_actuation_input_port().get_index(),
+    )
+    prog = dc.prog()
+    dc.AddEqualTimeIntervalsConstraints()
+    dc.AddDurationBounds(lo_T, hi_T)
+    effort = np.array(
+        [model.get_joint_actuator(a).effort_limit() for a in model.GetJointActuatorIndices()]
+    )
+    lo, hi = model.GetPositionLowerLimits(), model.GetPositionUpperLimits()
+    limited = np.isfinite(hi)
+    n = model.num_positions()
+    for i in range(samples):
+        prog.AddBoundingBoxConstraint(
+            -torque_fraction * effort, torque_fraction * effort, dc.input(i)
+        )
+        prog.AddBoundingBoxConstraint(
+            lo[limited] + joint_margin, hi[limited] - joint_margin, dc.state(i)[:n][limited]
+        )
+    return dc
+
+
 def bridge_to_upright(
     model,
     plan: Plan,
@@ -112,7 +149,6 @@ def bridge_to_upright(
       BridgeInfeasibleError: if no lead gives a solution (``.attempts`` says what was tried).
       ValueError: for out-of-range arguments.
     """
-    from pydrake.planning import DirectCollocation
     from pydrake.solvers import SnoptSolver
 
     from tspfl_drake.diagrams import plan_reference
@@ -126,11 +162,7 @@ def bridge_to_upright(
         )
     reference = reference if reference is not None else plan_reference(model, plan)
     n, M = model.num_positions(), len(plan.u)
-    effort = np.array(
-        [model.get_joint_actuator(a).effort_limit() for a in model.GetJointActuatorIndices()]
-    )
-    lo, hi = model.GetPositionLowerLimits(), model.GetPositionUpperLimits()
-    limited = np.isfinite(hi)
+    nu = model.num_actuators()
     attempts, solver = [], SnoptSolver()
     for lead in lead_steps:
         k = M - int(lead)
@@ -145,31 +177,21 @@ def bridge_to_upright(
         x_up[0] = _nearest_upright(XX[-1, 0])
         t_guess = float(np.clip(tt[-1] + 1.0, lo_T, hi_T))
         start = time.perf_counter()
-        dc = DirectCollocation(
+        dc = collocation(
             model,
-            model.CreateDefaultContext(),
-            num_time_samples=samples,
-            minimum_time_step=lo_T / (samples - 1),
-            maximum_time_step=hi_T / (samples - 1),
-            input_port_index=model.get_actuation_input_port().get_index(),
+            samples=samples,
+            duration=(lo_T, hi_T),
+            torque_fraction=torque_fraction,
+            joint_margin=joint_margin,
         )
         prog = dc.prog()
-        dc.AddEqualTimeIntervalsConstraints()
-        dc.AddDurationBounds(lo_T, hi_T)
-        for i in range(samples):
-            prog.AddBoundingBoxConstraint(
-                -torque_fraction * effort, torque_fraction * effort, dc.input(i)
-            )
-            prog.AddBoundingBoxConstraint(
-                lo[limited] + joint_margin, hi[limited] - joint_margin, dc.state(i)[:n][limited]
-            )
         prog.AddBoundingBoxConstraint(xb, xb, dc.initial_state())
         prog.AddBoundingBoxConstraint(x_up, x_up, dc.final_state())
         u = dc.input()
         dc.AddRunningCost(sum(ui * ui for ui in u))
         # Initial guess: the plan's own tail (states and held torques), then a line to upright.
         ts = np.r_[tt, max(t_guess, tt[-1] + 0.5)]
-        guess_u = np.vstack([plan.u[k:], np.zeros((2, len(effort)))])
+        guess_u = np.vstack([plan.u[k:], np.zeros((2, nu))])
         dc.SetInitialTrajectory(
             PiecewisePolynomial.ZeroOrderHold(np.r_[plan.t_u[k:] - tb, ts[-1]], guess_u.T),
             PiecewisePolynomial.FirstOrderHold(ts, np.vstack([XX, x_up]).T),
