@@ -82,6 +82,17 @@ def test_same_seed_same_plan_bit_for_bit(plants, found):
     assert np.array_equal(first.x, again.x) and np.array_equal(first.u, again.u)
 
 
+def test_diversity_pruning_is_reproducible(plants):
+    def run():
+        cfg = PlannerConfig.preset("diverse", pattern="PAPAA", seed=4, depth_limit=12)
+        with pytest.raises(NoPathFoundError) as e:
+            plan_swingup(plants["PAPAA"], cfg)
+        st = e.value.stats
+        return st["nodes_simulated"], st["best_metric_cost"], st["leaves_per_depth"]
+
+    assert run() == run()
+
+
 def test_different_seed_prunes_differently(plants):
     def run(seed):
         cfg = PlannerConfig.preset("tuned", pattern="PAAAA", seed=seed, depth_limit=8)
