@@ -1,6 +1,7 @@
 """The paper's Figs. 4, 6 and 7: COM trajectories of the four swing-ups and snapshot strips.
 
-Plans each pattern with the task-space planner (tuned preset, restarting with the next seed on
+Plans each pattern with the task-space planner (the preset recommended for it: ``tuned`` for
+AAAAA and PAAAA, ``diverse`` for PAPAA, ``papap`` for PAPAP; restarting with the next seed on
 failure), verifies every plan in Drake's Simulator, and draws
 
 * ``com_trajectories.png``: COM angle (wrapped to the upright) and distance over time for
@@ -8,7 +9,7 @@ failure), verifies every plan in Drake's Simulator, and draws
 * ``snapshots_PAAAA.png`` and ``snapshots_PAPAA.png`` (Figs. 6 and 7) from Drake's
   re-simulation.
 
-    python examples/swingup_figures.py --out out/figures [--restarts 9]
+    python examples/swingup_figures.py --out out/figures [--restarts 9] [--preset tuned]
 """
 
 import argparse
@@ -23,13 +24,16 @@ from tspfl_drake.plan import plan_from_search, resimulate
 from tspfl_drake.planner import PlannerConfig, plan_swingup
 
 PATTERNS = ("AAAAA", "PAAAA", "PAPAA", "PAPAP")
+#: The preset each pattern is planned with (README, "Presets").
+PRESET_FOR = {"AAAAA": "tuned", "PAAAA": "tuned", "PAPAA": "diverse", "PAPAP": "papap"}
 
 
-def plan_verified(pattern: str, restarts: int, seed: int = 0):
+def plan_verified(pattern: str, restarts: int, seed: int = 0, preset: str | None = None):
     """(plan, resimulation, seed) of the first seed whose plan Drake verifies, else None."""
     plant = models.make_pendulum_plant(pattern)
+    preset = preset or PRESET_FOR[pattern]
     for s in range(seed, seed + restarts + 1):
-        cfg = PlannerConfig.preset("tuned", pattern=pattern, seed=s)
+        cfg = PlannerConfig.preset(preset, pattern=pattern, seed=s)
         try:
             res = plan_swingup(plant, cfg)
         except NoPathFoundError as e:
@@ -47,11 +51,12 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("out/figures"))
     ap.add_argument("--restarts", type=int, default=9)
+    ap.add_argument("--preset", default=None, help="one preset for every pattern")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     curves, summary = [], {}
     for pattern in PATTERNS:
-        plant, plan, rs, seed = plan_verified(pattern, args.restarts)
+        plant, plan, rs, seed = plan_verified(pattern, args.restarts, preset=args.preset)
         if plan is None:
             summary[pattern] = "no verified plan"
             continue
@@ -59,7 +64,8 @@ def main(argv=None):
         y[:, 0] = (y[:, 0] + np.pi) % (2 * np.pi) - np.pi  # wrapped: 0 = upright
         y[:, 0] = np.unwrap(y[:, 0])
         y[:, 0] -= 2 * np.pi * np.round(y[-1, 0] / (2 * np.pi))  # end at 0
-        curves.append((f"{pattern} (seed {seed})", plan.t, y))
+        preset = args.preset or PRESET_FOR[pattern]
+        curves.append((f"{pattern} ({preset}, seed {seed})", plan.t, y))
         summary[pattern] = dict(seed=seed, duration_s=plan.duration, **rs.summary())
         if pattern in ("PAAAA", "PAPAA"):
             viz.snapshot_strip(
