@@ -429,8 +429,8 @@ def test_diversity_pruning_config_errors(plants):
 def test_diverse_preset_finds_papaa_where_tuned_fails(plants):
     """Seed 2: with "tuned" every PAPAA leaf soon descends from one early node and the tree
     dies at depth 42 (all children rejected); "diverse" (one leaf per task-state cell first,
-    K = 6) finds a swing-up that Drake's re-simulation passes. Over seeds 0-29 the measured
-    rates are 27/30 vs 10/30 (benchmarks/bench_planner.py)."""
+    K = 6, kept leaves re-integrated accurately) finds a swing-up that Drake's re-simulation
+    passes. Over seeds 0-29 the measured rates are 29/30 vs 10/30."""
     plant = plants["PAPAA"]
     with pytest.raises(NoPathFoundError, match="arrived folded") as e:
         plan_swingup(plant, PlannerConfig.preset("tuned", pattern="PAPAA", seed=2))

@@ -202,10 +202,12 @@ PRESETS: dict[str, dict] = {
 #: (cost-to-go <= 12, measured: PAAAA plans ending below ~15 are held by the 2 N m LQR, above
 #: ~30 they fall), so a balance controller can keep the chain up after the plan.
 PRESETS["catch"] = dict(PRESETS["tuned"], goal_lqr_cost_max=12.0)
-#: "diverse": "tuned" with diversity pruning (one leaf per task-state cell first) and a wider
-#: tree (K = 6, B = 726): PAPAA 27/30 seeds (0-29) against 10/30 for "tuned" (K = 6 alone: 18/30).
+#: "diverse": "tuned" with diversity pruning (one leaf per task-state cell first), a wider tree
+#: (K = 6, B = 726) and the kept leaves re-integrated with 50 sub-steps (leaf_substeps):
+#: PAPAA 29/30 seeds (0-29) against 10/30 for "tuned" (K = 6 alone: 18/30; cells + K = 6
+#: without the re-integration: 27/30).
 PRESETS["diverse"] = dict(
-    PRESETS["tuned"], branching=6, diversity_resolution=[0.15, 0.03, 0.6, 0.15]
+    PRESETS["tuned"], branching=6, diversity_resolution=[0.15, 0.03, 0.6, 0.15], leaf_substeps=50
 )
 #: "papap": "diverse" with a wider tree (K = 12), the COM-height term in the metric
 #: (height_weight) and accurate re-integration of the kept leaves (leaf_substeps), for the
