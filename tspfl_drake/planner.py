@@ -122,7 +122,7 @@ class PlannerConfig:
     # limit), so the tree holds accurate states and the search integrator only screens the
     # children. On chaotic chains (PAPAP) the search integrator's error otherwise grows over
     # the depths until goal leaves are integration artefacts that refine_substeps rejects.
-    # Costs leaf_substeps / (N^p · substeps) of the expansion: ~17 % at 200 vs 121 · 10.
+    # Measured cost (PAPAA, "diverse", one thread): +40 % wall at 50 sub-steps, +116 % at 200.
     leaf_substeps: int = 0
     # Stop (NoPathFoundError) once this many children were simulated; 0 = no budget.
     max_nodes: int = 0
