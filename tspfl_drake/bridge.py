@@ -71,19 +71,6 @@ def _nearest_upright(base_angle: float) -> float:
     return base_angle + (math.pi - base_angle + math.pi) % (2 * math.pi) - math.pi
 
 
-def _hermite_prefix(model, reference, t_stop: float) -> PiecewisePolynomial:
-    """Cubic Hermite through the reference states up to ``t_stop`` with the plant's ẋ."""
-    sel = reference.t <= t_stop + 1e-9
-    u = reference.u_trajectory()
-    ctx = model.CreateDefaultContext()
-    xdot = []
-    for t, x in zip(reference.t[sel], reference.x[sel]):
-        model.SetPositionsAndVelocities(ctx, x)
-        model.get_actuation_input_port().FixValue(ctx, u.value(t).ravel())
-        xdot.append(model.EvalTimeDerivatives(ctx).CopyToVector())
-    return PiecewisePolynomial.CubicHermite(reference.t[sel], reference.x[sel].T, np.array(xdot).T)
-
-
 def collocation(
     model, *, samples: int, duration, torque_fraction: float = 1.0, joint_margin: float = 0.05
 ):
@@ -211,7 +198,7 @@ def bridge_to_upright(
         xs, us = dc.ReconstructStateTrajectory(result), dc.ReconstructInputTrajectory(result)
         xs.shiftRight(tb)
         us.shiftRight(tb)
-        x_nom = _hermite_prefix(model, reference, tb)
+        x_nom = reference.state_trajectory(model, until=tb)
         x_nom.ConcatenateInTime(xs)
         u_nom = PiecewisePolynomial.ZeroOrderHold(
             plan.t_u[: k + 1], np.vstack([plan.u[:k], plan.u[k - 1 : k]]).T

@@ -166,6 +166,20 @@ class PlanReference:
         idx = np.asarray(indices, dtype=int)
         return PiecewisePolynomial.CubicHermite(self.t, self.x[:, idx].T, self.x[:, n + idx].T)
 
+    def state_trajectory(self, model, until: float | None = None) -> PiecewisePolynomial:
+        """x(t) up to ``until`` (default: the end): cubic Hermite through the sampled states,
+        with ``model``'s own time derivatives under the plan's torques at every sample."""
+        stop = self.t[-1] if until is None else until
+        sel = self.t <= stop + 1e-9
+        u = self.u_trajectory()
+        ctx = model.CreateDefaultContext()
+        xdot = []
+        for t, x in zip(self.t[sel], self.x[sel]):
+            model.SetPositionsAndVelocities(ctx, x)
+            model.get_actuation_input_port().FixValue(ctx, u.value(t).ravel())
+            xdot.append(model.EvalTimeDerivatives(ctx).CopyToVector())
+        return PiecewisePolynomial.CubicHermite(self.t[sel], self.x[sel].T, np.array(xdot).T)
+
     def u_trajectory(self) -> PiecewisePolynomial:
         """The plan's torques, held on [t_u[i], t_u[i+1]) (zero-order hold)."""
         u = self.plan.u

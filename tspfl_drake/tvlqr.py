@@ -144,15 +144,13 @@ def plan_tvlqr(model, reference, **weights) -> PlanTvlqr:
     """:func:`design_tvlqr` along ``reference`` (a :class:`~tspfl_drake.diagrams.PlanReference`):
     x0 a cubic Hermite through its states with the plant's own ẋ, u0 the plan's held torques.
     ``weights``: the keyword arguments of :func:`design_tvlqr`."""
-    from tspfl_drake.bridge import _hermite_prefix
-
     require_actuators(model)
     if reference.x.shape[1] != model.num_multibody_states():
         raise ValueError(
             f"the reference has {reference.x.shape[1]} states, the model "
             f"{model.num_multibody_states()}: it is not this model's plan"
         )
-    x0 = _hermite_prefix(model, reference, float(reference.t[-1]))
+    x0 = reference.state_trajectory(model)
     return design_tvlqr(model, x0, reference.u_trajectory(), **weights)
 
 
