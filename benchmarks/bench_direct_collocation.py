@@ -125,39 +125,12 @@ def run_planner(plant, pattern: str, seeds: list[int], restarts: int) -> dict:
 # ---------------------------------------------------------------------------------------------
 
 
-def dc_plan(plant, pattern: str, h: np.ndarray, X: np.ndarray, utraj, zoh: int, meta: dict):
-    """A Plan from a DC solution: FOH input sampled at sub-interval midpoints, held (ZOH)."""
-    from tspfl_drake.plan import FORMAT_VERSION, Plan
-    from tspfl_drake.task_space import ComAngleLength
-
-    t_u = np.concatenate(
-        [np.linspace(h[k], h[k + 1], zoh + 1)[:-1] for k in range(len(h) - 1)] + [h[-1:]]
-    )
-    mid = 0.5 * (t_u[:-1] + t_u[1:])
-    u = np.array([utraj.value(float(tm)).ravel() for tm in mid])
-    task, ctx = ComAngleLength(plant), plant.CreateDefaultContext()
-    y = []
-    for x in X:
-        plant.SetPositionsAndVelocities(ctx, x)
-        y.append(task.EvalY(plant, ctx))
-    return Plan(
-        pattern=pattern,
-        t_u=t_u,
-        u=u,
-        t=h.copy(),
-        x=X.copy(),
-        y=np.array(y),
-        v=np.zeros((len(u), 2)),
-        meta={"format_version": FORMAT_VERSION, **meta},
-    ).validate("DC plan")
-
-
 def solve_dc(setting: dict) -> dict:
     """Sets up DirectCollocation for one setting, solves it with SNOPT, re-simulates."""
     from pydrake.solvers import SnoptSolver, SolverOptions
     from pydrake.trajectories import PiecewisePolynomial
 
-    from tspfl_drake.bridge import collocation
+    from tspfl_drake.bridge import collocation, collocation_plan
     from tspfl_drake.models import make_pendulum_plant
     from tspfl_drake.plan import resimulate
 
@@ -236,8 +209,8 @@ def solve_dc(setting: dict) -> dict:
     out.update(T=float(h[-1]), dc_max_u=float(np.max(np.abs(dc.GetInputSamples(result)))))
     attempts = []
     for zoh in setting["zoh"]:
-        plan = dc_plan(
-            plant, pattern, h, X, utraj, zoh, dict(method="DirectCollocation", samples=N, zoh=zoh)
+        plan = collocation_plan(
+            plant, h, X, utraj, zoh, dict(method="DirectCollocation", samples=N, zoh=zoh)
         )
         rs = resimulate(plant, plan, samples_per_step=max(1, 10 // zoh))
         attempts.append(

@@ -461,3 +461,5 @@ def test_leaf_reintegration_makes_the_tree_accurate(plants):
     assert dev[200] < 1e-6 < dev[0], dev
     with pytest.raises(ValueError, match="leaf_substeps"):
         PlannerConfig(leaf_substeps=-1).validate()
+    with pytest.raises(ValueError, match="leaf_substeps"):  # re-integrates held torques only
+        PlannerConfig(leaf_substeps=50, torque_mode="pfl").validate()

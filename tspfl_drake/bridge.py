@@ -224,21 +224,38 @@ def bridge_to_upright(
     )
 
 
-def _bridged_plan(model, plan, k, h, X, us, zoh, lead) -> Plan:
-    """The plan's first k intervals, then the tail's input sampled on ``zoh`` sub-intervals."""
+def collocation_plan(model, h, X, utraj, zoh: int, meta: dict) -> Plan:
+    """A Plan from a collocation solution (knot times ``h``, knot states ``X``, input
+    trajectory ``utraj``): the input sampled at the midpoints of ``zoh`` equal sub-intervals
+    of every knot interval and held there; no task commands (``v`` = 0)."""
+    from tspfl_drake.models import joint_pattern
     from tspfl_drake.task_space import ComAngleLength
 
-    sub = np.concatenate(
+    t_u = np.concatenate(
         [np.linspace(h[i], h[i + 1], zoh + 1)[:-1] for i in range(len(h) - 1)] + [h[-1:]]
     )
-    mid = 0.5 * (sub[:-1] + sub[1:])
-    u_tail = np.array([us.value(float(t)).ravel() for t in mid])
+    mid = 0.5 * (t_u[:-1] + t_u[1:])
+    u = np.array([utraj.value(float(t)).ravel() for t in mid])
     task, ctx = ComAngleLength(model), model.CreateDefaultContext()
-    X_all = np.vstack([plan.x[:k], X])
     y = []
-    for x in X_all:
+    for x in X:
         model.SetPositionsAndVelocities(ctx, x)
         y.append(task.EvalY(model, ctx))
+    return Plan(
+        pattern=joint_pattern(model),
+        t_u=t_u,
+        u=u,
+        t=np.array(h, dtype=float),
+        x=np.array(X, dtype=float),
+        y=np.array(y),
+        v=np.zeros((len(u), 2)),
+        meta={**meta, "format_version": FORMAT_VERSION},
+    ).validate("collocation plan")
+
+
+def _bridged_plan(model, plan, k, h, X, us, zoh, lead) -> Plan:
+    """The plan's first k intervals, then the collocated tail (:func:`collocation_plan`)."""
+    tail = collocation_plan(model, h, X, us, zoh, {})
     meta = dict(plan.meta)
     meta.update(
         format_version=FORMAT_VERSION,
@@ -253,11 +270,11 @@ def _bridged_plan(model, plan, k, h, X, us, zoh, lead) -> Plan:
     )
     return Plan(
         pattern=plan.pattern,
-        t_u=np.r_[plan.t_u[:k], sub],
-        u=np.vstack([plan.u[:k], u_tail]),
-        t=np.r_[plan.t[:k], h],
-        x=X_all,
-        y=np.array(y),
-        v=np.vstack([plan.v[:k], np.zeros((len(u_tail), plan.v.shape[1]))]),
+        t_u=np.r_[plan.t_u[:k], tail.t_u],
+        u=np.vstack([plan.u[:k], tail.u]),
+        t=np.r_[plan.t[:k], tail.t],
+        x=np.vstack([plan.x[:k], tail.x]),
+        y=np.vstack([plan.y[:k], tail.y]),
+        v=np.vstack([plan.v[:k], tail.v]),
         meta=meta,
     ).validate("bridged plan")

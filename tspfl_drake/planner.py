@@ -117,11 +117,12 @@ class PlannerConfig:
     # node a few depths back (measured: by depth 20 every PAPAA leaf shares its depth-5
     # ancestor), so a seed's fate is settled early; near-identical children also waste slots.
     diversity_resolution: list[float] = field(default_factory=list)
-    # Improvement beyond the paper (0 = off): after pruning, re-integrate every kept leaf from
-    # its parent with this many RK4 sub-steps per Δt (dropping any that then breaks a joint
-    # limit), so the tree holds accurate states and the search integrator only screens the
-    # children. On chaotic chains (PAPAP) the search integrator's error otherwise grows over
-    # the depths until goal leaves are integration artefacts that refine_substeps rejects.
+    # Improvement beyond the paper (0 = off; torque_mode "hold" only): after pruning,
+    # re-integrate every kept leaf from its parent with this many RK4 sub-steps per Δt
+    # (dropping any that then breaks a joint limit), so the tree holds accurate states and
+    # the search integrator only screens the children. On chaotic chains (PAPAP) the search
+    # integrator's error otherwise grows over the depths until goal leaves are integration
+    # artefacts that refine_substeps rejects.
     # Measured cost (PAPAA, "diverse", one thread): +40 % wall at 50 sub-steps, +116 % at 200.
     leaf_substeps: int = 0
     # Stop (NoPathFoundError) once this many children were simulated; 0 = no budget.
@@ -148,7 +149,10 @@ class PlannerConfig:
             ("posture_kd", self.posture_kd >= 0),
             ("torque_mode", self.torque_mode in ("hold", "pfl")),
             ("torque_limit_scale", self.torque_limit_scale > 0),
-            ("leaf_substeps", self.leaf_substeps >= 0),
+            (
+                "leaf_substeps",
+                self.leaf_substeps >= 0 and (self.leaf_substeps == 0 or self.torque_mode == "hold"),
+            ),
             ("diversity_resolution", all(r > 0 for r in self.diversity_resolution)),
         ]
         for name, ok in checks:
@@ -166,8 +170,9 @@ class PlannerConfig:
         acceleration maps to zero torque at the singular hanging pose) and settings the paper
         leaves open (action ranges, σ threshold, α, metric weight), chosen from seed sweeps
         on AAAAA/PAAAA/PAPAA; ``"diverse"`` is ``"tuned"`` with diversity pruning
-        (``diversity_resolution``) and K = 6, the reliable choice for PAPAA; ``"papap"`` is the
-        setting of the first verified PAPAP swing-up."""
+        (``diversity_resolution``), K = 6 and accurate re-integration of the kept leaves
+        (``leaf_substeps``), the reliable choice for PAPAA; ``"papap"`` widens that for PAPAP
+        (see :data:`PRESETS`)."""
         if name not in PRESETS:
             raise ValueError(f"unknown planner preset {name!r}; choose from {sorted(PRESETS)}")
         return cls(**{**PRESETS[name], **overrides})
@@ -370,14 +375,7 @@ class ChainProblem(PlanningProblem):
     task_state_names = ("COM angle (rad)", "COM distance (m)", "its rate (rad/s)", "rate (m/s)")
 
     def task_state(self, kernel, q, v):
-        """[wrapped COM angle from up, COM distance, their time derivatives] per child."""
-        d = kernel.com(q) - kernel.params.joint_origin
-        dd = np.einsum("bij,bj->bi", kernel.com_jacobian(q), v)
-        r2 = np.maximum(np.sum(d * d, axis=1), 1e-300)
-        r = np.sqrt(r2)
-        angle = np.arctan2(d[:, 0], d[:, 1])  # = atan2(-x, -z) - pi, wrapped to (-pi, pi]
-        angle_rate = (d[:, 1] * dd[:, 0] - d[:, 0] * dd[:, 1]) / r2
-        return np.column_stack([angle, r, angle_rate, np.sum(d * dd, axis=1) / r])
+        return com_task_state(kernel, q, v)
 
     def metric(self, q, v, info, stats):
         energy = info[0]
@@ -432,12 +430,22 @@ def _chain_pivot(plant) -> np.ndarray:
     raise ValueError("the plant has no joint attached to the world (no pivot)")
 
 
-def com_angular_rate(kernel, q, v) -> np.ndarray:
-    """d/dt of the COM angle about the pivot (rad/s) for a batch: ComAngleLength's ẏ[0]
-    (equal to J q̇ of that task, checked against the plant in tests/test_tracking.py)."""
+def com_task_state(kernel, q, v) -> np.ndarray:
+    """[wrapped COM angle from up, COM distance, their time derivatives] (B, 4) for a batch:
+    ComAngleLength's y (angle wrapped to (-π, π]) and ẏ = J q̇ (checked against the plant in
+    tests/test_planner.py and tests/test_tracking.py)."""
     d = kernel.com(q) - kernel.params.joint_origin
     dd = np.einsum("bij,bj->bi", kernel.com_jacobian(q), v)
-    return (d[:, 1] * dd[:, 0] - d[:, 0] * dd[:, 1]) / np.maximum(np.sum(d * d, axis=1), 1e-300)
+    r2 = np.maximum(np.sum(d * d, axis=1), 1e-300)
+    r = np.sqrt(r2)
+    angle = np.arctan2(d[:, 0], d[:, 1])  # = atan2(-x, -z) - π, wrapped
+    angle_rate = (d[:, 1] * dd[:, 0] - d[:, 0] * dd[:, 1]) / r2
+    return np.column_stack([angle, r, angle_rate, np.sum(d * dd, axis=1) / r])
+
+
+def com_angular_rate(kernel, q, v) -> np.ndarray:
+    """d/dt of the COM angle about the pivot (rad/s) for a batch: ComAngleLength's ẏ[0]."""
+    return com_task_state(kernel, q, v)[:, 2]
 
 
 def _energy_and_com(kernel, q, v):
@@ -661,7 +669,7 @@ def plan(
                 order = _one_per_cell_first(order, _cells(problem, kern, level, config))
             best = np.sort(order[:B])
             level = {k: a[best] for k, a in level.items()}
-        if config.leaf_substeps > 0 and config.torque_mode == "hold":
+        if config.leaf_substeps > 0:  # torque_mode "hold" (validated)
             level = _reintegrate(kern, problem, config, levels[-1], level, stats, depth)
         levels.append(level)
         q, v = level["q"], level["v"]

@@ -37,6 +37,7 @@ from pydrake.systems.controllers import (
 from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.trajectories import PiecewisePolynomial
 
+from tspfl_drake.balance import upright_lqr, wrapped_error
 from tspfl_drake.errors import NonFiniteStateError
 from tspfl_drake.models import require_actuators
 
@@ -66,8 +67,6 @@ class PlanTvlqr:
 
 
 def _weights(model, q_weight, v_weight, r_weight, final_cost):
-    from tspfl_drake import balance
-
     require_actuators(model)
     for name, w in (("q_weight", q_weight), ("v_weight", v_weight), ("r_weight", r_weight)):
         if not (w > 0 and math.isfinite(w)):
@@ -78,7 +77,7 @@ def _weights(model, q_weight, v_weight, r_weight, final_cost):
     Q = np.diag(np.r_[np.full(n, q_weight), np.full(n, v_weight)])
     R = r_weight * np.eye(nu)
     if final_cost == "upright":
-        S = balance.upright_lqr(model, q_weight=q_weight, v_weight=v_weight, r_weight=r_weight).S
+        S = upright_lqr(model, q_weight=q_weight, v_weight=v_weight, r_weight=r_weight).S
         Qf = 0.5 * (S + S.T)  # symmetric to round-off, as Drake's check requires
     else:
         Qf = Q.copy()
@@ -188,6 +187,5 @@ class TvlqrController(LeafSystem):
             raise NonFiniteStateError(f"state has non-finite entries at indices {bad}: {x}")
         d, r = self._d, self._d.result
         t = min(max(context.get_time(), d.t0), d.tf)
-        e = x - r.x0.value(t).ravel()
-        e[: self._n] = (e[: self._n] + math.pi) % (2 * math.pi) - math.pi
+        e = wrapped_error(x, r.x0.value(t).ravel(), self._n)
         output.SetFromVector(r.u0.value(t).ravel() - r.K.value(t) @ e - r.k0.value(t).ravel())
