@@ -222,11 +222,18 @@ def test_dynamics_terms_match_plant(name):
     M, cv, tg = k.mass_matrix(q), k.bias(q, v), k.gravity(q)
     com, Jc, ac = k.com(q), k.com_jacobian(q), k.com_bias(q, v)
     vdot = k.forward_dynamics(q, v, u)
+    energy, com2, comv = k.energy_and_com(q, v)
     ctx = plant.CreateDefaultContext()
     W = plant.world_frame()
     for b in range(q.shape[0]):
         set_state(plant, ctx, q[b], v[b])
         assert_close(M[b], plant.CalcMassMatrix(ctx), what="M")
+        # ½ vᵀ M v: CalcKineticEnergy leaves out the rotors' reflected inertia, M includes it.
+        e = 0.5 * v[b] @ plant.CalcMassMatrix(ctx) @ v[b] + plant.CalcPotentialEnergy(ctx)
+        assert_close(energy[b], e, what="energy")
+        assert_close(com2[b], plant.CalcCenterOfMassPositionInWorld(ctx)[[0, 2]], what="com")
+        vc = plant.CalcCenterOfMassTranslationalVelocityInWorld(ctx)
+        assert_close(comv[b], vc[[0, 2]], what="com velocity")
         assert_close(cv[b], plant.CalcBiasTerm(ctx), what="C v")
         assert_close(tg[b], plant.CalcGravityGeneralizedForces(ctx), what="tau_g")
         assert_close(com[b], plant.CalcCenterOfMassPositionInWorld(ctx)[[0, 2]], what="com")

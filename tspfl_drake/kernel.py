@@ -612,6 +612,60 @@ def _terms_batch(q, v, prm, sc, M, cv, tg, pc, Jc):
 
 
 @njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+def _com_state_rows(lo, hi, q, v, prm, sc, out):
+    """Energy, COM position and COM velocity for rows [lo, hi) in one O(n) outward sweep."""
+    n = q.shape[1]
+    mt = sc[_MTOT]
+    for b in range(lo, hi):
+        th = 0.0
+        om = 0.0
+        jx = sc[_J0X]  # joint point J_i and its velocity
+        jz = sc[_J0Z]
+        jvx = 0.0
+        jvz = 0.0
+        ke = 0.0
+        px = pz = vx = vz = 0.0
+        for i in range(n):
+            th += prm[_GAM, i] + prm[_S, i] * q[b, i]
+            om += prm[_S, i] * v[b, i]
+            s, c = _sincos(th)
+            dx = prm[_DX, i]
+            dz = prm[_DZ, i]
+            lx = prm[_LX, i]
+            lz = prm[_LZ, i]
+            rdx = c * dx + s * dz
+            rdz = -s * dx + c * dz
+            m = prm[_MASS, i]
+            cvx = jvx + om * rdz  # ω ŷ × (R d_i) = ω (r_z, -r_x)
+            cvz = jvz - om * rdx
+            ke += 0.5 * (m * (cvx * cvx + cvz * cvz) + prm[_ICM, i] * om * om)
+            ke += 0.5 * prm[_REFL, i] * v[b, i] * v[b, i]
+            px += m * (jx + rdx)
+            pz += m * (jz + rdz)
+            vx += m * cvx
+            vz += m * cvz
+            rlx = c * lx + s * lz
+            rlz = -s * lx + c * lz
+            jx += rlx
+            jz += rlz
+            jvx += om * rlz
+            jvz -= om * rlx
+        out[b, 0] = ke - (px * sc[_GX] + pz * sc[_GZ])
+        out[b, 1] = px / mt
+        out[b, 2] = pz / mt
+        out[b, 3] = vx / mt
+        out[b, 4] = vz / mt
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+def _com_state_batch(q, v, prm, sc, out):
+    """Rows of [kinetic + potential energy, COM x, z, COM ẋ, ż]."""
+    nb = q.shape[0]
+    for ch in prange((nb + _CHUNK - 1) // _CHUNK):
+        _com_state_rows(ch * _CHUNK, min(nb, (ch + 1) * _CHUNK), q, v, prm, sc, out)
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
 def _forward_dynamics_rows(lo, hi, q, v, u, prm, sc, bmat, elim, out):
     n = q.shape[1]
     w = np.empty((_NW, n))
@@ -1317,6 +1371,24 @@ class PlanarChainKernel:
     def com_bias(self, q, v) -> np.ndarray:
         """(x, z) of the COM bias acceleration J̇_c v, shape (B, 2), in m/s²."""
         return self._terms(q, v)[3][:, 2:]
+
+    def energy_and_com(self, q, v) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Total energy, COM position and COM velocity of a batch in one O(n) sweep.
+
+        Returns ``(energy (B,), com (B, 2), com_velocity (B, 2))``: energy = ½ vᵀ M v (M as
+        :meth:`mass_matrix`, incl. reflected rotor inertia) plus the gravitational potential
+        energy as ``plant.CalcPotentialEnergy``; com and its velocity in the world's (x, z) as
+        ``plant.CalcCenterOfMassPositionInWorld`` and
+        ``CalcCenterOfMassTranslationalVelocityInWorld``. The planner evaluates this for every
+        child; it avoids :meth:`mass_matrix`'s O(n²) matrix per state.
+        """
+        q = _as_batch("q", q, self.n)
+        v = _as_batch("v", v, self.n)
+        if v.shape != q.shape:
+            raise ValueError(f"q and v must have the same shape, got {q.shape} and {v.shape}")
+        out = np.empty((q.shape[0], 5))
+        _run(_com_state_batch, q, v, self._prm, self._sc, out)
+        return out[:, 0], out[:, 1:3], out[:, 3:5]
 
     # -- forward dynamics and rollouts --------------------------------------------------------
 

@@ -434,8 +434,8 @@ def com_task_state(kernel, q, v) -> np.ndarray:
     """[wrapped COM angle from up, COM distance, their time derivatives] (B, 4) for a batch:
     ComAngleLength's y (angle wrapped to (-π, π]) and ẏ = J q̇ (checked against the plant in
     tests/test_planner.py and tests/test_tracking.py)."""
-    d = kernel.com(q) - kernel.params.joint_origin
-    dd = np.einsum("bij,bj->bi", kernel.com_jacobian(q), v)
+    _, com, dd = kernel.energy_and_com(q, v)
+    d = com - kernel.params.joint_origin
     r2 = np.maximum(np.sum(d * d, axis=1), 1e-300)
     r = np.sqrt(r2)
     angle = np.arctan2(d[:, 0], d[:, 1])  # = atan2(-x, -z) - π, wrapped
@@ -450,16 +450,11 @@ def com_angular_rate(kernel, q, v) -> np.ndarray:
 
 def _energy_and_com(kernel, q, v):
     """Total energy (J) and COM polar coordinates [wrapped angle from up, distance] of a batch."""
-    p = kernel.params
-    m = float(p.mass.sum())
-    M = kernel.mass_matrix(q)
-    ke = 0.5 * np.einsum("bi,bij,bj->b", v, M, v)
-    com = kernel.com(q)  # (B, 2): x, z in the world
-    pe = -(com @ p.gravity) * m
-    d = com - p.joint_origin
+    energy, com, _ = kernel.energy_and_com(q, v)
+    d = com - kernel.params.joint_origin
     angle = np.arctan2(-d[:, 0], -d[:, 1]) - math.pi
     angle = (angle + math.pi) % (2 * math.pi) - math.pi
-    return ke + pe, angle, np.hypot(d[:, 0], d[:, 1])
+    return energy, angle, np.hypot(d[:, 0], d[:, 1])
 
 
 #: Children evaluated per chunk: bounds the (nodes x actions x actuators) torque array.
