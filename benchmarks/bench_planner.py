@@ -9,9 +9,10 @@ Sections:
               --preset diverse for diversity pruning, --first-seed to move the seed window)
   jointspace  Sec. VI-B: the same search with actions in full joint space (N values per
               actuated joint, collocated PFL y = q2) under the task-space run's node budget
-  invariance  patterns P + (n-1)A for n = 3, 5, 7, 10: cost per depth, nodes, success, with the
-              torque limit scaled to equal authority 2 (n/5)^2 N m, a fixed 2 N m and none;
-              cost per depth is split into children per depth x wall time per child
+  invariance  patterns P + (n-1)A for n = 3, 5, 7, 10: cost per depth, nodes, Drake-verified
+              success, with the torque limit scaled to equal authority 2 (n/5)^2 N m, a fixed
+              2 N m and none (tuned preset), and scaled with the "long" preset; cost per depth
+              is split into children per depth x wall time per child
 Child rollouts/s of the kernel vs the MultibodyPlant reference: benchmarks/bench_kernel.py.
 DirectCollocation + SNOPT on the same swing-up: benchmarks/bench_direct_collocation.py.
 """
@@ -133,59 +134,67 @@ def run_jointspace(pattern="PAAAA", seed=0, accel_max=20.0):
     )
 
 
-def run_invariance(ns=(3, 5, 7, 10), seeds=3):
+#: Torque limits of the invariance study: equal authority, the paper's, and none.
+INVARIANCE_TORQUES = {
+    "scaled": lambda n: 2.0 * (n / 5.0) ** 2,
+    "2 N m": lambda n: 2.0,
+    "none": lambda n: 1e4,  # no torque rejections: every tree is as wide as the search allows
+}
+
+
+def run_invariance(ns=(3, 5, 7, 10), seeds=3, cases=None):
     """Cost per depth = children simulated per depth (the search's cost, which the paper says
     is invariant to the number of links) x wall time per simulated child (the dynamics' cost,
     O(n) per evaluation with the articulated-body kernel). Torque limits: scaled to equal
     authority 2 (n/5)^2 N m, a fixed 2 N m, and none (1e4 N m), where no child is rejected on
-    torque and the trees of every n are as wide as the search allows."""
+    torque and the trees of every n are as wide as the search allows. Cases are (preset,
+    torque) pairs: "tuned" under all three limits, and "long" (the preset for long chains)
+    under the scaled one. Every plan found is re-simulated in Drake ("verified")."""
+    cases = cases or [("tuned", t) for t in INVARIANCE_TORQUES] + [("long", "scaled")]
     print("\n== invariance: P + (n-1)A ==")
     print(
-        f"{'n':>3} {'torque':>9} {'ms/depth':>9} {'children/depth':>14} {'us/child':>9} "
-        f"{'success':>8} {'med nodes':>10} {'med depth':>9}"
+        f"{'n':>3} {'preset':>7} {'torque':>7} {'ms/depth':>9} {'children/depth':>14} "
+        f"{'us/child':>9} {'verified':>8} {'med nodes':>10} {'med depth':>9}"
     )
     rows = {}
-    for n in ns:
-        pattern = "P" + "A" * (n - 1)
-        for label, limit in (
-            ("scaled", 2.0 * (n / 5.0) ** 2),
-            ("2 N m", 2.0),
-            ("none", 1e4),  # no torque rejections: every tree is as wide as the search allows
-        ):
+    for preset, label in cases:
+        for n in ns:
+            pattern = "P" + "A" * (n - 1)
             plant = models.make_pendulum_plant(
-                models.PendulumSpec(pattern=pattern, torque_limit=limit)
+                models.PendulumSpec(pattern=pattern, torque_limit=INVARIANCE_TORQUES[label](n))
             )
             times, per_depth, per_child, nodes, depths, ok = [], [], [], [], [], 0
             for seed in range(seeds):
-                cfg = PlannerConfig.preset("tuned", pattern=pattern, seed=seed)
+                cfg = PlannerConfig.preset(preset, pattern=pattern, seed=seed)
                 t0 = time.perf_counter()
                 try:
                     res = plan_swingup(plant, cfg)
-                    ok += 1
                     st, d = res.stats, len(res.u)
                 except NoPathFoundError as e:
-                    st, d = e.stats, e.stats["depth_reached"]
+                    res, st, d = None, e.stats, e.stats["depth_reached"]
                 wall = time.perf_counter() - t0
+                if res is not None:
+                    ok += int(resimulate(plant, plan_from_search(plant, res, meta={})).passed)
                 times.append(wall / max(1, d))
                 per_depth.append(st["nodes_simulated"] / max(1, d))
                 per_child.append(wall / max(1, st["nodes_simulated"]))
                 nodes.append(st["nodes_simulated"])
                 depths.append(d)
-            r = rows[(n, label)] = dict(
+            r = rows[(preset, label, n)] = dict(
                 ms=1e3 * statistics.median(times),
                 children=statistics.median(per_depth),
                 us=1e6 * statistics.median(per_child),
             )
             print(
-                f"{n:>3} {label:>9} {r['ms']:>9.1f} {r['children']:>14.0f} {r['us']:>9.2f} "
-                f"{ok:>5}/{seeds:<2} {statistics.median(nodes):>10.0f} "
+                f"{n:>3} {preset:>7} {label:>7} {r['ms']:>9.1f} {r['children']:>14.0f} "
+                f"{r['us']:>9.2f} {ok:>5}/{seeds:<2} {statistics.median(nodes):>10.0f} "
                 f"{statistics.median(depths):>9.0f}"
             )
-    for label in ("scaled", "2 N m", "none"):
-        if (3, label) in rows and (max(ns), label) in rows:
-            hi, lo = rows[(max(ns), label)], rows[(3, label)]
+    for preset, label in cases:
+        lo, hi = rows.get((preset, label, 3)), rows.get((preset, label, max(ns)))
+        if lo and hi:
             print(
-                f"{max(ns)} links / 3 links (torque {label}): "
+                f"{max(ns)} links / 3 links ({preset}, torque {label}): "
                 f"cost per depth {hi['ms'] / lo['ms']:.2f}x (target <= 2x) = "
                 f"children per depth {hi['children'] / lo['children']:.2f}x "
                 f"x wall per child {hi['us'] / lo['us']:.2f}x"

@@ -179,6 +179,55 @@ def test_plan_roundtrip_and_meta(tmp_path):
     assert np.array_equal(back.u, _small_plan().u)
 
 
+def test_plan_carries_its_pendulum(tmp_path):
+    """swingup_meta records the pendulum; Plan.pendulum_spec reads it back after a save, falls
+    back to the paper's pendulum without one, and rejects a problem for another pattern."""
+    from dataclasses import replace
+
+    from tspfl_drake.plan import swingup_meta
+    from tspfl_drake.planner import SearchResult
+
+    spec = replace(models.paper_pendulum("PAAAA"), torque_limit=3.5, masses=(0.2, 0.3) * 2 + (0.1,))
+    cfg = PlannerConfig.preset("tuned")
+    result = SearchResult(True, np.zeros((2, 10)), np.zeros((1, 4)), np.zeros((1, 2)), 0.15)
+    plan = _small_plan()
+    plan.meta.update(swingup_meta(cfg, result, spec))
+    back = Plan.load(plan.save(tmp_path / "p.npz")).pendulum_spec()
+    assert back.torque_limit == 3.5 and back.link("masses") == spec.link("masses")
+    assert back.link("lengths") == spec.link("lengths")
+    assert back.joint_limit == spec.joint_limit
+    assert _small_plan().pendulum_spec() == models.paper_pendulum("PAAAA")
+    with pytest.raises(ValueError, match="spec is for PAPAA"):
+        swingup_meta(cfg, result, models.paper_pendulum("PAPAA"))
+    plan.meta["problem"]["pattern"] = "PAPAA"
+    with pytest.raises(PlanFileError, match="problem is for 'PAPAA'"):
+        plan.pendulum_spec()
+    plan.meta["problem"].update(pattern="PAAAA", torque_limit=-1.0)
+    with pytest.raises(PlanFileError, match="bad problem parameters"):
+        plan.pendulum_spec()
+
+
+def test_ten_link_swingup_with_scaled_torque_verified_by_drake(tmp_path):
+    """P + 9A: the paper's search is claimed invariant to the number of links. With the torque
+    limit scaled to equal authority, 2 (10/5)² = 8 N m, the "long" preset finds a swing-up that
+    Drake's re-simulation of the 10-link plant passes; it needs more than the paper's 2 N m,
+    and the plan records the limit it was made for."""
+    from tspfl_drake.cli import main
+
+    pattern = "P" + "A" * 9
+    argv = ["swingup", pattern, "--preset", "long", "--torque-limit", "8", "--seed", "1"]
+    assert main(argv + ["--out", str(tmp_path), "--no-progress"]) == 0
+    rep = json.loads((tmp_path / "report.json").read_text())
+    assert rep["torque_limit"] == 8.0 and rep["resim"]["passed"]
+    assert 2.0 < rep["resim"]["max_abs_torque"] <= 8.0
+    assert rep["resim"]["final_com_angle_error"] <= 0.1
+    assert rep["resim"]["max_joint_excursion"] <= models.PAPER_JOINT_LIMIT
+    plan = Plan.load(tmp_path / "plan.npz")
+    assert plan.pendulum_spec().torque_limit == 8.0 and plan.pattern == pattern
+    assert main(argv + ["--torque-limit", "-1", "--out", str(tmp_path / "bad")]) == 2
+    assert not (tmp_path / "bad").exists()
+
+
 def test_corrupt_or_mismatched_plan_files_raise(tmp_path):
     good = _small_plan().save(tmp_path / "good.npz")
     data = good.read_bytes()

@@ -62,6 +62,10 @@ def _broken(tmp_path, text, name="broken.yaml"):
             "name: x\nexperiment: !SwingupExperiment\n  plan_file: nowhere/plan.npz\n",
             "experiment.plan_file",
         ),
+        (
+            "name: x\nexperiment: !SwingupExperiment\n  torque_limit: -2.0\n",
+            "experiment.torque_limit",
+        ),
         ("name: x\nexperiment: !Teleport {}\n", "experiment"),
         ("name: x\nrecord: {publish_period: -1}\n", "record.publish_period"),
         ("name: x\nbogus: 1\n", "bogus"),
@@ -122,6 +126,35 @@ def test_plan_file_scenario_loads_the_plan(tmp_path):
     )
     with pytest.raises(ScenarioError, match="AAAAA plan"):
         scenario.run(wrong, out=tmp_path / "o2", duration=0.1)
+    # The plan carries no problem, so it is for the paper's 2 N m pendulum.
+    wrong_limit = _broken(
+        tmp_path,
+        "name: w\nexperiment: !SwingupExperiment\n  pattern: AAAAA\n  plan_file: plan.npz\n"
+        "  torque_limit: 8.0\n",
+        "wrong_limit.yaml",
+    )
+    with pytest.raises(ScenarioError, match="plan for 2.0 N m"):
+        scenario.run(wrong_limit, out=tmp_path / "o3", duration=0.1)
+
+
+def test_scenario_plans_with_its_torque_limit(tmp_path):
+    """experiment.torque_limit: a 3-link chain planned at equal authority, 2 (3/5)² = 0.72 N m;
+    the plan records the limit and the open-loop replay in Drake stays within it."""
+    from tspfl_drake.plan import Plan
+
+    p = _broken(
+        tmp_path,
+        "name: short\nexperiment: !SwingupExperiment\n  pattern: PAA\n  torque_limit: 0.72\n"
+        "  preset: long\n  mode: open_loop\n  balance: false\n  hold: 0.0\n"
+        "record: {plots: false}\n",
+        "short.yaml",
+    )
+    rep = scenario.run(p, out=tmp_path / "o")
+    assert rep["plan"]["source"] == "planned" and rep["plan_completed"]
+    assert 0.5 < rep["max_abs_torque"] <= 0.72 and rep["torque_within_limits"]
+    assert rep["com_angle_error_at_plan_end"] <= 0.1
+    plan = Plan.load(tmp_path / "o" / "plan.npz")
+    assert plan.pendulum_spec().torque_limit == 0.72
 
 
 @pytest.mark.skipif(shutil.which("dot") is None, reason="GraphViz dot (CI installs graphviz)")

@@ -118,6 +118,7 @@ def swingup(
     restarts=0,
     config=None,
     preset="tuned",
+    torque_limit=None,
     progress=True,
     stream=sys.stdout,
 ) -> dict:
@@ -125,7 +126,9 @@ def swingup(
 
     Returns the report. ``restarts`` retries with the next seeds until a plan is found.
     ``pattern`` and ``seed`` override the config file when given; the config file overrides the
-    preset. ``out`` defaults to ``out/swingup_<PATTERN>``.
+    preset. ``out`` defaults to ``out/swingup_<PATTERN>``. ``torque_limit`` (N m, every
+    actuated joint) replaces the paper's 2 N m, e.g. 2 (n/5)² N m for an n-link chain; it is
+    recorded in the plan's problem and used by Drake's verification.
     """
     import time
     from dataclasses import asdict, replace
@@ -143,9 +146,12 @@ def swingup(
         cfg = load_planner_config(config, cfg)
     explicit = {k: v for k, v in (("pattern", pattern), ("seed", seed)) if v is not None}
     cfg = replace(cfg, **explicit).validate()
+    spec = models.paper_pendulum(cfg.pattern)
+    if torque_limit is not None:
+        spec = replace(spec, torque_limit=torque_limit)  # PendulumSpec validates it
     out = Path(out if out is not None else f"out/swingup_{cfg.pattern}")
     out.mkdir(parents=True, exist_ok=True)
-    plant = models.make_pendulum_plant(cfg.pattern)
+    plant = models.make_pendulum_plant(spec)
     t0 = time.perf_counter()
     bars = []
 
@@ -183,6 +189,7 @@ def swingup(
     wall = time.perf_counter() - t0
     report = dict(
         pattern=cfg.pattern,
+        torque_limit=spec.torque_limit,
         seed=cfg.seed,
         seeds_tried=tried,
         success=result is not None,
@@ -204,7 +211,7 @@ def swingup(
             file=stream,
         )
         return report
-    plan = plan_from_search(plant, result, meta=swingup_meta(cfg, result))
+    plan = plan_from_search(plant, result, meta=swingup_meta(cfg, result, spec))
     plan.save(out / "plan.npz")
     rs = resimulate(
         plant,
@@ -308,6 +315,13 @@ def main(argv=None) -> int:
     from tspfl_drake.planner import PRESETS
 
     sw.add_argument("--preset", default="tuned", choices=sorted(PRESETS))
+    sw.add_argument(
+        "--torque-limit",
+        type=float,
+        default=None,
+        metavar="NM",
+        help="effort limit of every actuated joint, N m (default: the paper's 2)",
+    )
     sw.add_argument("--no-progress", action="store_true")
     rn = sub.add_parser("run", help="run a scenario file (diagrams/*.yaml)")
     rn.add_argument("scenario", help="scenario YAML file")
@@ -334,6 +348,7 @@ def main(argv=None) -> int:
                 restarts=args.restarts,
                 config=args.config,
                 preset=args.preset,
+                torque_limit=args.torque_limit,
                 progress=not args.no_progress,
             )
             return 0 if rep["success"] and rep["resim"]["passed"] else 1

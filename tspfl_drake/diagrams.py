@@ -265,7 +265,7 @@ def build_plan_tracking(
     Args:
       plan: the plan (its ``pattern`` selects the pendulum unless ``spec`` is given).
       mode: ``"task"``, ``"joint"``, ``"open_loop"`` or ``"tvlqr"``.
-      spec: the controller's model (default: the paper's pendulum of ``plan.pattern``).
+      spec: the controller's model (default: the plan's own pendulum, ``plan.pendulum_spec()``).
       simulated_spec: the simulated plant (default: ``spec``); e.g. with perturbed masses.
       kp, kd: PD gains: task space (p entries) in ``"task"`` mode, per actuated joint in
         ``"joint"`` mode; defaults 25/10 (task) and 50/5 (joint).
@@ -295,7 +295,7 @@ def build_plan_tracking(
 
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    spec = spec if spec is not None else models.paper_pendulum(plan.pattern)
+    spec = spec if spec is not None else plan.pendulum_spec()
     simulated_spec = simulated_spec if simulated_spec is not None else spec
     model = models.make_pendulum_plant(spec)
     if models.joint_pattern(model) != plan.pattern:

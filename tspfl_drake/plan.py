@@ -88,6 +88,38 @@ class Plan:
     def duration(self) -> float:
         return float(self.t_u[-1] - self.t_u[0])
 
+    def pendulum_spec(self):
+        """The pendulum the plan was made for, from ``meta["problem"]`` (masses, lengths,
+        inertias, COM fractions, torque and joint limits, as :func:`swingup_meta` writes them),
+        else the paper's pendulum of ``pattern``.
+
+        Raises:
+          PlanFileError: the recorded problem is for another pattern or its values are invalid.
+        """
+        from tspfl_drake.models import PendulumSpec, paper_pendulum
+
+        problem = self.meta.get("problem")
+        keys = ("masses", "lengths", "inertias", "torque_limit", "joint_limit")
+        if not isinstance(problem, dict) or not all(k in problem for k in keys):
+            return paper_pendulum(self.pattern)
+        if problem.get("pattern", self.pattern) != self.pattern:
+            raise PlanFileError(
+                f"plan meta: the problem is for {problem.get('pattern')!r}, the plan for "
+                f"{self.pattern!r}"
+            )
+        try:
+            return PendulumSpec(
+                pattern=self.pattern,
+                masses=tuple(problem["masses"]),
+                lengths=tuple(problem["lengths"]),
+                inertias=tuple(problem["inertias"]),
+                com_fractions=tuple(problem.get("com_fractions", (0.5,) * len(self.pattern))),
+                torque_limit=float(problem["torque_limit"]),
+                joint_limit=float(problem["joint_limit"]),
+            )
+        except (TypeError, ValueError) as e:
+            raise PlanFileError(f"plan meta: bad problem parameters: {e}") from None
+
     def save(self, path: str | Path) -> Path:
         """Writes ``path`` atomically (validates first)."""
         self.validate("plan to save")
@@ -157,20 +189,24 @@ def plan_from_search(plant, result, *, meta: dict) -> Plan:
     ).validate("new plan")
 
 
-def swingup_meta(config, result) -> dict:
-    """``meta`` of a swing-up plan: the problem (the paper's pendulum of ``config.pattern``,
-    start, goal), the planner parameters, the seed and the search statistics (JSON-ready)."""
+def swingup_meta(config, result, spec=None) -> dict:
+    """``meta`` of a swing-up plan: the problem (the pendulum ``spec``, by default the paper's
+    of ``config.pattern``; start, goal), the planner parameters, the seed and the search
+    statistics (JSON-ready). :meth:`Plan.pendulum_spec` reads the pendulum back."""
     from dataclasses import asdict
 
     from tspfl_drake.models import paper_pendulum
 
-    spec = paper_pendulum(config.pattern)
+    spec = spec if spec is not None else paper_pendulum(config.pattern)
+    if spec.pattern != config.pattern:
+        raise ValueError(f"spec is for {spec.pattern}, the planner for {config.pattern}")
     meta = dict(
         problem=dict(
             pattern=config.pattern,
             masses=spec.link("masses"),
             lengths=spec.link("lengths"),
             inertias=spec.link("inertias"),
+            com_fractions=spec.link("com_fractions"),
             torque_limit=spec.torque_limit,
             joint_limit=spec.joint_limit,
             start="hanging at rest",

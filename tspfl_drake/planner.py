@@ -214,6 +214,13 @@ PRESETS["catch"] = dict(PRESETS["tuned"], goal_lqr_cost_max=12.0)
 PRESETS["diverse"] = dict(
     PRESETS["tuned"], branching=6, diversity_resolution=[0.15, 0.03, 0.6, 0.15], leaf_substeps=50
 )
+#: "long": "diverse" with the straightness penalty raised to 0.5, for long chains (the
+#: invariance study, P + (n-1)A with the torque scaled to 2 (n/5)² N m): "diverse" folds the
+#: 10-link chain (COM distance 0.56-0.66 of the straight chain's inside the goal's angle
+#: window); "long" gives Drake-verified swing-ups on seeds 0-9 for 10/10 at n = 3, 5 and 7
+#: and 7/10 at n = 10. Not for passive elbows: PAPAA 4/10 (against 10/10 with "diverse"),
+#: PAPAP 0/10, the chain arriving folded (0.57-0.90 of the straight distance).
+PRESETS["long"] = dict(PRESETS["diverse"], straight_weight=0.5)
 #: "papap": "diverse" with a wider tree (K = 12), the COM-height term in the metric
 #: (height_weight) and accurate re-integration of the kept leaves (leaf_substeps), for the
 #: chaotic PAPAP chain: 6 of seeds 0-19 give verified swing-ups (seeds 0, 2, 9, 11, 12, 14); the

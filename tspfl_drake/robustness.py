@@ -46,7 +46,7 @@ def evaluate(
     **options,
 ) -> dict:
     """Executes ``plan`` in ``mode`` on the perturbed plant; returns the run's summary dict."""
-    spec = models.paper_pendulum(plan.pattern)
+    spec = plan.pendulum_spec()
     if reference is None:
         reference = plan_reference(models.make_pendulum_plant(spec), plan)
     systems = build_plan_tracking(

@@ -73,9 +73,11 @@ class SwingupExperiment:
     """Plan (or load) a swing-up, execute it, optionally catch it at the top with LQR.
 
     Attributes:
-      pattern: pendulum pattern (the paper's parameters, 2 N m).
+      pattern: pendulum pattern (the paper's link parameters).
+      torque_limit: effort limit of every actuated joint when planning, N m (0 = the paper's
+        2 N m); a loaded plan brings its own (see ``Plan.pendulum_spec``).
       plan_file: a saved plan.npz to load instead of planning ("" = plan).
-      preset: planner preset (``planner.PRESETS``: ``tuned``, ``diverse``, ``catch``,
+      preset: planner preset (``planner.PRESETS``: ``tuned``, ``diverse``, ``catch``, ``long``,
         ``papap`` or ``paper``) when planning; ``catch`` ends the plan inside the upright
         LQR's region of attraction.
       planner_config: optional PlannerConfig YAML overriding the preset ("" = none).
@@ -92,6 +94,7 @@ class SwingupExperiment:
     """
 
     pattern: str = "PAAAA"
+    torque_limit: float = 0.0
     plan_file: str = ""
     preset: str = "tuned"
     planner_config: str = ""
@@ -282,6 +285,11 @@ def _validate(sc: Scenario, path: Path) -> None:
                 bad(f"experiment.{name}", f"names a missing file: {_resolve(path, value)}")
         if e.hold < 0 or e.restarts < 0:
             bad("experiment.hold/restarts", "must not be negative")
+        if not e.torque_limit >= 0:  # also rejects NaN
+            bad(
+                "experiment.torque_limit",
+                f"must be 0 (the paper's) or positive, got {e.torque_limit}",
+            )
 
 
 # --------------------------------------------------------------------------------------------
@@ -392,11 +400,20 @@ def _plan_for(e: SwingupExperiment, path: Path, stream):
                 f"{path}: field 'experiment.plan_file' holds a {plan.pattern} plan, "
                 f"but experiment.pattern is {e.pattern}"
             )
+        limit = plan.pendulum_spec().torque_limit
+        if e.torque_limit > 0 and e.torque_limit != limit:
+            raise ScenarioError(
+                f"{path}: field 'experiment.plan_file' holds a plan for {limit} N m, but "
+                f"experiment.torque_limit is {e.torque_limit}"
+            )
         return plan, dict(source=str(_resolve(path, e.plan_file)))
     cfg = PlannerConfig.preset(e.preset)
     if e.planner_config:
         cfg = load_planner_config(_resolve(path, e.planner_config), cfg)
-    plant = models.make_pendulum_plant(e.pattern)
+    spec = models.paper_pendulum(e.pattern)
+    if e.torque_limit > 0:
+        spec = dataclasses.replace(spec, torque_limit=e.torque_limit)
+    plant = models.make_pendulum_plant(spec)
     cfg = dataclasses.replace(cfg, pattern=e.pattern, seed=e.seed)
     result, used, failures = plan_swingup_with_restarts(
         plant,
@@ -409,7 +426,7 @@ def _plan_for(e: SwingupExperiment, path: Path, stream):
             f"no {e.pattern} swing-up found with seeds {e.seed}..{e.seed + e.restarts}",
             stats=dict(failures=failures),
         )
-    meta = swingup_meta(used, result)
+    meta = swingup_meta(used, result, spec)
     plan = plan_from_search(plant, result, meta=meta)
     return plan, dict(source="planned", seed=used.seed, failures=failures, **meta["stats"])
 
@@ -425,7 +442,7 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
 
         if stream:
             print("re-optimizing the plan's tail into the upright equilibrium ...", file=stream)
-        br, design = bridged_tvlqr(models.make_pendulum_plant(e.pattern), plan)
+        br, design = bridged_tvlqr(models.make_pendulum_plant(plan.pendulum_spec()), plan)
         plan = br.plan
         bridge_info = dict(
             lead_steps=br.lead_steps,
@@ -446,7 +463,7 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
         meshcat=meshcat,
         publish_period=sc.record.publish_period,
     )
-    spec = models.paper_pendulum(e.pattern)
+    spec = plan.pendulum_spec()
     limits = [spec.torque_limit] * systems.plant.num_actuators()
     lqr = systems.balance
     report = dict(
@@ -576,11 +593,13 @@ def run(
     if html is not None:
         report["html"] = str(html)
     save_npz(out / "log.npz", **arrays)
+    written = [out / "report.json", out / "log.npz"] + ([html] if html else [])
+    if plan is not None:  # the executed plan, replayable with experiment.plan_file
+        written.append(plan.save(out / "plan.npz"))
     if sc.record.plots:
         report["figure"] = str(_plot(sc, out, arrays, plan))
     write_json(out / "report.json", report)
     print(_one_line(report), file=stream)
-    written = [out / "report.json", out / "log.npz"] + ([html] if html else [])
     print("wrote " + ", ".join(str(w) for w in written), file=stream)
     return report
 
