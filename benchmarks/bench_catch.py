@@ -5,18 +5,20 @@ design time, and how long the COM stays within 0.1 rad of upright over 10 s afte
 at nominal masses and with every link 5 % heavier (the controllers keep the nominal model).
 
     python benchmarks/bench_catch.py [--pattern PAPAA] [--preset diverse] [--seeds 10]
+    python benchmarks/bench_catch.py --pattern PAAAAAAAAA --preset long --torque-limit 8
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import replace
 
 from tspfl_drake import models
 from tspfl_drake.bridge import BridgeInfeasibleError
 from tspfl_drake.diagrams import plan_reference
 from tspfl_drake.errors import NoPathFoundError
-from tspfl_drake.plan import plan_from_search
+from tspfl_drake.plan import plan_from_search, swingup_meta
 from tspfl_drake.planner import PRESETS, PlannerConfig, plan_swingup
 from tspfl_drake.robustness import evaluate
 from tspfl_drake.tvlqr import bridged_tvlqr
@@ -28,10 +30,15 @@ def main():
     ap.add_argument("--preset", default="diverse", choices=sorted(PRESETS))
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--hold", type=float, default=10.0)
+    ap.add_argument("--torque-limit", type=float, default=None, help="N m (default: 2)")
     args = ap.parse_args()
-    model = models.make_pendulum_plant(args.pattern)
+    spec = models.paper_pendulum(args.pattern)
+    if args.torque_limit is not None:
+        spec = replace(spec, torque_limit=args.torque_limit)
+    model = models.make_pendulum_plant(spec)
     print(
-        f"{args.pattern}, preset {args.preset}: seed, plan s, bridge lead / tail s / max|u| / "
+        f"{args.pattern} ({spec.torque_limit:g} N m), preset {args.preset}: seed, plan s, "
+        "bridge lead / tail s / max|u| / "
         f"solve s, design s, held s (nominal, mass x1.05)"
     )
     caught = {1.0: 0, 1.05: 0}
@@ -39,7 +46,8 @@ def main():
     for seed in range(args.seeds):
         cfg = PlannerConfig.preset(args.preset, pattern=args.pattern, seed=seed)
         try:
-            plan = plan_from_search(model, plan_swingup(model, cfg), meta=dict(seed=seed))
+            res = plan_swingup(model, cfg)
+            plan = plan_from_search(model, res, meta=swingup_meta(cfg, res, spec))
         except NoPathFoundError:
             print(f"{seed:3d}  no plan")
             continue

@@ -274,6 +274,26 @@ def test_plan_save_is_atomic(tmp_path, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["plan.npz"]  # no temp file left
 
 
+def test_written_files_get_plain_permissions(tmp_path):
+    """Atomic writes go through a private temporary file; the result is readable as a plain
+    write's would be (0666 less the umask), and an existing file keeps its mode."""
+    import os
+
+    from tspfl_drake.files import write_json
+
+    old = os.umask(0o022)
+    try:
+        path = _small_plan().save(tmp_path / "plan.npz")
+        assert path.stat().st_mode & 0o777 == 0o644
+        os.chmod(path, 0o640)
+        _small_plan().save(path)
+        assert path.stat().st_mode & 0o777 == 0o640
+        os.umask(0o077)
+        assert write_json(tmp_path / "r.json", {}).stat().st_mode & 0o777 == 0o600
+    finally:
+        os.umask(old)
+
+
 def test_cli_swingup_writes_plan_report_and_figure(tmp_path):
     from tspfl_drake.cli import main
 

@@ -21,7 +21,15 @@ def test_there_is_a_scenario_per_experiment():
     assert "littledog_rear" in names
 
 
-@pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
+#: Scenarios whose setup takes over a minute (planning, SNOPT, Riccati design): run with -m slow.
+SLOW_SCENARIOS = {"swingup_10link_tvlqr"}
+
+
+@pytest.mark.parametrize(
+    "path",
+    [pytest.param(p, marks=pytest.mark.slow) if p.stem in SLOW_SCENARIOS else p for p in SCENARIOS],
+    ids=lambda p: p.stem,
+)
 def test_every_scenario_smoke_runs(path, tmp_path):
     sc = scenario.load(path)
     if "PAPAP" in path.stem:

@@ -108,16 +108,35 @@ def test_measurement_noise_is_seeded(paaaa):
     assert 1e-5 < dev < 0.05
 
 
-@pytest.mark.parametrize("pattern", ["AAAAA", "PAAAA", "PAPAA", "PAPAP"])
+@pytest.mark.parametrize("pattern", ["AAAAA", "PAAAA", "PAPAA", "PAPAP", "PPPPA", "P" + "A" * 9])
 def test_upright_linearization_is_controllable(pattern):
     plant = models.make_pendulum_plant(pattern)
     lqr = balance.upright_lqr(plant)
     # Drake's linearization at the upright straight pose: an unstable equilibrium ...
     assert np.max(np.linalg.eigvals(lqr.A).real) > 1.0
-    # ... controllable even through passive joints (full-rank controllability matrix) ...
+    # ... controllable even through passive joints (PBH: [λI - A, B] full rank at every
+    # eigenvalue; the Krylov matrix's numerical rank is 18 of 20 at 10 links) ...
     assert lqr.controllability_rank == 2 * plant.num_positions() and lqr.controllable
     # ... and stabilized by the LQR gain.
     assert np.max(lqr.closed_loop_poles.real) < 0
+
+
+def test_controllability_rank_finds_uncontrollable_modes():
+    """The PBH rank against systems whose controllable subspace is known."""
+    A = np.diag([1.0, 2.0, -3.0])
+    assert balance.controllability_rank(A, np.array([[1.0], [1.0], [1.0]])) == 3
+    assert balance.controllability_rank(A, np.array([[1.0], [0.0], [1.0]])) == 2
+    assert balance.controllability_rank(A, np.zeros((3, 1))) == 0
+    # Two decoupled identical modes and one input: only one direction is reachable.
+    assert balance.controllability_rank(np.eye(2), np.array([[1.0], [1.0]])) == 1
+    # A double integrator driven through its velocity (a Jordan block) is controllable.
+    assert balance.controllability_rank(np.array([[0.0, 1.0], [0.0, 0.0]]), [[0.0], [1.0]]) == 2
+    # Agrees with Drake's Krylov matrix where that is well conditioned (5 links).
+    from pydrake.systems.primitives import ControllabilityMatrix, LinearSystem
+
+    lqr = balance.upright_lqr(models.make_pendulum_plant("PAPAA"))
+    krylov = ControllabilityMatrix(LinearSystem(lqr.A, lqr.B, np.eye(10), np.zeros((10, 3))))
+    assert balance.controllability_rank(lqr.A, lqr.B) == np.linalg.matrix_rank(krylov) == 10
 
 
 def test_balance_controller_clamps_and_wraps():

@@ -7,9 +7,9 @@ whose gain comes from Drake's ``LinearQuadraticRegulator`` on the MultibodyPlant
 the base joint is at π when upright). The controller wraps every angle error to [-π, π), so any
 upright multiple of 2π is caught, and clamps its torque to the actuators' effort limits.
 
-Passive joints make the linearization underactuated: :func:`upright_lqr` reports the rank of
-the controllability matrix (Drake's ``ControllabilityMatrix``) so a user sees before simulating
-whether LQR can stabilize the pattern at all.
+Passive joints make the linearization underactuated: :func:`upright_lqr` reports the dimension
+of its controllable subspace (:func:`controllability_rank`, the PBH test) so a user sees before
+simulating whether LQR can stabilize the pattern at all.
 """
 
 from __future__ import annotations
@@ -32,7 +32,8 @@ class UprightLqr:
       S: cost-to-go matrix of the LQR.
       x_star: the upright state.
       A, B: the linearization (continuous time).
-      controllability_rank: rank of [B, AB, …, A^{2n−1}B]; 2n means controllable.
+      controllability_rank: dimension of the controllable subspace (PBH test,
+        :func:`controllability_rank`); 2n means controllable.
       controllable: ``controllability_rank == 2n``.
       closed_loop_poles: eigenvalues of A − BK (all real parts < 0 when controllable).
       effort_limits: the actuators' limits the controller clamps to.
@@ -56,6 +57,30 @@ def upright_state(plant) -> np.ndarray:
     return x
 
 
+def controllability_rank(A: np.ndarray, B: np.ndarray, tol: float = 1e-9) -> int:
+    """Dimension of the controllable subspace of ẋ = A x + B u by the PBH test: N minus, over
+    the distinct eigenvalues λ of A, the rank deficiency of [λI - A, B] (singular values below
+    ``tol`` times the largest; exact where A is diagonalizable, as at the chains' upright).
+
+    The Krylov matrix [B, AB, ..., A^(N-1) B] (Drake's ControllabilityMatrix) is numerically
+    useless for long chains: its columns span 19 powers of A at 10 links, and its rank comes
+    out 18 of 20 for a chain whose PBH margins are all above 5e-4.
+    """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)
+    N = A.shape[0]
+    scale = max(1.0, float(np.abs(A).max(initial=0.0)))
+    distinct: list[complex] = []
+    for lam in np.linalg.eigvals(A):
+        if all(abs(lam - d) > 1e-8 * scale for d in distinct):
+            distinct.append(lam)
+    missing = 0
+    for lam in distinct:
+        s = np.linalg.svd(np.hstack([lam * np.eye(N) - A, B]), compute_uv=False)
+        missing += int(np.sum(s < tol * s[0]))
+    return N - missing
+
+
 def upright_lqr(plant, *, q_weight: float = 10.0, v_weight: float = 1.0, r_weight: float = 1.0):
     """LQR at the upright straight pose, from Drake's linearization of the (continuous) plant.
 
@@ -68,7 +93,7 @@ def upright_lqr(plant, *, q_weight: float = 10.0, v_weight: float = 1.0, r_weigh
       ``controllable`` is False (Drake's Riccati solver would fail).
     """
     from pydrake.systems.controllers import LinearQuadraticRegulator
-    from pydrake.systems.primitives import ControllabilityMatrix, Linearize
+    from pydrake.systems.primitives import Linearize
 
     require_actuators(plant, "the balance LQR")
     n, nu = plant.num_positions(), plant.num_actuators()
@@ -84,7 +109,7 @@ def upright_lqr(plant, *, q_weight: float = 10.0, v_weight: float = 1.0, r_weigh
         output_port_index=plant.get_state_output_port().get_index(),
     )
     A, B = lin.A(), lin.B()
-    rank = int(np.linalg.matrix_rank(ControllabilityMatrix(lin)))
+    rank = controllability_rank(A, B)
     controllable = rank == 2 * n
     Q = np.diag([q_weight] * n + [v_weight] * n)
     R = r_weight * np.eye(nu)

@@ -3,6 +3,8 @@
 The data is written to a temporary file in the target's folder, flushed and fsynced, then
 moved over the target with :func:`os.replace` (atomic on POSIX and Windows). An error or a
 Ctrl-C at any point leaves the previous file (if any) untouched and no temporary file behind.
+The file gets the permissions a plain write would give it (the existing file's, else 0666
+less the umask), not the temporary file's private 0600.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ def atomic_write(path: str | os.PathLike, data: bytes | str | Callable[[BinaryIO
     tmp: str | None = None
     try:
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        os.chmod(tmp, _file_mode(path))  # mkstemp's 0600 would make every output private
         with os.fdopen(fd, "wb") as f:
             if callable(data):
                 data(f)
@@ -39,6 +42,17 @@ def atomic_write(path: str | os.PathLike, data: bytes | str | Callable[[BinaryIO
             except OSError:
                 pass
     return path
+
+
+def _file_mode(path: Path) -> int:
+    """The mode a plain ``open(path, "w")`` would leave: the existing file's, else 0666 less
+    the umask."""
+    try:
+        return path.stat().st_mode & 0o777
+    except FileNotFoundError:
+        mask = os.umask(0)
+        os.umask(mask)
+        return 0o666 & ~mask
 
 
 def write_json(path: str | os.PathLike, data) -> Path:
