@@ -182,20 +182,25 @@ def test_plan_roundtrip_and_meta(tmp_path):
 def test_plan_carries_its_pendulum(tmp_path):
     """swingup_meta records the pendulum; Plan.pendulum_spec reads it back after a save, falls
     back to the paper's pendulum without one, and rejects a problem for another pattern."""
-    from dataclasses import replace
-
     from tspfl_drake.plan import swingup_meta
     from tspfl_drake.planner import SearchResult
 
-    spec = replace(models.paper_pendulum("PAAAA"), torque_limit=3.5, masses=(0.2, 0.3) * 2 + (0.1,))
+    spec = models.PendulumSpec(
+        pattern="PAAAA",
+        masses=(0.2, 0.3, 0.2, 0.3, 0.1),
+        lengths=(0.2, 0.25, 0.2, 0.15, 0.2),
+        inertias=(0.05, 0.04, 0.03, 0.02, 0.01),
+        com_fractions=(0.5, 0.4, 0.6, 0.5, 0.7),
+        torque_limit=3.5,
+        joint_limit=1.2,
+        name="custom",
+    )
     cfg = PlannerConfig.preset("tuned")
     result = SearchResult(True, np.zeros((2, 10)), np.zeros((1, 4)), np.zeros((1, 2)), 0.15)
     plan = _small_plan()
     plan.meta.update(swingup_meta(cfg, result, spec))
     back = Plan.load(plan.save(tmp_path / "p.npz")).pendulum_spec()
-    assert back.torque_limit == 3.5 and back.link("masses") == spec.link("masses")
-    assert back.link("lengths") == spec.link("lengths")
-    assert back.joint_limit == spec.joint_limit
+    assert back == spec  # every per-link tuple, both limits and the name
     assert _small_plan().pendulum_spec() == models.paper_pendulum("PAAAA")
     with pytest.raises(ValueError, match="spec is for PAPAA"):
         swingup_meta(cfg, result, models.paper_pendulum("PAPAA"))
@@ -204,6 +209,9 @@ def test_plan_carries_its_pendulum(tmp_path):
         plan.pendulum_spec()
     plan.meta["problem"].update(pattern="PAAAA", torque_limit=-1.0)
     with pytest.raises(PlanFileError, match="bad problem parameters"):
+        plan.pendulum_spec()
+    plan.meta["problem"] = {"torque_limit": 8.0}  # a partial problem is not the paper's
+    with pytest.raises(PlanFileError, match="lacks"):
         plan.pendulum_spec()
 
 
@@ -224,7 +232,8 @@ def test_ten_link_swingup_with_scaled_torque_verified_by_drake(tmp_path):
     assert rep["resim"]["max_joint_excursion"] <= models.PAPER_JOINT_LIMIT
     plan = Plan.load(tmp_path / "plan.npz")
     assert plan.pendulum_spec().torque_limit == 8.0 and plan.pattern == pattern
-    assert main(argv + ["--torque-limit", "-1", "--out", str(tmp_path / "bad")]) == 2
+    for bad in ("-1", "inf", "nan"):
+        assert main(argv + ["--torque-limit", bad, "--out", str(tmp_path / "bad")]) == 2
     assert not (tmp_path / "bad").exists()
 
 

@@ -161,7 +161,8 @@ def test_scenario_plans_with_its_torque_limit(tmp_path):
     assert rep["plan"]["source"] == "planned" and rep["plan_completed"]
     assert 0.5 < rep["max_abs_torque"] <= 0.72 and rep["torque_within_limits"]
     assert rep["com_angle_error_at_plan_end"] <= 0.1
-    plan = Plan.load(tmp_path / "o" / "plan.npz")
+    assert rep["torque_limit"] == 0.72
+    plan = Plan.load(rep["plan"]["file"])
     assert plan.pendulum_spec().torque_limit == 0.72
 
 

@@ -114,29 +114,39 @@ def test_upright_linearization_is_controllable(pattern):
     lqr = balance.upright_lqr(plant)
     # Drake's linearization at the upright straight pose: an unstable equilibrium ...
     assert np.max(np.linalg.eigvals(lqr.A).real) > 1.0
-    # ... controllable even through passive joints (PBH: [λI - A, B] full rank at every
-    # eigenvalue; the Krylov matrix's numerical rank is 18 of 20 at 10 links) ...
+    # ... controllable even through passive joints (all 2n directions; the Krylov matrix's
+    # numerical rank is 18 of 20 at 10 links) ...
     assert lqr.controllability_rank == 2 * plant.num_positions() and lqr.controllable
     # ... and stabilized by the LQR gain.
     assert np.max(lqr.closed_loop_poles.real) < 0
 
 
 def test_controllability_rank_finds_uncontrollable_modes():
-    """The PBH rank against systems whose controllable subspace is known."""
+    """The rank against systems whose controllable subspace is known."""
+    rank = balance.controllability_rank
     A = np.diag([1.0, 2.0, -3.0])
-    assert balance.controllability_rank(A, np.array([[1.0], [1.0], [1.0]])) == 3
-    assert balance.controllability_rank(A, np.array([[1.0], [0.0], [1.0]])) == 2
-    assert balance.controllability_rank(A, np.zeros((3, 1))) == 0
+    assert rank(A, np.array([[1.0], [1.0], [1.0]])) == 3
+    assert rank(A, np.array([[1.0], [0.0], [1.0]])) == 2
+    assert rank(A, np.zeros((3, 1))) == 0
+    assert rank(np.zeros((3, 3)), np.zeros((3, 1))) == 0
     # Two decoupled identical modes and one input: only one direction is reachable.
-    assert balance.controllability_rank(np.eye(2), np.array([[1.0], [1.0]])) == 1
-    # A double integrator driven through its velocity (a Jordan block) is controllable.
-    assert balance.controllability_rank(np.array([[0.0, 1.0], [0.0, 0.0]]), [[0.0], [1.0]]) == 2
-    # Agrees with Drake's Krylov matrix where that is well conditioned (5 links).
+    assert rank(np.eye(2), np.array([[1.0], [1.0]])) == 1
+    # Jordan blocks: driven through the velocity, a double integrator is controllable; through
+    # the position only that direction is reached.
+    assert rank(np.array([[0.0, 1.0], [0.0, 0.0]]), [[0.0], [1.0]]) == 2
+    assert rank(np.array([[0.0, 1.0], [0.0, 0.0]]), [[1.0], [0.0]]) == 1
+    # Complex eigenvalues (an oscillator) and a decoupled third state.
+    osc = np.array([[0.0, 1.0, 0.0], [-4.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+    assert rank(osc, [[1.0], [0.0], [0.0]]) == 2
+    # Agrees with Drake's Krylov matrix where that is well conditioned (5 links) ...
     from pydrake.systems.primitives import ControllabilityMatrix, LinearSystem
 
     lqr = balance.upright_lqr(models.make_pendulum_plant("PAPAA"))
     krylov = ControllabilityMatrix(LinearSystem(lqr.A, lqr.B, np.eye(10), np.zeros((10, 3))))
-    assert balance.controllability_rank(lqr.A, lqr.B) == np.linalg.matrix_rank(krylov) == 10
+    assert rank(lqr.A, lqr.B) == np.linalg.matrix_rank(krylov) == 10
+    # ... and has margin at 10 links, where the Krylov matrix's numerical rank is 18.
+    lqr = balance.upright_lqr(models.make_pendulum_plant("P" + "A" * 9))
+    assert rank(lqr.A, lqr.B, tol=1e-4) == 20
 
 
 def test_balance_controller_clamps_and_wraps():

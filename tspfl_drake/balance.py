@@ -8,8 +8,8 @@ the base joint is at π when upright). The controller wraps every angle error to
 upright multiple of 2π is caught, and clamps its torque to the actuators' effort limits.
 
 Passive joints make the linearization underactuated: :func:`upright_lqr` reports the dimension
-of its controllable subspace (:func:`controllability_rank`, the PBH test) so a user sees before
-simulating whether LQR can stabilize the pattern at all.
+of its controllable subspace (:func:`controllability_rank`, a staircase iteration) so a user
+sees before simulating whether LQR can stabilize the pattern at all.
 """
 
 from __future__ import annotations
@@ -32,8 +32,8 @@ class UprightLqr:
       S: cost-to-go matrix of the LQR.
       x_star: the upright state.
       A, B: the linearization (continuous time).
-      controllability_rank: dimension of the controllable subspace (PBH test,
-        :func:`controllability_rank`); 2n means controllable.
+      controllability_rank: dimension of the controllable subspace
+        (:func:`controllability_rank`); 2n means controllable.
       controllable: ``controllability_rank == 2n``.
       closed_loop_poles: eigenvalues of A − BK (all real parts < 0 when controllable).
       effort_limits: the actuators' limits the controller clamps to.
@@ -58,27 +58,36 @@ def upright_state(plant) -> np.ndarray:
 
 
 def controllability_rank(A: np.ndarray, B: np.ndarray, tol: float = 1e-9) -> int:
-    """Dimension of the controllable subspace of ẋ = A x + B u by the PBH test: N minus, over
-    the distinct eigenvalues λ of A, the rank deficiency of [λI - A, B] (singular values below
-    ``tol`` times the largest; exact where A is diagonalizable, as at the chains' upright).
+    """Dimension of the controllable subspace of ẋ = A x + B u.
 
-    The Krylov matrix [B, AB, ..., A^(N-1) B] (Drake's ControllabilityMatrix) is numerically
-    useless for long chains: its columns span 19 powers of A at 10 links, and its rank comes
-    out 18 of 20 for a chain whose PBH margins are all above 5e-4.
+    Staircase iteration on an orthonormal basis Q: start from range(B), add the part of A Q
+    orthogonal to Q (singular values above ``tol`` times ‖A‖, or ‖B‖ for range(B)) until nothing
+    new appears. Each step multiplies by A once, so nothing grows like the powers in the Krylov
+    matrix [B, AB, ..., A^(N-1) B] (Drake's ControllabilityMatrix), which is numerically useless
+    for long chains: its rank comes out 18 of 20 for the 10-link chain at the upright, whose
+    PBH margins (σ_min [λI - A, B] over σ_max) are all above 5e-4.
     """
     A = np.asarray(A, dtype=float)
-    B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)
     N = A.shape[0]
-    scale = max(1.0, float(np.abs(A).max(initial=0.0)))
-    distinct: list[complex] = []
-    for lam in np.linalg.eigvals(A):
-        if all(abs(lam - d) > 1e-8 * scale for d in distinct):
-            distinct.append(lam)
-    missing = 0
-    for lam in distinct:
-        s = np.linalg.svd(np.hstack([lam * np.eye(N) - A, B]), compute_uv=False)
-        missing += int(np.sum(s < tol * s[0]))
-    return N - missing
+    B = np.asarray(B, dtype=float).reshape(N, -1)
+
+    def new_directions(Z, scale):
+        if Z.size == 0 or scale == 0.0:
+            return np.zeros((N, 0))
+        U, sv, _ = np.linalg.svd(Z, full_matrices=False)
+        return U[:, : int(np.sum(sv > tol * scale))]
+
+    Q = new_directions(B, np.linalg.norm(B, 2) if B.size else 0.0)
+    scale_a = float(np.linalg.norm(A, 2))
+    while 0 < Q.shape[1] < N:
+        Z = A @ Q
+        for _ in range(2):  # project twice: Gram-Schmidt loses orthogonality once
+            Z = Z - Q @ (Q.T @ Z)
+        add = new_directions(Z, scale_a)
+        if add.shape[1] == 0:
+            break
+        Q, _ = np.linalg.qr(np.hstack([Q, add]))
+    return int(Q.shape[1])
 
 
 def upright_lqr(plant, *, q_weight: float = 10.0, v_weight: float = 1.0, r_weight: float = 1.0):

@@ -130,6 +130,7 @@ def swingup(
     actuated joint) replaces the paper's 2 N m, e.g. 2 (n/5)² N m for an n-link chain; it is
     recorded in the plan's problem and used by Drake's verification.
     """
+    import math
     import time
     from dataclasses import asdict, replace
     from pathlib import Path
@@ -138,6 +139,7 @@ def swingup(
     from tqdm import tqdm
 
     from tspfl_drake import models, viz
+    from tspfl_drake.errors import ModelParameterError
     from tspfl_drake.plan import plan_from_search, resimulate, swingup_meta
     from tspfl_drake.planner import PlannerConfig, plan_swingup_with_restarts
 
@@ -148,7 +150,11 @@ def swingup(
     cfg = replace(cfg, **explicit).validate()
     spec = models.paper_pendulum(cfg.pattern)
     if torque_limit is not None:
-        spec = replace(spec, torque_limit=torque_limit)  # PendulumSpec validates it
+        if not math.isfinite(torque_limit):
+            raise ModelParameterError(
+                f"--torque-limit must be a finite number of N m, got {torque_limit}"
+            )
+        spec = replace(spec, torque_limit=torque_limit)  # PendulumSpec validates the sign
     out = Path(out if out is not None else f"out/swingup_{cfg.pattern}")
     out.mkdir(parents=True, exist_ok=True)
     plant = models.make_pendulum_plant(spec)

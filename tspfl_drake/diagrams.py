@@ -263,9 +263,10 @@ def build_plan_tracking(
     """Tracks ``plan`` (see the module docstring for the four modes).
 
     Args:
-      plan: the plan (its ``pattern`` selects the pendulum unless ``spec`` is given).
+      plan: the plan (its recorded pendulum, :meth:`Plan.pendulum_spec`, is used unless
+        ``spec`` is given).
       mode: ``"task"``, ``"joint"``, ``"open_loop"`` or ``"tvlqr"``.
-      spec: the controller's model (default: the plan's own pendulum, ``plan.pendulum_spec()``).
+      spec: the controller's model (default: the plan's own pendulum).
       simulated_spec: the simulated plant (default: ``spec``); e.g. with perturbed masses.
       kp, kd: PD gains: task space (p entries) in ``"task"`` mode, per actuated joint in
         ``"joint"`` mode; defaults 25/10 (task) and 50/5 (joint).

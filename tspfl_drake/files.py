@@ -24,9 +24,10 @@ def atomic_write(path: str | os.PathLike, data: bytes | str | Callable[[BinaryIO
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp: str | None = None
     try:
+        mode = _file_mode(path)
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        os.chmod(tmp, _file_mode(path))  # mkstemp's 0600 would make every output private
         with os.fdopen(fd, "wb") as f:
+            os.fchmod(f.fileno(), mode)  # mkstemp's 0600 would make every output private
             if callable(data):
                 data(f)
             else:

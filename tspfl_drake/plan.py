@@ -90,18 +90,22 @@ class Plan:
 
     def pendulum_spec(self):
         """The pendulum the plan was made for, from ``meta["problem"]`` (masses, lengths,
-        inertias, COM fractions, torque and joint limits, as :func:`swingup_meta` writes them),
-        else the paper's pendulum of ``pattern``.
+        inertias, COM fractions, torque and joint limits, name, as :func:`swingup_meta` writes
+        them), else (no problem recorded) the paper's pendulum of ``pattern``.
 
         Raises:
-          PlanFileError: the recorded problem is for another pattern or its values are invalid.
+          PlanFileError: the recorded problem is for another pattern, lacks some of those
+            values or has invalid ones.
         """
         from tspfl_drake.models import PendulumSpec, paper_pendulum
 
         problem = self.meta.get("problem")
         keys = ("masses", "lengths", "inertias", "torque_limit", "joint_limit")
-        if not isinstance(problem, dict) or not all(k in problem for k in keys):
+        if not isinstance(problem, dict) or not any(k in problem for k in keys):
             return paper_pendulum(self.pattern)
+        missing = [k for k in keys if k not in problem]
+        if missing:
+            raise PlanFileError(f"plan meta: the problem lacks {missing}")
         if problem.get("pattern", self.pattern) != self.pattern:
             raise PlanFileError(
                 f"plan meta: the problem is for {problem.get('pattern')!r}, the plan for "
@@ -116,6 +120,7 @@ class Plan:
                 com_fractions=tuple(problem.get("com_fractions", (0.5,) * len(self.pattern))),
                 torque_limit=float(problem["torque_limit"]),
                 joint_limit=float(problem["joint_limit"]),
+                name=problem.get("name"),
             )
         except (TypeError, ValueError) as e:
             raise PlanFileError(f"plan meta: bad problem parameters: {e}") from None
@@ -207,6 +212,7 @@ def swingup_meta(config, result, spec=None) -> dict:
             lengths=spec.link("lengths"),
             inertias=spec.link("inertias"),
             com_fractions=spec.link("com_fractions"),
+            name=spec.name,
             torque_limit=spec.torque_limit,
             joint_limit=spec.joint_limit,
             start="hanging at rest",

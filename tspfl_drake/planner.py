@@ -123,7 +123,8 @@ class PlannerConfig:
     # the search integrator only screens the children. On chaotic chains (PAPAP) the search
     # integrator's error otherwise grows over the depths until goal leaves are integration
     # artefacts that refine_substeps rejects.
-    # Measured cost (PAPAA, "diverse", one thread): +40 % wall at 50 sub-steps, +116 % at 200.
+    # Measured cost (PAPAA, "diverse" with 10 search sub-steps, one thread): +40 % wall at 50
+    # sub-steps, +116 % at 200.
     leaf_substeps: int = 0
     # Stop (NoPathFoundError) once this many children were simulated; 0 = no budget.
     max_nodes: int = 0
@@ -171,8 +172,8 @@ class PlannerConfig:
         leaves open (action ranges, σ threshold, α, metric weight), chosen from seed sweeps
         on AAAAA/PAAAA/PAPAA; ``"diverse"`` is ``"tuned"`` with diversity pruning
         (``diversity_resolution``), K = 6 and accurate re-integration of the kept leaves
-        (``leaf_substeps``), the reliable choice for PAPAA; ``"papap"`` widens that for PAPAP
-        (see :data:`PRESETS`)."""
+        (``leaf_substeps``), the reliable choice for PAPAA; ``"papap"`` widens that for PAPAP;
+        ``"long"`` straightens it for chains of 7-10 links (see :data:`PRESETS`)."""
         if name not in PRESETS:
             raise ValueError(f"unknown planner preset {name!r}; choose from {sorted(PRESETS)}")
         return cls(**{**PRESETS[name], **overrides})
@@ -210,23 +211,36 @@ PRESETS["catch"] = dict(PRESETS["tuned"], goal_lqr_cost_max=12.0)
 #: "diverse": "tuned" with diversity pruning (one leaf per task-state cell first), a wider tree
 #: (K = 6, B = 726) and the kept leaves re-integrated with 50 sub-steps (leaf_substeps):
 #: PAPAA 29/30 seeds (0-29) against 10/30 for "tuned" (K = 6 alone: 18/30; cells + K = 6
-#: without the re-integration: 27/30).
+#: without the re-integration: 27/30). As the tree's states come from the re-integration, the
+#: search integrator only screens children and 5 sub-steps do (measured against 10: PAPAA
+#: 29/30 either way, PAAAA 10/10 in 1.67 s median wall instead of 2.25 s; 3 sub-steps lose
+#: PAPAA seeds; long chains need 10, see "long").
 PRESETS["diverse"] = dict(
-    PRESETS["tuned"], branching=6, diversity_resolution=[0.15, 0.03, 0.6, 0.15], leaf_substeps=50
+    PRESETS["tuned"],
+    branching=6,
+    diversity_resolution=[0.15, 0.03, 0.6, 0.15],
+    leaf_substeps=50,
+    substeps=5,
 )
 #: "long": "diverse" with the straightness penalty raised to 0.5, for long chains (the
 #: invariance study, P + (n-1)A with the torque scaled to 2 (n/5)² N m): "diverse" folds the
 #: 10-link chain (COM distance 0.56-0.66 of the straight chain's inside the goal's angle
 #: window); "long" gives Drake-verified swing-ups on seeds 0-9 for 10/10 at n = 3, 5 and 7
 #: and 7/10 at n = 10. Not for passive elbows: PAPAA 4/10 (against 10/10 with "diverse"),
-#: PAPAP 0/10, the chain arriving folded (0.57-0.90 of the straight distance).
-PRESETS["long"] = dict(PRESETS["diverse"], straight_weight=0.5)
+#: PAPAP 0/10, the chain arriving folded (0.57-0.90 of the straight distance). 10 search
+#: sub-steps: with 5, 10 links succeed on 4/10 seeds instead of 7/10.
+PRESETS["long"] = dict(PRESETS["diverse"], straight_weight=0.5, substeps=10)
 #: "papap": "diverse" with a wider tree (K = 12), the COM-height term in the metric
 #: (height_weight) and accurate re-integration of the kept leaves (leaf_substeps), for the
 #: chaotic PAPAP chain: 6 of seeds 0-19 give verified swing-ups (seeds 0, 2, 9, 11, 12, 14); the
 #: earlier setting (tuned + height term + 30 search sub-steps) found 1 in 40.
 PRESETS["papap"] = dict(
-    PRESETS["diverse"], pattern="PAPAP", branching=12, height_weight=1.0, leaf_substeps=200
+    PRESETS["diverse"],
+    pattern="PAPAP",
+    branching=12,
+    height_weight=1.0,
+    leaf_substeps=200,
+    substeps=10,  # as measured; "diverse" screens with 5
 )
 
 

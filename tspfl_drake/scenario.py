@@ -436,6 +436,7 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
     from tspfl_drake.diagrams import build_plan_tracking, simulate_plan_tracking
 
     plan, plan_info = _plan_for(e, path, stream)
+    planned = plan  # what plan.npz keeps: replayable by this scenario with plan_file
     design, bridge_info = None, None
     if e.finish == "bridge":
         from tspfl_drake.tvlqr import bridged_tvlqr
@@ -468,6 +469,7 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
     lqr = systems.balance
     report = dict(
         pattern=e.pattern,
+        torque_limit=spec.torque_limit,
         mode=e.mode,
         plan=dict(duration_s=plan.duration, depth=len(plan.u), **plan_info),
         bridge=bridge_info,
@@ -489,6 +491,7 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
             t=r.t, x=r.x, u=r.u, u_demanded=r.u_demanded, y=r.y, com_error=r.com_angle_error
         )
         arrays["_plan"] = plan
+        arrays["_planned"] = planned
         return out, arrays
 
     return Built(
@@ -589,13 +592,15 @@ def run(
     else:
         report, arrays = b.run(T, on_simulator)
     plan = arrays.pop("_plan", None)
+    planned = arrays.pop("_planned", None)
     report = dict(scenario=sc.name or path.stem, file=str(path), **report)
     if html is not None:
         report["html"] = str(html)
     save_npz(out / "log.npz", **arrays)
     written = [out / "report.json", out / "log.npz"] + ([html] if html else [])
-    if plan is not None:  # the executed plan, replayable with experiment.plan_file
-        written.append(plan.save(out / "plan.npz"))
+    if planned is not None:  # the planner's plan (before any bridge), for experiment.plan_file
+        written.append(planned.save(out / "plan.npz"))
+        report["plan"] = {**report["plan"], "file": str(out / "plan.npz")}
     if sc.record.plots:
         report["figure"] = str(_plot(sc, out, arrays, plan))
     write_json(out / "report.json", report)
