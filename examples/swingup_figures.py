@@ -7,20 +7,23 @@ failure), verifies every plan in Drake's Simulator, and draws
 * ``com_trajectories.png``: COM angle (wrapped to the upright) and distance over time for
   AAAAA, PAAAA, PAPAA, PAPAP (Fig. 4);
 * ``snapshots_PAAAA.png`` and ``snapshots_PAPAA.png`` (Figs. 6 and 7) from Drake's
-  re-simulation.
+  re-simulation;
+* ``snapshots_10link.png``: the same for the 10-link P + 9A chain at equal authority
+  (8 N m, ``long`` preset), the invariance claim's longest case.
 
     python examples/swingup_figures.py --out out/figures [--restarts 9] [--preset tuned]
 """
 
 import argparse
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from tspfl_drake import models, viz
 from tspfl_drake.errors import NoPathFoundError
-from tspfl_drake.plan import plan_from_search, resimulate
+from tspfl_drake.plan import plan_from_search, resimulate, swingup_meta
 from tspfl_drake.planner import PlannerConfig, plan_swingup
 
 PATTERNS = ("AAAAA", "PAAAA", "PAPAA", "PAPAP")
@@ -28,9 +31,14 @@ PATTERNS = ("AAAAA", "PAAAA", "PAPAA", "PAPAP")
 PRESET_FOR = {"AAAAA": "tuned", "PAAAA": "tuned", "PAPAA": "diverse", "PAPAP": "papap"}
 
 
-def plan_verified(pattern: str, restarts: int, seed: int = 0, preset: str | None = None):
-    """(plan, resimulation, seed) of the first seed whose plan Drake verifies, else None."""
-    plant = models.make_pendulum_plant(pattern)
+def plan_verified(
+    pattern: str, restarts: int, seed: int = 0, preset: str | None = None, torque_limit=None
+):
+    """(plant, plan, resimulation, seed) of the first seed whose plan Drake verifies."""
+    spec = models.paper_pendulum(pattern)
+    if torque_limit is not None:
+        spec = replace(spec, torque_limit=torque_limit)
+    plant = models.make_pendulum_plant(spec)
     preset = preset or PRESET_FOR[pattern]
     for s in range(seed, seed + restarts + 1):
         cfg = PlannerConfig.preset(preset, pattern=pattern, seed=s)
@@ -39,7 +47,7 @@ def plan_verified(pattern: str, restarts: int, seed: int = 0, preset: str | None
         except NoPathFoundError as e:
             print(f"{pattern} seed {s}: {e}")
             continue
-        plan = plan_from_search(plant, res, meta={"seed": s})
+        plan = plan_from_search(plant, res, meta=swingup_meta(cfg, res, spec))
         rs = resimulate(plant, plan)
         print(f"{pattern} seed {s}: depth {len(plan.u)}, resim passed={rs.passed}")
         if rs.passed:
@@ -76,6 +84,18 @@ def main(argv=None):
                 count=10,
                 title=f"{pattern} swing-up (Drake re-simulation)",
             )
+    ten = "P" + "A" * 9
+    plant, plan, rs, seed = plan_verified(ten, args.restarts, seed=1, preset="long", torque_limit=8)
+    if plan is not None:
+        summary[ten] = dict(seed=seed, duration_s=plan.duration, **rs.summary())
+        viz.snapshot_strip(
+            plant,
+            rs.t,
+            rs.x,
+            args.out / "snapshots_10link.png",
+            count=10,
+            title=f"P + 9A at 8 N m, 'long' preset, seed {seed} (Drake re-simulation)",
+        )
     viz.plot_com(
         curves,
         args.out / "com_trajectories.png",

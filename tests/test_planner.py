@@ -201,6 +201,11 @@ def test_plan_carries_its_pendulum(tmp_path):
     plan.meta.update(swingup_meta(cfg, result, spec))
     back = Plan.load(plan.save(tmp_path / "p.npz")).pendulum_spec()
     assert back == spec  # every per-link tuple, both limits and the name
+    # Judging it on another plant is refused, not reported as saturation.
+    from tspfl_drake.errors import PlanModelMismatchError
+
+    with pytest.raises(PlanModelMismatchError, match="made for a 3.5 N m pendulum"):
+        resimulate(models.make_pendulum_plant("PAAAA"), plan)
     assert _small_plan().pendulum_spec() == models.paper_pendulum("PAAAA")
     with pytest.raises(ValueError, match="spec is for PAPAA"):
         swingup_meta(cfg, result, models.paper_pendulum("PAPAA"))

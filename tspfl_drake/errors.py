@@ -48,6 +48,11 @@ class PlanFileError(TspflError, ValueError):
     """A plan file is missing keys, has wrong shapes, a wrong version, or is corrupt."""
 
 
+class PlanModelMismatchError(TspflError, ValueError):
+    """A plan is used with a plant other than the pendulum it records (e.g. another torque
+    limit), which would judge or execute it against the wrong limits."""
+
+
 class ScenarioError(TspflError, ValueError):
     """A scenario YAML file has an unknown key, a wrong type, or names a missing file."""
 

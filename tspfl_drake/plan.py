@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tspfl_drake.errors import PlanFileError
+from tspfl_drake.errors import PlanFileError, PlanModelMismatchError
 
 FORMAT_VERSION = 1
 _KEYS = ("pattern", "t_u", "u", "t", "x", "y", "v", "meta")
@@ -251,6 +251,22 @@ class Resimulation:
         }
 
 
+def check_plant_matches(plant, plan: Plan) -> None:
+    """Raises :class:`PlanModelMismatchError` if ``plan`` records its pendulum and ``plant``'s
+    effort limits differ from its torque limit (judging or tracking an 8 N m plan on a 2 N m
+    plant would only report saturation)."""
+    if not isinstance(plan.meta.get("problem"), dict):
+        return
+    want = plan.pendulum_spec().torque_limit
+    have = np.asarray(plant.GetEffortUpperLimits(), dtype=float)
+    if have.size and not np.allclose(have, want, rtol=1e-12, atol=0.0):
+        raise PlanModelMismatchError(
+            f"the {plan.pattern} plan was made for a {want:g} N m pendulum, but the plant's "
+            f"effort limits are {np.unique(have).tolist()} N m: build the plant from "
+            "plan.pendulum_spec()"
+        )
+
+
 def resimulate(
     plant,
     plan: Plan,
@@ -267,7 +283,12 @@ def resimulate(
     piecewise-constant input is exact. Joint limits are checked at ``samples_per_step`` points
     per interval (a continuous MultibodyPlant does not enforce them), torques against the
     actuators' effort limits, the goal on the final state.
+
+    Raises:
+      PlanModelMismatchError: the plan records its pendulum (``meta["problem"]``) and the
+        plant's effort limits are not that pendulum's.
     """
+    check_plant_matches(plant, plan)
     from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 
     from tspfl_drake.task_space import ComAngleLength
