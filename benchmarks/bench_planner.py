@@ -142,6 +142,50 @@ INVARIANCE_TORQUES = {
 }
 
 
+#: The kernel's entry points; everything the planner asks of the dynamics goes through them.
+KERNEL_CALLS = (
+    "mass_matrix",
+    "bias",
+    "gravity",
+    "com",
+    "com_jacobian",
+    "com_bias",
+    "energy_and_com",
+    "forward_dynamics",
+    "integrate",
+    "pfl_com_task",
+    "pfl_com_task_integrate",
+)
+
+
+def timed_rollout(plant, cfg):
+    """A KernelRollout whose kernel adds the wall time of every (outermost) call to
+    ``rollout.dynamics_s``: the split of the planner's time into dynamics and search."""
+    rollout = KernelRollout(
+        plant, dt=cfg.dt, substeps=cfg.substeps, sigma_threshold=cfg.sigma_threshold
+    )
+    rollout.dynamics_s = 0.0
+    active = [0]
+
+    def timed(fn):
+        def call(*args, **kwargs):
+            if active[0]:
+                return fn(*args, **kwargs)
+            active[0] += 1
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                rollout.dynamics_s += time.perf_counter() - t0
+                active[0] -= 1
+
+        return call
+
+    for name in KERNEL_CALLS:
+        setattr(rollout.kernel, name, timed(getattr(rollout.kernel, name)))
+    return rollout
+
+
 def run_invariance(ns=(3, 5, 7, 10), seeds=3, cases=None):
     """Cost per depth = children simulated per depth (the search's cost, which the paper says
     is invariant to the number of links) x wall time per simulated child (the dynamics' cost,
@@ -149,12 +193,15 @@ def run_invariance(ns=(3, 5, 7, 10), seeds=3, cases=None):
     authority 2 (n/5)^2 N m, a fixed 2 N m, and none (1e4 N m), where no child is rejected on
     torque and the trees of every n are as wide as the search allows. Cases are (preset,
     torque) pairs: "tuned" under all three limits, and "long" (the preset for long chains)
-    under the scaled one. Every plan found is re-simulated in Drake ("verified")."""
+    under the scaled one. Every plan found is re-simulated in Drake ("verified"). "search
+    ms/depth" is the wall time per depth outside the dynamics kernel (expansion bookkeeping,
+    the metric's arithmetic, de-duplication, diversity cells, pruning): the search itself."""
     cases = cases or [("tuned", t) for t in INVARIANCE_TORQUES] + [("long", "scaled")]
     print("\n== invariance: P + (n-1)A ==")
     print(
-        f"{'n':>3} {'preset':>7} {'torque':>7} {'ms/depth':>9} {'children/depth':>14} "
-        f"{'us/child':>9} {'verified':>8} {'med nodes':>10} {'med depth':>9}"
+        f"{'n':>3} {'preset':>7} {'torque':>7} {'ms/depth':>9} {'search ms/depth':>15} "
+        f"{'children/depth':>14} {'us/child':>9} {'verified':>8} {'med nodes':>10} "
+        f"{'med depth':>9}"
     )
     rows = {}
     for preset, label in cases:
@@ -163,12 +210,13 @@ def run_invariance(ns=(3, 5, 7, 10), seeds=3, cases=None):
             plant = models.make_pendulum_plant(
                 models.PendulumSpec(pattern=pattern, torque_limit=INVARIANCE_TORQUES[label](n))
             )
-            times, per_depth, per_child, nodes, depths, ok = [], [], [], [], [], 0
+            times, search, per_depth, per_child, nodes, depths, ok = [], [], [], [], [], [], 0
             for seed in range(seeds):
                 cfg = PlannerConfig.preset(preset, pattern=pattern, seed=seed)
+                rollout = timed_rollout(plant, cfg)
                 t0 = time.perf_counter()
                 try:
-                    res = plan_swingup(plant, cfg)
+                    res = plan_swingup(plant, cfg, rollout=rollout)
                     st, d = res.stats, len(res.u)
                 except NoPathFoundError as e:
                     res, st, d = None, e.stats, e.stats["depth_reached"]
@@ -176,17 +224,20 @@ def run_invariance(ns=(3, 5, 7, 10), seeds=3, cases=None):
                 if res is not None:
                     ok += int(resimulate(plant, plan_from_search(plant, res, meta={})).passed)
                 times.append(wall / max(1, d))
+                search.append((wall - rollout.dynamics_s) / max(1, d))
                 per_depth.append(st["nodes_simulated"] / max(1, d))
                 per_child.append(wall / max(1, st["nodes_simulated"]))
                 nodes.append(st["nodes_simulated"])
                 depths.append(d)
             r = rows[(preset, label, n)] = dict(
                 ms=1e3 * statistics.median(times),
+                search_ms=1e3 * statistics.median(search),
                 children=statistics.median(per_depth),
                 us=1e6 * statistics.median(per_child),
             )
             print(
-                f"{n:>3} {preset:>7} {label:>7} {r['ms']:>9.1f} {r['children']:>14.0f} "
+                f"{n:>3} {preset:>7} {label:>7} {r['ms']:>9.1f} {r['search_ms']:>15.1f} "
+                f"{r['children']:>14.0f} "
                 f"{r['us']:>9.2f} {ok:>5}/{seeds:<2} {statistics.median(nodes):>10.0f} "
                 f"{statistics.median(depths):>9.0f}"
             )
@@ -197,7 +248,8 @@ def run_invariance(ns=(3, 5, 7, 10), seeds=3, cases=None):
                 f"{max(ns)} links / 3 links ({preset}, torque {label}): "
                 f"cost per depth {hi['ms'] / lo['ms']:.2f}x (target <= 2x) = "
                 f"children per depth {hi['children'] / lo['children']:.2f}x "
-                f"x wall per child {hi['us'] / lo['us']:.2f}x"
+                f"x wall per child {hi['us'] / lo['us']:.2f}x; "
+                f"search alone {hi['search_ms'] / lo['search_ms']:.2f}x"
             )
 
 
