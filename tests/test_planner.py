@@ -220,6 +220,16 @@ def test_plan_carries_its_pendulum(tmp_path):
         plan.pendulum_spec()
 
 
+def test_too_weak_a_chain_is_told_why():
+    """10 links at the paper's 2 N m cannot start the swing (PROBLEM.md); the error says so and
+    names the equal-authority limit instead of only "no path found"."""
+    plant = models.make_pendulum_plant("P" + "A" * 9)
+    with pytest.raises(NoPathFoundError, match="never left the hanging rest") as e:
+        plan_swingup(plant, PlannerConfig.preset("tuned", pattern="P" + "A" * 9))
+    assert "8 N m" in str(e.value) and "--torque-limit" in str(e.value)
+    assert e.value.stats["rejected_torque"] > 5 * e.value.stats["nodes_simulated"]
+
+
 def test_ten_link_swingup_with_scaled_torque_verified_by_drake(tmp_path):
     """P + 9A: the paper's search is claimed invariant to the number of links. With the torque
     limit scaled to equal authority, 2 (10/5)² = 8 N m, the "long" preset finds a swing-up that

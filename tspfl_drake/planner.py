@@ -409,6 +409,16 @@ class ChainProblem(PlanningProblem):
             f"closest wrapped COM angle {stats['min_angle_error']:.3f} rad, best energy cost "
             f"{stats['best_metric_cost']:.3f}"
         )
+        rejected, simulated = stats.get("rejected_torque", 0), stats.get("nodes_simulated", 0)
+        n = self.n
+        weak = float(np.min(self._plant.GetEffortUpperLimits(), initial=np.inf)) < 2 * (n / 5) ** 2
+        if stats["min_angle_error"] > math.pi - 0.05 and rejected > 5 * simulated and weak:
+            text += (
+                f"; the chain never left the hanging rest: {rejected} of "
+                f"{rejected + simulated} children exceeded the torque limits (a chain of {n} "
+                f"links needs about 2·({n}/5)² = {2 * (n / 5) ** 2:.2g} N m for the paper's "
+                "authority; tspfl swingup --torque-limit)"
+            )
         if stats["upright_distance_fraction"] > 0:
             text += (
                 f"; inside the angle window the COM distance reached only "
