@@ -6,6 +6,8 @@ at nominal masses and with every link 5 % heavier (the controllers keep the nomi
 
     python benchmarks/bench_catch.py [--pattern PAPAA] [--preset diverse] [--seeds 10]
     python benchmarks/bench_catch.py --pattern PAAAAAAAAA --preset long --torque-limit 8
+    python benchmarks/bench_catch.py --pattern PAPAP --preset papap --seeds 20 \
+        --leads 7 14 21 28 35 --max-tail 9 --samples 61 --torque-fraction 1
 """
 
 from __future__ import annotations
@@ -31,6 +33,10 @@ def main():
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--hold", type=float, default=10.0)
     ap.add_argument("--torque-limit", type=float, default=None, help="N m (default: 2)")
+    ap.add_argument("--leads", type=int, nargs="+", default=[7, 14, 21], help="bridge leads")
+    ap.add_argument("--max-tail", type=float, default=5.0, help="longest bridge tail, s")
+    ap.add_argument("--samples", type=int, default=31, help="collocation knots on the tail")
+    ap.add_argument("--torque-fraction", type=float, default=0.9)
     args = ap.parse_args()
     spec = models.paper_pendulum(args.pattern)
     if args.torque_limit is not None:
@@ -54,7 +60,15 @@ def main():
         plans += 1
         t0 = time.perf_counter()
         try:
-            br, design = bridged_tvlqr(model, plan, plan_reference(model, plan))
+            br, design = bridged_tvlqr(
+                model,
+                plan,
+                plan_reference(model, plan),
+                lead_steps=tuple(args.leads),
+                duration=(1.5, args.max_tail),
+                samples=args.samples,
+                torque_fraction=args.torque_fraction,
+            )
         except BridgeInfeasibleError as e:
             print(f"{seed:3d}  {plan.duration:5.2f}  bridge infeasible: {e}")
             continue

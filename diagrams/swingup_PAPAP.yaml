@@ -2,7 +2,8 @@
 # task space with the "papap" preset (diversity pruning with K = 12, a COM-height term in the
 # metric, accurate re-integration of the kept leaves; 6 of seeds 0-19 verified), track
 # the plan with TS-PFL, then switch to the upright LQR when the plan ends. The catch fails:
-# with passive joints the 2 N m LQR holds only offsets of about 0.02 rad.
+# with passive joints the 2 N m LQR holds only offsets of about 0.02 rad (swingup_PAPAP_tvlqr.yaml
+# bridges the tail to upright first and stays up).
 name: swingup_PAPAP
 description: "PAPAP swing-up: plan (papap preset), track with TS-PFL, try the LQR catch"
 experiment: !SwingupExperiment

@@ -22,7 +22,7 @@ def test_there_is_a_scenario_per_experiment():
 
 
 #: Scenarios whose setup takes over a minute (planning, SNOPT, Riccati design): run with -m slow.
-SLOW_SCENARIOS = {"swingup_10link_tvlqr"}
+SLOW_SCENARIOS = {"swingup_10link_tvlqr", "swingup_PAPAP_tvlqr"}
 
 
 @pytest.mark.parametrize(
@@ -73,6 +73,14 @@ def _broken(tmp_path, text, name="broken.yaml"):
         (
             "name: x\nexperiment: !SwingupExperiment\n  torque_limit: -2.0\n",
             "experiment.torque_limit",
+        ),
+        (
+            "name: x\nexperiment: !SwingupExperiment\n  bridge: {duration: [3.0, 1.0]}\n",
+            "experiment.bridge.duration",
+        ),
+        (
+            "name: x\nexperiment: !SwingupExperiment\n  bridge: {knots: 5}\n",
+            "experiment.bridge.knots",
         ),
         ("name: x\nexperiment: !Teleport {}\n", "experiment"),
         ("name: x\nrecord: {publish_period: -1}\n", "record.publish_period"),

@@ -276,3 +276,28 @@ def test_tvlqr_bad_input():
     ctrl.get_input_port().FixValue(ctx, x)
     with pytest.raises(NonFiniteStateError, match="indices \\[3\\]"):
         ctrl.get_output_port().Eval(ctx)
+
+
+def test_tvlqr_final_cost_floor_lets_papap_design():
+    """PAPAP's upright cost-to-go S spans 0.019 to 6.5e6: Drake's square-root Riccati refuses
+    it as not strictly positive definite. The floor raises only eigenvalues below 1e-7 of the
+    largest, leaves better-conditioned S (PAPAA) untouched, and the design then runs."""
+    from pydrake.trajectories import PiecewisePolynomial
+
+    from tspfl_drake.tvlqr import QF_EIGENVALUE_FLOOR, _floored, design_tvlqr
+
+    S = np.diag([1e-12, 0.5, 1.0])
+    F = _floored(S)
+    np.testing.assert_allclose(np.linalg.eigvalsh(F), [QF_EIGENVALUE_FLOOR, 0.5, 1.0])
+    good = balance.upright_lqr(models.make_pendulum_plant("PAPAA")).S
+    good = 0.5 * (good + good.T)
+    assert _floored(good) is good
+    plant = models.make_pendulum_plant("PAPAP")
+    lqr = balance.upright_lqr(plant)
+    w = np.linalg.eigvalsh(0.5 * (lqr.S + lqr.S.T))
+    assert w[0] > 0 and w[0] / w[-1] < QF_EIGENVALUE_FLOOR  # PD, but below Drake's tolerance
+    x0 = PiecewisePolynomial.ZeroOrderHold([0.0, 1.0], np.column_stack([lqr.x_star] * 2))
+    u0 = PiecewisePolynomial.ZeroOrderHold([0.0, 1.0], np.zeros((2, 2)))
+    design = design_tvlqr(plant, x0, u0)
+    # At the upright the finite-horizon gain approaches the infinite-horizon LQR's.
+    assert np.allclose(design.gain(0.0), lqr.K, rtol=0.05, atol=0.05 * np.abs(lqr.K).max())

@@ -69,6 +69,24 @@ class TaskTrackingExperiment:
 
 
 @dataclass
+class BridgeSettings:
+    """How ``finish: bridge`` re-optimizes the plan's tail (:func:`tspfl_drake.bridge.
+    bridge_to_upright`; the defaults are its own, enough for PAPAA and 10 links).
+
+    Attributes:
+      lead_steps: plan intervals before the end at which the tail may start, tried in order.
+      duration: [min, max] length of the tail, s.
+      samples: collocation knots on the tail.
+      torque_fraction: the tail's torques stay within this fraction of the limits.
+    """
+
+    lead_steps: list[int] = field(default_factory=lambda: [7, 14, 21])
+    duration: list[float] = field(default_factory=lambda: [1.5, 5.0])
+    samples: int = 31
+    torque_fraction: float = 0.9
+
+
+@dataclass
 class SwingupExperiment:
     """Plan (or load) a swing-up, execute it, optionally catch it at the top with LQR.
 
@@ -91,6 +109,7 @@ class SwingupExperiment:
       finish: ``none``, or ``bridge``: re-optimize the plan's tail into the upright equilibrium
         at rest (DirectCollocation, :mod:`tspfl_drake.bridge`) and track plan + tail with the
         time-varying LQR (needs ``mode: tvlqr``), so the upright LQR can take over there.
+      bridge: the bridge's settings (:class:`BridgeSettings`).
     """
 
     pattern: str = "PAAAA"
@@ -106,6 +125,7 @@ class SwingupExperiment:
     balance: bool = True
     hold: float = 3.0
     finish: str = "none"
+    bridge: BridgeSettings = field(default_factory=BridgeSettings)
 
 
 @dataclass
@@ -285,6 +305,15 @@ def _validate(sc: Scenario, path: Path) -> None:
                 bad(f"experiment.{name}", f"names a missing file: {_resolve(path, value)}")
         if e.hold < 0 or e.restarts < 0:
             bad("experiment.hold/restarts", "must not be negative")
+        bs = e.bridge
+        if not bs.lead_steps or min(bs.lead_steps) < 1:
+            bad("experiment.bridge.lead_steps", f"must be positive steps, got {bs.lead_steps}")
+        if len(bs.duration) != 2 or not 0 < bs.duration[0] <= bs.duration[1]:
+            bad("experiment.bridge.duration", f"must be [min, max] > 0 s, got {bs.duration}")
+        if bs.samples < 3:
+            bad("experiment.bridge.samples", f"must be at least 3, got {bs.samples}")
+        if not 0 < bs.torque_fraction <= 1:
+            bad("experiment.bridge.torque_fraction", f"must be in (0, 1], got {bs.torque_fraction}")
         if not e.torque_limit >= 0:  # also rejects NaN
             bad(
                 "experiment.torque_limit",
@@ -443,7 +472,15 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
 
         if stream:
             print("re-optimizing the plan's tail into the upright equilibrium ...", file=stream)
-        br, design = bridged_tvlqr(models.make_pendulum_plant(plan.pendulum_spec()), plan)
+        bs = e.bridge
+        br, design = bridged_tvlqr(
+            models.make_pendulum_plant(plan.pendulum_spec()),
+            plan,
+            lead_steps=tuple(bs.lead_steps),
+            duration=tuple(bs.duration),
+            samples=bs.samples,
+            torque_fraction=bs.torque_fraction,
+        )
         plan = br.plan
         bridge_info = dict(
             lead_steps=br.lead_steps,

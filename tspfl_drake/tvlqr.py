@@ -66,6 +66,26 @@ class PlanTvlqr:
         return self.result.K.value(min(max(t, self.t0), self.tf))
 
 
+#: Smallest eigenvalue of the final cost, relative to its largest (see :func:`_floored`).
+QF_EIGENVALUE_FLOOR = 1e-7
+
+
+def _floored(S: np.ndarray) -> np.ndarray:
+    """S with its eigenvalues raised to at least QF_EIGENVALUE_FLOOR times the largest.
+
+    The square-root Riccati method needs a strictly positive definite Qf, and Drake's test
+    refuses PAPAP's upright S (eigenvalues 0.019 to 6.5e6, ratio 3e-9; PAPAA's ratio is 3e-7,
+    10 links' 1.7e-7). Raising the few tiny eigenvalues only makes the final cost stiffer along
+    those directions. S is returned unchanged where no eigenvalue is below the floor.
+    """
+    w, V = np.linalg.eigh(S)
+    low = QF_EIGENVALUE_FLOOR * max(float(w[-1]), 0.0)
+    if w[0] >= low:
+        return S
+    out = (V * np.maximum(w, low)) @ V.T
+    return 0.5 * (out + out.T)
+
+
 def _weights(model, q_weight, v_weight, r_weight, final_cost):
     require_actuators(model)
     for name, w in (("q_weight", q_weight), ("v_weight", v_weight), ("r_weight", r_weight)):
@@ -78,7 +98,7 @@ def _weights(model, q_weight, v_weight, r_weight, final_cost):
     R = r_weight * np.eye(nu)
     if final_cost == "upright":
         S = upright_lqr(model, q_weight=q_weight, v_weight=v_weight, r_weight=r_weight).S
-        Qf = 0.5 * (S + S.T)  # symmetric to round-off, as Drake's check requires
+        Qf = _floored(0.5 * (S + S.T))  # symmetric to round-off, as Drake's check requires
     else:
         Qf = Q.copy()
     return Q, R, Qf
