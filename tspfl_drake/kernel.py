@@ -616,9 +616,9 @@ def _com_state_rows(lo, hi, q, v, prm, sc, out):
     """Energy, COM position and COM velocity for rows [lo, hi) in one O(n) outward sweep."""
     n = q.shape[1]
     mt = sc[_MTOT]
+    w = np.empty((_NW, n))
     for b in range(lo, hi):
-        th = 0.0
-        om = 0.0
+        _kinematics(q[b], v[b], prm, sc, w)
         jx = sc[_J0X]  # joint point J_i and its velocity
         jz = sc[_J0Z]
         jvx = 0.0
@@ -626,15 +626,9 @@ def _com_state_rows(lo, hi, q, v, prm, sc, out):
         ke = 0.0
         px = pz = vx = vz = 0.0
         for i in range(n):
-            th += prm[_GAM, i] + prm[_S, i] * q[b, i]
-            om += prm[_S, i] * v[b, i]
-            s, c = _sincos(th)
-            dx = prm[_DX, i]
-            dz = prm[_DZ, i]
-            lx = prm[_LX, i]
-            lz = prm[_LZ, i]
-            rdx = c * dx + s * dz
-            rdz = -s * dx + c * dz
+            om = w[_OM, i]
+            rdx = w[_RDX, i]
+            rdz = w[_RDZ, i]
             m = prm[_MASS, i]
             cvx = jvx + om * rdz  # ω ŷ × (R d_i) = ω (r_z, -r_x)
             cvz = jvz - om * rdx
@@ -644,12 +638,10 @@ def _com_state_rows(lo, hi, q, v, prm, sc, out):
             pz += m * (jz + rdz)
             vx += m * cvx
             vz += m * cvz
-            rlx = c * lx + s * lz
-            rlz = -s * lx + c * lz
-            jx += rlx
-            jz += rlz
-            jvx += om * rlz
-            jvz -= om * rlx
+            jx += w[_RLX, i]
+            jz += w[_RLZ, i]
+            jvx += om * w[_RLZ, i]
+            jvz -= om * w[_RLX, i]
         out[b, 0] = ke - (px * sc[_GX] + pz * sc[_GZ])
         out[b, 1] = px / mt
         out[b, 2] = pz / mt
