@@ -213,8 +213,9 @@ PRESETS["catch"] = dict(PRESETS["tuned"], goal_lqr_cost_max=12.0)
 #: PAPAA 29/30 seeds (0-29) against 10/30 for "tuned" (K = 6 alone: 18/30; cells + K = 6
 #: without the re-integration: 27/30). As the tree's states come from the re-integration, the
 #: search integrator only screens children and 5 sub-steps do (measured against 10: PAPAA
-#: 29/30 either way, PAAAA 10/10 in 1.67 s median wall instead of 2.25 s; 3 sub-steps lose
-#: PAPAA seeds; long chains need 10, see "long").
+#: 29/30 either way; bench_planner seeds 0-9: PAAAA 10/10 in 1.62 s median wall instead of
+#: 2.43 s, PAPAA 1.36 s instead of 1.96 s; 3 sub-steps lose PAPAA seeds; long chains need 10,
+#: see "long").
 PRESETS["diverse"] = dict(
     PRESETS["tuned"],
     branching=6,
