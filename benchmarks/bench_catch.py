@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import replace
 
 from tspfl_drake import models
 from tspfl_drake.bridge import BridgeInfeasibleError
@@ -38,9 +37,7 @@ def main():
     ap.add_argument("--samples", type=int, default=31, help="collocation knots on the tail")
     ap.add_argument("--torque-fraction", type=float, default=0.9)
     args = ap.parse_args()
-    spec = models.paper_pendulum(args.pattern)
-    if args.torque_limit is not None:
-        spec = replace(spec, torque_limit=args.torque_limit)
+    spec = models.paper_pendulum(args.pattern, args.torque_limit)
     model = models.make_pendulum_plant(spec)
     print(
         f"{args.pattern} ({spec.torque_limit:g} N m), preset {args.preset}: seed, plan s, "

@@ -16,7 +16,6 @@ failure), verifies every plan in Drake's Simulator, and draws
 
 import argparse
 import json
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -35,9 +34,7 @@ def plan_verified(
     pattern: str, restarts: int, seed: int = 0, preset: str | None = None, torque_limit=None
 ):
     """(plant, plan, resimulation, seed) of the first seed whose plan Drake verifies."""
-    spec = models.paper_pendulum(pattern)
-    if torque_limit is not None:
-        spec = replace(spec, torque_limit=torque_limit)
+    spec = models.paper_pendulum(pattern, torque_limit)
     plant = models.make_pendulum_plant(spec)
     preset = preset or PRESET_FOR[pattern]
     for s in range(seed, seed + restarts + 1):

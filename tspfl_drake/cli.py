@@ -148,13 +148,11 @@ def swingup(
         cfg = load_planner_config(config, cfg)
     explicit = {k: v for k, v in (("pattern", pattern), ("seed", seed)) if v is not None}
     cfg = replace(cfg, **explicit).validate()
-    spec = models.paper_pendulum(cfg.pattern)
-    if torque_limit is not None:
-        if not math.isfinite(torque_limit):
-            raise ModelParameterError(
-                f"--torque-limit must be a finite number of N m, got {torque_limit}"
-            )
-        spec = replace(spec, torque_limit=torque_limit)  # PendulumSpec validates the sign
+    if torque_limit is not None and not math.isfinite(torque_limit):
+        raise ModelParameterError(
+            f"--torque-limit must be a finite number of N m, got {torque_limit}"
+        )
+    spec = models.paper_pendulum(cfg.pattern, torque_limit)  # PendulumSpec validates the sign
     out = Path(out if out is not None else f"out/swingup_{cfg.pattern}")
     out.mkdir(parents=True, exist_ok=True)
     plant = models.make_pendulum_plant(spec)

@@ -1326,11 +1326,15 @@ class PlanarChainKernel:
 
     # -- dynamics terms (for checks and the planner's bookkeeping) ---------------------------
 
-    def _terms(self, q, v=None):
+    def _qv(self, q, v=None):
         q = _as_batch("q", q, self.n)
         v = np.zeros_like(q) if v is None else _as_batch("v", v, self.n)
         if v.shape != q.shape:
             raise ValueError(f"q and v must have the same shape, got {q.shape} and {v.shape}")
+        return q, v
+
+    def _terms(self, q, v=None):
+        q, v = self._qv(q, v)
         nb = q.shape[0]
         M = np.empty((nb, self.n, self.n))
         cv = np.empty((nb, self.n))
@@ -1374,10 +1378,7 @@ class PlanarChainKernel:
         ``CalcCenterOfMassTranslationalVelocityInWorld``. The planner evaluates this for every
         child; it avoids :meth:`mass_matrix`'s O(n²) matrix per state.
         """
-        q = _as_batch("q", q, self.n)
-        v = _as_batch("v", v, self.n)
-        if v.shape != q.shape:
-            raise ValueError(f"q and v must have the same shape, got {q.shape} and {v.shape}")
+        q, v = self._qv(q, v)
         out = np.empty((q.shape[0], 5))
         _run(_com_state_batch, q, v, self._prm, self._sc, out)
         return out[:, 0], out[:, 1:3], out[:, 3:5]

@@ -138,9 +138,14 @@ class PendulumSpec:
         return self.name or f"pendulum_{self.pattern}"
 
 
-def paper_pendulum(pattern: str) -> PendulumSpec:
-    """The paper's 5-link (or any-length) pendulum: 0.2 kg, 0.2 m, 0.05 kg m^2, 2 N m."""
-    return PendulumSpec(pattern=pattern)
+def paper_pendulum(pattern: str, torque_limit: float | None = None) -> PendulumSpec:
+    """The paper's 5-link (or any-length) pendulum: 0.2 kg, 0.2 m, 0.05 kg m^2, 2 N m.
+
+    ``torque_limit`` (N m) replaces the 2 N m, e.g. 2 (n/5)² N m gives an n-link chain the
+    5-link chain's authority (the invariance study)."""
+    if torque_limit is None:
+        return PendulumSpec(pattern=pattern)
+    return PendulumSpec(pattern=pattern, torque_limit=torque_limit)
 
 
 def acrobot_spec() -> PendulumSpec:

@@ -439,9 +439,7 @@ def _plan_for(e: SwingupExperiment, path: Path, stream):
     cfg = PlannerConfig.preset(e.preset)
     if e.planner_config:
         cfg = load_planner_config(_resolve(path, e.planner_config), cfg)
-    spec = models.paper_pendulum(e.pattern)
-    if e.torque_limit > 0:
-        spec = dataclasses.replace(spec, torque_limit=e.torque_limit)
+    spec = models.paper_pendulum(e.pattern, e.torque_limit or None)
     plant = models.make_pendulum_plant(spec)
     cfg = dataclasses.replace(cfg, pattern=e.pattern, seed=e.seed)
     result, used, failures = plan_swingup_with_restarts(
@@ -465,6 +463,7 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
     from tspfl_drake.diagrams import build_plan_tracking, simulate_plan_tracking
 
     plan, plan_info = _plan_for(e, path, stream)
+    spec = plan.pendulum_spec()  # the bridge keeps the plan's meta, so also the bridged plan's
     planned = plan  # what plan.npz keeps: replayable by this scenario with plan_file
     design, bridge_info = None, None
     if e.finish == "bridge":
@@ -474,7 +473,7 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
             print("re-optimizing the plan's tail into the upright equilibrium ...", file=stream)
         bs = e.bridge
         br, design = bridged_tvlqr(
-            models.make_pendulum_plant(plan.pendulum_spec()),
+            models.make_pendulum_plant(spec),
             plan,
             lead_steps=tuple(bs.lead_steps),
             duration=tuple(bs.duration),
@@ -501,7 +500,6 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
         meshcat=meshcat,
         publish_period=sc.record.publish_period,
     )
-    spec = plan.pendulum_spec()
     limits = [spec.torque_limit] * systems.plant.num_actuators()
     lqr = systems.balance
     report = dict(
