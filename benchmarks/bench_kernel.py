@@ -8,7 +8,8 @@ COM-distance accelerations) = 29,282 children of the 5-link PAAAA pendulum, dt =
   (c) ``pfl_com_task_integrate``: rollouts with the torque re-evaluated at every RK4 stage;
   a reference rollout through the MultibodyPlant itself (EvalTimeDerivatives on a plant
   context + the same RK4) on a small batch, scaled, for the speed-up ratio; and the per-call
-  cost for 3, 5, 7 and 10 links.
+  cost for 3, 5, 7 and 10 links, of the kernel and of that reference (their 10-link / 3-link
+  ratios are the dynamics' share of bench_planner's invariance ratio).
 
 Run: ``python benchmarks/bench_kernel.py`` (``--threads N`` to pin numba's thread count).
 """
@@ -137,14 +138,17 @@ def run(nodes: int = 242, grid: int = 11, reference_children: int = 20) -> None:
         "\nper-call cost by chain length, one thread (pattern P + A..., paper link parameters;"
         " 10 RK4 substeps):"
     )
-    print("  links | forward_dynamics | integrate        | pfl_com_task    | pfl_com_task_integr.")
+    print(
+        "  links | forward_dynamics | integrate        | pfl_com_task    | pfl_com_task_integr. |"
+        " MultibodyPlant RK4"
+    )
     threads = numba.get_num_threads()
     numba.set_num_threads(1)
+    per_child = {}
     try:
         for n in (3, 5, 7, 10):
-            k = PlanarChainKernel.from_plant(
-                make_pendulum_plant(paper_pendulum("P" + "A" * (n - 1)))
-            )
+            plant_n = make_pendulum_plant(paper_pendulum("P" + "A" * (n - 1)))
+            k = PlanarChainKernel.from_plant(plant_n)
             qn, vn, Vn = expansion(k, nodes, grid, seed=n)
             rng = np.random.default_rng(n)
             rows = 4096
@@ -160,13 +164,28 @@ def run(nodes: int = 242, grid: int = 11, reference_children: int = 20) -> None:
                     qb, vb, Vb, DT, 10, SIGMA_TH
                 )
             )
+            mr = 3 * m
+            t_ref = best_time(
+                lambda p=plant_n, qb=qb[:mr], vb=vb[:mr], ub=ub[:mr]: plant_rk4(
+                    p, qb, vb, ub, DT, 10
+                )
+            )
+            per_child[n] = (t_int / rows, t_ref / mr)
             print(
                 f"  {n:5d} | {t_fd / rows * 1e9:8.0f} ns/state | "
                 f"{t_int / rows * 1e6:6.2f} us/child | {t_pfl / nodes * 1e6:6.2f} us/node  | "
-                f"{t_pi / rows * 1e6:6.2f} us/child"
+                f"{t_pi / rows * 1e6:6.2f} us/child      | {t_ref / mr * 1e6:8.1f} us/child"
             )
     finally:
         numba.set_num_threads(threads)
+    (k3, r3), (k10, r10) = per_child[3], per_child[10]
+    print(
+        f"  rollout cost per child, 10 links / 3 links: kernel {k10 / k3:.2f}x, MultibodyPlant "
+        f"{r10 / r3:.2f}x (kernel {r3 / k3:,.0f}x / {r10 / k10:,.0f}x faster). Exact dynamics are "
+        "O(n) per child, so with the search's children per depth held equal this kernel ratio "
+        "is the floor of bench_planner's invariance ratio; the plant's per-call overhead hides "
+        "the O(n) term."
+    )
 
 
 def main() -> None:

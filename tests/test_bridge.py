@@ -69,3 +69,22 @@ def test_bridge_bad_input_and_infeasible(papaa):
     with pytest.raises(BridgeInfeasibleError, match="lead 7") as e:
         bridge_to_upright(plant, plan, ref, lead_steps=(7,), duration=(0.1, 0.2))
     assert e.value.attempts[0]["success"] is False
+
+
+def test_bridge_refuses_a_model_with_other_limits(papaa):
+    """The plan records a 2 N m pendulum; bridging it on an 8 N m model (even with the plan's
+    reference, so no re-simulation would notice) raises before any optimization."""
+    from dataclasses import replace
+    from types import SimpleNamespace
+
+    from tspfl_drake.errors import PlanModelMismatchError
+    from tspfl_drake.plan import swingup_meta
+
+    _, plan, ref = papaa
+    spec = models.paper_pendulum("PAPAA")
+    meta = swingup_meta(
+        PlannerConfig.preset("tuned", pattern="PAPAA"), SimpleNamespace(stats={}), spec
+    )
+    strong = models.make_pendulum_plant(models.paper_pendulum("PAPAA", torque_limit=8.0))
+    with pytest.raises(PlanModelMismatchError, match="made for a 2 N m pendulum"):
+        bridge_to_upright(strong, replace(plan, meta=meta), ref)

@@ -303,7 +303,7 @@ def test_written_files_get_plain_permissions(tmp_path):
     write's would be (0666 less the umask), and an existing file keeps its mode."""
     import os
 
-    from tspfl_drake.files import write_json
+    from tspfl_drake.files import _umask, write_json
 
     old = os.umask(0o022)
     try:
@@ -314,6 +314,8 @@ def test_written_files_get_plain_permissions(tmp_path):
         assert path.stat().st_mode & 0o777 == 0o640
         os.umask(0o077)
         assert write_json(tmp_path / "r.json", {}).stat().st_mode & 0o777 == 0o600
+        assert _umask() == 0o077
+        assert os.umask(0o077) == 0o077  # reading the mask left it as it was
     finally:
         os.umask(old)
 

@@ -68,6 +68,21 @@ def test_plan_tracking_rejects_a_plan_for_another_model(paaaa):
         build_plan_tracking(plan=plan, spec="AAAAA", reference=ref)
     with pytest.raises(ValueError, match="mode"):
         build_plan_tracking(plan=plan, mode="bogus", reference=ref)
+    # A controller model with another torque limit than the plan's is refused, not saturated.
+    from dataclasses import replace
+    from types import SimpleNamespace
+
+    from tspfl_drake.errors import PlanModelMismatchError
+    from tspfl_drake.plan import swingup_meta
+
+    meta = swingup_meta(
+        PlannerConfig.preset("tuned"), SimpleNamespace(stats={}), models.paper_pendulum("PAAAA")
+    )
+    recorded = replace(plan, meta=meta)
+    with pytest.raises(PlanModelMismatchError, match="made for a 2 N m pendulum"):
+        build_plan_tracking(
+            plan=recorded, spec=models.paper_pendulum("PAAAA", torque_limit=8.0), reference=ref
+        )
 
 
 @pytest.mark.parametrize("scale", [0.95, 1.05])

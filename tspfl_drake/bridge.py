@@ -29,7 +29,7 @@ import numpy as np
 from pydrake.trajectories import PiecewisePolynomial
 
 from tspfl_drake.errors import TspflError
-from tspfl_drake.plan import FORMAT_VERSION, Plan
+from tspfl_drake.plan import FORMAT_VERSION, Plan, check_plant_matches
 
 
 class BridgeInfeasibleError(TspflError, RuntimeError):
@@ -134,6 +134,7 @@ def bridge_to_upright(
       zoh: torque pieces per knot interval in the returned Plan.
     Raises:
       BridgeInfeasibleError: if no lead gives a solution (``.attempts`` says what was tried).
+      PlanModelMismatchError: ``model``'s effort limits are not the plan's torque limit.
       ValueError: for out-of-range arguments.
     """
     from pydrake.solvers import SnoptSolver
@@ -147,6 +148,7 @@ def bridge_to_upright(
             f"0 < torque_fraction <= 1, zoh >= 1; got {duration}, {samples}, "
             f"{torque_fraction}, {zoh}"
         )
+    check_plant_matches(model, plan)  # also when a reference is given (no re-simulation)
     reference = reference if reference is not None else plan_reference(model, plan)
     n, M = model.num_positions(), len(plan.u)
     nu = model.num_actuators()

@@ -35,7 +35,7 @@ from pydrake.trajectories import PiecewisePolynomial, Trajectory
 from tspfl_drake import models
 from tspfl_drake.pd import PosturePD, PostureTrackingPD, TaskSpacePD
 from tspfl_drake.pfl import TaskSpacePFL
-from tspfl_drake.plan import Plan, resimulate
+from tspfl_drake.plan import Plan, check_plant_matches, resimulate
 from tspfl_drake.task_space import TaskOutput, TaskSpace
 
 
@@ -266,7 +266,8 @@ def build_plan_tracking(
       plan: the plan (its recorded pendulum, :meth:`Plan.pendulum_spec`, is used unless
         ``spec`` is given).
       mode: ``"task"``, ``"joint"``, ``"open_loop"`` or ``"tvlqr"``.
-      spec: the controller's model (default: the plan's own pendulum).
+      spec: the controller's model (default: the plan's own pendulum); its torque limit must be
+        the plan's (:class:`~tspfl_drake.errors.PlanModelMismatchError` otherwise).
       simulated_spec: the simulated plant (default: ``spec``); e.g. with perturbed masses.
       kp, kd: PD gains: task space (p entries) in ``"task"`` mode, per actuated joint in
         ``"joint"`` mode; defaults 25/10 (task) and 50/5 (joint).
@@ -301,6 +302,7 @@ def build_plan_tracking(
     model = models.make_pendulum_plant(spec)
     if models.joint_pattern(model) != plan.pattern:
         raise ValueError(f"plan is for {plan.pattern}, model is {models.joint_pattern(model)}")
+    check_plant_matches(model, plan)  # an explicit spec with other limits would only saturate
     reference = reference or plan_reference(model, plan)
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
