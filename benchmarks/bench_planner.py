@@ -13,19 +13,29 @@ Sections:
               success, with the torque limit scaled to equal authority 2 (n/5)^2 N m, a fixed
               2 N m and none (tuned preset), and scaled with the "long" preset; cost per depth
               is split into children per depth x wall time per child
+``--csv FILE`` appends the seeds section's rows (UTC time, commit, Drake version, preset, pattern,
+seed window, successes, verified, median nodes and wall s) to FILE, rewritten atomically, and
+prints each row's wall time against the newest earlier row of the same preset, pattern and
+seed window: a timing history over commits (printed, never asserted).
 Child rollouts/s of the kernel vs the MultibodyPlant reference: benchmarks/bench_kernel.py.
 DirectCollocation + SNOPT on the same swing-up: benchmarks/bench_direct_collocation.py.
 """
 
 import argparse
+import csv
+import datetime
+import io
 import statistics
+import subprocess
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
 from tspfl_drake import models
 from tspfl_drake.errors import NoPathFoundError
+from tspfl_drake.files import atomic_write
 from tspfl_drake.plan import plan_from_search, resimulate
 from tspfl_drake.planner import PRESETS, PlannerConfig, plan_swingup
 from tspfl_drake.rollout import KernelRollout
@@ -253,6 +263,116 @@ def run_invariance(ns=(3, 5, 7, 10), seeds=3, cases=None):
             )
 
 
+#: Columns of the ``--csv`` timing history.
+CSV_FIELDS = (
+    "utc",
+    "commit",
+    "drake",
+    "preset",
+    "pattern",
+    "first_seed",
+    "seeds",
+    "success",
+    "verified",
+    "median_nodes",
+    "median_wall_s",
+)
+
+
+def _commit() -> str:
+    """Short HEAD hash of this checkout, "+dirty" with uncommitted changes ("unknown" outside
+    git)."""
+    root = Path(__file__).resolve().parent.parent
+    try:
+        head = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True
+        )
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+        )
+    except OSError:
+        return "unknown"
+    if head.returncode != 0:
+        return "unknown"
+    return head.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+
+
+def read_history(path: Path) -> list[dict]:
+    """The rows of a ``--csv`` file ([] if it does not exist). Raises ``ValueError`` if it is
+    not one (another header), so appending never mixes formats."""
+    if not path.exists():
+        return []
+    with open(path, newline="", encoding="utf-8") as f:
+        reader = csv.DictReader(f)
+        if tuple(reader.fieldnames or ()) != CSV_FIELDS:
+            raise ValueError(
+                f"{path} is not a bench_planner timing history: header {reader.fieldnames}, "
+                f"expected {list(CSV_FIELDS)}"
+            )
+        return list(reader)
+
+
+def append_history(path: Path, rows: dict, preset: str, first: int, seeds: int) -> None:
+    """Appends the seeds section's ``rows`` to ``path`` (rewritten atomically) and prints each
+    pattern's median wall time against the newest earlier row of the same preset, pattern and
+    seed window."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        drake = version("drake")
+    except PackageNotFoundError:  # a Drake build not installed as a wheel
+        drake = "unknown"
+    old = read_history(path)
+    stamp = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+    commit = _commit()
+    new = []
+    for pattern, r in rows.items():
+        new.append(
+            dict(
+                utc=stamp,
+                commit=commit,
+                drake=drake,
+                preset=preset,
+                pattern=pattern,
+                first_seed=first,
+                seeds=seeds,
+                success=r["success"],
+                verified=r["verified"],
+                median_nodes=f"{_med(r['nodes']):.0f}",
+                median_wall_s=f"{_med(r['wall']):.4f}",
+            )
+        )
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=CSV_FIELDS, lineterminator="\n")
+    w.writeheader()
+    w.writerows(old + new)
+    atomic_write(path, buf.getvalue())
+    print(f"\n== timing history: {len(new)} row(s) appended to {path} ==")
+    for row in new:
+        same = [
+            o
+            for o in old
+            if (o["preset"], o["pattern"], o["first_seed"], o["seeds"])
+            == (row["preset"], row["pattern"], str(row["first_seed"]), str(row["seeds"]))
+        ]
+        line = (
+            f"{row['pattern']:8} {row['verified']}/{row['seeds']} verified, "
+            f"median wall {float(row['median_wall_s']):.2f} s"
+        )
+        if same:
+            prev = same[-1]
+            a, b = float(row["median_wall_s"]), float(prev["median_wall_s"])
+            ratio = a / b if b > 0 else float("nan")
+            line += (
+                f"; {prev['commit']} ({prev['utc']}): {prev['verified']}/{prev['seeds']}, "
+                f"{b:.2f} s -> {ratio:.2f}x"
+            )
+        print(line)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
@@ -262,11 +382,26 @@ def main():
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--preset", default="tuned", choices=sorted(PRESETS))
+    ap.add_argument(
+        "--csv",
+        type=Path,
+        default=None,
+        help="append the seeds section's rows to this timing history (see the docstring)",
+    )
     args = ap.parse_args()
+    if args.csv is not None:
+        if args.section not in ("seeds", "all"):
+            ap.error("--csv records the seeds section: use --section seeds or all")
+        try:
+            read_history(args.csv)  # fail before minutes of planning, not after
+        except ValueError as e:
+            ap.error(str(e))
     # Warm the numba cache so the first timed run does not include compilation.
     _warm()
     if args.section in ("seeds", "all"):
-        run_seeds(args.patterns, args.seeds, args.preset, first=args.first_seed)
+        rows = run_seeds(args.patterns, args.seeds, args.preset, first=args.first_seed)
+        if args.csv is not None:
+            append_history(args.csv, rows, args.preset, args.first_seed, args.seeds)
     if args.section in ("jointspace", "all"):
         run_jointspace()
     if args.section in ("invariance", "all"):
