@@ -55,7 +55,6 @@ def test_bridged_tvlqr_then_lqr_holds_papaa_upright(papaa, bridged, mass_scale):
     s = evaluate(
         br.plan, "tvlqr", mass_scale=mass_scale, tvlqr=design, balance=True, extra_time=10.0
     )
-    assert s["torque_within_limits"]
     assert s["com_angle_error_at_plan_end"] < 1e-3
     assert s["upright_hold_s"] == pytest.approx(10.0, abs=0.02)
     assert s["final_com_angle_error"] < 1e-6

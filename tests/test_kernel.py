@@ -345,17 +345,21 @@ def test_null_space_reference_matches_theorem_2(name):
     from tspfl_drake.rollout import PlantRollout
 
     plant, k = model(name, unlimited=True)
-    ref_rollout = PlantRollout(plant, dt=0.1, substeps=1, sigma_threshold=SIGMA_TH)
+    # σ_min of these states is 0.008-0.047 for the sagittal LittleDog and PAPAA: a threshold
+    # below them leaves J̄ undamped, so the ÿ = V half of the check runs on every model.
+    th = 1e-3
+    ref_rollout = PlantRollout(plant, dt=0.1, substeps=1, sigma_threshold=th)
     q, v, _ = random_states(k, 4, seed=12, q_scale=1.0, v_scale=1.0)
     V = np.random.default_rng(3).uniform(-2, 2, (3, 2))
     R = np.random.default_rng(5).uniform(-20, 20, (4, len(k.actuated_indices)))
-    tau, sig = k.pfl_com_task(q, v, V, SIGMA_TH, R)
+    tau, sig = k.pfl_com_task(q, v, V, th, R)
     tau_ref, _ = ref_rollout.torques(q, v, V, q2dd_ref=R)
     assert_close(tau, tau_ref, what="tau with q2dd_ref vs solve_tspfl")
-    tau0, _ = k.pfl_com_task(q, v, V, SIGMA_TH)
+    tau0, _ = k.pfl_com_task(q, v, V, th)
     assert np.abs(tau - tau0).max() > 1e-3  # the reference changes the torques ...
     ctx = plant.CreateDefaultContext()
-    for b in np.flatnonzero(sig > SIGMA_TH):
+    assert np.count_nonzero(sig > th) >= 3, sig
+    for b in np.flatnonzero(sig > th):
         set_state(plant, ctx, q[b], v[b])
         _, J, Jdv = com_task(plant, ctx)
         for a in range(len(V)):

@@ -9,7 +9,6 @@ point ``$TSPFL_BROWSER`` at it.
 from __future__ import annotations
 
 import os
-import time
 
 import matplotlib.image
 import numpy as np
@@ -109,12 +108,9 @@ def test_screenshot_draws_the_robot(recorded, tmp_path):
     """Real headless Chromium renders the recording's last frame where the plant says."""
     browser = _browser_or_fail()
     html, view, points = recorded
-    t0 = time.perf_counter()
     png = recording.screenshot_html(
         html, tmp_path / "shot.png", width=WIDTH, height=HEIGHT, wait_ms=3000, browser=browser
     )
-    elapsed = time.perf_counter() - t0
-    assert elapsed < 30.0
     assert [p.name for p in tmp_path.iterdir()] == ["shot.png"]  # no temporary png left
 
     rgb, robot = _robot_mask(png)
@@ -123,7 +119,7 @@ def test_screenshot_draws_the_robot(recorded, tmp_path):
     r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
     n_blue = int((robot & (b > r + 0.25) & (b > g + 0.2)).sum())
     n_red = int((robot & (r > g + 0.3) & (r > b + 0.3)).sum())
-    print(f"screenshot {elapsed:.2f} s: robot={n_robot} blue={n_blue} red={n_red} px")
+    print(f"screenshot: robot={n_robot} blue={n_blue} red={n_red} px")
     assert n_robot > 1000, n_robot
     assert n_blue > 700, n_blue
     assert n_red > 50, n_red

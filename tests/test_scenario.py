@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from tspfl_drake import cli, scenario
-from tspfl_drake.errors import NoPathFoundError, ScenarioError
+from tspfl_drake.errors import ScenarioError
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = sorted((ROOT / "diagrams").glob("*.yaml"))
@@ -33,18 +33,15 @@ SLOW_SCENARIOS = {"swingup_10link_tvlqr", "swingup_PAPAP_tvlqr"}
 def test_every_scenario_smoke_runs(path, tmp_path):
     sc = scenario.load(path)
     if "PAPAP" in path.stem:
-        # No PAPAP swing-up is known (issue #4); one seed is enough to see the planner's
-        # diagnostic error instead of a crash.
+        # The papap preset's seed 0 is a verified PAPAP swing-up: the scenario must plan it
+        # with that seed alone (no restarts to fall back on).
         text = path.read_text().replace("restarts: 4", "restarts: 0")
+        assert "restarts: 0" in text and "seed: 0" in text
         path = tmp_path / path.name
         path.write_text(text)
-        try:
-            rep = scenario.run(path, out=tmp_path / "out", duration=0.3)
-        except NoPathFoundError as e:
-            assert "PAPAP" in str(e)
-            return
-    else:
-        rep = scenario.run(path, out=tmp_path / "out", duration=0.3)
+    rep = scenario.run(path, out=tmp_path / "out", duration=0.3)
+    if "PAPAP" in path.stem:
+        assert rep["plan"]["source"] == "planned" and rep["plan"]["seed"] == 0
     data = json.loads((tmp_path / "out" / "report.json").read_text())
     assert data["scenario"] == sc.name and rep["duration_s"] == pytest.approx(0.3)
     log = np.load(tmp_path / "out" / "log.npz")
@@ -167,7 +164,8 @@ def test_scenario_plans_with_its_torque_limit(tmp_path):
     )
     rep = scenario.run(p, out=tmp_path / "o")
     assert rep["plan"]["source"] == "planned" and rep["plan_completed"]
-    assert 0.5 < rep["max_abs_torque"] <= 0.72 and rep["torque_within_limits"]
+    assert 0.5 < rep["max_abs_torque"] <= 0.72
+    assert rep["max_demand_ratio"] <= 1.0 + 1e-9 and rep["saturated_fraction"] == 0.0
     assert rep["com_angle_error_at_plan_end"] <= 0.1
     assert rep["torque_limit"] == 0.72
     plan = Plan.load(rep["plan"]["file"])

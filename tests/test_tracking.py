@@ -57,7 +57,6 @@ def test_every_mode_reproduces_the_plan_on_the_nominal_model(paaaa, mode):
     # Same end state as Drake's open-loop re-simulation, torques within the 2 N m limit.
     assert s["com_angle_error_at_plan_end"] == pytest.approx(rs.final_com_angle_error, abs=1e-3)
     assert s["com_angle_error_at_plan_end"] <= 0.1
-    assert s["torque_within_limits"] and s["max_abs_torque"] <= 2.0 + 1e-12
     # The controllers add (almost) nothing on the nominal model: demand stays at the limit.
     assert s["max_abs_torque_demanded"] < 2.2
 
@@ -85,15 +84,33 @@ def test_plan_tracking_rejects_a_plan_for_another_model(paaaa):
         )
 
 
+def test_saturation_clamps_the_demand_and_the_summary_says_so(paaaa):
+    """With links 30 % lighter the task-space tracker asks for more than 2 N m: the plant gets
+    exactly the demand clamped at ±2 N m, and the summary reports the excess."""
+    _, plan, ref = paaaa
+    spec = plan.pendulum_spec()
+    systems = build_plan_tracking(
+        plan=plan, mode="task", simulated_spec=scaled_masses(spec, 0.7), reference=ref
+    )
+    run = simulate_plan_tracking(systems, plan.duration + 0.01)
+    np.testing.assert_array_equal(run.u, np.clip(run.u_demanded, -2.0, 2.0))
+    s = run.summary([2.0] * 4, plan.duration)
+    over = np.any(np.abs(run.u_demanded) > 2.0 + 1e-9, axis=1)
+    assert over.any() and s["saturated_fraction"] == pytest.approx(over.mean())
+    assert s["max_demand_ratio"] == pytest.approx(np.abs(run.u_demanded).max() / 2.0)
+    assert s["max_demand_ratio"] > 1.0
+
+
 @pytest.mark.parametrize("scale", [0.95, 1.05])
 def test_tracking_survives_5_percent_mass_error(paaaa, scale):
     """The robustness table's ±5 % rows: both feedback modes end within 0.2 rad of upright
-    within the torque limit; open-loop replay of the same plan ends farther from upright."""
+    through the 2 N m actuators; open-loop replay of the same plan ends farther from upright."""
     _, plan, ref = paaaa
     ends = {}
     for mode in ("open_loop", "task", "joint"):
         r = evaluate(plan, mode, mass_scale=scale, reference=ref)
-        assert r["torque_within_limits"]
+        if mode == "open_loop":  # the plan's own torques: within the limits, nothing clamped
+            assert r["max_demand_ratio"] <= 1.0 + 1e-9 and r["saturated_fraction"] == 0.0
         ends[mode] = r["com_angle_error_at_plan_end"]
     assert ends["task"] < 0.2 and ends["joint"] < 0.2
     assert ends["open_loop"] > max(ends["task"], ends["joint"])
@@ -191,7 +208,6 @@ def test_lqr_catches_the_aaaaa_plan_and_holds_it_up(aaaaa):
     s = run.summary([2.0] * 5, plan.duration)
     assert s["upright_hold_s"] == pytest.approx(10.0, abs=0.02)
     assert s["final_com_angle_error"] < 1e-3
-    assert s["torque_within_limits"]
     # The chain ends straight and at rest.
     n = plant.num_positions()
     err = balance.wrapped_error(run.x[-1], balance.upright_state(plant), n)
@@ -247,7 +263,7 @@ def test_catch_preset_plan_is_held_up_by_lqr():
     run = simulate_plan_tracking(systems, plan.duration + 10.0)
     s = run.summary([2.0] * 4, plan.duration)
     assert s["upright_hold_s"] == pytest.approx(10.0, abs=0.02)
-    assert s["torque_within_limits"] and s["final_com_angle_error"] < 1e-3
+    assert s["final_com_angle_error"] < 1e-3
 
 
 def test_tvlqr_tracks_the_papaa_plan_through_model_error():
@@ -266,7 +282,6 @@ def test_tvlqr_tracks_the_papaa_plan_through_model_error():
     for mode in ("task", "tvlqr"):
         extra = dict(tvlqr=design) if mode == "tvlqr" else {}
         r = evaluate(plan, mode, mass_scale=1.05, reference=ref, **extra)
-        assert r["torque_within_limits"]
         ends[mode] = r["com_angle_error_at_plan_end"]
     assert ends["tvlqr"] < 0.05, ends
     assert ends["task"] > 0.5, ends

@@ -455,8 +455,12 @@ class TrackingRun:
 
         Keys: ``com_angle_error_at_plan_end``; over the plan window ``max_abs_torque`` (applied),
         ``max_abs_torque_demanded`` and ``max_joint_excursion`` (max |q_i|, relative joints);
-        over the whole run ``final_com_angle_error``, ``torque_within_limits`` and
-        ``upright_hold_s`` (time after the plan until the COM angle first leaves 0.1 rad).
+        over the whole run ``final_com_angle_error``, ``max_demand_ratio`` (max |demanded| /
+        limit: above 1 the ``Saturation`` clamped), ``saturated_fraction`` (share of log samples
+        with some actuator clamped) and ``upright_hold_s`` (time after the plan until the COM
+        angle first leaves 0.1 rad). The applied torque is within the limits by construction
+        (the diagram saturates it), so the demand is what says whether the controller needed
+        more than the actuators have.
         """
         from tspfl_drake.balance import hold_time
 
@@ -465,13 +469,15 @@ class TrackingRun:
         win = self.t < t_plan_end - 1e-9  # inputs beyond the plan's end belong to what follows
         rel = self.x[win, 1:n]
         after = self.t >= self.t[k] - 1e-12
+        ratio = np.abs(self.u_demanded) / np.asarray(effort_limits, dtype=float)
         return dict(
             com_angle_error_at_plan_end=float(self.com_angle_error[k]),
             max_abs_torque=float(np.max(np.abs(self.u[win]))),
             max_abs_torque_demanded=float(np.max(np.abs(self.u_demanded[win]))),
             max_joint_excursion=float(np.max(np.abs(rel))) if rel.size else 0.0,
             final_com_angle_error=float(self.com_angle_error[-1]),
-            torque_within_limits=bool(np.all(np.abs(self.u) <= np.asarray(effort_limits) + 1e-9)),
+            max_demand_ratio=float(np.max(ratio)),
+            saturated_fraction=float(np.mean(np.any(ratio > 1.0 + 1e-9, axis=1))),
             upright_hold_s=hold_time(self.t[after], self.com_angle_error[after]),
             wall_s=self.wall_s,
         )
