@@ -25,6 +25,7 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from tspfl_drake import models, task_space
 from tspfl_drake.diagrams import build_task_tracking
+from tspfl_drake.files import save_figure, write_json
 
 #: PD gains: ωn = 5 rad/s, critically damped (e(t) decays like e^{-5t}: < 1e-10 after 5 s).
 KP, KD = 25.0, 10.0
@@ -113,7 +114,7 @@ def figure(results: dict, out: Path) -> list[Path]:
     fig.suptitle("Acrobot (PA) task-space PFL: tip angle from the base (Fig. 2, top)")
     fig.tight_layout()
     paths.append(out / "acrobot_tracking.png")
-    fig.savefig(paths[-1], dpi=110)
+    save_figure(fig, paths[-1], dpi=110)
     plt.close(fig)
     r = results["tip_sine"]
 
@@ -162,7 +163,7 @@ def main(argv=None):
         r = results[name]
         summary[name]["q2_excursion_rad"] = float(np.ptp(r["x"][:, 1]))
     paths = figure(results, args.out)
-    (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_json(args.out / "summary.json", summary)
     print(json.dumps(summary, indent=2))
     for p in paths:
         print("wrote", p)

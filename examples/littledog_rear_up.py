@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tspfl_drake.files import save_figure
 from tspfl_drake.littledog import LEGS, LITTLEDOG_MODEL_NAME, make_littledog_plant
 from tspfl_drake.rear_up import (
     RearUpConfig,
@@ -100,7 +101,7 @@ def figure(result, config: RearUpConfig, comparison: dict, path: Path) -> Path:
     )
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
     return path
 

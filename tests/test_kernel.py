@@ -458,12 +458,38 @@ def test_integrate_flags_limits_and_non_finite_states():
     v = np.zeros((4, 5))
     q[1, 2], v[1, 2] = 2.55, 4.0  # runs through +2.6 within 0.15 s
     q[2, 0], v[2, 0] = 100.0, 50.0  # the base joint has no limit
-    v[3, 1] = np.nan
+    v[3, 1] = 1e200  # finite, but its square overflows: the rollout goes non-finite
     qn, vn, ok = k.integrate(q, v, np.zeros((4, 4)), 0.15, 10)
     assert ok.tolist() == [True, False, True, False]
     assert qn[1, 2] > 2.6
     _, _, ok2, _ = k.pfl_com_task_integrate(q, v, np.zeros((4, 2)), 0.15, 10, SIGMA_TH)
     assert not ok2[3]
+
+
+def test_kernel_refuses_non_finite_and_complex_input():
+    """NaN in, NaN out would be silent: every batch entry point raises instead."""
+    from tspfl_drake.errors import NonFiniteStateError
+
+    _, k = model("PAAAA")
+    q, v = np.zeros((3, 5)), np.zeros((3, 5))
+    bad = q.copy()
+    bad[2, 4] = np.nan
+    calls = [
+        lambda: k.mass_matrix(bad),
+        lambda: k.bias(q, np.where(bad == bad, v, np.inf)),
+        lambda: k.energy_and_com(bad, v),
+        lambda: k.forward_dynamics(q, v, np.full((3, 4), np.nan)),
+        lambda: k.integrate(bad, v, np.zeros((3, 4)), 0.15, 10),
+        lambda: k.pfl_com_task(q, v, np.array([[np.nan, 0.0]]), SIGMA_TH),
+        lambda: k.pfl_com_task_integrate(q, bad, np.zeros((3, 2)), 0.15, 10, SIGMA_TH),
+    ]
+    for call in calls:
+        with pytest.raises(NonFiniteStateError, match="non-finite entries in rows"):
+            call()
+    with pytest.raises(NonFiniteStateError):
+        k.mass_matrix(np.array([[None] * 5]))
+    with pytest.raises(ValueError, match="must be real"):
+        k.com(q + 1j)
 
 
 def test_effort_ratio_uses_plant_limits():

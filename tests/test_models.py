@@ -229,3 +229,20 @@ def test_plain_non_editable_install_ships_the_models(tmp_path):
     )
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip() == "ok"
+
+
+def test_pendulum_spec_refuses_strings_and_unsafe_names_and_takes_numpy_numbers():
+    from tspfl_drake.errors import ModelParameterError
+
+    for bad in (dict(masses="12345"), dict(masses="0.2"), dict(masses=(0.2,) * 4 + (True,))):
+        with pytest.raises(ModelParameterError, match="mass must"):
+            models.PendulumSpec(pattern="PAAAA", **bad)
+    with pytest.raises(ModelParameterError, match="name must be"):
+        models.PendulumSpec(pattern="PAAAA", name='a"b<c')
+    spec = models.PendulumSpec(
+        pattern="PAAAA", masses=np.float32(0.25), torque_limit=np.float32(3.0)
+    )
+    assert spec.link("masses") == (float(np.float32(0.25)),) * 5
+    assert type(spec.torque_limit) is float and spec.torque_limit == 3.0
+    plant = models.make_pendulum_plant(spec)
+    assert np.allclose(plant.GetEffortUpperLimits(), 3.0)

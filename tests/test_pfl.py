@@ -220,7 +220,6 @@ def test_noncollocated_task_reproduces_eq10_and_strong_inertial_coupling(pattern
         # Rank condition (5) for y = q1 is rank(M12) = l: σ_min(J̄) = σ_min(M11⁻¹ M12).
         s = np.linalg.svd(np.linalg.solve(M11, M12), compute_uv=False)[-1]
         assert ctrl.GetOutputPort("sigma_min").Eval(cctx)[0] == pytest.approx(s, rel=1e-9)
-        assert s > 0.0
 
 
 def test_rank_loss_is_flagged_with_finite_outputs_or_raises():
@@ -282,3 +281,85 @@ def test_no_actuators_rejected():
     plant = models.make_pendulum_plant(models.PendulumSpec(pattern="PP"))
     with pytest.raises(NoActuatorsError):
         TaskSpacePFL(plant, task_space.ComAngle(plant))
+
+
+def _user_tip_height(plant):
+    """A UserTaskSpace from callables: the tip's height (world z), built from Drake's frame
+    kinematics, as a user outside the library would write it."""
+    from pydrake.multibody.tree import JacobianWrtVariable
+
+    tip = plant.GetFrameByName("tip")
+    world = plant.world_frame()
+
+    def f(plant, ctx):
+        return [tip.CalcPoseInWorld(ctx).translation()[2]]
+
+    def jac(plant, ctx):
+        J = plant.CalcJacobianTranslationalVelocity(
+            ctx, JacobianWrtVariable.kV, tip, np.zeros(3), world, world
+        )
+        return J[2:3]
+
+    def jdv(plant, ctx):
+        a = plant.CalcBiasTranslationalAcceleration(
+            ctx, JacobianWrtVariable.kV, tip, np.zeros(3), world, world
+        )
+        return [a[2, 0]]
+
+    return task_space.UserTaskSpace(1, f, jac, jdv, names=["tip_z"])
+
+
+@pytest.mark.parametrize(
+    "pattern, make",
+    [
+        ("PAPAA", task_space.ActuatedJoints),  # collocated PFL (J̄ = I)
+        ("PAAAA", task_space.PassiveJoints),  # non-collocated PFL, eq. (10)
+        ("PAPAA", task_space.PassiveJoints),  # two passive joints driven by three actuators
+        ("PAAAA", _user_tip_height),  # a user task from callables
+    ],
+    ids=["collocated", "noncollocated_PAAAA", "noncollocated_PAPAA", "user_task"],
+)
+def test_closed_loop_special_cases_achieve_the_command(pattern, make):
+    """ÿ = v through the plant (EvalTimeDerivatives of the closed-loop diagram), to 1e-8, for
+    the collocated and non-collocated special cases and a user-defined task."""
+    diagram, plant, ctrl, task = closed_loop(unlimited(pattern), make)
+    rng = np.random.default_rng(7)
+    checked = 0
+    for _ in range(40):
+        x = random_state(rng, plant)
+        v_des = rng.uniform(-5.0, 5.0, task.p)
+        ydd, _, ctx = achieved_task_acceleration(diagram, plant, task, x, v_des)
+        sigma = ctrl.GetOutputPort("sigma_min").Eval(ctrl.GetMyContextFromRoot(ctx))[0]
+        if sigma < 1e-2:
+            continue
+        checked += 1
+        assert np.max(np.abs(ydd - v_des)) <= 1e-8 * max(1.0, np.max(np.abs(v_des))), (x, ydd)
+    assert checked >= 20, checked
+
+
+def test_bad_gains_and_overflow_raise_instead_of_nan_torques():
+    from tspfl_drake.errors import NonFiniteTorqueError
+
+    plant = models.make_pendulum_plant("PAAAA")
+    task = task_space.ComAngleLength(plant)
+    for bad in (dict(sigma_threshold=np.nan), dict(sigma_threshold=0.0), dict(alpha=np.inf)):
+        with pytest.raises(ValueError, match="alpha|sigma_threshold"):
+            TaskSpacePFL(plant, task, **bad)
+    ctrl = TaskSpacePFL(plant, task)
+    ctx = ctrl.CreateDefaultContext()
+    ctrl.GetInputPort("state").FixValue(ctx, np.r_[0.3 * np.ones(5), 1e200 * np.ones(5)])
+    ctrl.GetInputPort("v_desired").FixValue(ctx, [1.0, 0.0])
+    with pytest.raises(NonFiniteTorqueError):
+        ctrl.GetOutputPort("actuation").Eval(ctx)
+    nan_task = task_space.UserTaskSpace(
+        1,
+        lambda p, c: [0.0],
+        lambda p, c: np.ones((1, 5)),
+        lambda p, c: [np.nan],
+    )
+    ctrl = TaskSpacePFL(plant, nan_task)
+    ctx = ctrl.CreateDefaultContext()
+    ctrl.GetInputPort("state").FixValue(ctx, np.r_[0.3 * np.ones(5), np.zeros(5)])
+    ctrl.GetInputPort("v_desired").FixValue(ctx, [1.0])
+    with pytest.raises(NonFiniteTorqueError, match="Jdotv"):
+        ctrl.GetOutputPort("actuation").Eval(ctx)

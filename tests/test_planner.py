@@ -558,3 +558,98 @@ def test_leaf_reintegration_makes_the_tree_accurate(plants):
         PlannerConfig(leaf_substeps=-1).validate()
     with pytest.raises(ValueError, match="leaf_substeps"):  # re-integrates held torques only
         PlannerConfig(leaf_substeps=50, torque_mode="pfl").validate()
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("goal_angle_tol", math.inf),  # any angle would be the goal
+        ("goal_distance_fraction", -5.0),  # any folded chain would be the goal
+        ("goal_distance_fraction", math.nan),
+        ("straight_weight", math.nan),  # a NaN metric finds nothing, silently
+        ("angle_accel_max", math.inf),
+        ("sigma_threshold", -1.0),
+        ("dt", math.inf),
+        ("max_nodes", -1),
+        ("leaf_limit", -1),
+        ("dedup_resolution", math.nan),
+        ("seed", -1),
+    ],
+)
+def test_config_rejects_meaningless_values(field, value):
+    with pytest.raises(ValueError, match=f"PlannerConfig.{field} is out of range"):
+        PlannerConfig.preset("tuned", **{field: value}).validate()
+
+
+def test_planner_checks_the_plant_against_its_config(plants):
+    from tspfl_drake.errors import NoActuatorsError
+    from tspfl_drake.planner import plan_swingup_with_restarts
+
+    with pytest.raises(ValueError, match="PlannerConfig.pattern is 'PAAAA' but the plant"):
+        plan_swingup(plants["AAAAA"], PlannerConfig.preset("tuned", pattern="PAAAA"))
+    passive = models.make_pendulum_plant(models.PendulumSpec(pattern="PPPPP"))
+    with pytest.raises(NoActuatorsError):
+        plan_swingup(passive, PlannerConfig.preset("tuned", pattern="PPPPP"))
+    with pytest.raises(ValueError, match="restarts"):
+        plan_swingup_with_restarts(plants["AAAAA"], PlannerConfig(pattern="AAAAA"), -3)
+
+
+def _with(plan: Plan, **changes) -> Plan:
+    from dataclasses import replace
+
+    return replace(plan, **changes)
+
+
+def test_inconsistent_or_mistyped_plans_are_refused(tmp_path):
+    good = _small_plan()
+    cases = {
+        "'meta' must be a JSON object": _with(good, meta=[1, 2]),
+        "'u' must be a real numeric array": _with(good, u=good.u > 0),
+        "'u' must be 2-D": _with(good, u=np.array(1.0)),
+        "at least one torque interval and two knots": _with(
+            good, t=good.t[:1], x=good.x[:1], y=good.y[:1]
+        ),
+        "the knots 't' span": _with(good, t=good.t[:3], x=good.x[:3], y=good.y[:3]),
+        "format version True": _with(good, meta={"format_version": True}),
+    }
+    for message, plan in cases.items():
+        with pytest.raises(PlanFileError, match=message.replace("(", r"\(")):
+            plan.validate()
+        with pytest.raises(PlanFileError):
+            plan.save(tmp_path / "never.npz")
+    assert not (tmp_path / "never.npz").exists()
+    # A single .npy array named like a plan, and complex torques in an archive.
+    np.save(tmp_path / "array.npy", np.zeros(3))
+    (tmp_path / "array.npy").rename(tmp_path / "array.npz")
+    with pytest.raises(PlanFileError, match="not a plan archive"):
+        Plan.load(tmp_path / "array.npz")
+    path = good.save(tmp_path / "p.npz")
+    with np.load(path) as z:
+        data = dict(z)
+    data["u"] = data["u"] + 1j
+    np.savez(tmp_path / "complex.npz", **data)
+    with pytest.raises(PlanFileError, match="'u' must be a real numeric array"):
+        Plan.load(tmp_path / "complex.npz")
+
+
+def test_atomic_write_refuses_folders_and_devices(tmp_path):
+    import os
+
+    from tspfl_drake.errors import OutputPathError
+    from tspfl_drake.files import atomic_write, output_dir
+
+    (tmp_path / "folder").mkdir()
+    with pytest.raises(OutputPathError, match="not a regular file"):
+        atomic_write(tmp_path / "folder", b"x")
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    with pytest.raises(OutputPathError, match="not a regular file"):
+        atomic_write(fifo, b"x")
+    assert fifo.is_fifo()  # still the FIFO, not replaced by a file
+    (tmp_path / "file").write_text("keep")
+    with pytest.raises(OutputPathError, match="not a folder"):
+        output_dir(tmp_path / "file" / "sub")
+    with pytest.raises(OutputPathError, match="not a folder"):
+        atomic_write(tmp_path / "file" / "x.json", b"x")
+    assert (tmp_path / "file").read_text() == "keep"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fifo", "file", "folder"]

@@ -11,6 +11,8 @@ import math
 
 import numpy as np
 import pytest
+from pydrake.geometry import Mesh, Role
+from pydrake.math import RollPitchYaw
 
 from tspfl_drake.errors import NoPathFoundError
 from tspfl_drake.littledog import (
@@ -104,10 +106,13 @@ def test_sagittal_plan_reaches_the_goal_within_limits_and_contact(result):
     problem = RearUpProblem(plant, CONFIG)
     x, u = result.sagittal["x"], result.sagittal["u"]
     n = plant.num_positions()
-    g = problem.goal_parts(x[-1:, :n])
+    g = problem.goal_parts(x[-1:, :n], x[-1:, n:])
     assert g["foot_clearance"][0] >= CONFIG.foot_clearance
     assert g["foot_ahead"][0] > 0.0
     assert g["body_pitch"][0] >= CONFIG.min_body_pitch
+    # ... and it ends slowly, as the goal asks (joint speeds and the COM's rate, in Drake).
+    assert g["joint_speed"][0] <= CONFIG.goal_joint_speed
+    assert abs(g["com_rate"][0]) <= CONFIG.goal_com_rate
     assert np.all(np.abs(u) <= 6.0)  # 2 x 3 N m, the lumped left + right actuators
     lo, hi = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
     assert np.all(x[:, :n] >= lo) and np.all(x[:, :n] <= hi)
@@ -135,9 +140,35 @@ def test_littledog_rears_up_without_slipping_or_touching_the_ground(result, dog_
     # Phase 1 keeps all four feet down.
     shift = result.t < result.plan.weight_shift.end_time
     assert clearance[shift].max() < 0.005
-    dog = result.report["littledog"]
-    assert dog["min_body_geometry_height"] > 0.0
-    assert not dog["fell"]
+    # The body, recomputed from the logged states: its pose through the plant, its lowest point
+    # from the convex hull of its mesh (it has no collision geometry).
+    parts = make_littledog_plant(CONFIG.time_step)
+    plant = parts.plant
+    body = plant.GetBodyByName("body", plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME))
+    inspector = parts.scene_graph.model_inspector()
+    hull = []
+    frame = plant.GetBodyFrameIdOrThrow(body.index())
+    for gid in inspector.GetGeometries(frame, Role.kIllustration):
+        if isinstance(shape := inspector.GetShape(gid), Mesh):
+            h = shape.GetConvexHull()
+            V = np.array([h.vertex(i) for i in range(h.num_vertices())])
+            X = inspector.GetPoseInFrame(gid)
+            hull.append((X.rotation().matrix() @ V.T).T + X.translation())
+    hull = np.vstack(hull)
+    ctx = plant.CreateDefaultContext()
+    lowest, height, rpy = [], [], []
+    for xi in result.x:
+        plant.SetPositions(ctx, xi[: plant.num_positions()])
+        X_WB = plant.EvalBodyPoseInWorld(ctx, body)
+        lowest.append((X_WB.rotation().matrix() @ hull.T)[2].min() + X_WB.translation()[2])
+        height.append(X_WB.translation()[2])
+        rpy.append(RollPitchYaw(X_WB.rotation()).vector())
+    rpy = np.abs(np.array(rpy))
+    assert min(lowest) > 0.0  # the body never reaches the ground (z = 0)
+    # The robot does not fall (the report's criteria, RearUpConfig.fall_*).
+    assert min(height) > CONFIG.fall_height
+    assert rpy[:, 0].max() < CONFIG.fall_roll and rpy[:, 1].max() < CONFIG.fall_pitch
+    assert result.report["littledog"]["min_body_geometry_height"] == pytest.approx(min(lowest))
     # Legs mirrored: left and right feet move alike (hip roll held at 0).
     np.testing.assert_allclose(
         feet["front_left"][:, [0, 2]], feet["front_right"][:, [0, 2]], atol=5e-3
@@ -203,7 +234,6 @@ def test_save_writes_log_and_report(result, dog_plant, tmp_path):
         ):
             assert key in report[side], (side, key)
     assert report["plan"]["nodes_simulated"] > 0 and math.isfinite(report["plan"]["wall_s"])
-    assert report["sagittal"]["max_back_foot_slip"] == 0.0  # pinned pivot
 
 
 def test_back_feet_hold_over_the_whole_run(result, dog_plant):

@@ -238,3 +238,70 @@ def test_littledog_diagram_renders(tmp_path):
     svg = out.read_text()
     for system in ("desired_joint_state", "feedforward", "state_log"):
         assert system in svg
+
+
+ACROBOT = ROOT / "diagrams" / "acrobot_tip.yaml"
+
+
+@pytest.mark.parametrize(
+    "old, new, message",
+    [
+        ("name: acrobot_tip", "name: ../../escape", "field 'name' must be a plain name"),
+        ("kp: 25.0", "kp: .nan", "field 'experiment.kp' must be a finite number"),
+        ("kp: 25.0", "kp: -25.0", "must not be negative"),
+        ("initial_state: [0.1", "initial_state: [.inf", r"'experiment.initial_state\[0\]'"),
+    ],
+)
+def test_scenario_refuses_meaningless_values(tmp_path, old, new, message):
+    text = ACROBOT.read_text()
+    assert old in text
+    p = _broken(tmp_path, text.replace(old, new))
+    with pytest.raises(ScenarioError, match=message):
+        scenario.load(p)
+
+
+def test_scenario_reads_exponent_floats_and_checks_the_duration_override(tmp_path):
+    p = _broken(tmp_path, ACROBOT.read_text().replace("duration: 10.0", "duration: 5e-1"))
+    assert scenario.load(p).experiment.duration == 0.5  # YAML 1.1 leaves 5e-1 a string
+    for bad in (float("nan"), -1.0, float("inf")):
+        with pytest.raises(ScenarioError, match="duration override"):
+            scenario.run(p, out=tmp_path / "never", duration=bad)
+    assert not (tmp_path / "never").exists()
+
+
+def test_a_failed_rerun_leaves_the_previous_outputs_together(tmp_path):
+    """Outputs are staged and moved in together: a figure path that cannot be replaced fails the
+    rerun before log.npz or report.json change, and no staging folder is left behind."""
+    from tspfl_drake.errors import OutputPathError
+
+    out = tmp_path / "o"
+    scenario.run(ACROBOT, out=out, duration=0.5)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert set(before) == {"log.npz", "report.json", "tracking.png"}
+    (out / "tracking.png").unlink()
+    (out / "tracking.png").mkdir()
+    with pytest.raises(OutputPathError, match="tracking.png"):
+        scenario.run(ACROBOT, out=out, duration=0.2)
+    assert (out / "log.npz").read_bytes() == before["log.npz"]
+    assert (out / "report.json").read_bytes() == before["report.json"]
+    assert np.load(out / "log.npz")["t"][-1] == pytest.approx(0.5)
+    assert sorted(p.name for p in out.iterdir()) == ["log.npz", "report.json", "tracking.png"]
+
+
+def test_cli_reports_bad_input_without_a_traceback_or_a_folder(tmp_path, capsys):
+    (tmp_path / "afile").write_text("x")
+    bad_yaml = _broken(tmp_path, "dt: [1, 2\n", "bad.yaml")
+    cases = [
+        (["swingup", "PPPPP", "--out", str(tmp_path / "a")], "at least one actuator"),
+        (["swingup", "AAAAA", "--seed", "-1", "--out", str(tmp_path / "b")], "seed"),
+        (["swingup", "AAAAA", "--restarts", "-3", "--out", str(tmp_path / "c")], "restarts"),
+        (["swingup", "AAAAA", "--config", str(bad_yaml), "--out", str(tmp_path / "d")], "bad"),
+        (["swingup", "AAAAA", "--out", str(tmp_path / "afile")], "not a folder"),
+        (["run", str(ACROBOT), "--out", str(tmp_path / "afile")], "not a folder"),
+    ]
+    for argv, message in cases:
+        assert cli.main(argv + (["--no-progress"] if argv[0] == "swingup" else [])) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("tspfl: error:") and message in err, err
+        assert "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "bad.yaml"]

@@ -72,9 +72,11 @@ def load_planner_config(path, defaults):
     path = Path(path)
     if not path.is_file():
         raise ScenarioError(f"{path}: no such planner config file")
+    import yaml
+
     try:
         cfg = yaml_load_typed(schema=type(defaults), filename=str(path), defaults=defaults)
-    except (RuntimeError, ValueError, TypeError) as e:
+    except (RuntimeError, ValueError, TypeError, yaml.YAMLError) as e:
         raise ScenarioError(f"{path}: {_bad_field(path, type(defaults)) or e}") from None
     try:
         return cfg.validate()
@@ -96,16 +98,23 @@ def _bad_field(path, schema) -> str | None:
     if not isinstance(raw, dict):
         return f"expected a mapping of {schema.__name__} fields, got {type(raw).__name__}"
     hints = typing.get_type_hints(schema)
+
+    def fits(value, want) -> bool:
+        origin = typing.get_origin(want)
+        if origin in (list, tuple):  # e.g. list[float]: a sequence of the element type
+            (item,) = typing.get_args(want)[:1] or (object,)
+            return isinstance(value, list | tuple) and all(fits(v, item) for v in value)
+        if want in (int, float) and isinstance(value, bool):
+            return False
+        return isinstance(value, want) or (want is float and isinstance(value, int))
+
     for f in dataclasses.fields(schema):
         if f.name in raw:
             want, value = hints[f.name], raw[f.name]
-            ok = isinstance(value, want) or (want is float and isinstance(value, int))
-            if want in (int, float) and isinstance(value, bool):
-                ok = False
-            if not ok:
-                return (
-                    f"field '{f.name}' must be {want.__name__}, got {value!r} "
-                    f"({type(value).__name__})"
+            if not fits(value, want):
+                name = getattr(want, "__name__", str(want))
+                return f"field '{f.name}' must be {want if '[' in str(want) else name}, got " + (
+                    f"{value!r} ({type(value).__name__})"
                 )
     return None
 
@@ -133,13 +142,13 @@ def swingup(
     import math
     import time
     from dataclasses import asdict, replace
-    from pathlib import Path
 
     import numpy as np
     from tqdm import tqdm
 
     from tspfl_drake import models, viz
     from tspfl_drake.errors import ModelParameterError
+    from tspfl_drake.files import output_dir
     from tspfl_drake.plan import plan_from_search, resimulate, swingup_meta
     from tspfl_drake.planner import PlannerConfig, plan_swingup_with_restarts
 
@@ -152,10 +161,13 @@ def swingup(
         raise ModelParameterError(
             f"--torque-limit must be a finite number of N m, got {torque_limit}"
         )
+    if int(restarts) != restarts or restarts < 0:
+        raise ValueError(f"--restarts must be a non-negative integer, got {restarts!r}")
     spec = models.paper_pendulum(cfg.pattern, torque_limit)  # PendulumSpec validates the sign
-    out = Path(out if out is not None else f"out/swingup_{cfg.pattern}")
-    out.mkdir(parents=True, exist_ok=True)
     plant = models.make_pendulum_plant(spec)
+    models.require_actuators(plant, "the swing-up planner")
+    # Only now, with every input checked, the output folder (a failed start leaves none).
+    out = output_dir(out if out is not None else f"out/swingup_{cfg.pattern}")
     t0 = time.perf_counter()
     bars = []
 
@@ -364,7 +376,9 @@ def main(argv=None) -> int:
             path = scenario.render_diagram(args.scenario, args.out)
             print(f"wrote {path}")
             return 0
-    except TspflError as e:
+    except (TspflError, ValueError, OSError) as e:
+        # Every bad input is one of these (the toolkit's own errors derive from ValueError or
+        # OSError where they mean that); a message, not a traceback, and exit status 2.
         print(f"tspfl: error: {e}", file=sys.stderr)
         return 2
     return 2

@@ -32,6 +32,11 @@ class NonFiniteStateError(TspflError, ValueError):
     """A state or command contains NaN or inf."""
 
 
+class NonFiniteTorqueError(TspflError, ArithmeticError):
+    """TS-PFL's terms or solution overflowed to NaN/inf (e.g. a finite but huge state, or a
+    user task returning NaN): raised instead of putting a non-finite torque on a port."""
+
+
 class RankLossError(TspflError, ArithmeticError):
     """J̄ lost rank (σ_min below the threshold) and the rank policy is ``"raise"``."""
 
@@ -63,6 +68,11 @@ class BrowserNotFoundError(MissingDependencyError):
 
 class RecordingError(TspflError, OSError):
     """A Meshcat recording (HTML) could not be written; no partial file is left behind."""
+
+
+class OutputPathError(TspflError, OSError):
+    """An output path cannot take the output: a file where a folder is needed, or a folder,
+    device or other non-regular file where a file would be written (nothing is written)."""
 
 
 class ScreenshotError(TspflError, RuntimeError):

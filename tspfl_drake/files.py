@@ -16,12 +16,41 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
 
+from tspfl_drake.errors import OutputPathError
+
+
+def output_dir(path: str | os.PathLike) -> Path:
+    """Creates the output folder ``path`` (and its parents) if needed and returns it.
+
+    Raises:
+      OutputPathError: ``path`` or one of its parents exists and is not a folder.
+    """
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise OutputPathError(
+            f"output folder {str(path)!r}: it (or a parent) exists and is not a folder"
+        ) from None
+    return path
+
 
 def atomic_write(path: str | os.PathLike, data: bytes | str | Callable[[BinaryIO], None]) -> Path:
     """Writes ``data`` (bytes, text as UTF-8, or a callable writing to a binary file object) to
-    ``path`` atomically; creates the parent folder. Returns the path; raises ``OSError``."""
+    ``path`` atomically; creates the parent folder. Returns the path.
+
+    Raises:
+      OutputPathError: ``path`` exists and is not a regular file (a folder, a device such as
+        ``/dev/null``, a socket: replacing it would destroy it), or a parent is not a folder.
+      OSError: the write itself failed (the target is then unchanged).
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.exists() and not path.is_file():
+        raise OutputPathError(
+            f"cannot write {str(path)!r}: it exists and is not a regular file (a folder or "
+            "device would be replaced)"
+        )
+    output_dir(path.parent)
     tmp: str | None = None
     try:
         mode = _file_mode(path)
@@ -67,6 +96,38 @@ def _umask() -> int:
     mask = os.umask(0o022)
     os.umask(mask)
     return mask
+
+
+def publish(stage: str | os.PathLike, out: str | os.PathLike, names: list[str]) -> list[Path]:
+    """Moves the files ``names`` from the folder ``stage`` into ``out`` (same file system), in
+    that order; returns their new paths.
+
+    Every target is checked first, so a target that cannot be replaced (a folder, a device)
+    raises :class:`OutputPathError` before any file has moved: a run's outputs are prepared
+    in full in ``stage`` and then replace the previous run's together, never a mix of the
+    two because one output failed half-way. Put the file that marks a finished run (e.g.
+    ``report.json``) last.
+    """
+    stage, out = Path(stage), output_dir(out)
+    for name in names:
+        target = out / name
+        if target.exists() and not target.is_file():
+            raise OutputPathError(
+                f"cannot write {str(target)!r}: it exists and is not a regular file; "
+                "nothing was replaced"
+            )
+    moved = []
+    for name in names:
+        os.replace(stage / name, out / name)
+        moved.append(out / name)
+    return moved
+
+
+def save_figure(fig, path: str | os.PathLike, *, dpi: int = 100) -> Path:
+    """A matplotlib figure saved atomically (format from the suffix, e.g. ``.png``)."""
+    path = Path(path)
+    fmt = path.suffix.lstrip(".") or "png"
+    return atomic_write(path, lambda f: fig.savefig(f, format=fmt, dpi=dpi))
 
 
 def write_json(path: str | os.PathLike, data) -> Path:

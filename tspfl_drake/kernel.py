@@ -74,7 +74,7 @@ from numba.core.errors import NumbaPerformanceWarning
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import RevoluteJoint
 
-from tspfl_drake.errors import TspflError
+from tspfl_drake.errors import NonFiniteStateError, TspflError
 
 #: Below this fraction of the chain's reach the COM distance r counts as zero (task singular).
 COM_RADIUS_EPS = 1e-9
@@ -1252,11 +1252,21 @@ def _fresh(x) -> np.ndarray:
 
 
 def _as_batch(name: str, x, width: int) -> np.ndarray:
+    """``x`` as a (B, width) float64 batch; raises ``ValueError`` on a wrong shape or a complex
+    array and :class:`NonFiniteStateError` on NaN/inf (the kernels would return NaN)."""
+    if np.iscomplexobj(x):
+        raise ValueError(f"{name} must be real, got a complex array")
     a = np.ascontiguousarray(x, dtype=np.float64)
     if not a.flags.writeable:  # a read-only array would compile the kernels a second time
         a = a.copy()
     if a.ndim != 2 or a.shape[1] != width:
         raise ValueError(f"{name} must have shape (B, {width}), got {np.shape(x)}")
+    if not np.isfinite(a).all():
+        rows = np.flatnonzero(~np.isfinite(a).all(axis=1))
+        raise NonFiniteStateError(
+            f"{name} has non-finite entries in rows {rows[:10].tolist()}"
+            + (f" (+{len(rows) - 10} more)" if len(rows) > 10 else "")
+        )
     return a
 
 

@@ -673,9 +673,10 @@ def sagittal_urdf_path() -> Path:
 
 def write_shipped_sagittal(path: Path | None = None) -> Path:
     """(Re)writes the shipped sagittal URDF; ``python -m tspfl_drake.littledog`` calls this."""
+    from tspfl_drake.files import atomic_write
+
     path = Path(path) if path is not None else sagittal_urdf_path()
-    path.write_text(sagittal_urdf())
-    return path
+    return atomic_write(path, sagittal_urdf())
 
 
 def add_littledog_sagittal(plant: MultibodyPlant) -> ModelInstanceIndex:

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import importlib.resources
 import math
+import numbers
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -67,10 +69,21 @@ def validate_pattern(pattern: object) -> str:
     return pattern
 
 
+def _number(x) -> bool:
+    """A real number: Python or numpy ints and floats, not bool, not a string."""
+    return isinstance(x, numbers.Real) and not isinstance(x, bool | np.bool_)
+
+
 def _per_link(name: str, value: float | Sequence[float], n: int, *, positive: bool) -> tuple:
-    if isinstance(value, (int, float)):
+    if _number(value):
         values = (float(value),) * n
     else:
+        if isinstance(value, str | bytes) or not isinstance(value, Sequence | np.ndarray):
+            raise ModelParameterError(
+                f"{name} must be a number or a sequence of {n} numbers, got {value!r}"
+            )
+        if not all(_number(v) for v in value):
+            raise ModelParameterError(f"{name} must hold numbers only, got {value!r}")
         values = tuple(float(v) for v in value)
         if len(values) != n:
             raise ModelParameterError(f"{name} has {len(values)} entries for {n} links: {value!r}")
@@ -122,8 +135,14 @@ class PendulumSpec:
                     f"com_fraction of link {i + 1} must be in [0, 1], got {c}"
                 )
         for label, v in (("torque_limit", self.torque_limit), ("joint_limit", self.joint_limit)):
-            if not (isinstance(v, (int, float)) and v > 0.0) or math.isnan(v):
+            if not (_number(v) and v > 0.0) or math.isnan(v):
                 raise ModelParameterError(f"{label} must be a positive number or inf, got {v!r}")
+            object.__setattr__(self, label, float(v))  # numpy scalars would not go to JSON
+        if self.name is not None and not re.fullmatch(r"[A-Za-z0-9_.-]+", str(self.name)):
+            # It becomes the URDF's robot name and Drake's model-instance name.
+            raise ModelParameterError(
+                f"name must be letters, digits, '_', '.' or '-', got {self.name!r}"
+            )
 
     @property
     def n(self) -> int:
@@ -335,11 +354,11 @@ def joint_pattern(plant: MultibodyPlant) -> str:
 def write_shipped_pendula(folder: Path | None = None) -> list[Path]:
     """(Re)writes the shipped pendulum URDFs; ``python -m tspfl_drake.models`` calls this."""
     folder = Path(folder) if folder is not None else model_dir() / "pendulum"
+    from tspfl_drake.files import atomic_write
+
     written = []
     for stem, spec in shipped_specs().items():
-        path = folder / f"{stem}.urdf"
-        path.write_text(pendulum_urdf(spec))
-        written.append(path)
+        written.append(atomic_write(folder / f"{stem}.urdf", pendulum_urdf(spec)))
     return written
 
 

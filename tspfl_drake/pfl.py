@@ -15,7 +15,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.multibody.tree import MultibodyForces
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
-from tspfl_drake.errors import NonFiniteStateError, RankLossError
+from tspfl_drake.errors import NonFiniteStateError, NonFiniteTorqueError, RankLossError
 from tspfl_drake.models import actuated_velocity_mask, require_actuators
 from tspfl_drake.task_space import TaskSpace
 
@@ -81,8 +81,13 @@ def solve_tspfl(
         (:class:`RankLossError`).
       effort_limits: per-actuator limits for the effort ratio (inf = none).
     """
-    if rank_policy not in ("damped", "raise"):
-        raise ValueError(f"rank_policy must be 'damped' or 'raise', got {rank_policy!r}")
+    _check_gains(alpha, sigma_threshold, rank_policy)
+    for name, arr in (("M", M), ("h", h), ("J", J), ("Jdotv", Jdotv)):
+        if not np.all(np.isfinite(arr)):
+            raise NonFiniteTorqueError(
+                f"TS-PFL: {name} has non-finite entries (state too large, or the task space "
+                f"returned NaN/inf): {np.asarray(arr).ravel()[:8]}"
+            )
     passive = ~actuated
     M11 = M[np.ix_(passive, passive)]
     M12 = M[np.ix_(passive, actuated)]
@@ -121,6 +126,11 @@ def solve_tspfl(
     q1dd = -(M11inv_M12 @ q2dd + M11inv_h1)  # eq. (6)
     tau2 = M21 @ q1dd + M22 @ q2dd + h2  # eq. (2)
     u = np.linalg.solve(B_act, tau2)
+    if not (np.all(np.isfinite(u)) and np.all(np.isfinite(q2dd)) and np.all(np.isfinite(q1dd))):
+        raise NonFiniteTorqueError(
+            f"TS-PFL: the solution overflowed (torque {u}, σ_min {sigma_min:.3g}); the state or "
+            "command is too large for double precision"
+        )
     ratio = 0.0
     if effort_limits is not None and len(u):
         with np.errstate(divide="ignore"):
@@ -128,6 +138,18 @@ def solve_tspfl(
     return TspflResult(
         u=u, q2dd=q2dd, q1dd=q1dd, sigma_min=sigma_min, damping=math.sqrt(lam2), effort_ratio=ratio
     )
+
+
+def _check_gains(alpha, sigma_threshold, rank_policy) -> None:
+    if rank_policy not in ("damped", "raise"):
+        raise ValueError(f"rank_policy must be 'damped' or 'raise', got {rank_policy!r}")
+    if not math.isfinite(alpha):
+        raise ValueError(f"alpha must be a finite number, got {alpha!r}")
+    if not (math.isfinite(sigma_threshold) and sigma_threshold > 0):
+        raise ValueError(
+            f"sigma_threshold must be a positive finite number (σ_min of J̄ below it is rank "
+            f"loss), got {sigma_threshold!r}"
+        )
 
 
 class PlantTerms:
@@ -194,7 +216,8 @@ class TaskSpacePFL(LeafSystem):
     inverse J̄ᵀ(J̄J̄ᵀ + λ²I)⁻¹ (λ from :func:`damping_for`, continuous at the threshold) and
     raises ``rank_deficient`` to 1; ``"raise"`` throws :class:`RankLossError` instead. No port
     ever carries NaN or inf: a non-finite state or command raises
-    :class:`NonFiniteStateError`.
+    :class:`NonFiniteStateError`, and a solution that overflows (a finite but huge state, a task
+    returning NaN) raises :class:`NonFiniteTorqueError`.
 
     Torque limits: ``actuation`` is the torque demanded, never clamped here (Drake's plant clamps
     to the actuators' effort limits); ``effort_ratio`` = max_i |τ_i| / limit_i of the demanded
@@ -234,8 +257,7 @@ class TaskSpacePFL(LeafSystem):
         rank_policy: str = "damped",
     ):
         super().__init__()
-        if rank_policy not in ("damped", "raise"):
-            raise ValueError(f"rank_policy must be 'damped' or 'raise', got {rank_policy!r}")
+        _check_gains(alpha, sigma_threshold, rank_policy)
         self._terms = PlantTerms(plant, task)
         self._task = task
         self._alpha = float(alpha)

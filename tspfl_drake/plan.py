@@ -57,9 +57,27 @@ class Plan:
             validate_pattern(self.pattern)
         except Exception as e:
             raise PlanFileError(f"{source}: bad pattern: {e}") from None
+        if not isinstance(self.meta, dict):
+            raise PlanFileError(
+                f"{source}: 'meta' must be a JSON object, got {type(self.meta).__name__}"
+            )
+        for key in ("t_u", "u", "t", "x", "y", "v"):
+            arr = getattr(self, key)
+            if not isinstance(arr, np.ndarray) or arr.dtype.kind not in "fiu":
+                kind = arr.dtype if isinstance(arr, np.ndarray) else type(arr).__name__
+                raise PlanFileError(f"{source}: '{key}' must be a real numeric array, got {kind}")
         n = len(self.pattern)
         nu = self.pattern.count("A")
+        if self.u.ndim != 2 or self.t.ndim != 1:
+            raise PlanFileError(
+                f"{source}: 'u' must be 2-D and 't' 1-D, got shapes {self.u.shape}, {self.t.shape}"
+            )
         M = len(self.u)
+        if M < 1 or len(self.t) < 2:
+            raise PlanFileError(
+                f"{source}: a plan needs at least one torque interval and two knots, got "
+                f"{M} and {len(self.t)}"
+            )
         expect = {
             "t_u": (M + 1,),
             "u": (M, nu),
@@ -77,8 +95,14 @@ class Plan:
         for key in ("t_u", "t"):
             if np.any(np.diff(getattr(self, key)) <= 0):
                 raise PlanFileError(f"{source}: '{key}' is not strictly increasing")
+        tol = 1e-9 * max(1.0, abs(float(self.t_u[-1])))
+        if abs(self.t[0] - self.t_u[0]) > tol or abs(self.t[-1] - self.t_u[-1]) > tol:
+            raise PlanFileError(
+                f"{source}: the knots 't' span [{self.t[0]:.6g}, {self.t[-1]:.6g}] s but the "
+                f"torques 't_u' [{self.t_u[0]:.6g}, {self.t_u[-1]:.6g}] s"
+            )
         version = self.meta.get("format_version")
-        if version != FORMAT_VERSION:
+        if type(version) is not int or version != FORMAT_VERSION:
             raise PlanFileError(
                 f"{source}: format version {version!r}, this tspfl_drake reads {FORMAT_VERSION}"
             )
@@ -149,7 +173,10 @@ class Plan:
         if not path.is_file():
             raise PlanFileError(f"{path}: no such plan file")
         try:
-            with np.load(path, allow_pickle=False) as z:
+            z = np.load(path, allow_pickle=False)
+            if not isinstance(z, np.lib.npyio.NpzFile):
+                raise PlanFileError(f"{path}: not a plan archive (a single {type(z).__name__})")
+            with z:
                 missing = [k for k in _KEYS if k not in z.files]
                 if missing:
                     raise PlanFileError(f"{path}: missing keys {missing} (has {sorted(z.files)})")
@@ -164,7 +191,13 @@ class Plan:
             meta = json.loads(str(data["meta"]))
         except json.JSONDecodeError as e:
             raise PlanFileError(f"{path}: 'meta' is not valid JSON: {e}") from None
-        arrays = {k: np.asarray(data[k], dtype=float) for k in ("t_u", "u", "t", "x", "y", "v")}
+        arrays = {}
+        for k in ("t_u", "u", "t", "x", "y", "v"):
+            if data[k].dtype.kind not in "fiu":  # bool, complex or text would be coerced
+                raise PlanFileError(
+                    f"{path}: '{k}' must be a real numeric array, got {data[k].dtype}"
+                )
+            arrays[k] = np.asarray(data[k], dtype=float)
         return cls(pattern=str(data["pattern"]), meta=meta, **arrays).validate(str(path))
 
 

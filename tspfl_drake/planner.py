@@ -133,28 +133,49 @@ class PlannerConfig:
         from tspfl_drake.models import validate_pattern
 
         validate_pattern(self.pattern)
+
+        def finite(x) -> bool:
+            return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+        # Every number finite (NaN fails every comparison below, inf makes the goal or the
+        # action grid meaningless), then its range.
         checks = [
             ("n_values", self.n_values >= 2),
             ("branching", self.branching >= 1),
+            ("leaf_limit", self.leaf_limit >= 0),
             ("depth_limit", self.depth_limit >= 1),
-            ("dt", self.dt > 0),
+            ("dt", finite(self.dt) and self.dt > 0),
             ("substeps", self.substeps >= 1),
-            ("alpha", 0.0 < self.alpha < 1.0),
-            ("angle_accel_max", self.angle_accel_max > 0),
-            ("distance_accel_max", self.distance_accel_max >= 0),
-            ("goal_angle_tol", self.goal_angle_tol > 0),
-            ("goal_rate_max", self.goal_rate_max >= 0),
-            ("height_weight", self.height_weight >= 0),
-            ("goal_lqr_cost_max", self.goal_lqr_cost_max >= 0),
-            ("posture_kp", self.posture_kp >= 0),
-            ("posture_kd", self.posture_kd >= 0),
+            ("alpha", finite(self.alpha) and 0.0 < self.alpha < 1.0),
+            ("angle_accel_max", finite(self.angle_accel_max) and self.angle_accel_max > 0),
+            (
+                "distance_accel_max",
+                finite(self.distance_accel_max) and self.distance_accel_max >= 0,
+            ),
+            ("straight_weight", finite(self.straight_weight) and self.straight_weight >= 0),
+            ("goal_angle_tol", finite(self.goal_angle_tol) and 0 < self.goal_angle_tol < math.pi),
+            (
+                "goal_distance_fraction",
+                finite(self.goal_distance_fraction) and 0 <= self.goal_distance_fraction <= 1,
+            ),
+            ("goal_rate_max", finite(self.goal_rate_max) and self.goal_rate_max >= 0),
+            ("height_weight", finite(self.height_weight) and self.height_weight >= 0),
+            ("goal_lqr_cost_max", finite(self.goal_lqr_cost_max) and self.goal_lqr_cost_max >= 0),
+            ("posture_kp", finite(self.posture_kp) and self.posture_kp >= 0),
+            ("posture_kd", finite(self.posture_kd) and self.posture_kd >= 0),
+            ("sigma_threshold", finite(self.sigma_threshold) and self.sigma_threshold > 0),
             ("torque_mode", self.torque_mode in ("hold", "pfl")),
-            ("torque_limit_scale", self.torque_limit_scale > 0),
+            ("torque_limit_scale", finite(self.torque_limit_scale) and self.torque_limit_scale > 0),
+            ("seed", self.seed >= 0),  # numpy's generators take non-negative seeds
+            ("dedup_resolution", finite(self.dedup_resolution) and self.dedup_resolution >= 0),
+            ("refine_substeps", self.refine_substeps >= 0),
+            ("goal_substeps", self.goal_substeps >= 0),
             (
                 "leaf_substeps",
                 self.leaf_substeps >= 0 and (self.leaf_substeps == 0 or self.torque_mode == "hold"),
             ),
-            ("diversity_resolution", all(r > 0 for r in self.diversity_resolution)),
+            ("diversity_resolution", all(finite(r) and r > 0 for r in self.diversity_resolution)),
+            ("max_nodes", self.max_nodes >= 0),
         ]
         for name, ok in checks:
             if not ok:
@@ -569,6 +590,14 @@ def plan_swingup(
         child is rejected.
     """
     config.validate()
+    from tspfl_drake.models import joint_pattern, require_actuators
+
+    require_actuators(plant, "the swing-up planner")
+    if joint_pattern(plant) != config.pattern:
+        raise ValueError(
+            f"PlannerConfig.pattern is {config.pattern!r} but the plant is "
+            f"{joint_pattern(plant)!r}: the plan's record would name the wrong pendulum"
+        )
     return plan(
         plant,
         ChainProblem(plant, config),
@@ -892,6 +921,8 @@ def plan_swingup_with_restarts(
     """
     from dataclasses import replace
 
+    if int(restarts) != restarts or restarts < 0:
+        raise ValueError(f"restarts must be a non-negative integer, got {restarts!r}")
     failures = []
     for attempt in range(int(restarts) + 1):
         c = replace(config, seed=config.seed + attempt)

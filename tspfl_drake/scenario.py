@@ -21,7 +21,9 @@ scenario file's folder. Unknown keys, wrong types and missing files raise
 
 import dataclasses
 import math
+import re
 import sys
+import tempfile
 import types
 import typing
 from dataclasses import dataclass, field
@@ -30,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from tspfl_drake.errors import ScenarioError
-from tspfl_drake.files import atomic_write, save_npz, write_json
+from tspfl_drake.files import atomic_write, output_dir, publish, save_figure, save_npz, write_json
 
 # No ``from __future__ import annotations`` here: yaml_load_typed reads the dataclass fields'
 # types at run time.
@@ -171,6 +173,27 @@ _VARIANTS = (TaskTrackingExperiment, SwingupExperiment, LittleDogRearUpExperimen
 # Loading and validation
 
 
+#: Exponent-notation numbers that YAML 1.1 leaves as strings (1e3, 5e-1, -2E+2).
+_FLOAT_TEXT = re.compile(r"[-+]?(\d+(\.\d*)?|\.\d+)[eE][-+]?\d+")
+
+
+def _non_finite(obj, where: str = "") -> str | None:
+    """The first float field (dataclasses and lists, recursively) that is NaN or inf."""
+    if dataclasses.is_dataclass(obj):
+        for f in dataclasses.fields(obj):
+            found = _non_finite(getattr(obj, f.name), f"{where}.{f.name}" if where else f.name)
+            if found:
+                return found
+    elif isinstance(obj, list):
+        for i, item in enumerate(obj):
+            found = _non_finite(item, f"{where}[{i}]")
+            if found:
+                return found
+    elif isinstance(obj, float) and not math.isfinite(obj):
+        return where
+    return None
+
+
 def _describe(v) -> str:
     return f"{v!r} ({type(v).__name__})"
 
@@ -204,7 +227,10 @@ def _check_value(value, typ, where: str) -> str | None:
             return f"field '{where}' must be a mapping of {typ.__name__} fields, got {value!r}"
         return _check_fields(value, typ, where)
     if typ is float:
-        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        # PyYAML (YAML 1.1) reads 5e-1 as a string where yaml_load_typed reads 0.5: accept it.
+        ok = (isinstance(value, (int, float)) and not isinstance(value, bool)) or (
+            isinstance(value, str) and _FLOAT_TEXT.fullmatch(value.strip()) is not None
+        )
     elif typ is int:
         ok = isinstance(value, int) and not isinstance(value, bool)
     else:
@@ -258,6 +284,13 @@ def load(path) -> Scenario:
     return sc
 
 
+def _field(obj, where: str):
+    """The value at a dotted/indexed path such as ``experiment.kp[1]``."""
+    for part in re.findall(r"[^.\[\]]+|\[\d+\]", where):
+        obj = obj[int(part[1:-1])] if part.startswith("[") else getattr(obj, part)
+    return obj
+
+
 def _resolve(path: Path, name: str) -> Path:
     p = Path(name)
     return p if p.is_absolute() else path.parent / p
@@ -270,6 +303,13 @@ def _validate(sc: Scenario, path: Path) -> None:
         raise ScenarioError(f"{path}: field '{field_name}' {msg}")
 
     e = sc.experiment
+    where = _non_finite(sc)
+    if where:
+        bad(where, f"must be a finite number, got {_field(sc, where)}")
+    if sc.name and (
+        not re.fullmatch(r"[A-Za-z0-9_.-]+", sc.name) or sc.name.strip(".") == ""
+    ):  # the default output folder is out/<name>: a plain folder name, not a path
+        bad("name", f"must be a plain name (letters, digits, _ . -), got {sc.name!r}")
     if sc.record.publish_period <= 0:
         bad("record.publish_period", f"must be positive, got {sc.record.publish_period}")
     if isinstance(e, TaskTrackingExperiment):
@@ -282,6 +322,8 @@ def _validate(sc: Scenario, path: Path) -> None:
             bad("experiment.task", f"must be 'tip_angle' or 'com_angle', got {e.task!r}")
         if e.duration <= 0:
             bad("experiment.duration", f"must be positive, got {e.duration}")
+        if e.kp < 0 or e.kd < 0:
+            bad("experiment.kp/kd", f"must not be negative, got {e.kp}, {e.kd}")
     elif isinstance(e, SwingupExperiment):
         try:
             validate_pattern(e.pattern)
@@ -303,8 +345,10 @@ def _validate(sc: Scenario, path: Path) -> None:
             value = getattr(e, name)
             if value and not _resolve(path, value).is_file():
                 bad(f"experiment.{name}", f"names a missing file: {_resolve(path, value)}")
-        if e.hold < 0 or e.restarts < 0:
-            bad("experiment.hold/restarts", "must not be negative")
+        if e.hold < 0 or e.restarts < 0 or e.seed < 0:
+            bad("experiment.hold/restarts/seed", "must not be negative")
+        if any(k < 0 for k in e.kp) or any(k < 0 for k in e.kd):
+            bad("experiment.kp/kd", f"must not be negative, got {e.kp}, {e.kd}")
         bs = e.bridge
         if not bs.lead_steps or min(bs.lead_steps) < 1:
             bad("experiment.bridge.lead_steps", f"must be positive steps, got {bs.lead_steps}")
@@ -594,8 +638,13 @@ def run(
 
     path = Path(path)
     sc = load(path)
-    out = Path(out if out is not None else Path("out") / (sc.name or path.stem))
-    out.mkdir(parents=True, exist_ok=True)
+    if duration is not None and not (
+        isinstance(duration, int | float) and math.isfinite(duration) and duration > 0
+    ):
+        raise ScenarioError(
+            f"{path}: the duration override must be a positive number of seconds, got {duration!r}"
+        )
+    out = output_dir(out if out is not None else Path("out") / (sc.name or path.stem))
     if html is not None and meshcat is None:
         raise ValueError("an HTML recording needs a Meshcat: run(..., meshcat=Meshcat(), html=...)")
     if html is not None:  # before the run, so a long simulation is not lost at the end
@@ -631,16 +680,24 @@ def run(
     report = dict(scenario=sc.name or path.stem, file=str(path), **report)
     if html is not None:
         report["html"] = str(html)
-    save_npz(out / "log.npz", **arrays)
-    written = [out / "report.json", out / "log.npz"] + ([html] if html else [])
-    if planned is not None:  # the planner's plan (before any bridge), for experiment.plan_file
-        written.append(planned.save(out / "plan.npz"))
-        report["plan"] = {**report["plan"], "file": str(out / "plan.npz")}
-    if sc.record.plots:
-        report["figure"] = str(_plot(sc, out, arrays, plan))
-    write_json(out / "report.json", report)
+    # Every output is prepared in a staging folder inside ``out`` and then moved in together,
+    # report.json last: a failure while writing leaves the previous run's files as they were.
+    with tempfile.TemporaryDirectory(dir=out, prefix=".staging-") as tmp:
+        stage = Path(tmp)
+        save_npz(stage / "log.npz", **arrays)
+        names = ["log.npz"]
+        if planned is not None:  # the planner's plan (before any bridge), for plan_file
+            planned.save(stage / "plan.npz")
+            names.append("plan.npz")
+            report["plan"] = {**report["plan"], "file": str(out / "plan.npz")}
+        if sc.record.plots:
+            figure = _plot(sc, stage, arrays, plan)
+            names.append(figure.name)
+            report["figure"] = str(out / figure.name)
+        write_json(stage / "report.json", report)
+        written = publish(stage, out, names + ["report.json"])
     print(_one_line(report), file=stream)
-    print("wrote " + ", ".join(str(w) for w in written), file=stream)
+    print("wrote " + ", ".join(str(w) for w in written + ([html] if html else [])), file=stream)
     return report
 
 
@@ -687,7 +744,7 @@ def _plot(sc: Scenario, out: Path, arrays: dict, plan) -> Path:
     fig.suptitle(sc.name)
     fig.tight_layout()
     path = out / "tracking.png"
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path, dpi=100)
     plt.close(fig)
     return path
 
@@ -721,7 +778,7 @@ def _plot_littledog(sc: Scenario, out: Path, arrays: dict) -> Path:
     fig.suptitle(sc.name)
     fig.tight_layout()
     path = out / "rear_up.png"
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path, dpi=100)
     plt.close(fig)
     return path
 

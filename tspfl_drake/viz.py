@@ -10,6 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from tspfl_drake.files import save_figure  # noqa: E402
+
 
 def chain_points(plant, context) -> np.ndarray:
     """(x, z) of the pivot, every joint and the ``tip`` frame, in chain order, in m."""
@@ -65,7 +67,7 @@ def snapshot_strip(
         fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     path = Path(path)
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -91,6 +93,6 @@ def plot_com(curves, path, *, title: str = "COM trajectories") -> Path:
     a0.set_title(title)
     fig.tight_layout()
     path = Path(path)
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
