@@ -14,8 +14,8 @@ def test_tip_angle_constant_is_tracked_and_the_arm_oscillates():
     r = acrobot_tracking.simulate("tip", "constant", 10.0)
     # PD with ωn = 5 rad/s, critically damped: an initial error e0 ~ 0.9 rad decays like
     # (1 + 5t) e^{-5t} e0, i.e. below 1e-9 rad after 5 s; the integrator (accuracy 1e-6)
-    # bounds what is left. 1e-5 rad leaves a margin over both.
-    assert acrobot_tracking.rms_last(r, 5.0) < 1e-5
+    # bounds what is left (measured: 1.8e-8 rad RMS). 1e-7 rad leaves a margin over both.
+    assert acrobot_tracking.rms_last(r, 5.0) < 1e-7
     # Fig. 2's observation for a long second link: the first link oscillates, it does not spin.
     assert np.ptp(r["x"][:, 0]) < 2 * np.pi
     assert np.max(np.abs(r["u"])) < 50.0

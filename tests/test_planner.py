@@ -460,8 +460,10 @@ def test_planner_posture_task_acts_in_the_null_space_only():
         plant.get_actuation_input_port().FixValue(ctx, res.u[i])
         vdot = plant.EvalTimeDerivatives(ctx).get_vector().CopyToVector()[n:]
         _, J, Jdv = task.Eval(plant, ctx)
-        # (to 1e-4: the tuned preset damps J̄'s pseudo-inverse where σ_min < 0.003)
-        np.testing.assert_allclose(J @ vdot + Jdv, res.v[i], atol=1e-4)
+        # Not to 1e-8: the torques were computed at the search integrator's states, the stored
+        # states are the accurate re-integration (refine_substeps), which differ by ~1e-6;
+        # measured 2.6e-7 to 4.0e-6 here.
+        np.testing.assert_allclose(J @ vdot + Jdv, res.v[i], atol=2e-5)
 
 
 def test_papap_swingup_found_and_verified_by_drake(plants):

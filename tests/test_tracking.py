@@ -42,9 +42,11 @@ def test_reference_matches_plan_knots(paaaa):
         assert abs(ref.t[i] - tk) < 1e-9
         assert np.max(np.abs(ref.x[i] - plan.x[k])) < 1e-6
         assert np.max(np.abs(ref.y[i] - plan.y[k])) < 1e-6
-    # ẏ is J q̇: check it against a finite difference of the sampled y.
-    dy = np.gradient(ref.y[:, 0], ref.t)
-    assert np.max(np.abs(dy[5:-5] - ref.ydot[5:-5, 0])) < 0.05 * np.max(np.abs(ref.ydot[:, 0]))
+    # ẏ is J q̇: its integral (trapezoid) must give back y, for both outputs.
+    for j in range(2):  # COM angle and distance
+        steps = 0.5 * (ref.ydot[1:, j] + ref.ydot[:-1, j]) * np.diff(ref.t)
+        drift = ref.y[:, j] - ref.y[0, j] - np.concatenate([[0.0], np.cumsum(steps)])
+        assert np.max(np.abs(drift)) < 1e-3 * np.ptp(ref.y[:, j]), (j, np.max(np.abs(drift)))
 
 
 @pytest.mark.parametrize("mode", ["open_loop", "joint", "task", "tvlqr"])
