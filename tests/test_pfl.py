@@ -316,12 +316,27 @@ def _user_tip_height(plant):
         ("PAAAA", task_space.PassiveJoints),  # non-collocated PFL, eq. (10)
         ("PAPAA", task_space.PassiveJoints),  # two passive joints driven by three actuators
         ("PAAAA", _user_tip_height),  # a user task from callables
+        ("PAAAA", lambda p: task_space.FramePoint(p, "link_3", [0.0, 0.0, -0.1])),
+        (
+            "PAPAA",
+            lambda p: task_space.StackedTaskSpace(
+                [task_space.ComAngle(p), task_space.TipAngle(p, zero="up")]
+            ),
+        ),
     ],
-    ids=["collocated", "noncollocated_PAAAA", "noncollocated_PAPAA", "user_task"],
+    ids=[
+        "collocated",
+        "noncollocated_PAAAA",
+        "noncollocated_PAPAA",
+        "user_task",
+        "frame_point",
+        "stacked",
+    ],
 )
 def test_closed_loop_special_cases_achieve_the_command(pattern, make):
     """ÿ = v through the plant (EvalTimeDerivatives of the closed-loop diagram), to 1e-8, for
-    the collocated and non-collocated special cases and a user-defined task."""
+    the collocated and non-collocated special cases, a user-defined task, a point on a link
+    and a stack of two tasks."""
     diagram, plant, ctrl, task = closed_loop(unlimited(pattern), make)
     rng = np.random.default_rng(7)
     checked = 0

@@ -655,3 +655,35 @@ def test_atomic_write_refuses_folders_and_devices(tmp_path):
         atomic_write(tmp_path / "file" / "x.json", b"x")
     assert (tmp_path / "file").read_text() == "keep"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["fifo", "file", "folder"]
+
+
+def test_paper_preset_is_the_published_algorithm():
+    """'paper' = Algorithms 1 + 2 as published: every improvement of this project is off."""
+    from dataclasses import fields
+
+    cfg = PlannerConfig.preset("paper")
+    assert cfg == PlannerConfig()  # the class defaults
+    off = dict(
+        dedup_resolution=0.0,
+        refine_substeps=0,
+        goal_substeps=0,
+        leaf_substeps=0,
+        height_weight=0.0,
+        goal_rate_max=0.0,
+        goal_lqr_cost_max=0.0,
+        posture_kp=0.0,
+        posture_kd=0.0,
+        diversity_resolution=[],
+        max_nodes=0,
+        torque_mode="hold",  # Algorithm 1, lines 6-8
+    )
+    assert {k: getattr(cfg, k) for k in off} == off
+    # The paper's numbers (PROBLEM.md): N = 11, K = 2, B = K N^p, D = 65, dt = 0.15 s.
+    assert (cfg.n_values, cfg.branching, cfg.leaves, cfg.depth_limit, cfg.dt) == (
+        11,
+        2,
+        2 * 11**2,
+        65,
+        0.15,
+    )
+    assert {f.name for f in fields(cfg)} >= set(off)

@@ -249,3 +249,29 @@ def test_back_feet_hold_over_the_whole_run(result, dog_plant):
     # Landed: all four feet back near the ground at the end.
     for leg, f in feet.items():
         assert f[-1, 2] < 0.03, (leg, f[-1, 2])
+
+
+def test_servos_stay_within_their_limits_until_the_landing(result, dog_plant):
+    """The servo demand u_ff + kp (q_d - q) + kd (v_d - v), recomputed from the 3-D log, stays
+    within every actuator's effort limit through the weight shift and the rear-up (the landing
+    impact afterwards exceeds it and is clamped by the plant, as the README says)."""
+    log = result.log
+    inst = dog_plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
+    nq = dog_plant.num_positions()
+    joints = [dog_plant.GetJointByName(j, inst) for j in log.actuator_joint_names]
+    q = log.x[:, [j.position_start() for j in joints]]
+    v = log.x[:, [nq + j.velocity_start() for j in joints]]
+    demand = (
+        log.u_feedforward + CONFIG.pd_kp * (log.q_desired - q) + CONFIG.pd_kd * (log.v_desired - v)
+    )
+    limits = np.array(
+        [dog_plant.GetJointActuatorByName(j, inst).effort_limit() for j in log.actuator_joint_names]
+    )
+    ratio = np.abs(demand) / limits
+    t_shift = result.plan.weight_shift.end_time
+    t_end = t_shift + result.plan.duration
+    shift, rear = log.t < t_shift, (log.t >= t_shift) & (log.t <= t_end)
+    assert ratio[shift].max() < 1.0, ratio[shift].max()
+    assert ratio[rear].max() <= 1.0, ratio[rear].max()
+    phases = result.report["littledog"]["phases"]
+    assert phases["rear_up"]["max_torque_ratio"] == pytest.approx(ratio[rear].max(), rel=1e-9)

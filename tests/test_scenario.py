@@ -21,7 +21,8 @@ def test_there_is_a_scenario_per_experiment():
     assert "littledog_rear" in names
 
 
-#: Scenarios whose setup takes over a minute (planning, SNOPT, Riccati design): run with -m slow.
+#: Scenarios whose setup takes over a minute (planning, SNOPT, Riccati design): run with -m slow,
+#: in full (they are the catches the README reports).
 SLOW_SCENARIOS = {"swingup_10link_tvlqr", "swingup_PAPAP_tvlqr"}
 
 
@@ -39,13 +40,23 @@ def test_every_scenario_smoke_runs(path, tmp_path):
         assert "restarts: 0" in text and "seed: 0" in text
         path = tmp_path / path.name
         path.write_text(text)
-    rep = scenario.run(path, out=tmp_path / "out", duration=0.3)
+    if path.stem in SLOW_SCENARIOS:
+        # The catches (bridge + TVLQR + LQR): run in full, the chain must stay up for the
+        # whole hold and end at the upright equilibrium.
+        rep = scenario.run(path, out=tmp_path / "out")
+        assert rep["plan_completed"]
+        assert rep["upright_hold_s"] == pytest.approx(sc.experiment.hold, abs=0.02)
+        assert rep["final_com_angle_error"] < 1e-3
+        duration = rep["duration_s"]
+    else:
+        duration = 0.3
+        rep = scenario.run(path, out=tmp_path / "out", duration=duration)
     if "PAPAP" in path.stem:
         assert rep["plan"]["source"] == "planned" and rep["plan"]["seed"] == 0
     data = json.loads((tmp_path / "out" / "report.json").read_text())
-    assert data["scenario"] == sc.name and rep["duration_s"] == pytest.approx(0.3)
+    assert data["scenario"] == sc.name and rep["duration_s"] == pytest.approx(duration)
     log = np.load(tmp_path / "out" / "log.npz")
-    assert log["t"][-1] == pytest.approx(0.3) and np.all(np.isfinite(log["x"]))
+    assert log["t"][-1] == pytest.approx(duration) and np.all(np.isfinite(log["x"]))
     assert (tmp_path / "out" / Path(data["figure"]).name).is_file()
 
 
@@ -305,3 +316,21 @@ def test_cli_reports_bad_input_without_a_traceback_or_a_folder(tmp_path, capsys)
         assert err.startswith("tspfl: error:") and message in err, err
         assert "Traceback" not in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "bad.yaml"]
+
+
+def test_main_job_with_no_arguments_and_the_models_table(tmp_path, monkeypatch, capsys):
+    """The README's main job: `tspfl` alone plans the default PAAAA swing-up (restarts 4)
+    into out/swingup_PAAAA and verifies it in Drake; `tspfl models` lists every model."""
+    monkeypatch.chdir(tmp_path)
+    assert cli.main([]) == 0
+    out = tmp_path / "out" / "swingup_PAAAA"
+    assert sorted(p.name for p in out.iterdir()) == ["com.png", "plan.npz", "report.json"]
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["pattern"] == "PAAAA" and rep["success"] and rep["resim"]["passed"]
+    assert rep["planner"]["seed"] in range(5)  # seed 0 and up to 4 restarts
+    capsys.readouterr()
+    assert cli.main(["models"]) == 0
+    table = capsys.readouterr().out
+    for name in ("pendulum/PA ", "pendulum/PAAAA", "pendulum/PAPAP", "littledog/sagittal"):
+        assert name in table, name
+    assert "LittleDog (3-D)  floating" in table

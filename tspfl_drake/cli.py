@@ -13,8 +13,10 @@ import argparse
 import sys
 
 
-def models_table(out=sys.stdout) -> list[dict]:
-    """Loads every shipped model and prints a summary table; returns its rows."""
+def models_table(out=None) -> list[dict]:
+    """Loads every shipped model and prints a summary table (to ``out``, default the current
+    ``sys.stdout``); returns its rows."""
+    out = sys.stdout if out is None else out
     from pydrake.multibody.plant import MultibodyPlant
 
     from tspfl_drake import models
@@ -129,7 +131,7 @@ def swingup(
     preset="tuned",
     torque_limit=None,
     progress=True,
-    stream=sys.stdout,
+    stream=None,
 ) -> dict:
     """Plans a swing-up, verifies it in Drake's Simulator, writes plan.npz/report.json/com.png.
 
@@ -139,6 +141,7 @@ def swingup(
     actuated joint) replaces the paper's 2 N m, e.g. 2 (n/5)² N m for an n-link chain; it is
     recorded in the plan's problem and used by Drake's verification.
     """
+    stream = sys.stdout if stream is None else stream
     import math
     import time
     from dataclasses import asdict, replace

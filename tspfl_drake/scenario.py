@@ -381,8 +381,9 @@ class Built:
     report: dict = field(default_factory=dict)
 
 
-def build(sc: Scenario, path: Path, *, meshcat=None, stream=sys.stdout) -> Built:
+def build(sc: Scenario, path: Path, *, meshcat=None, stream=None) -> Built:
     """Assembles the scenario's diagram (planning first if it needs a plan)."""
+    stream = sys.stdout if stream is None else stream
     e = sc.experiment
     if isinstance(e, TaskTrackingExperiment):
         return _build_task_tracking(sc, e, meshcat)
@@ -621,7 +622,7 @@ def run(
     html=None,
     duration=None,
     realtime: float = 0.0,
-    stream=sys.stdout,
+    stream=None,
 ) -> dict:
     """Runs the scenario file ``path``; writes DIR/report.json, DIR/log.npz (+ figure, HTML).
 
@@ -634,6 +635,7 @@ def run(
       realtime: Simulator target real-time rate (0 = as fast as possible).
     Returns the report dict.
     """
+    stream = sys.stdout if stream is None else stream
     from tspfl_drake import recording
 
     path = Path(path)
@@ -783,8 +785,9 @@ def _plot_littledog(sc: Scenario, out: Path, arrays: dict) -> Path:
     return path
 
 
-def render_diagram(path, out_svg, *, stream=sys.stdout) -> Path:
+def render_diagram(path, out_svg, *, stream=None) -> Path:
     """Writes the scenario's assembled Drake diagram as SVG (GraphViz ``dot``)."""
+    stream = sys.stdout if stream is None else stream
     import shutil
     import subprocess
 
