@@ -326,7 +326,7 @@ def append_history(path: Path, rows: dict, preset: str, first: int, seeds: int) 
     except PackageNotFoundError:  # a Drake build not installed as a wheel
         drake = "unknown"
     old = read_history(path)
-    stamp = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+    stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
     commit = _commit()
     new = []
     for pattern, r in rows.items():

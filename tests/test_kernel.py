@@ -537,8 +537,9 @@ def test_bad_arguments_raise():
         k.integrate(q, q, np.zeros((2, 4)), 0.1, 0)
     with pytest.raises(ValueError, match="dt"):
         k.integrate(q, q, np.zeros((2, 4)), -0.1, 2)
-    with pytest.raises(ValueError, match="sigma_threshold"):
-        k.pfl_com_task(q, q, np.zeros((1, 2)), -1.0)
+    for bad in (-1.0, 0.0, np.nan):
+        with pytest.raises(ValueError, match="sigma_threshold"):
+            k.pfl_com_task(q, q, np.zeros((1, 2)), bad)
     with pytest.raises(ValueError, match="actuator"):
         PlanarChainKernel.from_plant(make_pendulum_plant("PP")).pfl_com_task(
             np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 2)), 0.1

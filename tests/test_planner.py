@@ -687,3 +687,29 @@ def test_paper_preset_is_the_published_algorithm():
         0.15,
     )
     assert {f.name for f in fields(cfg)} >= set(off)
+
+
+def test_a_diverging_child_is_rejected_not_fatal(plants):
+    """A rollout may return a child that diverged (NaN state, flagged invalid). The search
+    rejects it and goes on: the kernel refuses NaN input, so nothing downstream (the goal test
+    between nodes, the next piece) may be handed it."""
+    plant = plants["AAAAA"]
+    cfg = PlannerConfig.preset("tuned", pattern="AAAAA", seed=0)
+    assert cfg.goal_substeps > 0  # the between-node goal test integrates pieces itself
+    rollout = KernelRollout(
+        plant, dt=cfg.dt, substeps=cfg.substeps, sigma_threshold=cfg.sigma_threshold
+    )
+    integrate = rollout.kernel.integrate
+    blown = [0]
+
+    def diverging(q, v, u, dt, substeps):
+        qc, vc, ok = integrate(q, v, u, dt, substeps)
+        if len(qc) > 1:  # every 7th row of a batch blows up (the final 1-row check is spared)
+            qc[3::7], vc[3::7], ok[3::7] = np.nan, np.inf, False
+            blown[0] += len(qc[3::7])
+        return qc, vc, ok
+
+    rollout.kernel.integrate = diverging
+    res = plan_swingup(plant, cfg, rollout=rollout)
+    assert blown[0] > 1000 and np.all(np.isfinite(res.x))
+    assert resimulate(plant, plan_from_search(plant, res, meta={})).passed

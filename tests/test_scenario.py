@@ -302,20 +302,30 @@ def test_a_failed_rerun_leaves_the_previous_outputs_together(tmp_path):
 def test_cli_reports_bad_input_without_a_traceback_or_a_folder(tmp_path, capsys):
     (tmp_path / "afile").write_text("x")
     bad_yaml = _broken(tmp_path, "dt: [1, 2\n", "bad.yaml")
+    _broken(tmp_path, "goal_angle_tol: .inf\n", "pc.yaml")  # read only when the run builds
+    uses_pc = _broken(
+        tmp_path,
+        "name: s\nexperiment: !SwingupExperiment\n  pattern: AAAAA\n  planner_config: pc.yaml\n",
+        "s.yaml",
+    )
     cases = [
         (["swingup", "PPPPP", "--out", str(tmp_path / "a")], "at least one actuator"),
         (["swingup", "AAAAA", "--seed", "-1", "--out", str(tmp_path / "b")], "seed"),
         (["swingup", "AAAAA", "--restarts", "-3", "--out", str(tmp_path / "c")], "restarts"),
-        (["swingup", "AAAAA", "--config", str(bad_yaml), "--out", str(tmp_path / "d")], "bad"),
+        (
+            ["swingup", "AAAAA", "--config", str(bad_yaml), "--out", str(tmp_path / "d")],
+            "while parsing a flow sequence",
+        ),
         (["swingup", "AAAAA", "--out", str(tmp_path / "afile")], "not a folder"),
         (["run", str(ACROBOT), "--out", str(tmp_path / "afile")], "not a folder"),
+        (["run", str(uses_pc), "--out", str(tmp_path / "e")], "goal_angle_tol"),
     ]
     for argv, message in cases:
         assert cli.main(argv + (["--no-progress"] if argv[0] == "swingup" else [])) == 2
         err = capsys.readouterr().err
         assert err.startswith("tspfl: error:") and message in err, err
         assert "Traceback" not in err
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "bad.yaml"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "bad.yaml", "pc.yaml", "s.yaml"]
 
 
 def test_main_job_with_no_arguments_and_the_models_table(tmp_path, monkeypatch, capsys):

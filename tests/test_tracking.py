@@ -56,7 +56,7 @@ def test_every_mode_reproduces_the_plan_on_the_nominal_model(paaaa, mode):
     systems = build_plan_tracking(plan=plan, mode=mode, reference=ref)
     run = simulate_plan_tracking(systems, plan.duration + 0.01)
     s = run.summary([2.0] * 4, plan.duration)
-    # Same end state as Drake's open-loop re-simulation, torques within the 2 N m limit.
+    # Same end state as Drake's open-loop re-simulation.
     assert s["com_angle_error_at_plan_end"] == pytest.approx(rs.final_com_angle_error, abs=1e-3)
     assert s["com_angle_error_at_plan_end"] <= 0.1
     # The controllers add (almost) nothing on the nominal model: demand stays at the limit.

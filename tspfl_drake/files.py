@@ -19,6 +19,24 @@ from typing import BinaryIO
 from tspfl_drake.errors import OutputPathError
 
 
+def check_output_dir(path: str | os.PathLike) -> Path:
+    """``path`` as a Path if :func:`output_dir` could create it (it is a folder, or its nearest
+    existing ancestor is); creates nothing.
+
+    Raises:
+      OutputPathError: ``path`` or that ancestor is not a folder.
+    """
+    path = Path(path)
+    probe = path
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        raise OutputPathError(
+            f"output folder {str(path)!r}: {str(probe)!r} exists and is not a folder"
+        )
+    return path
+
+
 def output_dir(path: str | os.PathLike) -> Path:
     """Creates the output folder ``path`` (and its parents) if needed and returns it.
 

@@ -1463,8 +1463,8 @@ class PlanarChainKernel:
         if self.num_actuators == 0:
             raise ValueError("TS-PFL needs at least one actuator; this chain has none")
         s = float(sigma_threshold)
-        if not (math.isfinite(s) and s >= 0.0):
-            raise ValueError(f"sigma_threshold must be a finite number >= 0, got {s!r}")
+        if not (math.isfinite(s) and s > 0.0):  # as TaskSpacePFL and PlannerConfig
+            raise ValueError(f"sigma_threshold must be a positive finite number, got {s!r}")
         return s
 
     def pfl_com_task(self, q, v, V, sigma_threshold: float, q2dd_ref=None):

@@ -17,6 +17,7 @@ swing-up of Sec. VI), and :mod:`tspfl_drake.rear_up` runs it on LittleDog's rear
 """
 
 import math
+import numbers
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -134,8 +135,12 @@ class PlannerConfig:
 
         validate_pattern(self.pattern)
 
-        def finite(x) -> bool:
-            return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+        def finite(x) -> bool:  # a real number (numpy scalars too), not bool, not NaN/inf
+            return (
+                isinstance(x, numbers.Real)
+                and not isinstance(x, bool | np.bool_)
+                and math.isfinite(x)
+            )
 
         # Every number finite (NaN fails every comparison below, inf makes the goal or the
         # action grid meaningless), then its range.
@@ -540,6 +545,7 @@ def _expand(rollout, kernel, problem, config, q, v, V, limits, stats, depth, t0)
         else:  # TS-PFL re-evaluated at every stage, v held
             qc, vc, ok, ratio = rollout.step_pfl(qs[nodes], vs[nodes], V[acts])
             ok = ok & (ratio < 1.0)
+        qc, vc, ok = _without_diverged(qc, vc, ok)
         stats["nodes_simulated"] += len(nodes)
         stats["rejected_joint_limit"] += int(len(ok) - ok.sum())  # line 9
         extra = problem.admissible(kernel, qs[nodes], vs[nodes], u_child, qc, vc)
@@ -740,11 +746,25 @@ def plan(
     )
 
 
+def _without_diverged(q, v, ok):
+    """Rows whose rollout diverged (NaN/inf; the rollout already flags them) set to 0, so the
+    batch evaluations that follow (goal tests, constraints, the next piece), which refuse
+    non-finite input, stay finite; the rows stay rejected (``ok`` False)."""
+    bad = ~(np.isfinite(q).all(axis=1) & np.isfinite(v).all(axis=1))
+    if bad.any():
+        q, v = q.copy(), v.copy()
+        q[bad], v[bad] = 0.0, 0.0
+        ok = ok & ~bad
+    return q, v, ok
+
+
 def _reintegrate(kernel, problem, config, parents, level, stats, depth):
     """The kept leaves re-integrated from their parents (PlannerConfig.leaf_substeps)."""
     par = level["parent"]
     qp, vp = parents["q"][par], parents["v"][par]
-    q, v, ok = kernel.integrate(qp, vp, level["u"], config.dt, config.leaf_substeps)
+    q, v, ok = _without_diverged(
+        *kernel.integrate(qp, vp, level["u"], config.dt, config.leaf_substeps)
+    )
     extra = problem.admissible(kernel, qp, vp, level["u"], q, v)
     if extra is not None:
         ok = ok & extra
@@ -822,7 +842,7 @@ def _goal_between_nodes(kernel, problem, config, parents, level, near_mask):
     alive = np.ones(len(near), dtype=bool)
     q_prev, v_prev = q, v
     for g in range(G):
-        q, v, ok = kernel.integrate(q, v, u, config.dt / G, sub)
+        q, v, ok = _without_diverged(*kernel.integrate(q, v, u, config.dt / G, sub))
         alive &= ok
         extra = problem.admissible(kernel, q_prev, v_prev, u, q, v)
         if extra is not None:

@@ -32,7 +32,15 @@ from pathlib import Path
 import numpy as np
 
 from tspfl_drake.errors import ScenarioError
-from tspfl_drake.files import atomic_write, output_dir, publish, save_figure, save_npz, write_json
+from tspfl_drake.files import (
+    atomic_write,
+    check_output_dir,
+    output_dir,
+    publish,
+    save_figure,
+    save_npz,
+    write_json,
+)
 
 # No ``from __future__ import annotations`` here: yaml_load_typed reads the dataclass fields'
 # types at run time.
@@ -646,11 +654,13 @@ def run(
         raise ScenarioError(
             f"{path}: the duration override must be a positive number of seconds, got {duration!r}"
         )
-    out = output_dir(out if out is not None else Path("out") / (sc.name or path.stem))
     if html is not None and meshcat is None:
         raise ValueError("an HTML recording needs a Meshcat: run(..., meshcat=Meshcat(), html=...)")
+    # Checked now, created once the run has succeeded: a refused or failed run makes no folder,
+    # and a file in the way is reported before minutes of planning, not after.
+    out = check_output_dir(out if out is not None else Path("out") / (sc.name or path.stem))
     if html is not None:  # before the run, so a long simulation is not lost at the end
-        Path(html).parent.mkdir(parents=True, exist_ok=True)
+        output_dir(Path(html).parent)
     b = build(sc, path, meshcat=meshcat, stream=stream)
     T = float(duration) if duration is not None else b.duration
     T = None if math.isinf(T) else T  # runs to its own end (LittleDog)
@@ -684,6 +694,7 @@ def run(
         report["html"] = str(html)
     # Every output is prepared in a staging folder inside ``out`` and then moved in together,
     # report.json last: a failure while writing leaves the previous run's files as they were.
+    output_dir(out)
     with tempfile.TemporaryDirectory(dir=out, prefix=".staging-") as tmp:
         stage = Path(tmp)
         save_npz(stage / "log.npz", **arrays)
