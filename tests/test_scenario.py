@@ -56,7 +56,9 @@ def test_every_scenario_smoke_runs(path, tmp_path):
     data = json.loads((tmp_path / "out" / "report.json").read_text())
     assert data["scenario"] == sc.name and rep["duration_s"] == pytest.approx(duration)
     log = np.load(tmp_path / "out" / "log.npz")
-    assert log["t"][-1] == pytest.approx(duration) and np.all(np.isfinite(log["x"]))
+    # The log samples every publish_period, so its last sample is within one of the end.
+    assert log["t"][-1] == pytest.approx(duration, abs=sc.record.publish_period)
+    assert np.all(np.isfinite(log["x"]))
     assert (tmp_path / "out" / Path(data["figure"]).name).is_file()
 
 
