@@ -8,6 +8,7 @@ at nominal masses and with every link 5 % heavier (the controllers keep the nomi
     python benchmarks/bench_catch.py --pattern PAAAAAAAAA --preset long --torque-limit 8
     python benchmarks/bench_catch.py --pattern PAPAP --preset papap --seeds 20 \
         --leads 7 14 21 28 35 --max-tail 9 --samples 61 --torque-fraction 1
+    python benchmarks/bench_catch.py --pattern PAPAP --preset papap --seed-list 9 14 ...
 """
 
 from __future__ import annotations
@@ -29,7 +30,10 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pattern", default="PAPAA")
     ap.add_argument("--preset", default="diverse", choices=sorted(PRESETS))
-    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1")
+    ap.add_argument(
+        "--seed-list", type=int, nargs="+", default=None, help="these seeds instead of --seeds"
+    )
     ap.add_argument("--hold", type=float, default=10.0)
     ap.add_argument("--torque-limit", type=float, default=None, help="N m (default: 2)")
     ap.add_argument("--leads", type=int, nargs="+", default=[7, 14, 21], help="bridge leads")
@@ -46,7 +50,7 @@ def main():
     )
     caught = {1.0: 0, 1.05: 0}
     plans = 0
-    for seed in range(args.seeds):
+    for seed in args.seed_list if args.seed_list is not None else range(args.seeds):
         cfg = PlannerConfig.preset(args.preset, pattern=args.pattern, seed=seed)
         try:
             res = plan_swingup(model, cfg)

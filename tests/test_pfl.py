@@ -139,10 +139,16 @@ def test_com_angle_convention_and_continuity():
 @pytest.mark.parametrize("pattern", PATTERNS)
 def test_closed_loop_task_acceleration_equals_command(pattern):
     make = task_space.TipAngle if pattern == "PA" else task_space.ComAngleLength
+    assert ydd_matches_command(pattern, make, seed=2, states=60) >= 50
+
+
+def ydd_matches_command(pattern, make, *, seed: int, states: int) -> int:
+    """Asserts ÿ = v to 1e-8 through the closed loop (the plant's EvalTimeDerivatives) at
+    random states where σ_min(J̄) >= 1e-2; returns how many states were checked."""
     diagram, plant, ctrl, task = closed_loop(unlimited(pattern), make)
-    rng = np.random.default_rng(2)
+    rng = np.random.default_rng(seed)
     checked = 0
-    for _ in range(60):
+    for _ in range(states):
         x = random_state(rng, plant)
         v_des = rng.uniform(-5.0, 5.0, task.p)
         ydd, _, ctx = achieved_task_acceleration(diagram, plant, task, x, v_des)
@@ -151,7 +157,7 @@ def test_closed_loop_task_acceleration_equals_command(pattern):
             continue
         checked += 1
         assert np.max(np.abs(ydd - v_des)) <= 1e-8 * max(1.0, np.max(np.abs(v_des))), (x, ydd)
-    assert checked >= 50
+    return checked
 
 
 @pytest.mark.parametrize("pattern", ["AAAAA", "PAAAA", "PAPAA"])
@@ -337,18 +343,7 @@ def test_closed_loop_special_cases_achieve_the_command(pattern, make):
     """ÿ = v through the plant (EvalTimeDerivatives of the closed-loop diagram), to 1e-8, for
     the collocated and non-collocated special cases, a user-defined task, a point on a link
     and a stack of two tasks."""
-    diagram, plant, ctrl, task = closed_loop(unlimited(pattern), make)
-    rng = np.random.default_rng(7)
-    checked = 0
-    for _ in range(40):
-        x = random_state(rng, plant)
-        v_des = rng.uniform(-5.0, 5.0, task.p)
-        ydd, _, ctx = achieved_task_acceleration(diagram, plant, task, x, v_des)
-        sigma = ctrl.GetOutputPort("sigma_min").Eval(ctrl.GetMyContextFromRoot(ctx))[0]
-        if sigma < 1e-2:
-            continue
-        checked += 1
-        assert np.max(np.abs(ydd - v_des)) <= 1e-8 * max(1.0, np.max(np.abs(v_des))), (x, ydd)
+    checked = ydd_matches_command(pattern, make, seed=7, states=40)
     assert checked >= 20, checked
 
 
