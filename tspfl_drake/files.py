@@ -4,7 +4,9 @@ The data is written to a temporary file in the target's folder, flushed and fsyn
 moved over the target with :func:`os.replace` (atomic on POSIX and Windows). An error or a
 Ctrl-C at any point leaves the previous file (if any) untouched and no temporary file behind.
 The file gets the permissions a plain write would give it (the existing file's, else 0666
-less the umask), not the temporary file's private 0600.
+less the umask), not the temporary file's private 0600. A run with several outputs prepares them
+in a staging folder and moves them in together with :func:`publish`; a folder, device or FIFO
+where a file should go is refused (:class:`~tspfl_drake.errors.OutputPathError`), never replaced.
 """
 
 from __future__ import annotations
@@ -63,11 +65,7 @@ def atomic_write(path: str | os.PathLike, data: bytes | str | Callable[[BinaryIO
       OSError: the write itself failed (the target is then unchanged).
     """
     path = Path(path)
-    if path.exists() and not path.is_file():
-        raise OutputPathError(
-            f"cannot write {str(path)!r}: it exists and is not a regular file (a folder or "
-            "device would be replaced)"
-        )
+    _require_replaceable(path)
     output_dir(path.parent)
     tmp: str | None = None
     try:
@@ -90,6 +88,15 @@ def atomic_write(path: str | os.PathLike, data: bytes | str | Callable[[BinaryIO
             except OSError:
                 pass
     return path
+
+
+def _require_replaceable(path: Path) -> None:
+    """Raises :class:`OutputPathError` if ``path`` exists and is not a regular file (replacing
+    a folder, a device such as ``/dev/null`` or a FIFO would destroy it); nothing is written."""
+    if path.exists() and not path.is_file():
+        raise OutputPathError(
+            f"cannot write {str(path)!r}: it exists and is not a regular file; nothing was replaced"
+        )
 
 
 def _file_mode(path: Path) -> int:
@@ -128,12 +135,7 @@ def publish(stage: str | os.PathLike, out: str | os.PathLike, names: list[str]) 
     """
     stage, out = Path(stage), output_dir(out)
     for name in names:
-        target = out / name
-        if target.exists() and not target.is_file():
-            raise OutputPathError(
-                f"cannot write {str(target)!r}: it exists and is not a regular file; "
-                "nothing was replaced"
-            )
+        _require_replaceable(out / name)
     moved = []
     for name in names:
         os.replace(stage / name, out / name)
