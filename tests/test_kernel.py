@@ -378,7 +378,7 @@ def test_pfl_com_task_is_finite_at_the_singular_pivot():
     v = np.array([[0.5, -1.0], [0.0, 0.0]])
     assert np.hypot(*k.com(q)[0]) < 1e-15
     V = np.array([[1.0, 0.0], [0.0, 1.0]])
-    for sigma_th in (SIGMA_TH, 0.0):
+    for sigma_th in (SIGMA_TH, 1e-12):  # σ_min = 0 is below any positive threshold
         tau, sig = k.pfl_com_task(q, v, V, sigma_th)
         assert np.all(np.isfinite(tau)) and sig[0] == 0.0 and sig[1] > 0.0
         q2, v2, ok, ratio = k.pfl_com_task_integrate(q, v, V, 0.05, 2, sigma_th)
