@@ -153,7 +153,7 @@ def swingup(
     from tspfl_drake.errors import ModelParameterError
     from tspfl_drake.files import output_dir
     from tspfl_drake.plan import plan_from_search, resimulate, swingup_meta
-    from tspfl_drake.planner import PlannerConfig, plan_swingup_with_restarts
+    from tspfl_drake.planner import PlannerConfig, check_restarts, plan_swingup_with_restarts
 
     cfg = PlannerConfig.preset(preset)
     if config:
@@ -164,8 +164,7 @@ def swingup(
         raise ModelParameterError(
             f"--torque-limit must be a finite number of N m, got {torque_limit}"
         )
-    if int(restarts) != restarts or restarts < 0:
-        raise ValueError(f"--restarts must be a non-negative integer, got {restarts!r}")
+    check_restarts(restarts)  # before any folder is made
     spec = models.paper_pendulum(cfg.pattern, torque_limit)  # PendulumSpec validates the sign
     plant = models.make_pendulum_plant(spec)
     models.require_actuators(plant, "the swing-up planner")

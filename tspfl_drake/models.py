@@ -69,20 +69,20 @@ def validate_pattern(pattern: object) -> str:
     return pattern
 
 
-def _number(x) -> bool:
+def is_real_number(x) -> bool:
     """A real number: Python or numpy ints and floats, not bool, not a string."""
     return isinstance(x, numbers.Real) and not isinstance(x, bool | np.bool_)
 
 
 def _per_link(name: str, value: float | Sequence[float], n: int, *, positive: bool) -> tuple:
-    if _number(value):
+    if is_real_number(value):
         values = (float(value),) * n
     else:
         if isinstance(value, str | bytes) or not isinstance(value, Sequence | np.ndarray):
             raise ModelParameterError(
                 f"{name} must be a number or a sequence of {n} numbers, got {value!r}"
             )
-        if not all(_number(v) for v in value):
+        if not all(is_real_number(v) for v in value):
             raise ModelParameterError(f"{name} must hold numbers only, got {value!r}")
         values = tuple(float(v) for v in value)
         if len(values) != n:
@@ -135,7 +135,7 @@ class PendulumSpec:
                     f"com_fraction of link {i + 1} must be in [0, 1], got {c}"
                 )
         for label, v in (("torque_limit", self.torque_limit), ("joint_limit", self.joint_limit)):
-            if not (_number(v) and v > 0.0) or math.isnan(v):
+            if not (is_real_number(v) and v > 0.0) or math.isnan(v):
                 raise ModelParameterError(f"{label} must be a positive number or inf, got {v!r}")
             object.__setattr__(self, label, float(v))  # numpy scalars would not go to JSON
         if self.name is not None and not re.fullmatch(r"[A-Za-z0-9_.-]+", str(self.name)):

@@ -17,7 +17,6 @@ swing-up of Sec. VI), and :mod:`tspfl_drake.rear_up` runs it on LittleDog's rear
 """
 
 import math
-import numbers
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -134,13 +133,10 @@ class PlannerConfig:
         from tspfl_drake.models import validate_pattern
 
         validate_pattern(self.pattern)
+        from tspfl_drake.models import is_real_number
 
         def finite(x) -> bool:  # a real number (numpy scalars too), not bool, not NaN/inf
-            return (
-                isinstance(x, numbers.Real)
-                and not isinstance(x, bool | np.bool_)
-                and math.isfinite(x)
-            )
+            return is_real_number(x) and math.isfinite(x)
 
         # Every number finite (NaN fails every comparison below, inf makes the goal or the
         # action grid meaningless), then its range.
@@ -922,6 +918,19 @@ FAILURE_KEYS = (
 )
 
 
+def check_restarts(restarts) -> int:
+    """``restarts`` as an int; raises ``ValueError`` unless it is a non-negative integer."""
+    if not is_int_like(restarts) or restarts < 0:
+        raise ValueError(f"restarts must be a non-negative integer, got {restarts!r}")
+    return int(restarts)
+
+
+def is_int_like(x) -> bool:
+    from tspfl_drake.models import is_real_number
+
+    return is_real_number(x) and float(x).is_integer()
+
+
 def plan_swingup_with_restarts(
     plant,
     config: PlannerConfig,
@@ -941,8 +950,7 @@ def plan_swingup_with_restarts(
     """
     from dataclasses import replace
 
-    if int(restarts) != restarts or restarts < 0:
-        raise ValueError(f"restarts must be a non-negative integer, got {restarts!r}")
+    restarts = check_restarts(restarts)
     failures = []
     for attempt in range(int(restarts) + 1):
         c = replace(config, seed=config.seed + attempt)
