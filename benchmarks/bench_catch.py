@@ -3,6 +3,7 @@
 held by the upright LQR. Prints, per seed with a plan: the bridge's lead and cost, the Riccati
 design time, and how long the COM stays within 0.1 rad of upright over 10 s after the tail ends,
 at nominal masses and with every link 5 % heavier (the controllers keep the nominal model).
+Each seed runs in a forked child process, so a crash in native code costs that seed only.
 
     python benchmarks/bench_catch.py [--pattern PAPAA] [--preset diverse] [--seeds 10]
     python benchmarks/bench_catch.py --pattern PAAAAAAAAA --preset long --torque-limit 8
@@ -14,6 +15,7 @@ at nominal masses and with every link 5 % heavier (the controllers keep the nomi
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import time
 
 from tspfl_drake import models
@@ -50,50 +52,82 @@ def main():
     )
     caught = {1.0: 0, 1.05: 0}
     plans = 0
+    # Each seed runs in a forked child: a crash in native code (Drake's square-root Riccati
+    # segfaults on one PAPAP bridge, see the README's Known limits) loses that seed, not the run.
+    ctx = multiprocessing.get_context("fork")
     for seed in args.seed_list if args.seed_list is not None else range(args.seeds):
-        cfg = PlannerConfig.preset(args.preset, pattern=args.pattern, seed=seed)
-        try:
-            res = plan_swingup(model, cfg)
-            plan = plan_from_search(model, res, meta=swingup_meta(cfg, res, spec))
-        except NoPathFoundError:
-            print(f"{seed:3d}  no plan")
-            continue
-        plans += 1
-        t0 = time.perf_counter()
-        try:
-            br, design = bridged_tvlqr(
-                model,
-                plan,
-                plan_reference(model, plan),
-                lead_steps=tuple(args.leads),
-                duration=(1.5, args.max_tail),
-                samples=args.samples,
-                torque_fraction=args.torque_fraction,
+        receive, send = ctx.Pipe(duplex=False)
+        child = ctx.Process(target=one_seed, args=(args, spec, model, seed, send))
+        child.start()
+        send.close()
+        messages = []
+        while True:
+            try:
+                messages.append(receive.recv())
+            except EOFError:
+                break
+        child.join()
+        planned = any(m[0] == "plan" for m in messages)
+        plans += int(planned)
+        done = [m for m in messages if m[0] == "done"]
+        if done:
+            for scale, ok in done[0][1].items():
+                caught[scale] += int(ok)
+        elif child.exitcode != 0:
+            print(
+                f"{seed:3d}  crashed (exit {child.exitcode}"
+                + (f", signal {-child.exitcode}" if child.exitcode < 0 else "")
+                + f") after {'planning' if planned else 'starting'}: native code (Drake/SNOPT)",
+                flush=True,
             )
-        except BridgeInfeasibleError as e:
-            print(f"{seed:3d}  {plan.duration:5.2f}  bridge infeasible: {e}")
-            continue
-        held = {}
-        for scale in caught:
-            held[scale] = evaluate(
-                br.plan,
-                "tvlqr",
-                mass_scale=scale,
-                tvlqr=design,
-                balance=True,
-                extra_time=args.hold,
-            )["upright_hold_s"]
-            caught[scale] += int(held[scale] >= args.hold - 0.02)
-        print(
-            f"{seed:3d}  {plan.duration:5.2f}  {br.lead_steps:2d} / {br.t_end - br.t_start:4.2f} / "
-            f"{br.max_abs_torque:4.2f} / {br.solve_s:5.1f}  {design.wall_s:5.1f}  "
-            f"{held[1.0]:5.2f}  {held[1.05]:5.2f}   ({time.perf_counter() - t0:.0f} s)",
-            flush=True,
-        )
     print(
         f"held {args.hold:g} s: {caught[1.0]}/{plans} plans at nominal masses, "
         f"{caught[1.05]}/{plans} with 5 % heavier links"
     )
+
+
+def one_seed(args, spec, model, seed, send) -> None:
+    """Plans, bridges and tests one seed; prints its row and sends ``("plan", duration)`` once
+    a plan exists and ``("done", {scale: held})`` at the end through ``send``."""
+    cfg = PlannerConfig.preset(args.preset, pattern=args.pattern, seed=seed)
+    try:
+        res = plan_swingup(model, cfg)
+        plan = plan_from_search(model, res, meta=swingup_meta(cfg, res, spec))
+    except NoPathFoundError:
+        print(f"{seed:3d}  no plan", flush=True)
+        return
+    send.send(("plan", plan.duration))
+    t0 = time.perf_counter()
+    try:
+        br, design = bridged_tvlqr(
+            model,
+            plan,
+            plan_reference(model, plan),
+            lead_steps=tuple(args.leads),
+            duration=(1.5, args.max_tail),
+            samples=args.samples,
+            torque_fraction=args.torque_fraction,
+        )
+    except BridgeInfeasibleError as e:
+        print(f"{seed:3d}  {plan.duration:5.2f}  bridge infeasible: {e}", flush=True)
+        return
+    held = {}
+    for scale in (1.0, 1.05):
+        held[scale] = evaluate(
+            br.plan,
+            "tvlqr",
+            mass_scale=scale,
+            tvlqr=design,
+            balance=True,
+            extra_time=args.hold,
+        )["upright_hold_s"]
+    print(
+        f"{seed:3d}  {plan.duration:5.2f}  {br.lead_steps:2d} / {br.t_end - br.t_start:4.2f} / "
+        f"{br.max_abs_torque:4.2f} / {br.solve_s:5.1f}  {design.wall_s:5.1f}  "
+        f"{held[1.0]:5.2f}  {held[1.05]:5.2f}   ({time.perf_counter() - t0:.0f} s)",
+        flush=True,
+    )
+    send.send(("done", {scale: h >= args.hold - 0.02 for scale, h in held.items()}))
 
 
 if __name__ == "__main__":
