@@ -114,10 +114,8 @@ def _bad_field(path, schema) -> str | None:
         if f.name in raw:
             want, value = hints[f.name], raw[f.name]
             if not fits(value, want):
-                name = getattr(want, "__name__", str(want))
-                return f"field '{f.name}' must be {want if '[' in str(want) else name}, got " + (
-                    f"{value!r} ({type(value).__name__})"
-                )
+                shown = str(want) if typing.get_origin(want) else want.__name__  # list[float]
+                return f"field '{f.name}' must be {shown}, got {value!r} ({type(value).__name__})"
     return None
 
 

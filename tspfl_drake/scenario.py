@@ -648,8 +648,10 @@ def run(
 
     path = Path(path)
     sc = load(path)
+    from tspfl_drake.models import is_real_number
+
     if duration is not None and not (
-        isinstance(duration, int | float) and math.isfinite(duration) and duration > 0
+        is_real_number(duration) and math.isfinite(duration) and duration > 0
     ):
         raise ScenarioError(
             f"{path}: the duration override must be a positive number of seconds, got {duration!r}"
