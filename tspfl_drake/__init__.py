@@ -3,16 +3,24 @@
 Implements Shkolnik & Tedrake, "High-Dimensional Underactuated Motion Planning via Task Space
 Control" (IROS 2008): a TS-PFL controller (Theorems 1 and 2) as a Drake LeafSystem, task-space
 planners (Algorithms 1 and 2) and the robot models of the paper.
+
+Layers, each importing only those below it (an import-linter contract in ``pyproject.toml``
+keeps it so): ``robots`` < ``control`` < ``planning`` < ``execution`` | ``rear_up`` <
+``scenarios`` < ``cli``; ``errors``, ``files`` and ``values`` are shared by all.
 """
 
-from tspfl_drake.errors import (  # noqa: F401
+from tspfl_drake import task_space
+from tspfl_drake.control.pfl import TaskSpacePFL
+from tspfl_drake.errors import (
     MissingDependencyError,
     ModelParameterError,
     NoActuatorsError,
     NonFiniteStateError,
+    NonFiniteTorqueError,
     NoPathFoundError,
     PatternError,
     PlanFileError,
+    PlanModelMismatchError,
     RankLossError,
     ScenarioError,
     TspflError,
@@ -20,11 +28,20 @@ from tspfl_drake.errors import (  # noqa: F401
 
 __version__ = "0.1.0"
 
-
-def __getattr__(name):
-    # Lazy so that `import tspfl_drake` stays cheap and free of import cycles.
-    if name == "TaskSpacePFL":
-        from tspfl_drake.pfl import TaskSpacePFL
-
-        return TaskSpacePFL
-    raise AttributeError(f"module 'tspfl_drake' has no attribute {name!r}")
+__all__ = [
+    "MissingDependencyError",
+    "ModelParameterError",
+    "NoActuatorsError",
+    "NonFiniteStateError",
+    "NonFiniteTorqueError",
+    "NoPathFoundError",
+    "PatternError",
+    "PlanFileError",
+    "PlanModelMismatchError",
+    "RankLossError",
+    "ScenarioError",
+    "TaskSpacePFL",
+    "TspflError",
+    "__version__",
+    "task_space",
+]

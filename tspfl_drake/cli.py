@@ -10,17 +10,37 @@ tspfl diagram diagrams/NAME.yaml --out FILE.svg
 from __future__ import annotations
 
 import argparse
+import math
 import sys
+import time
+from dataclasses import asdict, replace
+
+import numpy as np
+from pydrake.geometry import Meshcat
+from pydrake.multibody.plant import MultibodyPlant
+from tqdm import tqdm
+
+from tspfl_drake import scenarios
+from tspfl_drake.control.task_space import ComAngleLength
+from tspfl_drake.errors import ModelParameterError, TspflError
+from tspfl_drake.execution import figures
+from tspfl_drake.files import output_dir, write_json
+from tspfl_drake.planning.config import PRESETS, PlannerConfig
+from tspfl_drake.planning.plan import plan_from_search, swingup_meta
+from tspfl_drake.planning.resim import resimulate
+from tspfl_drake.planning.swingup import check_restarts, plan_swingup_with_restarts
+from tspfl_drake.robots import littledog_sagittal
+from tspfl_drake.robots.actuation import joint_pattern, require_actuators
+from tspfl_drake.robots.littledog import add_littledog
+from tspfl_drake.robots.loading import make_pendulum_plant
+from tspfl_drake.robots.pendulum import paper_pendulum, shipped_specs
+from tspfl_drake.scenarios.checks import load_planner_config
 
 
 def models_table(out=None) -> list[dict]:
     """Loads every shipped model and prints a summary table (to ``out``, default the current
     ``sys.stdout``); returns its rows."""
     out = sys.stdout if out is None else out
-    from pydrake.multibody.plant import MultibodyPlant
-
-    from tspfl_drake import models
-
     rows = []
 
     def row(name, plant):
@@ -32,7 +52,7 @@ def models_table(out=None) -> list[dict]:
         rows.append(
             dict(
                 model=name,
-                pattern=models.joint_pattern(plant)
+                pattern=joint_pattern(plant)
                 if plant.num_positions() == plant.num_velocities()
                 else "floating",
                 positions=plant.num_positions(),
@@ -43,14 +63,12 @@ def models_table(out=None) -> list[dict]:
             )
         )
 
-    for stem, spec in models.shipped_specs().items():
-        row(f"pendulum/{stem}", models.make_pendulum_plant(spec))
+    for stem, spec in shipped_specs().items():
+        row(f"pendulum/{stem}", make_pendulum_plant(spec))
     try:
-        from tspfl_drake import littledog
-
-        row("littledog/sagittal", littledog.make_littledog_sagittal_plant())
+        row("littledog/sagittal", littledog_sagittal.make_littledog_sagittal_plant())
         plant = MultibodyPlant(1e-3)
-        littledog.add_littledog(plant, ground=False)
+        add_littledog(plant, ground=False)
         plant.Finalize()
         row("littledog/LittleDog (3-D)", plant)
     except ImportError as e:  # pragma: no cover - reported, not fatal, for the table
@@ -61,62 +79,6 @@ def models_table(out=None) -> list[dict]:
     for r in rows:
         print("  ".join(str(r[k]).ljust(widths[k]) for k in keys), file=out)
     return rows
-
-
-def load_planner_config(path, defaults):
-    """PlannerConfig from YAML (unknown keys and wrong types raise ScenarioError naming them)."""
-    from pathlib import Path
-
-    from pydrake.common.yaml import yaml_load_typed
-
-    from tspfl_drake.errors import ScenarioError
-
-    path = Path(path)
-    if not path.is_file():
-        raise ScenarioError(f"{path}: no such planner config file")
-    import yaml
-
-    try:
-        cfg = yaml_load_typed(schema=type(defaults), filename=str(path), defaults=defaults)
-    except (RuntimeError, ValueError, TypeError, yaml.YAMLError) as e:
-        raise ScenarioError(f"{path}: {_bad_field(path, type(defaults)) or e}") from None
-    try:
-        return cfg.validate()
-    except ValueError as e:
-        raise ScenarioError(f"{path}: {e}") from None
-
-
-def _bad_field(path, schema) -> str | None:
-    """Names the first field of ``path`` whose value does not convert to its schema type."""
-    import dataclasses
-    import typing
-
-    from pydrake.common.yaml import yaml_load
-
-    try:
-        raw = yaml_load(filename=str(path))
-    except Exception:  # noqa: BLE001 - not YAML at all: let the caller report the parser's error
-        return None
-    if not isinstance(raw, dict):
-        return f"expected a mapping of {schema.__name__} fields, got {type(raw).__name__}"
-    hints = typing.get_type_hints(schema)
-
-    def fits(value, want) -> bool:
-        origin = typing.get_origin(want)
-        if origin in (list, tuple):  # e.g. list[float]: a sequence of the element type
-            (item,) = typing.get_args(want)[:1] or (object,)
-            return isinstance(value, list | tuple) and all(fits(v, item) for v in value)
-        if want in (int, float) and isinstance(value, bool):
-            return False
-        return isinstance(value, want) or (want is float and isinstance(value, int))
-
-    for f in dataclasses.fields(schema):
-        if f.name in raw:
-            want, value = hints[f.name], raw[f.name]
-            if not fits(value, want):
-                shown = str(want) if typing.get_origin(want) else want.__name__  # list[float]
-                return f"field '{f.name}' must be {shown}, got {value!r} ({type(value).__name__})"
-    return None
 
 
 def swingup(
@@ -140,19 +102,6 @@ def swingup(
     recorded in the plan's problem and used by Drake's verification.
     """
     stream = sys.stdout if stream is None else stream
-    import math
-    import time
-    from dataclasses import asdict, replace
-
-    import numpy as np
-    from tqdm import tqdm
-
-    from tspfl_drake import models, viz
-    from tspfl_drake.errors import ModelParameterError
-    from tspfl_drake.files import output_dir
-    from tspfl_drake.plan import plan_from_search, resimulate, swingup_meta
-    from tspfl_drake.planner import PlannerConfig, check_restarts, plan_swingup_with_restarts
-
     cfg = PlannerConfig.preset(preset)
     if config:
         cfg = load_planner_config(config, cfg)
@@ -163,9 +112,9 @@ def swingup(
             f"--torque-limit must be a finite number of N m, got {torque_limit}"
         )
     check_restarts(restarts)  # before any folder is made
-    spec = models.paper_pendulum(cfg.pattern, torque_limit)  # PendulumSpec validates the sign
-    plant = models.make_pendulum_plant(spec)
-    models.require_actuators(plant, "the swing-up planner")
+    spec = paper_pendulum(cfg.pattern, torque_limit)  # PendulumSpec validates the sign
+    plant = make_pendulum_plant(spec)
+    require_actuators(plant, "the swing-up planner")
     # Only now, with every input checked, the output folder (a failed start leaves none).
     out = output_dir(out if out is not None else f"out/swingup_{cfg.pattern}")
     t0 = time.perf_counter()
@@ -221,7 +170,7 @@ def swingup(
             final_com_angle_error=None,
             resim=None,
         )
-        _write_json(out / "report.json", report)
+        write_json(out / "report.json", report)
         print(
             f"no plan found for {cfg.pattern} (seeds {tried}); see {out / 'report.json'}",
             file=stream,
@@ -248,16 +197,14 @@ def swingup(
         final_com_distance=float(plan.y[-1, 1]),
         resim=rs.summary(),
     )
-    _write_json(out / "report.json", report)
+    write_json(out / "report.json", report)
     # COM angle and length over time, planned vs Drake's re-simulation (like Fig. 4).
-    from tspfl_drake.task_space import ComAngleLength
-
     task, ctx = ComAngleLength(plant), plant.CreateDefaultContext()
     y_rs = []
     for x in rs.x:
         plant.SetPositionsAndVelocities(ctx, x)
         y_rs.append(task.EvalY(plant, ctx))
-    viz.plot_com(
+    figures.plot_com(
         [
             (f"{cfg.pattern} planned", plan.t, plan.y),
             (f"{cfg.pattern} Drake re-simulation", rs.t, np.array(y_rs)),
@@ -277,24 +224,14 @@ def swingup(
     return report
 
 
-def _write_json(path, data) -> None:
-    from tspfl_drake.files import write_json
-
-    write_json(path, data)
-
-
 def run_scenario(args) -> int:
     """``tspfl run``: runs a scenario; with ``--meshcat`` live at real time, then waits."""
-    from tspfl_drake import scenario
-
     meshcat = None
     if args.meshcat or args.html:
-        from pydrake.geometry import Meshcat
-
         meshcat = Meshcat()
         if args.meshcat:
             print(f"Meshcat: {meshcat.web_url()}", flush=True)
-    scenario.run(
+    scenarios.run(
         args.scenario,
         out=args.out,
         meshcat=meshcat,
@@ -308,8 +245,6 @@ def run_scenario(args) -> int:
 
 
 def main(argv=None) -> int:
-    from tspfl_drake.errors import TspflError
-
     ap = argparse.ArgumentParser(
         prog="tspfl",
         description="Task-space PFL on Drake. With no "
@@ -328,8 +263,6 @@ def main(argv=None) -> int:
     sw.add_argument("--seed", type=int, default=None, help="(default: the config's, else 0)")
     sw.add_argument("--restarts", type=int, default=0, help="retry with the next seeds")
     sw.add_argument("--config", default=None, help="PlannerConfig YAML (yaml_load_typed)")
-    from tspfl_drake.planner import PRESETS
-
     sw.add_argument("--preset", default="tuned", choices=sorted(PRESETS))
     sw.add_argument(
         "--torque-limit",
@@ -371,9 +304,7 @@ def main(argv=None) -> int:
         if args.command == "run":
             return run_scenario(args)
         if args.command == "diagram":
-            from tspfl_drake import scenario
-
-            path = scenario.render_diagram(args.scenario, args.out)
+            path = scenarios.render_diagram(args.scenario, args.out)
             print(f"wrote {path}")
             return 0
     except (TspflError, ValueError, OSError) as e:

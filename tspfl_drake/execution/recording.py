@@ -38,6 +38,7 @@ from pydrake.geometry import Meshcat, MeshcatAnimation
 from pydrake.math import RigidTransform
 
 from tspfl_drake.errors import BrowserNotFoundError, RecordingError, ScreenshotError
+from tspfl_drake.files import atomic_write
 
 __all__ = [
     "BROWSER_CANDIDATES",
@@ -170,8 +171,6 @@ def set_planar_camera(
 
 def _atomic_write(path: str | os.PathLike, data: bytes | str, *, what: str) -> Path:
     """:func:`tspfl_drake.files.atomic_write`, its errors as :class:`RecordingError`."""
-    from tspfl_drake.files import atomic_write
-
     path = Path(path)
     if not path.parent.is_dir():  # a recording never creates folders
         raise RecordingError(f"cannot write {what} to {str(path)!r}: no folder {path.parent}")

@@ -29,6 +29,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from pydrake.systems.analysis import SimulatorConfig
 from pydrake.systems.controllers import (
     FiniteHorizonLinearQuadraticRegulator,
     FiniteHorizonLinearQuadraticRegulatorOptions,
@@ -37,9 +38,9 @@ from pydrake.systems.controllers import (
 from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.trajectories import PiecewisePolynomial
 
-from tspfl_drake.balance import upright_lqr, wrapped_error
+from tspfl_drake.control.balance import upright_lqr, wrapped_error
 from tspfl_drake.errors import NonFiniteStateError
-from tspfl_drake.models import require_actuators
+from tspfl_drake.robots.actuation import require_actuators
 
 
 @dataclass
@@ -132,8 +133,6 @@ def design_tvlqr(
       ValueError: for non-positive weights or accuracy, or an unknown ``final_cost``;
       NoActuatorsError: if the model has no actuators.
     """
-    from pydrake.systems.analysis import SimulatorConfig
-
     if not (riccati_accuracy > 0 and math.isfinite(riccati_accuracy)):
         raise ValueError(f"riccati_accuracy must be positive, got {riccati_accuracy!r}")
     Q, R, Qf = _weights(model, q_weight, v_weight, r_weight, final_cost)
@@ -171,16 +170,6 @@ def plan_tvlqr(model, reference, **weights) -> PlanTvlqr:
         )
     x0 = reference.state_trajectory(model)
     return design_tvlqr(model, x0, reference.u_trajectory(), **weights)
-
-
-def bridged_tvlqr(model, plan, reference=None, *, weights: dict | None = None, **bridge):
-    """:func:`~tspfl_drake.bridge.bridge_to_upright`, then :func:`design_tvlqr` along the
-    bridged nominal. Returns ``(bridge, design)``; execute with ``build_plan_tracking(
-    plan=bridge.plan, mode="tvlqr", tvlqr=design, balance=True)``."""
-    from tspfl_drake.bridge import bridge_to_upright
-
-    br = bridge_to_upright(model, plan, reference, **bridge)
-    return br, design_tvlqr(model, br.x, br.u, **(weights or {}))
 
 
 class TvlqrController(LeafSystem):

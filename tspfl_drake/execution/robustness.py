@@ -11,18 +11,18 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from tspfl_drake import models
-from tspfl_drake.diagrams import (
-    PlanReference,
+from tspfl_drake.execution.plan_tracking import (
     StateNoise,
     build_plan_tracking,
-    plan_reference,
     simulate_plan_tracking,
 )
-from tspfl_drake.plan import Plan
+from tspfl_drake.planning.plan import Plan
+from tspfl_drake.planning.reference import PlanReference, plan_reference
+from tspfl_drake.robots.loading import make_pendulum_plant
+from tspfl_drake.robots.pendulum import PendulumSpec
 
 
-def scaled_masses(spec: models.PendulumSpec, mass_scale: float) -> models.PendulumSpec:
+def scaled_masses(spec: PendulumSpec, mass_scale: float) -> PendulumSpec:
     """``spec`` with every link's mass and rotational inertia multiplied by ``mass_scale``."""
     if not mass_scale > 0:
         raise ValueError(f"mass_scale must be positive, got {mass_scale!r}")
@@ -48,7 +48,7 @@ def evaluate(
     """Executes ``plan`` in ``mode`` on the perturbed plant; returns the run's summary dict."""
     spec = plan.pendulum_spec()
     if reference is None:
-        reference = plan_reference(models.make_pendulum_plant(spec), plan)
+        reference = plan_reference(make_pendulum_plant(spec), plan)
     systems = build_plan_tracking(
         plan=plan,
         mode=mode,

@@ -26,10 +26,16 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from pydrake.planning import DirectCollocation
+from pydrake.solvers import SnoptSolver
 from pydrake.trajectories import PiecewisePolynomial
 
+from tspfl_drake.control.task_space import ComAngleLength
 from tspfl_drake.errors import TspflError
-from tspfl_drake.plan import FORMAT_VERSION, Plan, check_plant_matches
+from tspfl_drake.planning.plan import FORMAT_VERSION, Plan
+from tspfl_drake.planning.reference import plan_reference
+from tspfl_drake.planning.resim import check_plant_matches
+from tspfl_drake.robots.actuation import joint_pattern
 
 
 class BridgeInfeasibleError(TspflError, RuntimeError):
@@ -78,8 +84,6 @@ def collocation(
     torques within ``torque_fraction`` of the effort limits and the limited joints within their
     limits less ``joint_margin`` at every knot (between knots nothing is constrained, hence the
     margin). Boundary conditions and costs are the caller's."""
-    from pydrake.planning import DirectCollocation
-
     lo_T, hi_T = duration
     dc = DirectCollocation(
         model,
@@ -137,10 +141,6 @@ def bridge_to_upright(
       PlanModelMismatchError: ``model``'s effort limits are not the plan's torque limit.
       ValueError: for out-of-range arguments.
     """
-    from pydrake.solvers import SnoptSolver
-
-    from tspfl_drake.diagrams import plan_reference
-
     lo_T, hi_T = (float(d) for d in duration)
     if not (0 < lo_T <= hi_T) or samples < 3 or not (0 < torque_fraction <= 1) or zoh < 1:
         raise ValueError(
@@ -230,9 +230,6 @@ def collocation_plan(model, h, X, utraj, zoh: int, meta: dict) -> Plan:
     """A Plan from a collocation solution (knot times ``h``, knot states ``X``, input
     trajectory ``utraj``): the input sampled at the midpoints of ``zoh`` equal sub-intervals
     of every knot interval and held there; no task commands (``v`` = 0)."""
-    from tspfl_drake.models import joint_pattern
-    from tspfl_drake.task_space import ComAngleLength
-
     t_u = np.concatenate(
         [np.linspace(h[i], h[i + 1], zoh + 1)[:-1] for i in range(len(h) - 1)] + [h[-1:]]
     )

@@ -11,6 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from tspfl_drake.files import save_figure  # noqa: E402
+from tspfl_drake.robots.actuation import joint_pattern  # noqa: E402
 
 
 def chain_points(plant, context) -> np.ndarray:
@@ -40,8 +41,6 @@ def snapshot_strip(
     ctx = plant.CreateDefaultContext()
     nq = plant.num_positions()
     idx = np.linspace(0, len(times) - 1, count).round().astype(int)
-    from tspfl_drake.models import joint_pattern
-
     pattern = joint_pattern(plant)
     fig, axes = plt.subplots(1, count, figsize=(1.6 * count, 2.2), squeeze=False)
     reach = None

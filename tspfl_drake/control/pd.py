@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
+from tspfl_drake.robots.actuation import actuated_velocity_mask
+
 
 def _gain(k, p: int, name: str) -> np.ndarray:
     K = np.asarray(k, dtype=float)
@@ -90,8 +92,6 @@ class PosturePD(LeafSystem):
 
     def __init__(self, plant, q2_nominal, *, kp: float, kd: float):
         super().__init__()
-        from tspfl_drake.models import actuated_velocity_mask
-
         self._idx = np.flatnonzero(actuated_velocity_mask(plant))
         self._nq = plant.num_positions()
         self._q2 = np.asarray(q2_nominal, dtype=float).reshape(len(self._idx))
@@ -129,8 +129,6 @@ class PostureTrackingPD(LeafSystem):
 
     def __init__(self, plant, *, kp: float, kd: float):
         super().__init__()
-        from tspfl_drake.models import actuated_velocity_mask
-
         self._idx = np.flatnonzero(actuated_velocity_mask(plant))
         self._nq = plant.num_positions()
         self._kp, self._kd = float(kp), float(kd)

@@ -10,7 +10,7 @@ The planner never evaluates dynamics itself; it asks a :class:`RolloutModel` for
   stage and the task command held (the other reading of Algorithm 1);
 
 each returning the child states and a validity flag (joint limits at every sub-step, finite).
-:class:`KernelRollout` is the fast one (numba, :mod:`tspfl_drake.kernel`); :class:`PlantRollout`
+:class:`KernelRollout` is the fast one (numba, :mod:`tspfl_drake.planning.kernel`); :class:`PlantRollout`
 evaluates everything through the MultibodyPlant itself and serves as the reference in tests.
 Both integrate with classic RK4 in ``substeps`` equal steps per Δt; ``tests/test_rollout.py``
 shows them equal and measures their error against Drake's Simulator.
@@ -20,9 +20,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from tspfl_drake.kernel import PlanarChainKernel
-from tspfl_drake.pfl import DEFAULT_SIGMA_THRESHOLD, PlantTerms, solve_tspfl
-from tspfl_drake.task_space import ComAngleLength
+from tspfl_drake.control.pfl import DEFAULT_SIGMA_THRESHOLD, PlantTerms, solve_tspfl
+from tspfl_drake.control.task_space import ComAngleLength
+from tspfl_drake.planning.kernel import PlanarChainKernel
 
 
 class RolloutModel:

@@ -15,9 +15,9 @@ from pydrake.common.value import AbstractValue
 from pydrake.multibody.tree import MultibodyForces
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
+from tspfl_drake.control.task_space import TaskSpace
 from tspfl_drake.errors import NonFiniteStateError, NonFiniteTorqueError, RankLossError
-from tspfl_drake.models import actuated_velocity_mask, require_actuators
-from tspfl_drake.task_space import TaskSpace
+from tspfl_drake.robots.actuation import actuated_velocity_mask, require_actuators
 
 #: Default σ_min threshold of J̄ below which the pseudo-inverse is damped (or the policy raises).
 #: J̄ of the COM angle+length task of the paper's 5-link chain has singular values of order

@@ -18,9 +18,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from pydrake.systems.controllers import LinearQuadraticRegulator
 from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.primitives import Linearize
 
-from tspfl_drake.models import require_actuators
+from tspfl_drake.control.task_space import ComAngleLength
+from tspfl_drake.robots.actuation import require_actuators
 
 
 @dataclass
@@ -101,9 +104,6 @@ def upright_lqr(plant, *, q_weight: float = 10.0, v_weight: float = 1.0, r_weigh
       :class:`UprightLqr`. For an uncontrollable linearization K is all zeros and
       ``controllable`` is False (Drake's Riccati solver would fail).
     """
-    from pydrake.systems.controllers import LinearQuadraticRegulator
-    from pydrake.systems.primitives import Linearize
-
     require_actuators(plant, "the balance LQR")
     n, nu = plant.num_positions(), plant.num_actuators()
     x_star = upright_state(plant)
@@ -205,8 +205,6 @@ class TimeSwitch(LeafSystem):
 
 def com_angle_error(plant, xs: np.ndarray) -> np.ndarray:
     """Wrapped COM angle from upright (rad) for each state row (ComAngleLength's y[0])."""
-    from tspfl_drake.task_space import ComAngleLength
-
     task, ctx = ComAngleLength(plant), plant.CreateDefaultContext()
     out = np.empty(len(xs))
     for i, x in enumerate(xs):
@@ -220,36 +218,3 @@ def hold_time(t: np.ndarray, error: np.ndarray, tol: float = 0.1) -> float:
     """Time from t[0] until ``error`` first exceeds ``tol`` (the whole span if it never does)."""
     bad = np.flatnonzero(np.asarray(error) > tol)
     return float((t[bad[0]] if bad.size else t[-1]) - t[0])
-
-
-def simulate_balance(spec, x0, duration: float, *, lqr: UprightLqr | None = None, **weights):
-    """Plant + :class:`BalanceController` alone, from ``x0`` for ``duration`` s.
-
-    Returns ``(t, x, u)`` logged every 10 ms (u is the clamped torque). Used to judge the catch
-    from a plan's actual end state.
-    """
-    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
-    from pydrake.systems.analysis import Simulator
-    from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import LogVectorOutput
-
-    from tspfl_drake import models
-
-    builder = DiagramBuilder()
-    plant, _ = AddMultibodyPlantSceneGraph(builder, 0.0)
-    models.add_pendulum(plant, spec)
-    plant.Finalize()
-    lqr = lqr or upright_lqr(plant, **weights)
-    ctrl = builder.AddNamedSystem("balance_lqr", BalanceController(lqr))
-    builder.Connect(plant.get_state_output_port(), ctrl.get_input_port())
-    builder.Connect(ctrl.get_output_port(), plant.get_actuation_input_port())
-    xlog = LogVectorOutput(plant.get_state_output_port(), builder, 0.01)
-    ulog = LogVectorOutput(ctrl.get_output_port(), builder, 0.01)
-    diagram = builder.Build()
-    sim = Simulator(diagram)
-    ctx = sim.get_mutable_context()
-    plant.SetPositionsAndVelocities(plant.GetMyMutableContextFromRoot(ctx), x0)
-    sim.get_mutable_integrator().set_target_accuracy(1e-8)
-    sim.AdvanceTo(float(duration))
-    xl = xlog.FindLog(ctx)
-    return xl.sample_times().copy(), xl.data().T.copy(), ulog.FindLog(ctx).data().T.copy()

@@ -1,205 +1,57 @@
-"""Diagram builders: plant + controller + trajectory source (+ balance, noise, Meshcat, logs).
-
-* :func:`build_task_tracking`: any task y = f(q) tracking a given y_d(t) (the Acrobot of Fig. 2).
-* :func:`build_plan_tracking`: follow a :class:`~tspfl_drake.plan.Plan` in one of four modes,
+"""Plan tracking: the diagram that executes a :class:`~tspfl_drake.planning.plan.Plan`, and its
+simulation. :func:`build_plan_tracking` follows the plan in one of four modes,
 
   - ``"task"``: ``TrajectorySource`` of the plan's y_d (with ẏ_d, ÿ_d) → :class:`TaskSpacePD`
-    → :class:`TaskSpacePFL` → plant;
+    → :class:`TaskSpacePFL` → plant, the plan's joint motion as Theorem 2's null-space task;
   - ``"joint"``: the plan's actuated-joint trajectory → Drake's ``PidController`` (PD) on the
     actuated joints, plus the plan's feedforward torque (position-controlled robots);
   - ``"open_loop"``: replay of the plan's ``u``;
-  - ``"tvlqr"``: time-varying LQR along the plan (:mod:`tspfl_drake.tvlqr`, Drake's
+  - ``"tvlqr"``: time-varying LQR along the plan (:mod:`tspfl_drake.control.tvlqr`, Drake's
     ``FiniteHorizonLinearQuadraticRegulator``), the plan's torque plus K(t) times the state
     error;
 
-  optionally switching to the LQR :class:`~tspfl_drake.balance.BalanceController` when the plan
-  ends, with Gaussian state-measurement noise, and with a simulated plant that differs from the
-  controller's model (robustness studies).
+optionally switching to the LQR :class:`~tspfl_drake.control.balance.BalanceController` when
+the plan ends, with Gaussian state-measurement noise, and with a simulated plant that differs
+from the controller's model (robustness studies). :func:`simulate_plan_tracking` runs it in
+Drake's Simulator and returns the logs (:class:`TrackingRun`).
 
 Library code never starts Meshcat: pass one in (``meshcat=Meshcat()``) to visualize.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import time
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.common import RandomDistribution
+from pydrake.common import RandomDistribution, RandomGenerator
 from pydrake.geometry import Meshcat
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.controllers import PidController
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput, TrajectorySource, VectorLogSink
-from pydrake.trajectories import PiecewisePolynomial, Trajectory
+from pydrake.systems.primitives import (
+    Adder,
+    Gain,
+    LogVectorOutput,
+    RandomSource,
+    Saturation,
+    TrajectorySource,
+    VectorLogSink,
+)
 
-from tspfl_drake import models
-from tspfl_drake.pd import PosturePD, PostureTrackingPD, TaskSpacePD
-from tspfl_drake.pfl import TaskSpacePFL
-from tspfl_drake.plan import Plan, check_plant_matches, resimulate
-from tspfl_drake.task_space import TaskOutput, TaskSpace
-
-
-@dataclass
-class TrackingSystems:
-    """Handles into a built tracking diagram."""
-
-    diagram: Diagram
-    plant: MultibodyPlant
-    controller: TaskSpacePFL
-    pd: TaskSpacePD
-    task: TaskSpace
-    state_log: VectorLogSink
-    actuation_log: VectorLogSink
-    y_log: VectorLogSink
-    effort_ratio_log: VectorLogSink
-    visualizer: object | None = None
-
-
-def add_visualizer(builder, scene_graph, meshcat: Meshcat | None):
-    """Adds a MeshcatVisualizer if ``meshcat`` is given; returns it (or None)."""
-    if meshcat is None:
-        return None
-    from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
-
-    params = MeshcatVisualizerParams(role=Role.kIllustration)
-    return MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, params)
-
-
-def build_task_tracking(
-    *,
-    spec: models.PendulumSpec | str,
-    task_factory: Callable[[MultibodyPlant], TaskSpace],
-    y_desired: Trajectory,
-    kp,
-    kd,
-    wrap_angles=(),
-    controller_options: dict | None = None,
-    posture: tuple | None = None,
-    meshcat: Meshcat | None = None,
-    publish_period: float = 0.01,
-) -> TrackingSystems:
-    """TrajectorySource(y_d, ẏ_d, ÿ_d) → TaskSpacePD → TaskSpacePFL → plant, with logs.
-
-    Args:
-      spec: the pendulum (pattern string or PendulumSpec).
-      task_factory: builds the task space from the finalized plant.
-      y_desired: desired task trajectory (p rows); must be twice differentiable.
-      kp, kd: PD gains (see :class:`TaskSpacePD`).
-      wrap_angles: task outputs whose error is wrapped to [-π, π).
-      controller_options: keyword options of :class:`TaskSpacePFL`.
-      posture: optional ``(q2_nominal, kp, kd)``: a :class:`PosturePD` secondary task wired to
-        the controller's ``q2dd_ref`` (Theorem 2's null space).
-      meshcat: if given, a MeshcatVisualizer is added.
-      publish_period: logging period, in s.
-    """
-    builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
-    models.add_pendulum(plant, spec)
-    plant.Finalize()
-    task = task_factory(plant)
-    ctrl = builder.AddNamedSystem("tspfl", TaskSpacePFL(plant, task, **(controller_options or {})))
-    pd = builder.AddNamedSystem(
-        "task_pd", TaskSpacePD(task.p, kp=kp, kd=kd, wrap_angles=wrap_angles)
-    )
-    source = builder.AddNamedSystem(
-        "y_desired", TrajectorySource(y_desired, output_derivative_order=2)
-    )
-    builder.Connect(plant.get_state_output_port(), ctrl.GetInputPort("state"))
-    builder.Connect(ctrl.GetOutputPort("actuation"), plant.get_actuation_input_port())
-    builder.Connect(ctrl.GetOutputPort("y"), pd.GetInputPort("y"))
-    builder.Connect(ctrl.GetOutputPort("ydot"), pd.GetInputPort("ydot"))
-    builder.Connect(source.get_output_port(), pd.GetInputPort("desired"))
-    builder.Connect(pd.GetOutputPort("v_desired"), ctrl.GetInputPort("v_desired"))
-    if posture is not None:
-        q2n, pkp, pkd = posture
-        post = builder.AddNamedSystem("posture", PosturePD(plant, q2n, kp=pkp, kd=pkd))
-        builder.Connect(plant.get_state_output_port(), post.GetInputPort("state"))
-        builder.Connect(post.GetOutputPort("q2dd_ref"), ctrl.GetInputPort("q2dd_ref"))
-    logs = dict(
-        state_log=LogVectorOutput(plant.get_state_output_port(), builder, publish_period),
-        actuation_log=LogVectorOutput(ctrl.GetOutputPort("actuation"), builder, publish_period),
-        y_log=LogVectorOutput(ctrl.GetOutputPort("y"), builder, publish_period),
-        effort_ratio_log=LogVectorOutput(
-            ctrl.GetOutputPort("effort_ratio"), builder, publish_period
-        ),
-    )
-    vis = add_visualizer(builder, scene_graph, meshcat)
-    diagram = builder.Build()
-    diagram.set_name("task_space_tracking")
-    return TrackingSystems(
-        diagram=diagram, plant=plant, controller=ctrl, pd=pd, task=task, visualizer=vis, **logs
-    )
-
-
-# --------------------------------------------------------------------------------------------
-# Plan tracking
-
-
-@dataclass
-class PlanReference:
-    """A plan sampled densely by Drake's open-loop re-simulation (the reference to track).
-
-    Attributes:
-      t: sample times (s), ``samples_per_step`` per plan interval.
-      x: states [q, v] at ``t``.
-      y, ydot: COM angle+length task output and its rate at ``t``.
-      plan: the plan itself (its ``u`` is the feedforward).
-    """
-
-    t: np.ndarray
-    x: np.ndarray
-    y: np.ndarray
-    ydot: np.ndarray
-    plan: Plan
-
-    @property
-    def duration(self) -> float:
-        return float(self.t[-1] - self.t[0])
-
-    def y_trajectory(self) -> PiecewisePolynomial:
-        """y_d(t): cubic Hermite through the exact y and ẏ samples (ÿ_d piecewise linear)."""
-        return PiecewisePolynomial.CubicHermite(self.t, self.y.T, self.ydot.T)
-
-    def joint_trajectory(self, indices) -> PiecewisePolynomial:
-        """q_d(t) of the given position indices: cubic Hermite through q and q̇."""
-        n = self.x.shape[1] // 2
-        idx = np.asarray(indices, dtype=int)
-        return PiecewisePolynomial.CubicHermite(self.t, self.x[:, idx].T, self.x[:, n + idx].T)
-
-    def state_trajectory(self, model, until: float | None = None) -> PiecewisePolynomial:
-        """x(t) up to ``until`` (default: the end): cubic Hermite through the sampled states,
-        with ``model``'s own time derivatives under the plan's torques at every sample."""
-        stop = self.t[-1] if until is None else until
-        sel = self.t <= stop + 1e-9
-        u = self.u_trajectory()
-        ctx = model.CreateDefaultContext()
-        xdot = []
-        for t, x in zip(self.t[sel], self.x[sel]):
-            model.SetPositionsAndVelocities(ctx, x)
-            model.get_actuation_input_port().FixValue(ctx, u.value(t).ravel())
-            xdot.append(model.EvalTimeDerivatives(ctx).CopyToVector())
-        return PiecewisePolynomial.CubicHermite(self.t[sel], self.x[sel].T, np.array(xdot).T)
-
-    def u_trajectory(self) -> PiecewisePolynomial:
-        """The plan's torques, held on [t_u[i], t_u[i+1]) (zero-order hold)."""
-        u = self.plan.u
-        return PiecewisePolynomial.ZeroOrderHold(self.plan.t_u, np.vstack([u, u[-1:]]).T)
-
-
-def plan_reference(plant, plan: Plan, *, samples_per_step: int = 10) -> PlanReference:
-    """Samples ``plan`` by re-simulating it open loop in Drake (:func:`resimulate`)."""
-    from tspfl_drake.task_space import ComAngleLength
-
-    rs = resimulate(plant, plan, samples_per_step=samples_per_step)
-    task, ctx = ComAngleLength(plant), plant.CreateDefaultContext()
-    n = plant.num_positions()
-    ys, yds = [], []
-    for x in rs.x:
-        plant.SetPositionsAndVelocities(ctx, x)
-        y, J, _ = task.Eval(plant, ctx)
-        ys.append(y)
-        yds.append(J @ x[n:])
-    return PlanReference(t=rs.t, x=rs.x, y=np.array(ys), ydot=np.array(yds), plan=plan)
+from tspfl_drake.control.balance import BalanceController, TimeSwitch, hold_time, upright_lqr
+from tspfl_drake.control.pd import PosturePD, PostureTrackingPD, TaskSpacePD
+from tspfl_drake.control.pfl import TaskSpacePFL
+from tspfl_drake.control.task_space import ComAngleLength, TaskOutput
+from tspfl_drake.control.tvlqr import TvlqrController, plan_tvlqr
+from tspfl_drake.execution.task_tracking import add_visualizer
+from tspfl_drake.planning.plan import Plan
+from tspfl_drake.planning.reference import PlanReference, plan_reference
+from tspfl_drake.planning.resim import check_plant_matches
+from tspfl_drake.robots.actuation import actuated_velocity_mask, joint_pattern
+from tspfl_drake.robots.loading import add_pendulum, make_pendulum_plant
+from tspfl_drake.robots.pendulum import PendulumSpec
 
 
 @dataclass
@@ -244,8 +96,8 @@ def build_plan_tracking(
     *,
     plan: Plan,
     mode: str = "task",
-    spec: models.PendulumSpec | str | None = None,
-    simulated_spec: models.PendulumSpec | str | None = None,
+    spec: PendulumSpec | str | None = None,
+    simulated_spec: PendulumSpec | str | None = None,
     kp=None,
     kd=None,
     posture="plan",
@@ -289,24 +141,18 @@ def build_plan_tracking(
     Every controller's output passes a ``Saturation`` at the actuators' effort limits before the
     plant, so ``actuation_log`` is what the robot can apply; ``demanded_log`` is the demand.
     """
-    from pydrake.systems.controllers import PidController
-    from pydrake.systems.primitives import Adder, Gain, RandomSource, Saturation
-
-    from tspfl_drake import balance as bal
-    from tspfl_drake.task_space import ComAngleLength
-
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     spec = spec if spec is not None else plan.pendulum_spec()
     simulated_spec = simulated_spec if simulated_spec is not None else spec
-    model = models.make_pendulum_plant(spec)
-    if models.joint_pattern(model) != plan.pattern:
-        raise ValueError(f"plan is for {plan.pattern}, model is {models.joint_pattern(model)}")
+    model = make_pendulum_plant(spec)
+    if joint_pattern(model) != plan.pattern:
+        raise ValueError(f"plan is for {plan.pattern}, model is {joint_pattern(model)}")
     check_plant_matches(model, plan)  # an explicit spec with other limits would only saturate
     reference = reference or plan_reference(model, plan)
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
-    models.add_pendulum(plant, simulated_spec)
+    add_pendulum(plant, simulated_spec)
     plant.Finalize()
     nx, nu = plant.num_multibody_states(), plant.num_actuators()
     n = plant.num_positions()
@@ -345,7 +191,7 @@ def build_plan_tracking(
         builder.Connect(source.get_output_port(), pd.GetInputPort("desired"))
         builder.Connect(pd.GetOutputPort("v_desired"), ctrl.GetInputPort("v_desired"))
         if posture == "plan":
-            act = np.flatnonzero(models.actuated_velocity_mask(model))
+            act = np.flatnonzero(actuated_velocity_mask(model))
             post = builder.AddNamedSystem(
                 "posture", PostureTrackingPD(model, kp=posture_gains[0], kd=posture_gains[1])
             )
@@ -364,8 +210,6 @@ def build_plan_tracking(
             builder.Connect(post.GetOutputPort("q2dd_ref"), ctrl.GetInputPort("q2dd_ref"))
         command = ctrl.GetOutputPort("actuation")
     elif mode == "tvlqr":
-        from tspfl_drake.tvlqr import TvlqrController, plan_tvlqr
-
         if tvlqr is None:
             qw, vw, rw = tvlqr_weights
             tvlqr = plan_tvlqr(model, reference, q_weight=qw, v_weight=vw, r_weight=rw)
@@ -376,7 +220,7 @@ def build_plan_tracking(
         ff = builder.AddNamedSystem("u_plan", TrajectorySource(reference.u_trajectory()))
         command = ff.get_output_port()
         if mode == "joint":
-            act = np.flatnonzero(models.actuated_velocity_mask(model))
+            act = np.flatnonzero(actuated_velocity_mask(model))
             na = act.size
             P = np.zeros((2 * na, nx))
             P[np.arange(na), act] = 1.0
@@ -399,10 +243,10 @@ def build_plan_tracking(
     lqr, t_switch = None, None
     if balance:
         qw, vw, rw = balance_weights
-        lqr = bal.upright_lqr(model, q_weight=qw, v_weight=vw, r_weight=rw)
+        lqr = upright_lqr(model, q_weight=qw, v_weight=vw, r_weight=rw)
         t_switch = float(plan.t_u[-1])
-        bc = builder.AddNamedSystem("balance_lqr", bal.BalanceController(lqr))
-        sw = builder.AddNamedSystem("plan_then_balance", bal.TimeSwitch(nu, t_switch))
+        bc = builder.AddNamedSystem("balance_lqr", BalanceController(lqr))
+        sw = builder.AddNamedSystem("plan_then_balance", TimeSwitch(nu, t_switch))
         builder.Connect(measured, bc.get_input_port())
         builder.Connect(command, sw.GetInputPort("before"))
         builder.Connect(bc.get_output_port(), sw.GetInputPort("after"))
@@ -462,8 +306,6 @@ class TrackingRun:
         (the diagram saturates it), so the demand is what says whether the controller needed
         more than the actuators have.
         """
-        from tspfl_drake.balance import hold_time
-
         n = self.x.shape[1] // 2
         k = int(np.argmin(np.abs(self.t - t_plan_end)))  # the log sample at the plan's end
         win = self.t < t_plan_end - 1e-9  # inputs beyond the plan's end belong to what follows
@@ -500,11 +342,6 @@ def simulate_plan_tracking(
     ``seed`` fixes the measurement noise (``Diagram.SetRandomContext``); ``on_simulator`` is
     called with the Simulator before it advances (e.g. to start a Meshcat recording).
     """
-    import time
-
-    from pydrake.common import RandomGenerator
-    from pydrake.systems.analysis import Simulator
-
     sim = Simulator(systems.diagram)
     ctx = sim.get_mutable_context()
     systems.diagram.SetRandomContext(ctx, RandomGenerator(int(seed)))

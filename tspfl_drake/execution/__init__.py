@@ -1,0 +1,36 @@
+"""Execution: diagrams that track a plan or a task trajectory (task-space TS-PFL, joint PD,
+open loop, time-varying LQR) and catch it at the top, robustness studies, Meshcat recordings and
+figures. Imports ``planning``, ``control`` and ``robots`` below it.
+"""
+
+from tspfl_drake.execution.catch import bridged_tvlqr, simulate_balance
+from tspfl_drake.execution.plan_tracking import (
+    MODES,
+    PlanTracking,
+    StateNoise,
+    TrackingRun,
+    build_plan_tracking,
+    simulate_plan_tracking,
+)
+from tspfl_drake.execution.robustness import evaluate, scaled_masses
+from tspfl_drake.execution.task_tracking import (
+    TrackingSystems,
+    add_visualizer,
+    build_task_tracking,
+)
+
+__all__ = [
+    "MODES",
+    "PlanTracking",
+    "StateNoise",
+    "TrackingRun",
+    "TrackingSystems",
+    "add_visualizer",
+    "bridged_tvlqr",
+    "build_plan_tracking",
+    "build_task_tracking",
+    "evaluate",
+    "scaled_masses",
+    "simulate_balance",
+    "simulate_plan_tracking",
+]

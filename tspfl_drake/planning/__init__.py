@@ -1,0 +1,50 @@
+"""Planning in the task space: settings, Algorithms 1 and 2 over any
+:class:`~tspfl_drake.planning.problem.PlanningProblem`, the pendulum swing-up problem, the
+batched dynamics kernel and its rollouts, the Plan record with Drake's re-simulation, the plan as
+a reference to track, and the DirectCollocation finish into the upright equilibrium.
+Imports ``control`` and ``robots`` below it.
+"""
+
+from tspfl_drake.planning.bridge import BridgeInfeasibleError, UprightBridge, bridge_to_upright
+from tspfl_drake.planning.config import PRESETS, PlannerConfig, SearchConfig, SwingupGoal
+from tspfl_drake.planning.plan import FORMAT_VERSION, Plan, plan_from_search, swingup_meta
+from tspfl_drake.planning.problem import PlanningProblem, SearchResult
+from tspfl_drake.planning.reference import PlanReference, plan_reference
+from tspfl_drake.planning.resim import Resimulation, check_plant_matches, resimulate
+from tspfl_drake.planning.rollout import KernelRollout, PlantRollout, RolloutModel
+from tspfl_drake.planning.search import plan
+from tspfl_drake.planning.swingup import (
+    ChainProblem,
+    check_restarts,
+    plan_swingup,
+    plan_swingup_with_restarts,
+)
+
+__all__ = [
+    "FORMAT_VERSION",
+    "PRESETS",
+    "BridgeInfeasibleError",
+    "ChainProblem",
+    "KernelRollout",
+    "Plan",
+    "PlanReference",
+    "PlannerConfig",
+    "PlanningProblem",
+    "PlantRollout",
+    "Resimulation",
+    "RolloutModel",
+    "SearchConfig",
+    "SearchResult",
+    "SwingupGoal",
+    "UprightBridge",
+    "bridge_to_upright",
+    "check_plant_matches",
+    "check_restarts",
+    "plan",
+    "plan_from_search",
+    "plan_reference",
+    "plan_swingup",
+    "plan_swingup_with_restarts",
+    "resimulate",
+    "swingup_meta",
+]

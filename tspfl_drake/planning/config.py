@@ -1,0 +1,295 @@
+"""Planner settings: the search (:class:`SearchConfig`, any problem), the swing-up problem
+(:class:`SwingupGoal`) and their union :class:`PlannerConfig`, with the named presets.
+
+:class:`SearchConfig` holds what Algorithms 1 and 2 themselves read (action grid, tree width,
+step, integrator, pruning, the improvements of the search); a problem brings its own goal and
+metric settings (:class:`SwingupGoal` for the pendulum swing-up, ``RearUpConfig`` for
+LittleDog). :class:`PlannerConfig` is both for the swing-up, one flat YAML mapping
+(``yaml_load_typed(schema=PlannerConfig, ...)``), which is what ``tspfl swingup --config``
+and the presets use.
+
+Measured success rates and timings of the presets live in ``docs/results.md`` (written by
+``benchmarks/bench_planner.py``), not here.
+"""
+
+# No ``from __future__ import annotations``: yaml_load_typed reads the fields' types at run time.
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from tspfl_drake.robots.pendulum import validate_pattern
+from tspfl_drake.values import is_real_number
+
+
+def _finite(x) -> bool:
+    """A real number (numpy scalars too), not bool, not NaN or inf."""
+    return is_real_number(x) and math.isfinite(x)
+
+
+def _raise_failed(label: str, checks, obj) -> None:
+    for name, ok in checks:
+        if not ok:
+            raise ValueError(f"{label}.{name} is out of range: {getattr(obj, name)!r}")
+
+
+@dataclass
+class SearchConfig:
+    """Algorithm 1 + 2 settings; the defaults are the paper's (Sec. VI)."""
+
+    # Discrete values per task dimension (N); actions = N^p.
+    n_values: int = 11
+    # COM-angle accelerations span ±angle_accel_max (rad/s²). The range must cover the
+    # accelerations of the free swing, while its step 2·max/(N−1) stays within what the torque
+    # limit can produce at rest; too coarse a grid never leaves the bottom.
+    angle_accel_max: float = 10.0
+    # COM-distance accelerations span ±distance_accel_max (m/s²).
+    distance_accel_max: float = 2.0
+    # Average branching factor K; the leaf limit is B = K·N^p unless leaf_limit > 0.
+    branching: int = 2
+    leaf_limit: int = 0
+    # Depth limit D and the time step Δt (s) of one action.
+    depth_limit: int = 65
+    dt: float = 0.15
+    # RK4 sub-steps per Δt of the search's own integrator.
+    substeps: int = 10
+    # "hold": torque computed at the node and held over Δt (Alg. 1 lines 6-8, default);
+    # "pfl": TS-PFL re-evaluated at every integration stage with v held.
+    torque_mode: str = "hold"
+    # Algorithm 2's α in (0, 1): weight of the metric against pure chance.
+    alpha: float = 0.9
+    # σ_min threshold of J̄ below which the pseudo-inverse is damped.
+    sigma_threshold: float = 1e-2
+    # Scales the plant's effort limits in the planner's torque test (1.0 = the plant's limits).
+    torque_limit_scale: float = 1.0
+    # Seed of every random choice (pruning).
+    seed: int = 0
+    # Improvement beyond the paper (0 = off): drop children whose state rounds to the same cell
+    # as another's (cell size in rad and rad/s). At the singular hanging pose every command with
+    # zero angle acceleration maps to zero torque, so identical copies of the rest state would
+    # otherwise fill the tree.
+    dedup_resolution: float = 0.0
+    # Improvement beyond the paper (0 = off): before accepting a goal leaf, re-integrate its
+    # torque sequence from the start with this many RK4 sub-steps per Δt and accept it only if
+    # that accurate rollout also keeps the limits and reaches the goal (else try the next goal
+    # leaf, or search on). The plan then stores the accurate states, which match Drake's
+    # re-simulation even where a chaotic chain amplifies the search integrator's error
+    # (torque_mode "hold" only).
+    refine_substeps: int = 0
+    # Improvement beyond the paper (0 = off): also test the goal between nodes, at this many
+    # equal sub-intervals of Δt, for children the problem marks as near the goal. Near the top
+    # the COM can cross the goal window in less than one Δt, which node-only tests step over; a
+    # hit ends the plan with a shortened last interval.
+    goal_substeps: int = 0
+    # Improvement beyond the paper (empty = off): diversity in Algorithm 2's pruning. Children
+    # are binned by the problem's task state (PlanningProblem.task_state; for the swing-up
+    # [COM angle, COM distance, their rates], in rad, m, rad/s, m/s) in cells of these sizes,
+    # and only the best-scored child of each cell competes for the B leaf slots first; the
+    # others fill the slots left over, in score order. Without it the kept leaves soon all
+    # descend from one node a few depths back, so a seed's fate is settled early.
+    diversity_resolution: list[float] = field(default_factory=list)
+    # Improvement beyond the paper (0 = off; torque_mode "hold" only): after pruning,
+    # re-integrate every kept leaf from its parent with this many RK4 sub-steps per Δt
+    # (dropping any that then breaks a limit), so the tree holds accurate states and the search
+    # integrator only screens children. On chaotic chains the search integrator's error
+    # otherwise grows over the depths until goal leaves are integration artefacts.
+    leaf_substeps: int = 0
+    # Stop (NoPathFoundError) once this many children were simulated; 0 = no budget.
+    max_nodes: int = 0
+
+    def validate(self) -> "SearchConfig":
+        """Returns self; raises ``ValueError`` naming the first field out of range."""
+        _raise_failed(type(self).__name__, self._search_checks(), self)
+        return self
+
+    def _search_checks(self) -> list[tuple[str, bool]]:
+        # Every number finite (NaN fails every comparison, inf makes the action grid
+        # meaningless), then its range.
+        return [
+            ("n_values", self.n_values >= 2),
+            ("branching", self.branching >= 1),
+            ("leaf_limit", self.leaf_limit >= 0),
+            ("depth_limit", self.depth_limit >= 1),
+            ("dt", _finite(self.dt) and self.dt > 0),
+            ("substeps", self.substeps >= 1),
+            ("alpha", _finite(self.alpha) and 0.0 < self.alpha < 1.0),
+            ("angle_accel_max", _finite(self.angle_accel_max) and self.angle_accel_max > 0),
+            (
+                "distance_accel_max",
+                _finite(self.distance_accel_max) and self.distance_accel_max >= 0,
+            ),
+            ("sigma_threshold", _finite(self.sigma_threshold) and self.sigma_threshold > 0),
+            ("torque_mode", self.torque_mode in ("hold", "pfl")),
+            (
+                "torque_limit_scale",
+                _finite(self.torque_limit_scale) and self.torque_limit_scale > 0,
+            ),
+            ("seed", self.seed >= 0),  # numpy's generators take non-negative seeds
+            ("dedup_resolution", _finite(self.dedup_resolution) and self.dedup_resolution >= 0),
+            ("refine_substeps", self.refine_substeps >= 0),
+            ("goal_substeps", self.goal_substeps >= 0),
+            (
+                "leaf_substeps",
+                self.leaf_substeps >= 0 and (self.leaf_substeps == 0 or self.torque_mode == "hold"),
+            ),
+            (
+                "diversity_resolution",
+                all(_finite(r) and r > 0 for r in self.diversity_resolution),
+            ),
+            ("max_nodes", self.max_nodes >= 0),
+        ]
+
+    @property
+    def leaves(self) -> int:
+        """Algorithm 2's leaf limit B."""
+        return self.leaf_limit if self.leaf_limit > 0 else self.branching * self.n_values**2
+
+    def actions(self) -> np.ndarray:
+        """The discrete task commands V (N^2, 2): [COM angle accel, COM distance accel]."""
+        a = np.linspace(-self.angle_accel_max, self.angle_accel_max, self.n_values)
+        d = np.linspace(-self.distance_accel_max, self.distance_accel_max, self.n_values)
+        A, D = np.meshgrid(a, d, indexing="ij")
+        return np.column_stack([A.ravel(), D.ravel()])
+
+
+@dataclass
+class SwingupGoal:
+    """The N-link swing-up of Sec. VI: the chain, the goal and the metric of Algorithm 2."""
+
+    # Joint pattern of the pendulum, base joint first.
+    pattern: str = "PAAAA"
+    # Metric: energy difference to the goal, penalized by a weighted joint-space distance from
+    # the straight pose; joint k (k = 2..n) weighs straight_weight·(n−k+1)/(n−1) (base-side
+    # joints more).
+    straight_weight: float = 0.5
+    # Goal: wrapped COM angle from upright within goal_angle_tol (rad) AND COM distance at least
+    # goal_distance_fraction of the straight chain's (the angle alone is met by a folded chain
+    # whose COM sits next to the pivot).
+    goal_angle_tol: float = 0.1
+    goal_distance_fraction: float = 0.9
+    # Improvement beyond the paper (0 = off): the goal also requires the COM's angular rate
+    # about the pivot to be at most goal_rate_max (rad/s), so the plan ends slowly enough for a
+    # balance controller to catch it (the paper's goal bounds only where the COM is).
+    goal_rate_max: float = 0.0
+    # Improvement beyond the paper (0 = off): the goal also requires the state's cost-to-go
+    # x̃ᵀ S x̃ under the upright LQR (control.balance.upright_lqr, default weights; angles
+    # wrapped) to be at most goal_lqr_cost_max: an estimate of the balance controller's region
+    # of attraction, so the plan ends where the LQR can catch it.
+    goal_lqr_cost_max: float = 0.0
+    # Improvement beyond the paper (0 = off): Theorem 2's redundancy task in the planner's
+    # TS-PFL, q̈2_ref = -posture_kp q2 - posture_kd q̇2 on the actuated joints (toward the
+    # straight chain), acting only in J̄'s null space: the COM command is unchanged, the
+    # internal motion is pulled straight instead of left to the minimum-norm solution.
+    posture_kp: float = 0.0
+    posture_kd: float = 0.0
+    # Improvement beyond the paper (0 = off): add height_weight·(r_max − h)/(2 r_max) to the
+    # metric's cost, h = r·cos(COM angle from up) the COM's height above the pivot. The energy
+    # term alone is satisfied by a folded chain spinning through the top; rewarding the COM's
+    # height favours leaves that arrive high, i.e. straight, instead of merely energetic.
+    height_weight: float = 0.0
+
+    def validate(self) -> "SwingupGoal":
+        """Returns self; raises ``PatternError`` or ``ValueError`` naming the bad field."""
+        validate_pattern(self.pattern)
+        _raise_failed(type(self).__name__, self._goal_checks(), self)
+        return self
+
+    def _goal_checks(self) -> list[tuple[str, bool]]:
+        return [
+            ("straight_weight", _finite(self.straight_weight) and self.straight_weight >= 0),
+            (
+                "goal_angle_tol",
+                _finite(self.goal_angle_tol) and 0 < self.goal_angle_tol < math.pi,
+            ),
+            (
+                "goal_distance_fraction",
+                _finite(self.goal_distance_fraction) and 0 <= self.goal_distance_fraction <= 1,
+            ),
+            ("goal_rate_max", _finite(self.goal_rate_max) and self.goal_rate_max >= 0),
+            ("height_weight", _finite(self.height_weight) and self.height_weight >= 0),
+            (
+                "goal_lqr_cost_max",
+                _finite(self.goal_lqr_cost_max) and self.goal_lqr_cost_max >= 0,
+            ),
+            ("posture_kp", _finite(self.posture_kp) and self.posture_kp >= 0),
+            ("posture_kd", _finite(self.posture_kd) and self.posture_kd >= 0),
+        ]
+
+
+@dataclass
+class PlannerConfig(SwingupGoal, SearchConfig):
+    """A swing-up planner: :class:`SearchConfig` and :class:`SwingupGoal` in one flat mapping.
+
+    Load from YAML with ``pydrake.common.yaml.yaml_load_typed(schema=PlannerConfig, ...)``;
+    :meth:`preset` gives the named settings of :data:`PRESETS`.
+    """
+
+    def validate(self) -> "PlannerConfig":
+        """Returns self; raises ``PatternError`` or ``ValueError`` naming the bad field."""
+        validate_pattern(self.pattern)
+        _raise_failed("PlannerConfig", self._search_checks() + self._goal_checks(), self)
+        return self
+
+    def search(self) -> SearchConfig:
+        """The search settings alone."""
+        return SearchConfig(**{k: getattr(self, k) for k in SearchConfig.__dataclass_fields__})
+
+    def goal(self) -> SwingupGoal:
+        """The swing-up goal and metric settings alone."""
+        return SwingupGoal(**{k: getattr(self, k) for k in SwingupGoal.__dataclass_fields__})
+
+    @classmethod
+    def preset(cls, name: str, **overrides) -> "PlannerConfig":
+        """Named settings (see :data:`PRESETS`) with ``overrides`` (any field)."""
+        if name not in PRESETS:
+            raise ValueError(f"unknown planner preset {name!r}; choose from {sorted(PRESETS)}")
+        return cls(**{**PRESETS[name], **overrides})
+
+
+#: Named planner settings (:meth:`PlannerConfig.preset`); fields not named keep the defaults.
+#:
+#: - ``paper``: Algorithms 1 + 2 exactly as published (the class defaults).
+#: - ``tuned``: state de-duplication (the one change to the algorithm), goal tests between
+#:   nodes, accurate re-integration of a found path, and the settings the paper leaves open
+#:   (action ranges, σ threshold, α, metric weight), chosen from seed sweeps.
+#: - ``catch``: ``tuned`` plus a goal inside the upright LQR's estimated region of attraction
+#:   (cost-to-go at most 12: plans ending well below that are held by the 2 N m LQR, plans far
+#:   above it fall), so a balance controller can keep the chain up after the plan.
+#: - ``diverse``: ``tuned`` with diversity pruning, a wider tree (K = 6) and the kept leaves
+#:   re-integrated accurately (leaf_substeps); the tree's states then come from the
+#:   re-integration, so the search integrator only screens children and 5 sub-steps do.
+#: - ``long``: ``diverse`` with a stronger straightness penalty and 10 search sub-steps, for
+#:   chains of 7-10 links (``diverse`` folds them on the way up). Not for passive elbows.
+#: - ``papap``: ``diverse`` with K = 12, the COM-height term in the metric and 200
+#:   re-integration sub-steps, for the chaotic PAPAP chain.
+PRESETS: dict[str, dict] = {
+    "paper": {},
+    "tuned": dict(
+        dedup_resolution=1e-6,
+        straight_weight=0.2,
+        alpha=0.9,
+        sigma_threshold=0.003,
+        distance_accel_max=4.0,
+        angle_accel_max=12.5,
+        refine_substeps=200,
+        goal_substeps=10,
+    ),
+}
+PRESETS["catch"] = dict(PRESETS["tuned"], goal_lqr_cost_max=12.0)
+PRESETS["diverse"] = dict(
+    PRESETS["tuned"],
+    branching=6,
+    diversity_resolution=[0.15, 0.03, 0.6, 0.15],
+    leaf_substeps=50,
+    substeps=5,
+)
+PRESETS["long"] = dict(PRESETS["diverse"], straight_weight=0.5, substeps=10)
+PRESETS["papap"] = dict(
+    PRESETS["diverse"],
+    pattern="PAPAP",
+    branching=12,
+    height_weight=1.0,
+    leaf_substeps=200,
+    substeps=10,
+)

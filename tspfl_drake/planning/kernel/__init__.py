@@ -1,0 +1,75 @@
+"""The planner's batched numba dynamics kernel for planar serial chains, read from a plant.
+
+The planner expands every search node by every discrete task action and rolls each child
+forward, tens of thousands of short rollouts per expansion. Doing that through a
+MultibodyPlant context costs tens of microseconds per dynamics evaluation; this module does
+the same mathematics for the one kind of robot the planner rolls out -- a planar serial chain
+of revolute joints about +y in the x-z plane (the pendula of ``models.py``, 1..20 links) --
+in compiled, batched loops. Nothing is retyped: :meth:`PlanarChainKernel.from_plant` reads
+every number (masses, COMs, inertias, joint frame poses, axes, gravity, actuation matrix,
+reflected rotor inertia, joint damping, position and effort limits) from a finalized plant and
+refuses any plant that is not such a chain (:class:`NotPlanarChainError`). The tests prove each
+quantity equal to the plant's own to 1e-9.
+
+Planar kinematics (all vectors are (x, z) pairs in the world). A rotation by φ about +y maps
+(a, b) to R(φ)(a, b) = (a cos φ + b sin φ, -a sin φ + b cos φ). Body i has absolute angle
+θ_i = Σ_{j<=i} (γ_j + s_j q_j), where s_j = ±1 is the sign of joint j's axis along y and γ_j
+the fixed y-rotation of its parent frame F less that of its child frame M. With ``J_i`` the
+point on joint i's axis, ``ℓ_i`` the vector from joint i to joint i+1 and ``d_i`` from joint
+i to the COM of body i (both fixed in body i, read from the joint frames' poses):
+
+    J_1 = p_WF1,   J_{i+1} = J_i + R(θ_i) ℓ_i,   c_i = J_i + R(θ_i) d_i.
+
+A joint rate s_j v_j moves every point p outboard of joint j with velocity
+s_j v_j (r_z, -r_x), r = p - J_j. The composite first moment and inertia of bodies i >= k,
+
+    h_k = Σ_{i>=k} m_i (c_i - J_k),   Ic_k = Σ_{i>=k} [I_i + m_i |c_i - J_k|²]
+
+(I_i the rotational inertia about the COM, about y), give the composite-rigid-body mass
+matrix M_jk = s_j s_k [Ic_k + (J_k - J_j) · h_k] for j <= k (plus the actuators' reflected
+inertia on the diagonal), the COM p = J_1 + h_1 / m_tot and its Jacobian column
+J_c[:, k] = (s_k / m_tot) (h_k,z, -h_k,x). The velocity-product (v̇ = 0) accelerations follow
+from θ̈ = 0: J̈_{i+1} = J̈_i - ω_i² R(θ_i) ℓ_i, c̈_i = J̈_i - ω_i² R(θ_i) d_i with ω_i = Σ s_j v_j;
+one backward Newton-Euler sweep of the forces m_i (c̈_i - g) then gives h = C(q,v) v - τ_g
+(+ the joint damping D v), where moments are y components (r × f)_y = r_z f_x - r_x f_z.
+Forward dynamics (M v̇ = B u - h) runs the O(n) articulated-body algorithm in the same planar
+terms (see :func:`_vdot`) rather than factoring M: as fast as CRBA + Cholesky at 3-5 links,
+1.4x faster at 10 and 2.2x at 20 (measured). Drake's equation is M v̇ + C v = τ_g + B u; like
+the plant, the kernel clamps u to ±effort limit before applying it and ignores joint limits
+in the dynamics (a continuous plant does not enforce them; :meth:`PlanarChainKernel.integrate`
+flags them).
+
+TS-PFL with the COM task (Shkolnik & Tedrake 2008, Theorem 1). The task is y = [θ, r] with
+(x, z) the COM, r = |(x, z)| and θ = atan2(-x, -z) - π (upright = 0; the wrapping does not
+matter for J and J̇v). With G = ∂y/∂p = [[z, -x] / r², [x, z] / r] the chain rule gives
+J = G J_c and J̇v = G J̇_c v + [-2 (z ẋ - x ż)(x ẋ + z ż) / r⁴, (z ẋ - x ż)² / r³]. The
+coordinates split into passive (1) and actuated (2) ones by the rows of the actuation matrix;
+with h = C v - τ_g + D v:
+
+    J̄ = J2 - J1 M11⁻¹ M12,    q̈2 = J̄⁺ [V - J̇v + J1 M11⁻¹ h1],    q̈1 = -M11⁻¹ (M12 q̈2 + h1),
+    τ2 = M21 q̈1 + M22 q̈2 + h2,    u = B2⁺ τ2  (B2 = actuated rows of the actuation matrix),
+
+where J̄⁺ = J̄ᵀ (J̄ J̄ᵀ + λ² I)⁻¹ is damped near rank loss: σ_min is the p-th (= 2nd) singular
+value of J̄ (0 if fewer than 2 joints are actuated) and λ² = 0 if σ_min >= σ_th, else
+σ_th² (1 - (σ_min / σ_th)²). The 2 x l matrix J̄ is factored as J̄ = L Qᵀ (Gram-Schmidt on its
+rows, larger row first, L lower triangular), which gives σ_min to absolute precision
+ε σ_max (the normal matrix J̄ J̄ᵀ would give only √ε) and J̄⁺ = Q Lᵀ (L Lᵀ + λ² I)⁻¹ in a closed
+form without cancellation. τ is affine in V, so each node's map u = A V + b is built once and
+applied to every action. Where r is below ``COM_RADIUS_EPS`` times the chain's reach the task
+is singular: J and J̇v are taken as zero, so σ_min = 0 and the torques stay finite.
+
+Every batch element is independent and the batch is split into fixed chunks over ``prange``,
+so results do not depend on the number of threads or their scheduling.
+"""
+
+from tspfl_drake.planning.kernel.blocks import COM_RADIUS_EPS, PLANAR_TOL
+from tspfl_drake.planning.kernel.chain import ChainParameters, NotPlanarChainError
+from tspfl_drake.planning.kernel.core import PlanarChainKernel
+
+__all__ = [
+    "COM_RADIUS_EPS",
+    "PLANAR_TOL",
+    "ChainParameters",
+    "NotPlanarChainError",
+    "PlanarChainKernel",
+]

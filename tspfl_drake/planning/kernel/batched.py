@@ -1,0 +1,499 @@
+"""The kernel's batched, parallel loops: each a worker over rows [lo, hi) of the batch that
+allocates its chunk's scratch once, and a thin ``prange`` over fixed chunks around it.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+from numba import njit, prange, set_parallel_chunksize
+from numba.core.errors import NumbaPerformanceWarning
+
+from tspfl_drake.planning.kernel.blocks import (
+    _CHUNK,
+    _GX,
+    _GZ,
+    _ICM,
+    _J0X,
+    _J0Z,
+    _MASS,
+    _MTOT,
+    _NW,
+    _OM,
+    _RDX,
+    _RDZ,
+    _REFL,
+    _RLX,
+    _RLZ,
+    _actuation,
+    _com_terms,
+    _composite,
+    _gen_forces,
+    _kinematics,
+    _mass_matrix,
+    _pfl_node,
+    _state_ok,
+    _vdot,
+)
+
+# Batched kernels. Each is a worker for the rows [lo, hi) of the batch, allocating its own
+# scratch, and a thin prange over fixed chunks of rows around it. The workers hold no prange
+# but are compiled with parallel=True anyway: numba's parallel pipeline makes 15-30% faster
+# code of these loops (measured; serial njit of the same source is slower), and keeping the
+# prange in a thin wrapper keeps its compile time down. Numba's "no transformation for parallel
+# execution" warning about the workers is silenced (see :func:`_run`).
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+def _terms_rows(lo, hi, q, v, prm, sc, M, cv, tg, pc, Jc):
+    n = q.shape[1]
+    w = np.empty((_NW, n))
+    for b in range(lo, hi):
+        _kinematics(q[b], v[b], prm, sc, w)
+        _composite(prm, w)
+        _mass_matrix(prm, w, M[b])
+        _gen_forces(v[b], prm, sc, w, 1.0, 0.0, 0.0, cv[b])
+        _gen_forces(v[b], prm, sc, w, 0.0, 1.0, 0.0, tg[b])
+        _com_terms(v[b], prm, sc, w, pc[b], Jc[b])
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+def _terms_batch(q, v, prm, sc, M, cv, tg, pc, Jc):
+    """Mass matrix, C v, τ_g, COM (x, z, J̇v x, J̇v z) and COM Jacobian for every row."""
+    nb = q.shape[0]
+    for ch in prange((nb + _CHUNK - 1) // _CHUNK):
+        _terms_rows(ch * _CHUNK, min(nb, (ch + 1) * _CHUNK), q, v, prm, sc, M, cv, tg, pc, Jc)
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+def _com_state_rows(lo, hi, q, v, prm, sc, out):
+    """Energy, COM position and COM velocity for rows [lo, hi) in one O(n) outward sweep."""
+    n = q.shape[1]
+    mt = sc[_MTOT]
+    w = np.empty((_NW, n))
+    for b in range(lo, hi):
+        _kinematics(q[b], v[b], prm, sc, w)
+        jx = sc[_J0X]  # joint point J_i and its velocity
+        jz = sc[_J0Z]
+        jvx = 0.0
+        jvz = 0.0
+        ke = 0.0
+        px = pz = vx = vz = 0.0
+        for i in range(n):
+            om = w[_OM, i]
+            rdx = w[_RDX, i]
+            rdz = w[_RDZ, i]
+            m = prm[_MASS, i]
+            cvx = jvx + om * rdz  # ω ŷ × (R d_i) = ω (r_z, -r_x)
+            cvz = jvz - om * rdx
+            ke += 0.5 * (m * (cvx * cvx + cvz * cvz) + prm[_ICM, i] * om * om)
+            ke += 0.5 * prm[_REFL, i] * v[b, i] * v[b, i]
+            px += m * (jx + rdx)
+            pz += m * (jz + rdz)
+            vx += m * cvx
+            vz += m * cvz
+            jx += w[_RLX, i]
+            jz += w[_RLZ, i]
+            jvx += om * w[_RLZ, i]
+            jvz -= om * w[_RLX, i]
+        out[b, 0] = ke - (px * sc[_GX] + pz * sc[_GZ])
+        out[b, 1] = px / mt
+        out[b, 2] = pz / mt
+        out[b, 3] = vx / mt
+        out[b, 4] = vz / mt
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+def _com_state_batch(q, v, prm, sc, out):
+    """Rows of [kinetic + potential energy, COM x, z, COM ẋ, ż]."""
+    nb = q.shape[0]
+    for ch in prange((nb + _CHUNK - 1) // _CHUNK):
+        _com_state_rows(ch * _CHUNK, min(nb, (ch + 1) * _CHUNK), q, v, prm, sc, out)
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+def _forward_dynamics_rows(lo, hi, q, v, u, prm, sc, bmat, elim, out):
+    n = q.shape[1]
+    w = np.empty((_NW, n))
+    tau = np.empty(n)
+    for b in range(lo, hi):
+        _actuation(u[b], elim, bmat, tau)
+        _vdot(q[b], v[b], tau, prm, sc, w, out[b])
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+def _forward_dynamics_batch(q, v, u, prm, sc, bmat, elim, out):
+    nb = q.shape[0]
+    for ch in prange((nb + _CHUNK - 1) // _CHUNK):
+        _forward_dynamics_rows(
+            ch * _CHUNK, min(nb, (ch + 1) * _CHUNK), q, v, u, prm, sc, bmat, elim, out
+        )
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+def _integrate_rows(lo, hi, q, v, u, hh, substeps, prm, sc, bmat, elim, qlo, qhi, qout, vout, ok):
+    """RK4 with B u held for rows [lo, hi); stops a row at the first substep end out of limits."""
+    n = q.shape[1]
+    w = np.empty((_NW, n))
+    tau = np.empty(n)
+    qs = np.empty(n)
+    vs = np.empty(n)
+    a = np.empty(n)
+    sq = np.empty(n)
+    sv = np.empty(n)
+    for b in range(lo, hi):
+        _actuation(u[b], elim, bmat, tau)
+        qb = qout[b]
+        vb = vout[b]
+        for i in range(n):
+            qb[i] = q[b, i]
+            vb[i] = v[b, i]
+        good = True
+        for _ in range(substeps):
+            for i in range(n):
+                qs[i] = qb[i]
+                vs[i] = vb[i]
+                sq[i] = 0.0
+                sv[i] = 0.0
+            for st in range(4):  # stages k1..k4 (one call site: _vdot is inlined once)
+                _vdot(qs, vs, tau, prm, sc, w, a)
+                wt = 2.0 if st == 1 or st == 2 else 1.0
+                c = hh if st == 2 else 0.5 * hh
+                for i in range(n):
+                    sq[i] += wt * vs[i]
+                    sv[i] += wt * a[i]
+                    qs[i] = qb[i] + c * vs[i]
+                    vs[i] = vb[i] + c * a[i]
+            for i in range(n):
+                qb[i] += hh / 6.0 * sq[i]
+                vb[i] += hh / 6.0 * sv[i]
+            if not _state_ok(qb, vb, qlo, qhi):
+                good = False
+                break
+        ok[b] = good
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+def _integrate_batch(q, v, u, dt, substeps, prm, sc, bmat, elim, qlo, qhi, qout, vout, ok):
+    nb = q.shape[0]
+    hh = dt / substeps
+    for ch in prange((nb + _CHUNK - 1) // _CHUNK):
+        _integrate_rows(
+            ch * _CHUNK,
+            min(nb, (ch + 1) * _CHUNK),
+            q,
+            v,
+            u,
+            hh,
+            substeps,
+            prm,
+            sc,
+            bmat,
+            elim,
+            qlo,
+            qhi,
+            qout,
+            vout,
+            ok,
+        )
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+def _pfl_rows(lo, hi, q, v, V, R, use_ref, prm, sc, pidx, aidx, b2p, sig_th, tau, sig):
+    """Torques of nodes lo..hi-1 under every action; with ``use_ref`` plus Theorem 2's
+    null-space reference R[b] (nl,) of every node (R is ignored otherwise)."""
+    n = q.shape[1]
+    nm = pidx.shape[0]
+    nl = aidx.shape[0]
+    na = b2p.shape[0]
+    w = np.empty((_NW, n))
+    M = np.empty((n, n))
+    h = np.empty(n)
+    pc = np.empty(4)
+    Jc = np.empty((2, n))
+    A11 = np.empty((nm, nm))
+    X = np.empty((nm, nl + 1))
+    jt = np.empty((2, n))
+    jb = np.empty((2, nl))
+    K = np.empty((nl, 2))
+    aq = np.empty((n, 2))
+    bq = np.empty(n)
+    au = np.empty((na, 2))
+    bu = np.empty(na)
+    dq = np.empty(n)
+    for b in range(lo, hi):
+        sig[b] = _pfl_node(
+            q[b],
+            v[b],
+            prm,
+            sc,
+            pidx,
+            aidx,
+            b2p,
+            sig_th,
+            w,
+            M,
+            h,
+            pc,
+            Jc,
+            A11,
+            X,
+            jt,
+            jb,
+            K,
+            aq,
+            bq,
+            au,
+            bu,
+        )
+        if use_ref:
+            _null_space_term(R[b], M, X, jb, K, pidx, aidx, b2p, dq, bu)
+        for ia in range(V.shape[0]):
+            v0 = V[ia, 0]
+            v1 = V[ia, 1]
+            for k in range(na):
+                tau[b, ia, k] = au[k, 0] * v0 + au[k, 1] * v1 + bu[k]
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+def _null_space_term(r, M, X, jb, K, pidx, aidx, b2p, dq, bu):
+    """Adds Theorem 2's α (I - J̄⁺J̄) q̈2_ref (``r``, α folded in) to a node's map (bu).
+
+    δq̈2 = r - K (J̄ r), δq̈1 = -M11⁻¹ M12 δq̈2 (= -X12 δq̈2), δτ2 = [M21 M22] δq̈, δu = B2⁺ δτ2;
+    ``dq`` is scratch (n,). The task acceleration is unchanged: J̄ δq̈2 = 0 exactly where λ = 0.
+    """
+    n = M.shape[0]
+    nm = pidx.shape[0]
+    nl = aidx.shape[0]
+    na = b2p.shape[0]
+    t0 = 0.0
+    t1 = 0.0
+    for c in range(nl):
+        t0 += jb[0, c] * r[c]
+        t1 += jb[1, c] * r[c]
+    for c in range(nl):
+        dq[aidx[c]] = r[c] - (K[c, 0] * t0 + K[c, 1] * t1)
+    for a in range(nm):
+        t = 0.0
+        for c in range(nl):
+            t += X[a, c] * dq[aidx[c]]
+        dq[pidx[a]] = -t
+    for c in range(nl):
+        i = aidx[c]
+        t = 0.0
+        for j in range(n):
+            t += M[i, j] * dq[j]
+        for k in range(na):
+            bk = b2p[k, c]
+            if bk != 0.0:
+                bu[k] += bk * t
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+def _pfl_batch(q, v, V, R, use_ref, prm, sc, pidx, aidx, b2p, sig_th, tau, sig):
+    nb = q.shape[0]
+    for ch in prange((nb + _CHUNK - 1) // _CHUNK):
+        _pfl_rows(
+            ch * _CHUNK,
+            min(nb, (ch + 1) * _CHUNK),
+            q,
+            v,
+            V,
+            R,
+            use_ref,
+            prm,
+            sc,
+            pidx,
+            aidx,
+            b2p,
+            sig_th,
+            tau,
+            sig,
+        )
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+def _pfl_integrate_rows(
+    lo,
+    hi,
+    q,
+    v,
+    vsel,
+    hh,
+    substeps,
+    prm,
+    sc,
+    pidx,
+    aidx,
+    b2p,
+    sig_th,
+    elim,
+    qlo,
+    qhi,
+    qout,
+    vout,
+    ok,
+    ratio,
+):
+    """RK4 under the TS-PFL law, re-evaluated at every stage for the held command."""
+    n = q.shape[1]
+    nm = pidx.shape[0]
+    nl = aidx.shape[0]
+    na = b2p.shape[0]
+    w = np.empty((_NW, n))
+    M = np.empty((n, n))
+    h = np.empty(n)
+    pc = np.empty(4)
+    Jc = np.empty((2, n))
+    A11 = np.empty((nm, nm))
+    X = np.empty((nm, nl + 1))
+    jt = np.empty((2, n))
+    jb = np.empty((2, nl))
+    K = np.empty((nl, 2))
+    aq = np.empty((n, 2))
+    bq = np.empty(n)
+    au = np.empty((na, 2))
+    bu = np.empty(na)
+    qs = np.empty(n)
+    vs = np.empty(n)
+    a = np.empty(n)
+    sq = np.empty(n)
+    sv = np.empty(n)
+    for b in range(lo, hi):
+        c0 = vsel[b, 0]
+        c1 = vsel[b, 1]
+        qb = qout[b]
+        vb = vout[b]
+        for i in range(n):
+            qb[i] = q[b, i]
+            vb[i] = v[b, i]
+        good = True
+        rmax = 0.0
+        for _ in range(substeps):
+            for i in range(n):
+                qs[i] = qb[i]
+                vs[i] = vb[i]
+                sq[i] = 0.0
+                sv[i] = 0.0
+            for st in range(4):  # one call site: _pfl_node is inlined once
+                _pfl_node(
+                    qs,
+                    vs,
+                    prm,
+                    sc,
+                    pidx,
+                    aidx,
+                    b2p,
+                    sig_th,
+                    w,
+                    M,
+                    h,
+                    pc,
+                    Jc,
+                    A11,
+                    X,
+                    jt,
+                    jb,
+                    K,
+                    aq,
+                    bq,
+                    au,
+                    bu,
+                )
+                for i in range(n):
+                    a[i] = aq[i, 0] * c0 + aq[i, 1] * c1 + bq[i]
+                for k in range(na):
+                    if math.isfinite(elim[k]):
+                        r = abs(au[k, 0] * c0 + au[k, 1] * c1 + bu[k]) / elim[k]
+                        if not r <= rmax:  # also keeps a NaN
+                            rmax = r
+                wt = 2.0 if st == 1 or st == 2 else 1.0
+                c = hh if st == 2 else 0.5 * hh
+                for i in range(n):
+                    sq[i] += wt * vs[i]
+                    sv[i] += wt * a[i]
+                    qs[i] = qb[i] + c * vs[i]
+                    vs[i] = vb[i] + c * a[i]
+            for i in range(n):
+                qb[i] += hh / 6.0 * sq[i]
+                vb[i] += hh / 6.0 * sv[i]
+            if not _state_ok(qb, vb, qlo, qhi):
+                good = False
+                break
+        ok[b] = good
+        ratio[b] = rmax
+
+
+@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+def _pfl_integrate_batch(
+    q,
+    v,
+    vsel,
+    dt,
+    substeps,
+    prm,
+    sc,
+    pidx,
+    aidx,
+    b2p,
+    sig_th,
+    elim,
+    qlo,
+    qhi,
+    qout,
+    vout,
+    ok,
+    ratio,
+):
+    nb = q.shape[0]
+    hh = dt / substeps
+    for ch in prange((nb + _CHUNK - 1) // _CHUNK):
+        _pfl_integrate_rows(
+            ch * _CHUNK,
+            min(nb, (ch + 1) * _CHUNK),
+            q,
+            v,
+            vsel,
+            hh,
+            substeps,
+            prm,
+            sc,
+            pidx,
+            aidx,
+            b2p,
+            sig_th,
+            elim,
+            qlo,
+            qhi,
+            qout,
+            vout,
+            ok,
+            ratio,
+        )
+
+
+_STARTED: set = set()
+
+
+def _run(kernel, *args) -> None:
+    """Calls a batched kernel with chunks handed out to threads one by one (so a thread slowed by
+    another process does not hold up the batch; results do not depend on it). The first call
+    (which compiles the kernel or loads it from numba's cache) hides numba's warning that the
+    row workers hold no prange (intended, see above)."""
+    chunk = set_parallel_chunksize(1)
+    try:
+        if kernel in _STARTED:
+            kernel(*args)
+            return
+        with warnings.catch_warnings():
+            warnings.filterwarnings(
+                "ignore",
+                message=r"(?s).*parallel=True.*no transformation",
+                category=NumbaPerformanceWarning,
+            )
+            kernel(*args)
+        _STARTED.add(kernel)
+    finally:
+        set_parallel_chunksize(chunk)

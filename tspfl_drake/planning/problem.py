@@ -1,0 +1,84 @@
+"""What the search plans for: the :class:`PlanningProblem` interface and the found path.
+
+A problem gives the search its start state, goal test, Algorithm 2's metric, constraints beyond
+the joint limits and an optional null-space reference (Theorem 2); the search
+(:func:`tspfl_drake.planning.search.plan`) only sees arrays. :class:`~tspfl_drake.planning.
+swingup.ChainProblem` is the pendulum swing-up of Sec. VI, ``tspfl_drake.rear_up`` LittleDog's
+rear-up.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class SearchResult:
+    """A found path: per-knot states, held torques and the task commands that produced them."""
+
+    success: bool
+    x: np.ndarray  # (K+1, 2n) knot states
+    u: np.ndarray  # (K, nu) torque over [t_k, t_k+1) ("hold"), or the knot torque ("pfl")
+    v: np.ndarray  # (K, p) task commands
+    dt: float
+    stats: dict = field(default_factory=dict)
+    durations: np.ndarray | None = None  # (K,) interval lengths; all dt but maybe the last
+
+    def __post_init__(self):
+        if self.durations is None:
+            self.durations = np.full(len(self.u), self.dt)
+
+
+class PlanningProblem:
+    """What :func:`plan` searches for; subclass it (see :class:`ChainProblem`).
+
+    Every method works on batches: ``q``, ``v`` of shape (B, n) in the plant's velocity order,
+    ``kernel`` the rollout's :class:`~tspfl_drake.planning.kernel.PlanarChainKernel`. ``assess`` returns
+    ``(goal, info)``: the goal mask (B,) and whatever the other methods need about the batch.
+    """
+
+    def start(self) -> tuple[np.ndarray, np.ndarray]:
+        """The root state (q0, v0), each of shape (n,)."""
+        raise NotImplementedError
+
+    def initial_stats(self) -> dict:
+        """Problem-specific entries of the search statistics (updated by the methods below)."""
+        return {}
+
+    def assess(self, kernel, q, v) -> tuple[np.ndarray, object]:
+        raise NotImplementedError
+
+    def record(self, stats: dict, info) -> None:
+        """Updates the statistics with a new depth's children (before the goal is tested)."""
+
+    def metric(self, q, v, info, stats: dict) -> np.ndarray:
+        """Algorithm 2's H in [0, 1] per child (1 = closest to the goal)."""
+        raise NotImplementedError
+
+    #: Names of the columns of :meth:`task_state`.
+    task_state_names: tuple[str, ...] = ()
+
+    def task_state(self, kernel, q, v) -> np.ndarray | None:
+        """The task-space state (B, k) that ``PlannerConfig.diversity_resolution`` bins
+        children by, or None (the problem does not support diversity pruning)."""
+        return None
+
+    def near_goal(self, info) -> np.ndarray | None:
+        """Mask of the children worth a goal test between nodes (``PlannerConfig.goal_substeps``);
+        None tests none."""
+        return None
+
+    def admissible(self, kernel, q, v, u, q_next, v_next) -> np.ndarray | None:
+        """Constraints beyond the joint limits on an interval (parent state, held torque,
+        child state); a mask (B,) of the children that keep them, or None (no constraints)."""
+        return None
+
+    def q2dd_ref(self, q, v) -> np.ndarray | None:
+        """Null-space reference α q̈2_ref (B, l) of Theorem 2 per node, or None."""
+        return None
+
+    def failure_summary(self, stats: dict) -> str:
+        """How close the search came, for :class:`NoPathFoundError` messages."""
+        return ""

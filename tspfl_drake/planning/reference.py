@@ -1,0 +1,78 @@
+"""A plan as a reference to track: its dense open-loop re-simulation in Drake, with the task
+output, joint and state trajectories that the trackers and the time-varying LQR follow."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.trajectories import PiecewisePolynomial
+
+from tspfl_drake.control.task_space import ComAngleLength
+from tspfl_drake.planning.plan import Plan
+from tspfl_drake.planning.resim import resimulate
+
+
+@dataclass
+class PlanReference:
+    """A plan sampled densely by Drake's open-loop re-simulation (the reference to track).
+
+    Attributes:
+      t: sample times (s), ``samples_per_step`` per plan interval.
+      x: states [q, v] at ``t``.
+      y, ydot: COM angle+length task output and its rate at ``t``.
+      plan: the plan itself (its ``u`` is the feedforward).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    ydot: np.ndarray
+    plan: Plan
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1] - self.t[0])
+
+    def y_trajectory(self) -> PiecewisePolynomial:
+        """y_d(t): cubic Hermite through the exact y and ẏ samples (ÿ_d piecewise linear)."""
+        return PiecewisePolynomial.CubicHermite(self.t, self.y.T, self.ydot.T)
+
+    def joint_trajectory(self, indices) -> PiecewisePolynomial:
+        """q_d(t) of the given position indices: cubic Hermite through q and q̇."""
+        n = self.x.shape[1] // 2
+        idx = np.asarray(indices, dtype=int)
+        return PiecewisePolynomial.CubicHermite(self.t, self.x[:, idx].T, self.x[:, n + idx].T)
+
+    def state_trajectory(self, model, until: float | None = None) -> PiecewisePolynomial:
+        """x(t) up to ``until`` (default: the end): cubic Hermite through the sampled states,
+        with ``model``'s own time derivatives under the plan's torques at every sample."""
+        stop = self.t[-1] if until is None else until
+        sel = self.t <= stop + 1e-9
+        u = self.u_trajectory()
+        ctx = model.CreateDefaultContext()
+        xdot = []
+        for t, x in zip(self.t[sel], self.x[sel]):
+            model.SetPositionsAndVelocities(ctx, x)
+            model.get_actuation_input_port().FixValue(ctx, u.value(t).ravel())
+            xdot.append(model.EvalTimeDerivatives(ctx).CopyToVector())
+        return PiecewisePolynomial.CubicHermite(self.t[sel], self.x[sel].T, np.array(xdot).T)
+
+    def u_trajectory(self) -> PiecewisePolynomial:
+        """The plan's torques, held on [t_u[i], t_u[i+1]) (zero-order hold)."""
+        u = self.plan.u
+        return PiecewisePolynomial.ZeroOrderHold(self.plan.t_u, np.vstack([u, u[-1:]]).T)
+
+
+def plan_reference(plant, plan: Plan, *, samples_per_step: int = 10) -> PlanReference:
+    """Samples ``plan`` by re-simulating it open loop in Drake (:func:`resimulate`)."""
+    rs = resimulate(plant, plan, samples_per_step=samples_per_step)
+    task, ctx = ComAngleLength(plant), plant.CreateDefaultContext()
+    n = plant.num_positions()
+    ys, yds = [], []
+    for x in rs.x:
+        plant.SetPositionsAndVelocities(ctx, x)
+        y, J, _ = task.Eval(plant, ctx)
+        ys.append(y)
+        yds.append(J @ x[n:])
+    return PlanReference(t=rs.t, x=rs.x, y=np.array(ys), ydot=np.array(yds), plan=plan)

@@ -1,0 +1,136 @@
+"""Drake's verdict on a plan: the open-loop replay of its torques in Drake's own Simulator.
+
+The re-simulation, not the planner's rollout, is the judge of feasibility: it replays ``u`` on
+the (continuous) MultibodyPlant with an error-controlled integrator and checks the torque
+limits, the joint limits (sampled, a continuous plant does not enforce them) and the goal.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+
+from tspfl_drake.control.task_space import ComAngleLength
+from tspfl_drake.errors import PlanModelMismatchError
+from tspfl_drake.planning.plan import Plan
+
+
+@dataclass
+class Resimulation:
+    """Drake's verdict on a plan (open-loop replay of ``u`` on the MultibodyPlant)."""
+
+    passed: bool
+    max_abs_torque: float
+    torque_within_limits: bool
+    max_joint_excursion: float  # max |q_i| over relative joints (rad)
+    joint_limits_ok: bool
+    final_com_angle_error: float  # wrapped, rad
+    final_com_distance: float  # m
+    goal_reached: bool
+    max_state_deviation: float  # max |q_resim - q_plan| at the knots (rad)
+    t: np.ndarray
+    x: np.ndarray
+
+    def summary(self) -> dict:
+        return {
+            k: (bool(v) if isinstance(v, (bool, np.bool_)) else float(v))
+            for k, v in self.__dict__.items()
+            if k not in ("t", "x")
+        }
+
+
+def check_plant_matches(plant, plan: Plan) -> None:
+    """Raises :class:`PlanModelMismatchError` if ``plan`` records its pendulum and ``plant``'s
+    effort limits differ from its torque limit (judging or tracking an 8 N m plan on a 2 N m
+    plant would only report saturation)."""
+    if not isinstance(plan.meta.get("problem"), dict):
+        return
+    want = plan.pendulum_spec().torque_limit
+    have = np.asarray(plant.GetEffortUpperLimits(), dtype=float)
+    if have.size and not np.allclose(have, want, rtol=1e-12, atol=0.0):
+        raise PlanModelMismatchError(
+            f"the {plan.pattern} plan was made for a {want:g} N m pendulum, but the plant's "
+            f"effort limits are {np.unique(have).tolist()} N m: build the plant from "
+            "plan.pendulum_spec()"
+        )
+
+
+def resimulate(
+    plant,
+    plan: Plan,
+    *,
+    accuracy: float = 1e-12,
+    samples_per_step: int = 10,
+    goal_angle_tol: float = 0.1,
+    goal_distance_fraction: float = 0.9,
+) -> Resimulation:
+    """Replays the plan's torques open loop in Drake's Simulator and judges it.
+
+    The plant must be continuous. ``u[i]`` is fixed on the actuation port over each interval and
+    the Simulator (error-controlled, ``accuracy``) advances to the next break, so the
+    piecewise-constant input is exact. Joint limits are checked at ``samples_per_step`` points
+    per interval (a continuous MultibodyPlant does not enforce them), torques against the
+    actuators' effort limits, the goal on the final state.
+
+    Raises:
+      PlanModelMismatchError: the plan records its pendulum (``meta["problem"]``) and the
+        plant's effort limits are not that pendulum's.
+    """
+    check_plant_matches(plant, plan)
+    sim = Simulator(plant)
+    ctx = sim.get_mutable_context()
+    plant.SetPositionsAndVelocities(ctx, plan.x[0])
+    # Error-controlled 5th-order Runge-Kutta at 1e-12: it matches RK3 at 1e-10 (both agree
+    # with the planner's refined RK4 rollout to ~1e-9 rad on PAAAA) in about a sixth of the time.
+    ResetIntegratorFromFlags(sim, "runge_kutta5", 0.01)
+    sim.get_mutable_integrator().set_target_accuracy(accuracy)
+    sim.Initialize()
+    port = plant.get_actuation_input_port()
+    limits = np.array(
+        [plant.get_joint_actuator(a).effort_limit() for a in plant.GetJointActuatorIndices()]
+    )
+    lo, hi = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
+    ts, xs = [plan.t_u[0]], [plan.x[0].copy()]
+    joint_ok = True
+    knots = {round(float(tk), 9): k for k, tk in enumerate(plan.t)}
+    dev = 0.0
+    nq = plant.num_positions()
+    for i in range(len(plan.u)):
+        port.FixValue(ctx, plan.u[i])
+        for tt in np.linspace(plan.t_u[i], plan.t_u[i + 1], samples_per_step + 1)[1:]:
+            sim.AdvanceTo(float(tt))
+            x = plant.GetPositionsAndVelocities(ctx)
+            q = x[:nq]
+            joint_ok &= bool(np.all(q >= lo - 1e-9) and np.all(q <= hi + 1e-9))
+            ts.append(float(tt))
+            xs.append(x.copy())
+        k = knots.get(round(float(plan.t_u[i + 1]), 9))
+        if k is not None:
+            dev = max(dev, float(np.max(np.abs(xs[-1][:nq] - plan.x[k][:nq]))))
+    task = ComAngleLength(plant)
+    y = task.EvalY(plant, ctx)
+    ang = float(abs((y[0] + math.pi) % (2 * math.pi) - math.pi))
+    c0 = plant.CreateDefaultContext()
+    r_max = float(np.linalg.norm(plant.CalcCenterOfMassPositionInWorld(c0)))
+    goal = ang <= goal_angle_tol and y[1] >= goal_distance_fraction * r_max
+    max_tau = float(np.max(np.abs(plan.u))) if plan.u.size else 0.0
+    torque_ok = bool(np.all(np.abs(plan.u) <= limits))
+    X = np.array(xs)
+    limited = np.isfinite(hi)  # relative joints (the base joint is unlimited)
+    exc = float(np.max(np.abs(X[:, :nq][:, limited]))) if limited.any() else 0.0
+    return Resimulation(
+        passed=bool(goal and torque_ok and joint_ok),
+        max_abs_torque=max_tau,
+        torque_within_limits=torque_ok,
+        max_joint_excursion=exc,
+        joint_limits_ok=joint_ok,
+        final_com_angle_error=ang,
+        final_com_distance=float(y[1]),
+        goal_reached=bool(goal),
+        max_state_deviation=dev,
+        t=np.array(ts),
+        x=X,
+    )

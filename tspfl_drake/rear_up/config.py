@@ -1,0 +1,156 @@
+"""Settings of the rear-up, one dataclass per part: the weight shift, the rear-up problem (its goal
+and contact constraints), the front-foot task in the null space, the search, the 3-D execution
+and the fall criteria of the report. Lengths in m, angles in rad, times in s."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from tspfl_drake.errors import ModelParameterError
+from tspfl_drake.planning.config import SearchConfig
+from tspfl_drake.robots.littledog import GROUND_FRICTION
+
+#: Search settings of the rear-up (the search itself is the paper's Algorithms 1 + 2). The
+#: template moves fast -- the light legs reach their targets in a few hundredths of a second
+#: and the unsupported chain falls forward quickly -- so the step is short and the command grid
+#: wide; de-duplication and refinement as in the swing-up's "tuned" preset.
+REAR_UP_SEARCH = dict(
+    angle_accel_max=8.0,
+    distance_accel_max=2.0,
+    dt=0.04,
+    depth_limit=30,
+    substeps=10,
+    dedup_resolution=1e-6,
+    refine_substeps=100,
+)
+
+
+def rear_up_search_config(**overrides) -> SearchConfig:
+    """:data:`REAR_UP_SEARCH` with ``overrides`` (any :class:`SearchConfig` field)."""
+    return SearchConfig(**{**REAR_UP_SEARCH, **overrides})
+
+
+@dataclass
+class WeightShiftConfig:
+    """Phase 1, four feet on the ground: the body moves back and pitches nose-up.
+
+    The end pose's COM is at most ``com_x`` ahead of the back feet, with pitch up to
+    ``max_pitch``, a joint-limit margin ``joint_margin`` and knees bent at least ``min_knee``
+    (the goal's ``knee_clearance`` and ``body_clearance`` hold too). ``enabled=False`` starts
+    the rear-up from the nominal stance, where the COM is far ahead of the back feet.
+    """
+
+    enabled: bool = True
+    duration: float = 1.5  # motion time, s
+    settle: float = 0.3  # rest at the final pose before the rear-up, s
+    sample: float = 0.01  # sample period of the path, s
+    com_x: float = 0.004
+    max_pitch: float = 0.6
+    joint_margin: float = 0.15
+    min_knee: float = 0.4
+
+
+@dataclass
+class RearUpGoal:
+    """Phase 2's goal and the template's contact constraints (see :mod:`tspfl_drake.rear_up`)."""
+
+    # Goal: front-foot clearance above the ground, body pitch nose-up.
+    foot_clearance: float = 0.10
+    min_body_pitch: float = 0.1
+    # The robot nearly at rest at the goal: every actuated joint slower than goal_joint_speed
+    # (rad/s) and the COM angle about the back feet turning slower than goal_com_rate (rad/s),
+    # so it is not already falling hard when the plan ends.
+    goal_joint_speed: float = 5.0
+    goal_com_rate: float = 1.5
+    # The pivot force stays within friction_margin times the ground's friction cone. (The
+    # template's own forward fall already uses most of the cone, so small margins find no plan.)
+    friction: float = GROUND_FRICTION
+    friction_margin: float = 1.0
+    # Nothing enters the ground: the front foot centre above -foot_tolerance, the knees above
+    # knee_clearance, the hips and body centre above hip_clearance, the body's outline above
+    # body_clearance.
+    foot_tolerance: float = 5e-4
+    knee_clearance: float = 0.02
+    hip_clearance: float = 0.04
+    body_clearance: float = 0.015
+    # Joint-speed cap of the actuated joints (rad/s): a motion the 3-D robot's position servos,
+    # limited to their effort limits, can follow.
+    max_joint_speed: float = 25.0
+
+
+@dataclass
+class FootPlacement:
+    """Theorem 2's null-space task of the rear-up: the front foot toward ``target`` (relative to
+    the front hip, body axes: x forward, z up) with gains ``kp``, ``kd`` (1/s², 1/s), the back
+    leg toward the stance with ``posture_kp``, ``posture_kd``, each joint's reference
+    acceleration bounded by ``accel_max`` (rad/s²). ``enabled=False`` plans with the
+    minimum-norm solution only."""
+
+    enabled: bool = True
+    target: tuple[float, float] = (0.10, 0.03)
+    kp: float = 64.0
+    kd: float = 16.0
+    posture_kp: float = 36.0
+    posture_kd: float = 12.0
+    accel_max: float = 80.0
+
+
+@dataclass
+class ExecutionConfig:
+    """The 3-D run: plant step (s), actuator PD gains (N m/rad, N m s/rad), feedforward on/off,
+    the time to bring the joints to rest after the plan (``stop_time``), the landing time
+    (``land_time``: put the front feet back down, returning to the weight-shift pose; 0 = stop
+    and hold instead), how long the final pose is then held, and the log period."""
+
+    time_step: float = 1e-3
+    pd_kp: float = 300.0
+    pd_kd: float = 3.0
+    feedforward: bool = True
+    stop_time: float = 0.1
+    land_time: float = 0.12
+    hold: float = 0.5
+    log_period: float = 2e-3
+
+
+@dataclass
+class FallCriteria:
+    """The report's "fell": the body frame below ``height`` (m), or |roll| / |pitch| beyond
+    ``roll`` / ``pitch`` (rad)."""
+
+    height: float = 0.06
+    roll: float = 0.6
+    pitch: float = 1.2
+
+
+@dataclass
+class RearUpConfig:
+    """Everything the rear-up pipeline reads, by part (seed in ``planner.seed``)."""
+
+    goal: RearUpGoal = field(default_factory=RearUpGoal)
+    foot_placement: FootPlacement = field(default_factory=FootPlacement)
+    weight_shift: WeightShiftConfig = field(default_factory=WeightShiftConfig)
+    planner: SearchConfig = field(default_factory=rear_up_search_config)
+    execution: ExecutionConfig = field(default_factory=ExecutionConfig)
+    fall: FallCriteria = field(default_factory=FallCriteria)
+
+    def validate(self) -> RearUpConfig:
+        """Returns self; raises :class:`ModelParameterError` naming the first bad field."""
+        g, e = self.goal, self.execution
+        checks = [
+            ("goal.foot_clearance", g.foot_clearance > 0),
+            ("goal.friction", g.friction > 0),
+            ("execution.time_step", e.time_step > 0),
+            ("execution.hold", e.hold >= 0),
+            ("execution.log_period", e.log_period > 0),
+            ("execution.pd_kp", e.pd_kp > 0),
+            ("execution.pd_kd", e.pd_kd >= 0),
+            ("weight_shift.duration", self.weight_shift.duration > 0),
+            ("weight_shift.sample", self.weight_shift.sample > 0),
+        ]
+        for name, ok in checks:
+            if not ok:
+                part, attr = name.split(".")
+                value = getattr(getattr(self, part), attr)
+                raise ModelParameterError(f"RearUpConfig.{name} is out of range: {value!r}")
+        self.planner.validate()
+        return self

@@ -1,0 +1,29 @@
+"""Which coordinates of a plant its actuators drive: the paper's split into passive q1 and
+actuated q2, read from the actuation matrix."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.multibody.plant import MultibodyPlant
+
+from tspfl_drake.errors import NoActuatorsError
+
+
+def require_actuators(plant: MultibodyPlant, what: str = "this controller") -> None:
+    """Raises :class:`NoActuatorsError` if ``plant`` has no actuators."""
+    if plant.num_actuators() == 0:
+        raise NoActuatorsError(
+            f"{what} needs at least one actuator, but the plant has 0 actuators "
+            f"({plant.num_positions()} positions): a pattern of only 'P' cannot be controlled"
+        )
+
+
+def actuated_velocity_mask(plant: MultibodyPlant):
+    """Boolean mask (nv,) of the velocities an actuator drives (rows of B = MakeActuationMatrix
+    with an entry): the actuated q2 of the paper; the others are the passive q1."""
+    return np.any(plant.MakeActuationMatrix() != 0.0, axis=1)
+
+
+def joint_pattern(plant: MultibodyPlant) -> str:
+    """The P/A pattern of a plant's velocities in order (A = driven by an actuator)."""
+    return "".join("A" if a else "P" for a in actuated_velocity_mask(plant))

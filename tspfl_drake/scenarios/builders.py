@@ -1,0 +1,257 @@
+"""Assembling a scenario's diagram: task tracking, a swing-up (planned or loaded, optionally
+bridged to upright) or LittleDog's rear-up; each with the function that runs it."""
+
+import dataclasses
+import math
+import sys
+import time
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.trajectories import PiecewisePolynomial
+
+from tspfl_drake import rear_up
+from tspfl_drake.control import task_space
+from tspfl_drake.errors import NoPathFoundError, ScenarioError
+from tspfl_drake.execution.catch import bridged_tvlqr
+from tspfl_drake.execution.plan_tracking import build_plan_tracking, simulate_plan_tracking
+from tspfl_drake.execution.task_tracking import build_task_tracking
+from tspfl_drake.planning.config import PlannerConfig
+from tspfl_drake.planning.plan import Plan, plan_from_search, swingup_meta
+from tspfl_drake.planning.swingup import plan_swingup_with_restarts
+from tspfl_drake.robots.loading import make_pendulum_plant
+from tspfl_drake.robots.pendulum import acrobot_spec, paper_pendulum
+from tspfl_drake.scenarios.checks import load_planner_config, resolve
+from tspfl_drake.scenarios.schema import (
+    LittleDogRearUpExperiment,
+    Scenario,
+    SwingupExperiment,
+    TaskTrackingExperiment,
+)
+
+
+@dataclass
+class Built:
+    """A scenario's assembled diagram plus what is needed to run it."""
+
+    diagram: object  # a Diagram, or a callable that plans and assembles one
+    plant: object
+    duration: float
+    run: typing.Callable  # (duration, on_simulator) -> dict of results
+    extent: float  # half-size of the picture, m
+    report: dict = field(default_factory=dict)
+
+
+def build(sc: Scenario, path: Path, *, meshcat=None, stream=None) -> Built:
+    """Assembles the scenario's diagram (planning first if it needs a plan)."""
+    stream = sys.stdout if stream is None else stream
+    e = sc.experiment
+    if isinstance(e, TaskTrackingExperiment):
+        return _build_task_tracking(sc, e, meshcat)
+    if isinstance(e, SwingupExperiment):
+        return _build_swingup(sc, e, path, meshcat, stream)
+    return _build_littledog(sc, e, meshcat)
+
+
+def _build_task_tracking(sc, e: TaskTrackingExperiment, meshcat) -> Built:
+    spec = acrobot_spec() if e.model == "acrobot" else paper_pendulum(e.model)
+    make = {
+        "tip_angle": task_space.TipAngle,
+        "com_angle": lambda p: task_space.ComAngle(p, zero="down"),
+    }[e.task]
+    T = e.duration
+    t = np.linspace(0.0, T, int(200 * T) + 1)
+    s = e.setpoint
+    y = s.offset + s.amplitude * np.sin(s.frequency * t)
+    yd = s.amplitude * s.frequency * np.cos(s.frequency * t)
+    traj = PiecewisePolynomial.CubicHermite(t, y.reshape(1, -1), yd.reshape(1, -1))
+    sys_ = build_task_tracking(
+        spec=spec,
+        task_factory=make,
+        y_desired=traj,
+        kp=e.kp,
+        kd=e.kd,
+        meshcat=meshcat,
+        publish_period=sc.record.publish_period,
+    )
+    x0 = np.asarray(e.initial_state, float)
+    if x0.shape != (sys_.plant.num_multibody_states(),):
+        raise ScenarioError(
+            f"field 'experiment.initial_state' needs {sys_.plant.num_multibody_states()} "
+            f"values for {spec.pattern}, got {x0.size}"
+        )
+
+    def run(duration, on_simulator=None):
+        sim = Simulator(sys_.diagram)
+        ctx = sim.get_mutable_context()
+        sys_.plant.SetPositionsAndVelocities(sys_.plant.GetMyMutableContextFromRoot(ctx), x0)
+        sim.get_mutable_integrator().set_target_accuracy(1e-6)
+        sim.Initialize()
+        if on_simulator:
+            on_simulator(sim)
+        t0 = time.perf_counter()
+        sim.AdvanceTo(duration)
+        wall = time.perf_counter() - t0
+        ylog, slog = sys_.y_log.FindLog(ctx), sys_.state_log.FindLog(ctx)
+        ulog = sys_.actuation_log.FindLog(ctx)
+        ty = ylog.sample_times()
+        err = ylog.data()[0] - traj.vector_values(np.clip(ty, 0, T))[0]
+        tail = ty >= max(0.0, duration - 5.0)
+        report = dict(
+            model=spec.model_name,
+            task=e.task,
+            duration_s=float(duration),
+            wall_s=wall,
+            tracking_rms_last_5s=float(np.sqrt(np.mean(err[tail] ** 2))),
+            max_abs_torque=float(np.max(np.abs(ulog.data()))),
+            max_abs_joint_position=float(np.max(np.abs(slog.data()[: spec.n]))),
+        )
+        arrays = dict(t=slog.sample_times(), x=slog.data().T, u=ulog.data().T, y=ylog.data().T)
+        return report, arrays
+
+    return Built(sys_.diagram, sys_.plant, T, run, extent=1.05 * sum(spec.link("lengths")))
+
+
+def _plan_for(e: SwingupExperiment, path: Path, stream):
+    """The experiment's plan: loaded from plan_file, or planned (with restarts)."""
+    if e.plan_file:
+        plan = Plan.load(resolve(path, e.plan_file))
+        if plan.pattern != e.pattern:
+            raise ScenarioError(
+                f"{path}: field 'experiment.plan_file' holds a {plan.pattern} plan, "
+                f"but experiment.pattern is {e.pattern}"
+            )
+        limit = plan.pendulum_spec().torque_limit
+        if e.torque_limit > 0 and e.torque_limit != limit:
+            raise ScenarioError(
+                f"{path}: field 'experiment.plan_file' holds a plan for {limit} N m, but "
+                f"experiment.torque_limit is {e.torque_limit}"
+            )
+        return plan, dict(source=str(resolve(path, e.plan_file)))
+    cfg = PlannerConfig.preset(e.preset)
+    if e.planner_config:
+        cfg = load_planner_config(resolve(path, e.planner_config), cfg)
+    spec = paper_pendulum(e.pattern, e.torque_limit or None)
+    plant = make_pendulum_plant(spec)
+    cfg = dataclasses.replace(cfg, pattern=e.pattern, seed=e.seed)
+    result, used, failures = plan_swingup_with_restarts(
+        plant,
+        cfg,
+        e.restarts,
+        on_failure=lambda c, err: print(f"{e.pattern} seed {c.seed}: {err}", file=stream),
+    )
+    if result is None:
+        raise NoPathFoundError(
+            f"no {e.pattern} swing-up found with seeds {e.seed}..{e.seed + e.restarts}",
+            stats=dict(failures=failures),
+        )
+    meta = swingup_meta(used, result, spec)
+    plan = plan_from_search(plant, result, meta=meta)
+    return plan, dict(source="planned", seed=used.seed, failures=failures, **meta["stats"])
+
+
+def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Built:
+    plan, plan_info = _plan_for(e, path, stream)
+    spec = plan.pendulum_spec()  # the bridge keeps the plan's meta, so also the bridged plan's
+    planned = plan  # what plan.npz keeps: replayable by this scenario with plan_file
+    design, bridge_info = None, None
+    if e.finish == "bridge":
+        if stream:
+            print("re-optimizing the plan's tail into the upright equilibrium ...", file=stream)
+        bs = e.bridge
+        br, design = bridged_tvlqr(
+            make_pendulum_plant(spec),
+            plan,
+            lead_steps=tuple(bs.lead_steps),
+            duration=tuple(bs.duration),
+            samples=bs.samples,
+            torque_fraction=bs.torque_fraction,
+        )
+        plan = br.plan
+        bridge_info = dict(
+            lead_steps=br.lead_steps,
+            t_start=br.t_start,
+            t_end=br.t_end,
+            max_abs_torque=br.max_abs_torque,
+            solve_s=br.solve_s,
+            tvlqr_design_s=design.wall_s,
+            attempts=br.attempts,
+        )
+    systems = build_plan_tracking(
+        plan=plan,
+        mode=e.mode,
+        kp=e.kp or None,
+        kd=e.kd or None,
+        balance=e.balance,
+        tvlqr=design,
+        meshcat=meshcat,
+        publish_period=sc.record.publish_period,
+    )
+    limits = [spec.torque_limit] * systems.plant.num_actuators()
+    lqr = systems.balance
+    report = dict(
+        pattern=e.pattern,
+        torque_limit=spec.torque_limit,
+        mode=e.mode,
+        plan=dict(duration_s=plan.duration, depth=len(plan.u), **plan_info),
+        bridge=bridge_info,
+        balance=None
+        if lqr is None
+        else dict(
+            controllability_rank=lqr.controllability_rank,
+            controllable=lqr.controllable,
+            slowest_closed_loop_pole=float(np.max(lqr.closed_loop_poles.real)),
+        ),
+    )
+
+    def run(duration, on_simulator=None):
+        r = simulate_plan_tracking(systems, duration, on_simulator=on_simulator)
+        out = dict(report)
+        out.update(duration_s=float(duration), plan_completed=bool(duration >= plan.duration))
+        out.update(r.summary(limits, plan.duration))
+        arrays = dict(
+            t=r.t, x=r.x, u=r.u, u_demanded=r.u_demanded, y=r.y, com_error=r.com_angle_error
+        )
+        arrays["_plan"] = plan
+        arrays["_planned"] = planned
+        return out, arrays
+
+    return Built(
+        systems.diagram,
+        systems.plant,
+        plan.duration + e.hold,
+        run,
+        extent=1.05 * sum(spec.link("lengths")),
+        report=report,
+    )
+
+
+def _build_littledog(sc, e: LittleDogRearUpExperiment, meshcat) -> Built:
+    base = rear_up.RearUpConfig()
+    config = dataclasses.replace(
+        base,
+        goal=dataclasses.replace(base.goal, foot_clearance=e.foot_clearance),
+        execution=dataclasses.replace(base.execution, hold=e.hold),
+        planner=dataclasses.replace(base.planner, seed=e.seed),
+    ).validate()
+
+    def diagram():
+        """Plans, then assembles the 3-D execution diagram (for ``tspfl diagram``)."""
+        return rear_up.build_littledog_execution(rear_up.plan_rear_up(config), config).diagram
+
+    def run(duration, on_simulator=None):
+        result = rear_up.run_rear_up(config, meshcat=meshcat)
+        keep = result.t <= duration + 1e-9 if duration is not None else slice(None)
+        report = dict(result.report)
+        report["duration_s"] = float(result.t[keep][-1])
+        arrays = dict(
+            t=result.t[keep],
+            x=result.x[keep],
+            position_names=np.array(result.position_names, dtype=str),
+        )
+        return report, arrays
+
+    return Built(diagram, None, math.inf, run, extent=0.5)

@@ -1,0 +1,229 @@
+"""Loading and checking scenario files and planner config files (YAML).
+
+Unknown keys, wrong types, non-finite numbers, meaningless values and missing files raise
+:class:`~tspfl_drake.errors.ScenarioError` naming the field (``experiment.kp[1]``) and the file,
+before anything is planned or written. Relative file names inside a scenario (``plan_file``,
+``planner_config``) are relative to the scenario file's folder.
+"""
+
+import dataclasses
+import math
+import re
+import types
+import typing
+from pathlib import Path
+
+import yaml
+from pydrake.common.yaml import yaml_load, yaml_load_typed
+
+from tspfl_drake.errors import ScenarioError
+from tspfl_drake.execution.plan_tracking import MODES
+from tspfl_drake.planning.config import PRESETS
+from tspfl_drake.robots.pendulum import validate_pattern
+from tspfl_drake.scenarios.schema import Scenario, SwingupExperiment, TaskTrackingExperiment
+
+#: Exponent-notation numbers that YAML 1.1 leaves as strings (1e3, 5e-1, -2E+2).
+_FLOAT_TEXT = re.compile(r"[-+]?(\d+(\.\d*)?|\.\d+)[eE][-+]?\d+")
+
+
+def _non_finite(obj, where: str = "") -> str | None:
+    """The first float field (dataclasses and lists, recursively) that is NaN or inf."""
+    if dataclasses.is_dataclass(obj):
+        for f in dataclasses.fields(obj):
+            found = _non_finite(getattr(obj, f.name), f"{where}.{f.name}" if where else f.name)
+            if found:
+                return found
+    elif isinstance(obj, list):
+        for i, item in enumerate(obj):
+            found = _non_finite(item, f"{where}[{i}]")
+            if found:
+                return found
+    elif isinstance(obj, float) and not math.isfinite(obj):
+        return where
+    return None
+
+
+def _describe(v) -> str:
+    return f"{v!r} ({type(v).__name__})"
+
+
+def _check_value(value, typ, where: str) -> str | None:
+    origin, args = typing.get_origin(typ), typing.get_args(typ)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        classes = [a for a in args if dataclasses.is_dataclass(a)]
+        if classes and isinstance(value, dict):
+            tag = value.get("_tag")
+            names = [f"!{c.__name__}" for c in classes]
+            if tag is None:
+                return _check_fields(value, classes[0], where)
+            if tag not in names:
+                return f"field '{where}' has tag {tag}; expected one of {', '.join(names)}"
+            return _check_fields(value, classes[names.index(tag)], where)
+        errors = [_check_value(value, a, where) for a in args if a is not type(None)]
+        return None if any(e is None for e in errors) else errors[0]
+    if origin in (list, list):
+        if not isinstance(value, list):
+            return f"field '{where}' must be a list, got {_describe(value)}"
+        for i, item in enumerate(value):
+            msg = _check_value(item, args[0], f"{where}[{i}]")
+            if msg:
+                return msg
+        return None
+    if dataclasses.is_dataclass(typ):
+        if not isinstance(value, dict):
+            return f"field '{where}' must be a mapping of {typ.__name__} fields, got {value!r}"
+        return _check_fields(value, typ, where)
+    if typ is float:
+        # PyYAML (YAML 1.1) reads 5e-1 as a string where yaml_load_typed reads 0.5: accept it.
+        ok = (isinstance(value, (int, float)) and not isinstance(value, bool)) or (
+            isinstance(value, str) and _FLOAT_TEXT.fullmatch(value.strip()) is not None
+        )
+    elif typ is int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    else:
+        ok = isinstance(value, typ)
+    return None if ok else f"field '{where}' must be {typ.__name__}, got {_describe(value)}"
+
+
+def _check_fields(raw: dict, schema, where: str) -> str | None:
+    hints = typing.get_type_hints(schema)
+    names = [f.name for f in dataclasses.fields(schema)]
+    prefix = f"{where}." if where else ""
+    for key, value in raw.items():
+        if key == "_tag":
+            continue
+        if key not in names:
+            return f"unknown field '{prefix}{key}' ({schema.__name__} has: {', '.join(names)})"
+        msg = _check_value(value, hints[key], f"{prefix}{key}")
+        if msg:
+            return msg
+    return None
+
+
+def check_yaml_fields(path: Path, schema) -> str | None:
+    """The first unknown or mistyped field of the YAML file ``path`` against ``schema``."""
+    try:
+        raw = yaml_load(filename=str(path))
+    except Exception as e:  # noqa: BLE001 - report the parser's own message
+        return f"not valid YAML: {e}"
+    if not isinstance(raw, dict):
+        return f"expected a mapping of {schema.__name__} fields, got {type(raw).__name__}"
+    return _check_fields(raw, schema, "")
+
+
+def load(path) -> Scenario:
+    """Reads and validates a scenario file (see the module docstring)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError(f"{path}: no such scenario file")
+    problem = check_yaml_fields(path, Scenario)
+    if problem:
+        raise ScenarioError(f"{path}: {problem}")
+    try:
+        sc = yaml_load_typed(schema=Scenario, filename=str(path))
+    except (RuntimeError, ValueError, TypeError) as e:
+        raise ScenarioError(f"{path}: {e}") from None
+    _validate(sc, path)
+    return sc
+
+
+def _field(obj, where: str):
+    """The value at a dotted/indexed path such as ``experiment.kp[1]``."""
+    for part in re.findall(r"[^.\[\]]+|\[\d+\]", where):
+        obj = obj[int(part[1:-1])] if part.startswith("[") else getattr(obj, part)
+    return obj
+
+
+def resolve(path: Path, name: str) -> Path:
+    p = Path(name)
+    return p if p.is_absolute() else path.parent / p
+
+
+def _validate(sc: Scenario, path: Path) -> None:
+    def bad(field_name, msg):
+        raise ScenarioError(f"{path}: field '{field_name}' {msg}")
+
+    e = sc.experiment
+    where = _non_finite(sc)
+    if where:
+        bad(where, f"must be a finite number, got {_field(sc, where)}")
+    if sc.name and (
+        not re.fullmatch(r"[A-Za-z0-9_.-]+", sc.name) or sc.name.strip(".") == ""
+    ):  # the default output folder is out/<name>: a plain folder name, not a path
+        bad("name", f"must be a plain name (letters, digits, _ . -), got {sc.name!r}")
+    if sc.record.publish_period <= 0:
+        bad("record.publish_period", f"must be positive, got {sc.record.publish_period}")
+    if isinstance(e, TaskTrackingExperiment):
+        if e.model != "acrobot":
+            try:
+                validate_pattern(e.model)
+            except Exception as err:  # noqa: BLE001
+                bad("experiment.model", f"is not 'acrobot' or a joint pattern: {err}")
+        if e.task not in ("tip_angle", "com_angle"):
+            bad("experiment.task", f"must be 'tip_angle' or 'com_angle', got {e.task!r}")
+        if e.duration <= 0:
+            bad("experiment.duration", f"must be positive, got {e.duration}")
+        if e.kp < 0 or e.kd < 0:
+            bad("experiment.kp/kd", f"must not be negative, got {e.kp}, {e.kd}")
+    elif isinstance(e, SwingupExperiment):
+        try:
+            validate_pattern(e.pattern)
+        except Exception as err:  # noqa: BLE001
+            bad("experiment.pattern", str(err))
+        if e.mode not in MODES:
+            bad("experiment.mode", f"must be one of {', '.join(MODES)}, got {e.mode!r}")
+        if e.finish not in ("none", "bridge"):
+            bad("experiment.finish", f"must be none or bridge, got {e.finish!r}")
+        elif e.finish == "bridge" and e.mode != "tvlqr":
+            bad("experiment.finish", f"bridge needs mode: tvlqr, got mode: {e.mode}")
+        if e.preset not in PRESETS:
+            bad("experiment.preset", f"must be one of {sorted(PRESETS)}, got {e.preset!r}")
+        for name in ("plan_file", "planner_config"):
+            value = getattr(e, name)
+            if value and not resolve(path, value).is_file():
+                bad(f"experiment.{name}", f"names a missing file: {resolve(path, value)}")
+        if e.hold < 0 or e.restarts < 0 or e.seed < 0:
+            bad("experiment.hold/restarts/seed", "must not be negative")
+        if any(k < 0 for k in e.kp) or any(k < 0 for k in e.kd):
+            bad("experiment.kp/kd", f"must not be negative, got {e.kp}, {e.kd}")
+        bs = e.bridge
+        if not bs.lead_steps or min(bs.lead_steps) < 1:
+            bad("experiment.bridge.lead_steps", f"must be positive steps, got {bs.lead_steps}")
+        if len(bs.duration) != 2 or not 0 < bs.duration[0] <= bs.duration[1]:
+            bad("experiment.bridge.duration", f"must be [min, max] > 0 s, got {bs.duration}")
+        if bs.samples < 3:
+            bad("experiment.bridge.samples", f"must be at least 3, got {bs.samples}")
+        if not 0 < bs.torque_fraction <= 1:
+            bad("experiment.bridge.torque_fraction", f"must be in (0, 1], got {bs.torque_fraction}")
+        if not e.torque_limit >= 0:  # also rejects NaN
+            bad(
+                "experiment.torque_limit",
+                f"must be 0 (the paper's) or positive, got {e.torque_limit}",
+            )
+
+
+def load_planner_config(path, defaults):
+    """A :class:`~tspfl_drake.planning.config.PlannerConfig` (or any config dataclass) from YAML,
+    its fields over ``defaults``, validated.
+
+    Raises:
+      ScenarioError: the file is missing or not YAML, has an unknown or mistyped field (named,
+        with the file) or a value out of range.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError(f"{path}: no such planner config file")
+    schema = type(defaults)
+    problem = check_yaml_fields(path, schema)
+    if problem:
+        raise ScenarioError(f"{path}: {problem}")
+    try:
+        cfg = yaml_load_typed(schema=schema, filename=str(path), defaults=defaults)
+    except (RuntimeError, ValueError, TypeError, yaml.YAMLError) as e:
+        raise ScenarioError(f"{path}: {e}") from None
+    try:
+        return cfg.validate()
+    except ValueError as e:
+        raise ScenarioError(f"{path}: {e}") from None

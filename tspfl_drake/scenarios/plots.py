@@ -1,0 +1,70 @@
+"""The figure a scenario run writes: task or COM trajectories, or LittleDog's feet and pitch."""
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+from pydrake.math import RollPitchYaw  # noqa: E402
+
+from tspfl_drake.execution.figures import plot_com  # noqa: E402
+from tspfl_drake.files import save_figure  # noqa: E402
+from tspfl_drake.robots.littledog import (  # noqa: E402
+    LEGS,
+    LITTLEDOG_MODEL_NAME,
+    make_littledog_plant,
+)
+from tspfl_drake.scenarios.schema import Scenario  # noqa: E402
+
+
+def plot(sc: Scenario, out: Path, arrays: dict, plan) -> Path:
+    if "position_names" in arrays:
+        return _plot_littledog(sc, out, arrays)
+    if plan is not None:
+        return plot_com(
+            [("plan", plan.t, plan.y), ("executed", arrays["t"], arrays["y"])],
+            out / "com.png",
+            title=f"{sc.name}: COM angle and length",
+        )
+    fig, ax = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    ax[0].plot(arrays["t"], arrays["y"][:, 0])
+    ax[0].set_ylabel("task output y (rad)")
+    ax[1].plot(arrays["t"], arrays["x"][:, : arrays["x"].shape[1] // 2])
+    ax[1].set_ylabel("joint angles (rad)")
+    ax[1].set_xlabel("t (s)")
+    fig.suptitle(sc.name)
+    fig.tight_layout()
+    path = out / "tracking.png"
+    save_figure(fig, path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def _plot_littledog(sc: Scenario, out: Path, arrays: dict) -> Path:
+    """Foot heights (sphere centres) and body pitch of the 3-D run."""
+    _, plant, _ = make_littledog_plant(1e-3)
+    inst = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
+    ctx = plant.CreateDefaultContext()
+    feet = {leg: plant.GetFrameByName(f"{leg}_foot_center", inst) for leg in LEGS}
+    body = plant.GetBodyByName("body", inst)
+    z, pitch = {leg: [] for leg in LEGS}, []
+    for x in arrays["x"]:
+        plant.SetPositions(ctx, x[: plant.num_positions()])
+        for leg, f in feet.items():
+            z[leg].append(f.CalcPoseInWorld(ctx).translation()[2])
+        pitch.append(RollPitchYaw(body.EvalPoseInWorld(ctx).rotation()).pitch_angle())
+    fig, ax = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    for leg in LEGS:
+        ax[0].plot(arrays["t"], z[leg], label=leg)
+    ax[0].set_ylabel("foot centre height (m)")
+    ax[0].legend(fontsize=8)
+    ax[1].plot(arrays["t"], pitch)
+    ax[1].set_ylabel("body pitch (rad)")
+    ax[1].set_xlabel("t (s)")
+    fig.suptitle(sc.name)
+    fig.tight_layout()
+    path = out / "rear_up.png"
+    save_figure(fig, path, dpi=100)
+    plt.close(fig)
+    return path

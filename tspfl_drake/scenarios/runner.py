@@ -1,0 +1,150 @@
+"""Running a scenario (``tspfl run``) and drawing its diagram (``tspfl diagram``)."""
+
+import math
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from tspfl_drake.errors import MissingDependencyError, ScenarioError
+from tspfl_drake.execution import recording
+from tspfl_drake.files import (
+    atomic_write,
+    check_output_dir,
+    output_dir,
+    publish,
+    save_npz,
+    write_json,
+)
+from tspfl_drake.scenarios.builders import build
+from tspfl_drake.scenarios.checks import load
+from tspfl_drake.scenarios.plots import plot
+from tspfl_drake.values import is_real_number
+
+
+def run(
+    path,
+    *,
+    out=None,
+    meshcat=None,
+    html=None,
+    duration=None,
+    realtime: float = 0.0,
+    stream=None,
+) -> dict:
+    """Runs the scenario file ``path``; writes DIR/report.json, DIR/log.npz (+ figure, HTML).
+
+    Args:
+      out: output folder (default ``out/<scenario name>``).
+      meshcat: a Meshcat to draw into while simulating (the library never starts one; the CLI
+        does); the run is also published to it as a replayable animation.
+      html: write a self-contained HTML recording of the run there.
+      duration: override the simulated time (smoke tests).
+      realtime: Simulator target real-time rate (0 = as fast as possible).
+    Returns the report dict.
+    """
+    stream = sys.stdout if stream is None else stream
+    path = Path(path)
+    sc = load(path)
+    if duration is not None and not (
+        is_real_number(duration) and math.isfinite(duration) and duration > 0
+    ):
+        raise ScenarioError(
+            f"{path}: the duration override must be a positive number of seconds, got {duration!r}"
+        )
+    if html is not None and meshcat is None:
+        raise ValueError("an HTML recording needs a Meshcat: run(..., meshcat=Meshcat(), html=...)")
+    # Checked now, created once the run has succeeded: a refused or failed run makes no folder,
+    # and a file in the way is reported before minutes of planning, not after.
+    out = check_output_dir(out if out is not None else Path("out") / (sc.name or path.stem))
+    if html is not None:  # before the run, so a long simulation is not lost at the end
+        output_dir(Path(html).parent)
+    b = build(sc, path, meshcat=meshcat, stream=stream)
+    T = float(duration) if duration is not None else b.duration
+    T = None if math.isinf(T) else T  # runs to its own end (LittleDog)
+
+    def on_simulator(sim):
+        if realtime > 0:
+            sim.set_target_realtime_rate(realtime)
+
+    if meshcat is not None:
+        ext = b.extent
+        if b.plant is None:  # LittleDog: side view of the robot around the back feet
+            recording.set_planar_camera(meshcat, xlim=(-0.38, 0.38), zlim=(-0.02, 0.42))
+        else:
+            recording.set_planar_camera(meshcat, xlim=(-ext, ext), zlim=(-ext, ext))
+        vis = (
+            None
+            if callable(b.diagram)  # LittleDog: its visualizer lives in the run's own diagram
+            else next(
+                (s for s in b.diagram.GetSystems() if type(s).__name__.startswith("MeshcatVis")),
+                None,
+            )
+        )
+        with recording.record_html(meshcat, vis, html):
+            report, arrays = b.run(T, on_simulator)
+    else:
+        report, arrays = b.run(T, on_simulator)
+    plan = arrays.pop("_plan", None)
+    planned = arrays.pop("_planned", None)
+    report = dict(scenario=sc.name or path.stem, file=str(path), **report)
+    if html is not None:
+        report["html"] = str(html)
+    # Every output is prepared in a staging folder inside ``out`` and then moved in together,
+    # report.json last: a failure while writing leaves the previous run's files as they were.
+    output_dir(out)
+    with tempfile.TemporaryDirectory(dir=out, prefix=".staging-") as tmp:
+        stage = Path(tmp)
+        save_npz(stage / "log.npz", **arrays)
+        names = ["log.npz"]
+        if planned is not None:  # the planner's plan (before any bridge), for plan_file
+            planned.save(stage / "plan.npz")
+            names.append("plan.npz")
+            report["plan"] = {**report["plan"], "file": str(out / "plan.npz")}
+        if sc.record.plots:
+            figure = plot(sc, stage, arrays, plan)
+            names.append(figure.name)
+            report["figure"] = str(out / figure.name)
+        write_json(stage / "report.json", report)
+        written = publish(stage, out, names + ["report.json"])
+    print(_one_line(report), file=stream)
+    print("wrote " + ", ".join(str(w) for w in written + ([html] if html else [])), file=stream)
+    return report
+
+
+def _one_line(r: dict) -> str:
+    keys = (
+        "com_angle_error_at_plan_end",
+        "upright_hold_s",
+        "max_abs_torque",
+        "tracking_rms_last_5s",
+        "final_com_angle_error",
+    )
+    parts = [f"{k}={r[k]:.4g}" for k in keys if isinstance(r.get(k), (int, float))]
+    dog = r.get("littledog")
+    if isinstance(dog, dict):
+        for k in ("max_front_foot_height", "max_back_foot_slip", "max_body_pitch", "fell"):
+            if k in dog:
+                v = dog[k]
+                parts.append(f"3-D {k}={v:.4g}" if isinstance(v, float) else f"3-D {k}={v}")
+    return f"{r['scenario']}: " + ", ".join(parts)
+
+
+def render_diagram(path, out_svg, *, stream=None) -> Path:
+    """Writes the scenario's assembled Drake diagram as SVG (GraphViz ``dot``)."""
+    stream = sys.stdout if stream is None else stream
+    path, out_svg = Path(path), Path(out_svg)
+    sc = load(path)
+    b = build(sc, path, stream=stream)
+    diagram = b.diagram() if callable(b.diagram) else b.diagram
+    dot = shutil.which("dot")
+    if dot is None:
+        raise MissingDependencyError(
+            "GraphViz 'dot' is needed to render diagrams (Debian: apt-get install graphviz)"
+        )
+    src = diagram.GetGraphvizString(max_depth=1)
+    res = subprocess.run([dot, "-Tsvg"], input=src.encode(), capture_output=True, check=False)
+    if res.returncode != 0 or not res.stdout:
+        raise RuntimeError(f"dot failed: {res.stderr.decode(errors='replace')[-500:]}")
+    return atomic_write(out_svg, res.stdout)

@@ -1,0 +1,142 @@
+"""The scenario schema: dataclasses that ``yaml_load_typed`` reads a scenario file into.
+
+A scenario file (``diagrams/*.yaml``) is a :class:`Scenario`; its ``experiment`` is one of the
+tagged variants (YAML tag ``!ClassName``): :class:`TaskTrackingExperiment`,
+:class:`SwingupExperiment`, :class:`LittleDogRearUpExperiment`.
+"""
+
+from dataclasses import dataclass, field
+
+# No ``from __future__ import annotations`` here: yaml_load_typed reads the dataclass fields'
+# types at run time.
+
+
+@dataclass
+class Setpoint:
+    """y_d(t) = offset + amplitude · sin(frequency · t) (rad, rad, rad/s)."""
+
+    offset: float = 1.0
+    amplitude: float = 0.0
+    frequency: float = 0.0
+
+
+@dataclass
+class TaskTrackingExperiment:
+    """TS-PFL tracking of a given task trajectory, no planning (the Acrobot of Fig. 2).
+
+    Attributes:
+      model: ``"acrobot"`` or a pendulum pattern (the paper's link parameters).
+      task: ``"tip_angle"`` (base pivot to the tip, 0 hanging down) or ``"com_angle"``.
+      setpoint: the desired task output.
+      kp, kd: task-space PD gains.
+      initial_state: [q, v] at t = 0.
+      torque_limit: 0 keeps the model's limit (the Acrobot has none).
+      duration: simulated time, s.
+    """
+
+    model: str = "acrobot"
+    task: str = "tip_angle"
+    setpoint: Setpoint = field(default_factory=Setpoint)
+    kp: float = 25.0
+    kd: float = 10.0
+    initial_state: list[float] = field(default_factory=lambda: [0.1, 0.1, 0.0, 0.0])
+    duration: float = 10.0
+
+
+@dataclass
+class BridgeSettings:
+    """How ``finish: bridge`` re-optimizes the plan's tail (:func:`tspfl_drake.bridge.
+    bridge_to_upright`; the defaults are its own, enough for PAPAA and 10 links).
+
+    Attributes:
+      lead_steps: plan intervals before the end at which the tail may start, tried in order.
+      duration: [min, max] length of the tail, s.
+      samples: collocation knots on the tail.
+      torque_fraction: the tail's torques stay within this fraction of the limits.
+    """
+
+    lead_steps: list[int] = field(default_factory=lambda: [7, 14, 21])
+    duration: list[float] = field(default_factory=lambda: [1.5, 5.0])
+    samples: int = 31
+    torque_fraction: float = 0.9
+
+
+@dataclass
+class SwingupExperiment:
+    """Plan (or load) a swing-up, execute it, optionally catch it at the top with LQR.
+
+    Attributes:
+      pattern: pendulum pattern (the paper's link parameters).
+      torque_limit: effort limit of every actuated joint when planning, N m (0 = the paper's
+        2 N m); a loaded plan brings its own (see ``Plan.pendulum_spec``).
+      plan_file: a saved plan.npz to load instead of planning ("" = plan).
+      preset: planner preset (``planner.PRESETS``: ``tuned``, ``diverse``, ``catch``, ``long``,
+        ``papap`` or ``paper``) when planning; ``catch`` ends the plan inside the upright
+        LQR's region of attraction.
+      planner_config: optional PlannerConfig YAML overriding the preset ("" = none).
+      seed, restarts: the first seed and how many next seeds to try.
+      mode: ``task`` (TS-PFL + task PD + the plan's posture in the null space), ``joint``
+        (PD on the actuated joints + feedforward), ``open_loop`` or ``tvlqr`` (time-varying
+        LQR along the plan, Drake's FiniteHorizonLinearQuadraticRegulator).
+      kp, kd: PD gains (empty = the mode's defaults, see diagrams.build_plan_tracking).
+      balance: switch to the upright LQR when the plan ends.
+      hold: simulated time after the plan ends, s.
+      finish: ``none``, or ``bridge``: re-optimize the plan's tail into the upright equilibrium
+        at rest (DirectCollocation, :mod:`tspfl_drake.bridge`) and track plan + tail with the
+        time-varying LQR (needs ``mode: tvlqr``), so the upright LQR can take over there.
+      bridge: the bridge's settings (:class:`BridgeSettings`).
+    """
+
+    pattern: str = "PAAAA"
+    torque_limit: float = 0.0
+    plan_file: str = ""
+    preset: str = "tuned"
+    planner_config: str = ""
+    seed: int = 0
+    restarts: int = 4
+    mode: str = "task"
+    kp: list[float] = field(default_factory=list)
+    kd: list[float] = field(default_factory=list)
+    balance: bool = True
+    hold: float = 3.0
+    finish: str = "none"
+    bridge: BridgeSettings = field(default_factory=BridgeSettings)
+
+
+@dataclass
+class LittleDogRearUpExperiment:
+    """Sec. VII-C: a rear-up planned on the sagittal template, executed on the 3-D LittleDog
+    (:mod:`tspfl_drake.rear_up`).
+
+    Attributes:
+      seed: planner seed.
+      foot_clearance: required front-foot height above the ground, m.
+      hold: simulated time after the motion, s.
+    """
+
+    seed: int = 0
+    foot_clearance: float = 0.10
+    hold: float = 0.5
+
+
+@dataclass
+class Record:
+    """What to record: log period (s) and whether to draw figures."""
+
+    publish_period: float = 0.01
+    plots: bool = True
+
+
+@dataclass
+class Scenario:
+    """One experiment of the paper as data (see the module docstring)."""
+
+    name: str = ""
+    description: str = ""
+    experiment: TaskTrackingExperiment | SwingupExperiment | LittleDogRearUpExperiment = field(
+        default_factory=SwingupExperiment
+    )
+    record: Record = field(default_factory=Record)
+
+
+_VARIANTS = (TaskTrackingExperiment, SwingupExperiment, LittleDogRearUpExperiment)

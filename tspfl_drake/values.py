@@ -1,0 +1,17 @@
+"""Checks of plain values shared by every layer: real numbers and integers (numpy's included)."""
+
+from __future__ import annotations
+
+import numbers
+
+import numpy as np
+
+
+def is_real_number(x) -> bool:
+    """A real number: Python or numpy ints and floats, not bool, not a string."""
+    return isinstance(x, numbers.Real) and not isinstance(x, bool | np.bool_)
+
+
+def is_int_like(x) -> bool:
+    """A real number with an integer value (``3``, ``3.0``, ``np.int64(3)``)."""
+    return is_real_number(x) and float(x).is_integer()
