@@ -415,7 +415,7 @@ def sagittal_urdf_path() -> Path:
 
 
 def write_shipped_sagittal(path: Path | None = None) -> Path:
-    """(Re)writes the shipped sagittal URDF; ``python -m tspfl_drake.robots.littledog_sagittal``
+    """(Re)writes the shipped sagittal URDF; ``python -m tspfl_drake.robots``
     calls this."""
     path = Path(path) if path is not None else sagittal_urdf_path()
     return atomic_write(path, sagittal_urdf())
@@ -433,8 +433,3 @@ def make_littledog_sagittal_plant(*, time_step: float = 0.0) -> MultibodyPlant:
     add_littledog_sagittal(plant)
     plant.Finalize()
     return plant
-
-
-if __name__ == "__main__":
-    repo_models = Path(__file__).resolve().parents[2] / "models"
-    print("wrote", write_shipped_sagittal(repo_models / "littledog" / "littledog_sagittal.urdf"))

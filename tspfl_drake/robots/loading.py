@@ -3,7 +3,7 @@
 Every model ships as a URDF inside the installed package (the data package
 ``tspfl_drake.model_files``, which is the repository's top-level ``models/`` folder) and is
 loaded through ``package://tspfl_drake/...`` after :func:`ConfigureParser` registered the
-package. ``python -m tspfl_drake.robots.loading`` rewrites the shipped pendulum URDFs.
+package. ``python -m tspfl_drake.robots`` rewrites the shipped model files.
 """
 
 from __future__ import annotations
@@ -80,16 +80,10 @@ def make_pendulum_plant(spec: PendulumSpec | str = "PAAAA", *, time_step: float 
 
 
 def write_shipped_pendula(folder: Path | None = None) -> list[Path]:
-    """(Re)writes the shipped pendulum URDFs; ``python -m tspfl_drake.robots.loading`` calls
+    """(Re)writes the shipped pendulum URDFs; ``python -m tspfl_drake.robots`` calls
     this."""
     folder = Path(folder) if folder is not None else model_dir() / "pendulum"
     return [
         atomic_write(folder / f"{stem}.urdf", pendulum_urdf(spec))
         for stem, spec in shipped_specs().items()
     ]
-
-
-if __name__ == "__main__":
-    repo_models = Path(__file__).resolve().parents[2] / "models"
-    for p in write_shipped_pendula(repo_models / "pendulum"):
-        print("wrote", p)
