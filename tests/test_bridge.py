@@ -4,18 +4,22 @@ tracked by a time-varying LQR, then held by the upright LQR."""
 import numpy as np
 import pytest
 
-from tspfl_drake import models
-from tspfl_drake.bridge import BridgeInfeasibleError, bridge_to_upright
-from tspfl_drake.diagrams import plan_reference
-from tspfl_drake.plan import Plan, plan_from_search
-from tspfl_drake.planner import PlannerConfig, plan_swingup
-from tspfl_drake.robustness import evaluate
-from tspfl_drake.tvlqr import bridged_tvlqr
+from tspfl_drake import robots
+from tspfl_drake.execution import bridged_tvlqr, evaluate
+from tspfl_drake.planning import (
+    BridgeInfeasibleError,
+    Plan,
+    PlannerConfig,
+    bridge_to_upright,
+    plan_from_search,
+    plan_reference,
+    plan_swingup,
+)
 
 
 @pytest.fixture(scope="module")
 def papaa():
-    plant = models.make_pendulum_plant("PAPAA")
+    plant = robots.make_pendulum_plant("PAPAA")
     res = plan_swingup(plant, PlannerConfig.preset("tuned", pattern="PAPAA", seed=0))
     plan = plan_from_search(plant, res, meta={"seed": 0})
     return plant, plan, plan_reference(plant, plan)
@@ -77,13 +81,13 @@ def test_bridge_refuses_a_model_with_other_limits(papaa):
     from types import SimpleNamespace
 
     from tspfl_drake.errors import PlanModelMismatchError
-    from tspfl_drake.plan import swingup_meta
+    from tspfl_drake.planning import swingup_meta
 
     _, plan, ref = papaa
-    spec = models.paper_pendulum("PAPAA")
+    spec = robots.paper_pendulum("PAPAA")
     meta = swingup_meta(
         PlannerConfig.preset("tuned", pattern="PAPAA"), SimpleNamespace(stats={}), spec
     )
-    strong = models.make_pendulum_plant(models.paper_pendulum("PAPAA", torque_limit=8.0))
+    strong = robots.make_pendulum_plant(robots.paper_pendulum("PAPAA", torque_limit=8.0))
     with pytest.raises(PlanModelMismatchError, match="made for a 2 N m pendulum"):
         bridge_to_upright(strong, replace(plan, meta=meta), ref)

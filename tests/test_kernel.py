@@ -26,8 +26,10 @@ from pydrake.multibody.tree import (
 )
 from pydrake.systems.analysis import Simulator
 
-from tspfl_drake.kernel import NotPlanarChainError, PlanarChainKernel, _sincos
-from tspfl_drake.models import (
+from tspfl_drake.planning.kernel.blocks import _sincos
+from tspfl_drake.planning.kernel.chain import NotPlanarChainError
+from tspfl_drake.planning.kernel.core import PlanarChainKernel
+from tspfl_drake.robots import (
     PendulumSpec,
     acrobot_spec,
     joint_pattern,
@@ -342,7 +344,7 @@ def test_pfl_com_task_linearizes_the_task(name):
 def test_null_space_reference_matches_theorem_2(name):
     """q2dd_ref adds (I - J̄⁺J̄) q̈2_ref: torques equal solve_tspfl's (through the plant), and
     where σ_min is above the threshold the task acceleration is still V."""
-    from tspfl_drake.rollout import PlantRollout
+    from tspfl_drake.planning import PlantRollout
 
     plant, k = model(name, unlimited=True)
     # σ_min of these states is 0.008-0.047 for the sagittal LittleDog and PAPAA: a threshold

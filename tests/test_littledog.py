@@ -15,30 +15,34 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 from tspfl_drake.errors import MissingDependencyError
-from tspfl_drake.littledog import (
+from tspfl_drake.robots import joint_pattern
+from tspfl_drake.robots.littledog import (
     JOINT_TYPES,
     LEGS,
     LITTLEDOG_EFFORT_LIMITS,
     LITTLEDOG_MODEL_NAME,
-    SAGITTAL_JOINT_NAMES,
-    SAGITTAL_LINK_NAMES,
     add_littledog,
-    add_littledog_sagittal,
     littledog_joint_type,
+    make_littledog_plant,
+)
+from tspfl_drake.robots.littledog_poses import (
     littledog_standing_height,
     littledog_standing_joint_angles,
-    make_littledog_plant,
-    make_littledog_sagittal_plant,
     sagittal_from_littledog_joints,
-    sagittal_parameters,
     sagittal_standing_pose,
     sagittal_to_littledog_joints,
-    sagittal_urdf,
-    sagittal_urdf_path,
     set_littledog_from_sagittal,
     set_littledog_standing_pose,
 )
-from tspfl_drake.models import joint_pattern
+from tspfl_drake.robots.littledog_sagittal import (
+    SAGITTAL_JOINT_NAMES,
+    SAGITTAL_LINK_NAMES,
+    add_littledog_sagittal,
+    make_littledog_sagittal_plant,
+    sagittal_parameters,
+    sagittal_urdf,
+    sagittal_urdf_path,
+)
 
 
 @pytest.fixture(scope="module")

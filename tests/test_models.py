@@ -12,10 +12,10 @@ from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from tspfl_drake import models
+from tspfl_drake import robots
 from tspfl_drake.errors import ModelParameterError, NoActuatorsError, PatternError
 
-SHIPPED = list(models.shipped_specs())
+SHIPPED = list(robots.shipped_specs())
 
 
 def _bodies(plant, n):
@@ -24,20 +24,20 @@ def _bodies(plant, n):
 
 @pytest.mark.parametrize("stem", SHIPPED)
 def test_shipped_urdf_is_what_the_generator_writes(stem):
-    spec = models.shipped_specs()[stem]
-    on_disk = (models.model_dir() / "pendulum" / f"{stem}.urdf").read_text()
-    assert on_disk == models.pendulum_urdf(spec)
+    spec = robots.shipped_specs()[stem]
+    on_disk = (robots.model_dir() / "pendulum" / f"{stem}.urdf").read_text()
+    assert on_disk == robots.pendulum_urdf(spec)
 
 
 @pytest.mark.parametrize("stem", SHIPPED)
 def test_shipped_model_counts_and_parameters(stem):
-    spec = models.shipped_specs()[stem]
-    plant = models.make_pendulum_plant(stem)
+    spec = robots.shipped_specs()[stem]
+    plant = robots.make_pendulum_plant(stem)
     n = spec.n
     assert plant.num_positions() == n
     assert plant.num_velocities() == n
     assert plant.num_actuators() == spec.pattern.count("A")
-    assert models.joint_pattern(plant) == spec.pattern
+    assert robots.joint_pattern(plant) == spec.pattern
     ctx = plant.CreateDefaultContext()
     for i, body in enumerate(_bodies(plant, n)):
         assert body.get_mass(ctx) == pytest.approx(spec.link("masses")[i], rel=1e-12)
@@ -63,8 +63,8 @@ def test_shipped_model_counts_and_parameters(stem):
 @pytest.mark.parametrize(
     "spec",
     [
-        models.PendulumSpec(pattern="PPAPAPAPAAPPA", masses=0.3, lengths=0.1),
-        models.PendulumSpec(
+        robots.PendulumSpec(pattern="PPAPAPAPAAPPA", masses=0.3, lengths=0.1),
+        robots.PendulumSpec(
             pattern="APA",
             masses=(0.1, 0.2, 0.3),
             lengths=(0.3, 0.2, 0.1),
@@ -73,14 +73,14 @@ def test_shipped_model_counts_and_parameters(stem):
             torque_limit=5.0,
             joint_limit=1.0,
         ),
-        models.PendulumSpec(pattern="A" * 20),
+        robots.PendulumSpec(pattern="A" * 20),
     ],
 )
 def test_generator_any_pattern_and_parameters(spec):
     plant = MultibodyPlant(0.0)
-    models.add_pendulum(plant, spec)
+    robots.add_pendulum(plant, spec)
     plant.Finalize()
-    assert models.joint_pattern(plant) == spec.pattern
+    assert robots.joint_pattern(plant) == spec.pattern
     ctx = plant.CreateDefaultContext()
     total = sum(b.get_mass(ctx) for b in _bodies(plant, spec.n))
     assert total == pytest.approx(sum(spec.link("masses")))
@@ -93,7 +93,7 @@ def test_generator_any_pattern_and_parameters(spec):
 
 @pytest.mark.parametrize("stem", SHIPPED)
 def test_hanging_straight_down_is_an_equilibrium(stem):
-    plant = models.make_pendulum_plant(stem)
+    plant = robots.make_pendulum_plant(stem)
     ctx = plant.CreateDefaultContext()
     plant.get_actuation_input_port().FixValue(ctx, np.zeros(plant.num_actuators()))
     xdot = plant.EvalTimeDerivatives(ctx).CopyToVector()
@@ -105,10 +105,10 @@ def test_hanging_straight_down_is_an_equilibrium(stem):
 
 def test_passive_pendulum_conserves_energy():
     """All-passive 5-link chain from a displaced pose: total energy drift < 1e-6 over 2 s."""
-    spec = models.PendulumSpec(pattern="PPPPP")
+    spec = robots.PendulumSpec(pattern="PPPPP")
     builder = DiagramBuilder()
     plant, _ = AddMultibodyPlantSceneGraph(builder, 0.0)
-    models.add_pendulum(plant, spec)
+    robots.add_pendulum(plant, spec)
     plant.Finalize()
     diagram = builder.Build()
     sim = Simulator(diagram)
@@ -137,7 +137,7 @@ def test_passive_pendulum_conserves_energy():
 )
 def test_bad_pattern_raises_with_the_bad_value(pattern, fragment):
     with pytest.raises(PatternError, match=fragment):
-        models.PendulumSpec(pattern=pattern)
+        robots.PendulumSpec(pattern=pattern)
 
 
 @pytest.mark.parametrize(
@@ -155,22 +155,22 @@ def test_bad_pattern_raises_with_the_bad_value(pattern, fragment):
 )
 def test_bad_link_parameters_raise_with_the_bad_value(kwargs, fragment):
     with pytest.raises(ModelParameterError, match=fragment):
-        models.PendulumSpec(pattern="PAA", **kwargs)
+        robots.PendulumSpec(pattern="PAA", **kwargs)
 
 
 def test_no_actuators_is_reported_where_required():
-    plant = models.make_pendulum_plant(models.PendulumSpec(pattern="PPP"))
+    plant = robots.make_pendulum_plant(robots.PendulumSpec(pattern="PPP"))
     with pytest.raises(NoActuatorsError, match="0 actuators"):
-        models.require_actuators(plant)
-    models.require_actuators(models.make_pendulum_plant("PA"))  # does not raise
+        robots.require_actuators(plant)
+    robots.require_actuators(robots.make_pendulum_plant("PA"))  # does not raise
 
 
 def test_models_load_from_any_working_directory(tmp_path):
     code = (
-        "from tspfl_drake import models\n"
-        "for s in models.shipped_specs():\n"
-        "    p = models.make_pendulum_plant(s); assert models.joint_pattern(p) == "
-        "models.shipped_specs()[s].pattern\n"
+        "from tspfl_drake import robots\n"
+        "for s in robots.shipped_specs():\n"
+        "    p = robots.make_pendulum_plant(s); assert robots.joint_pattern(p) == "
+        "robots.shipped_specs()[s].pattern\n"
         "print('ok')\n"
     )
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True)
@@ -181,7 +181,7 @@ def test_models_load_from_any_working_directory(tmp_path):
 def test_package_url_loads_in_a_scene_graph_diagram():
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
-    models.add_pendulum(plant, "PAPAA")
+    robots.add_pendulum(plant, "PAPAA")
     plant.Finalize()
     # Each link has two visuals (rod + joint ball) registered with SceneGraph.
     inspector = scene_graph.model_inspector()
@@ -212,14 +212,14 @@ def test_plain_non_editable_install_ships_the_models(tmp_path):
     assert build.returncode == 0, build.stderr[-2000:]
     code = (
         "import tspfl_drake, pathlib\n"
-        "from tspfl_drake import models\n"
+        "from tspfl_drake import robots\n"
         "assert pathlib.Path(tspfl_drake.__file__).is_relative_to(pathlib.Path.cwd()), "
         "tspfl_drake.__file__\n"
-        "assert (models.model_dir() / 'pendulum' / 'PAPAP.urdf').is_file()\n"
-        "for s in models.shipped_specs():\n"
-        "    models.make_pendulum_plant(s)\n"
-        "from tspfl_drake import littledog\n"
-        "littledog.make_littledog_sagittal_plant()\n"
+        "assert (robots.model_dir() / 'pendulum' / 'PAPAP.urdf').is_file()\n"
+        "for s in robots.shipped_specs():\n"
+        "    robots.make_pendulum_plant(s)\n"
+        "from tspfl_drake.robots import littledog_sagittal\n"
+        "littledog_sagittal.make_littledog_sagittal_plant()\n"
         "print('ok')\n"
     )
     env = {k: v for k, v in __import__("os").environ.items() if k != "PYTHONPATH"}
@@ -236,13 +236,13 @@ def test_pendulum_spec_refuses_strings_and_unsafe_names_and_takes_numpy_numbers(
 
     for bad in (dict(masses="12345"), dict(masses="0.2"), dict(masses=(0.2,) * 4 + (True,))):
         with pytest.raises(ModelParameterError, match="mass must"):
-            models.PendulumSpec(pattern="PAAAA", **bad)
+            robots.PendulumSpec(pattern="PAAAA", **bad)
     with pytest.raises(ModelParameterError, match="name must be"):
-        models.PendulumSpec(pattern="PAAAA", name='a"b<c')
-    spec = models.PendulumSpec(
+        robots.PendulumSpec(pattern="PAAAA", name='a"b<c')
+    spec = robots.PendulumSpec(
         pattern="PAAAA", masses=np.float32(0.25), torque_limit=np.float32(3.0)
     )
     assert spec.link("masses") == (float(np.float32(0.25)),) * 5
     assert type(spec.torque_limit) is float and spec.torque_limit == 3.0
-    plant = models.make_pendulum_plant(spec)
+    plant = robots.make_pendulum_plant(spec)
     assert np.allclose(plant.GetEffortUpperLimits(), 3.0)

@@ -9,17 +9,17 @@ import pytest
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import DiagramBuilder
 
-from tspfl_drake import models, task_space
+from tspfl_drake import robots, task_space
+from tspfl_drake.control import PlantTerms, TaskSpacePFL
 from tspfl_drake.errors import NoActuatorsError, NonFiniteStateError, RankLossError
-from tspfl_drake.pfl import PlantTerms, TaskSpacePFL
 
 PATTERNS = ["PA", "AAAAA", "PAAAA", "PAPAA", "PAPAP"]
 
 
-def unlimited(pattern: str) -> models.PendulumSpec:
+def unlimited(pattern: str) -> robots.PendulumSpec:
     """The paper's pendulum without torque limit: Drake would clamp, hiding the identity."""
-    base = models.acrobot_spec() if pattern == "PA" else models.paper_pendulum(pattern)
-    return models.PendulumSpec(
+    base = robots.acrobot_spec() if pattern == "PA" else robots.paper_pendulum(pattern)
+    return robots.PendulumSpec(
         pattern=pattern,
         masses=base.masses,
         lengths=base.lengths,
@@ -40,7 +40,7 @@ def closed_loop(plant_spec, make_task, **options):
     """Diagram plant + TaskSpacePFL with the controller's actuation into the plant."""
     builder = DiagramBuilder()
     plant = builder.AddSystem(MultibodyPlant(0.0))
-    models.add_pendulum(plant, plant_spec)
+    robots.add_pendulum(plant, plant_spec)
     plant.Finalize()
     task = make_task(plant)
     ctrl = builder.AddSystem(TaskSpacePFL(plant, task, **options))
@@ -87,7 +87,7 @@ def _task_makers(pattern):
 
 @pytest.mark.parametrize("pattern", PATTERNS)
 def test_task_jacobians_and_bias_match_finite_differences(pattern):
-    plant = models.make_pendulum_plant(unlimited(pattern))
+    plant = robots.make_pendulum_plant(unlimited(pattern))
     ctx = plant.CreateDefaultContext()
     rng = np.random.default_rng(1)
     for name, make in _task_makers(pattern).items():
@@ -115,7 +115,7 @@ def test_task_jacobians_and_bias_match_finite_differences(pattern):
 
 
 def test_com_angle_convention_and_continuity():
-    plant = models.make_pendulum_plant("PAAAA")
+    plant = robots.make_pendulum_plant("PAAAA")
     ctx = plant.CreateDefaultContext()
     task = task_space.ComAngleLength(plant)
     y, _, _ = task.Eval(plant, ctx)
@@ -253,7 +253,7 @@ def test_rank_loss_is_flagged_with_finite_outputs_or_raises():
 
 def test_nan_state_or_command_raises():
     # Fed straight to the controller: Drake's own SetPositions would abort on NaN.
-    plant = models.make_pendulum_plant("PAAAA")
+    plant = robots.make_pendulum_plant("PAAAA")
     ctrl = TaskSpacePFL(plant, task_space.ComAngleLength(plant))
     ctx = ctrl.CreateDefaultContext()
     ctrl.GetInputPort("state").FixValue(ctx, [0.1, np.nan, 0, 0, 0, 0, 0, 0, 0, 0])
@@ -271,7 +271,7 @@ def test_nan_state_or_command_raises():
 
 def test_effort_ratio_reports_demand_beyond_the_limit():
     # The shipped PAAAA has a 2 N m limit (Drake clamps); the controller still reports demand.
-    plant = models.make_pendulum_plant("PAAAA")
+    plant = robots.make_pendulum_plant("PAAAA")
     ctrl = TaskSpacePFL(plant, task_space.ComAngleLength(plant))
     ctx = ctrl.CreateDefaultContext()
     x = np.array([0.4, 0.3, 0.2, 0.1, 0.1, 0, 0, 0, 0, 0])
@@ -284,7 +284,7 @@ def test_effort_ratio_reports_demand_beyond_the_limit():
 
 
 def test_no_actuators_rejected():
-    plant = models.make_pendulum_plant(models.PendulumSpec(pattern="PP"))
+    plant = robots.make_pendulum_plant(robots.PendulumSpec(pattern="PP"))
     with pytest.raises(NoActuatorsError):
         TaskSpacePFL(plant, task_space.ComAngle(plant))
 
@@ -350,7 +350,7 @@ def test_closed_loop_special_cases_achieve_the_command(pattern, make):
 def test_bad_gains_and_overflow_raise_instead_of_nan_torques():
     from tspfl_drake.errors import NonFiniteTorqueError
 
-    plant = models.make_pendulum_plant("PAAAA")
+    plant = robots.make_pendulum_plant("PAAAA")
     task = task_space.ComAngleLength(plant)
     for bad in (dict(sigma_threshold=np.nan), dict(sigma_threshold=0.0), dict(alpha=np.inf)):
         with pytest.raises(ValueError, match="alpha|sigma_threshold"):

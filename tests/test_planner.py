@@ -8,16 +8,23 @@ import math
 import numpy as np
 import pytest
 
-from tspfl_drake import models
+from tspfl_drake import robots
 from tspfl_drake.errors import NoPathFoundError, PlanFileError
-from tspfl_drake.plan import FORMAT_VERSION, Plan, plan_from_search, resimulate
-from tspfl_drake.planner import PlannerConfig, plan_swingup
-from tspfl_drake.rollout import KernelRollout, PlantRollout
+from tspfl_drake.planning import (
+    FORMAT_VERSION,
+    KernelRollout,
+    Plan,
+    PlannerConfig,
+    PlantRollout,
+    plan_from_search,
+    plan_swingup,
+    resimulate,
+)
 
 
 @pytest.fixture(scope="module")
 def plants():
-    return {p: models.make_pendulum_plant(p) for p in ("AAAAA", "PAAAA", "PAPAA", "PAPAP")}
+    return {p: robots.make_pendulum_plant(p) for p in ("AAAAA", "PAAAA", "PAPAA", "PAPAP")}
 
 
 @pytest.mark.parametrize("pattern", ["PAAAA", "PAPAA"])
@@ -63,7 +70,7 @@ def test_swingup_found_and_verified_by_drake(plants, found, pattern, tmp_path):
     rs = resimulate(plant, plan)
     # Drake's Simulator is the judge: torques within 2 N m, joint limits kept, goal reached.
     assert rs.torque_within_limits and rs.max_abs_torque <= 2.0
-    assert rs.joint_limits_ok and rs.max_joint_excursion <= models.PAPER_JOINT_LIMIT
+    assert rs.joint_limits_ok and rs.max_joint_excursion <= robots.PAPER_JOINT_LIMIT
     assert rs.goal_reached, rs.summary()
     assert rs.final_com_angle_error <= 0.1
     assert rs.final_com_distance >= 0.9 * 0.5
@@ -182,10 +189,9 @@ def test_plan_roundtrip_and_meta(tmp_path):
 def test_plan_carries_its_pendulum(tmp_path):
     """swingup_meta records the pendulum; Plan.pendulum_spec reads it back after a save, falls
     back to the paper's pendulum without one, and rejects a problem for another pattern."""
-    from tspfl_drake.plan import swingup_meta
-    from tspfl_drake.planner import SearchResult
+    from tspfl_drake.planning import SearchResult, swingup_meta
 
-    spec = models.PendulumSpec(
+    spec = robots.PendulumSpec(
         pattern="PAAAA",
         masses=(0.2, 0.3, 0.2, 0.3, 0.1),
         lengths=(0.2, 0.25, 0.2, 0.15, 0.2),
@@ -205,10 +211,10 @@ def test_plan_carries_its_pendulum(tmp_path):
     from tspfl_drake.errors import PlanModelMismatchError
 
     with pytest.raises(PlanModelMismatchError, match="made for a 3.5 N m pendulum"):
-        resimulate(models.make_pendulum_plant("PAAAA"), plan)
-    assert _small_plan().pendulum_spec() == models.paper_pendulum("PAAAA")
+        resimulate(robots.make_pendulum_plant("PAAAA"), plan)
+    assert _small_plan().pendulum_spec() == robots.paper_pendulum("PAAAA")
     with pytest.raises(ValueError, match="spec is for PAPAA"):
-        swingup_meta(cfg, result, models.paper_pendulum("PAPAA"))
+        swingup_meta(cfg, result, robots.paper_pendulum("PAPAA"))
     plan.meta["problem"]["pattern"] = "PAPAA"
     with pytest.raises(PlanFileError, match="problem is for 'PAPAA'"):
         plan.pendulum_spec()
@@ -223,7 +229,7 @@ def test_plan_carries_its_pendulum(tmp_path):
 def test_too_weak_a_chain_is_told_why():
     """10 links at the paper's 2 N m cannot start the swing (PROBLEM.md); the error says so and
     names the equal-authority limit instead of only "no path found"."""
-    plant = models.make_pendulum_plant("P" + "A" * 9)
+    plant = robots.make_pendulum_plant("P" + "A" * 9)
     with pytest.raises(NoPathFoundError, match="never left the hanging rest") as e:
         plan_swingup(plant, PlannerConfig.preset("tuned", pattern="P" + "A" * 9))
     assert "8 N m" in str(e.value) and "--torque-limit" in str(e.value)
@@ -244,7 +250,7 @@ def test_ten_link_swingup_with_scaled_torque_verified_by_drake(tmp_path):
     assert rep["torque_limit"] == 8.0 and rep["resim"]["passed"]
     assert 2.0 < rep["resim"]["max_abs_torque"] <= 8.0
     assert rep["resim"]["final_com_angle_error"] <= 0.1
-    assert rep["resim"]["max_joint_excursion"] <= models.PAPER_JOINT_LIMIT
+    assert rep["resim"]["max_joint_excursion"] <= robots.PAPER_JOINT_LIMIT
     plan = Plan.load(tmp_path / "plan.npz")
     assert plan.pendulum_spec().torque_limit == 8.0 and plan.pattern == pattern
     for bad in ("-1", "inf", "nan"):
@@ -383,7 +389,7 @@ def test_bad_planner_config_file_names_the_field_and_file(tmp_path, capsys, text
 
 
 def test_metric_energy_and_com_match_the_plant(plants):
-    from tspfl_drake.planner import _energy_and_com
+    from tspfl_drake.planning.swingup import _energy_and_com
     from tspfl_drake.task_space import ComAngleLength
 
     plant = plants["PAPAA"]
@@ -438,12 +444,11 @@ def test_planner_posture_task_acts_in_the_null_space_only():
     the plant's COM accelerations under the held torque are the commanded ones."""
     import numpy as np
 
-    from tspfl_drake import models
-    from tspfl_drake.plan import plan_from_search, resimulate
-    from tspfl_drake.planner import PlannerConfig, plan_swingup
+    from tspfl_drake import robots
+    from tspfl_drake.planning import PlannerConfig, plan_from_search, plan_swingup, resimulate
     from tspfl_drake.task_space import ComAngleLength
 
-    plant = models.make_pendulum_plant("PAAAA")
+    plant = robots.make_pendulum_plant("PAAAA")
     base = PlannerConfig.preset("tuned", pattern="PAAAA", seed=1)
     plain = plan_swingup(plant, base)
     cfg = PlannerConfig.preset("tuned", pattern="PAAAA", seed=1, posture_kp=4.0, posture_kd=2.0)
@@ -481,7 +486,7 @@ def test_papap_swingup_found_and_verified_by_drake(plants):
     assert result.success
     rs = resimulate(plant, plan_from_search(plant, result, meta={"seed": cfg.seed}))
     assert rs.torque_within_limits and rs.max_abs_torque <= 2.0
-    assert rs.joint_limits_ok and rs.max_joint_excursion <= models.PAPER_JOINT_LIMIT
+    assert rs.joint_limits_ok and rs.max_joint_excursion <= robots.PAPER_JOINT_LIMIT
     assert rs.final_com_angle_error <= 0.1
     assert rs.final_com_distance >= 0.9 * 0.5
     assert rs.passed, rs.summary()
@@ -489,7 +494,7 @@ def test_papap_swingup_found_and_verified_by_drake(plants):
 
 def test_task_state_matches_the_plants_com_task(plants):
     """The diversity bins use [θ, r, θ̇, ṙ]: equal to ComAngleLength's y and J v on the plant."""
-    from tspfl_drake.planner import ChainProblem
+    from tspfl_drake.planning import ChainProblem
     from tspfl_drake.task_space import ComAngleLength
 
     plant = plants["PAPAA"]
@@ -507,7 +512,7 @@ def test_task_state_matches_the_plants_com_task(plants):
 
 
 def test_diversity_pruning_puts_each_cells_best_first():
-    from tspfl_drake.planner import _one_per_cell_first
+    from tspfl_drake.planning.search import _one_per_cell_first
 
     order = np.array([4, 0, 3, 1, 2, 5])  # children, best score first
     cell = np.array([7, 7, 8, 7, 8, 9])  # cell of child 0..5
@@ -585,11 +590,11 @@ def test_config_rejects_meaningless_values(field, value):
 
 def test_planner_checks_the_plant_against_its_config(plants):
     from tspfl_drake.errors import NoActuatorsError
-    from tspfl_drake.planner import plan_swingup_with_restarts
+    from tspfl_drake.planning import plan_swingup_with_restarts
 
     with pytest.raises(ValueError, match="PlannerConfig.pattern is 'PAAAA' but the plant"):
         plan_swingup(plants["AAAAA"], PlannerConfig.preset("tuned", pattern="PAAAA"))
-    passive = models.make_pendulum_plant(models.PendulumSpec(pattern="PPPPP"))
+    passive = robots.make_pendulum_plant(robots.PendulumSpec(pattern="PPPPP"))
     with pytest.raises(NoActuatorsError):
         plan_swingup(passive, PlannerConfig.preset("tuned", pattern="PPPPP"))
     with pytest.raises(ValueError, match="restarts"):

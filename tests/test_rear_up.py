@@ -15,15 +15,8 @@ from pydrake.geometry import Mesh, Role
 from pydrake.math import RollPitchYaw
 
 from tspfl_drake.errors import NoPathFoundError
-from tspfl_drake.littledog import (
-    GROUND_FRICTION,
-    LEGS,
-    LITTLEDOG_MODEL_NAME,
-    SAGITTAL_JOINT_NAMES,
-    make_littledog_plant,
-    sagittal_parameters,
-)
 from tspfl_drake.rear_up import (
+    FootPlacement,
     RearUpConfig,
     RearUpProblem,
     chain_points,
@@ -31,9 +24,16 @@ from tspfl_drake.rear_up import (
     null_space_comparison,
     pivot_force,
     plan_rear_up,
-    rear_up_planner_config,
+    rear_up_search_config,
     run_rear_up,
 )
+from tspfl_drake.robots.littledog import (
+    GROUND_FRICTION,
+    LEGS,
+    LITTLEDOG_MODEL_NAME,
+    make_littledog_plant,
+)
+from tspfl_drake.robots.littledog_sagittal import SAGITTAL_JOINT_NAMES, sagittal_parameters
 
 CONFIG = RearUpConfig()
 
@@ -45,7 +45,7 @@ def result():
 
 @pytest.fixture(scope="module")
 def dog_plant():
-    _, plant, _ = make_littledog_plant(CONFIG.time_step)
+    _, plant, _ = make_littledog_plant(CONFIG.execution.time_step)
     return plant
 
 
@@ -107,12 +107,12 @@ def test_sagittal_plan_reaches_the_goal_within_limits_and_contact(result):
     x, u = result.sagittal["x"], result.sagittal["u"]
     n = plant.num_positions()
     g = problem.goal_parts(x[-1:, :n], x[-1:, n:])
-    assert g["foot_clearance"][0] >= CONFIG.foot_clearance
+    assert g["foot_clearance"][0] >= CONFIG.goal.foot_clearance
     assert g["foot_ahead"][0] > 0.0
-    assert g["body_pitch"][0] >= CONFIG.min_body_pitch
+    assert g["body_pitch"][0] >= CONFIG.goal.min_body_pitch
     # ... and it ends slowly, as the goal asks (joint speeds and the COM's rate, in Drake).
-    assert g["joint_speed"][0] <= CONFIG.goal_joint_speed
-    assert abs(g["com_rate"][0]) <= CONFIG.goal_com_rate
+    assert g["joint_speed"][0] <= CONFIG.goal.goal_joint_speed
+    assert abs(g["com_rate"][0]) <= CONFIG.goal.goal_com_rate
     assert np.all(np.abs(u) <= 6.0)  # 2 x 3 N m, the lumped left + right actuators
     lo, hi = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
     assert np.all(x[:, :n] >= lo) and np.all(x[:, :n] <= hi)
@@ -142,7 +142,7 @@ def test_littledog_rears_up_without_slipping_or_touching_the_ground(result, dog_
     assert clearance[shift].max() < 0.005
     # The body, recomputed from the logged states: its pose through the plant, its lowest point
     # from the convex hull of its mesh (it has no collision geometry).
-    parts = make_littledog_plant(CONFIG.time_step)
+    parts = make_littledog_plant(CONFIG.execution.time_step)
     plant = parts.plant
     body = plant.GetBodyByName("body", plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME))
     inspector = parts.scene_graph.model_inspector()
@@ -165,9 +165,9 @@ def test_littledog_rears_up_without_slipping_or_touching_the_ground(result, dog_
         rpy.append(RollPitchYaw(X_WB.rotation()).vector())
     rpy = np.abs(np.array(rpy))
     assert min(lowest) > 0.0  # the body never reaches the ground (z = 0)
-    # The robot does not fall (the report's criteria, RearUpConfig.fall_*).
-    assert min(height) > CONFIG.fall_height
-    assert rpy[:, 0].max() < CONFIG.fall_roll and rpy[:, 1].max() < CONFIG.fall_pitch
+    # The robot does not fall (the report's criteria, RearUpConfig.fall).
+    assert min(height) > CONFIG.fall.height
+    assert rpy[:, 0].max() < CONFIG.fall.roll and rpy[:, 1].max() < CONFIG.fall.pitch
     assert result.report["littledog"]["min_body_geometry_height"] == pytest.approx(min(lowest))
     # Legs mirrored: left and right feet move alike (hip roll held at 0).
     np.testing.assert_allclose(
@@ -179,7 +179,7 @@ def test_over_limit_rear_up_is_rejected_by_the_planner(result):
     """Below the torque the rear-up needs, the planner raises its diagnostic error instead of
     returning a plan: at 2 % of the effort limits every first command is over the limit (nothing
     is even simulated); at a fifth of the limits the search runs dry."""
-    config = RearUpConfig(planner=rear_up_planner_config(torque_limit_scale=0.02))
+    config = RearUpConfig(planner=rear_up_search_config(torque_limit_scale=0.02))
     with pytest.raises(NoPathFoundError, match="exceeds the torque limits") as e:
         plan_rear_up(config)
     assert e.value.stats["nodes_simulated"] == 0
@@ -187,17 +187,17 @@ def test_over_limit_rear_up_is_rejected_by_the_planner(result):
     scale = 0.2  # 1.2 N m per sagittal joint: less than holding the weight shift needs
     assert np.abs(result.plan.u).max() > scale * 6.0
     with pytest.raises(NoPathFoundError, match="no path found") as e:
-        plan_rear_up(RearUpConfig(planner=rear_up_planner_config(torque_limit_scale=scale)))
-    assert e.value.stats["best_foot_clearance"] < CONFIG.foot_clearance
+        plan_rear_up(RearUpConfig(planner=rear_up_search_config(torque_limit_scale=scale)))
+    assert e.value.stats["best_foot_clearance"] < CONFIG.goal.foot_clearance
 
 
 def test_minimum_norm_solution_alone_cannot_rear_up():
     """Without the null-space foot task the minimum-norm solution leaves the light front leg to
     gravity: the search never lifts the foot to 0.10 m before the template falls forward."""
     with pytest.raises(NoPathFoundError) as e:
-        plan_rear_up(RearUpConfig(null_space=False))
+        plan_rear_up(RearUpConfig(foot_placement=FootPlacement(enabled=False)))
     st = e.value.stats
-    assert st["best_foot_clearance"] < CONFIG.foot_clearance
+    assert st["best_foot_clearance"] < CONFIG.goal.foot_clearance
 
 
 def test_null_space_moves_the_foot_not_the_com(result):
@@ -262,7 +262,7 @@ def test_servos_stay_within_their_limits_until_the_landing(result, dog_plant):
     q = log.x[:, [j.position_start() for j in joints]]
     v = log.x[:, [nq + j.velocity_start() for j in joints]]
     demand = (
-        log.u_feedforward + CONFIG.pd_kp * (log.q_desired - q) + CONFIG.pd_kd * (log.v_desired - v)
+        log.u_feedforward + CONFIG.execution.pd_kp * (log.q_desired - q) + CONFIG.execution.pd_kd * (log.v_desired - v)
     )
     limits = np.array(
         [dog_plant.GetJointActuatorByName(j, inst).effort_limit() for j in log.actuator_joint_names]

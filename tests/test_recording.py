@@ -18,14 +18,14 @@ from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from tspfl_drake import models, recording
-from tspfl_drake.diagrams import add_visualizer
+from tspfl_drake import robots
 from tspfl_drake.errors import (
     BrowserNotFoundError,
     MissingDependencyError,
     RecordingError,
     TspflError,
 )
+from tspfl_drake.execution import add_visualizer, recording
 
 WIDTH, HEIGHT = 640, 480
 T_FINAL = 0.5
@@ -43,7 +43,7 @@ def recorded(meshcat, tmp_path_factory):
     """A 0.5 s swing of PAAAA recorded to HTML, plus the final joint/tip positions (x, z)."""
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
-    models.add_pendulum(plant, "PAAAA")
+    robots.add_pendulum(plant, "PAAAA")
     plant.Finalize()
     visualizer = add_visualizer(builder, scene_graph, meshcat)
     diagram = builder.Build()

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tspfl_drake import cli, scenario
+from tspfl_drake import cli, scenarios
 from tspfl_drake.errors import ScenarioError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -32,7 +32,7 @@ SLOW_SCENARIOS = {"swingup_10link_tvlqr", "swingup_PAPAP_tvlqr"}
     ids=lambda p: p.stem,
 )
 def test_every_scenario_smoke_runs(path, tmp_path):
-    sc = scenario.load(path)
+    sc = scenarios.load(path)
     if "PAPAP" in path.stem:
         # The papap preset's seed 0 is a verified PAPAP swing-up: the scenario must plan it
         # with that seed alone (no restarts to fall back on).
@@ -43,14 +43,14 @@ def test_every_scenario_smoke_runs(path, tmp_path):
     if path.stem in SLOW_SCENARIOS:
         # The catches (bridge + TVLQR + LQR): run in full, the chain must stay up for the
         # whole hold and end at the upright equilibrium.
-        rep = scenario.run(path, out=tmp_path / "out")
+        rep = scenarios.run(path, out=tmp_path / "out")
         assert rep["plan_completed"]
         assert rep["upright_hold_s"] == pytest.approx(sc.experiment.hold, abs=0.02)
         assert rep["final_com_angle_error"] < 1e-3
         duration = rep["duration_s"]
     else:
         duration = 0.3
-        rep = scenario.run(path, out=tmp_path / "out", duration=duration)
+        rep = scenarios.run(path, out=tmp_path / "out", duration=duration)
     if "PAPAP" in path.stem:
         assert rep["plan"]["source"] == "planned" and rep["plan"]["seed"] == 0
     data = json.loads((tmp_path / "out" / "report.json").read_text())
@@ -101,7 +101,7 @@ def _broken(tmp_path, text, name="broken.yaml"):
 def test_broken_scenario_names_field_and_file(tmp_path, text, field):
     p = _broken(tmp_path, text)
     with pytest.raises(ScenarioError) as e:
-        scenario.load(p)
+        scenarios.load(p)
     assert str(p) in str(e.value) and f"'{field}'" in str(e.value)
 
 
@@ -120,17 +120,16 @@ def test_wrong_initial_state_length_is_named(tmp_path):
         "name: x\nexperiment: !TaskTrackingExperiment\n  initial_state: [0.1, 0.2]\n",
     )
     with pytest.raises(ScenarioError, match="experiment.initial_state"):
-        scenario.run(p, out=tmp_path / "o", duration=0.1)
+        scenarios.run(p, out=tmp_path / "o", duration=0.1)
 
 
 def test_plan_file_scenario_loads_the_plan(tmp_path):
     """A scenario with plan_file replays that plan (no planning): same result as the plan's
     own open-loop Drake re-simulation at the plan's end."""
-    from tspfl_drake import models
-    from tspfl_drake.plan import plan_from_search, resimulate
-    from tspfl_drake.planner import PlannerConfig, plan_swingup
+    from tspfl_drake import robots
+    from tspfl_drake.planning import PlannerConfig, plan_from_search, plan_swingup, resimulate
 
-    plant = models.make_pendulum_plant("AAAAA")
+    plant = robots.make_pendulum_plant("AAAAA")
     res = plan_swingup(plant, PlannerConfig.preset("tuned", pattern="AAAAA", seed=0))
     plan = plan_from_search(plant, res, meta=dict(seed=0))
     plan.save(tmp_path / "plan.npz")
@@ -141,7 +140,7 @@ def test_plan_file_scenario_loads_the_plan(tmp_path):
         "record: {plots: false}\n",
         "replay.yaml",
     )
-    rep = scenario.run(p, out=tmp_path / "o", duration=plan.duration + 0.01)
+    rep = scenarios.run(p, out=tmp_path / "o", duration=plan.duration + 0.01)
     assert rep["plan"]["source"].endswith("plan.npz")
     rs = resimulate(plant, plan)
     assert rep["com_angle_error_at_plan_end"] == pytest.approx(rs.final_com_angle_error, abs=1e-4)
@@ -151,7 +150,7 @@ def test_plan_file_scenario_loads_the_plan(tmp_path):
         "wrong.yaml",
     )
     with pytest.raises(ScenarioError, match="AAAAA plan"):
-        scenario.run(wrong, out=tmp_path / "o2", duration=0.1)
+        scenarios.run(wrong, out=tmp_path / "o2", duration=0.1)
     # The plan carries no problem, so it is for the paper's 2 N m pendulum.
     wrong_limit = _broken(
         tmp_path,
@@ -160,13 +159,13 @@ def test_plan_file_scenario_loads_the_plan(tmp_path):
         "wrong_limit.yaml",
     )
     with pytest.raises(ScenarioError, match="plan for 2.0 N m"):
-        scenario.run(wrong_limit, out=tmp_path / "o3", duration=0.1)
+        scenarios.run(wrong_limit, out=tmp_path / "o3", duration=0.1)
 
 
 def test_scenario_plans_with_its_torque_limit(tmp_path):
     """experiment.torque_limit: a 3-link chain planned at equal authority, 2 (3/5)² = 0.72 N m;
     the plan records the limit and the open-loop replay in Drake stays within it."""
-    from tspfl_drake.plan import Plan
+    from tspfl_drake.planning import Plan
 
     p = _broken(
         tmp_path,
@@ -175,7 +174,7 @@ def test_scenario_plans_with_its_torque_limit(tmp_path):
         "record: {plots: false}\n",
         "short.yaml",
     )
-    rep = scenario.run(p, out=tmp_path / "o")
+    rep = scenarios.run(p, out=tmp_path / "o")
     assert rep["plan"]["source"] == "planned" and rep["plan_completed"]
     assert 0.5 < rep["max_abs_torque"] <= 0.72
     assert rep["max_demand_ratio"] <= 1.0 + 1e-9 and rep["saturated_fraction"] == 0.0
@@ -206,7 +205,8 @@ def test_swingup_scenario_html_shows_the_swingup_in_chromium(tmp_path):
     """
     import matplotlib.image
 
-    from tspfl_drake import models, recording
+    from tspfl_drake import robots
+    from tspfl_drake.execution import recording
 
     text = (ROOT / "diagrams" / "swingup_PAAAA.yaml").read_text().replace("hold: 3.0", "hold: 0.0")
     assert "hold: 0.0" in text
@@ -232,7 +232,7 @@ def test_swingup_scenario_html_shows_the_swingup_in_chromium(tmp_path):
     assert robot.sum() > 1000, robot.sum()
     # The view run() sets: the chain's reach (1.05 m) each way, aspect 4:3.
     view = recording.PlanarView(-1.05 * 4 / 3, 1.05 * 4 / 3, -1.05, 1.05)
-    plant = models.make_pendulum_plant("PAAAA")
+    plant = robots.make_pendulum_plant("PAAAA")
     ctx = plant.CreateDefaultContext()
     plant.SetPositionsAndVelocities(ctx, np.load(tmp_path / "o" / "log.npz")["x"][-1])
     for k in range(1, 6):
@@ -270,15 +270,15 @@ def test_scenario_refuses_meaningless_values(tmp_path, old, new, message):
     assert old in text
     p = _broken(tmp_path, text.replace(old, new))
     with pytest.raises(ScenarioError, match=message):
-        scenario.load(p)
+        scenarios.load(p)
 
 
 def test_scenario_reads_exponent_floats_and_checks_the_duration_override(tmp_path):
     p = _broken(tmp_path, ACROBOT.read_text().replace("duration: 10.0", "duration: 5e-1"))
-    assert scenario.load(p).experiment.duration == 0.5  # YAML 1.1 leaves 5e-1 a string
+    assert scenarios.load(p).experiment.duration == 0.5  # YAML 1.1 leaves 5e-1 a string
     for bad in (float("nan"), -1.0, float("inf")):
         with pytest.raises(ScenarioError, match="duration override"):
-            scenario.run(p, out=tmp_path / "never", duration=bad)
+            scenarios.run(p, out=tmp_path / "never", duration=bad)
     assert not (tmp_path / "never").exists()
 
 
@@ -288,13 +288,13 @@ def test_a_failed_rerun_leaves_the_previous_outputs_together(tmp_path):
     from tspfl_drake.errors import OutputPathError
 
     out = tmp_path / "o"
-    scenario.run(ACROBOT, out=out, duration=0.5)
+    scenarios.run(ACROBOT, out=out, duration=0.5)
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     assert set(before) == {"log.npz", "report.json", "tracking.png"}
     (out / "tracking.png").unlink()
     (out / "tracking.png").mkdir()
     with pytest.raises(OutputPathError, match="tracking.png"):
-        scenario.run(ACROBOT, out=out, duration=0.2)
+        scenarios.run(ACROBOT, out=out, duration=0.2)
     assert (out / "log.npz").read_bytes() == before["log.npz"]
     assert (out / "report.json").read_bytes() == before["report.json"]
     assert np.load(out / "log.npz")["t"][-1] == pytest.approx(0.5)

@@ -5,20 +5,27 @@ import math
 import numpy as np
 import pytest
 
-from tspfl_drake import balance, models
-from tspfl_drake.diagrams import (
+from tspfl_drake import robots
+from tspfl_drake.control import balance
+from tspfl_drake.execution import (
+    simulate_balance,
     StateNoise,
     build_plan_tracking,
-    plan_reference,
+    evaluate,
+    scaled_masses,
     simulate_plan_tracking,
 )
-from tspfl_drake.plan import plan_from_search, resimulate
-from tspfl_drake.planner import PlannerConfig, plan_swingup
-from tspfl_drake.robustness import evaluate, scaled_masses
+from tspfl_drake.planning import (
+    PlannerConfig,
+    plan_from_search,
+    plan_reference,
+    plan_swingup,
+    resimulate,
+)
 
 
 def _plan(pattern, seed=0):
-    plant = models.make_pendulum_plant(pattern)
+    plant = robots.make_pendulum_plant(pattern)
     res = plan_swingup(plant, PlannerConfig.preset("tuned", pattern=pattern, seed=seed))
     return plant, plan_from_search(plant, res, meta=dict(seed=seed))
 
@@ -74,15 +81,15 @@ def test_plan_tracking_rejects_a_plan_for_another_model(paaaa):
     from types import SimpleNamespace
 
     from tspfl_drake.errors import PlanModelMismatchError
-    from tspfl_drake.plan import swingup_meta
+    from tspfl_drake.planning import swingup_meta
 
     meta = swingup_meta(
-        PlannerConfig.preset("tuned"), SimpleNamespace(stats={}), models.paper_pendulum("PAAAA")
+        PlannerConfig.preset("tuned"), SimpleNamespace(stats={}), robots.paper_pendulum("PAAAA")
     )
     recorded = replace(plan, meta=meta)
     with pytest.raises(PlanModelMismatchError, match="made for a 2 N m pendulum"):
         build_plan_tracking(
-            plan=recorded, spec=models.paper_pendulum("PAAAA", torque_limit=8.0), reference=ref
+            plan=recorded, spec=robots.paper_pendulum("PAAAA", torque_limit=8.0), reference=ref
         )
 
 
@@ -119,9 +126,9 @@ def test_tracking_survives_5_percent_mass_error(paaaa, scale):
 
 
 def test_scaled_masses_scale_the_plant():
-    spec = models.paper_pendulum("PAAAA")
-    heavy = models.make_pendulum_plant(scaled_masses(spec, 1.1))
-    base = models.make_pendulum_plant(spec)
+    spec = robots.paper_pendulum("PAAAA")
+    heavy = robots.make_pendulum_plant(scaled_masses(spec, 1.1))
+    base = robots.make_pendulum_plant(spec)
     m = [p.CalcTotalMass(p.CreateDefaultContext()) for p in (base, heavy)]
     assert m[1] == pytest.approx(1.1 * m[0], rel=1e-12)
     with pytest.raises(ValueError):
@@ -144,7 +151,7 @@ def test_measurement_noise_is_seeded(paaaa):
 
 @pytest.mark.parametrize("pattern", ["AAAAA", "PAAAA", "PAPAA", "PAPAP", "PPPPA", "P" + "A" * 9])
 def test_upright_linearization_is_controllable(pattern):
-    plant = models.make_pendulum_plant(pattern)
+    plant = robots.make_pendulum_plant(pattern)
     lqr = balance.upright_lqr(plant)
     # Drake's linearization at the upright straight pose: an unstable equilibrium ...
     assert np.max(np.linalg.eigvals(lqr.A).real) > 1.0
@@ -175,16 +182,16 @@ def test_controllability_rank_finds_uncontrollable_modes():
     # Agrees with Drake's Krylov matrix where that is well conditioned (5 links) ...
     from pydrake.systems.primitives import ControllabilityMatrix, LinearSystem
 
-    lqr = balance.upright_lqr(models.make_pendulum_plant("PAPAA"))
+    lqr = balance.upright_lqr(robots.make_pendulum_plant("PAPAA"))
     krylov = ControllabilityMatrix(LinearSystem(lqr.A, lqr.B, np.eye(10), np.zeros((10, 3))))
     assert rank(lqr.A, lqr.B) == np.linalg.matrix_rank(krylov) == 10
     # ... and has margin at 10 links, where the Krylov matrix's numerical rank is 18.
-    lqr = balance.upright_lqr(models.make_pendulum_plant("P" + "A" * 9))
+    lqr = balance.upright_lqr(robots.make_pendulum_plant("P" + "A" * 9))
     assert rank(lqr.A, lqr.B, tol=1e-4) == 20
 
 
 def test_balance_controller_clamps_and_wraps():
-    plant = models.make_pendulum_plant("PAAAA")
+    plant = robots.make_pendulum_plant("PAAAA")
     lqr = balance.upright_lqr(plant)
     ctrl = balance.BalanceController(lqr)
     ctx = ctrl.CreateDefaultContext()
@@ -225,18 +232,18 @@ def test_lqr_catch_fails_for_paaaa_from_its_plan_end(paaaa):
     assert s["upright_hold_s"] < 1.0
     near = balance.upright_state(plant)
     near[:3] += [0.05, 0.05, -0.05]
-    t, x, u = balance.simulate_balance("PAAAA", near, 5.0)
+    t, x, u = simulate_balance("PAAAA", near, 5.0)
     err = balance.com_angle_error(plant, x)
     assert balance.hold_time(t, err) == pytest.approx(5.0, abs=0.02)
     assert err[-1] < 1e-4 and np.max(np.abs(u)) <= 2.0
 
 
 def test_com_angular_rate_matches_the_plant():
-    from tspfl_drake.kernel import PlanarChainKernel
-    from tspfl_drake.planner import com_angular_rate
+    from tspfl_drake.planning.kernel.core import PlanarChainKernel
+    from tspfl_drake.planning.swingup import com_angular_rate
     from tspfl_drake.task_space import ComAngleLength
 
-    plant = models.make_pendulum_plant("PAPAA")
+    plant = robots.make_pendulum_plant("PAPAA")
     kern = PlanarChainKernel.from_plant(plant)
     rng = np.random.default_rng(7)
     q, v = rng.uniform(-2, 2, (20, 5)), rng.uniform(-3, 3, (20, 5))
@@ -252,7 +259,7 @@ def test_catch_preset_plan_is_held_up_by_lqr():
     """PAAAA with the "catch" preset (goal inside the LQR's region of attraction): the plan
     passes Drake's re-simulation, ends with LQR cost-to-go <= 12, and TS-PFL tracking followed
     by the LQR keeps the COM within 0.1 rad of upright for 10 s within the 2 N m limit."""
-    plant = models.make_pendulum_plant("PAAAA")
+    plant = robots.make_pendulum_plant("PAAAA")
     cfg = PlannerConfig.preset("catch", pattern="PAAAA", seed=0)
     res = plan_swingup(plant, cfg)
     plan = plan_from_search(plant, res, meta=dict(seed=0))
@@ -272,7 +279,7 @@ def test_tvlqr_tracks_the_papaa_plan_through_model_error():
     """PAPAA (two passive joints): with 5 % heavier links the task-space tracker ends far from
     upright (measured 2.1 rad), while the time-varying LQR along the plan, designed on the
     nominal model, ends within 0.05 rad; the design's gains are finite along the horizon."""
-    from tspfl_drake.tvlqr import plan_tvlqr
+    from tspfl_drake.control import plan_tvlqr
 
     plant, plan = _plan("PAPAA")
     ref = plan_reference(plant, plan)
@@ -290,8 +297,8 @@ def test_tvlqr_tracks_the_papaa_plan_through_model_error():
 
 
 def test_tvlqr_bad_input():
+    from tspfl_drake.control import TvlqrController, plan_tvlqr
     from tspfl_drake.errors import NoActuatorsError, NonFiniteStateError
-    from tspfl_drake.tvlqr import TvlqrController, plan_tvlqr
 
     plant, plan = _plan("AAAAA")
     ref = plan_reference(plant, plan)
@@ -300,7 +307,7 @@ def test_tvlqr_bad_input():
     with pytest.raises(ValueError, match="final_cost"):
         plan_tvlqr(plant, ref, final_cost="nope")
     with pytest.raises(NoActuatorsError):
-        plan_tvlqr(models.make_pendulum_plant("PP"), ref)
+        plan_tvlqr(robots.make_pendulum_plant("PP"), ref)
     ctrl = TvlqrController(plan_tvlqr(plant, ref, final_cost="running"))
     ctx = ctrl.CreateDefaultContext()
     x = np.zeros(10)
@@ -316,15 +323,16 @@ def test_tvlqr_final_cost_floor_lets_papap_design():
     largest, leaves better-conditioned S (PAPAA) untouched, and the design then runs."""
     from pydrake.trajectories import PiecewisePolynomial
 
-    from tspfl_drake.tvlqr import QF_EIGENVALUE_FLOOR, _floored, design_tvlqr
+    from tspfl_drake.control import design_tvlqr
+    from tspfl_drake.control.tvlqr import QF_EIGENVALUE_FLOOR, _floored
 
     S = np.diag([1e-12, 0.5, 1.0])
     F = _floored(S)
     np.testing.assert_allclose(np.linalg.eigvalsh(F), [QF_EIGENVALUE_FLOOR, 0.5, 1.0])
-    good = balance.upright_lqr(models.make_pendulum_plant("PAPAA")).S
+    good = balance.upright_lqr(robots.make_pendulum_plant("PAPAA")).S
     good = 0.5 * (good + good.T)
     assert _floored(good) is good
-    plant = models.make_pendulum_plant("PAPAP")
+    plant = robots.make_pendulum_plant("PAPAP")
     lqr = balance.upright_lqr(plant)
     w = np.linalg.eigvalsh(0.5 * (lqr.S + lqr.S.T))
     assert w[0] > 0 and w[0] / w[-1] < QF_EIGENVALUE_FLOOR  # PD, but below Drake's tolerance
