@@ -18,6 +18,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
 
+import numpy as np
+
 from tspfl_drake.errors import OutputPathError
 
 
@@ -157,6 +159,4 @@ def write_json(path: str | os.PathLike, data) -> Path:
 
 def save_npz(path: str | os.PathLike, **arrays) -> Path:
     """``numpy.savez`` of ``arrays``, atomically."""
-    import numpy as np
-
     return atomic_write(path, lambda f: np.savez(f, **arrays))
