@@ -11,9 +11,12 @@ where a file should go is refused (:class:`~tspfl_drake.errors.OutputPathError`)
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import signal
 import tempfile
+import threading
 from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
@@ -67,7 +70,7 @@ def atomic_write(path: str | os.PathLike, data: bytes | str | Callable[[BinaryIO
       OSError: the write itself failed (the target is then unchanged).
     """
     path = Path(path)
-    _require_replaceable(path)
+    require_replaceable(path)
     output_dir(path.parent)
     tmp: str | None = None
     try:
@@ -92,7 +95,7 @@ def atomic_write(path: str | os.PathLike, data: bytes | str | Callable[[BinaryIO
     return path
 
 
-def _require_replaceable(path: Path) -> None:
+def require_replaceable(path: Path) -> None:
     """Raises :class:`OutputPathError` if ``path`` exists and is not a regular file (replacing
     a folder, a device such as ``/dev/null`` or a FIFO would destroy it); nothing is written."""
     if path.exists() and not path.is_file():
@@ -133,16 +136,35 @@ def publish(stage: str | os.PathLike, out: str | os.PathLike, names: list[str]) 
     raises :class:`OutputPathError` before any file has moved: a run's outputs are prepared
     in full in ``stage`` and then replace the previous run's together, never a mix of the
     two because one output failed half-way. Put the file that marks a finished run (e.g.
-    ``report.json``) last.
+    ``report.json``) last. A Ctrl-C during the moves is held until they are done (in the main
+    thread), so an interrupt cannot split them either.
     """
     stage, out = Path(stage), output_dir(out)
     for name in names:
-        _require_replaceable(out / name)
+        require_replaceable(out / name)
     moved = []
-    for name in names:
-        os.replace(stage / name, out / name)
-        moved.append(out / name)
+    with _sigint_deferred():
+        for name in names:
+            os.replace(stage / name, out / name)
+            moved.append(out / name)
     return moved
+
+
+@contextlib.contextmanager
+def _sigint_deferred():
+    """Holds SIGINT (Ctrl-C) inside the block and raises KeyboardInterrupt after it, if one
+    came; a no-op outside the main thread, where Python cannot install signal handlers."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    received = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: received.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if received:
+        raise KeyboardInterrupt
 
 
 def save_figure(fig, path: str | os.PathLike, *, dpi: int = 100) -> Path:

@@ -67,8 +67,9 @@ def controllability_rank(A: np.ndarray, B: np.ndarray, tol: float = 1e-9) -> int
     orthogonal to Q (singular values above ``tol`` times ‖A‖, or ‖B‖ for range(B)) until nothing
     new appears. Each step multiplies by A once, so nothing grows like the powers in the Krylov
     matrix [B, AB, ..., A^(N-1) B] (Drake's ControllabilityMatrix), which is numerically useless
-    for long chains: its rank comes out 18 of 20 for the 10-link chain at the upright, whose
-    PBH margins (σ_min [λI - A, B] over σ_max) are all above 5e-4.
+    for long chains: its columns span so many orders of magnitude that its numerical rank falls
+    short of the controllable dimension even where the PBH test (σ_min [λI - A, B] bounded away
+    from 0 at every eigenvalue λ) shows the pair controllable.
     """
     A = np.asarray(A, dtype=float)
     N = A.shape[0]

@@ -15,7 +15,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.multibody.tree import MultibodyForces
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
-from tspfl_drake.control.task_space import TaskSpace
+from tspfl_drake.control.task_space import TaskSpace, check_task_plant
 from tspfl_drake.errors import NonFiniteStateError, NonFiniteTorqueError, RankLossError
 from tspfl_drake.robots.actuation import actuated_velocity_mask, require_actuators
 
@@ -161,6 +161,7 @@ class PlantTerms:
 
     def __init__(self, plant, task: TaskSpace):
         require_actuators(plant, "TS-PFL")
+        check_task_plant(task, plant, "TS-PFL")
         self.plant, self.task = plant, task
         self.context = plant.CreateDefaultContext()
         self.actuated = actuated_velocity_mask(plant)

@@ -41,6 +41,9 @@ class TaskSpace:
     p: int
     #: One name per output, for logs and plots.
     names: tuple[str, ...]
+    #: The plant the task was built on (its frames and bodies); None for a task that works on
+    #: any plant (:class:`UserTaskSpace`). :func:`check_task_plant` refuses any other plant.
+    plant = None
 
     def Eval(self, plant, context) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Returns ``(y, J, Jdotv)`` at the plant context (J is p x nv, wrt v)."""
@@ -134,6 +137,7 @@ class _PolarTask(TaskSpace):
     def __init__(self, plant, *, zero: str, rows: Sequence[int]):
         if zero not in ("up", "down"):
             raise ValueError(f"zero must be 'up' or 'down', got {zero!r}")
+        self.plant = plant
         self._zero = zero
         self._rows = list(rows)
         self.p = len(self._rows)
@@ -225,6 +229,7 @@ class TipAngle(_PolarTask):
 
 class _JointSelection(TaskSpace):
     def __init__(self, plant, mask: np.ndarray, label: str):
+        self.plant = plant
         self._idx = np.flatnonzero(mask)
         if plant.num_positions() != plant.num_velocities():
             raise ValueError("joint-coordinate tasks need q̇ = v (no quaternion floating base)")
@@ -254,6 +259,7 @@ class FramePoint(TaskSpace):
     """y = (x, z) in world of a point P fixed in a frame F (a foot of LittleDog), in m."""
 
     def __init__(self, plant, frame: Frame | str, p_FP=(0.0, 0.0, 0.0)):
+        self.plant = plant
         self._F = plant.GetFrameByName(frame) if isinstance(frame, str) else frame
         self._p_FP = np.asarray(p_FP, dtype=float).reshape(3)
         self._W = plant.world_frame()
@@ -278,6 +284,10 @@ class StackedTaskSpace(TaskSpace):
     def __init__(self, tasks: Sequence[TaskSpace]):
         if not tasks:
             raise ValueError("StackedTaskSpace needs at least one task")
+        plants = {id(t.plant): t.plant for t in tasks if t.plant is not None}
+        if len(plants) > 1:
+            raise ValueError("StackedTaskSpace: the tasks were built on different plants")
+        self.plant = next(iter(plants.values()), None)
         self._tasks = list(tasks)
         self.p = sum(t.p for t in self._tasks)
         self.names = tuple(n for t in self._tasks for n in t.names)
@@ -338,6 +348,7 @@ class TaskOutput(LeafSystem):
 
     def __init__(self, plant, task: TaskSpace):
         super().__init__()
+        check_task_plant(task, plant, "TaskOutput")
         self._plant, self._task = plant, task
         self._ctx = plant.CreateDefaultContext()
         self._nq = plant.num_positions()
@@ -356,3 +367,31 @@ class TaskOutput(LeafSystem):
 
     def _calc_ydot(self, context, output):
         output.SetFromVector(self._eval(context)[1])
+
+
+def check_task_plant(task: TaskSpace, plant, what: str = "the controller") -> None:
+    """Raises ``ValueError`` unless ``task`` can be evaluated on ``plant``: it was built on this
+    very plant (not a copy, not another model), and one evaluation at the plant's default
+    context gives y (p,), J (p, nv) and J̇v (p,). Called when a controller is built, so a
+    mismatch is reported there, not as a shape error at the first evaluation."""
+    name = type(task).__name__
+    if task.plant is not None and task.plant is not plant:
+        raise ValueError(
+            f"the task space {name} was built on another MultibodyPlant than the one {what} "
+            f"uses; build it on that plant, e.g. {name}(plant)"
+        )
+    nv = plant.num_velocities()
+    try:
+        y, J, Jdv = task.Eval(plant, plant.CreateDefaultContext())
+    except ValueError as e:
+        raise ValueError(
+            f"the task space {name} does not fit the plant ({nv} velocities): evaluating it at "
+            f"the default state failed: {e}"
+        ) from None
+    want = ((task.p,), (task.p, nv), (task.p,))
+    got = tuple(np.shape(a) for a in (y, J, Jdv))
+    if got != want:
+        raise ValueError(
+            f"the task space {name} does not fit the plant: (y, J, Jdotv) have shapes {got}, "
+            f"expected {want} for p = {task.p} and {nv} velocities"
+        )

@@ -1,8 +1,8 @@
 """Time-varying LQR along a plan: Drake's ``FiniteHorizonLinearQuadraticRegulator``.
 
-A plan through passive joints is fragile: with a 5 % link-mass error the PAPAA plan's fixed-gain
-task-space and joint-space PD trackers end 0.16-2.1 rad from upright (benchmarks/
-bench_robustness.py). The time-varying LQR linearizes the plant along the plan's own nominal
+A plan through passive joints is fragile: with a 5 % link-mass error, fixed-gain task-space and
+joint-space PD trackers can end it far from upright (``benchmarks/bench_robustness.py``; see
+docs/results.md). The time-varying LQR linearizes the plant along the plan's own nominal
 trajectory x0(t), u0(t) and integrates the Riccati equation backward from a final cost Qf, so its
 gain K(t) knows how each passive joint responds to the actuators at every instant of the motion:
 
@@ -11,15 +11,18 @@ gain K(t) knows how each passive joint responds to the actuators at every instan
 with angle errors wrapped to [-π, π). :func:`plan_tvlqr` does the design on the controller's
 model (Drake's autodiff linearization of the MultibodyPlant, its Riccati integrator);
 :class:`TvlqrController` is the LeafSystem that applies it in a diagram (``mode="tvlqr"`` in
-:func:`~tspfl_drake.diagrams.build_plan_tracking`). The nominal x0(t) is a cubic Hermite through
-Drake's dense re-simulation of the plan (:func:`~tspfl_drake.diagrams.plan_reference`) with the
-plant's own time derivatives at the samples, u0(t) the plan's held torques. The default final
-cost is the upright LQR's cost-to-go S (:func:`~tspfl_drake.balance.upright_lqr`), so the gains
-near the end already steer toward the balance controller that takes over.
+:func:`~tspfl_drake.execution.plan_tracking.build_plan_tracking`). The nominal x0(t) is a cubic
+Hermite through Drake's dense re-simulation of the plan
+(:func:`~tspfl_drake.planning.reference.plan_reference`) with the plant's own time derivatives
+at the samples, u0(t) the plan's held torques. The default final cost is the upright LQR's
+cost-to-go S (:func:`~tspfl_drake.control.balance.upright_lqr`), so the gains near the end
+already steer toward the balance controller that takes over.
 
-:func:`design_tvlqr` takes any nominal x0(t), u0(t); :func:`bridged_tvlqr` designs along a plan
-whose tail :func:`~tspfl_drake.bridge.bridge_to_upright` re-optimized into the upright
-equilibrium at rest, so that the upright LQR can take over exactly there (the PAPAA catch).
+:func:`design_tvlqr` takes any nominal x0(t), u0(t);
+:func:`~tspfl_drake.execution.catch.bridged_tvlqr` designs along a plan whose tail
+:func:`~tspfl_drake.planning.bridge.bridge_to_upright` re-optimized into the upright
+equilibrium at rest, so that the upright LQR can take over exactly there (how a plan through
+passive joints is caught).
 """
 
 from __future__ import annotations
@@ -75,9 +78,10 @@ def _floored(S: np.ndarray) -> np.ndarray:
     """S with its eigenvalues raised to at least QF_EIGENVALUE_FLOOR times the largest.
 
     The square-root Riccati method needs a strictly positive definite Qf, and Drake's test
-    refuses PAPAP's upright S (eigenvalues 0.019 to 6.5e6, ratio 3e-9; PAPAA's ratio is 3e-7,
-    10 links' 1.7e-7). Raising the few tiny eigenvalues only makes the final cost stiffer along
-    those directions. S is returned unchanged where no eigenvalue is below the floor.
+    refuses an S whose smallest eigenvalue is tiny next to its largest, as the upright S of a
+    chain with passive joints can be. Raising the few tiny eigenvalues only makes the final cost
+    stiffer along those directions. S is returned unchanged where no eigenvalue is below the
+    floor.
     """
     w, V = np.linalg.eigh(S)
     low = QF_EIGENVALUE_FLOOR * max(float(w[-1]), 0.0)
@@ -118,7 +122,7 @@ def design_tvlqr(
 ) -> PlanTvlqr:
     """Time-varying LQR along the nominal ``x0(t)``, ``u0(t)`` (Drake's Riccati integration in
     its square-root form, which stays finite on the long, nearly uncontrollable stretches of
-    passive-joint motions where the plain form's step size collapsed).
+    passive-joint motions where the plain form's step size collapses).
 
     Args:
       model: the controller's (continuous, finalized) plant.
@@ -127,8 +131,9 @@ def design_tvlqr(
       final_cost: ``"upright"`` (Qf = the upright LQR's S with the same weights) or
         ``"running"`` (Qf = Q).
       riccati_accuracy: target accuracy of Drake's error-controlled RK3 on the Riccati
-        equation. Drake's default, 1e-4, took 48 s for the bridged 9.1 s PAPAA motion, 1e-2
-        took 11 s, and both gains held the same catches (nominal and ±5 % mass).
+        equation. Looser than Drake's default (1e-4): the Riccati integration is the cost of
+        the design and grows as the accuracy tightens, while the gains only have to stabilize
+        the motion, not be exact; the catches of the tests and benchmarks use this default.
     Raises:
       ValueError: for non-positive weights or accuracy, or an unknown ``final_cost``;
       NoActuatorsError: if the model has no actuators.
@@ -159,9 +164,10 @@ def design_tvlqr(
 
 
 def plan_tvlqr(model, reference, **weights) -> PlanTvlqr:
-    """:func:`design_tvlqr` along ``reference`` (a :class:`~tspfl_drake.diagrams.PlanReference`):
-    x0 a cubic Hermite through its states with the plant's own ẋ, u0 the plan's held torques.
-    ``weights``: the keyword arguments of :func:`design_tvlqr`."""
+    """:func:`design_tvlqr` along ``reference``
+    (a :class:`~tspfl_drake.planning.reference.PlanReference`): x0 a cubic Hermite through its
+    states with the plant's own ẋ, u0 the plan's held torques. ``weights``: the keyword
+    arguments of :func:`design_tvlqr`."""
     require_actuators(model)
     if reference.x.shape[1] != model.num_multibody_states():
         raise ValueError(

@@ -10,9 +10,10 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
-from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput, TrajectorySource, VectorLogSink
 from pydrake.trajectories import Trajectory
 
@@ -21,6 +22,43 @@ from tspfl_drake.control.pfl import TaskSpacePFL
 from tspfl_drake.control.task_space import TaskSpace
 from tspfl_drake.robots.loading import add_pendulum
 from tspfl_drake.robots.pendulum import PendulumSpec
+
+
+class SinusoidSetpoint(LeafSystem):
+    """y_d(t) = offset + amplitude · sin(frequency · t) on every task output, with its exact
+    first and second derivatives: the ``desired`` input [y_d; ẏ_d; ÿ_d] (3p) of
+    :class:`~tspfl_drake.control.pd.TaskSpacePD`, evaluated at any time without samples (a
+    sampled trajectory would need memory in proportion to the run's duration).
+
+    .. pydrake_system::
+
+        name: SinusoidSetpoint
+        output_ports:
+        - desired
+
+    Args:
+      p: task dimension.
+      offset, amplitude: in the task output's unit (rad for an angle).
+      frequency: in rad/s.
+    """
+
+    def __init__(self, p: int, *, offset: float, amplitude: float = 0.0, frequency: float = 0.0):
+        super().__init__()
+        self._p = int(p)
+        self._c, self._a, self._w = float(offset), float(amplitude), float(frequency)
+        self.DeclareVectorOutputPort("desired", 3 * self._p, self._calc)
+
+    def value(self, t) -> np.ndarray:
+        """y_d at the times ``t`` (any shape), for the first output."""
+        return self._c + self._a * np.sin(self._w * np.asarray(t, dtype=float))
+
+    def _calc(self, context, output):
+        t = context.get_time()
+        s, c = np.sin(self._w * t), np.cos(self._w * t)
+        y = self._c + self._a * s
+        yd = self._a * self._w * c
+        ydd = -self._a * self._w * self._w * s
+        output.SetFromVector(np.repeat([y, yd, ydd], self._p))
 
 
 @dataclass
@@ -51,7 +89,7 @@ def build_task_tracking(
     *,
     spec: PendulumSpec | str,
     task_factory: Callable[[MultibodyPlant], TaskSpace],
-    y_desired: Trajectory,
+    y_desired: Trajectory | LeafSystem,
     kp,
     kd,
     wrap_angles=(),
@@ -65,7 +103,8 @@ def build_task_tracking(
     Args:
       spec: the pendulum (pattern string or PendulumSpec).
       task_factory: builds the task space from the finalized plant.
-      y_desired: desired task trajectory (p rows); must be twice differentiable.
+      y_desired: desired task trajectory (p rows; twice differentiable), or a source system
+        whose one output is [y_d; ẏ_d; ÿ_d] (3p), e.g. :class:`SinusoidSetpoint`.
       kp, kd: PD gains (see :class:`TaskSpacePD`).
       wrap_angles: task outputs whose error is wrapped to [-π, π).
       controller_options: keyword options of :class:`TaskSpacePFL`.
@@ -83,9 +122,9 @@ def build_task_tracking(
     pd = builder.AddNamedSystem(
         "task_pd", TaskSpacePD(task.p, kp=kp, kd=kd, wrap_angles=wrap_angles)
     )
-    source = builder.AddNamedSystem(
-        "y_desired", TrajectorySource(y_desired, output_derivative_order=2)
-    )
+    if isinstance(y_desired, Trajectory):
+        y_desired = TrajectorySource(y_desired, output_derivative_order=2)
+    source = builder.AddNamedSystem("y_desired", y_desired)
     builder.Connect(plant.get_state_output_port(), ctrl.GetInputPort("state"))
     builder.Connect(ctrl.GetOutputPort("actuation"), plant.get_actuation_input_port())
     builder.Connect(ctrl.GetOutputPort("y"), pd.GetInputPort("y"))

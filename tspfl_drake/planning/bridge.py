@@ -1,9 +1,10 @@
 """Finishing a swing-up at rest: re-optimize the plan's tail into the upright equilibrium.
 
 The planner stops at the first node inside the goal region (COM within 0.1 rad of upright, at
-least 0.9 of the straight chain's distance), still moving and bent. With two or more passive
-joints no such end lies inside the upright LQR's region of attraction under 2 N m (about
-0.02 rad), so the LQR cannot catch it. :func:`bridge_to_upright` keeps the plan up to
+least 0.9 of the straight chain's distance), still moving and bent. With passive joints the
+upright LQR's region of attraction under the 2 N m limit is far smaller than that goal region,
+so the LQR cannot be relied on to catch such an end (``benchmarks/bench_balance.py`` tries it
+from every plan's end state). :func:`bridge_to_upright` keeps the plan up to
 ``lead_steps`` intervals before its end and replaces the rest by Drake's
 ``DirectCollocation`` (solved with SNOPT) from the plan's state there to the straight upright
 pose at rest, within a margin of the torque limits and the joint limits. The plan's own tail,
@@ -12,11 +13,12 @@ the hard part (the swing), the optimizer only has to finish it. Leads are tried 
 one solves.
 
 The result is a nominal state and input trajectory (the plan's dense re-simulation, then the
-collocation's) that a time-varying LQR (:func:`tspfl_drake.tvlqr.design_tvlqr`) tracks and that
-ends exactly where the upright LQR takes over; :func:`tspfl_drake.tvlqr.bridged_tvlqr` does both
-steps. The bridged motion as a :class:`~tspfl_drake.plan.Plan` (torques held on sub-intervals
-of the collocation's knot intervals) is there for saving and plotting; open loop it would not
-stay up (the upright equilibrium is unstable), so execute it with ``mode="tvlqr"``.
+collocation's) that a time-varying LQR (:func:`tspfl_drake.control.tvlqr.design_tvlqr`) tracks
+and that ends exactly where the upright LQR takes over;
+:func:`tspfl_drake.execution.catch.bridged_tvlqr` does both steps. The bridged motion as a
+:class:`~tspfl_drake.planning.plan.Plan` (torques held on sub-intervals of the collocation's
+knot intervals) is there for saving and plotting; open loop it would not stay up (the upright
+equilibrium is unstable), so execute it with ``mode="tvlqr"``.
 """
 
 from __future__ import annotations
@@ -128,7 +130,8 @@ def bridge_to_upright(
 
     Args:
       model: the (continuous, finalized) pendulum plant of ``plan``.
-      reference: the plan's :func:`~tspfl_drake.diagrams.plan_reference` (computed if None).
+      reference: the plan's :func:`~tspfl_drake.planning.reference.plan_reference` (computed
+        if None).
       lead_steps: plan intervals before the end at which the tail may start, tried in order.
       duration: bounds on the tail's length, s.
       samples: collocation knots on the tail.

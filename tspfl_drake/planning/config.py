@@ -22,6 +22,10 @@ import numpy as np
 from tspfl_drake.robots.pendulum import validate_pattern
 from tspfl_drake.values import is_real_number
 
+#: Largest seed: numpy's generators take any non-negative integer; this one fits an int64 (YAML,
+#: JSON and Drake's yaml_load_typed read it back exactly).
+MAX_SEED = 2**63 - 1
+
 
 def _finite(x) -> bool:
     """A real number (numpy scalars too), not bool, not NaN or inf."""
@@ -125,7 +129,7 @@ class SearchConfig:
                 "torque_limit_scale",
                 _finite(self.torque_limit_scale) and self.torque_limit_scale > 0,
             ),
-            ("seed", self.seed >= 0),  # numpy's generators take non-negative seeds
+            ("seed", 0 <= self.seed <= MAX_SEED),
             ("dedup_resolution", _finite(self.dedup_resolution) and self.dedup_resolution >= 0),
             ("refine_substeps", self.refine_substeps >= 0),
             ("goal_substeps", self.goal_substeps >= 0),

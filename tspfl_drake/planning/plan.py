@@ -199,7 +199,8 @@ class Plan:
 
 
 def plan_from_search(plant, result, *, meta: dict) -> Plan:
-    """Builds a Plan from a :class:`~tspfl_drake.planning.problem.SearchResult` (y from the plant)."""
+    """Builds a Plan from a :class:`~tspfl_drake.planning.problem.SearchResult` (y from the
+    plant)."""
     task = ComAngleLength(plant)
     ctx = plant.CreateDefaultContext()
     ys = []

@@ -2,9 +2,9 @@
 
 A problem gives the search its start state, goal test, Algorithm 2's metric, constraints beyond
 the joint limits and an optional null-space reference (Theorem 2); the search
-(:func:`tspfl_drake.planning.search.plan`) only sees arrays. :class:`~tspfl_drake.planning.
-swingup.ChainProblem` is the pendulum swing-up of Sec. VI, ``tspfl_drake.rear_up`` LittleDog's
-rear-up.
+(:func:`tspfl_drake.planning.search.plan`) only sees arrays.
+:class:`~tspfl_drake.planning.swingup.ChainProblem` is the pendulum swing-up of Sec. VI,
+:mod:`tspfl_drake.rear_up` LittleDog's rear-up.
 """
 
 from __future__ import annotations
@@ -32,11 +32,13 @@ class SearchResult:
 
 
 class PlanningProblem:
-    """What :func:`plan` searches for; subclass it (see :class:`ChainProblem`).
+    """What :func:`~tspfl_drake.planning.search.plan` searches for; subclass it (see
+    :class:`~tspfl_drake.planning.swingup.ChainProblem`).
 
     Every method works on batches: ``q``, ``v`` of shape (B, n) in the plant's velocity order,
-    ``kernel`` the rollout's :class:`~tspfl_drake.planning.kernel.PlanarChainKernel`. ``assess`` returns
-    ``(goal, info)``: the goal mask (B,) and whatever the other methods need about the batch.
+    ``kernel`` the rollout's :class:`~tspfl_drake.planning.kernel.PlanarChainKernel`. ``assess``
+    returns ``(goal, info)``: the goal mask (B,) and whatever the other methods need about the
+    batch.
     """
 
     def start(self) -> tuple[np.ndarray, np.ndarray]:
@@ -61,12 +63,12 @@ class PlanningProblem:
     task_state_names: tuple[str, ...] = ()
 
     def task_state(self, kernel, q, v) -> np.ndarray | None:
-        """The task-space state (B, k) that ``PlannerConfig.diversity_resolution`` bins
+        """The task-space state (B, k) that ``SearchConfig.diversity_resolution`` bins
         children by, or None (the problem does not support diversity pruning)."""
         return None
 
     def near_goal(self, info) -> np.ndarray | None:
-        """Mask of the children worth a goal test between nodes (``PlannerConfig.goal_substeps``);
+        """Mask of the children worth a goal test between nodes (``SearchConfig.goal_substeps``);
         None tests none."""
         return None
 

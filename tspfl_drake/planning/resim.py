@@ -83,8 +83,8 @@ def resimulate(
     sim = Simulator(plant)
     ctx = sim.get_mutable_context()
     plant.SetPositionsAndVelocities(ctx, plan.x[0])
-    # Error-controlled 5th-order Runge-Kutta at 1e-12: it matches RK3 at 1e-10 (both agree
-    # with the planner's refined RK4 rollout to ~1e-9 rad on PAAAA) in about a sixth of the time.
+    # Error-controlled 5th-order Runge-Kutta: at a tight target accuracy (default 1e-12) a
+    # higher-order method reaches the same error as RK3 in far fewer steps.
     ResetIntegratorFromFlags(sim, "runge_kutta5", 0.01)
     sim.get_mutable_integrator().set_target_accuracy(accuracy)
     sim.Initialize()

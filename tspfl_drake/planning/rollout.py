@@ -10,10 +10,10 @@ The planner never evaluates dynamics itself; it asks a :class:`RolloutModel` for
   stage and the task command held (the other reading of Algorithm 1);
 
 each returning the child states and a validity flag (joint limits at every sub-step, finite).
-:class:`KernelRollout` is the fast one (numba, :mod:`tspfl_drake.planning.kernel`); :class:`PlantRollout`
-evaluates everything through the MultibodyPlant itself and serves as the reference in tests.
-Both integrate with classic RK4 in ``substeps`` equal steps per Δt; ``tests/test_rollout.py``
-shows them equal and measures their error against Drake's Simulator.
+:class:`KernelRollout` is the fast one (numba, :mod:`tspfl_drake.planning.kernel`);
+:class:`PlantRollout` evaluates everything through the MultibodyPlant itself and serves as the
+reference in tests. Both integrate with classic RK4 in ``substeps`` equal steps per Δt; the
+tests check that the two agree and compare them with Drake's Simulator.
 """
 
 from __future__ import annotations

@@ -100,8 +100,8 @@ def plan(
       plant: the finalized (continuous) planar-chain plant the rollout is built from.
       problem: start, goal, metric and constraints (see :class:`PlanningProblem`).
       config: planner settings (validated here; ``pattern`` and the goal fields are only read
-        by :class:`ChainProblem`).
-      rollout, actions, progress: as in :func:`plan_swingup`.
+        by :class:`~tspfl_drake.planning.swingup.ChainProblem`).
+      rollout, actions, progress: as in :func:`~tspfl_drake.planning.swingup.plan_swingup`.
     Raises:
       NoPathFoundError: with diagnostics in ``.stats`` if the depth limit is reached or every
         child is rejected (torque limits, joint limits or the problem's constraints).
@@ -230,7 +230,7 @@ def _without_diverged(q, v, ok):
 
 
 def _reintegrate(kernel, problem, config, parents, level, stats, depth):
-    """The kept leaves re-integrated from their parents (PlannerConfig.leaf_substeps)."""
+    """The kept leaves re-integrated from their parents (SearchConfig.leaf_substeps)."""
     par = level["parent"]
     qp, vp = parents["q"][par], parents["v"][par]
     q, v, ok = _without_diverged(
@@ -337,7 +337,7 @@ def _goal_between_nodes(kernel, problem, config, parents, level, near_mask):
 
 
 def _refine(kernel, problem, found: SearchResult, config) -> SearchResult | None:
-    """Re-integrates a found path's torques accurately (see PlannerConfig.refine_substeps)."""
+    """Re-integrates a found path's torques accurately (see SearchConfig.refine_substeps)."""
     n = found.x.shape[1] // 2
     q, v = found.x[:1, :n].copy(), found.x[:1, n:].copy()
     xs = [found.x[0]]

@@ -170,8 +170,8 @@ def _chain_pivot(plant) -> np.ndarray:
 
 def com_task_state(kernel, q, v) -> np.ndarray:
     """[wrapped COM angle from up, COM distance, their time derivatives] (B, 4) for a batch:
-    ComAngleLength's y (angle wrapped to (-π, π]) and ẏ = J q̇ (checked against the plant in
-    tests/test_planner.py and tests/test_tracking.py)."""
+    ComAngleLength's y (angle wrapped to (-π, π]) and ẏ = J q̇ (the tests check both against
+    the plant)."""
     _, com, dd = kernel.energy_and_com(q, v)
     d = com - kernel.params.joint_origin
     r2 = np.maximum(np.sum(d * d, axis=1), 1e-300)

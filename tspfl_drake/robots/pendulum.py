@@ -147,7 +147,7 @@ def paper_pendulum(pattern: str, torque_limit: float | None = None) -> PendulumS
     """The paper's 5-link (or any-length) pendulum: 0.2 kg, 0.2 m, 0.05 kg m^2, 2 N m.
 
     ``torque_limit`` (N m) replaces the 2 N m, e.g. 2 (n/5)² N m gives an n-link chain the
-    5-link chain's authority (the invariance study)."""
+    5-link chain's authority (``benchmarks/bench_planner.py --section invariance``)."""
     if torque_limit is None:
         return PendulumSpec(pattern=pattern)
     return PendulumSpec(pattern=pattern, torque_limit=torque_limit)
@@ -259,7 +259,7 @@ def pendulum_urdf(spec: PendulumSpec | str) -> str:
                 "  </transmission>",
             ]
         parent = f"link_{k}"
-    # The end effector of Fig. 2 (used by task_space.TipAngle).
+    # The end effector of Fig. 2 (used by control.task_space.TipAngle).
     lines.append(f'  <frame name="tip" link="link_{spec.n}" xyz="0 0 {_fmt(-lengths[-1])}"/>')
     lines.append("</robot>")
     return "\n".join(lines) + "\n"

@@ -11,14 +11,13 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
-from pydrake.trajectories import PiecewisePolynomial
 
 from tspfl_drake import rear_up
 from tspfl_drake.control import task_space
 from tspfl_drake.errors import NoPathFoundError, ScenarioError
 from tspfl_drake.execution.catch import bridged_tvlqr
 from tspfl_drake.execution.plan_tracking import build_plan_tracking, simulate_plan_tracking
-from tspfl_drake.execution.task_tracking import build_task_tracking
+from tspfl_drake.execution.task_tracking import SinusoidSetpoint, build_task_tracking
 from tspfl_drake.planning.config import PlannerConfig
 from tspfl_drake.planning.plan import Plan, plan_from_search, swingup_meta
 from tspfl_drake.planning.swingup import plan_swingup_with_restarts
@@ -63,15 +62,12 @@ def _build_task_tracking(sc, e: TaskTrackingExperiment, meshcat) -> Built:
         "com_angle": lambda p: task_space.ComAngle(p, zero="down"),
     }[e.task]
     T = e.duration
-    t = np.linspace(0.0, T, int(200 * T) + 1)
     s = e.setpoint
-    y = s.offset + s.amplitude * np.sin(s.frequency * t)
-    yd = s.amplitude * s.frequency * np.cos(s.frequency * t)
-    traj = PiecewisePolynomial.CubicHermite(t, y.reshape(1, -1), yd.reshape(1, -1))
+    setpoint = SinusoidSetpoint(1, offset=s.offset, amplitude=s.amplitude, frequency=s.frequency)
     sys_ = build_task_tracking(
         spec=spec,
         task_factory=make,
-        y_desired=traj,
+        y_desired=setpoint,
         kp=e.kp,
         kd=e.kd,
         meshcat=meshcat,
@@ -98,7 +94,7 @@ def _build_task_tracking(sc, e: TaskTrackingExperiment, meshcat) -> Built:
         ylog, slog = sys_.y_log.FindLog(ctx), sys_.state_log.FindLog(ctx)
         ulog = sys_.actuation_log.FindLog(ctx)
         ty = ylog.sample_times()
-        err = ylog.data()[0] - traj.vector_values(np.clip(ty, 0, T))[0]
+        err = ylog.data()[0] - setpoint.value(ty)
         tail = ty >= max(0.0, duration - 5.0)
         report = dict(
             model=spec.model_name,

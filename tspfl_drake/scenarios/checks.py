@@ -141,6 +141,46 @@ def resolve(path: Path, name: str) -> Path:
     return p if p.is_absolute() else path.parent / p
 
 
+def available_memory() -> int:
+    """Bytes of memory available to a new allocation (Linux's MemAvailable), or 8 GiB where
+    /proc/meminfo cannot tell."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return 8 << 30
+
+
+def _bytes(n: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB", "EiB"):
+        if n < 1024 or unit == "EiB":
+            return f"{n:.3g} {unit}"
+        n /= 1024
+    return f"{n:.3g} EiB"  # pragma: no cover
+
+
+def check_log_fits(duration: float, publish_period: float, positions: int, what: str) -> None:
+    """Raises :class:`ScenarioError` if logging ``duration`` s every ``publish_period`` s of a
+    plant with ``positions`` joints cannot fit in half the free memory.
+
+    A run keeps its logs (state, applied and demanded torque, task output and their times) in
+    memory until it ends, so a duration of 1e12 s would fail with a MemoryError after hours,
+    or never end; it is refused before anything is built.
+    """
+    samples = duration / publish_period + 1.0
+    need = samples * 8.0 * (4 * positions + 8)
+    free = available_memory()
+    if need > free / 2:
+        raise ScenarioError(
+            f"{what}: {duration:g} s logged every {publish_period:g} s is {samples:.3g} log "
+            f"samples, about {_bytes(need)} in memory, but {_bytes(free)} are free: shorten the "
+            "duration or raise record.publish_period"
+        )
+
+
 def _validate(sc: Scenario, path: Path) -> None:
     def bad(field_name, msg):
         raise ScenarioError(f"{path}: field '{field_name}' {msg}")
@@ -167,6 +207,10 @@ def _validate(sc: Scenario, path: Path) -> None:
             bad("experiment.duration", f"must be positive, got {e.duration}")
         if e.kp < 0 or e.kd < 0:
             bad("experiment.kp/kd", f"must not be negative, got {e.kp}, {e.kd}")
+        n = 2 if e.model == "acrobot" else len(e.model)
+        check_log_fits(
+            e.duration, sc.record.publish_period, n, f"{path}: field 'experiment.duration'"
+        )
     elif isinstance(e, SwingupExperiment):
         try:
             validate_pattern(e.pattern)
@@ -186,6 +230,9 @@ def _validate(sc: Scenario, path: Path) -> None:
                 bad(f"experiment.{name}", f"names a missing file: {resolve(path, value)}")
         if e.hold < 0 or e.restarts < 0 or e.seed < 0:
             bad("experiment.hold/restarts/seed", "must not be negative")
+        check_log_fits(
+            e.hold, sc.record.publish_period, len(e.pattern), f"{path}: field 'experiment.hold'"
+        )
         if any(k < 0 for k in e.kp) or any(k < 0 for k in e.kd):
             bad("experiment.kp/kd", f"must not be negative, got {e.kp}, {e.kd}")
         bs = e.bridge

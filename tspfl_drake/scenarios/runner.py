@@ -7,6 +7,9 @@ import sys
 import tempfile
 from pathlib import Path
 
+from pydrake.systems.framework import EventStatus
+from tqdm import tqdm
+
 from tspfl_drake.errors import MissingDependencyError, ScenarioError
 from tspfl_drake.execution import recording
 from tspfl_drake.files import (
@@ -14,12 +17,14 @@ from tspfl_drake.files import (
     check_output_dir,
     output_dir,
     publish,
+    require_replaceable,
     save_npz,
     write_json,
 )
 from tspfl_drake.scenarios.builders import build
-from tspfl_drake.scenarios.checks import load
+from tspfl_drake.scenarios.checks import check_log_fits, load
 from tspfl_drake.scenarios.plots import plot
+from tspfl_drake.scenarios.schema import LittleDogRearUpExperiment
 from tspfl_drake.values import is_real_number
 
 
@@ -31,6 +36,7 @@ def run(
     html=None,
     duration=None,
     realtime: float = 0.0,
+    progress: bool = True,
     stream=None,
 ) -> dict:
     """Runs the scenario file ``path``; writes DIR/report.json, DIR/log.npz (+ figure, HTML).
@@ -42,7 +48,11 @@ def run(
       html: write a self-contained HTML recording of the run there.
       duration: override the simulated time (smoke tests).
       realtime: Simulator target real-time rate (0 = as fast as possible).
+      progress: show the simulated time against the duration while it runs (stderr).
     Returns the report dict.
+    Raises:
+      ScenarioError: a bad scenario file or override, or a duration whose log cannot fit in
+        memory; nothing is written then.
     """
     stream = sys.stdout if stream is None else stream
     path = Path(path)
@@ -60,13 +70,34 @@ def run(
     out = check_output_dir(out if out is not None else Path("out") / (sc.name or path.stem))
     if html is not None:  # before the run, so a long simulation is not lost at the end
         output_dir(Path(html).parent)
+    if duration is not None and not isinstance(sc.experiment, LittleDogRearUpExperiment):
+        check_log_fits(duration, sc.record.publish_period, _positions(sc), "--duration")
     b = build(sc, path, meshcat=meshcat, stream=stream)
     T = float(duration) if duration is not None else b.duration
     T = None if math.isinf(T) else T  # runs to its own end (LittleDog)
+    if T is not None and b.plant is not None:
+        check_log_fits(T, sc.record.publish_period, b.plant.num_positions(), f"{path}: the run")
+    bar = tqdm(
+        total=T,
+        desc=sc.name or path.stem,
+        unit="s",
+        unit_scale=False,
+        bar_format="{desc}: {n:.2f}/{total:.2f} s simulated [{elapsed}<{remaining}]",
+        disable=not progress or T is None,
+        file=sys.stderr,
+        leave=False,
+        mininterval=0.5,
+    )
+
+    def monitor(context):
+        bar.update(context.get_time() - bar.n)
+        return EventStatus.Succeeded()
 
     def on_simulator(sim):
         if realtime > 0:
             sim.set_target_realtime_rate(realtime)
+        if not bar.disable:
+            sim.set_monitor(monitor)
 
     if meshcat is not None:
         ext = b.extent
@@ -82,10 +113,11 @@ def run(
                 None,
             )
         )
-        with recording.record_html(meshcat, vis, html):
+        with bar, recording.record_html(meshcat, vis, html):
             report, arrays = b.run(T, on_simulator)
     else:
-        report, arrays = b.run(T, on_simulator)
+        with bar:
+            report, arrays = b.run(T, on_simulator)
     plan = arrays.pop("_plan", None)
     planned = arrays.pop("_planned", None)
     report = dict(scenario=sc.name or path.stem, file=str(path), **report)
@@ -136,15 +168,25 @@ def render_diagram(path, out_svg, *, stream=None) -> Path:
     stream = sys.stdout if stream is None else stream
     path, out_svg = Path(path), Path(out_svg)
     sc = load(path)
-    b = build(sc, path, stream=stream)
-    diagram = b.diagram() if callable(b.diagram) else b.diagram
+    # Everything that can refuse the output is checked before the scenario plans.
     dot = shutil.which("dot")
     if dot is None:
         raise MissingDependencyError(
             "GraphViz 'dot' is needed to render diagrams (Debian: apt-get install graphviz)"
         )
+    check_output_dir(out_svg.parent)
+    require_replaceable(out_svg)
+    b = build(sc, path, stream=stream)
+    diagram = b.diagram() if callable(b.diagram) else b.diagram
     src = diagram.GetGraphvizString(max_depth=1)
     res = subprocess.run([dot, "-Tsvg"], input=src.encode(), capture_output=True, check=False)
     if res.returncode != 0 or not res.stdout:
         raise RuntimeError(f"dot failed: {res.stderr.decode(errors='replace')[-500:]}")
     return atomic_write(out_svg, res.stdout)
+
+
+def _positions(sc) -> int:
+    """Joints of the scenario's model (for the log-size check before it is built)."""
+    e = sc.experiment
+    model = getattr(e, "model", None) or getattr(e, "pattern", "")
+    return 2 if model == "acrobot" else len(model)

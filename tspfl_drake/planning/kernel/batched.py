@@ -40,9 +40,9 @@ from tspfl_drake.planning.kernel.blocks import (
 
 # Batched kernels. Each is a worker for the rows [lo, hi) of the batch, allocating its own
 # scratch, and a thin prange over fixed chunks of rows around it. The workers hold no prange
-# but are compiled with parallel=True anyway: numba's parallel pipeline makes 15-30% faster
-# code of these loops (measured; serial njit of the same source is slower), and keeping the
-# prange in a thin wrapper keeps its compile time down. Numba's "no transformation for parallel
+# but are compiled with parallel=True anyway: numba's parallel pipeline optimizes these loops
+# better than serial njit of the same source does, and keeping the prange in a thin wrapper
+# keeps its compile time down. Numba's "no transformation for parallel
 # execution" warning about the workers is silenced (see :func:`_run`).
 
 

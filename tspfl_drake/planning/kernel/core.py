@@ -73,8 +73,8 @@ class PlanarChainKernel:
     """Batched, compiled dynamics of a planar revolute chain read from a MultibodyPlant.
 
     Build with :meth:`from_plant`. Every method takes batches (B rows) of float64 states in the
-    plant's velocity order and returns float64 arrays; see the module docstring for the
-    mathematics. Results are deterministic (independent of the thread count).
+    plant's velocity order and returns float64 arrays; see :mod:`tspfl_drake.planning.kernel`
+    for the mathematics. Results are deterministic (independent of the thread count).
     """
 
     def __init__(self, params: ChainParameters, joint_names: tuple[str, ...] = ()):
@@ -272,7 +272,7 @@ class PlanarChainKernel:
         Args:
           q, v: node states, shape (B, n).
           V: task accelerations, shape (A, 2): [θ̈ in rad/s², r̈ in m/s²] per action.
-          sigma_threshold: σ_min below which J̄⁺ is damped (see the module docstring).
+          sigma_threshold: σ_min below which J̄⁺ is damped (see :mod:`tspfl_drake.planning.kernel`).
           q2dd_ref: optional null-space reference α q̈2_ref of Theorem 2 per node, shape
             (B, number of actuated joints), in rad/s², actuated joints in velocity order: adds
             (I - J̄⁺J̄) q̈2_ref to q̈2, which leaves ÿ = V unchanged (where J̄ has full rank).

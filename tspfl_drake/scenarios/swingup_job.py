@@ -1,0 +1,229 @@
+"""The swing-up job behind ``tspfl swingup`` (and ``tspfl`` with no arguments): plan, verify in
+Drake's Simulator, write ``plan.npz``, ``com.png`` and ``report.json`` into one folder.
+
+Every input is checked before anything is planned or written. The outputs are prepared in a
+staging folder and moved in together, ``report.json`` last (:func:`tspfl_drake.files.publish`),
+so a folder never holds one run's plan beside another run's report: an interrupted run, or one
+that fails while writing, leaves the previous run's files as they were. A search that finds
+nothing writes nothing (the failure is printed and returned).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import tempfile
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from tspfl_drake.control.task_space import ComAngleLength
+from tspfl_drake.errors import ModelParameterError
+from tspfl_drake.execution.figures import plot_com
+from tspfl_drake.files import (
+    check_output_dir,
+    output_dir,
+    publish,
+    require_replaceable,
+    write_json,
+)
+from tspfl_drake.planning.config import MAX_SEED, PlannerConfig
+from tspfl_drake.planning.plan import plan_from_search, swingup_meta
+from tspfl_drake.planning.resim import resimulate
+from tspfl_drake.planning.swingup import check_restarts, plan_swingup_with_restarts
+from tspfl_drake.robots.actuation import require_actuators
+from tspfl_drake.robots.loading import make_pendulum_plant
+from tspfl_drake.robots.pendulum import paper_pendulum
+from tspfl_drake.scenarios.checks import load_planner_config
+from tspfl_drake.values import is_int_like, is_real_number
+
+#: What a successful run writes, in the order it is moved into the output folder.
+OUTPUTS = ("plan.npz", "com.png", "report.json")
+
+
+def check_seed(seed, what: str = "seed") -> int:
+    """``seed`` as an int; raises ``ValueError`` naming the valid range otherwise."""
+    if not is_int_like(seed) or not 0 <= seed <= MAX_SEED:
+        raise ValueError(f"{what} must be an integer from 0 to {MAX_SEED}, got {seed!r}")
+    return int(seed)
+
+
+def check_torque_limit(torque_limit, what: str = "torque limit") -> float:
+    """``torque_limit`` (N m) as a float; raises :class:`ModelParameterError` unless it is a
+    positive finite number."""
+    if not (is_real_number(torque_limit) and math.isfinite(torque_limit) and torque_limit > 0):
+        raise ModelParameterError(
+            f"{what} must be a positive finite number of N m, got {torque_limit!r}"
+        )
+    return float(torque_limit)
+
+
+def swingup(
+    pattern=None,
+    *,
+    out=None,
+    seed=None,
+    restarts=0,
+    config=None,
+    preset="tuned",
+    torque_limit=None,
+    progress=True,
+    stream=None,
+) -> dict:
+    """Plans a swing-up, verifies it in Drake's Simulator, writes plan.npz/com.png/report.json.
+
+    Args:
+      pattern, seed: override the config file when given; the config file (PlannerConfig
+        YAML) overrides the preset.
+      restarts: retry with the next seeds until a plan is found.
+      out: output folder, default ``out/swingup_<PATTERN>``.
+      torque_limit: effort limit of every actuated joint (N m), replacing the paper's 2 N m,
+        e.g. 2 (n/5)² N m for an n-link chain; recorded in the plan's problem and used by
+        Drake's verification.
+      progress: show a progress bar per seed (stderr).
+      stream: where the summary lines go (default: the current ``sys.stdout``).
+    Returns:
+      The report (also ``out/report.json`` when a plan was found).
+    Raises:
+      ValueError, ScenarioError, ModelParameterError, OutputPathError: a bad input, before
+        anything is planned or written.
+    """
+    stream = sys.stdout if stream is None else stream
+    cfg = PlannerConfig.preset(preset)
+    if config:
+        cfg = load_planner_config(config, cfg)
+    if seed is not None:
+        seed = check_seed(seed, "--seed")
+    explicit = {k: v for k, v in (("pattern", pattern), ("seed", seed)) if v is not None}
+    cfg = replace(cfg, **explicit).validate()
+    if torque_limit is not None:
+        torque_limit = check_torque_limit(torque_limit, "--torque-limit")
+    restarts = check_restarts(restarts)
+    check_seed(cfg.seed + restarts, f"the last seed tried (seed {cfg.seed} + restarts)")
+    spec = paper_pendulum(cfg.pattern, torque_limit)
+    plant = make_pendulum_plant(spec)
+    require_actuators(plant, "the swing-up planner")
+    out = check_output_dir(out if out is not None else f"out/swingup_{cfg.pattern}")
+    for name in OUTPUTS:  # a folder or device in the way is refused before minutes of search
+        require_replaceable(out / name)
+    t0 = time.perf_counter()
+    result, cfg, failures = _search(plant, cfg, restarts, progress, stream)
+    tried = [f["seed"] for f in failures] + ([cfg.seed] if result is not None else [])
+    report = dict(
+        pattern=cfg.pattern,
+        torque_limit=spec.torque_limit,
+        seed=cfg.seed,
+        seeds_tried=tried,
+        success=result is not None,
+        wall_s=time.perf_counter() - t0,
+        failures=failures,
+        planner=asdict(cfg),
+    )
+    if result is None:
+        report.update(
+            nodes_simulated=int(sum(f["nodes_simulated"] for f in failures)),
+            duration_s=0.0,
+            max_abs_torque=None,
+            final_com_angle_error=None,
+            resim=None,
+        )
+        print(
+            f"no plan found for {cfg.pattern} (seeds {tried}); nothing was written to {out}",
+            file=stream,
+        )
+        return report
+    plan = plan_from_search(plant, result, meta=swingup_meta(cfg, result, spec))
+    rs = resimulate(
+        plant,
+        plan,
+        goal_angle_tol=cfg.goal_angle_tol,
+        goal_distance_fraction=cfg.goal_distance_fraction,
+    )
+    yw = (plan.y[:, 0] + np.pi) % (2 * np.pi) - np.pi
+    report.update(
+        nodes_simulated=int(
+            result.stats["nodes_simulated"] + sum(f["nodes_simulated"] for f in failures)
+        ),
+        planner_wall_s=float(result.stats["wall_s"]),
+        depth=len(plan.u),
+        duration_s=plan.duration,
+        max_abs_torque=float(np.max(np.abs(plan.u))),
+        final_com_angle_error=float(abs(yw[-1])),
+        final_com_distance=float(plan.y[-1, 1]),
+        resim=rs.summary(),
+    )
+    output_dir(out)
+    with tempfile.TemporaryDirectory(dir=out, prefix=".staging-") as tmp:
+        stage = Path(tmp)
+        plan.save(stage / "plan.npz")
+        _plot(plant, plan, rs, cfg, stage / "com.png")
+        write_json(stage / "report.json", report)
+        written = publish(stage, out, list(OUTPUTS))
+    print(
+        f"{cfg.pattern}: plan found (seed {cfg.seed}, depth {len(plan.u)}, "
+        f"{plan.duration:.2f} s of motion, {report['nodes_simulated']} nodes, "
+        f"{report['wall_s']:.2f} s wall); Drake re-simulation "
+        f"{'PASSED' if rs.passed else 'FAILED'} (final COM angle error "
+        f"{rs.final_com_angle_error:.3f} rad, max |tau| {rs.max_abs_torque:.3f} N m)",
+        file=stream,
+    )
+    print("wrote " + ", ".join(str(w) for w in written), file=stream)
+    return report
+
+
+def _search(plant, cfg, restarts, progress, stream):
+    """:func:`plan_swingup_with_restarts` with a progress bar per seed (closed on any exit)."""
+    bars = []
+
+    def progress_for(c):
+        bar = tqdm(
+            total=c.depth_limit,
+            desc=f"{c.pattern} seed {c.seed}",
+            unit="depth",
+            disable=not progress,
+            file=sys.stderr,
+            leave=False,
+        )
+        bars.append(bar)
+
+        def tick(depth, st):
+            bar.update(depth - bar.n)
+            bar.set_postfix(
+                best=f"{st['best_metric_cost']:.3f}",
+                leaves=st["leaves_per_depth"][-1] if st["leaves_per_depth"] else 0,
+                rejT=st["rejected_torque"],
+                rejJ=st["rejected_joint_limit"],
+            )
+
+        return tick
+
+    def on_failure(c, e):
+        print(f"seed {c.seed}: {e}", file=stream)
+
+    try:
+        return plan_swingup_with_restarts(
+            plant, cfg, restarts, progress_for=progress_for, on_failure=on_failure
+        )
+    finally:
+        for bar in bars:
+            bar.close()
+
+
+def _plot(plant, plan, rs, cfg, path: Path) -> Path:
+    """COM angle and length over time, planned vs Drake's re-simulation (like Fig. 4)."""
+    task, ctx = ComAngleLength(plant), plant.CreateDefaultContext()
+    y_rs = []
+    for x in rs.x:
+        plant.SetPositionsAndVelocities(ctx, x)
+        y_rs.append(task.EvalY(plant, ctx))
+    return plot_com(
+        [
+            (f"{cfg.pattern} planned", plan.t, plan.y),
+            (f"{cfg.pattern} Drake re-simulation", rs.t, np.array(y_rs)),
+        ],
+        path,
+        title=f"{cfg.pattern} swing-up (seed {cfg.seed})",
+    )
