@@ -127,14 +127,16 @@ def build_plan_tracking(
         plan's actuated-joint trajectory (:class:`PostureTrackingPD`), an array holds a fixed
         posture q2* (:class:`PosturePD`), ``None`` keeps the minimum-norm solution.
       posture_gains: ``(kp, kd)`` of that secondary task.
-      balance: switch to the upright LQR (:mod:`tspfl_drake.balance`) when the plan ends.
+      balance: switch to the upright LQR (:mod:`tspfl_drake.control.balance`) when the plan
+        ends.
       balance_weights: ``(q_weight, v_weight, r_weight)`` of that LQR.
       noise: Gaussian state-measurement noise seen by every controller (not by the logs); seed
         it through ``diagram.SetRandomContext`` (see :func:`simulate_plan_tracking`).
       reference: a precomputed :func:`plan_reference` (it costs one re-simulation).
       controller_options: keyword options of :class:`TaskSpacePFL`.
-      tvlqr: a precomputed :func:`~tspfl_drake.tvlqr.plan_tvlqr` design for ``"tvlqr"`` mode
-        (its Riccati integration costs about 2 s per second of plan).
+      tvlqr: a precomputed :func:`~tspfl_drake.control.tvlqr.plan_tvlqr` design for
+        ``"tvlqr"`` mode (designing one integrates the Riccati equation over the whole plan, so
+        pass it in to reuse it across runs).
       tvlqr_weights: ``(q_weight, v_weight, r_weight)`` of that design when it is computed here.
       meshcat: if given, a MeshcatVisualizer is added.
       publish_period: logging period, in s.
@@ -337,8 +339,8 @@ def simulate_plan_tracking(
     """Simulates a :func:`build_plan_tracking` diagram from the plan's start (or ``x0``).
 
     ``accuracy`` is the integrator's target (default 1e-8 open loop, where the chain's chaos
-    amplifies integration error, and 1e-6 in closed loop, which changes the PAAAA plan's final
-    COM angle by < 1e-8 rad against 1e-8 at a quarter of the cost).
+    amplifies integration error, and 1e-6 in closed loop, where the feedback corrects that error
+    so the cheaper target suffices).
     ``seed`` fixes the measurement noise (``Diagram.SetRandomContext``); ``on_simulator`` is
     called with the Simulator before it advances (e.g. to start a Meshcat recording).
     """

@@ -4,7 +4,7 @@ The library never starts Meshcat: callers pass a :class:`pydrake.geometry.Meshca
 usually, the :class:`~pydrake.geometry.MeshcatVisualizer` that draws into it)::
 
     meshcat = Meshcat()
-    ...  # build a diagram with diagrams.add_visualizer(builder, scene_graph, meshcat)
+    ...  # build a diagram with execution.add_visualizer(builder, scene_graph, meshcat)
     set_planar_camera(meshcat, xlim=(-1.2, 1.2), zlim=(-1.2, 1.2))
     with record_html(meshcat, visualizer, "swing.html"):
         simulator.AdvanceTo(2.0)
@@ -17,8 +17,8 @@ Ctrl-C never leaves a half-written recording or screenshot behind.
 
 Screenshots use Chromium's own ``--headless=new --screenshot`` mode (no Selenium/Playwright). In a
 container without a GPU, WebGL works through ANGLE's SwiftShader backend
-(``--use-angle=swiftshader --enable-unsafe-swiftshader``); the legacy ``--use-gl=swiftshader``
-flag no longer exists in recent Chromium and leaves the page blank.
+(``--use-angle=swiftshader --enable-unsafe-swiftshader``); current Chromium does not support
+the ``--use-gl=swiftshader`` flag and leaves the page blank with it.
 """
 
 from __future__ import annotations
@@ -157,9 +157,9 @@ def set_planar_camera(
         ymin=view.zmin - cz,
         ymax=view.zmax - cz,
     )
-    # Gotcha: X_WC's translation alone does not move the rendered view (meshcat's orbit
-    # controls keep looking at the origin), so an off-centre view was drawn centred on
-    # the origin. SetCameraPose moves the camera and its target; it too survives StaticHtml.
+    # X_WC's translation alone does not move the rendered view (meshcat's orbit controls keep
+    # looking at the origin), so an off-centre view would be drawn centred on the origin.
+    # SetCameraPose moves the camera and its target; it too survives StaticHtml.
     meshcat.SetCameraPose([cx, -float(distance), cz], [cx, 0.0, cz])
     return view
 

@@ -1,10 +1,12 @@
 """Robustness of plan execution: model error (link masses) and state-measurement noise.
 
 :func:`evaluate` runs one plan in one execution mode (open-loop replay, task-space tracking,
-joint-space tracking; :func:`~tspfl_drake.diagrams.build_plan_tracking`) on a simulated plant
-whose link masses (and, with them, inertias: same shape, different density) are scaled by
-``mass_scale``, while every controller keeps the nominal model. ``benchmarks/bench_robustness.py``
-prints the table; ``tests/test_robustness.py`` asserts its ±5 % row.
+joint-space tracking, time-varying LQR;
+:func:`~tspfl_drake.execution.plan_tracking.build_plan_tracking`) on a simulated plant whose
+link masses (and, with them, inertias: same shape, different density) are scaled by
+``mass_scale``, while every controller keeps the nominal model.
+``benchmarks/bench_robustness.py`` prints the table (and writes it to docs/results.md); the
+tests check its ±5 % rows.
 """
 
 from __future__ import annotations

@@ -1,10 +1,11 @@
 """LittleDog rears up: planned in the sagittal template, executed on the 3-D robot (Sec. VII-C).
 
 The paper's motivating application: LittleDog modelled in the sagittal plane as the 5-link
-PAAAA chain of :mod:`tspfl_drake.robots.littledog_sagittal` (the back feet are the passive pivot), planned with
-the COM angle + length template (:class:`~tspfl_drake.control.task_space.ComAngleLength`) and the
-task-space planner (:func:`tspfl_drake.planning.search.plan`), with the null space of J̄ used for foot
-placement (Theorem 2).
+PAAAA chain of :mod:`tspfl_drake.robots.littledog_sagittal` (the back feet are the passive
+pivot), planned with the COM angle + length template
+(:class:`~tspfl_drake.control.task_space.ComAngleLength`) and the task-space planner
+(:func:`tspfl_drake.planning.search.plan`), with the null space of J̄ used for foot placement
+(Theorem 2).
 
 The motion has three parts, as a quadruped rears up:
 
@@ -19,27 +20,28 @@ The motion has three parts, as a quadruped rears up:
    rest, Algorithms 1 + 2 on the sagittal chain plan until the front foot's sphere is at least
    ``goal.foot_clearance`` above the ground, its centre ahead of the front hip ("in front of the
    body"), the body pitched nose-up by at least ``goal.min_body_pitch``, every joint slower than
-   ``goal.goal_joint_speed`` and the COM turning slower than ``goal.goal_com_rate`` about the back feet.
-   The sagittal pivot is the back foot's centre, so the ground is at z = -foot_radius and the
-   front foot's clearance equals its centre's z. The template ignores contact, so the problem
-   adds, on every interval (at its start and end, with the held torque):
+   ``goal.goal_joint_speed`` and the COM turning slower than ``goal.goal_com_rate`` about the
+   back feet. The sagittal pivot is the back foot's centre, so the ground is at
+   z = -foot_radius and the front foot's clearance equals its centre's z. The template ignores
+   contact, so the problem adds, on every interval (at its start and end, with the held torque):
 
    * the ground only pushes on the back feet: with the COM acceleration a = J_c v̇ + J̇_c v, the
      pivot force is F = m (a - g) and must satisfy F_z >= 0 and |F_x| <= μ F_z (μ the ground's
      friction, :data:`~tspfl_drake.robots.littledog.GROUND_FRICTION`);
-   * nothing enters the ground: the front foot centre stays above z = -``goal.foot_tolerance``, the
-     knees above ``goal.knee_clearance``, the hips and body centre above ``goal.hip_clearance`` and the
-     body's outline (:func:`body_outline`) above ``goal.body_clearance``.
+   * nothing enters the ground: the front foot centre stays above z = -``goal.foot_tolerance``,
+     the knees above ``goal.knee_clearance``, the hips and body centre above
+     ``goal.hip_clearance`` and the body's outline (:func:`body_outline`) above
+     ``goal.body_clearance``.
 
    The minimum-norm TS-PFL solution leaves the light front leg to gravity (its foot sinks into
    the ground for every template command), so the null space does the foot placement: a PD law
    on the front foot's position relative to the front hip (target ahead of the hip, its
-   acceleration capped at ``foot_placement.accel_max``) and a weak posture PD on the back leg give
-   q̈2_ref, which enters as α (I - J̄⁺J̄) q̈2_ref and leaves the COM motion untouched
+   acceleration capped at ``foot_placement.accel_max``) and a weak posture PD on the back leg
+   give q̈2_ref, which enters as α (I - J̄⁺J̄) q̈2_ref and leaves the COM motion untouched
    (:func:`null_space_comparison` shows it).
-3. **Landing** (``execution.land_time`` s): the front hip and knee return to their weight-shift angles
-   (back legs held as the plan ends), putting the front feet down before the forward drift
-   lands the robot on them; then the pose is held for ``execution.hold`` s.
+3. **Landing** (``execution.land_time`` s): the front hip and knee return to their
+   weight-shift angles (back legs held as the plan ends), putting the front feet down before the
+   forward drift lands the robot on them; then the pose is held for ``execution.hold`` s.
 
 **Execution** (:func:`simulate_littledog`): the discrete 3-D plant (SAP contact, ground box) with
 LittleDog's joints position-controlled by MultibodyPlant's own JointActuator PD gains; the

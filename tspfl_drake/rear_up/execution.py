@@ -43,10 +43,13 @@ class LittleDogLog:
 def _desired_littledog(rear_up_plan: RearUpPlan, joint_names: list[str], config: RearUpConfig):
     """Desired joint trajectory and feedforward of the 3-D actuators (plant actuator order).
 
-    The plan's knots are joined by cubic Hermite segments (q and v at both ends, so v_d is the
-    derivative of q_d), mapped through :func:`sagittal_to_littledog_joints` (legs mirrored, hip
-    roll 0). After the plan, if ``stop_time`` > 0, one more Hermite segment brings the joints to
-    rest (uniform deceleration from the final rates), then that pose is held until ``t_final``.
+    The weight shift's samples (if any) and the plan's knots are joined by cubic Hermite
+    segments (q and v at both ends, so v_d is the derivative of q_d), mapped through
+    :func:`sagittal_to_littledog_joints` (legs mirrored, hip roll 0). After the plan one more
+    Hermite segment ends at rest: with a weight shift and ``execution.land_time`` > 0 the
+    landing (front hip and knee back to their weight-shift angles), else, if
+    ``execution.stop_time`` > 0, a uniform deceleration from the final rates; then that pose is
+    held until ``t_final``.
     The feedforward on [t_k, t_k+1) is the plan's torque u_k, each sagittal actuator's torque
     split equally over the two joints it lumps, and zero after the plan.
 
@@ -160,8 +163,9 @@ class LittleDogExecution:
 def build_littledog_execution(
     rear_up_plan: RearUpPlan, config: RearUpConfig | None = None, *, meshcat=None
 ) -> LittleDogExecution:
-    """The discrete 3-D LittleDog with its actuator PD driven by the plan (see the module
-    docstring): desired state and feedforward sources, a state logger, an optional Meshcat."""
+    """The discrete 3-D LittleDog with its actuator PD driven by the plan (see
+    :mod:`tspfl_drake.rear_up`): desired state and feedforward sources, a state logger, an
+    optional Meshcat."""
     config = (config or RearUpConfig()).validate()
     builder, plant, scene_graph = make_littledog_plant(config.execution.time_step, finalize=False)
     instance = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
@@ -190,7 +194,8 @@ def build_littledog_execution(
 def simulate_littledog(
     rear_up_plan: RearUpPlan, config: RearUpConfig | None = None, *, meshcat=None
 ) -> LittleDogLog:
-    """Executes the plan on the discrete 3-D LittleDog (see the module docstring) and logs it.
+    """Executes the plan on the discrete 3-D LittleDog (see :mod:`tspfl_drake.rear_up`) and
+    logs it.
 
     Args:
       rear_up_plan: from :func:`plan_rear_up`.

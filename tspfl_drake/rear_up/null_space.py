@@ -36,11 +36,11 @@ def null_space_comparison(
 ) -> dict[str, dict[str, np.ndarray]]:
     """The plan's template commands under TaskSpacePFL in Drake, with and without the null space.
 
-    Runs :class:`~tspfl_drake.control.pfl.TaskSpacePFL` (COM angle + length task) on the sagittal plant
-    (effort limits off, so the plant applies the demanded torque) from the plan's start, with
-    ``v_desired`` = the plan's command on each interval, once with α = 0 and once with the
-    front-foot task on ``q2dd_ref``. Theorem 2: ÿ = v in both, so the COM paths agree, while the
-    internal motion -- the front foot -- differs.
+    Runs :class:`~tspfl_drake.control.pfl.TaskSpacePFL` (COM angle + length task) on the
+    sagittal plant (effort limits off, so the plant applies the demanded torque) from the plan's
+    start, with ``v_desired`` = the plan's command on each interval, once with α = 0 and once
+    with the front-foot task on ``q2dd_ref``. Theorem 2: ÿ = v in both, so the COM paths agree,
+    while the internal motion -- the front foot -- differs.
 
     Returns:
       ``{"minimum_norm": ..., "null_space": ...}``, each with ``t`` (s), ``com`` (COM x, z in

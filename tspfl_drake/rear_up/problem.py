@@ -35,7 +35,7 @@ from tspfl_drake.robots.littledog_sagittal import SAGITTAL_LINK_NAMES, sagittal_
 class RearUpProblem(PlanningProblem):
     """Start, goal, metric, contact constraints and null-space task of the rear-up.
 
-    See the module docstring. ``assess`` returns the goal mask and the template's key points
+    See :mod:`tspfl_drake.rear_up`. ``assess`` returns the goal mask and the template's key points
     (front foot, front knee, front hip, back hip, back knee, body centre) and body pitch.
     """
 
@@ -237,7 +237,7 @@ class RearUpPlan:
     stats: dict
     wall_s: float
     # Phase 1 (four feet down) that brings the robot from the stance to x[0]; None if phase 2
-    # starts from the stance (RearUpConfig.weight_shift = False).
+    # starts from the stance (RearUpConfig.weight_shift.enabled = False).
     weight_shift: WeightShift | None = None
 
     @property
@@ -249,7 +249,7 @@ class RearUpPlan:
 def plan_rear_up(
     config: RearUpConfig | None = None, *, plant: MultibodyPlant | None = None
 ) -> RearUpPlan:
-    """Plans the rear-up with :func:`tspfl_drake.planner.plan` on the sagittal LittleDog.
+    """Plans the rear-up with :func:`tspfl_drake.planning.search.plan` on the sagittal LittleDog.
 
     Args:
       config: settings; defaults to :class:`RearUpConfig` (seed in ``config.planner.seed``).

@@ -77,7 +77,7 @@ def run_rear_up(
     rear_up_plan: RearUpPlan | None = None,
 ) -> RearUpResult:
     """Plans the rear-up, executes it on the 3-D LittleDog, re-simulates it on the sagittal
-    plant and reports both (see the module docstring).
+    plant and reports both (see :mod:`tspfl_drake.rear_up`).
 
     Args:
       config: settings; defaults to :class:`RearUpConfig`.

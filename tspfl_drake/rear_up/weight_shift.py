@@ -40,11 +40,11 @@ def leg_ik(p_HF: np.ndarray, p_HK, p_KF, knee_ref: float) -> tuple[np.ndarray, n
     """Analytic IK of a LittleDog leg in the sagittal plane, batched.
 
     Solves p_HF = R(h) (p_HK + R(k) p_KF) for the hip pitch h and knee k (LittleDog's joint
-    angles; R the y-rotation of :func:`_rot`). With w(k) = p_HK + R(k) p_KF,
-    |w|² = |p_HK|² + |p_KF|² + 2 p_HK·R(k) p_KF and p_HK·R(k) p_KF = A cos k + B sin k
-    = ρ cos(k - β), so k = β ± acos(C / ρ), C = (|p_HF|² - |p_HK|² - |p_KF|²) / 2; the branch
-    nearer ``knee_ref`` (the stance's knee) is kept. R(h) turns a vector's angle
-    atan2(x, -z) down by h, so h = ∠w(k) - ∠p_HF.
+    angles; R the y-rotation of :func:`~tspfl_drake.rear_up.template.rot`). With
+    w(k) = p_HK + R(k) p_KF, |w|² = |p_HK|² + |p_KF|² + 2 p_HK·R(k) p_KF and
+    p_HK·R(k) p_KF = A cos k + B sin k = ρ cos(k - β), so k = β ± acos(C / ρ),
+    C = (|p_HF|² - |p_HK|² - |p_KF|²) / 2; the branch nearer ``knee_ref`` (the stance's knee) is
+    kept. R(h) turns a vector's angle atan2(x, -z) down by h, so h = ∠w(k) - ∠p_HF.
 
     Args:
       p_HF: foot centre relative to the hip pitch axis, body axes (x, z), shape (B, 2), in m.
@@ -125,7 +125,8 @@ class _WeightShiftKinematics:
             hip_W = body[:, :2] + rot(theta, self.hips[end])
             p_HF = rot(-theta, (self.feet[end] - hip_W).T)
             joints[end] = leg_ik(p_HF, *self.geometry[end], self.knee_ref[end])
-        # The joint map of tspfl_drake.littledog: back_knee = -q2, back_hip = -q3, front + q4, q5.
+        # The joint map of tspfl_drake.robots.littledog_sagittal: back_knee = -q2,
+        # back_hip = -q3, front + q4, q5.
         q[:, 1], q[:, 2] = -joints["back"][1], -joints["back"][0]
         q[:, 3], q[:, 4] = joints["front"][0], joints["front"][1]
         q[:, 0] = theta - q[:, 1] - q[:, 2]
@@ -135,7 +136,7 @@ class _WeightShiftKinematics:
 def _weight_shift_margins(
     kin: _WeightShiftKinematics, plant: MultibodyPlant, body: np.ndarray, config
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Per body pose: sagittal q and whether it keeps the phase-1 margins (see the config)."""
+    """Per body pose: sagittal q and whether it keeps the phase-1 margins (WeightShiftConfig)."""
     c = config
     q = kin.q(body)
     ok = np.all(np.isfinite(q), axis=1)
@@ -159,9 +160,9 @@ def weight_shift_target(config: RearUpConfig | None = None) -> np.ndarray:
     A deterministic grid search over the body's backward shift, height change and pitch: among
     the poses that keep the margins of :func:`_weight_shift_margins` (joint limits, bent knees,
     knees and body outline above the ground) and whose whole-robot COM lies within
-    ``weight_shift_com_x`` ahead of the back-foot centres, the one with the largest nose-up pitch
-    (ties: the highest body). Gravity's moment about the back feet is then at most
-    m g ``weight_shift_com_x`` when the front feet lift off.
+    ``weight_shift.com_x`` ahead of the back-foot centres, the one with the largest nose-up
+    pitch (ties: the highest body). Gravity's moment about the back feet is then at most
+    m g ``weight_shift.com_x`` when the front feet lift off.
     """
     c = (config or RearUpConfig()).validate()
     plant = make_sagittal_plant()
@@ -188,10 +189,10 @@ def weight_shift_trajectory(config: RearUpConfig | None = None) -> WeightShift:
     """Phase 1: the body pose path from the nominal stance to :func:`weight_shift_target`.
 
     The pose moves along a straight line in (x, z, pitch) timed by the quintic smoothstep
-    s(τ) = 10τ³ - 15τ⁴ + 6τ⁵ (τ = t / ``weight_shift_duration``: zero rate and acceleration at
+    s(τ) = 10τ³ - 15τ⁴ + 6τ⁵ (τ = t / ``weight_shift.duration``: zero rate and acceleration at
     both ends, so it starts and ends at rest and stays quasi-static); each sample's legs come
     from :func:`leg_ik` with both feet fixed. Rates are dq/ds ṡ (dq/ds by central differences).
-    The final pose is then held for ``weight_shift_settle`` seconds.
+    The final pose is then held for ``weight_shift.settle`` seconds.
 
     Raises:
       ModelParameterError: if a pose on the way breaks the margins (joint limits, knees, body).

@@ -111,7 +111,7 @@ def _build_task_tracking(sc, e: TaskTrackingExperiment, meshcat) -> Built:
     return Built(sys_.diagram, sys_.plant, T, run, extent=1.05 * sum(spec.link("lengths")))
 
 
-def _plan_for(e: SwingupExperiment, path: Path, stream):
+def plan_for(e: SwingupExperiment, path: Path, stream):
     """The experiment's plan: loaded from plan_file, or planned (with restarts)."""
     if e.plan_file:
         plan = Plan.load(resolve(path, e.plan_file))
@@ -150,7 +150,7 @@ def _plan_for(e: SwingupExperiment, path: Path, stream):
 
 
 def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Built:
-    plan, plan_info = _plan_for(e, path, stream)
+    plan, plan_info = plan_for(e, path, stream)
     spec = plan.pendulum_spec()  # the bridge keeps the plan's meta, so also the bridged plan's
     planned = plan  # what plan.npz keeps: replayable by this scenario with plan_file
     design, bridge_info = None, None

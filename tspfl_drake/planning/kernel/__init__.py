@@ -1,12 +1,12 @@
 """The planner's batched numba dynamics kernel for planar serial chains, read from a plant.
 
 The planner expands every search node by every discrete task action and rolls each child
-forward: nodes times actions short rollouts per expansion. A MultibodyPlant context evaluates
-the dynamics one state per call, each call paid from Python; this module does the same
-mathematics for the one kind of robot the planner rolls out -- a planar serial chain of
+forward: one short rollout per node and action in every expansion. A MultibodyPlant context
+evaluates the dynamics one state per call, each call paid from Python; this module does the
+same mathematics for the one kind of robot the planner rolls out -- a planar serial chain of
 revolute joints about +y in the x-z plane (the pendula of :mod:`tspfl_drake.robots.pendulum`,
-1..20 links, and the sagittal LittleDog) -- in compiled, batched loops (see docs/results.md for
-its speed against the plant). Nothing is retyped: :meth:`PlanarChainKernel.from_plant` reads
+1..20 links, and the sagittal LittleDog) -- in compiled, batched loops (docs/results.md has
+its speed against the plant's). Nothing is retyped: :meth:`PlanarChainKernel.from_plant` reads
 every number (masses, COMs, inertias, joint frame poses, axes, gravity, actuation matrix,
 reflected rotor inertia, joint damping, position and effort limits) from a finalized plant and
 refuses any plant that is not such a chain (:class:`NotPlanarChainError`). The tests check each
@@ -33,10 +33,10 @@ J_c[:, k] = (s_k / m_tot) (h_k,z, -h_k,x). The velocity-product (v̇ = 0) accele
 from θ̈ = 0: J̈_{i+1} = J̈_i - ω_i² R(θ_i) ℓ_i, c̈_i = J̈_i - ω_i² R(θ_i) d_i with ω_i = Σ s_j v_j;
 one backward Newton-Euler sweep of the forces m_i (c̈_i - g) then gives h = C(q,v) v - τ_g
 (+ the joint damping D v), where moments are y components (r × f)_y = r_z f_x - r_x f_z.
-Forward dynamics (M v̇ = B u - h) runs the O(n) articulated-body algorithm in the same planar
-terms (see :func:`~tspfl_drake.planning.kernel.blocks._vdot`) rather than factoring M: O(n)
-instead of the O(n³) of forming M and its Cholesky factor, so the saving grows with the
-chain's length. Drake's equation is M v̇ + C v = τ_g + B u; like
+Forward dynamics (M v̇ = B u - h) runs the articulated-body algorithm in the same planar terms
+(see :func:`~tspfl_drake.planning.kernel.blocks._vdot`) rather than factoring M: O(n) instead
+of the O(n³) of forming M and its Cholesky factor, so the saving grows with the chain's length.
+Drake's equation is M v̇ + C v = τ_g + B u; like
 the plant, the kernel clamps u to ±effort limit before applying it and ignores joint limits
 in the dynamics (a continuous plant does not enforce them; :meth:`PlanarChainKernel.integrate`
 flags them).

@@ -42,8 +42,8 @@ from tspfl_drake.planning.kernel.blocks import (
 # scratch, and a thin prange over fixed chunks of rows around it. The workers hold no prange
 # but are compiled with parallel=True anyway: numba's parallel pipeline optimizes these loops
 # better than serial njit of the same source does, and keeping the prange in a thin wrapper
-# keeps its compile time down. Numba's "no transformation for parallel
-# execution" warning about the workers is silenced (see :func:`_run`).
+# keeps its compile time down. Numba's "no transformation for parallel execution" warning
+# about the workers is silenced (see :func:`_run`).
 
 
 @njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
