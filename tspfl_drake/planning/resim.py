@@ -16,6 +16,7 @@ from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from tspfl_drake.control.task_space import ComAngleLength
 from tspfl_drake.errors import PlanModelMismatchError
 from tspfl_drake.planning.plan import Plan
+from tspfl_drake.robots.chain import chain_pivot
 
 
 @dataclass
@@ -114,7 +115,8 @@ def resimulate(
     y = task.EvalY(plant, ctx)
     ang = float(abs((y[0] + math.pi) % (2 * math.pi) - math.pi))
     c0 = plant.CreateDefaultContext()
-    r_max = float(np.linalg.norm(plant.CalcCenterOfMassPositionInWorld(c0)))
+    # The straight chain's COM distance from its pivot (the same hanging and upright).
+    r_max = float(np.linalg.norm(plant.CalcCenterOfMassPositionInWorld(c0) - chain_pivot(plant)))
     goal = ang <= goal_angle_tol and y[1] >= goal_distance_fraction * r_max
     max_tau = float(np.max(np.abs(plan.u))) if plan.u.size else 0.0
     torque_ok = bool(np.all(np.abs(plan.u) <= limits))

@@ -270,13 +270,13 @@ def _cells(problem, kernel, level, config) -> np.ndarray:
     ts = problem.task_state(kernel, level["q"], level["v"])
     if ts is None:
         raise ValueError(
-            f"PlannerConfig.diversity_resolution is set but {type(problem).__name__} defines no "
+            f"SearchConfig.diversity_resolution is set but {type(problem).__name__} defines no "
             "task_state to bin children by"
         )
     res = np.asarray(config.diversity_resolution, dtype=float)
     if ts.shape[1] != len(res):
         raise ValueError(
-            f"PlannerConfig.diversity_resolution has {len(res)} entries, but the task state of "
+            f"SearchConfig.diversity_resolution has {len(res)} entries, but the task state of "
             f"{type(problem).__name__} has {ts.shape[1]} ({problem.task_state_names})"
         )
     _, cell = np.unique(np.floor(ts / res).astype(np.int64), axis=0, return_inverse=True)

@@ -22,6 +22,7 @@ from tspfl_drake.planning.problem import PlanningProblem, SearchResult
 from tspfl_drake.planning.rollout import RolloutModel
 from tspfl_drake.planning.search import plan
 from tspfl_drake.robots.actuation import actuated_velocity_mask, joint_pattern, require_actuators
+from tspfl_drake.robots.chain import chain_pivot
 from tspfl_drake.values import is_int_like
 
 
@@ -38,7 +39,7 @@ class ChainProblem(PlanningProblem):
         self.n = plant.num_positions()
         self._plant, self._lqr = plant, None
         self._actuated = np.flatnonzero(actuated_velocity_mask(plant))
-        pivot = _chain_pivot(plant)
+        pivot = chain_pivot(plant)
         # The straight chain's COM distance from the pivot is the same hanging and upright.
         self.r_max = float(np.linalg.norm(plant.CalcCenterOfMassPositionInWorld(ctx) - pivot))
         # Upright at rest lifts the COM by 2 r_max above its hanging height.
@@ -155,17 +156,6 @@ class ChainProblem(PlanningProblem):
         if hi - lo < 1e-15:
             return np.ones_like(cost)
         return 1.0 - (cost - lo) / (hi - lo)
-
-
-def _chain_pivot(plant) -> np.ndarray:
-    """World position of the chain's base joint (the pendulum's pivot)."""
-    for j in plant.GetJointIndices():
-        joint = plant.get_joint(j)
-        if joint.num_velocities() and joint.parent_body().index() == plant.world_body().index():
-            return (
-                joint.frame_on_parent().CalcPoseInWorld(plant.CreateDefaultContext()).translation()
-            )
-    raise ValueError("the plant has no joint attached to the world (no pivot)")
 
 
 def com_task_state(kernel, q, v) -> np.ndarray:

@@ -108,12 +108,13 @@ def _desired_littledog(rear_up_plan: RearUpPlan, joint_names: list[str], config:
         # Phase 1: no feedforward while the body moves (the four-foot load split is the PD's);
         # during the settle the plan's first torque is ramped in, moving the load onto the
         # back legs before the front feet lift.
-        ramp = np.linspace(t1 - ws.settle, t1, 11)[:-1]
-        knots = np.concatenate([[0.0], ramp, knots])
-        values = np.column_stack(
-            [np.zeros((len(U), 1)), np.outer(U[:, 0], (ramp - ramp[0]) / ws.settle), values]
+        ramp = np.linspace(t1 - ws.settle, t1, 11)
+        ramp_values = np.column_stack(
+            [np.zeros((len(U), 1)), np.outer(U[:, 0], (ramp - ramp[0]) / ws.settle)]
         )
-        u_traj = PiecewisePolynomial.FirstOrderHold(knots, values)
+        u_traj = PiecewisePolynomial.FirstOrderHold(np.concatenate([[0.0], ramp]), ramp_values)
+        # From the plan's start the torques are held on their intervals, as planned.
+        u_traj.ConcatenateInTime(PiecewisePolynomial.ZeroOrderHold(knots, values))
         return q_traj, t_motion, u_traj, t_plan, t_final
     if ws is not None:
         knots = np.concatenate([[0.0], knots])

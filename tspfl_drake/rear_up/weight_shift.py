@@ -178,7 +178,7 @@ def weight_shift_target(config: RearUpConfig | None = None) -> np.ndarray:
     if not ok.any():
         raise ModelParameterError(
             "no weight-shift pose keeps the margins with the COM within "
-            f"weight_shift_com_x = {c.weight_shift.com_x} m of the back feet"
+            f"weight_shift.com_x = {c.weight_shift.com_x} m of the back feet"
         )
     idx = np.flatnonzero(ok)
     best = idx[np.lexsort((-body[idx, 1], -body[idx, 2]))[0]]
