@@ -2,10 +2,11 @@
 
 The alternative a Drake user would pick for the swing-up is trajectory optimization:
 ``pydrake.planning.DirectCollocation`` on the same MultibodyPlant, solved with SNOPT. Both
-methods are judged by the same Drake re-simulation (:func:`tspfl_drake.plan.resimulate`: the
-plan's piecewise-constant torques replayed open loop in Drake's Simulator; torque limits, joint
-limits and the goal: wrapped COM angle from upright within 0.1 rad and COM distance at least
-0.9 of the straight chain's). The figure of merit is the wall time to a *verified* plan.
+methods are judged by the same Drake re-simulation
+(:func:`tspfl_drake.planning.resim.resimulate`: the plan's piecewise-constant torques replayed
+open loop in Drake's Simulator; torque limits, joint limits and the goal: wrapped COM angle
+from upright within 0.1 rad and COM distance at least 0.9 of the straight chain's). The figure
+of merit is the wall time to a *verified* plan.
 
 1. Task-space planner (tuned preset), one run per start seed; a seed that fails (no path, or
    a plan that fails the re-simulation) is followed by the next seeds, as ``tspfl swingup
@@ -16,8 +17,8 @@ limits and the goal: wrapped COM angle from upright within 0.1 rad and COM dista
    ``--timeout`` runs out (SNOPT cannot be interrupted from Python). Constraints at every
    sample: |u| <= the actuators' effort limits, relative joints within their limits less
    ``--joint-margin`` (default 0.05 rad: DC constrains the knots only, and without a margin
-   the replays crossed ±2.6 rad between knots by a few mrad); initial state hanging at rest;
-   equal time steps with the duration in ``--duration``; cost ∫ u'u dt + ``--time-weight`` · T.
+   a replay can cross ±2.6 rad between knots); initial state hanging at rest; equal time
+   steps with the duration in ``--duration``; cost ∫ u'u dt + ``--time-weight`` · T.
    Terminal constraint (``--terminal``):
 
    * ``com`` (default): the COM straight above the pivot (x_com = 0) and z_com >=
@@ -35,7 +36,11 @@ limits and the goal: wrapped COM angle from upright within 0.1 rad and COM dista
 3. A table and the ratio (DC time to a verified plan) / (planner median time to a verified
    plan); if DC never passes, the ratio is printed as a lower bound (timeout / planner time).
 
-Run: ``python benchmarks/bench_direct_collocation.py`` (several minutes; see ``-h``).
+The table and the ratio go to the ``bench_direct_collocation/comparison`` section of
+``docs/results.md`` (see ``benchmarks/results.py``).
+
+Run: ``python benchmarks/bench_direct_collocation.py`` (several minutes; see ``-h``). Quick
+check: ``--seeds 0 --restarts 0 --samples 11 --timeout 60``.
 """
 
 from __future__ import annotations
@@ -47,6 +52,16 @@ import statistics
 import time
 
 import numpy as np
+import results
+from pydrake.solvers import SnoptSolver, SolverOptions
+from pydrake.trajectories import PiecewisePolynomial
+
+from tspfl_drake.errors import NoPathFoundError
+from tspfl_drake.planning import PlannerConfig, plan_from_search, plan_swingup, resimulate
+from tspfl_drake.planning.bridge import collocation, collocation_plan
+from tspfl_drake.robots import make_pendulum_plant
+
+SECTION = "bench_direct_collocation/comparison"
 
 # ---------------------------------------------------------------------------------------------
 # Task-space planner
@@ -55,10 +70,6 @@ import numpy as np
 
 def _planner_seed(plant, pattern: str, seed: int) -> dict:
     """One seed of the task-space planner: wall time to a plan and its re-simulation."""
-    from tspfl_drake.errors import NoPathFoundError
-    from tspfl_drake.plan import plan_from_search, resimulate
-    from tspfl_drake.planner import PlannerConfig, plan_swingup
-
     cfg = PlannerConfig.preset("tuned", pattern=pattern, seed=seed)
     t0 = time.perf_counter()
     try:
@@ -88,9 +99,6 @@ def _planner_seed(plant, pattern: str, seed: int) -> dict:
 
 def run_planner(plant, pattern: str, seeds: list[int], restarts: int) -> dict:
     """Median over start seeds of the wall time to a verified plan (restarts counted)."""
-    from tspfl_drake.errors import NoPathFoundError
-    from tspfl_drake.planner import PlannerConfig, plan_swingup
-
     t0 = time.perf_counter()  # numba compilation (cached on disk after the first run)
     try:
         plan_swingup(plant, PlannerConfig.preset("tuned", pattern=pattern, depth_limit=1))
@@ -127,13 +135,6 @@ def run_planner(plant, pattern: str, seeds: list[int], restarts: int) -> dict:
 
 def solve_dc(setting: dict) -> dict:
     """Sets up DirectCollocation for one setting, solves it with SNOPT, re-simulates."""
-    from pydrake.solvers import SnoptSolver, SolverOptions
-    from pydrake.trajectories import PiecewisePolynomial
-
-    from tspfl_drake.bridge import collocation, collocation_plan
-    from tspfl_drake.models import make_pendulum_plant
-    from tspfl_drake.plan import resimulate
-
     pattern, N = setting["pattern"], setting["samples"]
     T_lo, T_hi = setting["duration"]
     plant = make_pendulum_plant(pattern)
@@ -268,7 +269,8 @@ def _f(x, fmt="{:.3f}") -> str:
     return "-" if x is None else fmt.format(x)
 
 
-def print_table(planner: dict, dc_runs: list[dict]) -> None:
+def table_rows(planner: dict, dc_runs: list[dict]) -> tuple[tuple, list[tuple]]:
+    """The comparison table: its head and one row per planner start seed and DC setting."""
     rows = []
     for r in planner["runs"]:
         v = r["verified"]
@@ -323,6 +325,11 @@ def print_table(planner: dict, dc_runs: list[dict]) -> None:
         "max |u| (N m)",
         "SNOPT",
     )
+    return head, rows
+
+
+def print_table(planner: dict, dc_runs: list[dict]) -> None:
+    head, rows = table_rows(planner, dc_runs)
     widths = [max(len(head[i]), *(len(r[i]) for r in rows)) for i in range(len(head))]
     for r in (head, *rows):
         print("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip())
@@ -393,9 +400,9 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--major-iterations-limit", type=int, default=3000)
     ap.add_argument("--skip-planner", action="store_true", help="DC only (ratio not printed)")
+    results.add_arguments(ap)
     args = ap.parse_args(argv)
-
-    from tspfl_drake.models import make_pendulum_plant
+    page = results.page_from_args(ap, args)
 
     print(f"{args.pattern} swing-up: task-space planner vs DirectCollocation + SNOPT")
     planner = None
@@ -453,39 +460,60 @@ def main(argv=None) -> int:
                 break
 
     print()
-    if planner is not None:
-        print_table(planner, dc_runs)
-    else:
-        print_table(dict(runs=[]), dc_runs)
+    print_table(planner if planner is not None else dict(runs=[]), dc_runs)
     print()
+    lines = summary_lines(args, planner, dc_runs, dc_elapsed, dc_verified_s)
+    for line in lines:
+        print(line)
+    head, rows = table_rows(planner if planner is not None else dict(runs=[]), dc_runs)
+    results.write_section(
+        page,
+        SECTION,
+        f"{args.pattern} swing-up: task-space planner vs DirectCollocation + SNOPT",
+        "\n".join(
+            [
+                "Wall time to a plan that passes Drake's re-simulation, planning + conversion + "
+                f"re-simulation(s); DC terminal constraint `{args.terminal}`, joint margin "
+                f"{args.joint_margin:g} rad, time weight {args.time_weight:g}, overall DC "
+                f"timeout {args.timeout:g} s.",
+                "",
+                results.table(head, rows),
+                *([""] + [f"- {line}" for line in lines] if lines else []),
+            ]
+        ),
+    )
+    return 0
+
+
+def summary_lines(args, planner, dc_runs, dc_elapsed: float, dc_verified_s) -> list[str]:
+    """The planner's median, DC's time to a verified plan and their ratio (none without the
+    planner)."""
     if planner is None:
-        return 0
+        return []
     tp = planner["median_s"]
-    print(
+    lines = [
         f"task-space planner: median wall time to a verified plan {tp:.2f} s "
         f"(start seeds {args.seeds}, restarts {args.restarts})"
-    )
+    ]
     if dc_verified_s is not None:
         best = min(d["wall_s"] for d in dc_runs if d.get("resims") and d["resims"][-1]["passed"])
-        print(
+        lines += [
             f"DirectCollocation: {dc_verified_s:.2f} s to the first verified plan, settings "
             f"tried in order {args.samples[: len(dc_runs)]} (fastest verified setting alone: "
-            f"{best:.2f} s)"
-        )
-        print(
+            f"{best:.2f} s)",
             f"ratio DC / task-space = {dc_verified_s / tp:.1f}x "
-            f"(fastest DC setting alone: {best / tp:.1f}x)"
-        )
+            f"(fastest DC setting alone: {best / tp:.1f}x)",
+        ]
     else:
         hit = any(d.get("timed_out") for d in dc_runs) or len(dc_runs) < len(args.samples)
         bound = args.timeout if hit else dc_elapsed
-        print(
+        lines += [
             f"DirectCollocation: no verified plan within {args.timeout:.0f} s "
             f"({dc_elapsed:.1f} s used; "
-            f"{'timeout reached' if hit else 'every setting finished and failed'})"
-        )
-        print(f"ratio DC / task-space >= {bound:.0f} / {tp:.2f} = {bound / tp:.1f}x")
-    return 0
+            f"{'timeout reached' if hit else 'every setting finished and failed'})",
+            f"ratio DC / task-space >= {bound:.0f} / {tp:.2f} = {bound / tp:.1f}x",
+        ]
+    return lines
 
 
 if __name__ == "__main__":

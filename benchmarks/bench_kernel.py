@@ -1,17 +1,22 @@
 """Throughput of the numba PlanarChainKernel in the planner's hot loop (prints; no asserts).
 
-One planner expansion: B = 242 nodes x A = 121 task actions (an 11 x 11 grid of COM-angle /
-COM-distance accelerations) = 29,282 children of the 5-link PAAAA pendulum, dt = 0.15 s.
+One planner expansion: B nodes x A task actions (``--nodes``, default 242, times a ``--grid`` x
+``--grid`` grid of COM-angle / COM-distance accelerations, default 11 x 11) children of the
+5-link PAAAA pendulum, dt = 0.15 s.
 
   (a) ``pfl_com_task``: the TS-PFL torques of all children (one affine map per node);
   (b) ``integrate``: RK4 rollouts of all children with their torque held, substeps 5/10/15;
   (c) ``pfl_com_task_integrate``: rollouts with the torque re-evaluated at every RK4 stage;
   a reference rollout through the MultibodyPlant itself (EvalTimeDerivatives on a plant
   context + the same RK4) on a small batch, scaled, for the speed-up ratio; and the per-call
-  cost for 3, 5, 7 and 10 links, of the kernel and of that reference (their 10-link / 3-link
-  ratios are the dynamics' share of bench_planner's invariance ratio).
+  cost for 3, 5, 7 and 10 links (``--links``), of the kernel and of that reference (their
+  longest / shortest ratios are the dynamics' share of bench_planner's invariance ratio).
 
-Run: ``python benchmarks/bench_kernel.py`` (``--threads N`` to pin numba's thread count).
+The tables go to the ``bench_kernel/rollout`` section of ``docs/results.md`` (see
+``benchmarks/results.py``).
+
+Run: ``python benchmarks/bench_kernel.py`` (``--threads N`` to pin numba's thread count;
+``--nodes 20 --grid 5 --links 3 5`` for a quick check).
 """
 
 from __future__ import annotations
@@ -21,10 +26,12 @@ import time
 
 import numba
 import numpy as np
+import results
 
-from tspfl_drake.kernel import PlanarChainKernel
-from tspfl_drake.models import make_pendulum_plant, paper_pendulum
+from tspfl_drake.planning.kernel import PlanarChainKernel
+from tspfl_drake.robots import make_pendulum_plant, paper_pendulum
 
+SECTION = "bench_kernel/rollout"
 DT = 0.15
 SIGMA_TH = 0.05
 
@@ -76,11 +83,15 @@ def plant_rk4(plant, q, v, u, dt: float, substeps: int):
     return out
 
 
-def run(nodes: int = 242, grid: int = 11, reference_children: int = 20) -> None:
+def run(
+    nodes: int = 242, grid: int = 11, reference_children: int = 20, links=(3, 5, 7, 10)
+) -> dict:
+    """Prints the benchmark; returns its figures (``expansion``, ``reference``, ``per_link``)."""
     print(
         f"numba {numba.__version__}, threading layer {numba.config.THREADING_LAYER!r}, "
         f"{numba.get_num_threads()} thread(s)"
     )
+    out = dict(threads=numba.get_num_threads(), expansion=[], reference=[], per_link={})
     t0 = time.perf_counter()
     plant = make_pendulum_plant("PAAAA")
     kernel = PlanarChainKernel.from_plant(plant)
@@ -92,11 +103,13 @@ def run(nodes: int = 242, grid: int = 11, reference_children: int = 20) -> None:
     print(f"kernel ready (compile or cache load) in {time.perf_counter() - t0:.2f} s")
 
     children = nodes * V.shape[0]
+    out.update(nodes=nodes, actions=V.shape[0], children=children)
     print(
         f"\nPAAAA expansion: {nodes} nodes x {V.shape[0]} actions = {children} children, "
         f"dt = {DT} s"
     )
     t = best_time(lambda: kernel.pfl_com_task(q, v, V, SIGMA_TH))
+    out["expansion"].append(("(a) pfl_com_task, all torques", "-", t, children / t, None))
     print(
         f"(a) pfl_com_task, all torques:      {t * 1e3:8.2f} ms  {children / t:12,.0f} children/s"
     )
@@ -110,24 +123,27 @@ def run(nodes: int = 242, grid: int = 11, reference_children: int = 20) -> None:
         t = best_time(lambda s=substeps: kernel.integrate(qc, vc, uc, DT, s))
         rates[substeps] = children / t
         ok = kernel.integrate(qc, vc, uc, DT, substeps)[2]
+        out["expansion"].append(("(b) integrate", substeps, t, children / t, ok.mean()))
         print(
             f"(b) integrate, substeps {substeps:2d}:         {t * 1e3:8.2f} ms  "
             f"{children / t:12,.0f} children/s  ({ok.mean():.0%} within limits)"
         )
     for substeps in (5, 10, 15):
         t = best_time(lambda s=substeps: kernel.pfl_com_task_integrate(qc, vc, Vc, DT, s, SIGMA_TH))
+        out["expansion"].append(("(c) pfl_com_task_integrate", substeps, t, children / t, None))
         print(
             f"(c) pfl_com_task_integrate, subst. {substeps:2d}: {t * 1e3:6.2f} ms  "
             f"{children / t:12,.0f} children/s"
         )
 
-    m = reference_children
+    m = min(reference_children, children)
     for substeps in (5, 10):
         t = best_time(lambda s=substeps: plant_rk4(plant, qc[:m], vc[:m], uc[:m], DT, s), 1)
         ref = m / t
         x_ref = plant_rk4(plant, qc[:m], vc[:m], uc[:m], DT, substeps)
         qk, vk, _ = kernel.integrate(qc[:m], vc[:m], uc[:m], DT, substeps)
         err = np.abs(np.hstack([qk, vk]) - x_ref).max()
+        out["reference"].append((substeps, m, ref, rates[substeps] / ref, err))
         print(
             f"reference MultibodyPlant RK4, substeps {substeps:2d} ({m} children, scaled): "
             f"{ref:10,.1f} children/s -> kernel is {rates[substeps] / ref:,.0f}x faster "
@@ -144,9 +160,8 @@ def run(nodes: int = 242, grid: int = 11, reference_children: int = 20) -> None:
     )
     threads = numba.get_num_threads()
     numba.set_num_threads(1)
-    per_child = {}
     try:
-        for n in (3, 5, 7, 10):
+        for n in links:
             plant_n = make_pendulum_plant(paper_pendulum("P" + "A" * (n - 1)))
             k = PlanarChainKernel.from_plant(plant_n)
             qn, vn, Vn = expansion(k, nodes, grid, seed=n)
@@ -164,39 +179,145 @@ def run(nodes: int = 242, grid: int = 11, reference_children: int = 20) -> None:
                     qb, vb, Vb, DT, 10, SIGMA_TH
                 )
             )
-            mr = 3 * m
+            mr = 3 * reference_children
             t_ref = best_time(
                 lambda p=plant_n, qb=qb[:mr], vb=vb[:mr], ub=ub[:mr]: plant_rk4(
                     p, qb, vb, ub, DT, 10
                 )
             )
-            per_child[n] = (t_int / rows, t_ref / mr)
+            r = out["per_link"][n] = dict(
+                fd_ns=t_fd / rows * 1e9,
+                integrate_us=t_int / rows * 1e6,
+                pfl_us=t_pfl / nodes * 1e6,
+                pfl_integrate_us=t_pi / rows * 1e6,
+                plant_us=t_ref / mr * 1e6,
+            )
             print(
-                f"  {n:5d} | {t_fd / rows * 1e9:8.0f} ns/state | "
-                f"{t_int / rows * 1e6:6.2f} us/child | {t_pfl / nodes * 1e6:6.2f} us/node  | "
-                f"{t_pi / rows * 1e6:6.2f} us/child      | {t_ref / mr * 1e6:8.1f} us/child"
+                f"  {n:5d} | {r['fd_ns']:8.0f} ns/state | "
+                f"{r['integrate_us']:6.2f} us/child | {r['pfl_us']:6.2f} us/node  | "
+                f"{r['pfl_integrate_us']:6.2f} us/child      | {r['plant_us']:8.1f} us/child"
             )
     finally:
         numba.set_num_threads(threads)
-    (k3, r3), (k10, r10) = per_child[3], per_child[10]
-    print(
-        f"  rollout cost per child, 10 links / 3 links: kernel {k10 / k3:.2f}x, MultibodyPlant "
-        f"{r10 / r3:.2f}x (kernel {r3 / k3:,.0f}x / {r10 / k10:,.0f}x faster). Exact dynamics are "
-        "O(n) per child, so with the search's children per depth held equal this kernel ratio "
-        "is the floor of bench_planner's invariance ratio; the plant's per-call overhead hides "
-        "the O(n) term."
+    ratio = link_ratio(out["per_link"])
+    if ratio is not None:
+        lo, hi, kr, pr, fast_lo, fast_hi = ratio
+        print(
+            f"  rollout cost per child, {hi} links / {lo} links: kernel {kr:.2f}x, MultibodyPlant "
+            f"{pr:.2f}x (kernel {fast_lo:,.0f}x / {fast_hi:,.0f}x faster). Exact dynamics are "
+            "O(n) per child, so with the search's children per depth held equal this kernel ratio "
+            "is the floor of bench_planner's invariance ratio; the plant's per-call overhead hides "
+            "the O(n) term."
+        )
+    return out
+
+
+def link_ratio(per_link: dict):
+    """``(shortest, longest, kernel ratio, plant ratio, kernel speed-up at shortest, at
+    longest)`` of the rollout cost per child, or None with fewer than two lengths."""
+    if len(per_link) < 2:
+        return None
+    lo, hi = min(per_link), max(per_link)
+    a, b = per_link[lo], per_link[hi]
+    return (
+        lo,
+        hi,
+        b["integrate_us"] / a["integrate_us"],
+        b["plant_us"] / a["plant_us"],
+        a["plant_us"] / a["integrate_us"],
+        b["plant_us"] / b["integrate_us"],
     )
 
 
-def main() -> None:
+def markdown(out: dict) -> str:
+    """The results page's tables of :func:`run`'s figures."""
+    per_link = results.table(
+        (
+            "links",
+            "forward_dynamics (ns/state)",
+            "integrate (us/child)",
+            "pfl_com_task (us/node)",
+            "pfl_com_task_integrate (us/child)",
+            "MultibodyPlant RK4 (us/child)",
+            "plant / kernel",
+        ),
+        [
+            (
+                n,
+                f"{r['fd_ns']:.0f}",
+                f"{r['integrate_us']:.2f}",
+                f"{r['pfl_us']:.2f}",
+                f"{r['pfl_integrate_us']:.2f}",
+                f"{r['plant_us']:.1f}",
+                f"{r['plant_us'] / r['integrate_us']:.0f}x",
+            )
+            for n, r in out["per_link"].items()
+        ],
+    )
+    parts = [
+        "Per-call cost by chain length (pattern P + A..., paper link parameters, 10 RK4 "
+        "substeps of dt = 0.15 s, one numba thread):",
+        "",
+        per_link,
+    ]
+    ratio = link_ratio(out["per_link"])
+    if ratio is not None:
+        lo, hi, kr, pr, _, _ = ratio
+        parts += [
+            "",
+            f"Rollout cost per child, {hi} links / {lo} links: kernel {kr:.2f}x, "
+            f"MultibodyPlant {pr:.2f}x.",
+        ]
+    expansion_rows = [
+        (
+            call,
+            substeps,
+            f"{t * 1e3:.2f}",
+            f"{rate:,.0f}",
+            "-" if ok is None else f"{ok:.0%}",
+        )
+        for call, substeps, t, rate, ok in out["expansion"]
+    ]
+    reference_rows = [
+        (
+            f"MultibodyPlant RK4 ({m} children, scaled)",
+            substeps,
+            "-",
+            f"{ref:,.1f}",
+            f"kernel {speedup:,.0f}x faster, max state difference {err:.1e}",
+        )
+        for substeps, m, ref, speedup, err in out["reference"]
+    ]
+    parts += [
+        "",
+        f"One PAAAA expansion: {out['nodes']} nodes x {out['actions']} actions = "
+        f"{out['children']:,} children, dt = {DT} s, {out['threads']} numba thread(s):",
+        "",
+        results.table(
+            ("call", "substeps", "ms", "children/s", "within limits / note"),
+            expansion_rows + reference_rows,
+        ),
+    ]
+    return "\n".join(parts)
+
+
+def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--threads", type=int, default=None, help="numba threads (default all)")
     parser.add_argument("--nodes", type=int, default=242)
     parser.add_argument("--grid", type=int, default=11, help="actions per axis (11 -> 121)")
-    args = parser.parse_args()
+    parser.add_argument(
+        "--links", type=int, nargs="+", default=[3, 5, 7, 10], help="chain lengths to time"
+    )
+    results.add_arguments(parser)
+    args = parser.parse_args(argv)
+    page = results.page_from_args(parser, args)
     if args.threads:
         numba.set_num_threads(args.threads)
-    run(nodes=args.nodes, grid=args.grid)
+    out = run(nodes=args.nodes, grid=args.grid, links=tuple(args.links))
+    results.write_section(
+        page, SECTION, "Kernel rollouts: cost per child, kernel vs MultibodyPlant", markdown(out)
+    )
 
 
 if __name__ == "__main__":

@@ -4,15 +4,23 @@
     python benchmarks/bench_planner.py --section seeds --patterns PAAAA --seeds 10
 
 Sections:
-  seeds       per pattern over seeds 0..S-1: success rate, nodes simulated, wall s, duration,
-              Drake re-simulation verdict (tuned preset; --preset paper for the exact paper,
-              --preset diverse for diversity pruning, --first-seed to move the seed window)
+  seeds       per preset (``--preset``, one or more) and pattern over seeds S0..S0+S-1
+              (``--first-seed``, ``--seeds``): success rate, nodes simulated, wall s, duration,
+              Drake re-simulation verdict (``paper`` is the exact paper, ``diverse`` adds
+              diversity pruning)
   jointspace  Sec. VI-B: the same search with actions in full joint space (N values per
               actuated joint, collocated PFL y = q2) under the task-space run's node budget
-  invariance  patterns P + (n-1)A for n = 3, 5, 7, 10: cost per depth, nodes, Drake-verified
-              success, with the torque limit scaled to equal authority 2 (n/5)^2 N m, a fixed
-              2 N m and none (tuned preset), and scaled with the "long" preset; cost per depth
-              is split into children per depth x wall time per child
+  invariance  patterns P + (n-1)A for n in ``--links`` (default 3, 5, 7, 10) over
+              ``--invariance-seeds`` seeds: cost per depth, nodes, Drake-verified success, with
+              the torque limit scaled to equal authority 2 (n/5)^2 N m, a fixed 2 N m and none
+              (tuned preset), and scaled with the "long" preset; cost per depth is split into
+              children per depth x wall time per child
+
+Each section's tables go to ``docs/results.md`` (see ``benchmarks/results.py``): the sections
+``bench_planner/seeds/<preset>``, ``bench_planner/jointspace`` and
+``bench_planner/invariance``. Quick check: ``--section seeds --patterns AAAAA --seeds 2``,
+``--section invariance --links 3 5 --invariance-seeds 1``.
+
 ``--csv FILE`` appends the seeds section's rows (UTC time, commit, Drake version, preset, pattern,
 seed window, successes, verified, median nodes and wall s) to FILE, rewritten atomically, and
 prints each row's wall time against the newest earlier row of the same preset, pattern and
@@ -21,24 +29,33 @@ Child rollouts/s of the kernel vs the MultibodyPlant reference: benchmarks/bench
 DirectCollocation + SNOPT on the same swing-up: benchmarks/bench_direct_collocation.py.
 """
 
+from __future__ import annotations
+
 import argparse
 import csv
 import datetime
 import io
 import statistics
-import subprocess
 import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import results
 
-from tspfl_drake import models
 from tspfl_drake.errors import NoPathFoundError
 from tspfl_drake.files import atomic_write
-from tspfl_drake.plan import plan_from_search, resimulate
-from tspfl_drake.planner import PRESETS, PlannerConfig, plan_swingup
-from tspfl_drake.rollout import KernelRollout
+from tspfl_drake.planning import (
+    PRESETS,
+    KernelRollout,
+    PlannerConfig,
+    plan_from_search,
+    plan_swingup,
+    resimulate,
+)
+from tspfl_drake.robots import PendulumSpec, make_pendulum_plant
+
+PATTERNS = ("AAAAA", "PAAAA", "PAPAA", "PAPAP")
 
 
 def _med(a):
@@ -46,6 +63,8 @@ def _med(a):
 
 
 def run_seeds(patterns, seeds, preset, verify=True, first=0):
+    """Plans every pattern over the seed window; prints a row per pattern and returns
+    ``{pattern: dict(success, verified, nodes, wall, duration, failures)}``."""
     print(f"\n== seeds: preset '{preset}', seeds {first}..{first + seeds - 1} ==")
     print(
         f"{'pattern':8} {'success':>8} {'verified':>9} {'med nodes':>10} {'med wall s':>10} "
@@ -53,7 +72,7 @@ def run_seeds(patterns, seeds, preset, verify=True, first=0):
     )
     rows = {}
     for pattern in patterns:
-        plant = models.make_pendulum_plant(pattern)
+        plant = make_pendulum_plant(pattern)
         ok, verified, nodes, wall, dur, fails = 0, 0, [], [], [], []
         for seed in range(first, first + seeds):
             cfg = PlannerConfig.preset(preset, pattern=pattern, seed=seed)
@@ -78,8 +97,49 @@ def run_seeds(patterns, seeds, preset, verify=True, first=0):
             f"{pattern:8} {ok:>5}/{seeds:<2} {verified:>6}/{seeds:<2} {_med(nodes):>10.0f} "
             f"{_med(wall):>10.2f} {_med(dur):>9.2f}  {' '.join(fails)}"
         )
-        rows[pattern] = dict(success=ok, verified=verified, nodes=nodes, wall=wall)
+        rows[pattern] = dict(
+            success=ok, verified=verified, nodes=nodes, wall=wall, duration=dur, failures=fails
+        )
     return rows
+
+
+def seeds_markdown(rows: dict, seeds: int, verify: bool = True) -> str:
+    """The seeds section's table (one preset)."""
+
+    def med(a, fmt):
+        return fmt.format(_med(a)) if a else "-"
+
+    return "\n".join(
+        [
+            "Wall s and nodes are medians over the plans found; verified = the plan passes "
+            "Drake's open-loop re-simulation (torque and joint limits, goal). A failure lists "
+            "seed:closest wrapped COM angle (rad)/best COM distance fraction.",
+            "",
+            results.table(
+                (
+                    "pattern",
+                    "success",
+                    "verified",
+                    "median nodes",
+                    "median wall s",
+                    "median duration s",
+                    "failures",
+                ),
+                [
+                    (
+                        pattern,
+                        f"{r['success']}/{seeds}",
+                        f"{r['verified']}/{seeds}" if verify else "-",
+                        med(r["nodes"], "{:.0f}"),
+                        med(r["wall"], "{:.2f}"),
+                        med(r["duration"], "{:.2f}"),
+                        " ".join(r["failures"]) or "-",
+                    )
+                    for pattern, r in rows.items()
+                ],
+            ),
+        ]
+    )
 
 
 class JointSpaceRollout(KernelRollout):
@@ -107,16 +167,33 @@ class JointSpaceRollout(KernelRollout):
         return u, np.ones(len(q))
 
 
-def run_jointspace(pattern="PAAAA", seed=0, accel_max=20.0):
+def run_jointspace(pattern="PAAAA", seed=0, accel_max=20.0) -> dict:
+    """The task-space search, then the joint-space one under its node budget; prints both and
+    returns their figures."""
     print(f"\n== jointspace: {pattern}, seed {seed} ==")
-    plant = models.make_pendulum_plant(pattern)
+    plant = make_pendulum_plant(pattern)
     cfg = PlannerConfig.preset("tuned", pattern=pattern, seed=seed)
     t0 = time.perf_counter()
     res = plan_swingup(plant, cfg)
     budget = res.stats["nodes_simulated"]
+    out = dict(
+        pattern=pattern,
+        seed=seed,
+        accel_max=accel_max,
+        goal_angle_tol=cfg.goal_angle_tol,
+        task=dict(
+            actions=cfg.n_values**2,
+            leaves=cfg.leaves,
+            reached=True,
+            depth=len(res.u),
+            nodes=budget,
+            wall_s=time.perf_counter() - t0,
+            min_angle_error=None,
+        ),
+    )
     print(
         f"task space (p=2, {cfg.n_values**2} actions, B={cfg.leaves}): goal reached at depth "
-        f"{len(res.u)} after {budget} nodes, {time.perf_counter() - t0:.2f} s"
+        f"{len(res.u)} after {budget} nodes, {out['task']['wall_s']:.2f} s"
     )
     l_ = plant.num_actuators()
     grid = np.linspace(-accel_max, accel_max, cfg.n_values)
@@ -124,23 +201,90 @@ def run_jointspace(pattern="PAAAA", seed=0, accel_max=20.0):
     jcfg = replace(cfg, leaf_limit=cfg.branching * len(actions), max_nodes=budget)
     ro = JointSpaceRollout(plant, dt=cfg.dt, substeps=cfg.substeps)
     t0 = time.perf_counter()
+    joint = dict(actions=len(actions), leaves=jcfg.leaves)
     try:
-        plan_swingup(plant, jcfg, rollout=ro, actions=actions)
+        jres = plan_swingup(plant, jcfg, rollout=ro, actions=actions)
+        joint.update(
+            reached=True,
+            depth=len(jres.u),
+            nodes=jres.stats["nodes_simulated"],
+            wall_s=time.perf_counter() - t0,
+            min_angle_error=None,
+            rejected_torque=jres.stats.get("rejected_torque"),
+            rejected_joint_limit=jres.stats.get("rejected_joint_limit"),
+        )
         print("joint space: reached the goal (unexpected)")
     except NoPathFoundError as e:
         st = e.stats
+        joint.update(
+            reached=False,
+            depth=st["depth_reached"],
+            nodes=st["nodes_simulated"],
+            wall_s=time.perf_counter() - t0,
+            min_angle_error=st["min_angle_error"],
+            rejected_torque=st["rejected_torque"],
+            rejected_joint_limit=st["rejected_joint_limit"],
+        )
         print(
             f"joint space ({len(actions)} actions, B={jcfg.leaves}): stopped at depth "
             f"{st['depth_reached']} after {st['nodes_simulated']} nodes "
-            f"({time.perf_counter() - t0:.2f} s); closest wrapped COM angle "
+            f"({joint['wall_s']:.2f} s); closest wrapped COM angle "
             f"{st['min_angle_error']:.3f} rad (task space: < {cfg.goal_angle_tol}); "
             f"rejections: torque {st['rejected_torque']}, joint limit "
             f"{st['rejected_joint_limit']}"
         )
-    full = cfg.depth_limit * cfg.branching * cfg.n_values ** (2 * l_)
+    out["joint"] = joint
+    out["full_joint"] = cfg.depth_limit * cfg.branching * cfg.n_values ** (2 * l_)
+    out["full_task"] = cfg.depth_limit * cfg.branching * cfg.n_values**4
     print(
-        f"paper's estimate D·K·N^(2l) at full depth: {full:.3g} joint-space nodes vs "
-        f"D·K·N^(2p) = {cfg.depth_limit * cfg.branching * cfg.n_values**4:.3g}"
+        f"paper's estimate D·K·N^(2l) at full depth: {out['full_joint']:.3g} joint-space nodes "
+        f"vs D·K·N^(2p) = {out['full_task']:.3g}"
+    )
+    return out
+
+
+def jointspace_markdown(out: dict) -> str:
+    """The jointspace section's table."""
+
+    def row(label, r):
+        angle = r["min_angle_error"]
+        return (
+            label,
+            r["actions"],
+            r["leaves"],
+            "goal reached" if r["reached"] else "no goal",
+            r["depth"],
+            r["nodes"],
+            f"{r['wall_s']:.2f}",
+            "-" if angle is None else f"{angle:.3f}",
+        )
+
+    return "\n".join(
+        [
+            f"{out['pattern']}, seed {out['seed']}, tuned preset; the joint-space search "
+            f"(actuated joint accelerations within ±{out['accel_max']:g} rad/s², collocated "
+            "PFL) gets the task-space search's node budget. The goal's COM angle tolerance is "
+            f"{out['goal_angle_tol']} rad.",
+            "",
+            results.table(
+                (
+                    "search",
+                    "actions",
+                    "leaves B",
+                    "outcome",
+                    "depth",
+                    "nodes",
+                    "wall s",
+                    "closest wrapped COM angle (rad)",
+                ),
+                [row("task space (p = 2)", out["task"]), row("joint space", out["joint"])],
+            ),
+            "",
+            f"Joint-space rejections: torque {out['joint']['rejected_torque']}, joint limit "
+            f"{out['joint']['rejected_joint_limit']}. The paper's estimate at full depth: "
+            f"D·K·N^(2l) = {out['full_joint']:.3g} joint-space nodes vs D·K·N^(2p) = "
+            f"{out['full_task']:.3g}.",
+        ]
     )
 
 
@@ -196,7 +340,7 @@ def timed_rollout(plant, cfg):
     return rollout
 
 
-def run_invariance(ns=(3, 5, 7, 10), seeds=3, cases=None):
+def run_invariance(ns=(3, 5, 7, 10), seeds=3, cases=None) -> dict:
     """Cost per depth = children simulated per depth (the search's cost, which the paper says
     is invariant to the number of links) x wall time per simulated child (the dynamics' cost,
     O(n) per evaluation with the articulated-body kernel). Torque limits: scaled to equal
@@ -205,7 +349,9 @@ def run_invariance(ns=(3, 5, 7, 10), seeds=3, cases=None):
     torque) pairs: "tuned" under all three limits, and "long" (the preset for long chains)
     under the scaled one. Every plan found is re-simulated in Drake ("verified"). "search
     ms/depth" is the wall time per depth outside the dynamics kernel (expansion bookkeeping,
-    the metric's arithmetic, de-duplication, diversity cells, pruning): the search itself."""
+    the metric's arithmetic, de-duplication, diversity cells, pruning): the search itself.
+
+    Returns ``{(preset, torque label, n): figures}`` (medians over the seeds)."""
     cases = cases or [("tuned", t) for t in INVARIANCE_TORQUES] + [("long", "scaled")]
     print("\n== invariance: P + (n-1)A ==")
     print(
@@ -217,8 +363,8 @@ def run_invariance(ns=(3, 5, 7, 10), seeds=3, cases=None):
     for preset, label in cases:
         for n in ns:
             pattern = "P" + "A" * (n - 1)
-            plant = models.make_pendulum_plant(
-                models.PendulumSpec(pattern=pattern, torque_limit=INVARIANCE_TORQUES[label](n))
+            plant = make_pendulum_plant(
+                PendulumSpec(pattern=pattern, torque_limit=INVARIANCE_TORQUES[label](n))
             )
             times, search, per_depth, per_child, nodes, depths, ok = [], [], [], [], [], [], 0
             for seed in range(seeds):
@@ -244,23 +390,87 @@ def run_invariance(ns=(3, 5, 7, 10), seeds=3, cases=None):
                 search_ms=1e3 * statistics.median(search),
                 children=statistics.median(per_depth),
                 us=1e6 * statistics.median(per_child),
+                verified=ok,
+                seeds=seeds,
+                nodes=statistics.median(nodes),
+                depth=statistics.median(depths),
             )
             print(
                 f"{n:>3} {preset:>7} {label:>7} {r['ms']:>9.1f} {r['search_ms']:>15.1f} "
                 f"{r['children']:>14.0f} "
-                f"{r['us']:>9.2f} {ok:>5}/{seeds:<2} {statistics.median(nodes):>10.0f} "
-                f"{statistics.median(depths):>9.0f}"
+                f"{r['us']:>9.2f} {ok:>5}/{seeds:<2} {r['nodes']:>10.0f} "
+                f"{r['depth']:>9.0f}"
             )
-    for preset, label in cases:
-        lo, hi = rows.get((preset, label, 3)), rows.get((preset, label, max(ns)))
+    for line in invariance_ratios(rows, ns, cases):
+        print(line)
+    return rows
+
+
+def _cases(rows: dict) -> list[tuple[str, str]]:
+    return list(dict.fromkeys((preset, label) for preset, label, _ in rows))
+
+
+def invariance_ratios(rows: dict, ns, cases=None) -> list[str]:
+    """One line per case: longest / shortest chain's cost per depth and its factors."""
+    lines = []
+    lo_n, hi_n = min(ns), max(ns)
+    if lo_n == hi_n:
+        return lines
+    for preset, label in cases or _cases(rows):
+        lo, hi = rows.get((preset, label, lo_n)), rows.get((preset, label, hi_n))
         if lo and hi:
-            print(
-                f"{max(ns)} links / 3 links ({preset}, torque {label}): "
+            lines.append(
+                f"{hi_n} links / {lo_n} links ({preset}, torque {label}): "
                 f"cost per depth {hi['ms'] / lo['ms']:.2f}x (target <= 2x) = "
                 f"children per depth {hi['children'] / lo['children']:.2f}x "
                 f"x wall per child {hi['us'] / lo['us']:.2f}x; "
                 f"search alone {hi['search_ms'] / lo['search_ms']:.2f}x"
             )
+    return lines
+
+
+def invariance_markdown(rows: dict, ns) -> str:
+    """The invariance section's table and ratio lines."""
+    seeds = next(iter(rows.values()))["seeds"] if rows else 0
+    parts = [
+        f"Patterns P + (n-1)A, seeds 0-{seeds - 1}, medians over the seeds. Torque limit "
+        "`scaled` = 2 (n/5)² N m (equal authority), `2 N m` fixed, `none` = 1e4 N m. Search "
+        "ms/depth is the wall time per depth outside the dynamics kernel.",
+        "",
+        results.table(
+            (
+                "n",
+                "preset",
+                "torque",
+                "ms/depth",
+                "search ms/depth",
+                "children/depth",
+                "us/child",
+                "verified",
+                "median nodes",
+                "median depth",
+            ),
+            [
+                (
+                    n,
+                    preset,
+                    label,
+                    f"{r['ms']:.1f}",
+                    f"{r['search_ms']:.1f}",
+                    f"{r['children']:.0f}",
+                    f"{r['us']:.2f}",
+                    f"{r['verified']}/{r['seeds']}",
+                    f"{r['nodes']:.0f}",
+                    f"{r['depth']:.0f}",
+                )
+                for (preset, label, n), r in rows.items()
+            ],
+        ),
+    ]
+    ratios = invariance_ratios(rows, ns)
+    if ratios:
+        parts += ["", *(f"- {line}" for line in ratios)]
+    return "\n".join(parts)
 
 
 #: Columns of the ``--csv`` timing history.
@@ -282,22 +492,8 @@ CSV_FIELDS = (
 def _commit() -> str:
     """Short HEAD hash of this checkout, "+dirty" with uncommitted changes ("unknown" outside
     git)."""
-    root = Path(__file__).resolve().parent.parent
-    try:
-        head = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True
-        )
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=root,
-            capture_output=True,
-            text=True,
-        )
-    except OSError:
-        return "unknown"
-    if head.returncode != 0:
-        return "unknown"
-    return head.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+    commit, dirty = results.git_commit()
+    return commit + ("+dirty" if dirty else "")
 
 
 def read_history(path: Path) -> list[dict]:
@@ -319,12 +515,7 @@ def append_history(path: Path, rows: dict, preset: str, first: int, seeds: int) 
     """Appends the seeds section's ``rows`` to ``path`` (rewritten atomically) and prints each
     pattern's median wall time against the newest earlier row of the same preset, pattern and
     seed window."""
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        drake = version("drake")
-    except PackageNotFoundError:  # a Drake build not installed as a wheel
-        drake = "unknown"
+    drake = results.drake_version()
     old = read_history(path)
     stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
     commit = _commit()
@@ -373,22 +564,39 @@ def append_history(path: Path, rows: dict, preset: str, first: int, seeds: int) 
         print(line)
 
 
-def main():
+def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
         "--section", choices=["seeds", "jointspace", "invariance", "all"], default="all"
     )
-    ap.add_argument("--patterns", nargs="+", default=["AAAAA", "PAAAA", "PAPAA", "PAPAP"])
+    ap.add_argument("--patterns", nargs="+", default=list(PATTERNS))
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--first-seed", type=int, default=0)
-    ap.add_argument("--preset", default="tuned", choices=sorted(PRESETS))
+    ap.add_argument(
+        "--preset",
+        nargs="+",
+        default=["tuned"],
+        choices=sorted(PRESETS),
+        help="planner preset(s) of the seeds section, each its own results section",
+    )
+    ap.add_argument(
+        "--links",
+        type=int,
+        nargs="+",
+        default=[3, 5, 7, 10],
+        help="chain lengths of the invariance section",
+    )
+    ap.add_argument(
+        "--invariance-seeds", type=int, default=3, help="seeds 0..N-1 of the invariance section"
+    )
     ap.add_argument(
         "--csv",
         type=Path,
         default=None,
         help="append the seeds section's rows to this timing history (see the docstring)",
     )
-    args = ap.parse_args()
+    results.add_arguments(ap)
+    args = ap.parse_args(argv)
     if args.csv is not None:
         if args.section not in ("seeds", "all"):
             ap.error("--csv records the seeds section: use --section seeds or all")
@@ -396,21 +604,42 @@ def main():
             read_history(args.csv)  # fail before minutes of planning, not after
         except ValueError as e:
             ap.error(str(e))
+    page = results.page_from_args(ap, args)
     # Warm the numba cache so the first timed run does not include compilation.
     _warm()
     if args.section in ("seeds", "all"):
-        rows = run_seeds(args.patterns, args.seeds, args.preset, first=args.first_seed)
-        if args.csv is not None:
-            append_history(args.csv, rows, args.preset, args.first_seed, args.seeds)
+        first, seeds = args.first_seed, args.seeds
+        for preset in args.preset:
+            rows = run_seeds(args.patterns, seeds, preset, first=first)
+            results.write_section(
+                page,
+                f"bench_planner/seeds/{preset}",
+                f"Planner over seeds {first}-{first + seeds - 1}: preset `{preset}`",
+                seeds_markdown(rows, seeds),
+            )
+            if args.csv is not None:
+                append_history(args.csv, rows, preset, first, seeds)
     if args.section in ("jointspace", "all"):
-        run_jointspace()
+        out = run_jointspace()
+        results.write_section(
+            page,
+            "bench_planner/jointspace",
+            "Planner: the same search in joint space (Sec. VI-B)",
+            jointspace_markdown(out),
+        )
     if args.section in ("invariance", "all"):
-        run_invariance()
+        rows = run_invariance(ns=tuple(args.links), seeds=args.invariance_seeds)
+        results.write_section(
+            page,
+            "bench_planner/invariance",
+            "Planner: cost per depth by number of links",
+            invariance_markdown(rows, args.links),
+        )
 
 
 def _warm():
     try:
-        plan_swingup(models.make_pendulum_plant("PAAAA"), PlannerConfig(depth_limit=2))
+        plan_swingup(make_pendulum_plant("PAAAA"), PlannerConfig(depth_limit=2))
     except NoPathFoundError:
         pass
 

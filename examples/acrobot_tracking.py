@@ -1,16 +1,19 @@
 """The paper's Fig. 2: task-space PFL on the Acrobot (PA), without planning.
 
 Tip-angle task (angle from the base pivot to the end effector, 0 hanging down), torque
-unconstrained, 10 s, for θ_d(t) = 1 and θ_d(t) = 1 + 0.5 sin(4t); then the COM-angle task, which
-the paper reports makes the actuated joint spin with excessive torques.
+unconstrained, ``--duration`` s, for θ_d(t) = 1 and θ_d(t) = 1 + 0.5 sin(4t); then the COM-angle
+task for ``--com-duration`` s, which the paper reports makes the actuated joint spin with
+excessive torques. Writes ``acrobot_tracking.png`` (desired and actual tip angle),
+``acrobot_snapshots.png`` (the sinusoid run, Fig. 2 bottom) and ``summary.json`` (tracking
+RMS over the last half, largest torque, the actuated joint's travel) to ``--out``.
 
     python examples/acrobot_tracking.py --out out/acrobot [--duration 10]
+    python examples/acrobot_tracking.py --out /tmp/acrobot --duration 1 --com-duration 0.5
 
-Observed (see summary.json): the tip angle is tracked to ~1e-8 rad in both cases. With
-θ_d = 1 the first link oscillates (no spin), as in the paper's Fig. 2; with the sinusoid the
-links spin (hundreds of rad of joint travel in 10 s, thousands of N m) while the tip angle is
-still tracked, which makes that run slow (minutes). The COM-angle task spins up within 2 s
-with torques of order 1e4 N m: the paper's "excessive torques and the actuated joint spins".
+With θ_d = 1 the first link oscillates, as in the paper's Fig. 2; with the sinusoid the links
+spin while the tip angle is still tracked, so the sine run's integrator takes many small steps
+and is the slow one. The COM-angle task spins the actuated joint up with huge torques: the
+paper's "excessive torques and the actuated joint spins".
 """
 
 from __future__ import annotations
@@ -19,13 +22,16 @@ import argparse
 import json
 from pathlib import Path
 
+import matplotlib.pyplot as plt
 import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.trajectories import PiecewisePolynomial
 
-from tspfl_drake import models, task_space
-from tspfl_drake.diagrams import build_task_tracking
+from tspfl_drake.control.task_space import ComAngle, TipAngle
+from tspfl_drake.execution.figures import snapshot_strip
+from tspfl_drake.execution.task_tracking import build_task_tracking
 from tspfl_drake.files import save_figure, write_json
+from tspfl_drake.robots import acrobot_spec
 
 #: PD gains: ωn = 5 rad/s, critically damped (e(t) decays like e^{-5t}: < 1e-10 after 5 s).
 KP, KD = 25.0, 10.0
@@ -56,10 +62,10 @@ def simulate(
     spec=None,
 ) -> dict:
     """Runs one experiment; returns times, desired and actual y, torques and states."""
-    make = {"tip": task_space.TipAngle, "com": lambda p: task_space.ComAngle(p, zero="down")}[task]
+    make = {"tip": TipAngle, "com": lambda p: ComAngle(p, zero="down")}[task]
     yd = desired_trajectory(trajectory, duration)
     sys = build_task_tracking(
-        spec=spec or models.acrobot_spec(),
+        spec=spec or acrobot_spec(),
         task_factory=make,
         y_desired=yd,
         kp=KP,
@@ -98,10 +104,7 @@ def rms_last(result: dict, seconds: float) -> float:
 
 
 def figure(results: dict, out: Path) -> list[Path]:
-    import matplotlib.pyplot as plt
-
-    from tspfl_drake.viz import snapshot_strip
-
+    """The tip-angle plots and the sinusoid run's snapshot strip; returns their paths."""
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     fig, axes = plt.subplots(len(results), 1, figsize=(7, 2.4 * len(results)), squeeze=False)
@@ -136,25 +139,24 @@ def figure(results: dict, out: Path) -> list[Path]:
     return paths
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("out/acrobot"))
-    ap.add_argument("--duration", type=float, default=10.0)
-    ap.add_argument("--com-duration", type=float, default=2.0,
-                    help="COM-angle task run time (it spins up; longer runs crawl)")
-    args = ap.parse_args(argv)
-    results = {f"tip_{k}": simulate("tip", k, args.duration) for k in ("constant", "sine")}
+def acrobot_tracking(
+    out: Path, duration: float = 10.0, com_duration: float = 2.0
+) -> tuple[dict, list[Path]]:
+    """Runs the three experiments, writes the figures and ``summary.json`` to ``out`` and
+    returns ``(summary, paths written)``. Figures are drawn headless (Agg, set by
+    :mod:`tspfl_drake.execution.figures`)."""
+    results = {f"tip_{k}": simulate("tip", k, duration) for k in ("constant", "sine")}
     summary = {}
     for name, r in results.items():
         summary[name] = dict(
-            rms_last_half=rms_last(r, args.duration / 2),
+            rms_last_half=rms_last(r, duration / 2),
             max_abs_torque=float(np.max(np.abs(r["u"]))),
         )
-    com = simulate("com", "sine", args.com_duration)
+    com = simulate("com", "sine", com_duration)
     q2 = com["x"][:, 1]
     summary["com_sine"] = dict(
-        duration_s=args.com_duration,
-        rms_last_half=rms_last(com, args.com_duration / 2),
+        duration_s=com_duration,
+        rms_last_half=rms_last(com, com_duration / 2),
         max_abs_torque=float(np.max(np.abs(com["u"]))),
         q2_excursion_rad=float(np.max(q2) - np.min(q2)),
         q2_revolutions=float((np.max(q2) - np.min(q2)) / (2 * np.pi)),
@@ -162,8 +164,23 @@ def main(argv=None):
     for name in ("tip_constant", "tip_sine"):
         r = results[name]
         summary[name]["q2_excursion_rad"] = float(np.ptp(r["x"][:, 1]))
-    paths = figure(results, args.out)
-    write_json(args.out / "summary.json", summary)
+    paths = figure(results, out)
+    paths.append(write_json(out / "summary.json", summary))
+    return summary, paths
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("out/acrobot"))
+    ap.add_argument("--duration", type=float, default=10.0, help="tip-angle runs, s")
+    ap.add_argument(
+        "--com-duration",
+        type=float,
+        default=2.0,
+        help="COM-angle task run time, s (it spins up; longer runs crawl)",
+    )
+    args = ap.parse_args(argv)
+    summary, paths = acrobot_tracking(args.out, args.duration, args.com_duration)
     print(json.dumps(summary, indent=2))
     for p in paths:
         print("wrote", p)

@@ -9,10 +9,17 @@ failure), verifies every plan in Drake's Simulator, and draws
 * ``snapshots_PAAAA.png`` and ``snapshots_PAPAA.png`` (Figs. 6 and 7) from Drake's
   re-simulation;
 * ``snapshots_10link.png``: the same for the 10-link P + 9A chain at equal authority
-  (8 N m, ``long`` preset), the invariance claim's longest case.
+  (8 N m, ``long`` preset), the invariance claim's longest case;
+
+and writes ``summary.json`` (seed, duration and Drake's verdict per pattern).
 
     python examples/swingup_figures.py --out out/figures [--restarts 9] [--preset tuned]
+    python examples/swingup_figures.py --out /tmp/figures --quick    # PAAAA only, no 10 links
+
+``--quick`` plans PAAAA alone (at most 2 restarts) and skips the 10-link chain: a smoke run.
 """
+
+from __future__ import annotations
 
 import argparse
 import json
@@ -20,22 +27,33 @@ from pathlib import Path
 
 import numpy as np
 
-from tspfl_drake import models, viz
 from tspfl_drake.errors import NoPathFoundError
-from tspfl_drake.plan import plan_from_search, resimulate, swingup_meta
-from tspfl_drake.planner import PlannerConfig, plan_swingup
+from tspfl_drake.execution.figures import plot_com, snapshot_strip
+from tspfl_drake.files import write_json
+from tspfl_drake.planning import (
+    PlannerConfig,
+    plan_from_search,
+    plan_swingup,
+    resimulate,
+    swingup_meta,
+)
+from tspfl_drake.robots import make_pendulum_plant, paper_pendulum
 
 PATTERNS = ("AAAAA", "PAAAA", "PAPAA", "PAPAP")
 #: The preset each pattern is planned with (README, "Presets").
 PRESET_FOR = {"AAAAA": "tuned", "PAAAA": "tuned", "PAPAA": "diverse", "PAPAP": "papap"}
+#: Patterns that get a snapshot strip (the paper's Figs. 6 and 7).
+SNAPSHOTS = ("PAAAA", "PAPAA")
+#: The longest chain of the invariance claim, at equal authority.
+TEN_LINKS = "P" + "A" * 9
 
 
 def plan_verified(
     pattern: str, restarts: int, seed: int = 0, preset: str | None = None, torque_limit=None
 ):
     """(plant, plan, resimulation, seed) of the first seed whose plan Drake verifies."""
-    spec = models.paper_pendulum(pattern, torque_limit)
-    plant = models.make_pendulum_plant(spec)
+    spec = paper_pendulum(pattern, torque_limit)
+    plant = make_pendulum_plant(spec)
     preset = preset or PRESET_FOR[pattern]
     for s in range(seed, seed + restarts + 1):
         cfg = PlannerConfig.preset(preset, pattern=pattern, seed=s)
@@ -52,16 +70,20 @@ def plan_verified(
     return plant, None, None, None
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("out/figures"))
-    ap.add_argument("--restarts", type=int, default=9)
-    ap.add_argument("--preset", default=None, help="one preset for every pattern")
-    args = ap.parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
+def swingup_figures(
+    out: Path,
+    *,
+    patterns=PATTERNS,
+    restarts: int = 9,
+    preset: str | None = None,
+    ten_links: bool = True,
+) -> dict:
+    """Plans, verifies and draws every pattern (and the 10-link chain); writes the figures and
+    ``summary.json`` to ``out`` and returns the summary."""
+    out.mkdir(parents=True, exist_ok=True)
     curves, summary = [], {}
-    for pattern in PATTERNS:
-        plant, plan, rs, seed = plan_verified(pattern, args.restarts, preset=args.preset)
+    for pattern in patterns:
+        plant, plan, rs, seed = plan_verified(pattern, restarts, preset=preset)
         if plan is None:
             summary[pattern] = "no verified plan"
             continue
@@ -69,36 +91,61 @@ def main(argv=None):
         y[:, 0] = (y[:, 0] + np.pi) % (2 * np.pi) - np.pi  # wrapped: 0 = upright
         y[:, 0] = np.unwrap(y[:, 0])
         y[:, 0] -= 2 * np.pi * np.round(y[-1, 0] / (2 * np.pi))  # end at 0
-        preset = args.preset or PRESET_FOR[pattern]
-        curves.append((f"{pattern} ({preset}, seed {seed})", plan.t, y))
+        used = preset or PRESET_FOR[pattern]
+        curves.append((f"{pattern} ({used}, seed {seed})", plan.t, y))
         summary[pattern] = dict(seed=seed, duration_s=plan.duration, **rs.summary())
-        if pattern in ("PAAAA", "PAPAA"):
-            viz.snapshot_strip(
+        if pattern in SNAPSHOTS:
+            snapshot_strip(
                 plant,
                 rs.t,
                 rs.x,
-                args.out / f"snapshots_{pattern}.png",
+                out / f"snapshots_{pattern}.png",
                 count=10,
                 title=f"{pattern} swing-up (Drake re-simulation)",
             )
-    ten = "P" + "A" * 9
-    plant, plan, rs, seed = plan_verified(ten, args.restarts, seed=1, preset="long", torque_limit=8)
-    if plan is not None:
-        summary[ten] = dict(seed=seed, duration_s=plan.duration, **rs.summary())
-        viz.snapshot_strip(
-            plant,
-            rs.t,
-            rs.x,
-            args.out / "snapshots_10link.png",
-            count=10,
-            title=f"P + 9A at 8 N m, 'long' preset, seed {seed} (Drake re-simulation)",
+    if ten_links:
+        plant, plan, rs, seed = plan_verified(
+            TEN_LINKS, restarts, seed=1, preset="long", torque_limit=8
         )
-    viz.plot_com(
-        curves,
-        args.out / "com_trajectories.png",
-        title="COM trajectories of the swing-ups (Fig. 4)",
+        if plan is not None:
+            summary[TEN_LINKS] = dict(seed=seed, duration_s=plan.duration, **rs.summary())
+            snapshot_strip(
+                plant,
+                rs.t,
+                rs.x,
+                out / "snapshots_10link.png",
+                count=10,
+                title=f"P + 9A at 8 N m, 'long' preset, seed {seed} (Drake re-simulation)",
+            )
+    if curves:
+        plot_com(
+            curves,
+            out / "com_trajectories.png",
+            title="COM trajectories of the swing-ups (Fig. 4)",
+        )
+    write_json(out / "summary.json", summary)
+    return summary
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("out/figures"))
+    ap.add_argument("--restarts", type=int, default=9)
+    ap.add_argument("--preset", default=None, help="one preset for every pattern")
+    ap.add_argument(
+        "--quick", action="store_true", help="PAAAA only, at most 2 restarts, no 10-link chain"
     )
-    (args.out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+    args = ap.parse_args(argv)
+    if args.quick:
+        summary = swingup_figures(
+            args.out,
+            patterns=("PAAAA",),
+            restarts=min(args.restarts, 2),
+            preset=args.preset,
+            ten_links=False,
+        )
+    else:
+        summary = swingup_figures(args.out, restarts=args.restarts, preset=args.preset)
     print(json.dumps(summary, indent=2, default=float))
 
 

@@ -1,27 +1,30 @@
 """The PAPAA catch: the plan's tail re-optimized into the upright equilibrium (DirectCollocation),
 tracked by a time-varying LQR, then held by the upright LQR."""
 
+from dataclasses import replace
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
 from tspfl_drake import robots
+from tspfl_drake.errors import PlanModelMismatchError
 from tspfl_drake.execution import bridged_tvlqr, evaluate
 from tspfl_drake.planning import (
     BridgeInfeasibleError,
     Plan,
     PlannerConfig,
     bridge_to_upright,
-    plan_from_search,
     plan_reference,
-    plan_swingup,
+    swingup_meta,
 )
 
 
 @pytest.fixture(scope="module")
-def papaa():
-    plant = robots.make_pendulum_plant("PAPAA")
-    res = plan_swingup(plant, PlannerConfig.preset("tuned", pattern="PAPAA", seed=0))
-    plan = plan_from_search(plant, res, meta={"seed": 0})
+def papaa(saved_plan):
+    """The diverse PAPAA plan of diagrams/swingup_PAPAA_tvlqr.yaml (saved)."""
+    plan = saved_plan("swingup_PAPAA_tvlqr")
+    plant = robots.make_pendulum_plant(plan.pendulum_spec())
     return plant, plan, plan_reference(plant, plan)
 
 
@@ -77,12 +80,6 @@ def test_bridge_bad_input_and_infeasible(papaa):
 def test_bridge_refuses_a_model_with_other_limits(papaa):
     """The plan records a 2 N m pendulum; bridging it on an 8 N m model (even with the plan's
     reference, so no re-simulation would notice) raises before any optimization."""
-    from dataclasses import replace
-    from types import SimpleNamespace
-
-    from tspfl_drake.errors import PlanModelMismatchError
-    from tspfl_drake.planning import swingup_meta
-
     _, plan, ref = papaa
     spec = robots.paper_pendulum("PAPAA")
     meta = swingup_meta(

@@ -43,6 +43,7 @@ def test_config_rejects_meaningless_values(field, value):
     with pytest.raises(ValueError, match=f"PlannerConfig.{field} is out of range"):
         PlannerConfig.preset("tuned", **{field: value}).validate()
 
+
 def test_paper_preset_is_the_published_algorithm():
     """'paper' = Algorithms 1 + 2 as published: every improvement of this project is off."""
     cfg = PlannerConfig.preset("paper")

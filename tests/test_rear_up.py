@@ -204,7 +204,7 @@ def test_null_space_moves_the_foot_not_the_com(result):
     """Theorem 2 on the sagittal plant: the plan's template commands under TaskSpacePFL give the
     same COM path with and without the front-foot task in the null space; the foot path moves
     by centimetres."""
-    c = null_space_comparison(result.plan, CONFIG, samples=2)
+    c = null_space_comparison(result.plan, CONFIG, samples=2, accuracy=1e-8)
     a, b = c["minimum_norm"], c["null_space"]
     assert min(a["sigma_min"].min(), b["sigma_min"].min()) > CONFIG.planner.sigma_threshold
     np.testing.assert_allclose(a["com"], b["com"], rtol=0, atol=1e-9)
@@ -262,7 +262,9 @@ def test_servos_stay_within_their_limits_until_the_landing(result, dog_plant):
     q = log.x[:, [j.position_start() for j in joints]]
     v = log.x[:, [nq + j.velocity_start() for j in joints]]
     demand = (
-        log.u_feedforward + CONFIG.execution.pd_kp * (log.q_desired - q) + CONFIG.execution.pd_kd * (log.v_desired - v)
+        log.u_feedforward
+        + CONFIG.execution.pd_kp * (log.q_desired - q)
+        + CONFIG.execution.pd_kd * (log.v_desired - v)
     )
     limits = np.array(
         [dog_plant.GetJointActuatorByName(j, inst).effort_limit() for j in log.actuator_joint_names]

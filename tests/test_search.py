@@ -45,6 +45,7 @@ def test_diversity_pruning_is_reproducible(plants):
 
     assert run() == run()
 
+
 def test_different_seed_prunes_differently(plants):
     def run(seed):
         cfg = PlannerConfig.preset("tuned", pattern="PAAAA", seed=seed, depth_limit=8)
@@ -57,6 +58,7 @@ def test_different_seed_prunes_differently(plants):
         a["nodes_simulated"] != b["nodes_simulated"]
         or a["best_metric_cost"] != b["best_metric_cost"]
     )
+
 
 def test_no_path_found_carries_diagnostics(plants):
     # A tenth of the torque: nothing but tiny commands is feasible, the depth limit is hit.
@@ -80,12 +82,14 @@ def test_no_path_found_carries_diagnostics(plants):
         plan_swingup(plants["PAAAA"], cfg)
     assert e.value.stats["nodes_simulated"] > 1000
 
+
 def test_diversity_pruning_puts_each_cells_best_first():
 
     order = np.array([4, 0, 3, 1, 2, 5])  # children, best score first
     cell = np.array([7, 7, 8, 7, 8, 9])  # cell of child 0..5
     # The best child of cell 8 is 4, of cell 7 is 0, of cell 9 is 5; then 3, 1, 2 in order.
     assert _one_per_cell_first(order, cell).tolist() == [4, 0, 5, 3, 1, 2]
+
 
 def test_diversity_pruning_config_errors(plants):
     with pytest.raises(ValueError, match="diversity_resolution"):

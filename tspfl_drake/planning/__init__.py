@@ -6,7 +6,7 @@ Imports ``control`` and ``robots`` below it.
 """
 
 from tspfl_drake.planning.bridge import BridgeInfeasibleError, UprightBridge, bridge_to_upright
-from tspfl_drake.planning.config import PRESETS, PlannerConfig, SearchConfig, SwingupGoal
+from tspfl_drake.planning.config import MAX_SEED, PRESETS, PlannerConfig, SearchConfig, SwingupGoal
 from tspfl_drake.planning.plan import FORMAT_VERSION, Plan, plan_from_search, swingup_meta
 from tspfl_drake.planning.problem import PlanningProblem, SearchResult
 from tspfl_drake.planning.reference import PlanReference, plan_reference
@@ -22,6 +22,7 @@ from tspfl_drake.planning.swingup import (
 
 __all__ = [
     "FORMAT_VERSION",
+    "MAX_SEED",
     "PRESETS",
     "BridgeInfeasibleError",
     "ChainProblem",

@@ -32,7 +32,11 @@ class _NullSpaceReference(LeafSystem):
 
 
 def null_space_comparison(
-    rear_up_plan: RearUpPlan, config: RearUpConfig | None = None, *, samples: int = 5
+    rear_up_plan: RearUpPlan,
+    config: RearUpConfig | None = None,
+    *,
+    samples: int = 5,
+    accuracy: float = 1e-10,
 ) -> dict[str, dict[str, np.ndarray]]:
     """The plan's template commands under TaskSpacePFL in Drake, with and without the null space.
 
@@ -41,6 +45,11 @@ def null_space_comparison(
     start, with ``v_desired`` = the plan's command on each interval, once with α = 0 and once
     with the front-foot task on ``q2dd_ref``. Theorem 2: ÿ = v in both, so the COM paths agree,
     while the internal motion -- the front foot -- differs.
+
+    Args:
+      samples: output samples per plan interval.
+      accuracy: the Simulator's target accuracy; the two COM paths agree to about what it
+        leaves of integration error (both runs integrate different internal motions).
 
     Returns:
       ``{"minimum_norm": ..., "null_space": ...}``, each with ``t`` (s), ``com`` (COM x, z in
@@ -73,7 +82,7 @@ def null_space_comparison(
         ctx = plant.GetMyMutableContextFromRoot(root)
         pctx = pfl.GetMyMutableContextFromRoot(root)
         plant.SetPositionsAndVelocities(ctx, rear_up_plan.x[0])
-        sim.get_mutable_integrator().set_target_accuracy(1e-10)
+        sim.get_mutable_integrator().set_target_accuracy(accuracy)
         port = pfl.GetInputPort("v_desired")
         foot = plant.GetFrameByName("front_foot_center")
         rec = dict(t=[], com=[], y=[], foot=[], sigma_min=[])

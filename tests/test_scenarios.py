@@ -1,16 +1,28 @@
-"""Scenario files (diagrams/*.yaml): every one smoke-runs; broken ones name field and file."""
+"""Scenario files (diagrams/*.yaml): every one smoke-runs; broken ones name field and file;
+runs stage their outputs, show progress and refuse what cannot fit."""
 
 import json
 import shutil
 from pathlib import Path
 
+import matplotlib.image
 import numpy as np
 import pytest
 
-from tspfl_drake import cli, scenarios
-from tspfl_drake.errors import ScenarioError
+from tspfl_drake import cli, robots, scenarios
+from tspfl_drake.errors import MissingDependencyError, OutputPathError, ScenarioError
+from tspfl_drake.execution import recording
+from tspfl_drake.planning import (
+    Plan,
+    PlannerConfig,
+    plan_from_search,
+    plan_swingup_with_restarts,
+    resimulate,
+)
+from tspfl_drake.scenarios import builders
 
 ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "tests" / "data"
 SCENARIOS = sorted((ROOT / "diagrams").glob("*.yaml"))
 
 
@@ -23,7 +35,19 @@ def test_there_is_a_scenario_per_experiment():
 
 #: Scenarios whose setup takes over a minute (planning, SNOPT, Riccati design): run with -m slow,
 #: in full (they are the catches the README reports).
-SLOW_SCENARIOS = {"swingup_10link_tvlqr", "swingup_PAPAP_tvlqr"}
+SLOW_SCENARIOS = {"swingup_10link_tvlqr", "swingup_PAPAP_tvlqr", "swingup_PAPAA_tvlqr"}
+
+
+def _with_saved_plan(path: Path, tmp_path: Path) -> Path:
+    """A copy of the swing-up scenario ``path`` that replays its saved plan instead of planning
+    (tests/data; tests/test_saved_plans.py checks they are the planner's)."""
+    saved = DATA / f"{path.stem}.plan.npz"
+    text = path.read_text()
+    tag = "experiment: !SwingupExperiment\n"
+    assert tag in text and saved.is_file()
+    copy = tmp_path / path.name
+    copy.write_text(text.replace(tag, f"{tag}  plan_file: {saved}\n"))
+    return copy
 
 
 @pytest.mark.parametrize(
@@ -33,13 +57,8 @@ SLOW_SCENARIOS = {"swingup_10link_tvlqr", "swingup_PAPAP_tvlqr"}
 )
 def test_every_scenario_smoke_runs(path, tmp_path):
     sc = scenarios.load(path)
-    if "PAPAP" in path.stem:
-        # The papap preset's seed 0 is a verified PAPAP swing-up: the scenario must plan it
-        # with that seed alone (no restarts to fall back on).
-        text = path.read_text().replace("restarts: 4", "restarts: 0")
-        assert "restarts: 0" in text and "seed: 0" in text
-        path = tmp_path / path.name
-        path.write_text(text)
+    if path.stem.startswith("swingup_"):
+        path = _with_saved_plan(path, tmp_path)
     if path.stem in SLOW_SCENARIOS:
         # The catches (bridge + TVLQR + LQR): run in full, the chain must stay up for the
         # whole hold and end at the upright equilibrium.
@@ -51,8 +70,8 @@ def test_every_scenario_smoke_runs(path, tmp_path):
     else:
         duration = 0.3
         rep = scenarios.run(path, out=tmp_path / "out", duration=duration)
-    if "PAPAP" in path.stem:
-        assert rep["plan"]["source"] == "planned" and rep["plan"]["seed"] == 0
+    if path.stem.startswith("swingup_"):
+        assert rep["plan"]["source"] == str(DATA / f"{path.stem}.plan.npz")
     data = json.loads((tmp_path / "out" / "report.json").read_text())
     assert data["scenario"] == sc.name and rep["duration_s"] == pytest.approx(duration)
     log = np.load(tmp_path / "out" / "log.npz")
@@ -126,12 +145,10 @@ def test_wrong_initial_state_length_is_named(tmp_path):
 def test_plan_file_scenario_loads_the_plan(tmp_path):
     """A scenario with plan_file replays that plan (no planning): same result as the plan's
     own open-loop Drake re-simulation at the plan's end."""
-    from tspfl_drake import robots
-    from tspfl_drake.planning import PlannerConfig, plan_from_search, plan_swingup, resimulate
-
     plant = robots.make_pendulum_plant("AAAAA")
-    res = plan_swingup(plant, PlannerConfig.preset("tuned", pattern="AAAAA", seed=0))
-    plan = plan_from_search(plant, res, meta=dict(seed=0))
+    cfg = PlannerConfig.preset("tuned", pattern="AAAAA", seed=0)
+    res, used, _ = plan_swingup_with_restarts(plant, cfg, 4)
+    plan = plan_from_search(plant, res, meta=dict(seed=used.seed))
     plan.save(tmp_path / "plan.npz")
     p = _broken(
         tmp_path,
@@ -165,8 +182,6 @@ def test_plan_file_scenario_loads_the_plan(tmp_path):
 def test_scenario_plans_with_its_torque_limit(tmp_path):
     """experiment.torque_limit: a 3-link chain planned at equal authority, 2 (3/5)² = 0.72 N m;
     the plan records the limit and the open-loop replay in Drake stays within it."""
-    from tspfl_drake.planning import Plan
-
     p = _broken(
         tmp_path,
         "name: short\nexperiment: !SwingupExperiment\n  pattern: PAA\n  torque_limit: 0.72\n"
@@ -197,20 +212,17 @@ def test_diagram_renders_to_svg(tmp_path):
 
 
 def test_swingup_scenario_html_shows_the_swingup_in_chromium(tmp_path):
-    """``tspfl run diagrams/swingup_PAAAA.yaml --html``: plan, track, record; the recording's
-    last frame (the plan's end, hold: 0) drawn by real headless Chromium shows the chain up:
+    """``tspfl run diagrams/swingup_PAAAA.yaml --html`` (its saved plan): track, record; the
+    recording's last frame (the plan's end, hold: 0) drawn by real headless Chromium shows the
+    chain up:
     robot pixels at every joint of the logged final state, mostly above the pivot.
 
     BROWSER TEST: fails (does not skip) without Chromium; .ci/run installs Debian's chromium.
     """
-    import matplotlib.image
-
-    from tspfl_drake import robots
-    from tspfl_drake.execution import recording
-
-    text = (ROOT / "diagrams" / "swingup_PAAAA.yaml").read_text().replace("hold: 3.0", "hold: 0.0")
+    path = _with_saved_plan(ROOT / "diagrams" / "swingup_PAAAA.yaml", tmp_path)
+    text = path.read_text().replace("hold: 3.0", "hold: 0.0")
     assert "hold: 0.0" in text
-    path = _broken(tmp_path, text, "swingup_PAAAA.yaml")
+    path.write_text(text)
     html = tmp_path / "out.html"
     assert cli.main(["run", str(path), "--html", str(html), "--out", str(tmp_path / "o")]) == 0
     rep = json.loads((tmp_path / "o" / "report.json").read_text())
@@ -285,8 +297,6 @@ def test_scenario_reads_exponent_floats_and_checks_the_duration_override(tmp_pat
 def test_a_failed_rerun_leaves_the_previous_outputs_together(tmp_path):
     """Outputs are staged and moved in together: a figure path that cannot be replaced fails the
     rerun before log.npz or report.json change, and no staging folder is left behind."""
-    from tspfl_drake.errors import OutputPathError
-
     out = tmp_path / "o"
     scenarios.run(ACROBOT, out=out, duration=0.5)
     before = {p.name: p.read_bytes() for p in out.iterdir()}
@@ -301,48 +311,43 @@ def test_a_failed_rerun_leaves_the_previous_outputs_together(tmp_path):
     assert sorted(p.name for p in out.iterdir()) == ["log.npz", "report.json", "tracking.png"]
 
 
-def test_cli_reports_bad_input_without_a_traceback_or_a_folder(tmp_path, capsys):
+def test_a_duration_whose_log_cannot_fit_is_refused(tmp_path, capsys):
+    """duration: 1e12 in the file, or --duration 1e12: a clear error before anything is built,
+    no MemoryError hours later and no folder."""
+    p = _broken(tmp_path, ACROBOT.read_text().replace("duration: 10.0", "duration: 1e12"))
+    with pytest.raises(ScenarioError, match=r"field 'experiment.duration'.*log samples.*free"):
+        scenarios.load(p)
+    with pytest.raises(ScenarioError, match=r"--duration: 1e\+12 s.*PiB"):
+        scenarios.run(ACROBOT, out=tmp_path / "o", duration=1e12)
+    hold = _broken(tmp_path, "name: h\nexperiment: !SwingupExperiment\n  hold: 1e15\n", "hold.yaml")
+    with pytest.raises(ScenarioError, match="experiment.hold"):
+        scenarios.load(hold)
+    assert cli.main(["run", str(ACROBOT), "--duration", "1e12", "--out", str(tmp_path / "c")]) == 2
+    assert "cannot fit" not in capsys.readouterr().err  # the message says what to do instead
+    assert not (tmp_path / "o").exists() and not (tmp_path / "c").exists()
+
+
+def test_a_run_shows_simulated_time_against_the_duration(tmp_path, capsys):
+    scenarios.run(ACROBOT, out=tmp_path / "o", duration=0.5)
+    err = capsys.readouterr().err
+    assert "acrobot_tip:" in err and "/0.50 s simulated" in err
+    scenarios.run(ACROBOT, out=tmp_path / "o", duration=0.5, progress=False)
+    assert "simulated" not in capsys.readouterr().err
+
+
+def test_diagram_checks_dot_and_the_output_before_it_plans(tmp_path, monkeypatch):
+    def no_planning(*args, **kwargs):
+        raise AssertionError("planned before checking the output")
+
+    monkeypatch.setattr(builders, "plan_for", no_planning)
+    swingup = ROOT / "diagrams" / "swingup_PAAAA.yaml"
+    (tmp_path / "taken.svg").mkdir()
+    with pytest.raises(OutputPathError, match="taken.svg"):
+        scenarios.render_diagram(swingup, tmp_path / "taken.svg")
     (tmp_path / "afile").write_text("x")
-    bad_yaml = _broken(tmp_path, "dt: [1, 2\n", "bad.yaml")
-    _broken(tmp_path, "goal_angle_tol: .inf\n", "pc.yaml")  # read only when the run builds
-    uses_pc = _broken(
-        tmp_path,
-        "name: s\nexperiment: !SwingupExperiment\n  pattern: AAAAA\n  planner_config: pc.yaml\n",
-        "s.yaml",
-    )
-    cases = [
-        (["swingup", "PPPPP", "--out", str(tmp_path / "a")], "at least one actuator"),
-        (["swingup", "AAAAA", "--seed", "-1", "--out", str(tmp_path / "b")], "seed"),
-        (["swingup", "AAAAA", "--restarts", "-3", "--out", str(tmp_path / "c")], "restarts"),
-        (
-            ["swingup", "AAAAA", "--config", str(bad_yaml), "--out", str(tmp_path / "d")],
-            "while parsing a flow sequence",
-        ),
-        (["swingup", "AAAAA", "--out", str(tmp_path / "afile")], "not a folder"),
-        (["run", str(ACROBOT), "--out", str(tmp_path / "afile")], "not a folder"),
-        (["run", str(uses_pc), "--out", str(tmp_path / "e")], "goal_angle_tol"),
-    ]
-    for argv, message in cases:
-        assert cli.main(argv + (["--no-progress"] if argv[0] == "swingup" else [])) == 2
-        err = capsys.readouterr().err
-        assert err.startswith("tspfl: error:") and message in err, err
-        assert "Traceback" not in err
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "bad.yaml", "pc.yaml", "s.yaml"]
-
-
-def test_main_job_with_no_arguments_and_the_models_table(tmp_path, monkeypatch, capsys):
-    """The README's main job: `tspfl` alone plans the default PAAAA swing-up (restarts 4)
-    into out/swingup_PAAAA and verifies it in Drake; `tspfl models` lists every model."""
-    monkeypatch.chdir(tmp_path)
-    assert cli.main([]) == 0
-    out = tmp_path / "out" / "swingup_PAAAA"
-    assert sorted(p.name for p in out.iterdir()) == ["com.png", "plan.npz", "report.json"]
-    rep = json.loads((out / "report.json").read_text())
-    assert rep["pattern"] == "PAAAA" and rep["success"] and rep["resim"]["passed"]
-    assert rep["planner"]["seed"] in range(5)  # seed 0 and up to 4 restarts
-    capsys.readouterr()
-    assert cli.main(["models"]) == 0
-    table = capsys.readouterr().out
-    for name in ("pendulum/PA ", "pendulum/PAAAA", "pendulum/PAPAP", "littledog/sagittal"):
-        assert name in table, name
-    assert "LittleDog (3-D)  floating" in table
+    with pytest.raises(OutputPathError, match="not a folder"):
+        scenarios.render_diagram(swingup, tmp_path / "afile" / "d.svg")
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    with pytest.raises(MissingDependencyError, match="graphviz"):
+        scenarios.render_diagram(swingup, tmp_path / "d.svg")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "taken.svg"]

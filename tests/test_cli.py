@@ -1,0 +1,232 @@
+"""The ``tspfl`` command line: the main job, ``tspfl swingup`` and its outputs, and bad input
+reported as one line (exit 2) with nothing written."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tspfl_drake import cli, robots
+from tspfl_drake.planning import MAX_SEED, Plan
+
+ROOT = Path(__file__).resolve().parent.parent
+TSPFL = Path(sys.executable).with_name("tspfl")
+ACROBOT = ROOT / "diagrams" / "acrobot_tip.yaml"
+
+
+def _write(tmp_path, text, name):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_cli_swingup_writes_plan_report_and_figure(tmp_path):
+    rc = cli.main(["swingup", "PAAAA", "--out", str(tmp_path), "--seed", "0", "--no-progress"])
+    assert rc == 0
+    rep = json.loads((tmp_path / "report.json").read_text())
+    for key in (
+        "pattern",
+        "seed",
+        "success",
+        "nodes_simulated",
+        "wall_s",
+        "duration_s",
+        "max_abs_torque",
+        "final_com_angle_error",
+        "resim",
+    ):
+        assert key in rep
+    for key in ("passed", "max_abs_torque", "max_joint_excursion", "final_com_angle_error"):
+        assert key in rep["resim"]
+    assert rep["success"] and rep["resim"]["passed"]
+    assert rep["max_abs_torque"] <= 2.0 and rep["final_com_angle_error"] <= 0.1
+    plan = Plan.load(tmp_path / "plan.npz")
+    assert plan.meta["seed"] == rep["seed"] and plan.meta["planner"]["pattern"] == "PAAAA"
+    assert (tmp_path / "com.png").stat().st_size > 10_000
+
+
+def test_a_rerun_replaces_all_outputs_and_a_failed_one_none(tmp_path, capsys):
+    """A second run into the same folder replaces plan, figure and report together; a search
+    that finds nothing leaves the previous run's three files as they were and says so."""
+    out = tmp_path / "o"
+    assert cli.main(["swingup", "AAAAA", "--out", str(out), "--no-progress"]) == 0
+    first = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert sorted(first) == ["com.png", "plan.npz", "report.json"]
+    assert cli.main(["swingup", "PAAAA", "--out", str(out), "--no-progress"]) == 0
+    second = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert sorted(second) == sorted(first)
+    assert all(second[k] != first[k] for k in first)  # all three are the new run's
+    rep = json.loads(second["report.json"])
+    assert Plan.load(out / "plan.npz").pattern == rep["pattern"] == "PAAAA"
+    capsys.readouterr()
+    failing = ["swingup", "PAAAA", "--out", str(out), "--no-progress", "--config"]
+    cfg = _write(tmp_path, "depth_limit: 2\n", "short.yaml")
+    assert cli.main(failing + [str(cfg)]) == 1
+    said = capsys.readouterr().out
+    assert "no plan found for PAAAA" in said and f"nothing was written to {out}" in said
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == second
+    assert not [p for p in out.iterdir() if p.name.startswith(".staging")]
+
+
+@pytest.mark.parametrize(
+    "text, fragment",
+    [
+        ("pattern: PAAAA\nbogus_key: 3\n", "bogus_key"),
+        ("seed: notanumber\n", "field 'seed' must be int"),
+        ("alpha: 3.0\n", "alpha is out of range"),
+        ("pattern: PAXAA\n", "'X'"),
+    ],
+)
+def test_bad_planner_config_file_names_the_field_and_file(tmp_path, capsys, text, fragment):
+    cfg = tmp_path / "planner.yaml"
+    cfg.write_text(text)
+    rc = cli.main(
+        ["swingup", "--config", str(cfg), "--out", str(tmp_path / "out"), "--no-progress"]
+    )
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert fragment in err and str(cfg) in err
+    assert not (tmp_path / "out" / "plan.npz").exists()
+
+
+def test_cli_pattern_and_seed_come_from_the_config_unless_given(tmp_path):
+    cfg = tmp_path / "planner.yaml"
+    cfg.write_text("pattern: AAAAA\nseed: 2\n")
+    assert (
+        cli.main(["swingup", "--config", str(cfg), "--out", str(tmp_path / "a"), "--no-progress"])
+        == 0
+    )
+    rep = json.loads((tmp_path / "a" / "report.json").read_text())
+    assert (rep["pattern"], rep["seed"]) == ("AAAAA", 2)
+    assert (
+        cli.main(
+            [
+                "swingup",
+                "PAAAA",
+                "--seed",
+                "1",
+                "--config",
+                str(cfg),
+                "--out",
+                str(tmp_path / "b"),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
+    rep = json.loads((tmp_path / "b" / "report.json").read_text())
+    assert (rep["pattern"], rep["seed"]) == ("PAAAA", 1)
+
+
+def test_seed_and_torque_limit_errors_name_the_valid_values(tmp_path, capsys):
+    base = ["swingup", "AAAAA", "--no-progress", "--out", str(tmp_path / "x")]
+    assert cli.main(base + ["--seed", "-1"]) == 2
+    err = capsys.readouterr().err
+    assert f"--seed must be an integer from 0 to {MAX_SEED}, got -1" in err
+    assert cli.main(base + ["--seed", str(MAX_SEED), "--restarts", "1"]) == 2
+    assert "the last seed tried" in capsys.readouterr().err
+    wording = "--torque-limit must be a positive finite number of N m, got"
+    for bad in ("inf", "-2", "0", "nan"):
+        assert cli.main(base + ["--torque-limit", bad]) == 2
+        assert wording in capsys.readouterr().err, bad
+    assert not (tmp_path / "x").exists()
+
+
+def test_cli_reports_bad_input_without_a_traceback_or_a_folder(tmp_path, capsys):
+    (tmp_path / "afile").write_text("x")
+    bad_yaml = _write(tmp_path, "dt: [1, 2\n", "bad.yaml")
+    _write(tmp_path, "goal_angle_tol: .inf\n", "pc.yaml")  # read only when the run builds
+    uses_pc = _write(
+        tmp_path,
+        "name: s\nexperiment: !SwingupExperiment\n  pattern: AAAAA\n  planner_config: pc.yaml\n",
+        "s.yaml",
+    )
+    cases = [
+        (["swingup", "PPPPP", "--out", str(tmp_path / "a")], "at least one actuator"),
+        (["swingup", "AAAAA", "--seed", "-1", "--out", str(tmp_path / "b")], "seed"),
+        (["swingup", "AAAAA", "--restarts", "-3", "--out", str(tmp_path / "c")], "restarts"),
+        (
+            ["swingup", "AAAAA", "--config", str(bad_yaml), "--out", str(tmp_path / "d")],
+            "while parsing a flow sequence",
+        ),
+        (["swingup", "AAAAA", "--out", str(tmp_path / "afile")], "not a folder"),
+        (["run", str(ACROBOT), "--out", str(tmp_path / "afile")], "not a folder"),
+        (["run", str(uses_pc), "--out", str(tmp_path / "e")], "goal_angle_tol"),
+    ]
+    for argv, message in cases:
+        assert cli.main(argv + (["--no-progress"] if argv[0] == "swingup" else [])) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("tspfl: error:") and message in err, err
+        assert "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "bad.yaml", "pc.yaml", "s.yaml"]
+
+
+def test_main_job_with_no_arguments_and_the_models_table(tmp_path, monkeypatch, capsys):
+    """The README's main job: `tspfl` alone plans the default PAAAA swing-up (restarts 4)
+    into out/swingup_PAAAA and verifies it in Drake; `tspfl models` lists every model."""
+    monkeypatch.chdir(tmp_path)
+    assert cli.main([]) == 0
+    out = tmp_path / "out" / "swingup_PAAAA"
+    assert sorted(p.name for p in out.iterdir()) == ["com.png", "plan.npz", "report.json"]
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["pattern"] == "PAAAA" and rep["success"] and rep["resim"]["passed"]
+    assert rep["planner"]["seed"] in range(5)  # seed 0 and up to 4 restarts
+    capsys.readouterr()
+    assert cli.main(["models"]) == 0
+    table = capsys.readouterr().out
+    for name in ("pendulum/PA ", "pendulum/PAAAA", "pendulum/PAPAP", "littledog/sagittal"):
+        assert name in table, name
+    assert "LittleDog (3-D)  floating" in table
+
+
+def test_ctrl_c_prints_one_line_exits_130_and_leaves_the_outputs(tmp_path):
+    """Ctrl-C during a long search: one line on stderr, exit status 130, no traceback, and the
+    output folder exactly as a previous run left it."""
+    out = tmp_path / "o"
+    assert cli.main(["swingup", "AAAAA", "--out", str(out), "--no-progress"]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    proc = subprocess.Popen(
+        [str(TSPFL), "swingup", "PAPAP", "--preset", "papap", "--restarts", "5", "--out", str(out)],
+        stderr=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    # Wait for the search's progress bar (planning has started), then interrupt.
+    seen, deadline = "", time.monotonic() + 120
+    while "PAPAP seed 0" not in seen and time.monotonic() < deadline:
+        seen += os.read(proc.stderr.fileno(), 4096).decode(errors="replace")
+    assert "PAPAP seed 0" in seen, seen
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    lines = [ln for ln in (seen + err).replace("\r", "\n").splitlines() if "tspfl" in ln]
+    assert proc.returncode == 130
+    assert lines == ["tspfl: interrupted; the output folder is as it was before this run"]
+    assert "Traceback" not in err
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+@pytest.mark.slow
+def test_ten_link_swingup_with_scaled_torque_verified_by_drake(tmp_path):
+    """P + 9A: the paper's search is claimed invariant to the number of links. With the torque
+    limit scaled to equal authority, 2 (10/5)² = 8 N m, the "long" preset finds a swing-up that
+    Drake's re-simulation of the 10-link plant passes; it needs more than the paper's 2 N m,
+    and the plan records the limit it was made for."""
+    pattern = "P" + "A" * 9
+    argv = ["swingup", pattern, "--preset", "long", "--torque-limit", "8", "--seed", "1"]
+    assert cli.main(argv + ["--out", str(tmp_path), "--no-progress"]) == 0
+    rep = json.loads((tmp_path / "report.json").read_text())
+    assert rep["torque_limit"] == 8.0 and rep["resim"]["passed"]
+    assert 2.0 < rep["resim"]["max_abs_torque"] <= 8.0
+    assert rep["resim"]["final_com_angle_error"] <= 0.1
+    assert rep["resim"]["max_joint_excursion"] <= robots.PAPER_JOINT_LIMIT
+    plan = Plan.load(tmp_path / "plan.npz")
+    assert plan.pendulum_spec().torque_limit == 8.0 and plan.pattern == pattern
+    for bad in ("-1", "inf", "nan"):
+        assert cli.main(argv + ["--torque-limit", bad, "--out", str(tmp_path / "bad")]) == 2
+    assert not (tmp_path / "bad").exists()

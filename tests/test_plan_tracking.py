@@ -1,0 +1,129 @@
+"""Plan tracking (tspfl_drake.execution.plan_tracking): the dense reference, every execution
+mode against Drake's open-loop replay, saturation, model error, noise, robustness."""
+
+from dataclasses import replace
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from tspfl_drake import robots
+from tspfl_drake.errors import PlanModelMismatchError
+from tspfl_drake.execution import (
+    StateNoise,
+    build_plan_tracking,
+    evaluate,
+    scaled_masses,
+    simulate_plan_tracking,
+)
+from tspfl_drake.planning import PlannerConfig, plan_reference, resimulate, swingup_meta
+
+
+@pytest.fixture(scope="module")
+def paaaa(saved_plan):
+    """The PAAAA plan of diagrams/swingup_PAAAA_joint.yaml (tuned preset, saved)."""
+    plan = saved_plan("swingup_PAAAA_joint")
+    plant = robots.make_pendulum_plant(plan.pendulum_spec())
+    return plant, plan, plan_reference(plant, plan)
+
+
+def test_reference_matches_plan_knots(paaaa):
+    plant, plan, ref = paaaa
+    # The dense reference passes through the plan's (Drake-verified) knot states and y.
+    for k, tk in enumerate(plan.t):
+        i = int(np.argmin(np.abs(ref.t - tk)))
+        assert abs(ref.t[i] - tk) < 1e-9
+        assert np.max(np.abs(ref.x[i] - plan.x[k])) < 1e-6
+        assert np.max(np.abs(ref.y[i] - plan.y[k])) < 1e-6
+    # ẏ is J q̇: its integral (trapezoid) must give back y, for both outputs.
+    for j in range(2):  # COM angle and distance
+        steps = 0.5 * (ref.ydot[1:, j] + ref.ydot[:-1, j]) * np.diff(ref.t)
+        drift = ref.y[:, j] - ref.y[0, j] - np.concatenate([[0.0], np.cumsum(steps)])
+        assert np.max(np.abs(drift)) < 1e-3 * np.ptp(ref.y[:, j]), (j, np.max(np.abs(drift)))
+
+
+@pytest.mark.parametrize("mode", ["open_loop", "joint", "task", "tvlqr"])
+def test_every_mode_reproduces_the_plan_on_the_nominal_model(paaaa, mode):
+    plant, plan, ref = paaaa
+    rs = resimulate(plant, plan)
+    systems = build_plan_tracking(plan=plan, mode=mode, reference=ref)
+    run = simulate_plan_tracking(systems, plan.duration + 0.01)
+    s = run.summary([2.0] * 4, plan.duration)
+    # Same end state as Drake's open-loop re-simulation.
+    assert s["com_angle_error_at_plan_end"] == pytest.approx(rs.final_com_angle_error, abs=1e-3)
+    assert s["com_angle_error_at_plan_end"] <= 0.1
+    # The controllers add (almost) nothing on the nominal model: demand stays at the limit.
+    assert s["max_abs_torque_demanded"] < 2.2
+
+
+def test_plan_tracking_rejects_a_plan_for_another_model(paaaa):
+    _, plan, ref = paaaa
+    with pytest.raises(ValueError, match="PAAAA"):
+        build_plan_tracking(plan=plan, spec="AAAAA", reference=ref)
+    with pytest.raises(ValueError, match="mode"):
+        build_plan_tracking(plan=plan, mode="bogus", reference=ref)
+    # A controller model with another torque limit than the plan's is refused, not saturated.
+    meta = swingup_meta(
+        PlannerConfig.preset("tuned"), SimpleNamespace(stats={}), robots.paper_pendulum("PAAAA")
+    )
+    recorded = replace(plan, meta=meta)
+    with pytest.raises(PlanModelMismatchError, match="made for a 2 N m pendulum"):
+        build_plan_tracking(
+            plan=recorded, spec=robots.paper_pendulum("PAAAA", torque_limit=8.0), reference=ref
+        )
+
+
+def test_saturation_clamps_the_demand_and_the_summary_says_so(paaaa):
+    """With links 30 % lighter the task-space tracker asks for more than 2 N m: the plant gets
+    exactly the demand clamped at ±2 N m, and the summary reports the excess."""
+    _, plan, ref = paaaa
+    spec = plan.pendulum_spec()
+    systems = build_plan_tracking(
+        plan=plan, mode="task", simulated_spec=scaled_masses(spec, 0.7), reference=ref
+    )
+    run = simulate_plan_tracking(systems, plan.duration + 0.01)
+    np.testing.assert_array_equal(run.u, np.clip(run.u_demanded, -2.0, 2.0))
+    s = run.summary([2.0] * 4, plan.duration)
+    over = np.any(np.abs(run.u_demanded) > 2.0 + 1e-9, axis=1)
+    assert over.any() and s["saturated_fraction"] == pytest.approx(over.mean())
+    assert s["max_demand_ratio"] == pytest.approx(np.abs(run.u_demanded).max() / 2.0)
+    assert s["max_demand_ratio"] > 1.0
+
+
+@pytest.mark.parametrize("scale", [0.95, 1.05])
+def test_tracking_survives_5_percent_mass_error(paaaa, scale):
+    """The robustness table's ±5 % rows: both feedback modes end within 0.2 rad of upright
+    through the 2 N m actuators; open-loop replay of the same plan ends farther from upright."""
+    _, plan, ref = paaaa
+    ends = {}
+    for mode in ("open_loop", "task", "joint"):
+        r = evaluate(plan, mode, mass_scale=scale, reference=ref)
+        if mode == "open_loop":  # the plan's own torques: within the limits, nothing clamped
+            assert r["max_demand_ratio"] <= 1.0 + 1e-9 and r["saturated_fraction"] == 0.0
+        ends[mode] = r["com_angle_error_at_plan_end"]
+    assert ends["task"] < 0.2 and ends["joint"] < 0.2
+    assert ends["open_loop"] > max(ends["task"], ends["joint"])
+
+
+def test_scaled_masses_scale_the_plant():
+    spec = robots.paper_pendulum("PAAAA")
+    heavy = robots.make_pendulum_plant(scaled_masses(spec, 1.1))
+    base = robots.make_pendulum_plant(spec)
+    m = [p.CalcTotalMass(p.CreateDefaultContext()) for p in (base, heavy)]
+    assert m[1] == pytest.approx(1.1 * m[0], rel=1e-12)
+    with pytest.raises(ValueError):
+        scaled_masses(spec, 0.0)
+
+
+def test_measurement_noise_is_seeded(paaaa):
+    _, plan, ref = paaaa
+    sysn = build_plan_tracking(plan=plan, mode="joint", reference=ref, noise=StateNoise())
+    a = simulate_plan_tracking(sysn, 1.0, seed=3)
+    b = simulate_plan_tracking(sysn, 1.0, seed=3)
+    c = simulate_plan_tracking(sysn, 1.0, seed=4)
+    clean = simulate_plan_tracking(build_plan_tracking(plan=plan, mode="joint", reference=ref), 1.0)
+    np.testing.assert_array_equal(a.x, b.x)
+    assert np.max(np.abs(a.x - c.x)) > 0
+    # 1e-3 rad of measurement noise moves the tracked joints by about that much, not more.
+    dev = np.max(np.abs(a.x[:, :5] - clean.x[:, :5]))
+    assert 1e-5 < dev < 0.05

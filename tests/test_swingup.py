@@ -1,0 +1,177 @@
+"""The pendulum swing-up of Sec. VI (tspfl_drake.planning.swingup): its goal, metric and task
+state against the plant, and swing-ups that Drake's own Simulator verifies."""
+
+import math
+
+import numpy as np
+import pytest
+
+from tspfl_drake import robots
+from tspfl_drake.errors import NoActuatorsError, NoPathFoundError, PlanModelMismatchError
+from tspfl_drake.planning import (
+    ChainProblem,
+    KernelRollout,
+    Plan,
+    PlannerConfig,
+    plan_from_search,
+    plan_swingup,
+    plan_swingup_with_restarts,
+    resimulate,
+)
+from tspfl_drake.planning.kernel import PlanarChainKernel
+from tspfl_drake.planning.swingup import _energy_and_com, com_angular_rate
+from tspfl_drake.task_space import ComAngleLength
+
+
+@pytest.fixture(scope="module")
+def plants():
+    return {p: robots.make_pendulum_plant(p) for p in ("AAAAA", "PAAAA", "PAPAA")}
+
+
+@pytest.mark.parametrize("pattern", ["AAAAA", "PAAAA", "PAPAA"])
+def test_swingup_found_and_verified_by_drake(plants, pattern, tmp_path):
+    """The tuned preset with restarts over seeds 0-4 finds a swing-up, and Drake's Simulator
+    (the judge) passes it: torques within 2 N m, joint limits kept, the goal reached."""
+    plant = plants[pattern]
+    cfg = PlannerConfig.preset("tuned", pattern=pattern, seed=0)
+    result, used, _ = plan_swingup_with_restarts(plant, cfg, 4)
+    assert result is not None and result.success
+    plan = plan_from_search(plant, result, meta={"seed": used.seed})
+    rs = resimulate(plant, plan)
+    assert rs.torque_within_limits and rs.max_abs_torque <= 2.0
+    assert rs.joint_limits_ok and rs.max_joint_excursion <= robots.PAPER_JOINT_LIMIT
+    assert rs.goal_reached, rs.summary()
+    assert rs.final_com_angle_error <= 0.1
+    assert rs.final_com_distance >= 0.9 * 0.5
+    assert rs.passed
+    # The planner's RK4 rollout agrees with Drake's error-controlled integration.
+    assert rs.max_state_deviation < 1e-3, rs.max_state_deviation
+    # ... and a saved plan reloads to the same arrays.
+    back = Plan.load(plan.save(tmp_path / "plan.npz"))
+    for key in ("t_u", "u", "t", "x", "y", "v"):
+        assert np.array_equal(getattr(back, key), getattr(plan, key))
+
+
+def test_angle_only_goal_is_gamed_by_folding(plants):
+    """Without the distance test the goal is 'reached' by folding the chain, its COM next to
+    the pivot: the reason the goal also asks for 0.9 of the straight chain's distance."""
+    cfg = PlannerConfig.preset("tuned", pattern="PAAAA", goal_distance_fraction=0.0)
+    res = plan_swingup(plants["PAAAA"], cfg)
+    plan = plan_from_search(plants["PAAAA"], res, meta={})
+    assert plan.y[-1, 1] < 0.45  # COM pulled in, well short of the 0.45 m the real goal needs
+
+
+def test_metric_energy_and_com_match_the_plant(plants):
+    plant = plants["PAPAA"]
+    kern = KernelRollout(plant, dt=0.15, substeps=1).kernel
+    rng = np.random.default_rng(11)
+    q, v = rng.uniform(-2, 2, (6, 5)), rng.uniform(-2, 2, (6, 5))
+    energy, angle, r = _energy_and_com(kern, q, v)
+    ctx = plant.CreateDefaultContext()
+    task = ComAngleLength(plant)
+    for i in range(6):
+        plant.SetPositionsAndVelocities(ctx, np.concatenate([q[i], v[i]]))
+        e = plant.CalcKineticEnergy(ctx) + plant.CalcPotentialEnergy(ctx)
+        y = task.EvalY(plant, ctx)
+        assert energy[i] == pytest.approx(e, abs=1e-12)
+        assert angle[i] == pytest.approx((y[0] + np.pi) % (2 * np.pi) - np.pi, abs=1e-12)
+        assert r[i] == pytest.approx(y[1], abs=1e-12)
+
+
+def test_task_state_matches_the_plants_com_task(plants):
+    """The diversity bins use [θ, r, θ̇, ṙ]: equal to ComAngleLength's y and J v on the plant."""
+    plant = plants["PAPAA"]
+    problem = ChainProblem(plant, PlannerConfig.preset("diverse", pattern="PAPAA"))
+    kernel = KernelRollout(plant, dt=0.15, substeps=1).kernel
+    task, ctx = ComAngleLength(plant), plant.CreateDefaultContext()
+    rng = np.random.default_rng(3)
+    q, v = rng.uniform(-3, 3, (6, 5)), rng.uniform(-5, 5, (6, 5))
+    ts = problem.task_state(kernel, q, v)
+    for i in range(len(q)):
+        plant.SetPositionsAndVelocities(ctx, np.concatenate([q[i], v[i]]))
+        y, J, _ = task.Eval(plant, ctx)
+        wrapped = (y[0] + math.pi) % (2 * math.pi) - math.pi
+        np.testing.assert_allclose(ts[i], [wrapped, y[1], *(J @ v[i])], rtol=1e-9, atol=1e-9)
+
+
+def test_com_angular_rate_matches_the_plant():
+    plant = robots.make_pendulum_plant("PAPAA")
+    kern = PlanarChainKernel.from_plant(plant)
+    rng = np.random.default_rng(7)
+    q, v = rng.uniform(-2, 2, (20, 5)), rng.uniform(-3, 3, (20, 5))
+    rate = com_angular_rate(kern, q, v)
+    task, ctx = ComAngleLength(plant), plant.CreateDefaultContext()
+    for i in range(20):
+        plant.SetPositionsAndVelocities(ctx, np.r_[q[i], v[i]])
+        _, J, _ = task.Eval(plant, ctx)
+        assert rate[i] == pytest.approx((J @ v[i])[0], abs=1e-9)
+
+
+def test_too_weak_a_chain_is_told_why():
+    """10 links at the paper's 2 N m cannot start the swing; the error says so and
+    names the equal-authority limit instead of only "no path found"."""
+    plant = robots.make_pendulum_plant("P" + "A" * 9)
+    with pytest.raises(NoPathFoundError, match="never left the hanging rest") as e:
+        plan_swingup(plant, PlannerConfig.preset("tuned", pattern="P" + "A" * 9))
+    assert "8 N m" in str(e.value) and "--torque-limit" in str(e.value)
+    assert e.value.stats["rejected_torque"] > 5 * e.value.stats["nodes_simulated"]
+
+
+def test_planner_posture_task_acts_in_the_null_space_only():
+    """posture_kp/kd (Theorem 2's redundancy task in the planner): a PAAAA plan is still found
+    and verified in Drake, its torques differ from the minimum-norm plan's, and at the knots
+    the plant's COM accelerations under the held torque are the commanded ones."""
+    plant = robots.make_pendulum_plant("PAAAA")
+    base = PlannerConfig.preset("tuned", pattern="PAAAA", seed=1)
+    plain = plan_swingup(plant, base)
+    cfg = PlannerConfig.preset("tuned", pattern="PAAAA", seed=1, posture_kp=4.0, posture_kd=2.0)
+    res = plan_swingup(plant, cfg)
+    assert resimulate(plant, plan_from_search(plant, res, meta={})).passed
+    k = min(len(plain.u), len(res.u))
+    assert np.max(np.abs(plain.u[:k] - res.u[:k])) > 1e-3
+    # The held torque at a knot reproduces the knot's command: ÿ = v at that instant.
+    task, ctx = ComAngleLength(plant), plant.CreateDefaultContext()
+    n = plant.num_positions()
+    for i in range(1, min(6, len(res.u))):
+        x = res.x[i]
+        plant.SetPositionsAndVelocities(ctx, x)
+        plant.get_actuation_input_port().FixValue(ctx, res.u[i])
+        vdot = plant.EvalTimeDerivatives(ctx).get_vector().CopyToVector()[n:]
+        _, J, Jdv = task.Eval(plant, ctx)
+        # Not to 1e-8: the torques were computed at the search integrator's states, the stored
+        # states are the accurate re-integration (refine_substeps), which differ by ~1e-6;
+        # measured 2.6e-7 to 4.0e-6 here.
+        np.testing.assert_allclose(J @ vdot + Jdv, res.v[i], atol=2e-5)
+
+
+def test_planner_checks_the_plant_against_its_config(plants):
+    with pytest.raises(ValueError, match="PlannerConfig.pattern is 'PAAAA' but the plant"):
+        plan_swingup(plants["AAAAA"], PlannerConfig.preset("tuned", pattern="PAAAA"))
+    passive = robots.make_pendulum_plant(robots.PendulumSpec(pattern="PPPPP"))
+    with pytest.raises(NoActuatorsError):
+        plan_swingup(passive, PlannerConfig.preset("tuned", pattern="PPPPP"))
+    with pytest.raises(ValueError, match="restarts"):
+        plan_swingup_with_restarts(plants["AAAAA"], PlannerConfig(pattern="AAAAA"), -3)
+
+
+@pytest.mark.parametrize(
+    "name, torque_limit",
+    [("swingup_PAPAP", 2.0), ("swingup_PAPAA_tvlqr", 2.0), ("swingup_10link_tvlqr", 8.0)],
+)
+def test_saved_hard_swingups_pass_drakes_re_simulation(saved_plan, name, torque_limit):
+    """The PAPAP (three passive joints), diverse PAPAA and 10-link (P + 9A at equal authority,
+    2 (10/5)² = 8 N m) plans of the scenarios: Drake's Simulator on their recorded pendulum
+    passes them; the 10-link plan needs more than the paper's 2 N m."""
+    plan = saved_plan(name)
+    spec = plan.pendulum_spec()
+    assert spec.torque_limit == torque_limit
+    plant = robots.make_pendulum_plant(spec)
+    rs = resimulate(plant, plan)
+    assert rs.passed, rs.summary()
+    assert rs.max_abs_torque <= torque_limit and rs.final_com_angle_error <= 0.1
+    assert rs.final_com_distance >= 0.9 * 0.2 * len(plan.pattern) / 2
+    assert rs.max_joint_excursion <= robots.PAPER_JOINT_LIMIT
+    if torque_limit > 2.0:
+        assert rs.max_abs_torque > 2.0
+    with pytest.raises(PlanModelMismatchError):  # judged on the wrong pendulum: refused
+        resimulate(robots.make_pendulum_plant(robots.paper_pendulum(plan.pattern, 3.0)), plan)

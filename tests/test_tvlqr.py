@@ -1,0 +1,74 @@
+"""The time-varying LQR along a plan (tspfl_drake.control.tvlqr): bad input, the final-cost
+floor that lets passive chains design, and tracking through model error."""
+
+import numpy as np
+import pytest
+from pydrake.trajectories import PiecewisePolynomial
+
+from tspfl_drake import robots
+from tspfl_drake.control import TvlqrController, balance, design_tvlqr, plan_tvlqr
+from tspfl_drake.control.tvlqr import QF_EIGENVALUE_FLOOR, _floored
+from tspfl_drake.errors import NoActuatorsError, NonFiniteStateError
+from tspfl_drake.execution import evaluate
+from tspfl_drake.planning import plan_reference
+
+
+def test_tvlqr_bad_input(saved_plan):
+    plan = saved_plan("swingup_AAAAA")
+    plant = robots.make_pendulum_plant(plan.pendulum_spec())
+    ref = plan_reference(plant, plan)
+    with pytest.raises(ValueError, match="r_weight"):
+        plan_tvlqr(plant, ref, r_weight=0.0)
+    with pytest.raises(ValueError, match="final_cost"):
+        plan_tvlqr(plant, ref, final_cost="nope")
+    with pytest.raises(NoActuatorsError):
+        plan_tvlqr(robots.make_pendulum_plant("PP"), ref)
+    ctrl = TvlqrController(plan_tvlqr(plant, ref, final_cost="running"))
+    ctx = ctrl.CreateDefaultContext()
+    x = np.zeros(10)
+    x[3] = np.nan
+    ctrl.get_input_port().FixValue(ctx, x)
+    with pytest.raises(NonFiniteStateError, match="indices \\[3\\]"):
+        ctrl.get_output_port().Eval(ctx)
+
+
+def test_tvlqr_final_cost_floor_lets_papap_design():
+    """PAPAP's upright cost-to-go S is so ill-conditioned that Drake's square-root Riccati
+    refuses it as not strictly positive definite. The floor raises only eigenvalues below 1e-7
+    of the largest, leaves better-conditioned S (PAPAA) untouched, and the design then runs."""
+    S = np.diag([1e-12, 0.5, 1.0])
+    F = _floored(S)
+    np.testing.assert_allclose(np.linalg.eigvalsh(F), [QF_EIGENVALUE_FLOOR, 0.5, 1.0])
+    good = balance.upright_lqr(robots.make_pendulum_plant("PAPAA")).S
+    good = 0.5 * (good + good.T)
+    assert _floored(good) is good
+    plant = robots.make_pendulum_plant("PAPAP")
+    lqr = balance.upright_lqr(plant)
+    w = np.linalg.eigvalsh(0.5 * (lqr.S + lqr.S.T))
+    assert w[0] > 0 and w[0] / w[-1] < QF_EIGENVALUE_FLOOR  # PD, but below Drake's tolerance
+    x0 = PiecewisePolynomial.ZeroOrderHold([0.0, 1.0], np.column_stack([lqr.x_star] * 2))
+    u0 = PiecewisePolynomial.ZeroOrderHold([0.0, 1.0], np.zeros((2, 2)))
+    design = design_tvlqr(plant, x0, u0)
+    # At the upright the finite-horizon gain approaches the infinite-horizon LQR's.
+    assert np.allclose(design.gain(0.0), lqr.K, rtol=0.05, atol=0.05 * np.abs(lqr.K).max())
+
+
+@pytest.mark.slow
+def test_tvlqr_tracks_the_papaa_plan_through_model_error(saved_plan):
+    """PAPAA (two passive joints): with 5 % heavier links the task-space tracker ends far from
+    upright, while the time-varying LQR along the plan, designed on the nominal model, ends
+    within 0.05 rad; the design's gains are finite along the horizon."""
+    plan = saved_plan("swingup_PAPAA")
+    plant = robots.make_pendulum_plant(plan.pendulum_spec())
+    ref = plan_reference(plant, plan)
+    design = plan_tvlqr(plant, ref)
+    assert design.result.K.start_time() == pytest.approx(0.0)
+    assert design.result.K.end_time() == pytest.approx(plan.duration)
+    assert all(np.all(np.isfinite(design.gain(t))) for t in np.linspace(0, plan.duration, 50))
+    ends = {}
+    for mode in ("task", "tvlqr"):
+        extra = dict(tvlqr=design) if mode == "tvlqr" else {}
+        r = evaluate(plan, mode, mass_scale=1.05, reference=ref, **extra)
+        ends[mode] = r["com_angle_error_at_plan_end"]
+    assert ends["tvlqr"] < 0.05, ends
+    assert ends["task"] > 0.5, ends
