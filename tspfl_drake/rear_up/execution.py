@@ -193,7 +193,11 @@ def build_littledog_execution(
 
 
 def simulate_littledog(
-    rear_up_plan: RearUpPlan, config: RearUpConfig | None = None, *, meshcat=None
+    rear_up_plan: RearUpPlan,
+    config: RearUpConfig | None = None,
+    *,
+    meshcat=None,
+    on_simulator=None,
 ) -> LittleDogLog:
     """Executes the plan on the discrete 3-D LittleDog (see :mod:`tspfl_drake.rear_up`) and
     logs it.
@@ -203,6 +207,7 @@ def simulate_littledog(
       config: settings (PD gains, time step, hold time, feedforward, log period).
       meshcat: an optional ``pydrake.geometry.Meshcat``; a MeshcatVisualizer is added if given
         (this function never starts a Meshcat server itself).
+      on_simulator: called with the Simulator before it advances (a progress monitor).
     """
     ex = build_littledog_execution(rear_up_plan, config, meshcat=meshcat)
     diagram, plant, desired, logger = ex.diagram, ex.plant, ex.desired, ex.logger
@@ -216,6 +221,8 @@ def simulate_littledog(
     else:
         set_littledog_from_sagittal(plant, ctx, rear_up_plan.x[0][:n], rear_up_plan.x[0][n:])
     sim.Initialize()
+    if on_simulator is not None:
+        on_simulator(sim)
     sim.AdvanceTo(t_final)
     log = logger.FindLog(sim.get_context())
     t = np.array(log.sample_times())

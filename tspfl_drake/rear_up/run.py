@@ -75,6 +75,7 @@ def run_rear_up(
     *,
     meshcat=None,
     rear_up_plan: RearUpPlan | None = None,
+    on_simulator=None,
 ) -> RearUpResult:
     """Plans the rear-up, executes it on the 3-D LittleDog, re-simulates it on the sagittal
     plant and reports both (see :mod:`tspfl_drake.rear_up`).
@@ -83,12 +84,13 @@ def run_rear_up(
       config: settings; defaults to :class:`RearUpConfig`.
       meshcat: optional Meshcat for the 3-D run (never started here).
       rear_up_plan: reuse a plan instead of planning.
+      on_simulator: called with the 3-D run's Simulator before it advances.
     Raises:
       NoPathFoundError: the planner found no rear-up (nothing is executed then).
     """
     config = (config or RearUpConfig()).validate()
     rear_up_plan = rear_up_plan or plan_rear_up(config)
-    log = simulate_littledog(rear_up_plan, config, meshcat=meshcat)
+    log = simulate_littledog(rear_up_plan, config, meshcat=meshcat, on_simulator=on_simulator)
     resim = simulate_sagittal(rear_up_plan)
     ws = rear_up_plan.weight_shift
     t1 = ws.end_time if ws is not None else 0.0

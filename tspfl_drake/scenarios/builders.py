@@ -239,7 +239,7 @@ def _build_littledog(sc, e: LittleDogRearUpExperiment, meshcat) -> Built:
         return rear_up.build_littledog_execution(rear_up.plan_rear_up(config), config).diagram
 
     def run(duration, on_simulator=None):
-        result = rear_up.run_rear_up(config, meshcat=meshcat)
+        result = rear_up.run_rear_up(config, meshcat=meshcat, on_simulator=on_simulator)
         keep = result.t <= duration + 1e-9 if duration is not None else slice(None)
         report = dict(result.report)
         report["duration_s"] = float(result.t[keep][-1])

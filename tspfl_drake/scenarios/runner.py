@@ -82,8 +82,12 @@ def run(
         desc=sc.name or path.stem,
         unit="s",
         unit_scale=False,
-        bar_format="{desc}: {n:.2f}/{total:.2f} s simulated [{elapsed}<{remaining}]",
-        disable=not progress or T is None,
+        bar_format=(
+            "{desc}: {n:.2f}/{total:.2f} s simulated [{elapsed}<{remaining}]"
+            if T is not None
+            else "{desc}: {n:.2f} s simulated [{elapsed}]"  # runs to its own end
+        ),
+        disable=not progress,
         file=sys.stderr,
         leave=False,
         mininterval=0.5,
