@@ -52,6 +52,7 @@ HEADER_MARKER = (
 #: Known sections in page order, with what they hold. A name may carry variants
 #: (``<name>/<variant>``), which sort right after it, alphabetically.
 SECTIONS = (
+    ("bench_first_run/main_job", "the first run: the kernel compiles"),
     ("bench_kernel/rollout", "kernel rollouts by chain length, kernel vs MultibodyPlant"),
     ("bench_pfl/cost", "TaskSpacePFL cost per evaluation, real-time factor"),
     ("bench_planner/seeds", "planner success over seeds, per preset"),
