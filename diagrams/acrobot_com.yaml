@@ -1,5 +1,5 @@
 # The paper's Sec. IV: the COM angle as the Acrobot's task output. The paper reports excessive
-# torques and a spinning actuated joint; so do we (within 1-3 s).
+# torques and a spinning actuated joint; so do we.
 name: acrobot_com
 description: "Sec. IV: Acrobot COM-angle tracking (spins)"
 experiment: !TaskTrackingExperiment

@@ -4,7 +4,7 @@
 # the initial guess, 90 % of the torque limit), track plan + tail with a time-varying LQR
 # (Drake's FiniteHorizonLinearQuadraticRegulator along that nominal, final cost the upright
 # LQR's), then switch to the upright LQR where the tail ends. Without the bridge the LQR holds
-# the PAPAA plan's end for 0.09 s; with it, indefinitely (also with ±5 % link masses).
+# the PAPAA plan's end only briefly; with it, for the whole hold (also with heavier links).
 name: swingup_PAPAA_tvlqr
 description: "PAPAA swing-up: plan (diverse), bridge the tail to upright, TVLQR, LQR catch"
 experiment: !SwingupExperiment

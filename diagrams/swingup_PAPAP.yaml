@@ -1,6 +1,6 @@
 # The paper's Sec. VI swing-up of the PAPAP pendulum (three passive joints). Plan in the COM
 # task space with the "papap" preset (diversity pruning with K = 12, a COM-height term in the
-# metric, accurate re-integration of the kept leaves; 6 of seeds 0-19 verified), track
+# metric, accurate re-integration of the kept leaves), track
 # the plan with TS-PFL, then switch to the upright LQR when the plan ends. The catch fails:
 # with passive joints the 2 N m LQR holds only offsets of about 0.02 rad (swingup_PAPAP_tvlqr.yaml
 # bridges the tail to upright first and stays up).

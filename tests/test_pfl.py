@@ -1,4 +1,5 @@
-"""Task spaces and the TaskSpacePFL controller: Theorems 1 and 2 checked on the plant."""
+"""The TaskSpacePFL controller: Theorems 1 and 2 checked on the plant, its special cases, its
+rank policy and its refusal of bad input."""
 
 from __future__ import annotations
 
@@ -83,53 +84,6 @@ def _task_makers(pattern):
         [task_space.ComAngle(p), task_space.TipAngle(p, zero="up")]
     )
     return makers
-
-
-@pytest.mark.parametrize("pattern", PATTERNS)
-def test_task_jacobians_and_bias_match_finite_differences(pattern):
-    plant = robots.make_pendulum_plant(unlimited(pattern))
-    ctx = plant.CreateDefaultContext()
-    rng = np.random.default_rng(1)
-    for name, make in _task_makers(pattern).items():
-        task = make(plant)
-        for _ in range(5):
-            x = random_state(rng, plant)
-            q, v = x[: plant.num_positions()], x[plant.num_positions() :]
-            plant.SetPositionsAndVelocities(ctx, x)
-            y, J, Jdv = task.Eval(plant, ctx)
-            eps = 1e-6
-
-            def at(qq, task=task):
-                plant.SetPositions(ctx, qq)
-                return task.Eval(plant, ctx)
-
-            J_fd = np.column_stack(
-                [(at(q + eps * e)[0] - at(q - eps * e)[0]) / (2 * eps) for e in np.eye(len(q))]
-            )
-            # J̇v = d/dt (J(q(t))) v along q̇ = v.
-            Jdv_fd = (at(q + eps * v)[1] - at(q - eps * v)[1]) @ v / (2 * eps)
-            scale = 1.0 + np.max(np.abs(J))
-            assert np.max(np.abs(J - J_fd)) < 1e-6 * scale, (name, J, J_fd)
-            assert np.max(np.abs(Jdv - Jdv_fd)) < 1e-6 * (1.0 + np.max(np.abs(Jdv))), name
-            plant.SetPositionsAndVelocities(ctx, x)
-
-
-def test_com_angle_convention_and_continuity():
-    plant = robots.make_pendulum_plant("PAAAA")
-    ctx = plant.CreateDefaultContext()
-    task = task_space.ComAngleLength(plant)
-    y, _, _ = task.Eval(plant, ctx)
-    assert y == pytest.approx([-math.pi, 0.5])  # hanging: -π, COM at mid-chain (0.5 m)
-    # Rotate the straight chain through a full swing-up and beyond: y is continuous.
-    prev = None
-    for a in np.linspace(0.0, 2.5 * math.pi, 400):
-        plant.SetPositions(ctx, [a, 0.3 * math.sin(a), 0.0, -0.2, 0.1])
-        th = task.Eval(plant, ctx)[0][0]
-        if prev is not None:
-            assert abs(th - prev) < 0.1
-        prev = th
-    plant.SetPositions(ctx, [math.pi, 0, 0, 0, 0])
-    assert task.Eval(plant, ctx)[0][0] == pytest.approx(0.0)  # upright is 0
 
 
 # ---------------------------------------------------------------------------------------------

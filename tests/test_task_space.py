@@ -1,0 +1,136 @@
+"""Task spaces y = f(q) (tspfl_drake.control.task_space): J and J̇v against finite differences
+on the plant, the angle conventions, and the plant a task was built on."""
+
+import math
+
+import numpy as np
+import pytest
+
+import tspfl_drake
+from tspfl_drake import TaskSpacePFL, robots, task_space
+from tspfl_drake.control import pfl
+from tspfl_drake.control import task_space as control_task_space
+
+PATTERNS = ["PA", "AAAAA", "PAAAA", "PAPAA", "PAPAP"]
+
+
+def unlimited(pattern: str) -> robots.PendulumSpec:
+    """The paper's pendulum without torque limit: Drake would clamp, hiding the identity."""
+    base = robots.acrobot_spec() if pattern == "PA" else robots.paper_pendulum(pattern)
+    return robots.PendulumSpec(
+        pattern=pattern,
+        masses=base.masses,
+        lengths=base.lengths,
+        inertias=base.inertias,
+        torque_limit=math.inf,
+        joint_limit=base.joint_limit,
+    )
+
+
+def random_state(rng, plant):
+    n = plant.num_positions()
+    q = rng.uniform(-2.5, 2.5, n)
+    q[0] = rng.uniform(-math.pi, math.pi)
+    return np.concatenate([q, rng.uniform(-2.0, 2.0, n)])
+
+
+def _task_makers(pattern):
+    makers = {
+        "com_angle_length": task_space.ComAngleLength,
+        "com_angle": task_space.ComAngle,
+        "tip_angle": task_space.TipAngle,
+        "frame_point": lambda p: task_space.FramePoint(p, "link_2", [0.0, 0.0, -0.1]),
+        "actuated": task_space.ActuatedJoints,
+    }
+    if "P" in pattern:
+        makers["passive"] = task_space.PassiveJoints
+    makers["stack"] = lambda p: task_space.StackedTaskSpace(
+        [task_space.ComAngle(p), task_space.TipAngle(p, zero="up")]
+    )
+    return makers
+
+
+@pytest.mark.parametrize("pattern", PATTERNS)
+def test_task_jacobians_and_bias_match_finite_differences(pattern):
+    plant = robots.make_pendulum_plant(unlimited(pattern))
+    ctx = plant.CreateDefaultContext()
+    rng = np.random.default_rng(1)
+    for name, make in _task_makers(pattern).items():
+        task = make(plant)
+        for _ in range(5):
+            x = random_state(rng, plant)
+            q, v = x[: plant.num_positions()], x[plant.num_positions() :]
+            plant.SetPositionsAndVelocities(ctx, x)
+            y, J, Jdv = task.Eval(plant, ctx)
+            eps = 1e-6
+
+            def at(qq, task=task):
+                plant.SetPositions(ctx, qq)
+                return task.Eval(plant, ctx)
+
+            J_fd = np.column_stack(
+                [(at(q + eps * e)[0] - at(q - eps * e)[0]) / (2 * eps) for e in np.eye(len(q))]
+            )
+            # J̇v = d/dt (J(q(t))) v along q̇ = v.
+            Jdv_fd = (at(q + eps * v)[1] - at(q - eps * v)[1]) @ v / (2 * eps)
+            scale = 1.0 + np.max(np.abs(J))
+            assert np.max(np.abs(J - J_fd)) < 1e-6 * scale, (name, J, J_fd)
+            assert np.max(np.abs(Jdv - Jdv_fd)) < 1e-6 * (1.0 + np.max(np.abs(Jdv))), name
+            plant.SetPositionsAndVelocities(ctx, x)
+
+
+def test_com_angle_convention_and_continuity():
+    plant = robots.make_pendulum_plant("PAAAA")
+    ctx = plant.CreateDefaultContext()
+    task = task_space.ComAngleLength(plant)
+    y, _, _ = task.Eval(plant, ctx)
+    assert y == pytest.approx([-math.pi, 0.5])  # hanging: -π, COM at mid-chain (0.5 m)
+    # Rotate the straight chain through a full swing-up and beyond: y is continuous.
+    prev = None
+    for a in np.linspace(0.0, 2.5 * math.pi, 400):
+        plant.SetPositions(ctx, [a, 0.3 * math.sin(a), 0.0, -0.2, 0.1])
+        th = task.Eval(plant, ctx)[0][0]
+        if prev is not None:
+            assert abs(th - prev) < 0.1
+        prev = th
+    plant.SetPositions(ctx, [math.pi, 0, 0, 0, 0])
+    assert task.Eval(plant, ctx)[0][0] == pytest.approx(0.0)  # upright is 0
+
+
+def test_public_names_are_the_control_layers():
+    """tspfl_drake.TaskSpacePFL and tspfl_drake.task_space.* are the classes of the control
+    layer, under the names users import them by."""
+    assert TaskSpacePFL is pfl.TaskSpacePFL is tspfl_drake.TaskSpacePFL
+    for name in task_space.__all__:
+        assert getattr(task_space, name) is getattr(control_task_space, name), name
+    from tspfl_drake.task_space import ComAngleLength  # the module path users write
+
+    assert ComAngleLength is control_task_space.ComAngleLength
+
+
+def test_a_task_built_on_another_plant_is_refused_when_the_controller_is_built():
+    """The same model loaded twice is two plants: the task's frames and bodies belong to the
+    first, so the controller refuses it at construction with a message, not a matmul error at
+    the first evaluation. A user task of the wrong size is refused the same way."""
+    a = robots.make_pendulum_plant("PAAAA")
+    b = robots.make_pendulum_plant("PAAAA")
+    for make in (task_space.ComAngleLength, task_space.TipAngle, task_space.ActuatedJoints):
+        with pytest.raises(ValueError, match="built on another MultibodyPlant"):
+            TaskSpacePFL(b, make(a))
+        with pytest.raises(ValueError, match="built on another MultibodyPlant"):
+            task_space.TaskOutput(b, make(a))
+        TaskSpacePFL(a, make(a))  # its own plant: fine
+    with pytest.raises(ValueError, match="different plants"):
+        task_space.StackedTaskSpace([task_space.ComAngle(a), task_space.TipAngle(b)])
+    wrong = task_space.UserTaskSpace(
+        2, lambda p, c: [0.0, 0.0], lambda p, c: np.zeros((2, 3)), lambda p, c: [0.0, 0.0]
+    )
+    with pytest.raises(ValueError, match="does not fit the plant"):
+        TaskSpacePFL(b, wrong)
+    right = task_space.UserTaskSpace(
+        1,
+        lambda p, c: [p.GetPositions(c)[1]],
+        lambda p, c: np.eye(5)[1:2],
+        lambda p, c: [0.0],
+    )
+    TaskSpacePFL(b, right)  # any plant with 5 velocities
