@@ -15,8 +15,10 @@ import numba
 import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import (
+    BallRpyJoint,
     FixedOffsetFrame,
     JacobianWrtVariable,
     PrismaticJoint,
@@ -36,6 +38,7 @@ from tspfl_drake.robots import (
     make_pendulum_plant,
     paper_pendulum,
 )
+from tspfl_drake.robots.chain import chain_pivot
 
 TOL = 1e-9
 SIGMA_TH = 0.05
@@ -111,6 +114,86 @@ def _pendulum(spec):
     return make
 
 
+def _drake_model(url, limit):
+    """One of Drake's own example models (package://drake/...), with ``limit`` on its actuators
+    unless unlimited."""
+
+    def make(*, unlimited=False):
+        plant = MultibodyPlant(0.0)
+        Parser(plant).AddModels(url=url)
+        if not unlimited:
+            for a in plant.GetJointActuatorIndices():
+                plant.get_joint_actuator(a).set_effort_limit(limit)
+        plant.Finalize()
+        return plant
+
+    return make
+
+
+def cart_pendulum(*, unlimited=False):
+    """A cart on a tilted rail in the x-z plane carrying a 3-link pendulum: a prismatic joint
+    first (with damping and a geared rotor), links joined by revolute joints about ±y, a body
+    welded to the second link at an offset (lumped into it), a base welded to the world away from
+    the origin, joint frames rotated about y and shifted along y (which planar motion ignores)."""
+    rng = np.random.default_rng(3)
+    plant = MultibodyPlant(0.0)
+    base = plant.AddRigidBody("base", SpatialInertia.SolidBoxWithMass(1.0, 0.1, 0.1, 0.1))
+    plant.WeldFrames(plant.world_frame(), base.body_frame(), RigidTransform([0.2, 0.3, 0.1]))
+    cart = plant.AddRigidBody(
+        "cart",
+        SpatialInertia.MakeFromCentralInertia(
+            2.0, [0.02, 0.0, 0.01], RotationalInertia(0.01, 0.02, 0.01)
+        ),
+    )
+    rail = plant.AddFrame(
+        FixedOffsetFrame(
+            "rail", base.body_frame(), RigidTransform(RotationMatrix.MakeYRotation(0.2), [0, 0, 0])
+        )
+    )
+    slide = plant.AddJoint(
+        PrismaticJoint("slide", rail, cart.body_frame(), [1.0, 0.0, 0.0], damping=0.3)
+    )
+    parent, joints = cart.body_frame(), [slide]
+    for i in range(3):
+        m = rng.uniform(0.2, 0.6)
+        body = plant.AddRigidBody(
+            f"link_{i}",
+            SpatialInertia.MakeFromCentralInertia(
+                m, [rng.uniform(-0.03, 0.03), 0.05, -0.15], RotationalInertia(0.01, 0.004, 0.01)
+            ),
+        )
+        F = plant.AddFrame(
+            FixedOffsetFrame(
+                f"F_{i}",
+                parent,
+                RigidTransform(
+                    RotationMatrix.MakeYRotation(rng.uniform(-0.5, 0.5)),
+                    [0.01, 0.04 * i, -0.25 if i else 0.0],
+                ),
+            )
+        )
+        axis = [0.0, -1.0 if i == 1 else 1.0, 0.0]
+        joints.append(
+            plant.AddJoint(RevoluteJoint(f"hinge_{i}", F, body.body_frame(), axis, damping=0.02))
+        )
+        if i == 1:
+            extra = plant.AddRigidBody("extra", SpatialInertia.SolidSphereWithMass(0.3, 0.03))
+            plant.WeldFrames(
+                body.body_frame(),
+                extra.body_frame(),
+                RigidTransform(RotationMatrix.MakeYRotation(0.4), [0.05, 0.0, -0.1]),
+            )
+        parent = body.body_frame()
+    for j in (joints[0], joints[2]):
+        a = plant.AddJointActuator(
+            f"act_{j.name()}", j, effort_limit=math.inf if unlimited else 5.0
+        )
+        a.set_default_rotor_inertia(2e-4)
+        a.set_default_gear_ratio(3.0)
+    plant.Finalize()
+    return plant
+
+
 def _littledog_sagittal(*, unlimited=False):
     """LittleDog's sagittal PAAAA model: links lumped from the 3-D robot, offset COMs, frames
     at the joints with non-collinear link vectors (the rear-up planner's model)."""
@@ -129,6 +212,11 @@ MODELS = {
     "nonuniform10": _pendulum(NONUNIFORM_10),
     "acrobot": _pendulum(acrobot_spec()),
     "generic": generic_chain,
+    "drake_acrobot": _drake_model("package://drake/examples/acrobot/Acrobot.urdf", 8.0),
+    "drake_cart_pole": _drake_model(
+        "package://drake/examples/multibody/cart_pole/cart_pole.sdf", 30.0
+    ),
+    "cart_pendulum": cart_pendulum,
 }
 
 _CACHE: dict = {}
@@ -165,14 +253,30 @@ def set_state(plant, ctx, q, v):
     plant.SetVelocities(ctx, v)
 
 
-def com_task(plant, ctx):
-    """(y, J, J̇v) of y = [COM angle from up, COM distance], from Drake's COM kinematics."""
+def chain_com(plant, ctx, kernel):
+    """(x, z) of the moving chain's COM, its Jacobian and its bias, from Drake's COM of the whole
+    plant: bodies welded to the world do not move, so they shift the position only."""
     W = plant.world_frame()
-    p = plant.CalcCenterOfMassPositionInWorld(ctx)[[0, 2]]
-    Jc = plant.CalcJacobianCenterOfMassTranslationalVelocity(ctx, JacobianWrtVariable.kV, W, W)
-    Jc = Jc[[0, 2]]
-    ac = plant.CalcBiasCenterOfMassTranslationalAcceleration(ctx, JacobianWrtVariable.kV, W, W)
-    ac = ac[[0, 2]]
+    total = plant.CalcTotalMass(ctx)
+    fixed = total - float(kernel.params.mass.sum())
+    p = plant.CalcCenterOfMassPositionInWorld(ctx)
+    J = plant.CalcJacobianCenterOfMassTranslationalVelocity(ctx, JacobianWrtVariable.kV, W, W)
+    a = plant.CalcBiasCenterOfMassTranslationalAcceleration(ctx, JacobianWrtVariable.kV, W, W)
+    p_fixed = np.zeros(3)
+    if fixed > 1e-12:
+        bodies = [plant.GetBodyByName(b).index() for b in kernel.params.world_bodies]
+        p_fixed = plant.CalcSpatialInertia(ctx, W, bodies).get_com()
+    scale = total / (total - fixed)
+    p_chain = (total * p - fixed * p_fixed) / (total - fixed)
+    return p_chain[[0, 2]], scale * J[[0, 2]], scale * a[[0, 2]]
+
+
+def com_task(plant, ctx):
+    """(y, J, J̇v) of y = [COM angle from up, COM distance] of the moving chain about its pivot,
+    from Drake's COM kinematics (:func:`chain_com`)."""
+    kernel = PlanarChainKernel.from_plant(plant)
+    p, Jc, ac = chain_com(plant, ctx, kernel)
+    p = p - chain_pivot(plant)[[0, 2]]
     x, z = p
     r = math.hypot(x, z)
     pd = Jc @ plant.GetVelocities(ctx)
@@ -226,23 +330,20 @@ def test_dynamics_terms_match_plant(name):
     vdot = k.forward_dynamics(q, v, u)
     energy, com2, comv = k.energy_and_com(q, v)
     ctx = plant.CreateDefaultContext()
-    W = plant.world_frame()
     for b in range(q.shape[0]):
         set_state(plant, ctx, q[b], v[b])
         assert_close(M[b], plant.CalcMassMatrix(ctx), what="M")
         # ½ vᵀ M v: CalcKineticEnergy leaves out the rotors' reflected inertia, M includes it.
         e = 0.5 * v[b] @ plant.CalcMassMatrix(ctx) @ v[b] + plant.CalcPotentialEnergy(ctx)
         assert_close(energy[b], e, what="energy")
-        assert_close(com2[b], plant.CalcCenterOfMassPositionInWorld(ctx)[[0, 2]], what="com")
-        vc = plant.CalcCenterOfMassTranslationalVelocityInWorld(ctx)
-        assert_close(comv[b], vc[[0, 2]], what="com velocity")
+        p_com, Jv, a_com = chain_com(plant, ctx, k)
+        assert_close(com2[b], p_com, what="com")
+        assert_close(comv[b], Jv @ v[b], what="com velocity")
         assert_close(cv[b], plant.CalcBiasTerm(ctx), what="C v")
         assert_close(tg[b], plant.CalcGravityGeneralizedForces(ctx), what="tau_g")
-        assert_close(com[b], plant.CalcCenterOfMassPositionInWorld(ctx)[[0, 2]], what="com")
-        J = plant.CalcJacobianCenterOfMassTranslationalVelocity(ctx, JacobianWrtVariable.kV, W, W)
-        assert_close(Jc[b], J[[0, 2]], what="com Jacobian")
-        a = plant.CalcBiasCenterOfMassTranslationalAcceleration(ctx, JacobianWrtVariable.kV, W, W)
-        assert_close(ac[b], a[[0, 2]], what="com bias")
+        assert_close(com[b], p_com, what="com")
+        assert_close(Jc[b], Jv, what="com Jacobian")
+        assert_close(ac[b], a_com, what="com bias")
         plant.get_actuation_input_port().FixValue(ctx, u[b])
         assert_close(vdot[b], plant.EvalTimeDerivatives(ctx).CopyToVector()[k.n :], what="vdot")
 
@@ -562,12 +663,16 @@ def _rod(plant, name):
 @pytest.mark.parametrize(
     "build, match",
     [
-        (lambda p: _rod(p, "free"), "velocities"),
+        (lambda p: _rod(p, "free"), "floating base"),
         (
             lambda p: p.AddJoint(
-                PrismaticJoint("slide", p.world_frame(), _rod(p, "b").body_frame(), [0, 0, 1])
+                PrismaticJoint("slide", p.world_frame(), _rod(p, "b").body_frame(), [0, 1, 0])
             ),
-            "prismatic",
+            "slides along",
+        ),
+        (
+            lambda p: p.AddJoint(BallRpyJoint("ball", p.world_frame(), _rod(p, "b").body_frame())),
+            "is a ball_rpy joint",
         ),
         (
             lambda p: p.AddJoint(
@@ -603,16 +708,22 @@ def _rod(plant, name):
             ),
             "out of the x-z plane",
         ),
-        (
-            lambda p: p.AddJoint(
-                RevoluteJoint(
-                    "off",
-                    p.AddFrame(FixedOffsetFrame("F", p.world_frame(), RigidTransform([0, 0.1, 0]))),
-                    _rod(p, "b").body_frame(),
-                    [0, 1, 0],
-                )
-            ),
-            "y offset",
+        (  # a welded body carrying two moving joints is a branch too
+            lambda p: [
+                p.WeldFrames(p.world_frame(), _rod(p, "base").body_frame()),
+                [
+                    p.AddJoint(
+                        RevoluteJoint(
+                            f"j{i}",
+                            p.GetBodyByName("base").body_frame(),
+                            _rod(p, f"b{i}").body_frame(),
+                            [0, 1, 0],
+                        )
+                    )
+                    for i in range(2)
+                ],
+            ],
+            "'base' carry the moving joints",
         ),
     ],
 )
@@ -624,3 +735,65 @@ def test_rejects_non_planar_chains(build, match):
 def test_rejects_unfinalized_plant():
     with pytest.raises(NotPlanarChainError, match="not finalized"):
         PlanarChainKernel.from_plant(MultibodyPlant(0.0))
+
+
+#: Linear tasks y = C q per model: collocated (the actuated coordinates), non-collocated (the
+#: passive ones), and a fixed combination (a pole's absolute angle on a cart).
+LINEAR_TASKS = [
+    ("PAAAA", np.eye(5)[[1, 3]]),
+    ("PAPAA", np.eye(5)[[0]]),
+    ("drake_acrobot", np.eye(2)[[1]]),
+    ("drake_acrobot", np.eye(2)[[0]]),
+    ("drake_cart_pole", np.eye(2)[[0]]),
+    ("drake_cart_pole", np.eye(2)[[1]]),
+    ("cart_pendulum", np.array([[0.0, 1.0, -1.0, 0.0], [1.0, 0.0, 0.0, 0.0]])),
+]
+
+
+@pytest.mark.parametrize("name, C", LINEAR_TASKS, ids=lambda x: x if isinstance(x, str) else "")
+def test_pfl_linear_task_gives_the_commanded_acceleration(name, C):
+    """Theorem 1 for y = C q: the plant under the kernel's torque has C v̇ = v wherever σ_min of
+    J̄ is above the threshold; Theorem 2's null-space term changes the torque, not C v̇."""
+    plant, k = model(name, unlimited=True)
+    q, v, _ = random_states(k, 6, seed=5, q_scale=1.2, v_scale=1.5)
+    p = C.shape[0]
+    V = np.random.default_rng(8).uniform(-2, 2, (3, p))
+    ref = np.random.default_rng(9).uniform(-1, 1, (6, len(k.actuated_indices)))
+    tau, sig = k.pfl_linear_task(q, v, V, C, 1e-3)
+    tau_ns, sig_ns = k.pfl_linear_task(q, v, V, C, 1e-3, q2dd_ref=ref)
+    np.testing.assert_array_equal(sig, sig_ns)
+    ctx = plant.CreateDefaultContext()
+    checked = 0
+    for b in range(len(q)):
+        if not sig[b] > 1e-3:
+            continue
+        checked += 1
+        for a in range(len(V)):
+            for t in (tau, tau_ns):
+                set_state(plant, ctx, q[b], v[b])
+                plant.get_actuation_input_port().FixValue(ctx, t[b, a])
+                vdot = plant.EvalTimeDerivatives(ctx).CopyToVector()[k.n :]
+                assert_close(C @ vdot, V[a], tol=1e-8, what=f"{name}: C vdot = v")
+    assert checked >= 3
+    if len(k.actuated_indices) > p:
+        assert np.max(np.abs(tau - tau_ns)) > 1e-6  # the null space is used
+
+
+def test_pfl_linear_task_integrate_matches_the_plant_under_the_same_law():
+    """The re-evaluated TS-PFL rollout of a cart-pole (non-collocated: the pole) is the plant's
+    own RK4 under TS-PFL at every stage (PlantRollout with the same task)."""
+    from tspfl_drake.control.task_space import UserTaskSpace
+    from tspfl_drake.planning.rollout import PlantRollout
+
+    plant, k = model("drake_cart_pole", unlimited=True)
+    C = np.eye(2)[[1]]
+    task = UserTaskSpace(
+        1, lambda p, c: C @ p.GetPositions(c), lambda p, c: C, lambda p, c: np.zeros(1)
+    )
+    ref = PlantRollout(plant, dt=0.1, substeps=4, sigma_threshold=1e-3, task=task)
+    q, v, _ = random_states(k, 3, seed=12, q_scale=1.0, v_scale=1.0)
+    Vsel = np.array([[0.5], [-1.0], [2.0]])
+    fast = k.pfl_linear_task_integrate(q, v, Vsel, C, 0.1, 4, 1e-3)
+    slow = ref.step_pfl(q, v, Vsel)
+    for a, b in zip(fast[:3], slow[:3]):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)

@@ -20,6 +20,12 @@ class ModelParameterError(TspflError, ValueError):
     """A link parameter (mass, length, inertia, ...) is non-positive, non-finite or mis-sized."""
 
 
+class NotPlanarChainError(TspflError, ValueError):
+    """A plant is not a planar serial chain (revolute joints about ±y, prismatic joints in the
+    x-z plane, welds), which the planner's kernel and the polar task spaces need; the message
+    names the joint or body."""
+
+
 class NoActuatorsError(TspflError, ValueError):
     """A plant has no actuators where a controller or planner needs at least one."""
 

@@ -45,12 +45,25 @@ class RolloutModel:
 
 
 class KernelRollout(RolloutModel):
-    """Fast batched rollouts of a planar chain (parameters read from the plant)."""
+    """Fast batched rollouts of a planar chain (parameters read from the plant).
+
+    ``task`` is the TS-PFL task of :meth:`torques` and :meth:`step_pfl`: None for the COM angle
+    + distance about the pivot (p = 2), or a matrix C (p x n, p = 1 or 2) for y = C q.
+    """
 
     def __init__(
-        self, plant, *, dt: float, substeps: int, sigma_threshold: float = DEFAULT_SIGMA_THRESHOLD
+        self,
+        plant,
+        *,
+        dt: float,
+        substeps: int,
+        sigma_threshold: float = DEFAULT_SIGMA_THRESHOLD,
+        task=None,
     ):
         self.kernel = PlanarChainKernel.from_plant(plant)
+        self.task = None if task is None else self.kernel._task_matrix(task)
+        #: Task dimension p: the width of the commands V.
+        self.p = 2 if self.task is None else self.task.shape[0]
         self.dt, self.substeps, self.sigma_threshold = float(dt), int(substeps), sigma_threshold
         self.n = plant.num_positions()
         self.num_actuators = plant.num_actuators()
@@ -61,25 +74,38 @@ class KernelRollout(RolloutModel):
         self.position_upper = plant.GetPositionUpperLimits()
 
     def torques(self, q, v, V, q2dd_ref=None):
+        if self.task is not None:
+            return self.kernel.pfl_linear_task(q, v, V, self.task, self.sigma_threshold, q2dd_ref)
         return self.kernel.pfl_com_task(q, v, V, self.sigma_threshold, q2dd_ref)
 
     def step(self, q, v, u):
         return self.kernel.integrate(q, v, u, self.dt, self.substeps)
 
     def step_pfl(self, q, v, Vsel):
+        if self.task is not None:
+            return self.kernel.pfl_linear_task_integrate(
+                q, v, Vsel, self.task, self.dt, self.substeps, self.sigma_threshold
+            )
         return self.kernel.pfl_com_task_integrate(
             q, v, Vsel, self.dt, self.substeps, self.sigma_threshold
         )
 
 
 class PlantRollout(RolloutModel):
-    """Reference rollouts through the MultibodyPlant (slow: one context call per evaluation)."""
+    """Reference rollouts through the MultibodyPlant (slow: one context call per evaluation);
+    ``task`` is any TaskSpace (default: ComAngleLength)."""
 
     def __init__(
-        self, plant, *, dt: float, substeps: int, sigma_threshold: float = DEFAULT_SIGMA_THRESHOLD
+        self,
+        plant,
+        *,
+        dt: float,
+        substeps: int,
+        sigma_threshold: float = DEFAULT_SIGMA_THRESHOLD,
+        task=None,
     ):
         self.plant = plant
-        self.terms = PlantTerms(plant, ComAngleLength(plant))
+        self.terms = PlantTerms(plant, task if task is not None else ComAngleLength(plant))
         self.dt, self.substeps, self.sigma_threshold = float(dt), int(substeps), sigma_threshold
         self.n = plant.num_positions()
         self.num_actuators = plant.num_actuators()

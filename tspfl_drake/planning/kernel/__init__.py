@@ -64,9 +64,10 @@ Every batch element is independent and the batch is split into fixed chunks over
 so results do not depend on the number of threads or their scheduling.
 """
 
-from tspfl_drake.planning.kernel.blocks import COM_RADIUS_EPS, PLANAR_TOL
+from tspfl_drake.planning.kernel.blocks import COM_RADIUS_EPS
 from tspfl_drake.planning.kernel.chain import ChainParameters, NotPlanarChainError
 from tspfl_drake.planning.kernel.core import PlanarChainKernel
+from tspfl_drake.robots.chain import PLANAR_TOL
 
 __all__ = [
     "COM_RADIUS_EPS",

@@ -13,6 +13,7 @@ from numba.core.errors import NumbaPerformanceWarning
 
 from tspfl_drake.planning.kernel.blocks import (
     _CHUNK,
+    _E0,
     _GX,
     _GZ,
     _ICM,
@@ -98,7 +99,7 @@ def _com_state_rows(lo, hi, q, v, prm, sc, out):
             jz += w[_RLZ, i]
             jvx += om * w[_RLZ, i]
             jvz -= om * w[_RLX, i]
-        out[b, 0] = ke - (px * sc[_GX] + pz * sc[_GZ])
+        out[b, 0] = ke - (px * sc[_GX] + pz * sc[_GZ]) + sc[_E0]
         out[b, 1] = px / mt
         out[b, 2] = pz / mt
         out[b, 3] = vx / mt

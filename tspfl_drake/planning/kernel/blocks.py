@@ -16,8 +16,6 @@ from numba import njit
 
 #: Below this fraction of the chain's reach the COM distance r counts as zero (task singular).
 COM_RADIUS_EPS = 1e-9
-#: Tolerance for "is planar" checks on rotations (unitless) and offsets (relative to reach).
-PLANAR_TOL = 1e-12
 #: Batch elements per parallel work item (a scratch workspace is allocated per item).
 _CHUNK = 32
 
@@ -26,8 +24,9 @@ _CHUNK = 32
 _S, _GAM, _LX, _LZ, _DX, _DZ, _MASS, _MSUF, _ICM, _REFL, _DAMP = range(11)
 _NPRM = 11
 # Entries of the scalar parameter vector `sc`.
-_J0X, _J0Z, _GX, _GZ, _MTOT, _REPS = range(6)
-_NSC = 6
+# _E0: the potential energy of the bodies welded to the world (a constant of the plant's energy).
+_J0X, _J0Z, _GX, _GZ, _MTOT, _REPS, _E0 = range(7)
+_NSC = 7
 # Rows of the per-link workspace `w` (shape (_NW, n)).
 _RDX, _RDZ, _RLX, _RLZ, _AX, _AZ, _HX, _HZ, _IC, _OM, _U0, _U1, _U2, _DI, _UI = range(15)
 _NW = 15
@@ -371,8 +370,8 @@ def _pfl_node(
     _gen_forces(v, prm, sc, w, 1.0, -1.0, 1.0, h)
     _com_terms(v, prm, sc, w, pc, Jc)
     # Task Jacobian jt (2 x n) and bias (c0, c1) = J̇v by the chain rule through atan2 / norm.
-    x = pc[0]
-    z = pc[1]
+    x = pc[0] - sc[_J0X]  # the COM from the chain's pivot
+    z = pc[1] - sc[_J0Z]
     r2 = x * x + z * z
     r = math.sqrt(r2)
     jv0 = 0.0

@@ -21,6 +21,7 @@ from tspfl_drake.planning.kernel.blocks import (
     _DAMP,
     _DX,
     _DZ,
+    _E0,
     _GAM,
     _GX,
     _GZ,
@@ -39,9 +40,16 @@ from tspfl_drake.planning.kernel.blocks import (
     _S,
     COM_RADIUS_EPS,
 )
-from tspfl_drake.planning.kernel.chain import (
-    ChainParameters,
-    _read_chain,
+from tspfl_drake.planning.kernel.chain import PRISMATIC, ChainParameters, read_planar_chain
+from tspfl_drake.planning.kernel.general import (
+    TASK_COM,
+    TASK_LINEAR,
+    _gcom_state_batch,
+    _gforward_batch,
+    _gintegrate_batch,
+    _gpfl_batch,
+    _gpfl_integrate_batch,
+    _gterms_batch,
 )
 
 
@@ -70,19 +78,26 @@ def _as_batch(name: str, x, width: int) -> np.ndarray:
 
 
 class PlanarChainKernel:
-    """Batched, compiled dynamics of a planar revolute chain read from a MultibodyPlant.
+    """Batched, compiled dynamics of a planar serial chain read from a MultibodyPlant.
 
     Build with :meth:`from_plant`. Every method takes batches (B rows) of float64 states in the
     plant's velocity order and returns float64 arrays; see :mod:`tspfl_drake.planning.kernel`
-    for the mathematics. Results are deterministic (independent of the thread count).
+    for the mathematics. Chains of revolute joints run the O(n) recursions of
+    :mod:`~tspfl_drake.planning.kernel.blocks`; a chain with a prismatic joint, and every linear
+    task, run :mod:`~tspfl_drake.planning.kernel.general`. Results are deterministic
+    (independent of the thread count).
     """
 
     def __init__(self, params: ChainParameters, joint_names: tuple[str, ...] = ()):
         p = params
         n = p.mass.shape[0]
         self.params = p
-        self.joint_names = tuple(joint_names)
+        self.joint_names = tuple(joint_names) or tuple(p.joint_names)
         self.n = n
+        #: True when some joint is prismatic: every call runs the general path.
+        self.general = bool(np.any(p.joint_type == PRISMATIC))
+        self._typ = np.ascontiguousarray(p.joint_type, dtype=np.int64).copy()
+        self._sl = _fresh(p.slide_axis)
         B = p.actuation_matrix
         self.num_actuators = B.shape[1]
         actuated = np.any(B != 0.0, axis=1)
@@ -116,6 +131,7 @@ class PlanarChainKernel:
         sc[_GX], sc[_GZ] = p.gravity
         sc[_MTOT] = p.mass.sum()
         sc[_REPS] = COM_RADIUS_EPS * max(reach, 1e-300)
+        sc[_E0] = p.fixed_potential_energy
         self._sc = sc
         self._bmat = _fresh(B)
         self._qlo = _fresh(p.position_lower)
@@ -130,8 +146,8 @@ class PlanarChainKernel:
           NotPlanarChainError: the plant is not a serial chain of revolute joints about ±y with
             every frame in the x-z plane, has other force elements, PD actuators, ...
         """
-        params, chain = _read_chain(plant, context)
-        return cls(params, tuple(j.name() for j in chain))
+        params = read_planar_chain(plant, context)
+        return cls(params, params.joint_names)
 
     # -- dynamics terms (for checks and the planner's bookkeeping) ---------------------------
 
@@ -150,7 +166,10 @@ class PlanarChainKernel:
         tg = np.empty((nb, self.n))
         pc = np.empty((nb, 4))
         Jc = np.empty((nb, 2, self.n))
-        _run(_terms_batch, q, v, self._prm, self._sc, M, cv, tg, pc, Jc)
+        if self.general:
+            _run(_gterms_batch, q, v, self._prm, self._typ, self._sl, self._sc, M, cv, tg, pc, Jc)
+        else:
+            _run(_terms_batch, q, v, self._prm, self._sc, M, cv, tg, pc, Jc)
         return M, cv, tg, pc, Jc
 
     def mass_matrix(self, q) -> np.ndarray:
@@ -189,7 +208,10 @@ class PlanarChainKernel:
         """
         q, v = self._qv(q, v)
         out = np.empty((q.shape[0], 5))
-        _run(_com_state_batch, q, v, self._prm, self._sc, out)
+        if self.general:
+            _run(_gcom_state_batch, q, v, self._prm, self._typ, self._sl, self._sc, out)
+        else:
+            _run(_com_state_batch, q, v, self._prm, self._sc, out)
         return out[:, 0], out[:, 1:3], out[:, 3:5]
 
     # -- forward dynamics and rollouts --------------------------------------------------------
@@ -211,7 +233,16 @@ class PlanarChainKernel:
         """
         q, v, u = self._qvu(q, v, u)
         out = np.empty_like(q)
-        _run(_forward_dynamics_batch, q, v, u, self._prm, self._sc, self._bmat, self._elim, out)
+        if self.general:
+            _run(
+                _gforward_batch,
+                *(q, v, u, self._prm, self._typ, self._sl, self._sc, self._bmat, self._elim, out),
+            )
+        else:
+            _run(
+                _forward_dynamics_batch,
+                *(q, v, u, self._prm, self._sc, self._bmat, self._elim, out),
+            )
         return out
 
     @staticmethod
@@ -237,23 +268,12 @@ class PlanarChainKernel:
         qo = np.empty_like(q)
         vo = np.empty_like(v)
         ok = np.empty(q.shape[0], dtype=np.bool_)
-        _run(
-            _integrate_batch,
-            q,
-            v,
-            u,
-            dt,
-            substeps,
-            self._prm,
-            self._sc,
-            self._bmat,
-            self._elim,
-            self._qlo,
-            self._qhi,
-            qo,
-            vo,
-            ok,
-        )
+        limits = (self._bmat, self._elim, self._qlo, self._qhi, qo, vo, ok)
+        if self.general:
+            _run(_gintegrate_batch, q, v, u, dt, substeps, self._prm, self._typ, self._sl, self._sc,
+                 *limits)  # fmt: skip
+        else:
+            _run(_integrate_batch, q, v, u, dt, substeps, self._prm, self._sc, *limits)
         return qo, vo, ok
 
     # -- TS-PFL with the COM angle + distance task --------------------------------------------
@@ -297,22 +317,13 @@ class PlanarChainKernel:
                 raise ValueError(
                     f"q2dd_ref must have one row per state, got {R.shape} for {q.shape}"
                 )
-        _run(
-            _pfl_batch,
-            q,
-            v,
-            V,
-            R,
-            use_ref,
-            self._prm,
-            self._sc,
-            self.passive_indices,
-            self.actuated_indices,
-            self._b2p,
-            s,
-            tau,
-            sig,
-        )
+        node = (self.passive_indices, self.actuated_indices, self._b2p, s, tau, sig)
+        if self.general:
+            C = np.zeros((2, self.n))
+            _run(_gpfl_batch, q, v, V, R, use_ref, self._prm, self._typ, self._sl, self._sc,
+                 TASK_COM, C, *node)  # fmt: skip
+        else:
+            _run(_pfl_batch, q, v, V, R, use_ref, self._prm, self._sc, *node)
         return tau, sig
 
     def pfl_com_task_integrate(self, q, v, Vsel, dt: float, substeps: int, sigma_threshold: float):
@@ -347,25 +358,69 @@ class PlanarChainKernel:
         vo = np.empty_like(v)
         ok = np.empty(q.shape[0], dtype=np.bool_)
         ratio = np.empty(q.shape[0])
-        _run(
-            _pfl_integrate_batch,
-            q,
-            v,
-            Vsel,
-            dt,
-            substeps,
-            self._prm,
-            self._sc,
-            self.passive_indices,
-            self.actuated_indices,
-            self._b2p,
-            s,
-            self._elim,
-            self._qlo,
-            self._qhi,
-            qo,
-            vo,
-            ok,
-            ratio,
-        )
+        node = (self.passive_indices, self.actuated_indices, self._b2p, s, self._elim)
+        out = (self._qlo, self._qhi, qo, vo, ok, ratio)
+        if self.general:
+            C = np.zeros((2, self.n))
+            _run(_gpfl_integrate_batch, q, v, Vsel, dt, substeps, self._prm, self._typ, self._sl,
+                 self._sc, TASK_COM, C, *node, *out)  # fmt: skip
+        else:
+            _run(_pfl_integrate_batch, q, v, Vsel, dt, substeps, self._prm, self._sc, *node, *out)
+        return qo, vo, ok, ratio
+
+    # -- TS-PFL with a linear task y = C q ------------------------------------------------------
+
+    def _task_matrix(self, C) -> np.ndarray:
+        C = np.array(C, dtype=np.float64, order="C", ndmin=2)
+        if C.ndim != 2 or C.shape[1] != self.n or C.shape[0] not in (1, 2):
+            raise ValueError(
+                f"a linear task C must have 1 or 2 rows of {self.n} entries, got {np.shape(C)}"
+            )
+        if not np.all(np.isfinite(C)):
+            raise ValueError("a linear task C must be finite")
+        return C
+
+    def pfl_linear_task(self, q, v, V, C, sigma_threshold: float, q2dd_ref=None):
+        """TS-PFL torques for the task y = C q (Theorem 1; C of 1 or 2 rows, constant, so
+        J = C and J̇v = 0): collocated PFL with C selecting the actuated coordinates,
+        non-collocated with the passive ones, or any fixed combination (a pole's absolute
+        angle). As :meth:`pfl_com_task` otherwise; V has one column per row of C."""
+        s = self._check_pfl(sigma_threshold)
+        C = self._task_matrix(C)
+        q, v = self._qv(q, v)
+        V = _as_batch("V", V, C.shape[0])
+        tau = np.empty((q.shape[0], V.shape[0], self.num_actuators))
+        sig = np.empty(q.shape[0])
+        if q2dd_ref is None:
+            R, use_ref = np.zeros((q.shape[0], len(self.actuated_indices))), False
+        else:
+            R, use_ref = _as_batch("q2dd_ref", q2dd_ref, len(self.actuated_indices)), True
+            if R.shape[0] != q.shape[0]:
+                raise ValueError(
+                    f"q2dd_ref must have one row per state, got {R.shape} for {q.shape}"
+                )
+        node = (self.passive_indices, self.actuated_indices, self._b2p, s, tau, sig)
+        _run(_gpfl_batch, q, v, V, R, use_ref, self._prm, self._typ, self._sl, self._sc,
+             TASK_LINEAR, C, *node)  # fmt: skip
+        return tau, sig
+
+    def pfl_linear_task_integrate(
+        self, q, v, Vsel, C, dt: float, substeps: int, sigma_threshold: float
+    ):
+        """As :meth:`pfl_com_task_integrate`, for the task y = C q."""
+        s = self._check_pfl(sigma_threshold)
+        C = self._task_matrix(C)
+        q, v = self._qv(q, v)
+        Vsel = _as_batch("Vsel", Vsel, C.shape[0])
+        if Vsel.shape[0] != q.shape[0]:
+            raise ValueError(f"Vsel must have one row per state, got {Vsel.shape} for {q.shape}")
+        dt, substeps = self._steps(dt, substeps)
+        qo = np.empty_like(q)
+        vo = np.empty_like(v)
+        ok = np.empty(q.shape[0], dtype=np.bool_)
+        ratio = np.empty(q.shape[0])
+        node = (self.passive_indices, self.actuated_indices, self._b2p, s, self._elim)
+        out = (self._qlo, self._qhi, qo, vo, ok, ratio)
+        _run(_gpfl_integrate_batch, q, v, Vsel, dt, substeps, self._prm, self._typ, self._sl,
+             self._sc, TASK_LINEAR, C, *node, *out)  # fmt: skip
         return qo, vo, ok, ratio
