@@ -11,7 +11,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import DiagramBuilder
 
 from tspfl_drake import robots, task_space
-from tspfl_drake.control import PlantTerms, TaskSpacePFL
+from tspfl_drake.control import PlantTerms, TaskSpacePFL, solve_tspfl
 from tspfl_drake.errors import NoActuatorsError, NonFiniteStateError, RankLossError
 
 PATTERNS = ["PA", "AAAAA", "PAAAA", "PAPAA", "PAPAP"]
@@ -327,3 +327,137 @@ def test_bad_gains_and_overflow_raise_instead_of_nan_torques():
     ctrl.GetInputPort("v_desired").FixValue(ctx, [1.0])
     with pytest.raises(NonFiniteTorqueError, match="Jdotv"):
         ctrl.GetOutputPort("actuation").Eval(ctx)
+
+
+# ---------------------------------------------------------------------------------------------
+# The solver's paths (the unrolled double ones and the general one) against the formula in
+# numpy, for every split, task dimension and rank state.
+
+
+def _numpy_tspfl(M, h, actuated, B_act, J, Jdv, v, ref, alpha, threshold):
+    """The docstring's formula with numpy's SVD and solves."""
+    a, p_ = actuated, ~actuated
+    M11, M12 = M[np.ix_(p_, p_)], M[np.ix_(p_, a)]
+    M21, M22 = M[np.ix_(a, p_)], M[np.ix_(a, a)]
+    X = np.linalg.solve(M11, np.column_stack([M12, h[p_]])) if p_.any() else np.zeros((0, 1))
+    X12, y1 = X[:, :-1], X[:, -1]
+    Jbar = J[:, a] - J[:, p_] @ X12 if p_.any() else J[:, a]
+    rhs = v - Jdv + (J[:, p_] @ y1 if p_.any() else 0.0)
+    p, l_ = Jbar.shape
+    sigma = np.linalg.svd(Jbar, compute_uv=False)[p - 1] if l_ >= p else 0.0
+    lam2 = 0.0 if sigma >= threshold else threshold**2 * (1 - (sigma / threshold) ** 2)
+    pinv = Jbar.T @ np.linalg.inv(Jbar @ Jbar.T + lam2 * np.eye(p))
+    q2dd = pinv @ rhs + alpha * (np.eye(l_) - pinv @ Jbar) @ ref
+    q1dd = -(X12 @ q2dd + y1) if p_.any() else np.zeros(0)
+    return np.linalg.solve(B_act, M21 @ q1dd + M22 @ q2dd + h[a]), q2dd, sigma, lam2
+
+
+@pytest.mark.parametrize("split", ["PA", "AA", "PAAAA", "AAAAA", "PAPAA", "APAA", "PPPAAA"])
+@pytest.mark.parametrize("p", [1, 2, 3])
+@pytest.mark.parametrize("rank", ["full", "damped"])
+def test_solver_paths_match_the_numpy_formula(split, p, rank):
+    """The list solver (its scalar, unrolled and general paths, chosen by the split and p)
+    gives the formula's torque, q̈2, σ_min, λ² and effort ratio, damped or not, with the
+    null-space term and a non-unit actuation matrix."""
+    actuated = np.array([c == "A" for c in split])
+    nv, l_ = len(split), int(actuated.sum())
+    rng = np.random.default_rng([ord(c) for c in f"{split}{p}{rank}"])
+    B_act = np.diag(rng.uniform(0.5, 2.0, l_)) if split == "PPPAAA" else np.eye(l_)
+    damped = 0
+    for _ in range(20):
+        R = rng.normal(size=(nv, nv))
+        M = R @ R.T + nv * np.eye(nv)
+        h, J = rng.normal(size=nv), rng.normal(size=(p, nv))
+        if rank == "damped":  # J̄ nearly rank deficient: its last row nearly a combination
+            J[-1] = J[:-1].sum(axis=0) + 1e-3 * rng.normal(size=nv) if p > 1 else 3e-3 * J[0]
+        Jdv, v, ref = rng.normal(size=p), rng.normal(size=p), rng.normal(size=l_)
+        r = solve_tspfl(
+            M,
+            h,
+            actuated,
+            B_act,
+            J,
+            Jdv,
+            v,
+            q2dd_ref=ref,
+            alpha=0.7,
+            effort_limits=np.full(l_, 3.0),
+        )
+        u, q2dd, sigma, lam2, ratio = r.u, r.q2dd, r.sigma_min, r.damping**2, r.effort_ratio
+        u_np, q2dd_np, sigma_np, lam2_np = _numpy_tspfl(
+            M, h, actuated, B_act, J, Jdv, v, ref, 0.7, 1e-2
+        )
+        scale = 1.0 + np.max(np.abs(u_np))
+        assert np.max(np.abs(np.array(u) - u_np)) < 1e-9 * scale
+        assert np.max(np.abs(np.array(q2dd) - q2dd_np)) < 1e-9 * (1 + np.max(np.abs(q2dd_np)))
+        assert sigma == pytest.approx(sigma_np, rel=1e-9, abs=1e-14)
+        assert lam2 == pytest.approx(lam2_np, rel=1e-7, abs=1e-16)
+        assert ratio == pytest.approx(np.max(np.abs(u_np)) / 3.0, rel=1e-9)
+        damped += lam2 > 0.0
+    if rank == "damped" or l_ < p:  # (l < p: J̄ cannot have rank p)
+        assert damped >= 15
+    else:
+        assert damped <= 2
+
+
+@pytest.mark.parametrize("split, p", [("PA", 1), ("PAAAA", 2), ("PAPAA", 2)])
+def test_solver_paths_refuse_nan_and_rank_loss(split, p):
+    """Each path (scalar, unrolled, general) names the non-finite term and, under the "raise"
+    policy, raises RankLossError on a rank-deficient J̄."""
+    from tspfl_drake.errors import NonFiniteTorqueError
+
+    actuated = np.array([c == "A" for c in split])
+    nv, l_ = len(split), int(actuated.sum())
+    rng = np.random.default_rng(0)
+    R = rng.normal(size=(nv, nv))
+    terms = dict(M=R @ R.T + nv * np.eye(nv), h=rng.normal(size=nv), J=rng.normal(size=(p, nv)))
+    terms["Jdotv"] = rng.normal(size=p)
+    for name in terms:
+        bad = {k: v.copy() for k, v in terms.items()}
+        bad[name].flat[-1] = np.nan
+        with pytest.raises(NonFiniteTorqueError, match=rf"{name} has non-finite"):
+            solve_tspfl(
+                *(bad[k] for k in ("M", "h")),
+                actuated,
+                np.eye(l_),
+                bad["J"],
+                bad["Jdotv"],
+                np.ones(p),
+            )
+    singular = {k: v.copy() for k, v in terms.items()}
+    singular["J"][:, actuated] = 0.0
+    singular["J"][:, ~actuated] = 0.0
+    with pytest.raises(RankLossError, match="σ_min"):
+        solve_tspfl(
+            singular["M"],
+            singular["h"],
+            actuated,
+            np.eye(l_),
+            singular["J"],
+            singular["Jdotv"],
+            np.ones(p),
+            rank_policy="raise",
+        )
+
+
+def test_outputs_follow_a_state_written_in_place():
+    """Overwriting the fixed state in place invalidates every output: the torque (solved in
+    its own port), the diagnostics (from the solution cache entry) and y, ẏ equal those of a
+    fresh context at each new state, whichever is read first."""
+    plant = robots.make_pendulum_plant(unlimited("PAPAA"))
+    ctrl = TaskSpacePFL(plant, task_space.ComAngleLength(plant))
+    ctx = ctrl.CreateDefaultContext()
+    ctrl.GetInputPort("v_desired").FixValue(ctx, [0.5, -1.0])
+    rng = np.random.default_rng(8)
+    fixed = ctrl.GetInputPort("state").FixValue(ctx, random_state(rng, plant))
+    names = ("actuation", "q2dd", "sigma_min", "effort_ratio", "y", "ydot")
+    for k in range(6):
+        x = random_state(rng, plant)
+        fixed.GetMutableData().get_mutable_value().SetFromVector(x)
+        fresh = ctrl.CreateDefaultContext()
+        ctrl.GetInputPort("v_desired").FixValue(fresh, [0.5, -1.0])
+        ctrl.GetInputPort("state").FixValue(fresh, x)
+        order = names if k % 2 else names[::-1]
+        for name in order:
+            port = ctrl.GetOutputPort(name)
+            assert np.array_equal(port.Eval(ctx), port.Eval(fresh)), name

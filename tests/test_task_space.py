@@ -134,3 +134,45 @@ def test_a_task_built_on_another_plant_is_refused_when_the_controller_is_built()
         lambda p, c: [0.0],
     )
     TaskSpacePFL(b, right)  # any plant with 5 velocities
+
+
+@pytest.mark.parametrize("pattern", ["PA", "PAPAA"])
+def test_tasks_rebuilt_on_the_autodiff_plant_differentiate_to_their_own_jacobians(pattern):
+    """task.ForPlant(plant.ToAutoDiffXd()), evaluated with derivatives with respect to the
+    state, gives the double task's values, ∂y/∂q = J, ∂y/∂v = 0 and (∂(J v)/∂q) v = J̇v:
+    a check of J and J̇v without differences. The list evaluation equals the array one."""
+    from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoDiff
+
+    plant = robots.make_pendulum_plant(unlimited(pattern))
+    plant_ad = plant.ToAutoDiffXd()
+    ctx, ctx_ad = plant.CreateDefaultContext(), plant_ad.CreateDefaultContext()
+    n = plant.num_positions()
+    rng = np.random.default_rng(4)
+    for name, make in _task_makers(pattern).items():
+        task = make(plant)
+        task_ad = task.ForPlant(plant_ad)
+        assert task.plant is plant and task_ad.plant is plant_ad and type(task_ad) is type(task)
+        for _ in range(3):
+            x = random_state(rng, plant)
+            plant.SetPositionsAndVelocities(ctx, x)
+            y, J, Jdv = task.Eval(plant, ctx)
+            lists = task.EvalLists(plant, ctx, x[:n].tolist(), x[n:].tolist())
+            for a, b in zip((y, J, Jdv), lists, strict=True):
+                assert np.array_equal(a, np.array(b)), name
+            x_ad = InitializeAutoDiff(x).ravel()
+            plant_ad.SetPositionsAndVelocities(ctx_ad, x_ad)
+            y_ad, J_ad, Jdv_ad = task_ad.Eval(plant_ad, ctx_ad)
+            scale = 1.0 + np.max(np.abs(J))
+            assert np.max(np.abs(ExtractValue(y_ad).ravel() - y)) < 1e-12 * (1 + np.abs(y).max())
+            dy = ExtractGradient(np.asarray(y_ad, dtype=object))
+            assert np.max(np.abs(dy[:, :n] - J)) < 1e-12 * scale, name
+            assert np.max(np.abs(dy[:, n:])) < 1e-12 * scale, name
+            ydot_ad = np.asarray(J_ad, dtype=object) @ x_ad[n:]
+            if np.asarray(J_ad).dtype != object:  # a constant Jacobian: J̇v = 0
+                assert np.array_equal(Jdv, np.zeros(task.p)), name
+                continue
+            Jdv_ad_from_d = ExtractGradient(ydot_ad)[:, :n] @ x[n:]
+            assert np.max(np.abs(Jdv_ad_from_d - Jdv)) < 1e-10 * (1 + np.abs(Jdv).max()), name
+            assert np.max(np.abs(ExtractValue(Jdv_ad).ravel() - Jdv)) < 1e-12 * (
+                1 + np.abs(Jdv).max()
+            )

@@ -10,6 +10,11 @@ upright multiple of 2π is caught, and clamps its torque to the actuators' effor
 Passive joints make the linearization underactuated: :func:`upright_lqr` reports the dimension
 of its controllable subspace (:func:`controllability_rank`, a staircase iteration) so a user
 sees before simulating whether LQR can stabilize the pattern at all.
+
+:class:`BalanceController` and :class:`TimeSwitch` are templated over double and AutoDiffXd
+(``BalanceController_[T]``, ``TimeSwitch_[T]``), so a closed loop holding them can be
+linearized. Their branches (the angle wrap, the torque clamp, the switching time) are taken on
+the values; a clamped torque has zero derivative. They have no symbolic form.
 """
 
 from __future__ import annotations
@@ -18,12 +23,16 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from pydrake.autodiffutils import AutoDiffXd
 from pydrake.systems.controllers import LinearQuadraticRegulator
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import LeafSystem_
 from pydrake.systems.primitives import Linearize
+from pydrake.systems.scalar_conversion import TemplateSystem
 
+from tspfl_drake.control.scalars import value_of
 from tspfl_drake.control.task_space import ComAngleLength
 from tspfl_drake.robots.actuation import require_actuators
+from tspfl_drake.robots.chain import REVOLUTE, read_planar_chain
 
 
 @dataclass
@@ -54,9 +63,11 @@ class UprightLqr:
 
 
 def upright_state(plant) -> np.ndarray:
-    """x* of a planar chain whose zero angles hang down: base joint at π, others 0, at rest."""
+    """x* of a planar chain whose zero configuration hangs straight down: the first revolute
+    joint (the pendulum's base; after a cart's slider on a cart-pole) at π, every other
+    coordinate 0, at rest."""
     x = np.zeros(plant.num_multibody_states())
-    x[0] = math.pi
+    x[int(np.flatnonzero(read_planar_chain(plant).joint_type == REVOLUTE)[0])] = math.pi
     return x
 
 
@@ -144,64 +155,111 @@ def upright_lqr(plant, *, q_weight: float = 10.0, v_weight: float = 1.0, r_weigh
 
 
 def wrapped_error(x: np.ndarray, x_star: np.ndarray, n: int) -> np.ndarray:
-    """x − x* with the n angle errors wrapped to [-π, π)."""
+    """x − x* with the n angle errors wrapped to [-π, π).
+
+    For an object array (AutoDiffXd) the wrap adds the multiple of 2π chosen on the value, so
+    the derivatives are those of x − x*."""
+    if np.asarray(x).dtype == object:
+        e = np.asarray(x) - x_star
+        for i in range(n):
+            ev = value_of(e[i])
+            e[i] = e[i] + ((ev + math.pi) % (2 * math.pi) - math.pi - ev)
+        return e
     e = np.asarray(x, float) - x_star
     e[:n] = (e[:n] + math.pi) % (2 * math.pi) - math.pi
     return e
 
 
-class BalanceController(LeafSystem):
-    """u = clamp(−K wrap(x − x*), ±effort limit): LQR balance at the upright pose.
-
-    .. pydrake_system::
-
-        name: BalanceController
-        input_ports:
-        - state
-        output_ports:
-        - actuation
-    """
-
-    def __init__(self, lqr: UprightLqr):
-        super().__init__()
-        self._lqr = lqr
-        self._n = lqr.x_star.size // 2
-        self._state = self.DeclareVectorInputPort("state", lqr.x_star.size)
-        self.DeclareVectorOutputPort("actuation", lqr.K.shape[0], self._calc)
-
-    def _calc(self, context, output):
-        e = wrapped_error(self._state.Eval(context), self._lqr.x_star, self._n)
-        lim = self._lqr.effort_limits
-        output.SetFromVector(np.clip(-self._lqr.K @ e, -lim, lim))
+def _clamp(u: np.ndarray, limit: np.ndarray) -> np.ndarray:
+    """u clamped to ±limit; an object array is clamped by value (a clamped entry is constant)."""
+    if u.dtype != object:
+        return np.clip(u, -limit, limit)
+    out = u.copy()
+    for i, (ui, li) in enumerate(zip(u, limit, strict=True)):
+        if abs(value_of(ui)) > li:
+            out[i] = math.copysign(float(li), value_of(ui))
+    return out
 
 
-class TimeSwitch(LeafSystem):
-    """Passes ``before`` until ``t_switch`` (s), then ``after``: plan tracking, then balance.
+@TemplateSystem.define("BalanceController_", T_list=(float, AutoDiffXd))
+def BalanceController_(T):
+    class Impl(LeafSystem_[T]):
+        """u = clamp(−K wrap(x − x*), ±effort limit): LQR balance at the upright pose.
 
-    .. pydrake_system::
+        ``BalanceController_[T]`` for double and AutoDiffXd; the wrap and the clamp are taken
+        on the values (a clamped torque is constant). No Expression form: the clamp needs a
+        value.
 
-        name: TimeSwitch
-        input_ports:
-        - before
-        - after
-        output_ports:
-        - output
-    """
+        .. pydrake_system::
 
-    def __init__(self, size: int, t_switch: float):
-        super().__init__()
-        self._t = float(t_switch)
-        self._before = self.DeclareVectorInputPort("before", size)
-        self._after = self.DeclareVectorInputPort("after", size)
-        self.DeclareVectorOutputPort("output", BasicVector(size), self._calc)
+            name: BalanceController
+            input_ports:
+            - state
+            output_ports:
+            - actuation
+        """
 
-    @property
-    def t_switch(self) -> float:
-        return self._t
+        def _construct(self, lqr: UprightLqr, converter=None):
+            LeafSystem_[T].__init__(self, converter=converter)
+            self._lqr = lqr
+            self._n = lqr.x_star.size // 2
+            self._state = self.DeclareVectorInputPort("state", lqr.x_star.size)
+            self.DeclareVectorOutputPort("actuation", lqr.K.shape[0], self._calc)
 
-    def _calc(self, context, output):
-        port = self._before if context.get_time() < self._t else self._after
-        output.SetFromVector(port.Eval(context))
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, other._lqr, converter=converter)
+
+        def _calc(self, context, output):
+            e = wrapped_error(self._state.Eval(context), self._lqr.x_star, self._n)
+            output.SetFromVector(_clamp(-self._lqr.K @ e, self._lqr.effort_limits))
+
+    return Impl
+
+
+BalanceController = BalanceController_[None]
+
+
+@TemplateSystem.define("TimeSwitch_", T_list=(float, AutoDiffXd))
+def TimeSwitch_(T):
+    class Impl(LeafSystem_[T]):
+        """Passes ``before`` until ``t_switch`` (s), then ``after``: plan tracking, then balance.
+
+        ``TimeSwitch_[T]`` for double and AutoDiffXd (the switch is taken on the time's value);
+        no Expression form: a symbolic time has no value to compare.
+
+        .. pydrake_system::
+
+            name: TimeSwitch
+            input_ports:
+            - before
+            - after
+            output_ports:
+            - output
+        """
+
+        def _construct(self, size: int, t_switch: float, converter=None):
+            LeafSystem_[T].__init__(self, converter=converter)
+            self._size = int(size)
+            self._t = float(t_switch)
+            self._before = self.DeclareVectorInputPort("before", self._size)
+            self._after = self.DeclareVectorInputPort("after", self._size)
+            self.DeclareVectorOutputPort("output", self._size, self._calc)
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, other._size, other._t, converter=converter)
+
+        @property
+        def t_switch(self) -> float:
+            return self._t
+
+        def _calc(self, context, output):
+            port = self._before if value_of(context.get_time()) < self._t else self._after
+            output.SetFromVector(port.Eval(context))
+
+    return Impl
+
+
+TimeSwitch = TimeSwitch_[None]
 
 
 def com_angle_error(plant, xs: np.ndarray) -> np.ndarray:

@@ -13,25 +13,59 @@ the joints' sense (a point at angle φ and distance r from the pivot sits at
 against a reference that is itself continuous in q (the mass-weighted mean of the links'
 absolute angles, i.e. sums of joint angles), so ``y`` stays continuous along a swing-up and a
 tracking error never jumps by 2π. J and J̇v do not depend on the wrapping.
+
+Scalar types. A task evaluates on a plant of any of Drake's scalar types: ``float``,
+``AutoDiffXd`` and ``Expression`` (the arrays are then numpy object arrays).
+:meth:`TaskSpace.ForPlant` builds the same task on another plant of the same model, typically
+the plant's own scalar conversion (``plant.ToAutoDiffXd()``); that is how a converted
+:class:`TaskOutput` or ``TaskSpacePFL`` gets its task. Outside double the polar tasks unwrap
+atan2 as θ = atan2 − 2π ⌊(atan2 − reference + π) / 2π⌋, the double wrap written with a floor:
+a constant under AutoDiffXd, so the angle's derivatives are atan2's, and Drake's symbolic floor
+under Expression. Build a polar task on the double plant: reading the chain needs it.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable, Sequence
+from operator import mul
 
 import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import atan2 as _atan2
+from pydrake.math import floor as _floor
+from pydrake.math import sqrt as _sqrt
+from pydrake.multibody.plant import MultibodyPlant_
 from pydrake.multibody.tree import Frame, JacobianWrtVariable, RevoluteJoint
-from pydrake.systems.framework import LeafSystem
+from pydrake.symbolic import Expression, if_then_else
+from pydrake.systems.framework import LeafSystem_, ValueProducer
+from pydrake.systems.scalar_conversion import TemplateSystem
 
+from tspfl_drake.control.scalars import scalar_type, value_of, values_of
 from tspfl_drake.robots.actuation import actuated_velocity_mask
 
 _TWO_PI = 2.0 * math.pi
+_KV = JacobianWrtVariable.kV
+#: Below this squared distance (m²) of the point from the pivot a polar task's angle is
+#: undefined: J and J̇v are zeros there (rank loss, never NaN).
+_POLAR_R2_EPS = 1e-24
 
 
 def _wrap(a: float) -> float:
     """Wraps an angle to [-π, π)."""
     return (a + math.pi) % _TWO_PI - math.pi
+
+
+def _as_array(values, plant, shape) -> np.ndarray:
+    """A user's values as an array of the plant's scalar (float, else object)."""
+    dtype = float if isinstance(plant, MultibodyPlant_[float]) else object
+    return np.asarray(values, dtype=dtype).reshape(shape)
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
 
 
 class TaskSpace:
@@ -46,12 +80,39 @@ class TaskSpace:
     plant = None
 
     def Eval(self, plant, context) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Returns ``(y, J, Jdotv)`` at the plant context (J is p x nv, wrt v)."""
+        """Returns ``(y, J, Jdotv)`` at the plant context (J is p x nv, wrt v).
+
+        The arrays may be read-only and shared between calls (a constant Jacobian); copy them
+        before writing into them."""
         raise NotImplementedError
+
+    def EvalAt(self, plant, context, q, v) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`Eval` at a context already set to positions ``q`` and velocities ``v``.
+
+        A controller that has just written (q, v) into the context passes them along so the
+        task need not read them back; the default ignores them."""
+        return self.Eval(plant, context)
+
+    def EvalLists(self, plant, context, q: list, v: list) -> tuple[list, list, list]:
+        """:meth:`EvalAt` with q, v and the result as Python lists (J as a list of rows): for a
+        caller that computes in Python floats, where converting small arrays back and forth
+        costs more than the arithmetic. The lists may be shared between calls: do not modify
+        them."""
+        y, J, Jdotv = self.EvalAt(plant, context, np.asarray(q), np.asarray(v))
+        return np.asarray(y).tolist(), np.asarray(J).tolist(), np.asarray(Jdotv).tolist()
 
     def EvalY(self, plant, context) -> np.ndarray:
         """Only y (subclasses may override with something cheaper)."""
         return self.Eval(plant, context)[0]
+
+    def ForPlant(self, plant) -> TaskSpace:
+        """The same task built on ``plant``, another MultibodyPlant of the same model: usually
+        the plant's scalar-converted copy (``plant.ToAutoDiffXd()``), whose frames and bodies
+        have the same indices. A converted controller needs it to evaluate its task."""
+        raise NotImplementedError(
+            f"{type(self).__name__} does not implement ForPlant(plant), so a system using it "
+            "cannot be scalar-converted"
+        )
 
 
 def _chain_from_world(plant):
@@ -93,42 +154,85 @@ def _chain_from_world(plant):
     return X_WP.translation(), np.array(rows), bodies
 
 
-def _polar(d, ddot_J, dbias, v, *, zero: str, reference: float):
-    """Polar coordinates y = [θ, r] of a planar vector d = (x, z) from the pivot, J and J̇v.
+def _polar(x: float, z: float, J_d, b_d, v: list, *, up: bool, reference: float, rows):
+    """Polar coordinates y = [θ, r] of a planar vector d = (x, z) from the pivot, J and J̇v, as
+    Python lists (J as rows).
 
     Args:
-      d: (x, z) of the point relative to the pivot, in m.
-      ddot_J: (2, nv) Jacobian of d wrt v;  dbias: (2,) its J̇v;  v: generalized velocities.
-      zero: "down" (joint-like) or "up" (minus π).
+      x, z: the point relative to the pivot, in m.
+      J_d: (3, nv) Jacobian of the point's world position wrt v (the y row is not used);
+        b_d: (3,) its J̇v;  v: generalized velocities.
+      up: the angle is measured from up (minus π) instead of joint-like from down.
       reference: a continuous angle near the result, for unwrapping atan2.
+      rows: which of (θ, r) to return.
 
     At r = 0 (point on the pivot) the angle is undefined: J and J̇v are zeros (rank loss,
-    never NaN). The second-order terms:
+    never NaN). With the gradient G = ∂(θ, r)/∂(x, z) = [[z, -x] / r², [x, z] / r], J = G J_d
+    and the second-order terms
 
     θ̈ = (z ẍ − x z̈)/r² − 2 θ̇ ṙ / r and r̈ = (x ẍ + z z̈)/r + r θ̇², with ẍ = J_x v̇ + b_x.
     """
-    x, z = float(d[0]), float(d[1])
     r2 = x * x + z * z
     r = math.sqrt(r2)
-    raw = math.atan2(-x, -z)
-    theta = reference + _wrap(raw - reference)
-    if zero == "up":
+    theta = reference + _wrap(math.atan2(-x, -z) - reference)
+    if up:
         theta -= math.pi
-    y = np.array([theta, r])
-    nv = ddot_J.shape[1]
-    J = np.zeros((2, nv))
-    Jdv = np.zeros(2)
-    if r2 < 1e-24:
-        return y, J, Jdv
-    Jx, Jz = ddot_J[0], ddot_J[1]
-    J[0] = (z * Jx - x * Jz) / r2
-    J[1] = (x * Jx + z * Jz) / r
-    thetadot = float(J[0] @ v)
-    rdot = float(J[1] @ v)
-    bx, bz = float(dbias[0]), float(dbias[1])
-    Jdv[0] = (z * bx - x * bz) / r2 - 2.0 * thetadot * rdot / r
-    Jdv[1] = (x * bx + z * bz) / r + r * thetadot * thetadot
-    return y, J, Jdv
+    if r2 < _POLAR_R2_EPS:
+        y = (theta, r)
+        return [y[i] for i in rows], [[0.0] * len(v) for _ in rows], [0.0 for _ in rows]
+    # In Python floats: for a few velocities numpy's per-call cost exceeds the arithmetic.
+    Jx, _, Jz = J_d.tolist()
+    ax, az, bx_, bz_ = z / r2, -x / r2, x / r, z / r
+    J0 = [ax * a + az * b for a, b in zip(Jx, Jz)]
+    J1 = [bx_ * a + bz_ * b for a, b in zip(Jx, Jz)]
+    thetadot, rdot = sum(map(mul, J0, v)), sum(map(mul, J1, v))
+    bx, _, bz = b_d.tolist()
+    Jdv0 = (z * bx - x * bz) / r2 - 2.0 * thetadot * rdot / r
+    Jdv1 = (x * bx + z * bz) / r + r * thetadot * thetadot
+    if rows == (0, 1):
+        return [theta, r], [J0, J1], [Jdv0, Jdv1]
+    if rows == (0,):
+        return [theta], [J0], [Jdv0]
+    return [r], [J1], [Jdv1]
+
+
+def _polar_generic(x, z, J_d, b_d, v, *, up: bool, reference, rows):
+    """:func:`_polar` for AutoDiffXd and Expression, on object arrays. The unwrapping is
+    θ = raw − 2π ⌊(raw − reference + π) / 2π⌋: the floor is a constant under AutoDiffXd (θ's
+    derivatives are atan2's) and Drake's symbolic floor under Expression, where the r = 0
+    case is an ``if_then_else`` instead of a branch."""
+    r2 = x * x + z * z
+    raw = _atan2(-x, -z)
+    theta = raw - _TWO_PI * _floor((raw - reference + math.pi) / _TWO_PI)
+    if up:
+        theta = theta - math.pi
+    symbolic = isinstance(r2, Expression)
+    if not symbolic and value_of(r2) < _POLAR_R2_EPS:
+        y = (theta, _sqrt(r2) if value_of(r2) > 0.0 else 0.0 * r2)
+        p = len(rows)
+        return (
+            np.array([y[i] for i in rows], dtype=object),
+            np.zeros((p, J_d.shape[1])),
+            np.zeros(p),
+        )
+    r = _sqrt(r2)
+    # In Python arithmetic: numpy's object loops would report stale floating-point flags.
+    Jx, Jz, vl = list(J_d[0]), list(J_d[2]), list(v)
+    ax, az, bx_, bz_ = z / r2, -x / r2, x / r, z / r
+    J = ([ax * a + az * b for a, b in zip(Jx, Jz)], [bx_ * a + bz_ * b for a, b in zip(Jx, Jz)])
+    thetadot, rdot = sum(map(mul, J[0], vl)), sum(map(mul, J[1], vl))
+    bx, bz = b_d[0], b_d[2]
+    Jdv = (
+        (z * bx - x * bz) / r2 - 2.0 * thetadot * rdot / r,
+        (x * bx + z * bz) / r + r * thetadot * thetadot,
+    )
+    y = (theta, r)
+    if symbolic:  # zeros on the pivot, as the double branch
+        on_pivot = r2 < _POLAR_R2_EPS
+        zero = Expression(0.0)
+        J = tuple([if_then_else(on_pivot, zero, e) for e in row] for row in J)
+        Jdv = tuple(if_then_else(on_pivot, zero, e) for e in Jdv)
+    return tuple(np.array([part[i] for i in rows], dtype=object) for part in (y, J, Jdv))
 
 
 class _PolarTask(TaskSpace):
@@ -137,21 +241,56 @@ class _PolarTask(TaskSpace):
     def __init__(self, plant, *, zero: str, rows: Sequence[int]):
         if zero not in ("up", "down"):
             raise ValueError(f"zero must be 'up' or 'down', got {zero!r}")
-        self.plant = plant
+        self._bind(plant)
         self._zero = zero
-        self._rows = list(rows)
+        self._up = zero == "up"
+        self._rows = tuple(rows)
         self.p = len(self._rows)
-        self._pivot, self._abs_rows, self._bodies = _chain_from_world(plant)
+        pivot, self._abs_rows, self._bodies = _chain_from_world(plant)
+        self._pivot = values_of(pivot)
+        self._px, self._pz = float(self._pivot[0]), float(self._pivot[2])
+
+    def _bind(self, plant) -> None:
+        """Takes ``plant`` as the plant to evaluate on (its world frame, its scalar type)."""
+        T = scalar_type(plant)
+        self.plant = plant
+        self._float = T is float
         self._world = plant.world_frame()
 
-    def _point(self, plant, context):
-        """(p_WP - pivot) in x,z, its Jacobian (2, nv) and bias (2,); and an angle reference."""
+    def ForPlant(self, plant):
+        """The same task on another plant of the same model: the chain read from this task's
+        plant (pivot, absolute-angle rows, bodies by index) is kept."""
+        new = copy.copy(self)
+        new._bind(plant)
+        new._bodies = [plant.get_body(b.index()) for b in self._bodies]
+        return new
+
+    def _point(self, plant, context, q):
+        """World position (3,) of the point, its Jacobian (3, nv) and bias (3,), and an angle
+        reference near the point's angle (a linear function of q, of q's scalar type)."""
         raise NotImplementedError
 
     def Eval(self, plant, context):
-        d, Jd, bd, ref = self._point(plant, context)
-        y, J, Jdv = _polar(d, Jd, bd, plant.GetVelocities(context), zero=self._zero, reference=ref)
-        return y[self._rows], J[self._rows], Jdv[self._rows]
+        return self.EvalAt(
+            plant, context, plant.GetPositions(context), plant.GetVelocities(context)
+        )
+
+    def EvalAt(self, plant, context, q, v):
+        if self._float:
+            y, J, Jdv = self.EvalLists(plant, context, q.tolist(), v.tolist())
+            return np.array(y), np.array(J), np.array(Jdv)
+        p_W, J_d, b_d, ref = self._point(plant, context, q)
+        x, z = p_W[0] - self._px, p_W[2] - self._pz
+        return _polar_generic(x, z, J_d, b_d, v, up=self._up, reference=ref, rows=self._rows)
+
+    def EvalLists(self, plant, context, q, v):
+        if not self._float:
+            return super().EvalLists(plant, context, q, v)
+        p_W, J_d, b_d, ref = self._point(plant, context, q)
+        x, _, z = p_W.tolist()
+        return _polar(
+            x - self._px, z - self._pz, J_d, b_d, v, up=self._up, reference=ref, rows=self._rows
+        )
 
 
 class ComAngleLength(_PolarTask):
@@ -167,21 +306,16 @@ class ComAngleLength(_PolarTask):
     def __init__(self, plant, *, zero: str = "up"):
         super().__init__(plant, zero=zero, rows=(0, 1))
         ctx = plant.CreateDefaultContext()
-        self._masses = np.array([b.get_mass(ctx) for b in self._bodies])
+        self._masses = values_of([b.get_mass(ctx) for b in self._bodies])
+        # The unwrapping reference, the mass-weighted mean absolute angle, is linear in q.
+        self._ref_weights = ((self._masses @ self._abs_rows) / float(self._masses.sum())).tolist()
 
-    def _point(self, plant, context):
+    def _point(self, plant, context, q):
         W = self._world
         p_WCm = plant.CalcCenterOfMassPositionInWorld(context)
-        J = plant.CalcJacobianCenterOfMassTranslationalVelocity(
-            context, JacobianWrtVariable.kV, W, W
-        )
-        b = plant.CalcBiasCenterOfMassTranslationalAcceleration(
-            context, JacobianWrtVariable.kV, W, W
-        )
-        d = (p_WCm - self._pivot)[[0, 2]]
-        ref = float(self._masses @ (self._abs_rows @ plant.GetPositions(context)))
-        ref /= float(self._masses.sum())
-        return d, J[[0, 2]], b[[0, 2]], ref
+        J = plant.CalcJacobianCenterOfMassTranslationalVelocity(context, _KV, W, W)
+        b = plant.CalcBiasCenterOfMassTranslationalAcceleration(context, _KV, W, W)
+        return p_WCm, J, b, sum(map(mul, self._ref_weights, q))
 
 
 class ComAngle(ComAngleLength):
@@ -191,7 +325,7 @@ class ComAngle(ComAngleLength):
 
     def __init__(self, plant, *, zero: str = "up"):
         super().__init__(plant, zero=zero)
-        self._rows = [0]
+        self._rows = (0,)
         self.p = 1
 
 
@@ -211,20 +345,20 @@ class TipAngle(_PolarTask):
         self._F = plant.GetFrameByName(frame) if isinstance(frame, str) else frame
         body = self._F.body()
         idx = [b.index() for b in self._bodies].index(body.index())
-        self._ref_row = self._abs_rows[idx]
+        self._ref_row = self._abs_rows[idx].tolist()
         self._p_FT = np.zeros(3)
 
-    def _point(self, plant, context):
+    def ForPlant(self, plant):
+        new = super().ForPlant(plant)
+        new._F = plant.get_frame(self._F.index())
+        return new
+
+    def _point(self, plant, context, q):
         W, F = self._world, self._F
-        p_WT = plant.CalcPointsPositions(context, F, self._p_FT, W).ravel()
-        J = plant.CalcJacobianTranslationalVelocity(
-            context, JacobianWrtVariable.kV, F, self._p_FT, W, W
-        )
-        b = plant.CalcBiasTranslationalAcceleration(
-            context, JacobianWrtVariable.kV, F, self._p_FT, W, W
-        ).ravel()
-        ref = float(self._ref_row @ plant.GetPositions(context))
-        return (p_WT - self._pivot)[[0, 2]], J[[0, 2]], b[[0, 2]], ref
+        p_WT = plant.CalcPointsPositions(context, F, self._p_FT, W)[:, 0]
+        J = plant.CalcJacobianTranslationalVelocity(context, _KV, F, self._p_FT, W, W)
+        b = plant.CalcBiasTranslationalAcceleration(context, _KV, F, self._p_FT, W, W)[:, 0]
+        return p_WT, J, b, sum(map(mul, self._ref_row, q))
 
 
 class _JointSelection(TaskSpace):
@@ -235,10 +369,25 @@ class _JointSelection(TaskSpace):
             raise ValueError("joint-coordinate tasks need q̇ = v (no quaternion floating base)")
         self.p = len(self._idx)
         self.names = tuple(f"{label}_{i}" for i in self._idx)
-        self._J = np.eye(plant.num_velocities())[self._idx]
+        # Constant: shared, read-only, between evaluations.
+        self._J = _read_only(np.eye(plant.num_velocities())[self._idx])
+        self._Jdv = _read_only(np.zeros(self.p))
+        self._idx_list = self._idx.tolist()
+        self._J_rows, self._Jdv_list = self._J.tolist(), self._Jdv.tolist()
+
+    def ForPlant(self, plant):
+        new = copy.copy(self)  # the same coordinates of the same model
+        new.plant = plant
+        return new
 
     def Eval(self, plant, context):
-        return plant.GetPositions(context)[self._idx], self._J.copy(), np.zeros(self.p)
+        return plant.GetPositions(context)[self._idx], self._J, self._Jdv
+
+    def EvalAt(self, plant, context, q, v):
+        return q[self._idx], self._J, self._Jdv
+
+    def EvalLists(self, plant, context, q, v):
+        return [q[i] for i in self._idx_list], self._J_rows, self._Jdv_list
 
 
 class ActuatedJoints(_JointSelection):
@@ -266,16 +415,15 @@ class FramePoint(TaskSpace):
         self.p = 2
         self.names = (f"{self._F.name()}_x", f"{self._F.name()}_z")
 
+    def ForPlant(self, plant):
+        return FramePoint(plant, plant.get_frame(self._F.index()), self._p_FP)
+
     def Eval(self, plant, context):
         F, W = self._F, self._W
-        p = plant.CalcPointsPositions(context, F, self._p_FP, W).ravel()
-        J = plant.CalcJacobianTranslationalVelocity(
-            context, JacobianWrtVariable.kV, F, self._p_FP, W, W
-        )
-        b = plant.CalcBiasTranslationalAcceleration(
-            context, JacobianWrtVariable.kV, F, self._p_FP, W, W
-        )
-        return p[[0, 2]], J[[0, 2]], b.ravel()[[0, 2]]
+        p = plant.CalcPointsPositions(context, F, self._p_FP, W)[:, 0]
+        J = plant.CalcJacobianTranslationalVelocity(context, _KV, F, self._p_FP, W, W)
+        b = plant.CalcBiasTranslationalAcceleration(context, _KV, F, self._p_FP, W, W)[:, 0]
+        return p[[0, 2]], J[[0, 2]], b[[0, 2]]
 
 
 class StackedTaskSpace(TaskSpace):
@@ -292,8 +440,26 @@ class StackedTaskSpace(TaskSpace):
         self.p = sum(t.p for t in self._tasks)
         self.names = tuple(n for t in self._tasks for n in t.names)
 
+    def ForPlant(self, plant):
+        return StackedTaskSpace([t.ForPlant(plant) for t in self._tasks])
+
     def Eval(self, plant, context):
-        parts = [t.Eval(plant, context) for t in self._tasks]
+        return self._stack([t.Eval(plant, context) for t in self._tasks])
+
+    def EvalAt(self, plant, context, q, v):
+        return self._stack([t.EvalAt(plant, context, q, v) for t in self._tasks])
+
+    def EvalLists(self, plant, context, q, v):
+        y, J, Jdv = [], [], []
+        for t in self._tasks:
+            a, b, c = t.EvalLists(plant, context, q, v)
+            y += a
+            J += b
+            Jdv += c
+        return y, J, Jdv
+
+    @staticmethod
+    def _stack(parts):
         return (
             np.concatenate([p[0] for p in parts]),
             np.vstack([p[1] for p in parts]),
@@ -303,6 +469,10 @@ class StackedTaskSpace(TaskSpace):
 
 class UserTaskSpace(TaskSpace):
     """A task space from callables, each taking ``(plant, context)``.
+
+    The callables receive the plant they are evaluated on; for a scalar-converted controller
+    that is the converted plant, so they must then compute with its scalar type (plant calls
+    and numpy arithmetic, no ``float()``).
 
     Args:
       p: output dimension.
@@ -324,49 +494,91 @@ class UserTaskSpace(TaskSpace):
         self._f, self._jac, self._jdv = f, jacobian, jdotv
         self.names = tuple(names) if names else tuple(f"y_{i}" for i in range(self.p))
 
+    def ForPlant(self, plant):
+        return self  # built on no plant: evaluated on whichever it is given
+
     def Eval(self, plant, context):
-        y = np.asarray(self._f(plant, context), dtype=float).reshape(self.p)
-        J = np.asarray(self._jac(plant, context), dtype=float).reshape(
-            self.p, plant.num_velocities()
-        )
-        Jdv = np.asarray(self._jdv(plant, context), dtype=float).reshape(self.p)
+        p, nv = self.p, plant.num_velocities()
+        y = _as_array(self._f(plant, context), plant, p)
+        J = _as_array(self._jac(plant, context), plant, (p, nv))
+        Jdv = _as_array(self._jdv(plant, context), plant, p)
         return y, J, Jdv
 
 
-class TaskOutput(LeafSystem):
-    """y = f(q) and ẏ = J(q) q̇ of a task, as a system (for logging the true task output).
+@TemplateSystem.define("TaskOutput_")
+def TaskOutput_(T):
+    class Impl(LeafSystem_[T]):
+        """y = f(q) and ẏ = J(q) q̇ of a task, as a system (for logging the true task output).
 
-    .. pydrake_system::
+        Templated over the scalar type (``TaskOutput_[T]``; ``TaskOutput`` is the double one):
+        a converted copy converts its plant with the plant's own scalar conversion and builds
+        its task on it with :meth:`TaskSpace.ForPlant`. Symbolic works for the tasks without a
+        value-dependent branch (joint, frame-point and user tasks).
 
-        name: TaskOutput
-        input_ports:
-        - state
-        output_ports:
-        - y
-        - ydot
-    """
+        .. pydrake_system::
 
-    def __init__(self, plant, task: TaskSpace):
-        super().__init__()
-        check_task_plant(task, plant, "TaskOutput")
-        self._plant, self._task = plant, task
-        self._ctx = plant.CreateDefaultContext()
-        self._nq = plant.num_positions()
-        self._state = self.DeclareVectorInputPort("state", plant.num_multibody_states())
-        self.DeclareVectorOutputPort("y", task.p, self._calc_y)
-        self.DeclareVectorOutputPort("ydot", task.p, self._calc_ydot)
+            name: TaskOutput
+            input_ports:
+            - state
+            output_ports:
+            - y
+            - ydot
+        """
 
-    def _eval(self, context):
-        x = self._state.Eval(context)
-        self._plant.SetPositionsAndVelocities(self._ctx, x)
-        y, J, _ = self._task.Eval(self._plant, self._ctx)
-        return y, J @ x[self._nq :]
+        def _construct(self, plant, task: TaskSpace, converter=None):
+            LeafSystem_[T].__init__(self, converter=converter)
+            if not isinstance(plant, MultibodyPlant_[T]):
+                raise TypeError(f"TaskOutput_[{T.__name__}] needs a MultibodyPlant_[{T.__name__}]")
+            check_task_plant(task, plant, "TaskOutput")
+            self._plant, self._task = plant, task
+            self._ctx = plant.CreateDefaultContext()
+            self._nq = plant.num_positions()
+            self._state = self.DeclareVectorInputPort("state", plant.num_multibody_states())
+            self._terms = self.DeclareCacheEntry(
+                description="task y, ydot",
+                value_producer=ValueProducer(
+                    allocate=AbstractValue.Make(object()).Clone, calc=self._calc_terms
+                ),
+                prerequisites_of_calc={self._state.ticket()},
+            )
+            terms = {self._terms.ticket()}
+            self.DeclareVectorOutputPort("y", task.p, self._calc_y, terms)
+            self.DeclareVectorOutputPort("ydot", task.p, self._calc_ydot, terms)
 
-    def _calc_y(self, context, output):
-        output.SetFromVector(self._eval(context)[0])
+        def _construct_copy(self, other, converter=None):
+            plant = other._plant.ToScalarType[T]()
+            Impl._construct(self, plant, other._task.ForPlant(plant), converter=converter)
 
-    def _calc_ydot(self, context, output):
-        output.SetFromVector(self._eval(context)[1])
+        @property
+        def plant(self):
+            return self._plant
+
+        @property
+        def task(self) -> TaskSpace:
+            return self._task
+
+        def _calc_terms(self, context, abstract_value):
+            x = self._state.Eval(context)
+            self._plant.SetPositionsAndVelocities(self._ctx, x)
+            q, v = x[: self._nq], x[self._nq :]
+            y, J, _ = self._task.EvalAt(self._plant, self._ctx, q, v)
+            if T is float:
+                ydot = J @ v
+            else:  # in Python: numpy's object loops report stale floating-point flags
+                vl = v.tolist()
+                ydot = [sum(map(mul, row, vl)) for row in np.asarray(J).tolist()]
+            abstract_value.set_value((y, ydot))
+
+        def _calc_y(self, context, output):
+            output.SetFromVector(self._terms.Eval(context)[0])
+
+        def _calc_ydot(self, context, output):
+            output.SetFromVector(self._terms.Eval(context)[1])
+
+    return Impl
+
+
+TaskOutput = TaskOutput_[None]
 
 
 def check_task_plant(task: TaskSpace, plant, what: str = "the controller") -> None:

@@ -32,16 +32,19 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from pydrake.autodiffutils import AutoDiffXd
 from pydrake.systems.analysis import SimulatorConfig
 from pydrake.systems.controllers import (
     FiniteHorizonLinearQuadraticRegulator,
     FiniteHorizonLinearQuadraticRegulatorOptions,
     FiniteHorizonLinearQuadraticRegulatorResult,
 )
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import LeafSystem_
+from pydrake.systems.scalar_conversion import TemplateSystem
 from pydrake.trajectories import PiecewisePolynomial
 
 from tspfl_drake.control.balance import upright_lqr, wrapped_error
+from tspfl_drake.control.scalars import value_of, values_of
 from tspfl_drake.errors import NonFiniteStateError
 from tspfl_drake.robots.actuation import require_actuators
 
@@ -178,29 +181,45 @@ def plan_tvlqr(model, reference, **weights) -> PlanTvlqr:
     return design_tvlqr(model, x0, reference.u_trajectory(), **weights)
 
 
-class TvlqrController(LeafSystem):
-    """u = u0(t) − K(t) (x − x0(t)) − k0(t) from a :class:`PlanTvlqr`; angle errors wrapped.
+@TemplateSystem.define("TvlqrController_", T_list=(float, AutoDiffXd))
+def TvlqrController_(T):
+    class Impl(LeafSystem_[T]):
+        """u = u0(t) − K(t) (x − x0(t)) − k0(t) from a :class:`PlanTvlqr`; angle errors wrapped.
 
-    Input ``state`` [q, v]; output ``actuation`` (not clamped: the diagram saturates it).
-    Outside [t0, tf] the design is held at its ends (u0, x0, K of the final instant).
-    Raises :class:`~tspfl_drake.errors.NonFiniteStateError` on a non-finite state instead of
-    producing a NaN torque.
-    """
+        Input ``state`` [q, v]; output ``actuation`` (not clamped: the diagram saturates it).
+        Outside [t0, tf] the design is held at its ends (u0, x0, K of the final instant).
+        Raises :class:`~tspfl_drake.errors.NonFiniteStateError` on a non-finite state instead
+        of producing a NaN torque.
 
-    def __init__(self, design: PlanTvlqr):
-        super().__init__()
-        self._d = design
-        r = design.result
-        self._n = r.x0.rows() // 2
-        self.DeclareVectorInputPort("state", 2 * self._n)
-        self.DeclareVectorOutputPort("actuation", r.u0.rows(), self._calc)
+        Templated over double and AutoDiffXd (``TvlqrController_[T]``): the law is affine in
+        the state; the nominal is evaluated at the value of the time (the linearizations Drake
+        takes differentiate with respect to state and input). No Expression form: the gain
+        trajectories are evaluated at a numeric time.
+        """
 
-    def _calc(self, context, output: BasicVector):
-        x = self.get_input_port().Eval(context)
-        if not np.all(np.isfinite(x)):
-            bad = np.flatnonzero(~np.isfinite(x)).tolist()
-            raise NonFiniteStateError(f"state has non-finite entries at indices {bad}: {x}")
-        d, r = self._d, self._d.result
-        t = min(max(context.get_time(), d.t0), d.tf)
-        e = wrapped_error(x, r.x0.value(t).ravel(), self._n)
-        output.SetFromVector(r.u0.value(t).ravel() - r.K.value(t) @ e - r.k0.value(t).ravel())
+        def _construct(self, design: PlanTvlqr, converter=None):
+            LeafSystem_[T].__init__(self, converter=converter)
+            self._d = design
+            r = design.result
+            self._n = r.x0.rows() // 2
+            self.DeclareVectorInputPort("state", 2 * self._n)
+            self.DeclareVectorOutputPort("actuation", r.u0.rows(), self._calc)
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, other._d, converter=converter)
+
+        def _calc(self, context, output):
+            x = self.get_input_port().Eval(context)
+            xv = values_of(x)
+            if not np.all(np.isfinite(xv)):
+                bad = np.flatnonzero(~np.isfinite(xv)).tolist()
+                raise NonFiniteStateError(f"state has non-finite entries at indices {bad}: {xv}")
+            d, r = self._d, self._d.result
+            t = min(max(value_of(context.get_time()), d.t0), d.tf)
+            e = wrapped_error(x, r.x0.value(t).ravel(), self._n)
+            output.SetFromVector(r.u0.value(t).ravel() - r.K.value(t) @ e - r.k0.value(t).ravel())
+
+    return Impl
+
+
+TvlqrController = TvlqrController_[None]
