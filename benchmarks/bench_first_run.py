@@ -37,11 +37,11 @@ def run_once(cache: Path, out: Path) -> tuple[float, dict]:
     return wall, json.loads((out / "report.json").read_text())
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=2, help="cold and warm runs each")
     results.add_arguments(ap)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     page = results.page_from_args(ap, args)
     cold, warm, search = [], [], []
     for _ in range(args.repeats):

@@ -21,6 +21,12 @@ Each section's tables go to ``docs/results.md`` (see ``benchmarks/results.py``):
 ``bench_planner/invariance``. Quick check: ``--section seeds --patterns AAAAA --seeds 2``,
 ``--section invariance --links 3 5 --invariance-seeds 1``.
 
+``--workers N`` runs the seeds section through ``tspfl sweep`` (:mod:`tspfl_drake.sweeps`) on a
+local cluster of N processes, one thread each, and prints and writes the same table; without it
+the seeds run serially in this process, as they always have, so timings stay comparable with
+the earlier rows (a sweep's task runs its kernel on one thread; serially the kernel uses every
+core).
+
 ``--csv FILE`` appends the seeds section's rows (UTC time, commit, Drake version, preset, pattern,
 seed window, successes, verified, median nodes and wall s) to FILE, rewritten atomically, and
 prints each row's wall time against the newest earlier row of the same preset, pattern and
@@ -36,6 +42,7 @@ import csv
 import datetime
 import io
 import statistics
+import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -54,6 +61,7 @@ from tspfl_drake.planning import (
     resimulate,
 )
 from tspfl_drake.robots import PendulumSpec, make_pendulum_plant
+from tspfl_drake.sweeps import Sweep, SweepPlanner, read_rows, run_sweep
 
 PATTERNS = ("AAAAA", "PAAAA", "PAPAA", "PAPAP")
 
@@ -62,9 +70,12 @@ def _med(a):
     return statistics.median(a) if a else float("nan")
 
 
-def run_seeds(patterns, seeds, preset, verify=True, first=0):
+def run_seeds(patterns, seeds, preset, verify=True, first=0, workers=None):
     """Plans every pattern over the seed window; prints a row per pattern and returns
-    ``{pattern: dict(success, verified, nodes, wall, duration, failures)}``."""
+    ``{pattern: dict(success, verified, nodes, wall, duration, failures)}``. With ``workers``,
+    through a sweep on that many local processes (:func:`sweep_seeds`)."""
+    if workers:
+        return sweep_seeds(patterns, seeds, preset, first, workers)
     print(f"\n== seeds: preset '{preset}', seeds {first}..{first + seeds - 1} ==")
     print(
         f"{'pattern':8} {'success':>8} {'verified':>9} {'med nodes':>10} {'med wall s':>10} "
@@ -99,6 +110,70 @@ def run_seeds(patterns, seeds, preset, verify=True, first=0):
         )
         rows[pattern] = dict(
             success=ok, verified=verified, nodes=nodes, wall=wall, duration=dur, failures=fails
+        )
+    return rows
+
+
+def sweep_seeds(patterns, seeds, preset, first, workers) -> dict:
+    """:func:`run_seeds` as a sweep on ``workers`` local processes: the same rows, from the
+    sweep's results.csv (``plan_wall_s``, the search alone, is the serial run's wall)."""
+    print(
+        f"\n== seeds: preset '{preset}', seeds {first}..{first + seeds - 1}, "
+        f"{workers} sweep workers =="
+    )
+    print(
+        f"{'pattern':8} {'success':>8} {'verified':>9} {'med nodes':>10} {'med wall s':>10} "
+        f"{'med dur s':>9}  failures (seed: closest wrapped COM angle/best r fraction in it)"
+    )
+    sweep = Sweep(
+        name=f"bench_planner_{preset}",
+        patterns=list(patterns),
+        seeds=list(range(first, first + seeds)),
+        planner=SweepPlanner.from_preset(preset),
+    )
+    with tempfile.TemporaryDirectory(prefix="bench_planner-") as tmp:
+        run = run_sweep(sweep, tmp, workers=workers, progress=False, report=False)
+        sweep_rows = read_rows(run.results)
+    rows = seeds_rows(sweep_rows, patterns, PlannerConfig.preset(preset).dt)
+    for pattern, r in rows.items():
+        print(
+            f"{pattern:8} {r['success']:>5}/{seeds:<2} {r['verified']:>6}/{seeds:<2} "
+            f"{_med(r['nodes']):>10.0f} {_med(r['wall']):>10.2f} {_med(r['duration']):>9.2f}  "
+            f"{' '.join(r['failures'])}"
+        )
+    return rows
+
+
+def seeds_rows(sweep_rows: list[dict], patterns, dt: float) -> dict:
+    """The seeds section's rows (:func:`run_seeds`'s dict) from a sweep's results.csv rows; a
+    task whose worker died or that raised is a failure ``seed:status``."""
+    rows = {}
+    for pattern in patterns:
+        mine = sorted(
+            (r for r in sweep_rows if r["pattern"] == pattern), key=lambda r: int(r["seed"])
+        )
+        found = [r for r in mine if r["found"] == "True"]
+        fails = []
+        for r in mine:
+            if r["status"] != "done":
+                fails.append(f"{r['seed']}:{r['status']}")
+            elif r["found"] != "True":
+                reached = r["depth"] not in ("", "0")
+                fails.append(
+                    f"{r['seed']}:{float(r['com_angle_error']):.2f}"
+                    + (
+                        f"/r{float(r['upright_fraction']):.2f}"
+                        if reached and r["upright_fraction"]
+                        else ""
+                    )
+                )
+        rows[pattern] = dict(
+            success=len(found),
+            verified=sum(r["verified"] == "True" for r in found),
+            nodes=[int(r["nodes_simulated"]) for r in found],
+            wall=[float(r["plan_wall_s"]) for r in found],
+            duration=[int(r["depth"]) * dt for r in found],
+            failures=fails,
         )
     return rows
 
@@ -573,6 +648,13 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="run the seeds section as a sweep on N local processes (default: serially here)",
+    )
+    ap.add_argument(
         "--preset",
         nargs="+",
         default=["tuned"],
@@ -610,12 +692,17 @@ def main(argv=None):
     if args.section in ("seeds", "all"):
         first, seeds = args.first_seed, args.seeds
         for preset in args.preset:
-            rows = run_seeds(args.patterns, seeds, preset, first=first)
+            rows = run_seeds(args.patterns, seeds, preset, first=first, workers=args.workers)
             results.write_section(
                 page,
                 f"bench_planner/seeds/{preset}",
                 f"Planner over seeds {first}-{first + seeds - 1}: preset `{preset}`",
-                seeds_markdown(rows, seeds),
+                seeds_markdown(rows, seeds)
+                + (
+                    f"\n\nRun as a sweep on {args.workers} worker processes."
+                    if args.workers
+                    else ""
+                ),
             )
             if args.csv is not None:
                 append_history(args.csv, rows, preset, first, seeds)

@@ -62,6 +62,9 @@ SECTIONS = (
     ("bench_robustness/table", "execution modes under mass error and sensor noise"),
     ("bench_balance/lqr", "upright LQR from each plan's end state, per preset"),
     ("bench_catch/bridge", "bridge + time-varying LQR catches, per pattern and preset"),
+    ("bench_littledog/rear_up", "LittleDog's rear-up: 3-D robot against the sagittal template"),
+    ("bench_drake_acrobot/spong", "Drake's Acrobot: Spong's controller vs plan + catch"),
+    ("bench_sweep/speedup", "a sweep on a local Dask cluster against the serial run"),
 )
 
 #: Files the benchmark scripts write; changes to them do not make the checkout "uncommitted".

@@ -31,11 +31,16 @@ def test_there_is_a_scenario_per_experiment():
     assert {"acrobot_tip", "acrobot_tip_sine", "acrobot_com"} <= names
     assert {f"swingup_{p}" for p in ("AAAAA", "PAAAA", "PAPAA", "PAPAP")} <= names
     assert "littledog_rear" in names
+    assert {"drake_acrobot", "drake_cart_pole"} <= names
 
 
 #: Scenarios whose setup takes over a minute (planning, SNOPT, Riccati design): run with -m slow,
 #: in full (they are the catches the README reports).
 SLOW_SCENARIOS = {"swingup_10link_tvlqr", "swingup_PAPAP_tvlqr", "swingup_PAPAA_tvlqr"}
+#: Catches run in full in the default run: Drake's own Acrobot and cart-pole, the proof that a
+#: user's model file goes end to end (plan, bridge, TVLQR, 10 s held upright).
+FULL_SCENARIOS = SLOW_SCENARIOS | {"drake_acrobot", "drake_cart_pole"}
+PLANNED = ("swingup_", "drake_")
 
 
 def _with_saved_plan(path: Path, tmp_path: Path) -> Path:
@@ -57,9 +62,10 @@ def _with_saved_plan(path: Path, tmp_path: Path) -> Path:
 )
 def test_every_scenario_smoke_runs(path, tmp_path):
     sc = scenarios.load(path)
-    if path.stem.startswith("swingup_"):
+    planned = path.stem.startswith(PLANNED)
+    if planned:
         path = _with_saved_plan(path, tmp_path)
-    if path.stem in SLOW_SCENARIOS:
+    if path.stem in FULL_SCENARIOS:
         # The catches (bridge + TVLQR + LQR): run in full, the chain must stay up for the
         # whole hold and end at the upright equilibrium.
         rep = scenarios.run(path, out=tmp_path / "out")
@@ -70,7 +76,7 @@ def test_every_scenario_smoke_runs(path, tmp_path):
     else:
         duration = 0.3
         rep = scenarios.run(path, out=tmp_path / "out", duration=duration)
-    if path.stem.startswith("swingup_"):
+    if planned:
         assert rep["plan"]["source"] == str(DATA / f"{path.stem}.plan.npz")
     data = json.loads((tmp_path / "out" / "report.json").read_text())
     assert data["scenario"] == sc.name and rep["duration_s"] == pytest.approx(duration)

@@ -176,3 +176,73 @@ def test_tasks_rebuilt_on_the_autodiff_plant_differentiate_to_their_own_jacobian
             assert np.max(np.abs(ExtractValue(Jdv_ad).ravel() - Jdv)) < 1e-12 * (
                 1 + np.abs(Jdv).max()
             )
+
+
+def _drake_model(name):
+    from tspfl_drake.robots import ModelFile, load_model
+
+    files = {
+        "acrobot": "package://drake/examples/acrobot/Acrobot.urdf",
+        "cart_pole": "package://drake/examples/multibody/cart_pole/cart_pole.sdf",
+    }
+    return load_model(ModelFile(files[name], 10.0))
+
+
+@pytest.mark.parametrize("name", ["acrobot", "cart_pole"])
+def test_polar_tasks_on_drakes_welded_acrobot_and_cart_pole(name):
+    """The pendulum's COM about its first revolute joint: Drake's Acrobot welds a massive
+    base_link to the world (not part of the pendulum), the cart-pole's hinge rides the cart.
+    y matches the resimulation's measure from body poses; J and J̇v match finite differences."""
+    from tspfl_drake.planning.resim import pendulum_polar
+
+    plant = _drake_model(name)
+    ctx = plant.CreateDefaultContext()
+    tasks = [task_space.ComAngleLength(plant), task_space.ComAngle(plant)]
+    y0 = tasks[0].Eval(plant, ctx)[0]
+    assert y0[0] == pytest.approx(-math.pi)  # hanging at rest
+    rng = np.random.default_rng(3)
+    n = plant.num_positions()
+    for _ in range(6):
+        x = rng.uniform(-2.0, 2.0, 2 * n)
+        q, v = x[:n], x[n:]
+        plant.SetPositionsAndVelocities(ctx, x)
+        angle, r = pendulum_polar(plant, ctx)
+        for task in tasks:
+            y, J, Jdv = task.Eval(plant, ctx)
+            assert (y[0] - angle + math.pi) % (2 * math.pi) == pytest.approx(math.pi, abs=1e-12)
+            if task.p == 2:
+                assert y[1] == pytest.approx(r, rel=1e-12)
+
+            def at(qq, task=task):
+                plant.SetPositions(ctx, qq)
+                return task.Eval(plant, ctx)
+
+            eps = 1e-6
+            J_fd = np.column_stack(
+                [(at(q + eps * e)[0] - at(q - eps * e)[0]) / (2 * eps) for e in np.eye(n)]
+            )
+            Jdv_fd = (at(q + eps * v)[1] - at(q - eps * v)[1]) @ v / (2 * eps)
+            assert np.max(np.abs(J - J_fd)) < 1e-6 * (1 + np.max(np.abs(J)))
+            assert np.max(np.abs(Jdv - Jdv_fd)) < 1e-6 * (1 + np.max(np.abs(Jdv)))
+            plant.SetPositionsAndVelocities(ctx, x)
+    if name == "cart_pole":  # a point mass on a 0.5 m pole: the angle is the pole's, r = 0.5
+        sign = robots.read_planar_chain(plant).axis_sign[1]  # the SDF's pole turns about -y
+        plant.SetPositions(ctx, [0.7, 0.4])
+        y, J, _ = tasks[0].Eval(plant, ctx)
+        assert y == pytest.approx([sign * 0.4 - math.pi, 0.5])
+        assert np.allclose(J, [[0.0, sign], [0.0, 0.0]], atol=1e-12)
+
+
+def test_polar_tasks_refuse_what_is_not_one_planar_chain():
+    from pydrake.multibody.plant import MultibodyPlant
+    from pydrake.multibody.tree import RevoluteJoint, SpatialInertia
+
+    from tspfl_drake.errors import NotPlanarChainError
+
+    plant = MultibodyPlant(0.0)
+    for i in range(2):  # two separate pendula hanging from the world
+        body = plant.AddRigidBody(f"b{i}", SpatialInertia.SolidSphereWithMass(1.0, 0.1))
+        plant.AddJoint(RevoluteJoint(f"j{i}", plant.world_frame(), body.body_frame(), [0, 1, 0]))
+    plant.Finalize()
+    with pytest.raises(NotPlanarChainError, match="no branches, no second chain"):
+        task_space.ComAngleLength(plant)

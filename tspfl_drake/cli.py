@@ -3,21 +3,24 @@
 tspfl                      # the main job: default swing-up (PAAAA), see `tspfl swingup -h`
 tspfl models               # load every model, print joints/actuators/masses
 tspfl swingup [PATTERN] [--out DIR] [--seed S] [--restarts R] [--config FILE] [--preset P]
-             [--torque-limit NM]
+             [--torque-limit NM] [--model FILE]
 tspfl run diagrams/NAME.yaml [--meshcat] [--html FILE] [--out DIR] [--duration T]
 tspfl diagram diagrams/NAME.yaml --out FILE.svg
+tspfl sweep SWEEP.yaml [--scheduler ADDRESS] [--workers N] [--out DIR] [--resume]
+tspfl sweep --report DIR
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from pydrake.geometry import Meshcat
 from pydrake.multibody.plant import MultibodyPlant
 
 from tspfl_drake import scenarios
-from tspfl_drake.errors import TspflError
+from tspfl_drake.errors import SweepError, TspflError
 from tspfl_drake.planning.config import PRESETS
 from tspfl_drake.robots import littledog_sagittal
 from tspfl_drake.robots.actuation import joint_pattern
@@ -92,6 +95,45 @@ def run_scenario(args) -> int:
     return 0
 
 
+def run_sweep_command(args) -> int:
+    """``tspfl sweep``: runs a sweep file on Dask and prints its summary, or (``--report DIR``)
+    rewrites a results folder's report. Exit status 0 once every task has its row."""
+    # Imported here, not at the top: Dask's scheduler stack is the slowest import of the
+    # command line, and only this command needs it.
+    from tspfl_drake import sweeps
+
+    if args.report is not None:
+        if args.sweep or args.scheduler or args.workers is not None or args.resume or args.out:
+            raise SweepError("--report DIR reads a sweep's results: give it alone")
+        paths = sweeps.write_report(args.report)
+        rows = sweeps.read_rows(Path(args.report) / "results.csv")
+        print(sweeps.summary_markdown(sweeps.summarize(rows)))
+        print("wrote " + ", ".join(str(p) for p in paths))
+        return 0
+    if args.sweep is None:
+        raise SweepError("give a sweep file (tspfl sweep SWEEP.yaml) or --report DIR")
+    sweep = sweeps.load(args.sweep)
+    out = Path(args.out) if args.out else sweeps.default_out(sweep)
+    try:
+        run = sweeps.run_sweep(
+            sweep,
+            out,
+            scheduler=args.scheduler,
+            workers=args.workers,
+            resume=args.resume,
+            progress=not args.no_progress,
+        )
+    except KeyboardInterrupt:
+        print(
+            f"tspfl: interrupted; {out / 'results.csv'} holds every task that finished: "
+            "--resume runs the others",
+            file=sys.stderr,
+        )
+        return 130
+    print(sweeps.summary_markdown(sweeps.summarize(sweeps.read_rows(run.results))))
+    return 1 if run.lost else 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(
         prog="tspfl",
@@ -105,19 +147,39 @@ def main(argv=None) -> int:
         "pattern",
         nargs="?",
         default=None,
-        help="joint pattern (default: the config file's, else PAAAA)",
+        help="joint pattern (default: the config file's, else PAAAA; with --model, the file's)",
     )
     sw.add_argument("--out", default=None, help="output folder (default out/swingup_PATTERN)")
     sw.add_argument("--seed", type=int, default=None, help="(default: the config's, else 0)")
     sw.add_argument("--restarts", type=int, default=0, help="retry with the next seeds")
+    sw.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        metavar="N",
+        help="search the seeds in N processes at once; the lowest verified seed wins, as serially",
+    )
     sw.add_argument("--config", default=None, help="PlannerConfig YAML (yaml_load_typed)")
-    sw.add_argument("--preset", default="tuned", choices=sorted(PRESETS))
+    sw.add_argument(
+        "--preset",
+        default=None,
+        choices=sorted(PRESETS),
+        help="planner preset (default: tuned; model with --model)",
+    )
+    sw.add_argument(
+        "--model",
+        default=None,
+        metavar="FILE",
+        help="swing up your own planar chain: a URDF/SDF path or package:// URL (e.g. "
+        "package://drake/examples/acrobot/Acrobot.urdf); the pattern comes from the file",
+    )
     sw.add_argument(
         "--torque-limit",
         type=float,
         default=None,
         metavar="NM",
-        help="effort limit of every actuated joint, N m (default: the paper's 2)",
+        help="effort limit of every actuator, N m (N for a prismatic one; default: the "
+        "paper's 2, or the model file's limits, which --model needs if the file has none)",
     )
     sw.add_argument("--no-progress", action="store_true")
     rn = sub.add_parser("run", help="run a scenario file (diagrams/*.yaml)")
@@ -130,6 +192,26 @@ def main(argv=None) -> int:
     dg = sub.add_parser("diagram", help="render a scenario's Drake diagram (GraphViz SVG)")
     dg.add_argument("scenario", help="scenario YAML file")
     dg.add_argument("--out", required=True, help="SVG file to write")
+    sp = sub.add_parser("sweep", help="run a sweep over seeds, patterns and settings on Dask")
+    sp.add_argument("sweep", nargs="?", default=None, help="sweep YAML file (docs/sweeps.md)")
+    sp.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="a Dask scheduler, tcp://HOST:PORT, whose workers have tspfl_drake installed "
+        "(default: a local cluster)",
+    )
+    sp.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="processes of the local cluster (default: one per core; 0: this process, no Dask)",
+    )
+    sp.add_argument("--out", default=None, help="results folder (default out/sweep_NAME)")
+    sp.add_argument("--resume", action="store_true", help="skip the tasks results.csv holds")
+    sp.add_argument("--report", default=None, metavar="DIR", help="only (re)write DIR's report")
+    sp.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     args = ap.parse_args(argv)
     try:
         if args.command == "models":
@@ -144,14 +226,18 @@ def main(argv=None) -> int:
                 out=args.out,
                 seed=args.seed,
                 restarts=args.restarts,
+                jobs=args.jobs,
                 config=args.config,
                 preset=args.preset,
                 torque_limit=args.torque_limit,
+                model=args.model,
                 progress=not args.no_progress,
             )
             return 0 if rep["success"] and rep["resim"]["passed"] else 1
         if args.command == "run":
             return run_scenario(args)
+        if args.command == "sweep":
+            return run_sweep_command(args)
         if args.command == "diagram":
             path = scenarios.render_diagram(args.scenario, args.out)
             print(f"wrote {path}")

@@ -26,6 +26,11 @@ class NotPlanarChainError(TspflError, ValueError):
     names the joint or body."""
 
 
+class ModelFileError(TspflError, ValueError):
+    """A robot model file is missing, does not parse, or lacks what the request needs (an
+    effort limit to plan within)."""
+
+
 class NoActuatorsError(TspflError, ValueError):
     """A plant has no actuators where a controller or planner needs at least one."""
 
@@ -66,6 +71,12 @@ class PlanModelMismatchError(TspflError, ValueError):
 
 class ScenarioError(TspflError, ValueError):
     """A scenario YAML file has an unknown key, a wrong type, or names a missing file."""
+
+
+class SweepError(TspflError, ValueError):
+    """A sweep cannot run or be reported: a bad sweep file (the field is named), a results
+    folder of another sweep, a Dask scheduler that does not answer, workers that cannot import
+    the package. Raised before any row is written."""
 
 
 class BrowserNotFoundError(MissingDependencyError):

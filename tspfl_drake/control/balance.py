@@ -49,6 +49,7 @@ class UprightLqr:
       controllable: ``controllability_rank == 2n``.
       closed_loop_poles: eigenvalues of A − BK (all real parts < 0 when controllable).
       effort_limits: the actuators' limits the controller clamps to.
+      angles: position indices of the revolute joints, whose errors are wrapped (None: all).
     """
 
     K: np.ndarray
@@ -60,6 +61,7 @@ class UprightLqr:
     controllable: bool
     closed_loop_poles: np.ndarray
     effort_limits: np.ndarray
+    angles: np.ndarray | None = None
 
 
 def upright_state(plant) -> np.ndarray:
@@ -151,22 +153,33 @@ def upright_lqr(plant, *, q_weight: float = 10.0, v_weight: float = 1.0, r_weigh
         controllable=controllable,
         closed_loop_poles=np.linalg.eigvals(A - B @ K),
         effort_limits=limits,
+        angles=revolute_positions(plant),
     )
 
 
-def wrapped_error(x: np.ndarray, x_star: np.ndarray, n: int) -> np.ndarray:
-    """x − x* with the n angle errors wrapped to [-π, π).
+def revolute_positions(plant) -> np.ndarray:
+    """Position indices of a planar chain's revolute joints (a cart's slider is not an angle)."""
+    return np.flatnonzero(read_planar_chain(plant).joint_type == REVOLUTE)
+
+
+def wrapped_error(x: np.ndarray, x_star: np.ndarray, angles) -> np.ndarray:
+    """x − x* with the angle errors wrapped to [-π, π): ``angles`` is the number n of leading
+    angle coordinates, or their indices (a cart's position is not wrapped).
 
     For an object array (AutoDiffXd) the wrap adds the multiple of 2π chosen on the value, so
     the derivatives are those of x − x*."""
+    idx = range(angles) if isinstance(angles, int | np.integer) else [int(i) for i in angles]
     if np.asarray(x).dtype == object:
         e = np.asarray(x) - x_star
-        for i in range(n):
+        for i in idx:
             ev = value_of(e[i])
             e[i] = e[i] + ((ev + math.pi) % (2 * math.pi) - math.pi - ev)
         return e
     e = np.asarray(x, float) - x_star
-    e[:n] = (e[:n] + math.pi) % (2 * math.pi) - math.pi
+    if isinstance(angles, int | np.integer):
+        e[:angles] = (e[:angles] + math.pi) % (2 * math.pi) - math.pi
+    else:
+        e[idx] = (e[idx] + math.pi) % (2 * math.pi) - math.pi
     return e
 
 
@@ -202,7 +215,8 @@ def BalanceController_(T):
         def _construct(self, lqr: UprightLqr, converter=None):
             LeafSystem_[T].__init__(self, converter=converter)
             self._lqr = lqr
-            self._n = lqr.x_star.size // 2
+            n = lqr.x_star.size // 2
+            self._n = n if lqr.angles is None else np.asarray(lqr.angles, dtype=int)
             self._state = self.DeclareVectorInputPort("state", lqr.x_star.size)
             self.DeclareVectorOutputPort("actuation", lqr.K.shape[0], self._calc)
 
@@ -263,7 +277,8 @@ TimeSwitch = TimeSwitch_[None]
 
 
 def com_angle_error(plant, xs: np.ndarray) -> np.ndarray:
-    """Wrapped COM angle from upright (rad) for each state row (ComAngleLength's y[0])."""
+    """Wrapped COM angle from upright (rad) for each state row (ComAngleLength's y[0]: the
+    pendulum's COM about its first revolute joint)."""
     task, ctx = ComAngleLength(plant), plant.CreateDefaultContext()
     out = np.empty(len(xs))
     for i, x in enumerate(xs):

@@ -29,6 +29,7 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from operator import mul
 
 import numpy as np
@@ -37,13 +38,14 @@ from pydrake.math import atan2 as _atan2
 from pydrake.math import floor as _floor
 from pydrake.math import sqrt as _sqrt
 from pydrake.multibody.plant import MultibodyPlant_
-from pydrake.multibody.tree import Frame, JacobianWrtVariable, RevoluteJoint
+from pydrake.multibody.tree import Frame, JacobianWrtVariable
 from pydrake.symbolic import Expression, if_then_else
 from pydrake.systems.framework import LeafSystem_, ValueProducer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from tspfl_drake.control.scalars import scalar_type, value_of, values_of
 from tspfl_drake.robots.actuation import actuated_velocity_mask
+from tspfl_drake.robots.chain import read_planar_chain
 
 _TWO_PI = 2.0 * math.pi
 _KV = JacobianWrtVariable.kV
@@ -115,43 +117,58 @@ class TaskSpace:
         )
 
 
-def _chain_from_world(plant):
-    """Revolute joints of the planar chain hanging from the world, body by body.
+@dataclass(frozen=True)
+class _Pendulum:
+    """The pendulum of a planar chain, as the polar tasks measure it: the chain from its first
+    revolute joint (the hinge) on, with what is welded to it.
 
-    Returns ``(pivot_W, abs_angle_rows, masses_of_bodies)`` where ``abs_angle_rows[i]`` is a
-    row vector a_i with absolute angle of body i = a_i · q (sums of joint angles along the path;
-    the sign follows the joint axis: +y counts +1, -y counts -1).
+    Attributes:
+      pivot: the hinge's origin in the world (3,), where it is fixed (the hinge is the chain's
+        first joint, on the world or on a base welded to it).
+      hinge: the hinge joint where it moves (it sits on a cart's slider), else None.
+      bodies: the pendulum's bodies; rows: per body, a_b with its absolute angle a_b · q (+ a
+        constant): the axis signs of the revolute joints from the world to its segment.
+      whole: the pendulum is the whole plant (nothing of mass welded to the world, no cart),
+        so the plant's own COM functions give its COM.
     """
-    joints = [plant.get_joint(j) for j in plant.GetJointIndices()]
-    by_child = {j.child_body().index(): j for j in joints if j.num_velocities() > 0}
-    world = plant.world_body().index()
-    rows, bodies, root = [], [], None
-    for j in joints:
-        if j.num_velocities() == 0:
-            continue
-        body = j.child_body()
-        a = np.zeros(plant.num_positions())
-        b = body
-        while b.index() != world:
-            jj = by_child.get(b.index())
-            if not isinstance(jj, RevoluteJoint):
-                raise ValueError(
-                    f"polar task spaces need a chain of revolute joints from the world; body "
-                    f"{b.name()!r} hangs on {type(jj).__name__ if jj else 'no joint'}"
-                )
-            axis = jj.revolute_axis()
-            if not np.allclose(np.abs(axis), [0.0, 1.0, 0.0]):
-                raise ValueError(f"joint {jj.name()!r} does not rotate about ±y: axis {axis}")
-            a[jj.position_start()] += float(np.sign(axis[1]))
-            if jj.parent_body().index() == world:
-                root = jj
-            b = jj.parent_body()
-        rows.append(a)
-        bodies.append(body)
-    if root is None:
-        raise ValueError("the plant has no joint attached to the world")
-    X_WP = root.frame_on_parent().GetFixedPoseInBodyFrame()
-    return X_WP.translation(), np.array(rows), bodies
+
+    pivot: np.ndarray
+    hinge: object
+    bodies: tuple
+    rows: np.ndarray
+    whole: bool
+
+
+def _chain_from_world(plant) -> _Pendulum:
+    """Reads the pendulum of a planar serial chain (:func:`~tspfl_drake.robots.chain.
+    read_planar_chain`: a base welded to the world, welds between links and a cart's slider
+    are fine); raises ``NotPlanarChainError`` (a ``ValueError``) naming the joint or body that
+    does not fit, and ``ValueError`` for a chain without a revolute joint."""
+    chain = read_planar_chain(plant)
+    revolute = np.flatnonzero(chain.revolute)
+    if revolute.size == 0:
+        raise ValueError(
+            "polar task spaces measure angles about a revolute joint; the chain has none"
+        )
+    hinge = int(revolute[0])
+    joint = plant.GetJointByName(chain.joint_names[hinge])
+    rows_of_segment = chain.absolute_angle_rows()
+    bodies, rows = [], []
+    for k in range(hinge, chain.n):
+        for name in chain.segment_bodies[k]:
+            bodies.append(plant.GetBodyByName(name))
+            rows.append(rows_of_segment[k])
+    ctx = plant.CreateDefaultContext()
+    pivot = joint.frame_on_child().CalcPoseInWorld(ctx).translation()
+    fixed = plant.CalcTotalMass(ctx) - float(chain.mass.sum())
+    whole = hinge == 0 and fixed <= 1e-12 * plant.CalcTotalMass(ctx)
+    return _Pendulum(
+        pivot=np.asarray(pivot, dtype=float) if hinge == 0 else np.zeros(3),
+        hinge=joint if hinge > 0 else None,
+        bodies=tuple(bodies),
+        rows=np.array(rows),
+        whole=whole,
+    )
 
 
 def _polar(x: float, z: float, J_d, b_d, v: list, *, up: bool, reference: float, rows):
@@ -246,8 +263,11 @@ class _PolarTask(TaskSpace):
         self._up = zero == "up"
         self._rows = tuple(rows)
         self.p = len(self._rows)
-        pivot, self._abs_rows, self._bodies = _chain_from_world(plant)
-        self._pivot = values_of(pivot)
+        pendulum = _chain_from_world(plant)
+        self._abs_rows, self._bodies = pendulum.rows, list(pendulum.bodies)
+        self._hinge_frame = None if pendulum.hinge is None else pendulum.hinge.frame_on_child()
+        self._whole = pendulum.whole
+        self._pivot = values_of(pendulum.pivot)
         self._px, self._pz = float(self._pivot[0]), float(self._pivot[2])
 
     def _bind(self, plant) -> None:
@@ -263,7 +283,20 @@ class _PolarTask(TaskSpace):
         new = copy.copy(self)
         new._bind(plant)
         new._bodies = [plant.get_body(b.index()) for b in self._bodies]
+        if self._hinge_frame is not None:
+            new._hinge_frame = plant.get_frame(self._hinge_frame.index())
         return new
+
+    def _from_hinge(self, plant, context, p, J, b):
+        """The point's position, Jacobian and bias relative to a moving hinge (a cart's);
+        unchanged where the pivot is fixed (it is subtracted as a constant)."""
+        if self._hinge_frame is None:
+            return p, J, b
+        W, H, o = self._world, self._hinge_frame, np.zeros(3)
+        p_WH = plant.CalcPointsPositions(context, H, o, W)[:, 0]
+        J_H = plant.CalcJacobianTranslationalVelocity(context, _KV, H, o, W, W)
+        b_H = plant.CalcBiasTranslationalAcceleration(context, _KV, H, o, W, W)[:, 0]
+        return p - p_WH, J - J_H, b - b_H
 
     def _point(self, plant, context, q):
         """World position (3,) of the point, its Jacobian (3, nv) and bias (3,), and an angle
@@ -297,6 +330,10 @@ class ComAngleLength(_PolarTask):
     """The paper's 2-DoF template (Fig. 3): y = [COM angle from the upward vertical, COM
     distance from the base pivot] (rad, m).
 
+    On any planar serial chain: the COM is the pendulum's, the chain from its first revolute
+    joint on (the whole chain of our pendula; Drake's Acrobot without its base_link welded to
+    the world; the pole of a cart-pole), and the pivot is that joint (moving with the cart).
+
     The angle is 0 with the COM straight above the pivot and -π hanging at rest (see the module
     docstring for the sense and the unwrapping). Use ``zero="down"`` for joint-like zero.
     """
@@ -307,15 +344,31 @@ class ComAngleLength(_PolarTask):
         super().__init__(plant, zero=zero, rows=(0, 1))
         ctx = plant.CreateDefaultContext()
         self._masses = values_of([b.get_mass(ctx) for b in self._bodies])
+        self._total = float(self._masses.sum())
+        self._coms = [values_of(b.CalcCenterOfMassInBodyFrame(ctx)) for b in self._bodies]
         # The unwrapping reference, the mass-weighted mean absolute angle, is linear in q.
-        self._ref_weights = ((self._masses @ self._abs_rows) / float(self._masses.sum())).tolist()
+        self._ref_weights = ((self._masses @ self._abs_rows) / self._total).tolist()
 
     def _point(self, plant, context, q):
         W = self._world
-        p_WCm = plant.CalcCenterOfMassPositionInWorld(context)
-        J = plant.CalcJacobianCenterOfMassTranslationalVelocity(context, _KV, W, W)
-        b = plant.CalcBiasCenterOfMassTranslationalAcceleration(context, _KV, W, W)
-        return p_WCm, J, b, sum(map(mul, self._ref_weights, q))
+        ref = sum(map(mul, self._ref_weights, q))
+        if self._whole:  # the plant's own COM is the pendulum's
+            p_WCm = plant.CalcCenterOfMassPositionInWorld(context)
+            J = plant.CalcJacobianCenterOfMassTranslationalVelocity(context, _KV, W, W)
+            b = plant.CalcBiasCenterOfMassTranslationalAcceleration(context, _KV, W, W)
+            return p_WCm, J, b, ref
+        p, J, b = 0.0, 0.0, 0.0
+        for body, m, c in zip(self._bodies, self._masses, self._coms, strict=True):
+            if m == 0.0:
+                continue
+            B = body.body_frame()
+            p = p + m * plant.CalcPointsPositions(context, B, c, W)[:, 0]
+            J = J + m * plant.CalcJacobianTranslationalVelocity(context, _KV, B, c, W, W)
+            b = b + m * plant.CalcBiasTranslationalAcceleration(context, _KV, B, c, W, W)[:, 0]
+        p, J, b = self._from_hinge(
+            plant, context, p / self._total, J / self._total, b / self._total
+        )
+        return p, J, b, ref
 
 
 class ComAngle(ComAngleLength):
@@ -344,8 +397,13 @@ class TipAngle(_PolarTask):
         super().__init__(plant, zero=zero, rows=(0,))
         self._F = plant.GetFrameByName(frame) if isinstance(frame, str) else frame
         body = self._F.body()
-        idx = [b.index() for b in self._bodies].index(body.index())
-        self._ref_row = self._abs_rows[idx].tolist()
+        found = [i for i, b in enumerate(self._bodies) if b.index() == body.index()]
+        if not found:
+            raise ValueError(
+                f"frame {self._F.name()!r} is on body {body.name()!r}, which is not part of the "
+                "pendulum (the chain from its first revolute joint on)"
+            )
+        self._ref_row = self._abs_rows[found[0]].tolist()
         self._p_FT = np.zeros(3)
 
     def ForPlant(self, plant):
@@ -358,6 +416,7 @@ class TipAngle(_PolarTask):
         p_WT = plant.CalcPointsPositions(context, F, self._p_FT, W)[:, 0]
         J = plant.CalcJacobianTranslationalVelocity(context, _KV, F, self._p_FT, W, W)
         b = plant.CalcBiasTranslationalAcceleration(context, _KV, F, self._p_FT, W, W)[:, 0]
+        p_WT, J, b = self._from_hinge(plant, context, p_WT, J, b)
         return p_WT, J, b, sum(map(mul, self._ref_row, q))
 
 

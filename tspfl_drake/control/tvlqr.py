@@ -43,7 +43,7 @@ from pydrake.systems.framework import LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 from pydrake.trajectories import PiecewisePolynomial
 
-from tspfl_drake.control.balance import upright_lqr, wrapped_error
+from tspfl_drake.control.balance import revolute_positions, upright_lqr, wrapped_error
 from tspfl_drake.control.scalars import value_of, values_of
 from tspfl_drake.errors import NonFiniteStateError
 from tspfl_drake.robots.actuation import require_actuators
@@ -58,6 +58,7 @@ class PlanTvlqr:
       Q, R, Qf: the running state and input weights and the final cost.
       t0, tf: the horizon (the plan's start and end).
       wall_s: time the Riccati integration took.
+      angles: position indices of the revolute joints, whose errors are wrapped (None: all).
     """
 
     result: FiniteHorizonLinearQuadraticRegulatorResult
@@ -67,6 +68,7 @@ class PlanTvlqr:
     t0: float
     tf: float
     wall_s: float
+    angles: np.ndarray | None = None
 
     def gain(self, t: float) -> np.ndarray:
         """K(t), held at the horizon's ends outside [t0, tf]."""
@@ -163,7 +165,8 @@ def design_tvlqr(
     result = FiniteHorizonLinearQuadraticRegulator(
         model, model.CreateDefaultContext(), t0, tf, Q, R, options
     )
-    return PlanTvlqr(result, Q, R, Qf, t0, tf, time.perf_counter() - start)
+    wall = time.perf_counter() - start
+    return PlanTvlqr(result, Q, R, Qf, t0, tf, wall, angles=revolute_positions(model))
 
 
 def plan_tvlqr(model, reference, **weights) -> PlanTvlqr:
@@ -202,6 +205,7 @@ def TvlqrController_(T):
             self._d = design
             r = design.result
             self._n = r.x0.rows() // 2
+            self._angles = self._n if design.angles is None else np.asarray(design.angles, int)
             self.DeclareVectorInputPort("state", 2 * self._n)
             self.DeclareVectorOutputPort("actuation", r.u0.rows(), self._calc)
 
@@ -216,7 +220,7 @@ def TvlqrController_(T):
                 raise NonFiniteStateError(f"state has non-finite entries at indices {bad}: {xv}")
             d, r = self._d, self._d.result
             t = min(max(value_of(context.get_time()), d.t0), d.tf)
-            e = wrapped_error(x, r.x0.value(t).ravel(), self._n)
+            e = wrapped_error(x, r.x0.value(t).ravel(), self._angles)
             output.SetFromVector(r.u0.value(t).ravel() - r.K.value(t) @ e - r.k0.value(t).ravel())
 
     return Impl

@@ -43,14 +43,21 @@ from pydrake.systems.primitives import (
 from tspfl_drake.control.balance import BalanceController, TimeSwitch, hold_time, upright_lqr
 from tspfl_drake.control.pd import PosturePD, PostureTrackingPD, TaskSpacePD
 from tspfl_drake.control.pfl import TaskSpacePFL
-from tspfl_drake.control.task_space import ComAngleLength, TaskOutput
+from tspfl_drake.control.task_space import (
+    ActuatedJoints,
+    ComAngleLength,
+    PassiveJoints,
+    TaskOutput,
+    TaskSpace,
+)
 from tspfl_drake.control.tvlqr import TvlqrController, plan_tvlqr
 from tspfl_drake.execution.task_tracking import add_visualizer
 from tspfl_drake.planning.plan import Plan
 from tspfl_drake.planning.reference import PlanReference, plan_reference
 from tspfl_drake.planning.resim import check_plant_matches
 from tspfl_drake.robots.actuation import actuated_velocity_mask, joint_pattern
-from tspfl_drake.robots.loading import add_pendulum, make_pendulum_plant
+from tspfl_drake.robots.chain import read_planar_chain
+from tspfl_drake.robots.model_file import ModelFile, add_source, plant_for
 from tspfl_drake.robots.pendulum import PendulumSpec
 
 
@@ -92,12 +99,28 @@ class PlanTracking:
 MODES = ("task", "joint", "open_loop", "tvlqr")
 
 
+def plan_task(plant, plan: Plan) -> TaskSpace:
+    """The task space ``plan``'s search commanded, on ``plant``: ComAngleLength, or the
+    actuated or passive joints of a linear task (``meta["problem"]["task"]``)."""
+    C = plan.task_matrix()
+    if C is None:
+        return ComAngleLength(plant)
+    for task in (ActuatedJoints(plant), PassiveJoints(plant)):
+        J = task.Eval(plant, plant.CreateDefaultContext())[1]
+        if J.shape == C.shape and np.array_equal(J, C):
+            return task
+    raise ValueError(
+        f"the plan's task y = C q (C = {C.tolist()}) is neither the actuated nor the passive "
+        "joints of the plant: track it in another mode (joint, tvlqr)"
+    )
+
+
 def build_plan_tracking(
     *,
     plan: Plan,
     mode: str = "task",
-    spec: PendulumSpec | str | None = None,
-    simulated_spec: PendulumSpec | str | None = None,
+    spec: PendulumSpec | ModelFile | str | None = None,
+    simulated_spec: PendulumSpec | ModelFile | str | None = None,
     kp=None,
     kd=None,
     posture="plan",
@@ -115,12 +138,13 @@ def build_plan_tracking(
     """Tracks ``plan`` (see the module docstring for the four modes).
 
     Args:
-      plan: the plan (its recorded pendulum, :meth:`Plan.pendulum_spec`, is used unless
-        ``spec`` is given).
+      plan: the plan (its recorded pendulum or model file, :meth:`Plan.model_source`, is used
+        unless ``spec`` is given).
       mode: ``"task"``, ``"joint"``, ``"open_loop"`` or ``"tvlqr"``.
-      spec: the controller's model (default: the plan's own pendulum); its torque limit must be
-        the plan's (:class:`~tspfl_drake.errors.PlanModelMismatchError` otherwise).
+      spec: the controller's model (default: the plan's own); its effort limits must be the
+        plan's (:class:`~tspfl_drake.errors.PlanModelMismatchError` otherwise).
       simulated_spec: the simulated plant (default: ``spec``); e.g. with perturbed masses.
+      The task mode tracks the task the plan's search commanded (:func:`plan_task`).
       kp, kd: PD gains: task space (p entries) in ``"task"`` mode, per actuated joint in
         ``"joint"`` mode; defaults 25/10 (task) and 50/5 (joint).
       posture: Theorem 2's null-space task in ``"task"`` mode: ``"plan"`` (default) tracks the
@@ -145,16 +169,19 @@ def build_plan_tracking(
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    spec = spec if spec is not None else plan.pendulum_spec()
+    if spec is None:
+        model = plan.make_plant()  # refuses a model file changed since planning
+        spec = plan.model_source()
+    else:
+        model = plant_for(spec)
     simulated_spec = simulated_spec if simulated_spec is not None else spec
-    model = make_pendulum_plant(spec)
     if joint_pattern(model) != plan.pattern:
         raise ValueError(f"plan is for {plan.pattern}, model is {joint_pattern(model)}")
     check_plant_matches(model, plan)  # an explicit spec with other limits would only saturate
     reference = reference or plan_reference(model, plan)
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
-    add_pendulum(plant, simulated_spec)
+    add_source(plant, simulated_spec)
     plant.Finalize()
     nx, nu = plant.num_multibody_states(), plant.num_actuators()
     n = plant.num_positions()
@@ -176,7 +203,7 @@ def build_plan_tracking(
         measured = add.get_output_port()
     ctrl = None
     if mode == "task":
-        task = ComAngleLength(model)
+        task = plan_task(model, plan)
         ctrl = builder.AddNamedSystem(
             "tspfl", TaskSpacePFL(model, task, **(controller_options or {}))
         )
@@ -295,6 +322,9 @@ class TrackingRun:
     y: np.ndarray  # true COM angle (unwrapped, 0 = upright) and length
     com_angle_error: np.ndarray  # wrapped, rad, from the true state
     wall_s: float
+    # Position indices of the relative joints: the revolute joints after the pendulum's base
+    # joint (None: every joint but the first).
+    relative: np.ndarray | None = None
 
     def summary(self, effort_limits, t_plan_end: float) -> dict:
         """Figures over the plan window [0, t_plan_end] and the whole run.
@@ -311,7 +341,7 @@ class TrackingRun:
         n = self.x.shape[1] // 2
         k = int(np.argmin(np.abs(self.t - t_plan_end)))  # the log sample at the plan's end
         win = self.t < t_plan_end - 1e-9  # inputs beyond the plan's end belong to what follows
-        rel = self.x[win, 1:n]
+        rel = self.x[win, 1:n] if self.relative is None else self.x[win][:, self.relative]
         after = self.t >= self.t[k] - 1e-12
         ratio = np.abs(self.u_demanded) / np.asarray(effort_limits, dtype=float)
         return dict(
@@ -369,4 +399,12 @@ def simulate_plan_tracking(
         y=y,
         com_angle_error=np.abs((y[:, 0] + np.pi) % (2 * np.pi) - np.pi),
         wall_s=wall,
+        relative=relative_joints(systems.plant),
     )
+
+
+def relative_joints(plant) -> np.ndarray:
+    """Position indices of the revolute joints after the pendulum's base joint (the first
+    revolute joint): the joints whose excursion a swing-up reports."""
+    revolute = np.flatnonzero(read_planar_chain(plant).revolute)
+    return revolute[1:]

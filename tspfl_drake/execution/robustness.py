@@ -21,6 +21,7 @@ from tspfl_drake.execution.plan_tracking import (
 from tspfl_drake.planning.plan import Plan
 from tspfl_drake.planning.reference import PlanReference, plan_reference
 from tspfl_drake.robots.loading import make_pendulum_plant
+from tspfl_drake.robots.model_file import ModelFile
 from tspfl_drake.robots.pendulum import PendulumSpec
 
 
@@ -47,8 +48,20 @@ def evaluate(
     extra_time: float = 0.01,
     **options,
 ) -> dict:
-    """Executes ``plan`` in ``mode`` on the perturbed plant; returns the run's summary dict."""
-    spec = plan.pendulum_spec()
+    """Executes ``plan`` in ``mode`` on the perturbed plant; returns the run's summary dict.
+
+    Raises:
+      ValueError: the plan was made for a model file (only our pendula's link parameters can
+        be scaled here; simulate a modified copy of the file with ``build_plan_tracking(...,
+        simulated_spec=ModelFile(copy))``)."""
+    source = plan.model_source()
+    if isinstance(source, ModelFile):
+        raise ValueError(
+            f"robustness.evaluate scales a pendulum's link masses, but the plan is for the model "
+            f"file {source.file}: simulate a modified copy of the file with "
+            "build_plan_tracking(..., simulated_spec=ModelFile(copy))"
+        )
+    spec = source
     if reference is None:
         reference = plan_reference(make_pendulum_plant(spec), plan)
     systems = build_plan_tracking(

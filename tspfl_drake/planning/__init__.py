@@ -7,7 +7,7 @@ Imports ``control`` and ``robots`` below it.
 
 from tspfl_drake.planning.bridge import BridgeInfeasibleError, UprightBridge, bridge_to_upright
 from tspfl_drake.planning.config import MAX_SEED, PRESETS, PlannerConfig, SearchConfig, SwingupGoal
-from tspfl_drake.planning.plan import FORMAT_VERSION, Plan, plan_from_search, swingup_meta
+from tspfl_drake.planning.plan import FORMAT_VERSION, Plan, plan_from_search
 from tspfl_drake.planning.problem import PlanningProblem, SearchResult
 from tspfl_drake.planning.reference import PlanReference, plan_reference
 from tspfl_drake.planning.resim import Resimulation, check_plant_matches, resimulate
@@ -18,6 +18,8 @@ from tspfl_drake.planning.swingup import (
     check_restarts,
     plan_swingup,
     plan_swingup_with_restarts,
+    swingup_meta,
+    swingup_task,
 )
 
 __all__ = [
@@ -48,4 +50,5 @@ __all__ = [
     "plan_swingup_with_restarts",
     "resimulate",
     "swingup_meta",
+    "swingup_task",
 ]

@@ -32,12 +32,12 @@ from pydrake.planning import DirectCollocation
 from pydrake.solvers import SnoptSolver
 from pydrake.trajectories import PiecewisePolynomial
 
-from tspfl_drake.control.task_space import ComAngleLength
 from tspfl_drake.errors import TspflError
-from tspfl_drake.planning.plan import FORMAT_VERSION, Plan
+from tspfl_drake.planning.plan import FORMAT_VERSION, Plan, task_outputs
 from tspfl_drake.planning.reference import plan_reference
 from tspfl_drake.planning.resim import check_plant_matches
 from tspfl_drake.robots.actuation import joint_pattern
+from tspfl_drake.robots.chain import read_planar_chain
 
 
 class BridgeInfeasibleError(TspflError, RuntimeError):
@@ -77,6 +77,27 @@ class UprightBridge:
 def _nearest_upright(base_angle: float) -> float:
     """The upright base angle π + 2πk nearest to ``base_angle``."""
     return base_angle + (math.pi - base_angle + math.pi) % (2 * math.pi) - math.pi
+
+
+def upright_bounds(model, x_end: np.ndarray, cart_box: float = math.inf):
+    """Bounds (lower, upper) on the upright equilibrium at rest nearest to ``x_end``: the
+    pendulum's base joint (the first revolute joint) at the nearest π + 2πk, the other revolute
+    joints at the nearest 2πk where they have no limits (else 0), a cart's slider anywhere
+    within ±``cart_box`` of its zero, every velocity 0."""
+    chain = read_planar_chain(model)
+    n = chain.n
+    x_up = np.zeros(2 * n)
+    hinge = int(np.flatnonzero(chain.revolute)[0])
+    for k in np.flatnonzero(chain.revolute):
+        if k == hinge:
+            x_up[k] = _nearest_upright(float(x_end[k]))
+        elif not np.isfinite(chain.position_upper[k]):
+            x_up[k] = 2 * math.pi * round(float(x_end[k]) / (2 * math.pi))
+    lower, upper = x_up.copy(), x_up.copy()
+    cart = np.flatnonzero(~chain.revolute)
+    lower[cart] = np.maximum(-cart_box, chain.position_lower[cart])
+    upper[cart] = np.minimum(cart_box, chain.position_upper[cart])
+    return lower, upper
 
 
 def collocation(
@@ -152,8 +173,10 @@ def bridge_to_upright(
             f"{torque_fraction}, {zoh}"
         )
     check_plant_matches(model, plan)  # also when a reference is given (no re-simulation)
+    goal = (plan.meta.get("problem") or {}).get("goal") or {}
+    cart_box = float(goal.get("cart_box", math.inf))
     reference = reference if reference is not None else plan_reference(model, plan)
-    n, M = model.num_positions(), len(plan.u)
+    M = len(plan.u)
     nu = model.num_actuators()
     attempts, solver = [], SnoptSolver()
     for lead in lead_steps:
@@ -165,8 +188,8 @@ def bridge_to_upright(
         tail = reference.t >= tb - 1e-9
         tt, XX = reference.t[tail] - tb, reference.x[tail]
         xb = XX[0]
-        x_up = np.zeros(2 * n)
-        x_up[0] = _nearest_upright(XX[-1, 0])
+        up_lo, up_hi = upright_bounds(model, XX[-1], cart_box)
+        x_up = np.clip(XX[-1], up_lo, up_hi)  # the guess's end: the cart stays (in its box)
         t_guess = float(np.clip(tt[-1] + 1.0, lo_T, hi_T))
         start = time.perf_counter()
         dc = collocation(
@@ -178,7 +201,7 @@ def bridge_to_upright(
         )
         prog = dc.prog()
         prog.AddBoundingBoxConstraint(xb, xb, dc.initial_state())
-        prog.AddBoundingBoxConstraint(x_up, x_up, dc.final_state())
+        prog.AddBoundingBoxConstraint(up_lo, up_hi, dc.final_state())
         u = dc.input()
         dc.AddRunningCost(sum(ui * ui for ui in u))
         # Initial guess: the plan's own tail (states and held torques), then a line to upright.
@@ -232,32 +255,29 @@ def bridge_to_upright(
 def collocation_plan(model, h, X, utraj, zoh: int, meta: dict) -> Plan:
     """A Plan from a collocation solution (knot times ``h``, knot states ``X``, input
     trajectory ``utraj``): the input sampled at the midpoints of ``zoh`` equal sub-intervals
-    of every knot interval and held there; no task commands (``v`` = 0)."""
+    of every knot interval and held there; no task commands (``v`` = 0). ``y`` is the task of
+    ``meta["problem"]`` (:func:`~tspfl_drake.planning.plan.task_outputs`)."""
     t_u = np.concatenate(
         [np.linspace(h[i], h[i + 1], zoh + 1)[:-1] for i in range(len(h) - 1)] + [h[-1:]]
     )
     mid = 0.5 * (t_u[:-1] + t_u[1:])
     u = np.array([utraj.value(float(t)).ravel() for t in mid])
-    task, ctx = ComAngleLength(model), model.CreateDefaultContext()
-    y = []
-    for x in X:
-        model.SetPositionsAndVelocities(ctx, x)
-        y.append(task.EvalY(model, ctx))
+    y = task_outputs(model, X, meta)
     return Plan(
         pattern=joint_pattern(model),
         t_u=t_u,
         u=u,
         t=np.array(h, dtype=float),
         x=np.array(X, dtype=float),
-        y=np.array(y),
-        v=np.zeros((len(u), 2)),
+        y=y,
+        v=np.zeros((len(u), y.shape[1])),
         meta={**meta, "format_version": FORMAT_VERSION},
     ).validate("collocation plan")
 
 
 def _bridged_plan(model, plan, k, h, X, us, zoh, lead) -> Plan:
     """The plan's first k intervals, then the collocated tail (:func:`collocation_plan`)."""
-    tail = collocation_plan(model, h, X, us, zoh, {})
+    tail = collocation_plan(model, h, X, us, zoh, {"problem": plan.meta.get("problem")})
     meta = dict(plan.meta)
     meta.update(
         format_version=FORMAT_VERSION,

@@ -27,6 +27,10 @@ from tspfl_drake.values import is_real_number
 MAX_SEED = 2**63 - 1
 
 
+#: The task spaces the swing-up search can command (SwingupGoal.task).
+TASKS = ("auto", "com", "actuated", "passive")
+
+
 def _finite(x) -> bool:
     """A real number (numpy scalars too), not bool, not NaN or inf."""
     return is_real_number(x) and math.isfinite(x)
@@ -149,12 +153,22 @@ class SearchConfig:
         """Algorithm 2's leaf limit B."""
         return self.leaf_limit if self.leaf_limit > 0 else self.branching * self.n_values**2
 
-    def actions(self) -> np.ndarray:
-        """The discrete task commands V (N^2, 2): [COM angle accel, COM distance accel]."""
-        a = np.linspace(-self.angle_accel_max, self.angle_accel_max, self.n_values)
-        d = np.linspace(-self.distance_accel_max, self.distance_accel_max, self.n_values)
-        A, D = np.meshgrid(a, d, indexing="ij")
-        return np.column_stack([A.ravel(), D.ravel()])
+    def leaves_for(self, p: int) -> int:
+        """The leaf limit B for a task of dimension p: ``leaf_limit``, else K·N^p."""
+        return self.leaf_limit if self.leaf_limit > 0 else self.branching * self.n_values**p
+
+    def actions(self, p: int = 2, spans=None) -> np.ndarray:
+        """The discrete task commands V (N^p, p), N values per output on a grid: by default
+        ±angle_accel_max for the first output (the COM angle) and ±distance_accel_max for the
+        second (the COM distance); ``spans`` (p,) gives other half-ranges (a linear task's,
+        see ``SwingupGoal.task_accel_max``)."""
+        if spans is None:
+            spans = (self.angle_accel_max, self.distance_accel_max)[:p]
+        if len(spans) != p:
+            raise ValueError(f"{len(spans)} action spans for a task of {p} outputs")
+        axes = [np.linspace(-s, s, self.n_values) for s in spans]
+        grid = np.meshgrid(*axes, indexing="ij")
+        return np.column_stack([g.ravel() for g in grid])
 
 
 @dataclass
@@ -192,6 +206,22 @@ class SwingupGoal:
     # term alone is satisfied by a folded chain spinning through the top; rewarding the COM's
     # height favours leaves that arrive high, i.e. straight, instead of merely energetic.
     height_weight: float = 0.0
+    # The task space the search commands: "com" (the paper's COM angle + distance, p = 2),
+    # "actuated" (collocated PFL, y = q2), "passive" (non-collocated PFL, y = q1) or "auto":
+    # "com" for chains of revolute joints with two or more actuators, else "actuated" (one
+    # actuator cannot command two task outputs; a cart's position is its natural output).
+    task: str = "auto"
+    # A chain on a cart (a prismatic joint): the goal also keeps every prismatic coordinate
+    # within ±cart_box (m) of its zero, and the metric adds cart_weight·(x/cart_box)² per
+    # prismatic joint, so the search pumps energy without driving the cart away.
+    cart_box: float = 1.0
+    cart_weight: float = 0.5
+    # A linear task's commands (task "actuated" or "passive") span ±task_accel_max per output
+    # (rad/s² or m/s²); 0 = automatic: the largest command that every actuator can deliver
+    # from the hanging rest within its effort limit, min_i limit_i / Σ_j |G_ij| with
+    # u = G ÿ, G = (C M⁻¹ B)⁺ at rest (Drake's Acrobot at 8 N m: 48 rad/s² on the elbow; the
+    # cart-pole at 30 N: 3 m/s² on the cart). The COM task keeps angle/distance_accel_max.
+    task_accel_max: float = 0.0
 
     def validate(self) -> "SwingupGoal":
         """Returns self; raises ``PatternError`` or ``ValueError`` naming the bad field."""
@@ -218,6 +248,10 @@ class SwingupGoal:
             ),
             ("posture_kp", _finite(self.posture_kp) and self.posture_kp >= 0),
             ("posture_kd", _finite(self.posture_kd) and self.posture_kd >= 0),
+            ("task", self.task in TASKS),
+            ("cart_box", _finite(self.cart_box) and self.cart_box > 0),
+            ("cart_weight", _finite(self.cart_weight) and self.cart_weight >= 0),
+            ("task_accel_max", _finite(self.task_accel_max) and self.task_accel_max >= 0),
         ]
 
 
@@ -288,6 +322,10 @@ PRESETS["diverse"] = dict(
     leaf_substeps=50,
     substeps=5,
 )
+# A user's model file (tspfl swingup --model's default): the diverse search with linear tasks'
+# automatic command ranges and no straightness penalty (a 2-link chain or a cart-pole has at
+# most one joint to straighten, and penalizing it kept Drake's Acrobot from pumping).
+PRESETS["model"] = dict(PRESETS["diverse"], straight_weight=0.0)
 PRESETS["long"] = dict(PRESETS["diverse"], straight_weight=0.5, substeps=10)
 PRESETS["papap"] = dict(
     PRESETS["diverse"],

@@ -25,15 +25,17 @@ from __future__ import annotations
 
 import json
 import zipfile
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from tspfl_drake.control.task_space import ComAngleLength
-from tspfl_drake.errors import PlanFileError
+from tspfl_drake.errors import PlanFileError, PlanModelMismatchError
 from tspfl_drake.files import save_npz
 from tspfl_drake.robots.actuation import joint_pattern
+from tspfl_drake.robots.model_file import ModelFile, plant_for
+from tspfl_drake.robots.model_file import sha256 as model_sha256
 from tspfl_drake.robots.pendulum import PendulumSpec, paper_pendulum, validate_pattern
 
 FORMAT_VERSION = 1
@@ -113,6 +115,42 @@ class Plan:
     def duration(self) -> float:
         return float(self.t_u[-1] - self.t_u[0])
 
+    def model_source(self) -> PendulumSpec | ModelFile:
+        """What to build the plan's plant from: the model file it records
+        (``meta["problem"]["model"]``), else its pendulum (:meth:`pendulum_spec`)."""
+        problem = self.meta.get("problem")
+        if isinstance(problem, dict) and "model" in problem:
+            model = problem["model"]
+            try:
+                return ModelFile(model["file"], model.get("torque_limit"))
+            except (KeyError, TypeError, ValueError) as e:
+                raise PlanFileError(f"plan meta: bad model record {model!r}: {e}") from None
+        return self.pendulum_spec()
+
+    def make_plant(self, *, time_step: float = 0.0):
+        """A finalized plant of the model the plan was made for (:meth:`model_source`).
+
+        Raises:
+          PlanModelMismatchError: the plan records a model file whose bytes changed since it
+            was planned (its SHA-256 differs): the plan would be judged on another robot.
+        """
+        source = self.model_source()
+        if isinstance(source, ModelFile):
+            check_model_file(self)
+        return plant_for(source, time_step=time_step)
+
+    def com_y(self) -> np.ndarray:
+        """[COM angle from up, COM distance] at the knots (ComAngleLength's y of the plan's
+        pendulum): ``y`` itself where the search commanded the COM task, else evaluated on
+        :meth:`make_plant`."""
+        if self.task_matrix() is None:
+            return self.y
+        return task_outputs(self.make_plant(), self.x, {})
+
+    def task_matrix(self) -> np.ndarray | None:
+        """C of the linear task y = C q the plan's search commanded, or None (the COM task)."""
+        return _task_matrix(self.meta.get("problem"), len(self.pattern))
+
     def pendulum_spec(self):
         """The pendulum the plan was made for, from ``meta["problem"]`` (masses, lengths,
         inertias, COM fractions, torque and joint limits, name, as :func:`swingup_meta` writes
@@ -123,6 +161,11 @@ class Plan:
             values or has invalid ones.
         """
         problem = self.meta.get("problem")
+        if isinstance(problem, dict) and "model" in problem:
+            raise PlanFileError(
+                f"the plan was made for the model file {problem['model'].get('file')!r}, not a "
+                "generated pendulum: use Plan.model_source()"
+            )
         keys = ("masses", "lengths", "inertias", "torque_limit", "joint_limit")
         if not isinstance(problem, dict) or not any(k in problem for k in keys):
             return paper_pendulum(self.pattern)
@@ -199,14 +242,10 @@ class Plan:
 
 
 def plan_from_search(plant, result, *, meta: dict) -> Plan:
-    """Builds a Plan from a :class:`~tspfl_drake.planning.problem.SearchResult` (y from the
-    plant)."""
-    task = ComAngleLength(plant)
-    ctx = plant.CreateDefaultContext()
-    ys = []
-    for x in result.x:
-        plant.SetPositionsAndVelocities(ctx, x)
-        ys.append(task.EvalY(plant, ctx))
+    """Builds a Plan from a :class:`~tspfl_drake.planning.problem.SearchResult`: y is the
+    task the search commanded (``meta["problem"]["task"]``, by default the COM angle + distance
+    of ComAngleLength), evaluated on the plant at the knots."""
+    ys = task_outputs(plant, result.x, meta)
     t = np.concatenate([[0.0], np.cumsum(result.durations)])
     meta = dict(meta)
     meta["format_version"] = FORMAT_VERSION
@@ -222,30 +261,44 @@ def plan_from_search(plant, result, *, meta: dict) -> Plan:
     ).validate("new plan")
 
 
-def swingup_meta(config, result, spec=None) -> dict:
-    """``meta`` of a swing-up plan: the problem (the pendulum ``spec``, by default the paper's
-    of ``config.pattern``; start, goal), the planner parameters, the seed and the search
-    statistics (JSON-ready). :meth:`Plan.pendulum_spec` reads the pendulum back."""
-    spec = spec if spec is not None else paper_pendulum(config.pattern)
-    if spec.pattern != config.pattern:
-        raise ValueError(f"spec is for {spec.pattern}, the planner for {config.pattern}")
-    meta = dict(
-        problem=dict(
-            pattern=config.pattern,
-            masses=spec.link("masses"),
-            lengths=spec.link("lengths"),
-            inertias=spec.link("inertias"),
-            com_fractions=spec.link("com_fractions"),
-            name=spec.name,
-            torque_limit=spec.torque_limit,
-            joint_limit=spec.joint_limit,
-            start="hanging at rest",
-            goal=dict(
-                angle_tol=config.goal_angle_tol, distance_fraction=config.goal_distance_fraction
-            ),
-        ),
-        planner=asdict(config),
-        seed=config.seed,
-        stats={k: v for k, v in result.stats.items() if k != "leaves_per_depth"},
-    )
-    return json.loads(json.dumps(meta))
+def task_outputs(plant, X, meta: dict) -> np.ndarray:
+    """y (T, p) at the states ``X`` of the task a plan's search commanded
+    (``meta["problem"]["task"]``): y = C q for a linear task, else ComAngleLength's."""
+    C = _task_matrix(meta.get("problem"), plant.num_positions())
+    X = np.asarray(X, dtype=float)
+    if C is not None:
+        return X[:, : plant.num_positions()] @ C.T
+    task = ComAngleLength(plant)
+    ctx = plant.CreateDefaultContext()
+    ys = []
+    for xk in X:
+        plant.SetPositionsAndVelocities(ctx, xk)
+        ys.append(task.EvalY(plant, ctx))
+    return np.array(ys)
+
+
+def _task_matrix(problem, n: int) -> np.ndarray | None:
+    """The C of a problem record's linear task, or None (no record, or the COM task)."""
+    task = problem.get("task") if isinstance(problem, dict) else None
+    if not isinstance(task, dict) or task.get("C") is None:
+        return None
+    try:
+        C = np.array(task["C"], dtype=float, ndmin=2)
+    except (TypeError, ValueError) as e:
+        raise PlanFileError(f"plan meta: bad task matrix {task['C']!r}: {e}") from None
+    if C.shape[1] != n or not 1 <= C.shape[0] <= 2 or not np.all(np.isfinite(C)):
+        raise PlanFileError(f"plan meta: task matrix of shape {C.shape} for {n} positions")
+    return C
+
+
+def check_model_file(plan: Plan) -> None:
+    """Raises :class:`PlanModelMismatchError` if the plan's model file (``meta["problem"]
+    ["model"]``) no longer has the SHA-256 recorded when it was planned."""
+    model = plan.meta["problem"]["model"]
+    source = plan.model_source()
+    want, have = model.get("sha256"), model_sha256(source.file)
+    if want != have:
+        raise PlanModelMismatchError(
+            f"{source.file} changed since the {plan.pattern} plan was made for it (SHA-256 "
+            f"{str(want)[:12]}..., now {have[:12]}...): re-plan for the model as it is now"
+        )

@@ -72,6 +72,11 @@ class PlanningProblem:
         None tests none."""
         return None
 
+    def action_spans(self, p: int):
+        """Half-ranges (p,) of the discrete task commands, or None for the config's
+        (``angle_accel_max``, ``distance_accel_max``)."""
+        return None
+
     def admissible(self, kernel, q, v, u, q_next, v_next) -> np.ndarray | None:
         """Constraints beyond the joint limits on an interval (parent state, held torque,
         child state); a mask (B,) of the children that keep them, or None (no constraints)."""

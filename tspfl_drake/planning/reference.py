@@ -20,7 +20,8 @@ class PlanReference:
     Attributes:
       t: sample times (s), ``samples_per_step`` per plan interval.
       x: states [q, v] at ``t``.
-      y, ydot: COM angle+length task output and its rate at ``t``.
+      y, ydot: the plan's task output (COM angle + length, or the linear task y = C q its
+        search commanded) and its rate at ``t``.
       plan: the plan itself (its ``u`` is the feedforward).
     """
 
@@ -65,10 +66,14 @@ class PlanReference:
 
 
 def plan_reference(plant, plan: Plan, *, samples_per_step: int = 10) -> PlanReference:
-    """Samples ``plan`` by re-simulating it open loop in Drake (:func:`resimulate`)."""
+    """Samples ``plan`` by re-simulating it open loop in Drake (:func:`resimulate`); ``y`` is
+    the plan's task (:meth:`Plan.task_matrix`, else ComAngleLength)."""
     rs = resimulate(plant, plan, samples_per_step=samples_per_step)
-    task, ctx = ComAngleLength(plant), plant.CreateDefaultContext()
     n = plant.num_positions()
+    C = plan.task_matrix()
+    if C is not None:  # a linear task y = C q: ẏ = C v
+        return PlanReference(t=rs.t, x=rs.x, y=rs.x[:, :n] @ C.T, ydot=rs.x[:, n:] @ C.T, plan=plan)
+    task, ctx = ComAngleLength(plant), plant.CreateDefaultContext()
     ys, yds = [], []
     for x in rs.x:
         plant.SetPositionsAndVelocities(ctx, x)

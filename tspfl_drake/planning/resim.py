@@ -16,7 +16,7 @@ from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from tspfl_drake.control.task_space import ComAngleLength
 from tspfl_drake.errors import PlanModelMismatchError
 from tspfl_drake.planning.plan import Plan
-from tspfl_drake.robots.chain import chain_pivot
+from tspfl_drake.robots.chain import chain_pivot, read_planar_chain
 
 
 @dataclass
@@ -28,8 +28,9 @@ class Resimulation:
     torque_within_limits: bool
     max_joint_excursion: float  # max |q_i| over relative joints (rad)
     joint_limits_ok: bool
-    final_com_angle_error: float  # wrapped, rad
+    final_com_angle_error: float  # wrapped, rad (of the pendulum's COM about its base joint)
     final_com_distance: float  # m
+    # The goal: angle and distance, and a cart's position within the goal's cart_box.
     goal_reached: bool
     max_state_deviation: float  # max |q_resim - q_plan| at the knots (rad)
     t: np.ndarray
@@ -44,19 +45,57 @@ class Resimulation:
 
 
 def check_plant_matches(plant, plan: Plan) -> None:
-    """Raises :class:`PlanModelMismatchError` if ``plan`` records its pendulum and ``plant``'s
-    effort limits differ from its torque limit (judging or tracking an 8 N m plan on a 2 N m
-    plant would only report saturation)."""
-    if not isinstance(plan.meta.get("problem"), dict):
+    """Raises :class:`PlanModelMismatchError` if ``plant`` is not the model ``plan`` records:
+    other effort limits than its pendulum's torque limit or its model file's recorded limits
+    (judging or tracking an 8 N m plan on a 2 N m plant would only report saturation), or
+    another number of positions."""
+    problem = plan.meta.get("problem")
+    if not isinstance(problem, dict):
+        return
+    have = np.asarray(plant.GetEffortUpperLimits(), dtype=float)
+    if plant.num_positions() != len(plan.pattern):
+        raise PlanModelMismatchError(
+            f"the {plan.pattern} plan has {len(plan.pattern)} joints, the plant "
+            f"{plant.num_positions()} positions"
+        )
+    if "model" in problem:
+        want = np.asarray(problem.get("effort_limits", []), dtype=float)
+        if want.shape != have.shape or not np.allclose(have, want, rtol=1e-12, atol=0.0):
+            raise PlanModelMismatchError(
+                f"the plan was made for {problem['model'].get('file')} with effort limits "
+                f"{want.tolist()}, but the plant's are {have.tolist()}: build the plant with "
+                "plan.make_plant()"
+            )
         return
     want = plan.pendulum_spec().torque_limit
-    have = np.asarray(plant.GetEffortUpperLimits(), dtype=float)
     if have.size and not np.allclose(have, want, rtol=1e-12, atol=0.0):
         raise PlanModelMismatchError(
             f"the {plan.pattern} plan was made for a {want:g} N m pendulum, but the plant's "
             f"effort limits are {np.unique(have).tolist()} N m: build the plant from "
             "plan.pendulum_spec()"
         )
+
+
+def pendulum_polar(plant, context, chain=None) -> tuple[float, float]:
+    """(angle from upright, distance) of the pendulum's COM about its base joint, from Drake's
+    body poses: the pendulum is the chain from its first revolute joint on (the whole chain of
+    a pendulum hanging from the world, the pole of a cart-pole), as the swing-up's goal
+    measures it. The angle is atan2(x, z) of the COM relative to the joint (0 upright, ±π
+    hanging)."""
+    chain = read_planar_chain(plant) if chain is None else chain
+    hinge = int(np.flatnonzero(chain.revolute)[0])
+    joint = plant.GetJointByName(chain.joint_names[hinge])
+    origin = joint.frame_on_child().CalcPoseInWorld(context).translation()
+    total, moment = 0.0, np.zeros(3)
+    for names in chain.segment_bodies[hinge:]:
+        for name in names:
+            body = plant.GetBodyByName(name)
+            m = body.get_mass(context)
+            p_BS = body.CalcCenterOfMassInBodyFrame(context)
+            moment += m * (plant.EvalBodyPoseInWorld(context, body) @ p_BS)
+            total += m
+    d = moment / total - origin
+    return float(math.atan2(d[0], d[2])), float(math.hypot(d[0], d[2]))
 
 
 def resimulate(
@@ -111,16 +150,29 @@ def resimulate(
         k = knots.get(round(float(plan.t_u[i + 1]), 9))
         if k is not None:
             dev = max(dev, float(np.max(np.abs(xs[-1][:nq] - plan.x[k][:nq]))))
-    task = ComAngleLength(plant)
-    y = task.EvalY(plant, ctx)
-    ang = float(abs((y[0] + math.pi) % (2 * math.pi) - math.pi))
+    X = np.array(xs)
     c0 = plant.CreateDefaultContext()
-    # The straight chain's COM distance from its pivot (the same hanging and upright).
-    r_max = float(np.linalg.norm(plant.CalcCenterOfMassPositionInWorld(c0) - chain_pivot(plant)))
-    goal = ang <= goal_angle_tol and y[1] >= goal_distance_fraction * r_max
+    chain = read_planar_chain(plant)
+    problem = plan.meta.get("problem")
+    if isinstance(problem, dict) and "model" in problem:
+        # A user's chain: its pendulum's COM about the first revolute joint, the cart in its box.
+        angle, r = pendulum_polar(plant, ctx, chain)
+        ang = abs(angle)
+        r_max = pendulum_polar(plant, c0, chain)[1]  # the straight pendulum's
+        box = problem.get("goal", {}).get("cart_box", math.inf)
+        cart = np.flatnonzero(~chain.revolute)
+        in_box = bool(np.all(np.abs(X[-1, cart]) <= box)) if cart.size else True
+    else:
+        y = ComAngleLength(plant).EvalY(plant, ctx)
+        ang, r = float(abs((y[0] + math.pi) % (2 * math.pi) - math.pi)), float(y[1])
+        # The straight chain's COM distance from its pivot (the same hanging and upright).
+        r_max = float(
+            np.linalg.norm(plant.CalcCenterOfMassPositionInWorld(c0) - chain_pivot(plant))
+        )
+        in_box = True
+    goal = ang <= goal_angle_tol and r >= goal_distance_fraction * r_max and in_box
     max_tau = float(np.max(np.abs(plan.u))) if plan.u.size else 0.0
     torque_ok = bool(np.all(np.abs(plan.u) <= limits))
-    X = np.array(xs)
     limited = np.isfinite(hi)  # relative joints (the base joint is unlimited)
     exc = float(np.max(np.abs(X[:, :nq][:, limited]))) if limited.any() else 0.0
     return Resimulation(
@@ -130,7 +182,7 @@ def resimulate(
         max_joint_excursion=exc,
         joint_limits_ok=joint_ok,
         final_com_angle_error=ang,
-        final_com_distance=float(y[1]),
+        final_com_distance=r,
         goal_reached=bool(goal),
         max_state_deviation=dev,
         t=np.array(ts),

@@ -117,9 +117,14 @@ def plan(
         else KernelRollout(plant, dt=config.dt, substeps=1).kernel
     )
     rng = np.random.default_rng(config.seed)
-    V = config.actions() if actions is None else np.asarray(actions, dtype=float)
+    if actions is None:  # the task's own grid: N^p commands, B = K N^p leaves
+        p = getattr(rollout, "p", 2)
+        V = config.actions(p, problem.action_spans(p))
+        B = config.leaves_for(V.shape[1])
+    else:  # commands of the caller's (e.g. joint space), with the task-space tree's width
+        V = np.asarray(actions, dtype=float)
+        B = config.leaves
     limits = rollout.effort_limits * config.torque_limit_scale
-    B = config.leaves
 
     q0, v0 = problem.start()
     q = np.asarray(q0, dtype=float).reshape(1, -1)

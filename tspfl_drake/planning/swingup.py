@@ -9,29 +9,48 @@ optional COM-height term). Everything is read from the plant, nothing retyped.
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Callable
-from dataclasses import replace
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, replace
+from multiprocessing import get_context
+from pathlib import Path
 
+import numba
 import numpy as np
 
 from tspfl_drake.control.balance import upright_lqr
-from tspfl_drake.errors import NoPathFoundError
+from tspfl_drake.errors import ModelParameterError, NoPathFoundError
 from tspfl_drake.planning.config import PlannerConfig
+from tspfl_drake.planning.kernel import PlanarChainKernel
 from tspfl_drake.planning.problem import PlanningProblem, SearchResult
-from tspfl_drake.planning.rollout import RolloutModel
+from tspfl_drake.planning.rollout import KernelRollout, RolloutModel
 from tspfl_drake.planning.search import plan
 from tspfl_drake.robots.actuation import actuated_velocity_mask, joint_pattern, require_actuators
-from tspfl_drake.robots.chain import chain_pivot
+from tspfl_drake.robots.chain import (
+    PRISMATIC,
+    REVOLUTE,
+    chain_kinematics,
+    chain_pivot,
+    read_planar_chain,
+)
+from tspfl_drake.robots.loading import make_pendulum_plant
+from tspfl_drake.robots.model_file import sha256 as model_sha256
+from tspfl_drake.robots.pendulum import paper_pendulum
 from tspfl_drake.values import is_int_like
 
 
 class ChainProblem(PlanningProblem):
     """Goal test and metric of the N-link swing-up, from the plant (nothing retyped).
 
-    Start: hanging straight down at rest. Goal: wrapped COM angle from upright within
-    ``goal_angle_tol`` and COM distance at least ``goal_distance_fraction`` of the straight
-    chain's. Metric: energy difference to the goal plus the straightness penalty.
+    Start: hanging straight down at rest (the model's zero configuration). Goal: the wrapped
+    angle from upright of the pendulum's COM about its base joint within ``goal_angle_tol``
+    and its distance at least ``goal_distance_fraction`` of the straight pendulum's (and, on a
+    cart, every prismatic coordinate within ±``cart_box``). Metric: the energy difference to
+    the goal plus the straightness penalty (and the cart's). The pendulum is the chain from its
+    first revolute joint on: the whole chain for a pendulum hanging from the world, the pole
+    of a cart-pole; bodies welded to the world are not part of it.
     """
 
     def __init__(self, plant, config: PlannerConfig):
@@ -39,6 +58,22 @@ class ChainProblem(PlanningProblem):
         self.n = plant.num_positions()
         self._plant, self._lqr = plant, None
         self._actuated = np.flatnonzero(actuated_velocity_mask(plant))
+        self.chain = read_planar_chain(plant)
+        self.cart = np.flatnonzero(self.chain.joint_type == PRISMATIC)
+        revolute = np.flatnonzero(self.chain.joint_type == REVOLUTE)
+        if revolute.size == 0:
+            raise ModelParameterError(
+                "a swing-up needs a pendulum: the chain has no revolute joint"
+            )
+        self.hinge = int(revolute[0])
+        fixed = plant.CalcTotalMass(ctx) - float(self.chain.mass.sum())
+        # A chain hanging from the world with nothing of mass welded to it: the plant's own
+        # COM and energies are the pendulum's. Otherwise the kernel measures the pendulum part.
+        self.general = bool(self.cart.size) or fixed > 1e-12 * plant.CalcTotalMass(ctx)
+        self.config = config
+        if self.general:
+            self._init_general(config)
+            return
         pivot = chain_pivot(plant)
         # The straight chain's COM distance from the pivot is the same hanging and upright.
         self.r_max = float(np.linalg.norm(plant.CalcCenterOfMassPositionInWorld(ctx) - pivot))
@@ -52,6 +87,80 @@ class ChainProblem(PlanningProblem):
             w[1:] = config.straight_weight * (self.n - np.arange(1, self.n)) / (self.n - 1)
         self.straight_weights = w
 
+    def _init_general(self, config):
+        """Goal and metric constants of a pendulum on a cart or under a welded base."""
+        self._kernel = PlanarChainKernel.from_plant(self._plant)
+        zero = np.zeros((1, self.n))
+        angle, r, _, _ = self.pendulum_state(zero, zero)
+        if not abs(abs(angle[0]) - math.pi) < 1e-6:
+            raise ModelParameterError(
+                "the swing-up starts hanging straight down at rest, so the model's zero "
+                f"configuration must hang straight down; its pendulum's COM is {angle[0]:.3g} "
+                "rad from upright there, not π"
+            )
+        self.r_max = float(r[0])
+        up = zero.copy()
+        up[0, self.hinge] = math.pi
+        e_hang = float(self.pendulum_energy(zero, zero)[0])
+        self.energy_goal = float(self.pendulum_energy(up, zero)[0])
+        self.energy_span = self.energy_goal - e_hang + 1e-12
+        w = np.zeros(self.n)
+        pend = [k for k in range(self.hinge + 1, self.n) if self.chain.joint_type[k] == REVOLUTE]
+        m = len(pend) + 1
+        for i, k in enumerate(pend, start=1):
+            w[k] = config.straight_weight * (m - i) / (m - 1)
+        self.straight_weights = w
+
+    def action_spans(self, p: int):
+        """A linear task's command half-ranges (``SwingupGoal.task_accel_max``; automatic from
+        the effort limits at the hanging rest when 0); None for the COM task."""
+        _, C = swingup_task(self._plant, self.config)
+        if C is None:
+            return None
+        if self.config.task_accel_max > 0:
+            return np.full(p, self.config.task_accel_max)
+        ctx = self._plant.CreateDefaultContext()
+        M = self._plant.CalcMassMatrix(ctx)
+        G = np.linalg.pinv(C @ np.linalg.solve(M, self._plant.MakeActuationMatrix()))
+        limits = np.asarray(self._plant.GetEffortUpperLimits(), dtype=float)
+        return np.full(p, float(np.min(limits / np.abs(G).sum(axis=1))))
+
+    def pendulum_state(self, q, v):
+        """(wrapped angle from up, distance, their rates) of the pendulum's COM about its base
+        joint, for a batch: the general path's measures (see the class docstring)."""
+        kin = chain_kinematics(self.chain, q, v)
+        m = self.chain.mass[self.hinge :]
+        mp = float(m.sum())
+        p = (kin["com"][:, self.hinge :] * m[None, :, None]).sum(axis=1) / mp
+        pd = (kin["com_velocity"][:, self.hinge :] * m[None, :, None]).sum(axis=1) / mp
+        d = p - kin["joint"][:, self.hinge]
+        dd = pd - kin["joint_velocity"][:, self.hinge]
+        r2 = np.maximum(np.sum(d * d, axis=1), 1e-300)
+        r = np.sqrt(r2)
+        angle = np.arctan2(d[:, 0], d[:, 1])  # = atan2(-x, -z) - π, wrapped
+        rate = (d[:, 1] * dd[:, 0] - d[:, 0] * dd[:, 1]) / r2
+        return angle, r, rate, np.sum(d * dd, axis=1) / r
+
+    def pendulum_energy(self, q, v) -> np.ndarray:
+        """Energy (J) of the pendulum seen from its moving base joint, for a batch: the kinetic
+        energy of its segments relative to the base joint's velocity plus their potential
+        energy. A cart's own motion does not count, so the search is not rewarded for driving
+        the cart fast; for a pendulum hanging from the world it is the pendulum's energy."""
+        c = self.chain
+        kin = chain_kinematics(c, q, v)
+        h = self.hinge
+        m, inertia = c.mass[h:], c.inertia[h:]
+        rel = kin["com_velocity"][:, h:] - kin["joint_velocity"][:, h : h + 1]
+        omega = kin["omega"][:, h:]
+        ke = 0.5 * (np.sum(m * np.sum(rel * rel, axis=2), axis=1) + omega**2 @ inertia)
+        ke = ke + 0.5 * (np.asarray(v)[:, h:] ** 2) @ c.reflected_inertia[h:]
+        pe = -np.sum(m * (kin["com"][:, h:] @ c.gravity), axis=1)
+        return ke + pe
+
+    def _general_info(self, kernel, q, v):
+        angle, r, _, _ = self.pendulum_state(q, v)
+        return self.pendulum_energy(q, v), angle, r
+
     def start(self):
         return np.zeros(self.n), np.zeros(self.n)
 
@@ -63,11 +172,19 @@ class ChainProblem(PlanningProblem):
         )
 
     def assess(self, kernel, q, v):
-        energy, angle, r = _energy_and_com(kernel, q, v)
+        if self.general:
+            energy, angle, r = self._general_info(kernel, q, v)
+        else:
+            energy, angle, r = _energy_and_com(kernel, q, v)
         goal = self.goal_reached(angle, r)
+        if self.cart.size and goal.any():
+            goal &= np.all(np.abs(q[:, self.cart]) <= self.config.cart_box, axis=1)
         if self.config.goal_rate_max > 0 and goal.any():
             hit = np.flatnonzero(goal)
-            rate = np.abs(com_angular_rate(kernel, q[hit], v[hit]))
+            if self.general:
+                rate = np.abs(self.pendulum_state(q[hit], v[hit])[2])
+            else:
+                rate = np.abs(com_angular_rate(kernel, q[hit], v[hit]))
             goal[hit[rate > self.config.goal_rate_max]] = False
         if self.config.goal_lqr_cost_max > 0 and goal.any():
             hit = np.flatnonzero(goal)
@@ -86,7 +203,8 @@ class ChainProblem(PlanningProblem):
         if self._lqr is None:
             self._lqr = upright_lqr(self._plant)
         e = np.hstack([q, v]) - self._lqr.x_star
-        e[:, : self.n] = (e[:, : self.n] + math.pi) % (2 * math.pi) - math.pi
+        angles = np.flatnonzero(self.chain.joint_type == REVOLUTE)
+        e[:, angles] = (e[:, angles] + math.pi) % (2 * math.pi) - math.pi
         return np.einsum("bi,ij,bj->b", e, self._lqr.S, e)
 
     def record(self, stats, info):
@@ -104,6 +222,8 @@ class ChainProblem(PlanningProblem):
     task_state_names = ("COM angle (rad)", "COM distance (m)", "its rate (rad/s)", "rate (m/s)")
 
     def task_state(self, kernel, q, v):
+        if self.general:
+            return np.column_stack(self.pendulum_state(q, v))
         return com_task_state(kernel, q, v)
 
     def metric(self, q, v, info, stats):
@@ -120,6 +240,7 @@ class ChainProblem(PlanningProblem):
         rejected, simulated = stats.get("rejected_torque", 0), stats.get("nodes_simulated", 0)
         n = self.n
         weak = float(np.min(self._plant.GetEffortUpperLimits(), initial=np.inf)) < 2 * (n / 5) ** 2
+        weak = weak and not self.general  # the equal-authority rule is the pendula's
         if stats["min_angle_error"] > math.pi - 0.05 and rejected > 5 * simulated and weak:
             text += (
                 f"; the chain never left the hanging rest: {rejected} of "
@@ -127,7 +248,15 @@ class ChainProblem(PlanningProblem):
                 f"links needs about 2·({n}/5)² = {2 * (n / 5) ** 2:.2g} N m for the paper's "
                 "authority; tspfl swingup --torque-limit)"
             )
-        if stats["upright_distance_fraction"] > 0:
+        refined_out = stats.get("refine_rejected", 0)
+        if refined_out:
+            text += (
+                f"; {refined_out} goal hit(s) of the search's rollout missed the goal or a limit "
+                f"when re-integrated with {self.config.refine_substeps} substeps per step (the "
+                "search integrates too coarsely for this chain: raise substeps)"
+            )
+        fraction = stats["upright_distance_fraction"]
+        if 0 < fraction < self.config.goal_distance_fraction:
             text += (
                 f"; inside the angle window the COM distance reached only "
                 f"{stats['upright_distance_fraction']:.3f} of the straight chain's "
@@ -152,6 +281,10 @@ class ChainProblem(PlanningProblem):
                 2.0 * self.r_max
             )
         cost = cost + np.abs(q) @ self.straight_weights
+        if self.cart.size:
+            cost = cost + self.config.cart_weight * np.sum(
+                (q[:, self.cart] / self.config.cart_box) ** 2, axis=1
+            )
         lo, hi = float(cost.min()), float(cost.max())
         if hi - lo < 1e-15:
             return np.ones_like(cost)
@@ -214,6 +347,15 @@ def plan_swingup(
             f"PlannerConfig.pattern is {config.pattern!r} but the plant is "
             f"{joint_pattern(plant)!r}: the plan's record would name the wrong pendulum"
         )
+    _, C = swingup_task(plant, config)
+    if rollout is None and C is not None:
+        rollout = KernelRollout(
+            plant,
+            dt=config.dt,
+            substeps=config.substeps,
+            sigma_threshold=config.sigma_threshold,
+            task=C,
+        )
     return plan(
         plant,
         ChainProblem(plant, config),
@@ -222,6 +364,30 @@ def plan_swingup(
         actions=actions,
         progress=progress,
     )
+
+
+def swingup_task(plant, config) -> tuple[str, np.ndarray | None]:
+    """The task the swing-up search commands (``SwingupGoal.task``, "auto" resolved) and its
+    matrix C for a linear task y = C q (None for the COM task).
+
+    Raises:
+      ValueError: the task would have more than two outputs (the search's grid is N^p).
+    """
+    chain = read_planar_chain(plant)
+    name = config.task
+    if name == "auto":
+        cart = bool(np.any(chain.joint_type == PRISMATIC))
+        name = "actuated" if cart or plant.num_actuators() < 2 else "com"
+    if name == "com":
+        return name, None
+    mask = actuated_velocity_mask(plant)
+    rows = np.flatnonzero(mask if name == "actuated" else ~mask)
+    if not 1 <= rows.size <= 2:
+        raise ValueError(
+            f"SwingupGoal.task {name!r} has {rows.size} outputs on the {joint_pattern(plant)} "
+            "chain; the search commands one or two task outputs (choose another task, e.g. com)"
+        )
+    return name, np.eye(plant.num_positions())[rows]
 
 
 #: Diagnostics kept per failed attempt of :func:`plan_swingup_with_restarts`.
@@ -249,29 +415,152 @@ def plan_swingup_with_restarts(
     *,
     progress_for: Callable[[PlannerConfig], Callable | None] | None = None,
     on_failure: Callable[[PlannerConfig, NoPathFoundError], None] | None = None,
+    accept: Callable[[PlannerConfig, SearchResult], bool] | None = None,
+    jobs: int = 1,
+    make_plant: Callable[[], object] | None = None,
 ):
     """:func:`plan_swingup` with ``config.seed``, then the next ``restarts`` seeds.
 
     Args:
-      progress_for: called with each attempt's config; returns its ``progress`` callback.
+      progress_for: called with each attempt's config; returns its ``progress`` callback
+        (serial runs only: a search in another process reports nothing until it ends).
       on_failure: called with the config and the error of each failed attempt.
+      accept: judges a plan found (e.g. Drake's re-simulation passes it); a rejected plan is a
+        failure and the next seed is tried. If none is accepted, the lowest seed's plan found
+        is returned all the same (None only if no seed found one).
+      jobs: processes to search in. With more than one, every seed is searched at once in a
+        ``concurrent.futures.ProcessPoolExecutor`` (spawned, one thread each), each process
+        building its own plant with ``make_plant`` (picklable, e.g. ``functools.partial(
+        make_pendulum_plant, spec)``: nothing from pydrake crosses a process). The outcome is
+        the serial one, whatever the timing: seeds are judged in ascending order (``accept``
+        and ``on_failure`` run here), the lowest accepted wins, and the processes still
+        searching higher seeds are stopped.
     Returns:
       ``(result, config_used, failures)``: ``result`` is None if every seed failed; each
       failure is a dict with ``seed``, ``message`` and the :data:`FAILURE_KEYS` statistics.
     """
 
     restarts = check_restarts(restarts)
-    failures = []
-    for attempt in range(int(restarts) + 1):
-        c = replace(config, seed=config.seed + attempt)
-        try:
-            result = plan_swingup(plant, c, progress=progress_for(c) if progress_for else None)
-        except NoPathFoundError as e:
+    if not is_int_like(jobs) or jobs < 1:
+        raise ValueError(f"jobs must be a positive integer, got {jobs!r}")
+    configs = [replace(config, seed=config.seed + a) for a in range(restarts + 1)]
+    pool = None
+    if jobs > 1 and len(configs) > 1:
+        if make_plant is None:
+            raise ValueError("jobs > 1 needs make_plant: each process builds its own plant")
+        # Spawned, not forked: the parent's pydrake and numba threads do not survive a fork.
+        pool = ProcessPoolExecutor(int(min(jobs, len(configs))), mp_context=get_context("spawn"))
+        futures = [pool.submit(_search_in_process, make_plant, c) for c in configs]
+        outcomes = (f.result() for f in futures)
+    else:
+        outcomes = (
+            _search_seed(plant, c, progress_for(c) if progress_for else None) for c in configs
+        )
+    failures, fallback = [], None
+    try:
+        for c, (result, message, stats) in zip(configs, outcomes):
+            if result is not None and (accept is None or accept(c, result)):
+                return result, c, failures
+            if result is not None:
+                message = f"seed {c.seed}: the plan found was not accepted"
+                fallback = fallback or (result, c, len(failures))
             failures.append(
-                dict(seed=c.seed, message=str(e), **{k: e.stats.get(k) for k in FAILURE_KEYS})
+                dict(seed=c.seed, message=message, **{k: stats.get(k) for k in FAILURE_KEYS})
             )
             if on_failure:
-                on_failure(c, e)
-            continue
-        return result, c, failures
+                on_failure(c, NoPathFoundError(message, stats))
+    finally:
+        if pool is not None:
+            _stop(pool, futures)
+    if fallback is not None:
+        result, c, i = fallback
+        return result, c, failures[:i] + failures[i + 1 :]
     return None, config, failures
+
+
+def _search_seed(plant, config, progress=None):
+    """One attempt as plain data: ``(result, None, stats)`` or ``(None, message, stats)``."""
+    try:
+        result = plan_swingup(plant, config, progress=progress)
+    except NoPathFoundError as e:  # its stats do not survive pickling: sent as data
+        return None, str(e), e.stats
+    return result, None, result.stats
+
+
+def _search_in_process(make_plant, config):
+    """:func:`_search_seed` in a pool process, on one thread: the pool's processes are the
+    parallelism (the kernel's results do not depend on its thread count)."""
+    numba.set_num_threads(1)
+    return _search_seed(make_plant(), config)
+
+
+def _stop(pool: ProcessPoolExecutor, futures) -> None:
+    """Cancels the queued searches and ends the running ones (no public API before Python
+    3.14's ``terminate_workers``; a search holds no resource worth a clean exit)."""
+    for f in futures:
+        f.cancel()
+    terminate = getattr(pool, "terminate_workers", None)
+    if terminate is not None:
+        terminate()
+        return
+    for process in list((getattr(pool, "_processes", None) or {}).values()):
+        process.terminate()
+    pool.shutdown(wait=True, cancel_futures=True)
+
+
+def swingup_meta(config, result, spec=None, *, model=None, plant=None) -> dict:
+    """``meta`` of a swing-up plan (JSON-ready): the problem, the planner parameters, the seed
+    and the search statistics.
+
+    The problem records what the plan was made for, so that it is never judged or run on
+    another model: the pendulum ``spec`` (by default the paper's of ``config.pattern``; read
+    back by :meth:`~tspfl_drake.planning.plan.Plan.pendulum_spec`), or the model file
+    ``model`` (a :class:`~tspfl_drake.robots.model_file.ModelFile`; its path or URL, SHA-256,
+    torque limit and the plant's effort and position limits); and the task the search
+    commanded (its matrix C for a linear task; ``plant`` is needed to resolve it, default: the
+    pendulum's plant).
+    """
+    if model is not None:
+        if plant is None:
+            raise ValueError("swingup_meta(model=...) needs the model's plant")
+        problem = dict(
+            pattern=config.pattern,
+            model=dict(
+                file=model.file if "://" in model.file else str(Path(model.file).resolve()),
+                sha256=model_sha256(model.file),
+                torque_limit=model.torque_limit,
+            ),
+            effort_limits=[float(x) for x in plant.GetEffortUpperLimits()],
+            position_lower=[float(x) for x in plant.GetPositionLowerLimits()],
+            position_upper=[float(x) for x in plant.GetPositionUpperLimits()],
+        )
+    else:
+        spec = spec if spec is not None else paper_pendulum(config.pattern)
+        if spec.pattern != config.pattern:
+            raise ValueError(f"spec is for {spec.pattern}, the planner for {config.pattern}")
+        problem = dict(
+            pattern=config.pattern,
+            masses=spec.link("masses"),
+            lengths=spec.link("lengths"),
+            inertias=spec.link("inertias"),
+            com_fractions=spec.link("com_fractions"),
+            name=spec.name,
+            torque_limit=spec.torque_limit,
+            joint_limit=spec.joint_limit,
+        )
+    problem.update(
+        start="hanging at rest",
+        goal=dict(angle_tol=config.goal_angle_tol, distance_fraction=config.goal_distance_fraction),
+    )
+    if config.task != "com":
+        name, C = swingup_task(plant if plant is not None else make_pendulum_plant(spec), config)
+        if C is not None:
+            problem["task"] = dict(name=name, C=C.tolist())
+            problem["goal"]["cart_box"] = config.cart_box
+    meta = dict(
+        problem=problem,
+        planner=asdict(config),
+        seed=config.seed,
+        stats={k: v for k, v in result.stats.items() if k != "leaves_per_depth"},
+    )
+    return json.loads(json.dumps(meta))

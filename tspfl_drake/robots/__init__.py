@@ -1,11 +1,13 @@
-"""Robots: N-link planar pendula from a P/A pattern, the Acrobot, and LittleDog (3-D and its
-sagittal 5-link model), loaded into Drake's MultibodyPlant.
+"""Robots: N-link planar pendula from a P/A pattern, the Acrobot, LittleDog (3-D and its
+sagittal 5-link model), and a user's planar chain from a URDF or SDF file, loaded into Drake's
+MultibodyPlant.
 
 The lowest layer of the toolkit: it imports nothing of ours but ``errors``, ``files`` and
 ``values``.
 """
 
 from tspfl_drake.robots.actuation import actuated_velocity_mask, joint_pattern, require_actuators
+from tspfl_drake.robots.chain import PlanarChain, chain_pivot, read_planar_chain
 from tspfl_drake.robots.loading import (
     PACKAGE_NAME,
     ConfigureParser,
@@ -13,6 +15,13 @@ from tspfl_drake.robots.loading import (
     make_pendulum_plant,
     model_dir,
     pendulum_url,
+)
+from tspfl_drake.robots.model_file import (
+    ModelFile,
+    add_model_file,
+    add_source,
+    load_model,
+    plant_for,
 )
 from tspfl_drake.robots.pendulum import (
     ACROBOT,
@@ -33,7 +42,9 @@ from tspfl_drake.robots.pendulum import (
 
 __all__ = [
     "ACROBOT",
+    "ConfigureParser",
     "MAX_LINKS",
+    "ModelFile",
     "PACKAGE_NAME",
     "PAPER_INERTIA",
     "PAPER_JOINT_LIMIT",
@@ -41,17 +52,23 @@ __all__ = [
     "PAPER_MASS",
     "PAPER_PATTERNS",
     "PAPER_TORQUE_LIMIT",
-    "ConfigureParser",
     "PendulumSpec",
+    "PlanarChain",
     "acrobot_spec",
     "actuated_velocity_mask",
+    "add_model_file",
     "add_pendulum",
+    "add_source",
+    "chain_pivot",
     "joint_pattern",
+    "load_model",
     "make_pendulum_plant",
     "model_dir",
     "paper_pendulum",
-    "pendulum_url",
     "pendulum_urdf",
+    "pendulum_url",
+    "plant_for",
+    "read_planar_chain",
     "require_actuators",
     "shipped_specs",
     "validate_pattern",

@@ -356,3 +356,62 @@ def chain_pivot(plant: MultibodyPlant) -> np.ndarray:
         if j.num_velocities() and j.parent_body().index() in welded:
             return j.frame_on_parent().CalcPoseInWorld(context).translation()
     raise ValueError("the plant has no moving joint attached to the world (no pivot)")
+
+
+def _rot(theta: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """R(θ) r for batches: θ (B,), r (2,) or (B, 2) -> (B, 2)."""
+    c, s = np.cos(theta), np.sin(theta)
+    r = np.broadcast_to(r, (len(theta), 2))
+    return np.stack([c * r[:, 0] + s * r[:, 1], -s * r[:, 0] + c * r[:, 1]], axis=1)
+
+
+def chain_kinematics(chain: PlanarChain, q, v=None) -> dict[str, np.ndarray]:
+    """Planar forward kinematics of a batch, in numpy (the kernel's, for the few quantities the
+    problems need beyond its outputs).
+
+    Args:
+      q, v: (B, n) positions and velocities (v defaults to zeros).
+    Returns:
+      ``theta`` (B, n) segment angles, ``omega`` (B, n) their rates, ``joint`` and
+      ``joint_velocity`` (B, n, 2) the joint points (a revolute joint's axis, a prismatic
+      joint's slider end) and their velocities, ``com`` and ``com_velocity`` (B, n, 2) of every
+      segment, in the world's (x, z).
+    """
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    v = np.zeros_like(q) if v is None else np.atleast_2d(np.asarray(v, dtype=float))
+    B, n = q.shape
+    theta = np.zeros((B, n))
+    omega = np.zeros((B, n))
+    joint = np.zeros((B, n, 2))
+    joint_v = np.zeros((B, n, 2))
+    com = np.zeros((B, n, 2))
+    com_v = np.zeros((B, n, 2))
+    th, om = np.zeros(B), np.zeros(B)
+    o = np.broadcast_to(chain.joint_origin, (B, 2)).copy()
+    vo = np.zeros((B, 2))
+    for k in range(n):
+        if k > 0:
+            rl = _rot(th, chain.link_vector[k - 1])
+            o = o + rl
+            vo = vo + om[:, None] * np.stack([rl[:, 1], -rl[:, 0]], axis=1)
+        if chain.joint_type[k] == REVOLUTE:
+            th = th + chain.angle_offset[k] + chain.axis_sign[k] * q[:, k]
+            om = om + chain.axis_sign[k] * v[:, k]
+        else:
+            u = _rot(th, chain.slide_axis[k])
+            eu = np.stack([u[:, 1], -u[:, 0]], axis=1)
+            vo = vo + v[:, k : k + 1] * u + q[:, k : k + 1] * om[:, None] * eu
+            o = o + q[:, k : k + 1] * u
+            th = th + chain.angle_offset[k]
+        rd = _rot(th, chain.com_vector[k])
+        theta[:, k], omega[:, k], joint[:, k], joint_v[:, k] = th, om, o, vo
+        com[:, k] = o + rd
+        com_v[:, k] = vo + om[:, None] * np.stack([rd[:, 1], -rd[:, 0]], axis=1)
+    return dict(
+        theta=theta,
+        omega=omega,
+        joint=joint,
+        joint_velocity=joint_v,
+        com=com,
+        com_velocity=com_v,
+    )

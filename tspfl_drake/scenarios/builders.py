@@ -19,11 +19,13 @@ from tspfl_drake.execution.catch import bridged_tvlqr
 from tspfl_drake.execution.plan_tracking import build_plan_tracking, simulate_plan_tracking
 from tspfl_drake.execution.task_tracking import SinusoidSetpoint, build_task_tracking
 from tspfl_drake.planning.config import PlannerConfig
-from tspfl_drake.planning.plan import Plan, plan_from_search, swingup_meta
-from tspfl_drake.planning.swingup import plan_swingup_with_restarts
+from tspfl_drake.planning.plan import Plan, check_model_file, plan_from_search
+from tspfl_drake.planning.swingup import plan_swingup_with_restarts, swingup_meta
+from tspfl_drake.robots.chain import read_planar_chain
 from tspfl_drake.robots.loading import make_pendulum_plant
+from tspfl_drake.robots.model_file import ModelFile, load_model
 from tspfl_drake.robots.pendulum import acrobot_spec, paper_pendulum
-from tspfl_drake.scenarios.checks import load_planner_config, resolve
+from tspfl_drake.scenarios.checks import load_planner_config, model_source, resolve
 from tspfl_drake.scenarios.schema import (
     LittleDogRearUpExperiment,
     Scenario,
@@ -111,8 +113,21 @@ def _build_task_tracking(sc, e: TaskTrackingExperiment, meshcat) -> Built:
     return Built(sys_.diagram, sys_.plant, T, run, extent=1.05 * sum(spec.link("lengths")))
 
 
+def chain_extent(plant, plan=None) -> float:
+    """How far the chain reaches from its first joint (m): the links' lengths (the last
+    link's to twice its COM) plus, with a plan, the farthest its sliders went."""
+    chain = read_planar_chain(plant)
+    reach = float(np.linalg.norm(chain.link_vector, axis=1).sum())
+    reach += 2.0 * float(np.linalg.norm(chain.com_vector[-1]))
+    slide = np.flatnonzero(~chain.revolute)
+    if plan is not None and slide.size:
+        reach += float(np.max(np.abs(plan.x[:, slide])))
+    return reach
+
+
 def plan_for(e: SwingupExperiment, path: Path, stream):
     """The experiment's plan: loaded from plan_file, or planned (with restarts)."""
+    source = model_source(e, path)
     if e.plan_file:
         plan = Plan.load(resolve(path, e.plan_file))
         if plan.pattern != e.pattern:
@@ -120,18 +135,30 @@ def plan_for(e: SwingupExperiment, path: Path, stream):
                 f"{path}: field 'experiment.plan_file' holds a {plan.pattern} plan, "
                 f"but experiment.pattern is {e.pattern}"
             )
-        limit = plan.pendulum_spec().torque_limit
+        recorded = plan.model_source()
+        if source is not None or isinstance(recorded, ModelFile):
+            if recorded != source:
+                raise ScenarioError(
+                    f"{path}: field 'experiment.plan_file' holds a plan for {recorded}, but "
+                    f"the experiment's model is {source or 'a pendulum'}"
+                )
+            check_model_file(plan)
+            return plan, dict(source=str(resolve(path, e.plan_file)))
+        limit = recorded.torque_limit
         if e.torque_limit > 0 and e.torque_limit != limit:
             raise ScenarioError(
                 f"{path}: field 'experiment.plan_file' holds a plan for {limit} N m, but "
                 f"experiment.torque_limit is {e.torque_limit}"
             )
         return plan, dict(source=str(resolve(path, e.plan_file)))
-    cfg = PlannerConfig.preset(e.preset)
+    cfg = PlannerConfig.preset(e.preset or ("tuned" if source is None else "model"))
     if e.planner_config:
         cfg = load_planner_config(resolve(path, e.planner_config), cfg)
-    spec = paper_pendulum(e.pattern, e.torque_limit or None)
-    plant = make_pendulum_plant(spec)
+    if source is None:
+        spec = paper_pendulum(e.pattern, e.torque_limit or None)
+        plant = make_pendulum_plant(spec)
+    else:
+        plant = load_model(source)
     cfg = dataclasses.replace(cfg, pattern=e.pattern, seed=e.seed)
     result, used, failures = plan_swingup_with_restarts(
         plant,
@@ -144,14 +171,17 @@ def plan_for(e: SwingupExperiment, path: Path, stream):
             f"no {e.pattern} swing-up found with seeds {e.seed}..{e.seed + e.restarts}",
             stats=dict(failures=failures),
         )
-    meta = swingup_meta(used, result, spec)
+    if source is None:
+        meta = swingup_meta(used, result, spec)
+    else:
+        meta = swingup_meta(used, result, model=source, plant=plant)
     plan = plan_from_search(plant, result, meta=meta)
     return plan, dict(source="planned", seed=used.seed, failures=failures, **meta["stats"])
 
 
 def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Built:
     plan, plan_info = plan_for(e, path, stream)
-    spec = plan.pendulum_spec()  # the bridge keeps the plan's meta, so also the bridged plan's
+    model = plan.make_plant()  # the bridge keeps the plan's meta, so also the bridged plan's
     planned = plan  # what plan.npz keeps: replayable by this scenario with plan_file
     design, bridge_info = None, None
     if e.finish == "bridge":
@@ -159,7 +189,7 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
             print("re-optimizing the plan's tail into the upright equilibrium ...", file=stream)
         bs = e.bridge
         br, design = bridged_tvlqr(
-            make_pendulum_plant(spec),
+            model,
             plan,
             lead_steps=tuple(bs.lead_steps),
             duration=tuple(bs.duration),
@@ -186,11 +216,13 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
         meshcat=meshcat,
         publish_period=sc.record.publish_period,
     )
-    limits = [spec.torque_limit] * systems.plant.num_actuators()
+    limits = [float(x) for x in model.GetEffortUpperLimits()]
     lqr = systems.balance
+    source = plan.model_source()
     report = dict(
         pattern=e.pattern,
-        torque_limit=spec.torque_limit,
+        model=source.file if isinstance(source, ModelFile) else None,
+        torque_limit=max(limits),
         mode=e.mode,
         plan=dict(duration_s=plan.duration, depth=len(plan.u), **plan_info),
         bridge=bridge_info,
@@ -220,7 +252,7 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
         systems.plant,
         plan.duration + e.hold,
         run,
-        extent=1.05 * sum(spec.link("lengths")),
+        extent=1.05 * chain_extent(model, plan),
         report=report,
     )
 
@@ -251,3 +283,4 @@ def _build_littledog(sc, e: LittleDogRearUpExperiment, meshcat) -> Built:
         return report, arrays
 
     return Built(diagram, None, math.inf, run, extent=0.5)
+

@@ -16,9 +16,11 @@ from pathlib import Path
 import yaml
 from pydrake.common.yaml import yaml_load, yaml_load_typed
 
-from tspfl_drake.errors import ScenarioError
+from tspfl_drake.errors import ScenarioError, TspflError
 from tspfl_drake.execution.plan_tracking import MODES
 from tspfl_drake.planning.config import PRESETS
+from tspfl_drake.robots.actuation import joint_pattern
+from tspfl_drake.robots.model_file import ModelFile, load_model
 from tspfl_drake.robots.pendulum import validate_pattern
 from tspfl_drake.scenarios.schema import Scenario, SwingupExperiment, TaskTrackingExperiment
 
@@ -212,17 +214,37 @@ def _validate(sc: Scenario, path: Path) -> None:
             e.duration, sc.record.publish_period, n, f"{path}: field 'experiment.duration'"
         )
     elif isinstance(e, SwingupExperiment):
-        try:
-            validate_pattern(e.pattern)
-        except Exception as err:  # noqa: BLE001
-            bad("experiment.pattern", str(err))
+        if e.pattern:
+            try:
+                validate_pattern(e.pattern)
+            except Exception as err:  # noqa: BLE001
+                bad("experiment.pattern", str(err))
+        if e.model.file:
+            if e.torque_limit:
+                bad("experiment.torque_limit", "is the pendulum's; give model.torque_limit")
+            if not e.model.torque_limit >= 0:
+                bad(
+                    "experiment.model.torque_limit",
+                    f"must be 0 (the file's) or positive, got {e.model.torque_limit}",
+                )
+            try:
+                plant = load_model(model_source(e, path))
+            except TspflError as err:
+                bad("experiment.model.file", f"{e.model.file!r}: {err}")
+            if e.pattern and e.pattern != joint_pattern(plant):
+                bad(
+                    "experiment.pattern",
+                    f"is {e.pattern} but {e.model.file} is {joint_pattern(plant)}: leave it out",
+                )
+            e.pattern = joint_pattern(plant)
+        e.pattern = e.pattern or "PAAAA"
         if e.mode not in MODES:
             bad("experiment.mode", f"must be one of {', '.join(MODES)}, got {e.mode!r}")
         if e.finish not in ("none", "bridge"):
             bad("experiment.finish", f"must be none or bridge, got {e.finish!r}")
         elif e.finish == "bridge" and e.mode != "tvlqr":
             bad("experiment.finish", f"bridge needs mode: tvlqr, got mode: {e.mode}")
-        if e.preset not in PRESETS:
+        if e.preset and e.preset not in PRESETS:
             bad("experiment.preset", f"must be one of {sorted(PRESETS)}, got {e.preset!r}")
         for name in ("plan_file", "planner_config"):
             value = getattr(e, name)
@@ -249,6 +271,15 @@ def _validate(sc: Scenario, path: Path) -> None:
                 "experiment.torque_limit",
                 f"must be 0 (the paper's) or positive, got {e.torque_limit}",
             )
+
+
+def model_source(e: SwingupExperiment, path: Path) -> ModelFile | None:
+    """The experiment's model file (a path relative to the scenario file's folder, or a
+    ``package://`` URL), or None for a pendulum."""
+    if not e.model.file:
+        return None
+    file = e.model.file if "://" in e.model.file else str(resolve(path, e.model.file))
+    return ModelFile(file, e.model.torque_limit or None)
 
 
 def load_planner_config(path, defaults):

@@ -23,7 +23,7 @@ def plot(sc: Scenario, out: Path, arrays: dict, plan) -> Path:
         return _plot_littledog(sc, out, arrays)
     if plan is not None:
         return plot_com(
-            [("plan", plan.t, plan.y), ("executed", arrays["t"], arrays["y"])],
+            [("plan", plan.t, plan.com_y()), ("executed", arrays["t"], arrays["y"])],
             out / "com.png",
             title=f"{sc.name}: COM angle and length",
         )

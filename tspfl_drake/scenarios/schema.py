@@ -62,17 +62,36 @@ class BridgeSettings:
 
 
 @dataclass
+class ModelFileSettings:
+    """A user's planar chain for the swing-up (:class:`~tspfl_drake.robots.model_file.
+    ModelFile`).
+
+    Attributes:
+      file: URDF or SDF path (relative to the scenario file) or ``package://`` URL; "" = the
+        pendulum of ``pattern``.
+      torque_limit: effort limit of every actuator, N m (N for a slider); 0 = the file's own
+        limits (then the file must have them).
+    """
+
+    file: str = ""
+    torque_limit: float = 0.0
+
+
+@dataclass
 class SwingupExperiment:
     """Plan (or load) a swing-up, execute it, optionally catch it at the top with LQR.
 
     Attributes:
-      pattern: pendulum pattern (the paper's link parameters).
-      torque_limit: effort limit of every actuated joint when planning, N m (0 = the paper's
-        2 N m); a loaded plan brings its own (see ``Plan.pendulum_spec``).
+      pattern: pendulum pattern (the paper's link parameters); "" = PAAAA, or with
+        ``model.file`` the file's (if given, it must be the file's).
+      model: a user's model file to swing up instead of a pendulum (:class:`ModelFileSettings`).
+      torque_limit: effort limit of every actuated joint of the pendulum when planning, N m
+        (0 = the paper's 2 N m); a loaded plan brings its own (see ``Plan.model_source``).
       plan_file: a saved plan.npz to load instead of planning ("" = plan).
       preset: planner preset (``planner.PRESETS``: ``tuned``, ``diverse``, ``catch``, ``long``,
-        ``papap`` or ``paper``) when planning; ``catch`` ends the plan inside the upright
-        LQR's region of attraction.
+        ``papap``, ``model`` or ``paper``) when planning; "" = ``tuned`` for a pendulum,
+        ``model`` for a model file; ``catch`` ends the plan inside the upright LQR's region of
+        attraction.
       planner_config: optional PlannerConfig YAML overriding the preset ("" = none).
       seed, restarts: the first seed and how many next seeds to try.
       mode: ``task`` (TS-PFL + task PD + the plan's posture in the null space), ``joint``
@@ -87,10 +106,11 @@ class SwingupExperiment:
       bridge: the bridge's settings (:class:`BridgeSettings`).
     """
 
-    pattern: str = "PAAAA"
+    pattern: str = ""
+    model: ModelFileSettings = field(default_factory=ModelFileSettings)
     torque_limit: float = 0.0
     plan_file: str = ""
-    preset: str = "tuned"
+    preset: str = ""
     planner_config: str = ""
     seed: int = 0
     restarts: int = 4

@@ -15,6 +15,7 @@ import sys
 import tempfile
 import time
 from dataclasses import asdict, replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -31,12 +32,18 @@ from tspfl_drake.files import (
     write_json,
 )
 from tspfl_drake.planning.config import MAX_SEED, PlannerConfig
-from tspfl_drake.planning.plan import plan_from_search, swingup_meta
-from tspfl_drake.planning.resim import resimulate
-from tspfl_drake.planning.swingup import check_restarts, plan_swingup_with_restarts
-from tspfl_drake.robots.actuation import require_actuators
+from tspfl_drake.planning.plan import plan_from_search
+from tspfl_drake.planning.resim import pendulum_polar, resimulate
+from tspfl_drake.planning.swingup import (
+    check_restarts,
+    plan_swingup_with_restarts,
+    swingup_meta,
+)
+from tspfl_drake.robots.actuation import joint_pattern, require_actuators
+from tspfl_drake.robots.chain import read_planar_chain
 from tspfl_drake.robots.loading import make_pendulum_plant
-from tspfl_drake.robots.pendulum import paper_pendulum
+from tspfl_drake.robots.model_file import ModelFile, load_model
+from tspfl_drake.robots.pendulum import paper_pendulum, validate_pattern
 from tspfl_drake.scenarios.checks import load_planner_config
 from tspfl_drake.values import is_int_like, is_real_number
 
@@ -67,9 +74,11 @@ def swingup(
     out=None,
     seed=None,
     restarts=0,
+    jobs=1,
     config=None,
-    preset="tuned",
+    preset=None,
     torque_limit=None,
+    model=None,
     progress=True,
     stream=None,
 ) -> dict:
@@ -79,10 +88,16 @@ def swingup(
       pattern, seed: override the config file when given; the config file (PlannerConfig
         YAML) overrides the preset.
       restarts: retry with the next seeds until a plan is found.
+      jobs: search the seeds in this many processes at once; the lowest seed whose plan Drake
+        verifies wins, serially and in parallel alike, so the result does not depend on timing.
       out: output folder, default ``out/swingup_<PATTERN>``.
+      preset: the planner preset (default ``tuned`` for a pendulum, ``model`` for a model file).
       torque_limit: effort limit of every actuated joint (N m), replacing the paper's 2 N m,
-        e.g. 2 (n/5)² N m for an n-link chain; recorded in the plan's problem and used by
-        Drake's verification.
+        e.g. 2 (n/5)² N m for an n-link chain, or a model file's own limits; recorded in the
+        plan's problem and used by Drake's verification.
+      model: a URDF/SDF path or ``package://`` URL of the user's planar chain to swing up
+        instead of a pendulum (its pattern is read from the file; a given ``pattern`` must
+        match it); the file must give effort limits unless ``torque_limit`` does.
       progress: show a progress bar per seed (stderr).
       stream: where the summary lines go (default: the current ``sys.stdout``).
     Returns:
@@ -92,29 +107,66 @@ def swingup(
         anything is planned or written.
     """
     stream = sys.stdout if stream is None else stream
-    cfg = PlannerConfig.preset(preset)
+    if torque_limit is not None:
+        torque_limit = check_torque_limit(torque_limit, "--torque-limit")
+    source = plant = None
+    if model is not None:
+        source = model if isinstance(model, ModelFile) else ModelFile(model, torque_limit)
+        plant = load_model(source)  # a bad file fails here, before the config is read
+        if pattern is not None and validate_pattern(pattern) != joint_pattern(plant):
+            raise ValueError(
+                f"the pattern {pattern!r} is not {source.file}'s ({joint_pattern(plant)}): "
+                "leave it out, the model file gives it"
+            )
+        pattern = joint_pattern(plant)
+    cfg = PlannerConfig.preset(preset or ("model" if source is not None else "tuned"))
     if config:
         cfg = load_planner_config(config, cfg)
     if seed is not None:
         seed = check_seed(seed, "--seed")
     explicit = {k: v for k, v in (("pattern", pattern), ("seed", seed)) if v is not None}
     cfg = replace(cfg, **explicit).validate()
-    if torque_limit is not None:
-        torque_limit = check_torque_limit(torque_limit, "--torque-limit")
     restarts = check_restarts(restarts)
+    if not is_int_like(jobs) or jobs < 1:
+        raise ValueError(f"--jobs must be a positive integer, got {jobs!r}")
     check_seed(cfg.seed + restarts, f"the last seed tried (seed {cfg.seed} + restarts)")
-    spec = paper_pendulum(cfg.pattern, torque_limit)
-    plant = make_pendulum_plant(spec)
-    require_actuators(plant, "the swing-up planner")
-    out = check_output_dir(out if out is not None else f"out/swingup_{cfg.pattern}")
+    if source is None:
+        spec = paper_pendulum(cfg.pattern, torque_limit)
+        plant = make_pendulum_plant(spec)
+        require_actuators(plant, "the swing-up planner")
+    stem = cfg.pattern if source is None else source.name
+    out = check_output_dir(out if out is not None else f"out/swingup_{stem}")
     for name in OUTPUTS:  # a folder or device in the way is refused before minutes of search
         require_replaceable(out / name)
     t0 = time.perf_counter()
-    result, cfg, failures = _search(plant, cfg, restarts, progress, stream)
+    judged = {}  # seed -> (plan, Drake's verdict) of every plan found
+
+    def verified(c, result):
+        if source is None:
+            meta = swingup_meta(c, result, spec)
+        else:
+            meta = swingup_meta(c, result, model=source, plant=plant)
+        plan = plan_from_search(plant, result, meta=meta)
+        rs = resimulate(
+            plant,
+            plan,
+            goal_angle_tol=c.goal_angle_tol,
+            goal_distance_fraction=c.goal_distance_fraction,
+        )
+        judged[c.seed] = plan, rs
+        return rs.passed
+
+    # What a process of --jobs builds its own plant from (nothing from pydrake is pickled).
+    make_plant = partial(load_model, source) if source else partial(make_pendulum_plant, spec)
+    result, cfg, failures = _search(
+        plant, cfg, restarts, progress, stream, accept=verified, jobs=jobs, make_plant=make_plant
+    )
     tried = [f["seed"] for f in failures] + ([cfg.seed] if result is not None else [])
+    limits = sorted({float(x) for x in plant.GetEffortUpperLimits()})
     report = dict(
         pattern=cfg.pattern,
-        torque_limit=spec.torque_limit,
+        model=source.file if source is not None else None,
+        torque_limit=spec.torque_limit if source is None else limits[-1],
         seed=cfg.seed,
         seeds_tried=tried,
         success=result is not None,
@@ -135,14 +187,9 @@ def swingup(
             file=stream,
         )
         return report
-    plan = plan_from_search(plant, result, meta=swingup_meta(cfg, result, spec))
-    rs = resimulate(
-        plant,
-        plan,
-        goal_angle_tol=cfg.goal_angle_tol,
-        goal_distance_fraction=cfg.goal_distance_fraction,
-    )
-    yw = (plan.y[:, 0] + np.pi) % (2 * np.pi) - np.pi
+    plan, rs = judged[cfg.seed]
+    y_plan = com_polar(plant, plan.x)
+    yw = (y_plan[:, 0] + np.pi) % (2 * np.pi) - np.pi
     report.update(
         nodes_simulated=int(
             result.stats["nodes_simulated"] + sum(f["nodes_simulated"] for f in failures)
@@ -152,18 +199,18 @@ def swingup(
         duration_s=plan.duration,
         max_abs_torque=float(np.max(np.abs(plan.u))),
         final_com_angle_error=float(abs(yw[-1])),
-        final_com_distance=float(plan.y[-1, 1]),
+        final_com_distance=float(y_plan[-1, 1]),
         resim=rs.summary(),
     )
     output_dir(out)
     with tempfile.TemporaryDirectory(dir=out, prefix=".staging-") as tmp:
         stage = Path(tmp)
         plan.save(stage / "plan.npz")
-        _plot(plant, plan, rs, cfg, stage / "com.png")
+        _plot(plant, plan, rs, cfg, stage / "com.png", y_plan)
         write_json(stage / "report.json", report)
         written = publish(stage, out, list(OUTPUTS))
     print(
-        f"{cfg.pattern}: plan found (seed {cfg.seed}, depth {len(plan.u)}, "
+        f"{stem}: plan found (seed {cfg.seed}, depth {len(plan.u)}, "
         f"{plan.duration:.2f} s of motion, {report['nodes_simulated']} nodes, "
         f"{report['wall_s']:.2f} s wall); Drake re-simulation "
         f"{'PASSED' if rs.passed else 'FAILED'} (final COM angle error "
@@ -174,8 +221,9 @@ def swingup(
     return report
 
 
-def _search(plant, cfg, restarts, progress, stream):
-    """:func:`plan_swingup_with_restarts` with a progress bar per seed (closed on any exit)."""
+def _search(plant, cfg, restarts, progress, stream, **parallel):
+    """:func:`plan_swingup_with_restarts` with a progress bar per seed (closed on any exit);
+    ``parallel``: its ``accept``, ``jobs`` and ``make_plant``."""
     bars = []
 
     def progress_for(c):
@@ -203,26 +251,44 @@ def _search(plant, cfg, restarts, progress, stream):
     def on_failure(c, e):
         print(f"seed {c.seed}: {e}", file=stream)
 
+    if parallel.get("jobs", 1) > 1 and restarts > 0:  # no per-depth bars from other processes
+        print(
+            f"searching seeds {cfg.seed}..{cfg.seed + restarts} in {parallel['jobs']} processes",
+            file=stream,
+        )
     try:
         return plan_swingup_with_restarts(
-            plant, cfg, restarts, progress_for=progress_for, on_failure=on_failure
+            plant, cfg, restarts, progress_for=progress_for, on_failure=on_failure, **parallel
         )
     finally:
         for bar in bars:
             bar.close()
 
 
-def _plot(plant, plan, rs, cfg, path: Path) -> Path:
-    """COM angle and length over time, planned vs Drake's re-simulation (like Fig. 4)."""
-    task, ctx = ComAngleLength(plant), plant.CreateDefaultContext()
-    y_rs = []
-    for x in rs.x:
+def com_polar(plant, X) -> np.ndarray:
+    """[COM angle (from up, unwrapped, 0 upright), COM distance] (T, 2) over the states ``X``:
+    ComAngleLength's y for a pendulum; for another chain its pendulum's COM about the first
+    revolute joint (:func:`~tspfl_drake.planning.resim.pendulum_polar`), unwrapped."""
+    ctx = plant.CreateDefaultContext()
+    chain = read_planar_chain(plant)
+    pendulum = bool(np.all(chain.revolute)) and not chain.world_bodies
+    task = ComAngleLength(plant) if pendulum else None
+    ys = []
+    for x in np.asarray(X, float):
         plant.SetPositionsAndVelocities(ctx, x)
-        y_rs.append(task.EvalY(plant, ctx))
+        ys.append(task.EvalY(plant, ctx) if task else pendulum_polar(plant, ctx, chain))
+    y = np.array(ys, dtype=float)
+    if task is None:
+        y[:, 0] = np.unwrap(y[:, 0])
+    return y
+
+
+def _plot(plant, plan, rs, cfg, path: Path, y_plan) -> Path:
+    """COM angle and length over time, planned vs Drake's re-simulation (like Fig. 4)."""
     return plot_com(
         [
-            (f"{cfg.pattern} planned", plan.t, plan.y),
-            (f"{cfg.pattern} Drake re-simulation", rs.t, np.array(y_rs)),
+            (f"{cfg.pattern} planned", plan.t, y_plan),
+            (f"{cfg.pattern} Drake re-simulation", rs.t, com_polar(plant, rs.x)),
         ],
         path,
         title=f"{cfg.pattern} swing-up (seed {cfg.seed})",

@@ -1,0 +1,178 @@
+"""The sweep engine's cost: a sweep of 40 tasks on a local Dask cluster of 2 workers against the
+same tasks run one after another in this process, and Dask's overhead per task.
+
+    python benchmarks/bench_sweep.py                                    # 2 patterns x 20 seeds
+    python benchmarks/bench_sweep.py --patterns AAAAA --seeds 4 --noop 50    # quick check
+
+Measured (nothing is asserted on time):
+  serial, 1 thread      every task in this process with the kernel on one thread: exactly what
+                        a sweep worker runs, so the speed-up is the engine's alone;
+  serial, kernel threads the same with the kernel's own threads on every core (what
+                        ``bench_planner.py --section seeds`` does without ``--workers``);
+  sweep                 ``run_sweep`` on the local cluster: start-up (cluster up, workers
+                        connected and warm), the tasks (first submitted to last row written)
+                        and the whole command (start-up, tasks, shut-down);
+  overhead per task     (workers x the sweep's task phase - the tasks' own wall times) / tasks:
+                        what a task costs beyond its own run (scheduling, moving the task and
+                        its row, the row's fsync, a worker idle at the end); and, on the warm
+                        cluster, ``--noop`` empty tasks: wall time per task and per worker.
+
+The table goes to the ``bench_sweep/speedup`` section of ``docs/results.md`` (see
+``benchmarks/results.py``), with the sweep's own report table. The speed-up needs an idle
+machine: on a shared one the workers compete with whatever else runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numba
+import results
+
+from tspfl_drake.planning import PRESETS
+from tspfl_drake.sweeps import (
+    Sweep,
+    SweepPlanner,
+    expand,
+    read_rows,
+    run_sweep,
+    run_task,
+    summarize,
+    summary_markdown,
+    sweep_client,
+)
+from tspfl_drake.sweeps.task import warm_worker
+
+
+def serial(tasks: list[dict], threads: int) -> tuple[float, list[dict]]:
+    """Wall time of every task run here in turn, and their rows."""
+    t0 = time.perf_counter()
+    rows = [run_task(t, threads=threads) for t in tasks]
+    return time.perf_counter() - t0, rows
+
+
+def swept(sweep: Sweep, workers: int, noop: int) -> dict:
+    """The sweep on a new local cluster of ``workers`` processes, then ``noop`` empty tasks on
+    the same (warm) cluster."""
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="bench_sweep-") as tmp:
+        with sweep_client(workers=workers) as client:
+            up = time.perf_counter() - t0
+            run = run_sweep(sweep, tmp, client=client, progress=False, report=False)
+            rows = read_rows(run.results)
+            t1 = time.perf_counter()
+            client.gather(client.map(abs, range(noop), pure=False))
+            noop_s = time.perf_counter() - t1
+        total = time.perf_counter() - t0 - noop_s
+    return dict(
+        cluster_s=up,
+        warm_s=run.startup_s,
+        tasks_s=run.run_s,
+        total_s=total,
+        noop_s=noop_s,
+        rows=rows,
+        workers=run.workers,
+    )
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--workers", type=int, default=2, help="local worker processes")
+    ap.add_argument("--patterns", nargs="+", default=["AAAAA", "PAAAA"])
+    ap.add_argument("--seeds", type=int, default=20, help="seeds 0..N-1 per pattern")
+    ap.add_argument("--preset", default="tuned", choices=sorted(PRESETS))
+    ap.add_argument("--noop", type=int, default=200, help="empty tasks for Dask's own cost")
+    results.add_arguments(ap)
+    args = ap.parse_args(argv)
+    page = results.page_from_args(ap, args)
+    sweep = Sweep(
+        name="bench_sweep",
+        patterns=list(args.patterns),
+        seeds=list(range(args.seeds)),
+        planner=SweepPlanner.from_preset(args.preset),
+    )
+    tasks = expand(sweep)
+    n = len(tasks)
+    print(f"{n} tasks ({' '.join(args.patterns)} x seeds 0-{args.seeds - 1}, {args.preset})")
+    warm_worker()  # the kernel compiled/loaded here before anything is timed
+    one_s, one_rows = serial(tasks, threads=1)
+    print(f"serial, 1 thread:        {one_s:7.2f} s")
+    all_threads = numba.config.NUMBA_NUM_THREADS
+    many_s, _ = serial(tasks, threads=all_threads)
+    print(f"serial, {all_threads} kernel threads: {many_s:7.2f} s")
+    sw = swept(sweep, args.workers, args.noop)
+    task_sum = sum(float(r["wall_s"]) for r in sw["rows"])
+    overhead = (sw["workers"] * sw["tasks_s"] - task_sum) / n
+    print(
+        f"sweep on {sw['workers']} workers: cluster up {sw['cluster_s']:.2f} s, warm "
+        f"{sw['warm_s']:.2f} s, tasks {sw['tasks_s']:.2f} s, whole {sw['total_s']:.2f} s"
+    )
+    speedup = one_s / sw["tasks_s"]
+    print(
+        f"speed-up over serial 1 thread: {speedup:.2f}x on the tasks, "
+        f"{one_s / sw['total_s']:.2f}x with start-up and shut-down; over serial "
+        f"{all_threads} kernel threads: {many_s / sw['tasks_s']:.2f}x on the tasks"
+    )
+    serial_task = statistics.median(float(r["wall_s"]) for r in one_rows)
+    sweep_task = statistics.median(float(r["wall_s"]) for r in sw["rows"])
+    print(
+        f"median task wall: {serial_task:.3f} s serially, {sweep_task:.3f} s in the sweep; "
+        f"overhead per task {1e3 * overhead:.1f} ms; {args.noop} empty tasks "
+        f"{1e3 * sw['noop_s'] / max(1, args.noop):.2f} ms each "
+        f"({1e3 * sw['noop_s'] * sw['workers'] / max(1, args.noop):.2f} ms per worker)"
+    )
+    body = "\n".join(
+        [
+            f"{n} tasks ({', '.join(args.patterns)} x seeds 0-{args.seeds - 1}, preset "
+            f"`{args.preset}`, plan + Drake re-simulation). Serial = the same tasks in one "
+            "process; the speed-up compares the sweep's task phase (first task submitted to "
+            "last row written) with the serial run at one kernel thread, the sweep workers' "
+            "own setting. Overhead per task = (workers x task phase - the tasks' own wall "
+            "times) / tasks.",
+            "",
+            results.table(
+                ("measure", "value"),
+                [
+                    ("serial, 1 kernel thread, s", f"{one_s:.2f}"),
+                    (f"serial, {all_threads} kernel threads, s", f"{many_s:.2f}"),
+                    ("sweep workers", sw["workers"]),
+                    ("sweep: cluster up, s", f"{sw['cluster_s']:.2f}"),
+                    ("sweep: workers warm, s", f"{sw['warm_s']:.2f}"),
+                    ("sweep: task phase, s", f"{sw['tasks_s']:.2f}"),
+                    ("sweep: whole, with shut-down, s", f"{sw['total_s']:.2f}"),
+                    ("speed-up on the tasks (vs 1 thread)", f"{speedup:.2f}x"),
+                    ("speed-up with start-up (vs 1 thread)", f"{one_s / sw['total_s']:.2f}x"),
+                    (f"speed-up vs {all_threads} kernel threads", f"{many_s / sw['tasks_s']:.2f}x"),
+                    (
+                        "median task wall, serial / sweep, s",
+                        f"{serial_task:.3f} / {sweep_task:.3f}",
+                    ),
+                    ("overhead per task, ms", f"{1e3 * overhead:.1f}"),
+                    (
+                        f"empty task ({args.noop}), ms per task / per worker",
+                        f"{1e3 * sw['noop_s'] / max(1, args.noop):.2f} / "
+                        f"{1e3 * sw['noop_s'] * sw['workers'] / max(1, args.noop):.2f}",
+                    ),
+                ],
+            ),
+            "",
+            "The sweep's report:",
+            "",
+            summary_markdown(summarize(sw["rows"])),
+        ]
+    )
+    results.write_section(
+        page,
+        "bench_sweep/speedup",
+        f"Sweeps: {n} tasks on {sw['workers']} Dask workers against serial",
+        body,
+    )
+    return Path(page) if page else None
+
+
+if __name__ == "__main__":
+    main()

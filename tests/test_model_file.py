@@ -1,0 +1,276 @@
+"""A user's robot from a URDF/SDF file (robots.model_file): loading, the refusals naming the
+culprit, the swing-up planned and verified on Drake's own Acrobot and cart-pole, and a plan
+that records its file (SHA-256, limits) so that it is never judged on another model."""
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tspfl_drake.cli import main
+from tspfl_drake.errors import (
+    ModelFileError,
+    NoActuatorsError,
+    NotPlanarChainError,
+    PlanModelMismatchError,
+)
+from tspfl_drake.planning import (
+    Plan,
+    PlannerConfig,
+    plan_from_search,
+    plan_swingup,
+    resimulate,
+    swingup_meta,
+)
+from tspfl_drake.planning.bridge import upright_bounds
+from tspfl_drake.planning.resim import pendulum_polar
+from tspfl_drake.planning.swingup import ChainProblem
+from tspfl_drake.robots import ModelFile, joint_pattern, load_model, read_planar_chain
+from tspfl_drake.robots.model_file import resolve
+
+DATA = Path(__file__).resolve().parent / "data"
+
+ACROBOT = "package://drake/examples/acrobot/Acrobot.urdf"
+CART_POLE = "package://drake/examples/multibody/cart_pole/cart_pole.sdf"
+
+
+def _link(name, mass="1"):
+    return (
+        f'<link name="{name}"><inertial><mass value="{mass}"/>'
+        '<inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>'
+    )
+
+
+def _joint(name, parent, child, axis="0 1 0", kind="revolute", z="-0.5"):
+    return (
+        f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>'
+        f'<origin xyz="0 0 {z}"/><axis xyz="{axis}"/>'
+        '<limit effort="2" lower="-3" upper="3" velocity="100"/></joint>'
+    )
+
+
+def _actuator(joint):
+    return (
+        f'<transmission type="SimpleTransmission" name="{joint}_tr">'
+        f'<actuator name="{joint}_motor"/><joint name="{joint}"/>'
+        "<mechanicalReduction>1</mechanicalReduction></transmission>"
+    )
+
+
+def _urdf(tmp_path, body: str, name="robot") -> str:
+    path = tmp_path / f"{name}.urdf"
+    path.write_text(f'<?xml version="1.0"?><robot name="{name}">{body}</robot>')
+    return str(path)
+
+
+def _two_link(axis="0 1 0", actuate=True):
+    return (
+        _link("world")
+        + _link("a")
+        + _link("b")
+        + _joint("j1", "world", "a")
+        + _joint("j2", "a", "b", axis=axis)
+        + (_actuator("j2") if actuate else "")
+    )
+
+
+def test_drake_models_load_with_their_structure(tmp_path):
+    acrobot = load_model(ModelFile(ACROBOT, 8.0))
+    assert joint_pattern(acrobot) == "PA"
+    assert np.allclose(acrobot.GetEffortUpperLimits(), 8.0)
+    chain = read_planar_chain(acrobot)
+    assert chain.world_bodies == ("base_link",) and np.allclose(chain.damping, 0.1)
+    cart = load_model(ModelFile(CART_POLE, 30.0))
+    assert joint_pattern(cart) == "AP"
+    assert list(read_planar_chain(cart).joint_type) == [1, 0]  # slider, then hinge
+    # The file's own limits are kept when no torque limit is given.
+    own = load_model(ModelFile(_urdf(tmp_path, _two_link(), "own_limits")))
+    assert own.GetEffortUpperLimits().tolist() == [2.0]
+
+
+def test_bad_model_files_name_the_culprit(tmp_path):
+    with pytest.raises(ModelFileError, match="no such model file"):
+        load_model(ModelFile(str(tmp_path / "missing.urdf")))
+    garbage = tmp_path / "garbage.urdf"
+    garbage.write_text("<robot name='x'><link name='a'>")
+    with pytest.raises(ModelFileError, match="does not parse"):
+        load_model(ModelFile(str(garbage)))
+    with pytest.raises(ModelFileError, match="package"):
+        load_model(ModelFile("package://no_such_package/x.urdf"))
+    with pytest.raises(ModelFileError, match="cart_pole.sdf gives the actuators .* no effort"):
+        load_model(ModelFile(CART_POLE))  # the SDF's effort is 0: --torque-limit is needed
+    for bad in (0.0, -1.0, math.nan, math.inf, "8"):
+        with pytest.raises(ModelFileError, match="torque limit"):
+            ModelFile(ACROBOT, bad)
+    with pytest.raises(NoActuatorsError, match="no actuators"):
+        load_model(ModelFile(_urdf(tmp_path, _two_link(actuate=False), "passive")))
+    with pytest.raises(NotPlanarChainError, match="rotates about"):
+        load_model(ModelFile(_urdf(tmp_path, _two_link(axis="1 0 0"), "tilted")))
+    branched = (
+        _link("world")
+        + _link("a")
+        + _link("b")
+        + _link("c")
+        + _joint("j1", "world", "a")
+        + _joint("j2", "a", "b")
+        + _joint("j3", "a", "c")
+        + _actuator("j2")
+    )
+    with pytest.raises(NotPlanarChainError, match="no branches"):
+        load_model(ModelFile(_urdf(tmp_path, branched, "branched")))
+    floating = _link("a") + _link("b") + _joint("j", "a", "b") + _actuator("j")
+    with pytest.raises(NotPlanarChainError, match="floating base"):
+        load_model(ModelFile(_urdf(tmp_path, floating, "floating")))
+
+
+def test_cli_refuses_a_model_without_limits_before_planning(tmp_path, capsys):
+    code = main(["swingup", "--model", CART_POLE, "--out", str(tmp_path / "o")])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "no effort limit" in err and "--torque-limit" in err
+    assert not (tmp_path / "o").exists()
+    assert main(["swingup", "AAA", "--model", ACROBOT, "--torque-limit", "8"]) == 2
+    assert "PA" in capsys.readouterr().err
+
+
+def _plan(file, limit, seed=0, **overrides):
+    model = ModelFile(file, limit)
+    plant = load_model(model)
+    cfg = PlannerConfig.preset("model", pattern=joint_pattern(plant), seed=seed, **overrides)
+    result = plan_swingup(plant, cfg)
+    meta = swingup_meta(cfg, result, model=model, plant=plant)
+    return plant, cfg, plan_from_search(plant, result, meta=meta)
+
+
+@pytest.fixture(scope="module")
+def acrobot_plan():
+    return _plan(ACROBOT, 8.0)
+
+
+@pytest.fixture(scope="module")
+def cart_pole_plan():
+    return _plan(CART_POLE, 30.0)
+
+
+def test_acrobot_swing_up_passes_drakes_resimulation(acrobot_plan):
+    plant, cfg, plan = acrobot_plan
+    rs = resimulate(plant, plan)
+    assert rs.passed, rs.summary()
+    assert rs.max_abs_torque <= 8.0 and rs.final_com_angle_error <= cfg.goal_angle_tol
+    # The collocated task (y = the elbow) was commanded: the plan's y is q2 at the knots.
+    assert np.array_equal(plan.task_matrix(), [[0.0, 1.0]])
+    assert np.allclose(plan.y[:, 0], plan.x[:, 1])
+    # The goal is the pendulum's own COM about the shoulder (the welded base_link excluded).
+    ctx = plant.CreateDefaultContext()
+    plant.SetPositionsAndVelocities(ctx, rs.x[-1])
+    angle, r = pendulum_polar(plant, ctx)
+    assert abs(angle) == pytest.approx(rs.final_com_angle_error)
+    assert r >= cfg.goal_distance_fraction * pendulum_polar(plant, plant.CreateDefaultContext())[1]
+
+
+def test_cart_pole_swing_up_keeps_the_cart_in_its_box(cart_pole_plan):
+    plant, cfg, plan = cart_pole_plan
+    rs = resimulate(plant, plan)
+    assert rs.passed, rs.summary()
+    assert rs.max_abs_torque <= 30.0
+    assert np.max(np.abs(rs.x[-1, 0])) <= cfg.cart_box
+    assert plan.meta["problem"]["goal"]["cart_box"] == cfg.cart_box
+    # The planner measured the pendulum as Drake does: the pole's COM about the moving hinge.
+    problem = ChainProblem(plant, cfg)
+    ctx = plant.CreateDefaultContext()
+    for x in plan.x[::7]:
+        plant.SetPositionsAndVelocities(ctx, x)
+        a, r, _, _ = problem.pendulum_state(x[None, :2], x[None, 2:])
+        want = pendulum_polar(plant, ctx)
+        assert a[0] == pytest.approx(want[0], abs=1e-12) and r[0] == pytest.approx(want[1])
+
+
+def test_automatic_command_range_is_what_the_actuator_delivers_at_rest():
+    plant = load_model(ModelFile(CART_POLE, 30.0))
+    cfg = PlannerConfig.preset("model", pattern="AP")
+    # Collocated PFL of the cart: u = (m_cart + m_pole sin²θ) ẍ + ..., at the hanging rest
+    # 10 kg (the pole's point mass swings freely): 30 N / 10 kg.
+    (span,) = ChainProblem(plant, cfg).action_spans(1)
+    assert span == pytest.approx(30.0 / 10.0, rel=1e-9)
+    fixed = ChainProblem(plant, PlannerConfig.preset("model", pattern="AP", task_accel_max=1.5))
+    assert fixed.action_spans(1).tolist() == [1.5]
+
+
+def test_same_seed_same_plan_for_a_model_file(cart_pole_plan):
+    _, _, plan = cart_pole_plan
+    _, _, again = _plan(CART_POLE, 30.0)
+    assert np.array_equal(plan.u, again.u) and np.array_equal(plan.x, again.x)
+
+
+def test_plan_records_its_model_and_is_refused_on_another(tmp_path, acrobot_plan):
+    plant, _, plan = acrobot_plan
+    path = plan.save(tmp_path / "plan.npz")
+    loaded = Plan.load(path)
+    problem = loaded.meta["problem"]
+    assert problem["model"]["file"] == ACROBOT and problem["effort_limits"] == [8.0]
+    assert len(problem["model"]["sha256"]) == 64
+    assert loaded.model_source() == ModelFile(ACROBOT, 8.0)
+    with pytest.raises(Exception, match="model_source"):
+        loaded.pendulum_spec()
+    assert resimulate(loaded.make_plant(), loaded).passed
+    # Another torque limit: refused, not judged.
+    with pytest.raises(PlanModelMismatchError, match="effort limits"):
+        resimulate(load_model(ModelFile(ACROBOT, 5.0)), loaded)
+    # The same plan recorded against a copy of the file that then changes: refused.
+    copy = tmp_path / "Acrobot.urdf"
+    shutil.copy(resolve(ACROBOT), copy)
+    loaded.meta["problem"]["model"]["file"] = str(copy)
+    loaded.make_plant()  # identical bytes: accepted
+    copy.write_text(copy.read_text().replace('value="1"', 'value="1.5"', 1))
+    with pytest.raises(PlanModelMismatchError, match="changed since"):
+        loaded.make_plant()
+
+
+def test_upright_target_of_a_cart_pole_leaves_the_cart_in_its_box():
+    plant = load_model(ModelFile(CART_POLE, 30.0))
+    lo, hi = upright_bounds(plant, np.array([0.4, 3.0 + 2 * math.pi, 0.0, 0.0]), 1.0)
+    assert lo[1] == hi[1] == pytest.approx(3 * math.pi)  # the nearest upright of the pole
+    assert (lo[0], hi[0]) == (-1.0, 1.0) and not lo[2:].any() and not hi[2:].any()
+
+
+def test_cli_plans_a_model_file_end_to_end(tmp_path):
+    out = tmp_path / "cp"
+    code = main(
+        ["swingup", "--model", CART_POLE, "--torque-limit", "30", "--out", str(out)]
+        + ["--no-progress"]
+    )
+    assert code == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["model"] == CART_POLE and report["pattern"] == "AP"
+    assert report["planner"]["task"] == "auto" and report["resim"]["passed"]
+    assert report["final_com_angle_error"] <= 0.1 and report["max_abs_torque"] <= 30.0
+    plan = Plan.load(out / "plan.npz")
+    assert plan.model_source() == ModelFile(CART_POLE, 30.0) and (out / "com.png").is_file()
+
+
+def test_robustness_study_refuses_a_model_file_plan(cart_pole_plan):
+    from tspfl_drake.execution.robustness import evaluate
+
+    with pytest.raises(ValueError, match="model file"):
+        evaluate(cart_pole_plan[2], "open_loop", mass_scale=1.05)
+
+
+@pytest.mark.parametrize("name", ["drake_acrobot", "drake_cart_pole"])
+def test_task_space_tracking_follows_a_model_file_plan(name):
+    """TS-PFL in the plan's own task (the elbow, the cart) with the plan's posture: in closed
+    loop on Drake's Simulator the task follows the reference and the pendulum arrives."""
+    from tspfl_drake.execution.plan_tracking import build_plan_tracking, simulate_plan_tracking
+
+    plan = Plan.load(DATA / f"{name}.plan.npz")
+    systems = build_plan_tracking(plan=plan, mode="task", balance=False)
+    run = simulate_plan_tracking(systems, plan.duration)
+    ref = systems.reference
+    C = plan.task_matrix()
+    y = run.x[:, : C.shape[1]] @ C.T
+    assert np.max(np.abs(np.interp(run.t, ref.t, ref.y[:, 0]) - y[:, 0])) < 1e-2
+    assert run.com_angle_error[-1] <= 0.1
+    limits = systems.plant.GetEffortUpperLimits()
+    assert np.all(np.abs(run.u_demanded) <= limits * (1 + 1e-9))

@@ -1,0 +1,156 @@
+"""A user's robot from a URDF or SDF file (or a ``package://`` URL), as the planner and the
+executors load it: one place that parses the file, applies a torque limit where asked, and
+fingerprints the file so that a plan made for it is never run on another model.
+
+The swing-up needs the file's zero configuration to hang straight down at rest (as Drake's
+``Acrobot.urdf`` and ``cart_pole.sdf`` do); :func:`load_model` does not check that, the swing-up
+problem does.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import MultibodyPlant
+
+from tspfl_drake.errors import ModelFileError, NoActuatorsError
+from tspfl_drake.robots.chain import read_planar_chain
+from tspfl_drake.robots.loading import ConfigureParser, add_pendulum, make_pendulum_plant
+from tspfl_drake.values import is_real_number
+
+
+@dataclass(frozen=True)
+class ModelFile:
+    """A robot model file.
+
+    Attributes:
+      file: a path or a ``package://`` URL (Drake's own package ``drake`` and ours,
+        ``tspfl_drake``, are known; relative paths are taken from the current folder).
+      torque_limit: effort limit of every actuator (N m, or N for a prismatic one); None keeps
+        the file's limits, which then must exist.
+    """
+
+    file: str
+    torque_limit: float | None = None
+
+    def __post_init__(self):
+        if not isinstance(self.file, str) or not self.file:
+            raise ModelFileError(
+                f"a model file must be a path or a package:// URL, got {self.file!r}"
+            )
+        t = self.torque_limit
+        if t is not None:
+            if not (is_real_number(t) and math.isfinite(t) and t > 0):
+                raise ModelFileError(
+                    f"the torque limit must be a positive finite number, got {t!r}"
+                )
+            object.__setattr__(self, "torque_limit", float(t))
+
+    @property
+    def name(self) -> str:
+        """The file's stem (``Acrobot`` for ``.../Acrobot.urdf``)."""
+        return Path(self.file.split("://", 1)[-1]).stem
+
+
+def resolve(file: str) -> Path:
+    """The path of ``file`` (``package://`` URLs through the parser's package map).
+
+    Raises:
+      ModelFileError: the URL's package is unknown or the file does not exist.
+    """
+    if "://" in file:
+        if not file.startswith("package://"):
+            raise ModelFileError(f"{file}: only package:// URLs and paths are supported")
+        package_map = ConfigureParser(Parser(MultibodyPlant(0.0))).package_map()
+        try:
+            path = Path(package_map.ResolveUrl(file))
+        except RuntimeError as e:
+            raise ModelFileError(f"{file}: {e}") from None
+    else:
+        path = Path(file)
+    if not path.is_file():
+        raise ModelFileError(f"{file}: no such model file")
+    return path
+
+
+def sha256(file: str) -> str:
+    """SHA-256 (hex) of the model file's bytes."""
+    return hashlib.sha256(resolve(file).read_bytes()).hexdigest()
+
+
+def add_model_file(plant: MultibodyPlant, model: ModelFile):
+    """Parses ``model`` into an unfinalized plant and applies its torque limit; returns the
+    model instances.
+
+    Raises:
+      ModelFileError: the file does not exist or does not parse.
+    """
+    path = resolve(model.file)
+    parser = ConfigureParser(Parser(plant))
+    try:
+        if model.file.startswith("package://"):
+            instances = parser.AddModels(url=model.file)
+        else:
+            instances = parser.AddModels(str(path))
+    except RuntimeError as e:
+        raise ModelFileError(f"{model.file} does not parse: {str(e).strip()}") from None
+    if model.torque_limit is not None:
+        for a in plant.GetJointActuatorIndices():
+            plant.get_joint_actuator(a).set_effort_limit(model.torque_limit)
+    return instances
+
+
+def load_model(model: ModelFile, *, time_step: float = 0.0, planar: bool = True):
+    """A finalized continuous (by default) MultibodyPlant holding the file's robot.
+
+    Args:
+      model: the file and its torque limit.
+      planar: check that it is a planar serial chain the planner can represent
+        (:func:`~tspfl_drake.robots.chain.read_planar_chain`).
+    Raises:
+      ModelFileError: the file is missing or does not parse, or an actuator has no effort limit
+        and ``model.torque_limit`` is None (a limit is needed to plan within it).
+      NoActuatorsError: the model has no actuators.
+      NotPlanarChainError: ``planar`` and the model is not a planar serial chain (the message
+        names the joint or body).
+    """
+    plant = MultibodyPlant(time_step)
+    add_model_file(plant, model)
+    plant.Finalize()
+    if plant.num_actuators() == 0:
+        raise NoActuatorsError(f"{model.file} has no actuators: there is nothing to control")
+    limits = [plant.get_joint_actuator(a).effort_limit() for a in plant.GetJointActuatorIndices()]
+    if not all(math.isfinite(x) for x in limits):
+        names = [
+            plant.get_joint_actuator(a).name()
+            for a, x in zip(plant.GetJointActuatorIndices(), limits)
+            if not math.isfinite(x)
+        ]
+        raise ModelFileError(
+            f"{model.file} gives the actuators {names} no effort limit: give a torque limit "
+            "(tspfl swingup --torque-limit NM, or model: {torque_limit: ...} in a scenario)"
+        )
+    if planar:
+        read_planar_chain(plant)
+    return plant
+
+
+def add_source(plant: MultibodyPlant, source) -> list:
+    """Adds a robot to an unfinalized plant: a :class:`ModelFile`, a
+    :class:`~tspfl_drake.robots.pendulum.PendulumSpec` or a pattern string (the paper's
+    pendulum); returns its model instances."""
+    if isinstance(source, ModelFile):
+        return add_model_file(plant, source)
+    return [add_pendulum(plant, source)]
+
+
+def plant_for(source, *, time_step: float = 0.0) -> MultibodyPlant:
+    """A finalized plant of ``source`` (see :func:`add_source`); a model file is checked as
+    :func:`load_model` does."""
+    if isinstance(source, ModelFile):
+        return load_model(source, time_step=time_step)
+    return make_pendulum_plant(source, time_step=time_step)
