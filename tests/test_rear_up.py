@@ -19,6 +19,7 @@ from tspfl_drake.rear_up import (
     FootPlacement,
     RearUpConfig,
     RearUpProblem,
+    build_littledog_execution,
     chain_points,
     make_sagittal_plant,
     null_space_comparison,
@@ -251,29 +252,34 @@ def test_back_feet_hold_over_the_whole_run(result, dog_plant):
         assert f[-1, 2] < 0.03, (leg, f[-1, 2])
 
 
-def test_servos_stay_within_their_limits_until_the_landing(result, dog_plant):
-    """The servo demand u_ff + kp (q_d - q) + kd (v_d - v), recomputed from the 3-D log, stays
-    within every actuator's effort limit through the weight shift and the rear-up (the landing
-    impact afterwards exceeds it and is clamped by the plant, as the README says)."""
+def test_servos_stay_within_their_limits_in_every_phase(result):
+    """The servo demand u_ff + kp (q_d - q) + kd (v_d - v), recomputed at every plant step of
+    the 3-D log with the gains the execution's plant gives each actuator (the front legs'
+    compliant), stays within every actuator's effort limit through the weight shift, the
+    rear-up and the landing: nothing the plant would clamp."""
     log = result.log
-    inst = dog_plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
-    nq = dog_plant.num_positions()
-    joints = [dog_plant.GetJointByName(j, inst) for j in log.actuator_joint_names]
+    plant = build_littledog_execution(result.plan, CONFIG).plant
+    inst = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
+    nq = plant.num_positions()
+    joints = [plant.GetJointByName(j, inst) for j in log.actuator_joint_names]
+    actuators = [plant.GetJointActuatorByName(j, inst) for j in log.actuator_joint_names]
+    kp = np.array([a.get_controller_gains().p for a in actuators])
+    kd = np.array([a.get_controller_gains().d for a in actuators])
+    assert set(kp) == {CONFIG.execution.pd_kp, CONFIG.execution.front_pd_kp}
     q = log.x[:, [j.position_start() for j in joints]]
     v = log.x[:, [nq + j.velocity_start() for j in joints]]
-    demand = (
-        log.u_feedforward
-        + CONFIG.execution.pd_kp * (log.q_desired - q)
-        + CONFIG.execution.pd_kd * (log.v_desired - v)
-    )
-    limits = np.array(
-        [dog_plant.GetJointActuatorByName(j, inst).effort_limit() for j in log.actuator_joint_names]
-    )
+    demand = log.u_feedforward + kp * (log.q_desired - q) + kd * (log.v_desired - v)
+    limits = np.array([a.effort_limit() for a in actuators])
     ratio = np.abs(demand) / limits
+    assert np.mean(np.diff(log.t)) == pytest.approx(CONFIG.execution.time_step)
     t_shift = result.plan.weight_shift.end_time
     t_end = t_shift + result.plan.duration
     shift, rear = log.t < t_shift, (log.t >= t_shift) & (log.t <= t_end)
+    landing = log.t > t_end
     assert ratio[shift].max() < 1.0, ratio[shift].max()
     assert ratio[rear].max() <= 1.0, ratio[rear].max()
+    assert ratio[landing].max() <= 1.0, ratio[landing].max()
     phases = result.report["littledog"]["phases"]
     assert phases["rear_up"]["max_torque_ratio"] == pytest.approx(ratio[rear].max(), rel=1e-9)
+    assert phases["after"]["max_torque_ratio"] == pytest.approx(ratio[landing].max(), rel=1e-9)
+    assert phases["after"]["time_fraction_saturated"] == 0.0

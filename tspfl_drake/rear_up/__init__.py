@@ -41,7 +41,9 @@ The motion has three parts, as a quadruped rears up:
    (:func:`null_space_comparison` shows it).
 3. **Landing** (``execution.land_time`` s): the front hip and knee return to their
    weight-shift angles (back legs held as the plan ends), putting the front feet down before the
-   forward drift lands the robot on them; then the pose is held for ``execution.hold`` s.
+   forward drift lands the robot on them; then the pose is held for ``execution.hold`` s. The
+   front legs' servos are compliant (``execution.front_pd_*``), so the touchdown asks them for
+   no more than their effort limits.
 
 **Execution** (:func:`simulate_littledog`): the discrete 3-D plant (SAP contact, ground box) with
 LittleDog's joints position-controlled by MultibodyPlant's own JointActuator PD gains; the
@@ -58,6 +60,13 @@ class per part), :mod:`~tspfl_drake.rear_up.template` (the template's kinematics
 plan), :mod:`~tspfl_drake.rear_up.null_space` (Theorem 2 on the sagittal plant),
 :mod:`~tspfl_drake.rear_up.execution` (3-D run and sagittal replay),
 :mod:`~tspfl_drake.rear_up.report` and :mod:`~tspfl_drake.rear_up.run`.
+
+**Climbing a step** reuses the pipeline in front of a box (:mod:`~tspfl_drake.rear_up.step_run`):
+the template's constraints against the ground and the step (:mod:`~tspfl_drake.rear_up.terrain`),
+the rear-up over the edge (:mod:`~tspfl_drake.rear_up.step`), the front feet set down on the top
+from the measured state (:mod:`~tspfl_drake.rear_up.set_down`), the body shifted forward on four
+feet (:mod:`~tspfl_drake.rear_up.body_shift`) and its report
+(:mod:`~tspfl_drake.rear_up.step_report`); settings in :mod:`~tspfl_drake.rear_up.step_config`.
 """
 
 from tspfl_drake.rear_up.config import (
@@ -81,6 +90,20 @@ from tspfl_drake.rear_up.null_space import null_space_comparison
 from tspfl_drake.rear_up.problem import RearUpPlan, RearUpProblem, plan_rear_up
 from tspfl_drake.rear_up.report import littledog_report, sagittal_report
 from tspfl_drake.rear_up.run import RearUpResult, run_rear_up
+from tspfl_drake.rear_up.step import StepUpProblem, plan_step_up
+from tspfl_drake.rear_up.step_config import (
+    STEP_HEIGHT_RANGE,
+    BodyShiftConfig,
+    DropConfig,
+    StepConfig,
+    StepGoal,
+    StepUpConfig,
+)
+from tspfl_drake.rear_up.step_run import (
+    StepUpResult,
+    build_step_up_execution,
+    run_step_up,
+)
 from tspfl_drake.rear_up.template import (
     body_outline,
     chain_points,
@@ -97,6 +120,17 @@ from tspfl_drake.rear_up.weight_shift import (
 
 __all__ = [
     "REAR_UP_SEARCH",
+    "STEP_HEIGHT_RANGE",
+    "BodyShiftConfig",
+    "DropConfig",
+    "StepConfig",
+    "StepGoal",
+    "StepUpConfig",
+    "StepUpProblem",
+    "StepUpResult",
+    "build_step_up_execution",
+    "plan_step_up",
+    "run_step_up",
     "ExecutionConfig",
     "FallCriteria",
     "FootPlacement",

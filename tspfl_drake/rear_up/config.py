@@ -100,16 +100,26 @@ class ExecutionConfig:
     """The 3-D run: plant step (s), actuator PD gains (N m/rad, N m s/rad), feedforward on/off,
     the time to bring the joints to rest after the plan (``stop_time``), the landing time
     (``land_time``: put the front feet back down, returning to the weight-shift pose; 0 = stop
-    and hold instead), how long the final pose is then held, and the log period."""
+    and hold instead), how long the final pose is then held, and the log period.
+
+    ``pd_kp``, ``pd_kd`` are the back legs' gains (and every leg's unless overridden):
+    stiff, because the back feet are the pivot the plan balances on and the template assumes
+    its joints follow the plan. ``front_pd_kp``, ``front_pd_kd`` are the front legs': they
+    touch down, and a stiff servo meets a touchdown with a demand far beyond its effort limit
+    (at kp = 300 N m/rad a 0.01 rad error already asks for the 3 N m limit), so they are
+    compliant; in the air they follow the plan with its feedforward.
+    """
 
     time_step: float = 1e-3
     pd_kp: float = 300.0
     pd_kd: float = 3.0
+    front_pd_kp: float = 40.0
+    front_pd_kd: float = 0.2
     feedforward: bool = True
     stop_time: float = 0.1
     land_time: float = 0.12
     hold: float = 0.5
-    log_period: float = 2e-3
+    log_period: float = 1e-3
 
 
 @dataclass
@@ -144,6 +154,8 @@ class RearUpConfig:
             ("execution.log_period", e.log_period > 0),
             ("execution.pd_kp", e.pd_kp > 0),
             ("execution.pd_kd", e.pd_kd >= 0),
+            ("execution.front_pd_kp", e.front_pd_kp > 0),
+            ("execution.front_pd_kd", e.front_pd_kd >= 0),
             ("weight_shift.duration", self.weight_shift.duration > 0),
             ("weight_shift.sample", self.weight_shift.sample > 0),
         ]

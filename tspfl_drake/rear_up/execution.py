@@ -4,6 +4,7 @@ the open-loop replay of the plan on the continuous sagittal plant.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,8 +18,9 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from tspfl_drake.rear_up.config import RearUpConfig
 from tspfl_drake.rear_up.problem import RearUpPlan
+from tspfl_drake.rear_up.set_down import FrontFootSetDown, SetDownSettings
 from tspfl_drake.rear_up.template import FRONT_THIGH, make_sagittal_plant
-from tspfl_drake.robots.littledog import LITTLEDOG_MODEL_NAME, make_littledog_plant
+from tspfl_drake.robots.littledog import LITTLEDOG_MODEL_NAME, add_step, make_littledog_plant
 from tspfl_drake.robots.littledog_poses import (
     sagittal_standing_pose,
     sagittal_to_littledog_joints,
@@ -38,62 +40,81 @@ class LittleDogLog:
     v_desired: np.ndarray
     u_feedforward: np.ndarray
     actuator_joint_names: list[str]
+    # Per actuator: the PD gains its servo ran with (N m/rad, N m s/rad).
+    kp: np.ndarray
+    kd: np.ndarray
 
 
-def _desired_littledog(rear_up_plan: RearUpPlan, joint_names: list[str], config: RearUpConfig):
-    """Desired joint trajectory and feedforward of the 3-D actuators (plant actuator order).
+@dataclass
+class DesiredMotion:
+    """What the 3-D servos are driven by, in plant actuator order: the desired joint path
+    ``q_traj`` (its derivative is v_d) until ``t_motion``, then its last pose held; the
+    feedforward ``u_traj``; the run ends at ``t_final`` (s)."""
 
-    The weight shift's samples (if any) and the plan's knots are joined by cubic Hermite
-    segments (q and v at both ends, so v_d is the derivative of q_d), mapped through
-    :func:`sagittal_to_littledog_joints` (legs mirrored, hip roll 0). After the plan one more
-    Hermite segment ends at rest: with a weight shift and ``execution.land_time`` > 0 the
-    landing (front hip and knee back to their weight-shift angles), else, if
-    ``execution.stop_time`` > 0, a uniform deceleration from the final rates; then that pose is
-    held until ``t_final``.
-    The feedforward on [t_k, t_k+1) is the plan's torque u_k, each sagittal actuator's torque
-    split equally over the two joints it lumps, and zero after the plan.
+    q_traj: PiecewisePolynomial
+    t_motion: float
+    u_traj: PiecewisePolynomial
+    t_final: float
 
-    Returns ``(q_traj, t_motion_end, u_traj, t_plan_end, t_final)``.
-    """
-    n = len(sagittal_standing_pose())
-    K = len(rear_up_plan.t)
+
+def actuator_gains(joint_names: list[str], config: RearUpConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Per actuator, its PD gains (kp, kd): the front legs' hip pitch and knee get
+    ``execution.front_pd_*``, the others ``execution.pd_*`` (the hip rolls stay stiff: they
+    keep the legs under the body; see :class:`~tspfl_drake.rear_up.config.ExecutionConfig`)."""
+    e = config.execution
+    front = np.array([j.startswith("front_") and not j.endswith("_roll") for j in joint_names])
+    return np.where(front, e.front_pd_kp, e.pd_kp), np.where(front, e.front_pd_kd, e.pd_kd)
+
+
+def joint_map(joint_names: list[str]) -> Callable[[np.ndarray], list[float]]:
+    """Sagittal vector (positions or rates) -> the 3-D actuated joints' values in the order of
+    ``joint_names`` (:func:`sagittal_to_littledog_joints`: legs mirrored, hip roll 0)."""
 
     def mapped(vec):
         m = sagittal_to_littledog_joints(vec)
         return [m[j] for j in joint_names]
 
+    return mapped
+
+
+def plan_knots(rear_up_plan: RearUpPlan, joint_names: list[str]):
+    """The weight shift's samples (if any) and the plan's knots as Hermite knots of the 3-D
+    actuated joints: lists ``(t, Q, V)`` (phase 2 starts at the weight shift's end)."""
+    n = len(sagittal_standing_pose())
+    mapped = joint_map(joint_names)
     ws = rear_up_plan.weight_shift
     t1 = ws.end_time if ws is not None else 0.0  # phase 2 starts here
     t = list(rear_up_plan.t + t1)
     Q = [mapped(x[:n]) for x in rear_up_plan.x]
-    Vd = [mapped(x[n:]) for x in rear_up_plan.x]
+    V = [mapped(x[n:]) for x in rear_up_plan.x]
     if ws is not None:  # phase 1's samples; its last one is the plan's start (both at rest)
         t = list(ws.t[:-1]) + t
         Q = [mapped(q) for q in ws.q[:-1]] + Q
-        Vd = [mapped(v) for v in ws.v[:-1]] + Vd
-    t_plan = float(t[-1])
-    if ws is not None and config.execution.land_time > 0:
-        # Landing: one Hermite segment from the plan's end (its rates included) back to the
-        # weight-shift pose, all four feet on the ground, at rest: the front feet are put
-        # down before the forward drift lands the robot on them.
-        q_land = rear_up_plan.x[-1][:n].copy()
-        q_land[FRONT_THIGH:] = ws.q[-1][FRONT_THIGH:]  # front hip and knee as in phase 1
-        t.append(t_plan + config.execution.land_time)
-        Q.append(mapped(q_land))
-        Vd.append([0.0] * len(joint_names))
-    elif config.execution.stop_time > 0:
-        # Uniform deceleration from the plan's final joint rates to rest: a sudden stop would
-        # jerk the body and make the back feet slide. Sagittal joint limits keep it in range.
-        x_end = rear_up_plan.x[-1]
-        plant = make_sagittal_plant()
-        lo, hi = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
-        q_stop = np.clip(x_end[:n] + 0.5 * config.execution.stop_time * x_end[n:], lo, hi)
-        t.append(t_plan + config.execution.stop_time)
-        Q.append(mapped(q_stop))
-        Vd.append([0.0] * len(joint_names))
-    q_traj = PiecewisePolynomial.CubicHermite(np.array(t), np.array(Q).T, np.array(Vd).T)
-    t_motion = float(t[-1])
-    t_final = t_motion + max(config.execution.hold, config.execution.time_step)
+        V = [mapped(v) for v in ws.v[:-1]] + V
+    return t, Q, V
+
+
+def stop_pose(x_end: np.ndarray, stop_time: float) -> np.ndarray:
+    """Sagittal pose reached by decelerating uniformly from the state ``x_end`` to rest in
+    ``stop_time`` (a sudden stop would jerk the body and make the back feet slide), within the
+    sagittal joint limits."""
+    n = len(x_end) // 2
+    plant = make_sagittal_plant()
+    lo, hi = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
+    return np.clip(x_end[:n] + 0.5 * stop_time * x_end[n:], lo, hi)
+
+
+def plan_feedforward(
+    rear_up_plan: RearUpPlan, joint_names: list[str], config: RearUpConfig, t_final: float
+) -> PiecewisePolynomial:
+    """The feedforward of the 3-D actuators until ``t_final``: on [t_k, t_k+1) the plan's
+    torque u_k, each sagittal actuator's torque split equally over the two joints it lumps;
+    zero during the weight shift's motion, ramped in over its settle, zero after the plan."""
+    n = len(sagittal_standing_pose())
+    K = len(rear_up_plan.t)
+    mapped = joint_map(joint_names)
+    ws = rear_up_plan.weight_shift
+    t1 = ws.end_time if ws is not None else 0.0
     # Feedforward: equal power, τ_i q̇_i = Σ_{left, right} τ_j φ̇_j with φ_j = s q_i, gives
     # τ_j = s τ_i / 2: the angle map applied to the torque, halved.
     U = np.zeros((len(joint_names), K))
@@ -115,11 +136,48 @@ def _desired_littledog(rear_up_plan: RearUpPlan, joint_names: list[str], config:
         u_traj = PiecewisePolynomial.FirstOrderHold(np.concatenate([[0.0], ramp]), ramp_values)
         # From the plan's start the torques are held on their intervals, as planned.
         u_traj.ConcatenateInTime(PiecewisePolynomial.ZeroOrderHold(knots, values))
-        return q_traj, t_motion, u_traj, t_plan, t_final
+        return u_traj
     if ws is not None:
         knots = np.concatenate([[0.0], knots])
         values = np.column_stack([np.zeros((len(U), 1)), values])
-    u_traj = PiecewisePolynomial.ZeroOrderHold(knots, values)
+    return PiecewisePolynomial.ZeroOrderHold(knots, values)
+
+
+def _desired_littledog(rear_up_plan: RearUpPlan, joint_names: list[str], config: RearUpConfig):
+    """Desired joint trajectory and feedforward of the 3-D actuators (plant actuator order).
+
+    The weight shift's samples (if any) and the plan's knots are joined by cubic Hermite
+    segments (q and v at both ends, so v_d is the derivative of q_d), mapped through
+    :func:`sagittal_to_littledog_joints` (legs mirrored, hip roll 0). After the plan one more
+    Hermite segment ends at rest: with a weight shift and ``execution.land_time`` > 0 the
+    landing (front hip and knee back to their weight-shift angles), else, if
+    ``execution.stop_time`` > 0, a uniform deceleration from the final rates; then that pose is
+    held until ``t_final``. The feedforward is :func:`plan_feedforward`'s.
+
+    Returns ``(q_traj, t_motion_end, u_traj, t_plan_end, t_final)``.
+    """
+    n = len(sagittal_standing_pose())
+    mapped = joint_map(joint_names)
+    ws = rear_up_plan.weight_shift
+    t, Q, Vd = plan_knots(rear_up_plan, joint_names)
+    t_plan = float(t[-1])
+    if ws is not None and config.execution.land_time > 0:
+        # Landing: one Hermite segment from the plan's end (its rates included) back to the
+        # weight-shift pose, all four feet on the ground, at rest: the front feet are put
+        # down before the forward drift lands the robot on them.
+        q_land = rear_up_plan.x[-1][:n].copy()
+        q_land[FRONT_THIGH:] = ws.q[-1][FRONT_THIGH:]  # front hip and knee as in phase 1
+        t.append(t_plan + config.execution.land_time)
+        Q.append(mapped(q_land))
+        Vd.append([0.0] * len(joint_names))
+    elif config.execution.stop_time > 0:
+        t.append(t_plan + config.execution.stop_time)
+        Q.append(mapped(stop_pose(rear_up_plan.x[-1], config.execution.stop_time)))
+        Vd.append([0.0] * len(joint_names))
+    q_traj = PiecewisePolynomial.CubicHermite(np.array(t), np.array(Q).T, np.array(Vd).T)
+    t_motion = float(t[-1])
+    t_final = t_motion + max(config.execution.hold, config.execution.time_step)
+    u_traj = plan_feedforward(rear_up_plan, joint_names, config, t_final)
     return q_traj, t_motion, u_traj, t_plan, t_final
 
 
@@ -150,7 +208,7 @@ class _DesiredState(LeafSystem):
 
 @dataclass
 class LittleDogExecution:
-    """The assembled 3-D execution diagram of a rear-up (:func:`build_littledog_execution`)."""
+    """The assembled 3-D execution diagram (:func:`build_execution`)."""
 
     diagram: object
     plant: MultibodyPlant
@@ -159,6 +217,140 @@ class LittleDogExecution:
     u_traj: PiecewisePolynomial  # feedforward torque
     joint_names: list[str]
     t_final: float
+    kp: np.ndarray  # per actuator, N m/rad
+    kd: np.ndarray  # per actuator, N m s/rad
+    command_log: VectorLogSink  # the desired state the servos were given
+
+
+def build_execution(
+    desired: Callable[[list[str]], DesiredMotion],
+    config: RearUpConfig,
+    *,
+    meshcat=None,
+    step=None,
+    set_down: SetDownSettings | None = None,
+    name: str = "littledog_rear_up",
+) -> LittleDogExecution:
+    """The discrete 3-D LittleDog (ground, and ``step`` if given) with its actuator PD driven by
+    ``desired(actuator joint names)``: desired state and feedforward sources, a state logger,
+    an optional Meshcat.
+
+    Args:
+      desired: maps the plant's actuator joint names (its actuator order) to the motion.
+      config: plant step, PD gains per leg (:func:`actuator_gains`), log period.
+      meshcat: an optional Meshcat (a MeshcatVisualizer is added; never started here).
+      step: an object with ``height``, ``x_edge``, ``depth``, ``width`` and ``friction``
+        (:class:`~tspfl_drake.rear_up.step_config.StepConfig`), added by
+        :func:`~tspfl_drake.robots.littledog.add_step`; None for flat ground.
+      set_down: if given, a :class:`~tspfl_drake.rear_up.set_down.FrontFootSetDown` between
+        the desired path and the servos sets the front feet down from its ``t_start``.
+    """
+    config.validate()
+    builder, plant, scene_graph = make_littledog_plant(config.execution.time_step, finalize=False)
+    if step is not None:
+        add_step(
+            plant,
+            step.height,
+            step.x_edge,
+            depth=step.depth,
+            width=step.width,
+            friction=step.friction,
+        )
+    instance = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
+    indices = list(plant.GetJointActuatorIndices())
+    names = [plant.get_joint_actuator(a).joint().name() for a in indices]
+    kp_all, kd_all = actuator_gains(names, config)
+    for a, kp, kd in zip(indices, kp_all, kd_all, strict=True):
+        plant.get_joint_actuator(a).set_controller_gains(PdControllerGains(p=kp, d=kd))
+    plant.Finalize()
+    actuators = [plant.get_joint_actuator(a) for a in plant.GetJointActuatorIndices(instance)]
+    joint_names = [a.joint().name() for a in actuators]
+    kp, kd = actuator_gains(joint_names, config)
+    motion = desired(joint_names)
+    source = builder.AddNamedSystem(
+        "desired_joint_state", _DesiredState(motion.q_traj, motion.t_motion)
+    )
+    command = source.get_output_port()
+    if set_down is not None:
+        servo = builder.AddNamedSystem(
+            "front_foot_set_down",
+            FrontFootSetDown(plant, joint_names, set_down, config.execution.time_step),
+        )
+        builder.Connect(command, servo.GetInputPort("base_desired"))
+        builder.Connect(plant.get_state_output_port(), servo.GetInputPort("state"))
+        command = servo.GetOutputPort("desired_state")
+    builder.Connect(command, plant.get_desired_state_input_port(instance))
+    command_log = builder.AddNamedSystem(
+        "desired_log", VectorLogSink(2 * len(joint_names), config.execution.log_period)
+    )
+    builder.Connect(command, command_log.get_input_port())
+    ff = builder.AddNamedSystem("feedforward", TrajectorySource(motion.u_traj))
+    builder.Connect(ff.get_output_port(), plant.get_actuation_input_port(instance))
+    logger = builder.AddNamedSystem(
+        "state_log", VectorLogSink(plant.num_multibody_states(), config.execution.log_period)
+    )
+    builder.Connect(plant.get_state_output_port(), logger.get_input_port())
+    if meshcat is not None:
+        MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)
+    diagram = builder.Build()
+    diagram.set_name(name)
+    return LittleDogExecution(
+        diagram,
+        plant,
+        source,
+        logger,
+        motion.u_traj,
+        joint_names,
+        motion.t_final,
+        kp,
+        kd,
+        command_log,
+    )
+
+
+def run_execution(
+    ex: LittleDogExecution,
+    q0: np.ndarray,
+    v0: np.ndarray,
+    *,
+    on_simulator=None,
+    until: float | None = None,
+) -> LittleDogLog:
+    """Runs an assembled execution from the sagittal state (q0, v0) (legs mirrored, back feet at
+    the world origin) to its ``t_final`` (or ``until``, if earlier) and returns the log."""
+    diagram, plant, logger = ex.diagram, ex.plant, ex.logger
+    sim = Simulator(diagram)
+    ctx = plant.GetMyMutableContextFromRoot(sim.get_mutable_context())
+    set_littledog_from_sagittal(plant, ctx, q0, v0)
+    sim.Initialize()
+    if on_simulator is not None:
+        on_simulator(sim)
+    sim.AdvanceTo(ex.t_final if until is None else min(until, ex.t_final))
+    log = logger.FindLog(sim.get_context())
+    t = np.array(log.sample_times())
+    x = np.array(log.data()).T
+    command = np.array(ex.command_log.FindLog(sim.get_context()).data()).T
+    n = len(ex.joint_names)
+    uff = np.array([ex.u_traj.value(min(float(tt), ex.t_final)).ravel() for tt in t])
+    return LittleDogLog(
+        t=t,
+        x=x,
+        position_names=list(plant.GetPositionNames()),
+        q_desired=command[:, :n],
+        v_desired=command[:, n:],
+        u_feedforward=uff,
+        actuator_joint_names=ex.joint_names,
+        kp=ex.kp,
+        kd=ex.kd,
+    )
+
+
+def _rear_up_motion(rear_up_plan: RearUpPlan, config: RearUpConfig):
+    def desired(joint_names):
+        q_traj, t_motion, u_traj, _, t_final = _desired_littledog(rear_up_plan, joint_names, config)
+        return DesiredMotion(q_traj, t_motion, u_traj, t_final)
+
+    return desired
 
 
 def build_littledog_execution(
@@ -168,28 +360,7 @@ def build_littledog_execution(
     :mod:`tspfl_drake.rear_up`): desired state and feedforward sources, a state logger, an
     optional Meshcat."""
     config = (config or RearUpConfig()).validate()
-    builder, plant, scene_graph = make_littledog_plant(config.execution.time_step, finalize=False)
-    instance = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
-    gains = PdControllerGains(p=config.execution.pd_kp, d=config.execution.pd_kd)
-    for a in plant.GetJointActuatorIndices():
-        plant.get_joint_actuator(a).set_controller_gains(gains)
-    plant.Finalize()
-    actuators = [plant.get_joint_actuator(a) for a in plant.GetJointActuatorIndices(instance)]
-    joint_names = [a.joint().name() for a in actuators]
-    q_traj, t_motion, u_traj, _, t_final = _desired_littledog(rear_up_plan, joint_names, config)
-    desired = builder.AddNamedSystem("desired_joint_state", _DesiredState(q_traj, t_motion))
-    builder.Connect(desired.get_output_port(), plant.get_desired_state_input_port(instance))
-    ff = builder.AddNamedSystem("feedforward", TrajectorySource(u_traj))
-    builder.Connect(ff.get_output_port(), plant.get_actuation_input_port(instance))
-    logger = builder.AddNamedSystem(
-        "state_log", VectorLogSink(plant.num_multibody_states(), config.execution.log_period)
-    )
-    builder.Connect(plant.get_state_output_port(), logger.get_input_port())
-    if meshcat is not None:
-        MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)
-    diagram = builder.Build()
-    diagram.set_name("littledog_rear_up")
-    return LittleDogExecution(diagram, plant, desired, logger, u_traj, joint_names, t_final)
+    return build_execution(_rear_up_motion(rear_up_plan, config), config, meshcat=meshcat)
 
 
 def simulate_littledog(
@@ -198,9 +369,10 @@ def simulate_littledog(
     *,
     meshcat=None,
     on_simulator=None,
+    until: float | None = None,
 ) -> LittleDogLog:
     """Executes the plan on the discrete 3-D LittleDog (see :mod:`tspfl_drake.rear_up`) and
-    logs it.
+    logs it (to the motion's end, or to ``until`` s if that is earlier).
 
     Args:
       rear_up_plan: from :func:`plan_rear_up`.
@@ -209,35 +381,15 @@ def simulate_littledog(
         (this function never starts a Meshcat server itself).
       on_simulator: called with the Simulator before it advances (a progress monitor).
     """
+    config = (config or RearUpConfig()).validate()
     ex = build_littledog_execution(rear_up_plan, config, meshcat=meshcat)
-    diagram, plant, desired, logger = ex.diagram, ex.plant, ex.desired, ex.logger
-    u_traj, joint_names, t_final = ex.u_traj, ex.joint_names, ex.t_final
-    sim = Simulator(diagram)
-    ctx = plant.GetMyMutableContextFromRoot(sim.get_mutable_context())
     n = len(sagittal_standing_pose())
     ws = rear_up_plan.weight_shift
-    if ws is not None:  # phase 1 starts from the nominal stance at rest
-        set_littledog_from_sagittal(plant, ctx, ws.q[0], ws.v[0])
-    else:
-        set_littledog_from_sagittal(plant, ctx, rear_up_plan.x[0][:n], rear_up_plan.x[0][n:])
-    sim.Initialize()
-    if on_simulator is not None:
-        on_simulator(sim)
-    sim.AdvanceTo(t_final)
-    log = logger.FindLog(sim.get_context())
-    t = np.array(log.sample_times())
-    x = np.array(log.data()).T
-    qv = [desired.value(float(tt)) for tt in t]
-    uff = np.array([u_traj.value(min(float(tt), t_final)).ravel() for tt in t])
-    return LittleDogLog(
-        t=t,
-        x=x,
-        position_names=list(plant.GetPositionNames()),
-        q_desired=np.array([a for a, _ in qv]),
-        v_desired=np.array([b for _, b in qv]),
-        u_feedforward=uff,
-        actuator_joint_names=joint_names,
+    # Phase 1 starts from the nominal stance at rest, else the plan's start.
+    q0, v0 = (
+        (ws.q[0], ws.v[0]) if ws is not None else (rear_up_plan.x[0][:n], rear_up_plan.x[0][n:])
     )
+    return run_execution(ex, q0, v0, on_simulator=on_simulator, until=until)
 
 
 def simulate_sagittal(rear_up_plan: RearUpPlan, *, samples_per_interval: int = 10) -> dict:

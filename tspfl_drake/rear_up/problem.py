@@ -20,13 +20,17 @@ from tspfl_drake.rear_up.template import (
     BODY,
     FRONT_SHANK,
     FRONT_THIGH,
-    body_low,
+    body_outline_points,
     chain_points,
+    coarse_body_outline,
     link_angles,
+    link_points,
     make_sagittal_plant,
     pivot_force,
     rot,
+    shank_capsule,
 )
+from tspfl_drake.rear_up.terrain import Terrain
 from tspfl_drake.rear_up.weight_shift import WeightShift, weight_shift_trajectory
 from tspfl_drake.robots.littledog_poses import sagittal_standing_pose
 from tspfl_drake.robots.littledog_sagittal import SAGITTAL_LINK_NAMES, sagittal_parameters
@@ -40,9 +44,15 @@ class RearUpProblem(PlanningProblem):
     """
 
     def __init__(
-        self, plant: MultibodyPlant, config: RearUpConfig, q_start: np.ndarray | None = None
+        self,
+        plant: MultibodyPlant,
+        config: RearUpConfig,
+        q_start: np.ndarray | None = None,
+        *,
+        terrain: Terrain | None = None,
     ):
         self.config = config
+        self.terrain = terrain or Terrain.flat()
         self.kernel = PlanarChainKernel.from_plant(plant)
         if self.kernel.pattern != "PAAAA" or self.kernel.n != len(SAGITTAL_LINK_NAMES):
             raise ModelParameterError(
@@ -60,6 +70,10 @@ class RearUpProblem(PlanningProblem):
             (BODY - 1, (0.0, 0.0)),  # 4: back knee
             (BODY, tuple(params.p_BodyLo_Bo)),  # 5: body centre (LittleDog's body frame)
         ]
+        # The front shank's collision capsule (LittleDog's lower legs collide, the rest of the
+        # robot does not): its axis ends in the shank frame and its radius.
+        a, b, self._capsule_radius = shank_capsule()
+        self._capsule = ((FRONT_SHANK, a), (FRONT_SHANK, b))
         if q_start is None:
             q_start = (
                 weight_shift_trajectory(config).q[-1]
@@ -68,6 +82,7 @@ class RearUpProblem(PlanningProblem):
             )
         self.q0 = np.array(q_start, dtype=float)
         self._p_BodyLo_Bo = np.array(params.p_BodyLo_Bo)
+        self._radius = params.foot_radius
         self._actuated = self.kernel.actuated_indices
         self._front = np.array([FRONT_THIGH, FRONT_SHANK])
         self._front_cols = np.searchsorted(self._actuated, self._front)
@@ -150,15 +165,41 @@ class RearUpProblem(PlanningProblem):
         return 1.0 - (cost - lo) / (hi - lo)
 
     def contact_margins(self, q, v, u) -> dict[str, np.ndarray]:
-        """Per state: pivot force F (B, 2) and clearances of the key points (m)."""
+        """Per state: pivot force F (B, 2) and clearances of the key points (m).
+
+        Heights are above the template's origin (the ground is z = -foot_radius); with a step
+        (``terrain.has_step``) also ``step_*``: the signed clearances of the front foot's
+        sphere, the front shank's capsule, the knees and hips and the body's outline to it.
+        ``step_body`` is exact where it is below ``goal.body_clearance`` and otherwise a lower
+        bound above it, from the coarse outline
+        (:func:`~tspfl_drake.rear_up.template.coarse_body_outline`).
+        """
         pts, _ = self.features(q)
-        return dict(
+        outline = body_outline_points(self.kernel, q, self._p_BodyLo_Bo)
+        out = dict(
             force=pivot_force(self.kernel, q, v, u),
             foot_z=pts[:, 0, 1],
             knee_z=pts[:, 1, 1],
             hips_z=pts[:, 2:, 1].min(axis=1),
-            body_low=body_low(self.kernel, q, self._p_BodyLo_Bo),
+            body_low=outline[:, :, 1].min(axis=1) + self._radius,
         )
+        if self.terrain.has_step:
+            tr = self.terrain
+            cap = chain_points(self.kernel, q, self._capsule)
+            # A lower bound from the coarse outline; the exact outline where that is too low.
+            coarse, tol = coarse_body_outline()
+            offsets = self._p_BodyLo_Bo + coarse
+            body = tr.polygon_clearance(link_points(self.kernel, q, BODY, offsets)) - tol
+            near = body < self.config.goal.body_clearance
+            if near.any():
+                body[near] = tr.polygon_clearance(outline[near])
+            out.update(
+                step_foot=tr.point_clearance(pts[:, 0], self._radius),
+                step_shank=tr.segment_clearance(cap[:, 0], cap[:, 1], self._capsule_radius),
+                step_joints=tr.point_clearance(pts[:, 1:5]).min(axis=1),
+                step_body=body,
+            )
+        return out
 
     def admissible(self, kernel, q, v, u, q_next, v_next):
         c = self.config.goal
@@ -172,6 +213,11 @@ class RearUpProblem(PlanningProblem):
             ok &= m["foot_z"] >= -c.foot_tolerance
             ok &= (m["knee_z"] >= c.knee_clearance) & (m["hips_z"] >= c.hip_clearance)
             ok &= m["body_low"] >= c.body_clearance
+            if "step_foot" in m:
+                ok &= m["step_foot"] >= -c.foot_tolerance
+                ok &= m["step_shank"] >= 0.0
+                ok &= m["step_joints"] >= c.knee_clearance
+                ok &= m["step_body"] >= c.body_clearance
         return ok
 
     def q2dd_ref(self, q, v):
@@ -197,8 +243,24 @@ class RearUpProblem(PlanningProblem):
         (the foot moves straight to the target, away from the ground, rather than along the
         joint-space line).
         """
-        c = self.config.foot_placement
         q, v = np.atleast_2d(q), np.atleast_2d(v)
+        return self.front_leg_reference(q, v, self.foot_target(q, v))
+
+    def foot_target(self, q, v) -> np.ndarray:
+        """The front foot's target relative to the front hip, body axes (B, 2), m: the rear-up's
+        is ``foot_placement.target``, ahead of the hip and a little above it."""
+        return np.broadcast_to(np.asarray(self.config.foot_placement.target, float), (len(q), 2))
+
+    def world_to_hip(self, q, p_world: np.ndarray) -> np.ndarray:
+        """Template points (B, 2) as vectors from the front hip in body axes (B, 2)."""
+        hip = chain_points(self.kernel, q, [self.points[2]])[:, 0]
+        theta = link_angles(self.kernel, q)[:, BODY]
+        return rot(-theta, (np.asarray(p_world) - hip).T)
+
+    def front_leg_reference(self, q, v, target) -> np.ndarray:
+        """q̈2_ref (B, 4) driving the front foot to ``target`` (B, 2) (relative to the hip, body
+        axes), posture PD on the back leg; see :meth:`null_space_reference`."""
+        c = self.config.foot_placement
         i4, i5 = self._front
         a4, a45 = q[:, i4], q[:, i4] + q[:, i5]
         w4, w45 = v[:, i4], v[:, i4] + v[:, i5]
@@ -207,7 +269,7 @@ class RearUpProblem(PlanningProblem):
         J = np.stack([np.stack([p[:, 1], -p[:, 0]], 1), np.stack([r_s[:, 1], -r_s[:, 0]], 1)], 2)
         pdot = np.einsum("bij,bj->bi", J, v[:, [i4, i5]])
         bias = -(w4[:, None] ** 2 * r_t + w45[:, None] ** 2 * r_s)
-        a = c.kp * (np.asarray(c.target) - p) - c.kd * pdot - bias
+        a = c.kp * (target - p) - c.kd * pdot - bias
         JT = np.transpose(J, (0, 2, 1))
         G = J @ JT + 1e-6 * np.eye(2)
         front = np.einsum("bij,bj->bi", JT, np.linalg.solve(G, a[..., None])[..., 0])

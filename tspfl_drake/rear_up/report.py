@@ -32,6 +32,24 @@ def torque_report(demanded: np.ndarray, limits: np.ndarray) -> dict:
     )
 
 
+def demanded_torque(log: LittleDogLog, plant) -> tuple[np.ndarray, np.ndarray]:
+    """The servos' demanded torque per log sample, (T, actuators) in N m, and the effort limits.
+
+    Demanded = u_ff + kp (q_d - q) + kd (v_d - v) with each actuator's own gains (the log's),
+    before MultibodyPlant clamps it at the effort limit: what the servo asks of its motor.
+    """
+    inst = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
+    nq = plant.num_positions()
+    joints = [plant.GetJointByName(j, inst) for j in log.actuator_joint_names]
+    q = log.x[:, [j.position_start() for j in joints]]
+    v = log.x[:, [nq + j.velocity_start() for j in joints]]
+    demanded = log.u_feedforward + log.kp * (log.q_desired - q) + log.kd * (log.v_desired - v)
+    limits = np.array(
+        [plant.GetJointActuatorByName(j, inst).effort_limit() for j in log.actuator_joint_names]
+    )
+    return demanded, limits
+
+
 def littledog_report(
     log: LittleDogLog, config: RearUpConfig, plan_duration: float, plan_start: float = 0.0
 ) -> dict:
@@ -88,21 +106,7 @@ def littledog_report(
     # plan_duration is the log time at which the plan (phase 2) ends; it starts at plan_start.
     in_plan = (log.t >= plan_start - 1e-9) & (log.t <= plan_duration + 1e-9)
     in_shift = log.t < plan_start - 1e-9
-    # Demanded actuation: u_ff + kp (q_d - q) + kd (v_d - v), actuator order.
-    q_act = np.array(
-        [[plant.GetJointByName(j, inst).position_start() for j in log.actuator_joint_names]]
-    )[0]
-    v_act = np.array(
-        [plant.GetJointByName(j, inst).velocity_start() for j in log.actuator_joint_names]
-    )
-    demanded = (
-        log.u_feedforward
-        + config.execution.pd_kp * (log.q_desired - log.x[:, q_act])
-        + config.execution.pd_kd * (log.v_desired - log.x[:, nq + v_act])
-    )
-    limits = np.array(
-        [plant.GetJointActuatorByName(j, inst).effort_limit() for j in log.actuator_joint_names]
-    )
+    demanded, limits = demanded_torque(log, plant)
     i_peak = int(np.argmax(front_h))
     phases = {}
     for name, mask in (
@@ -132,7 +136,7 @@ def littledog_report(
         body_pitch_at_plan_end=float(np.interp(plan_duration, log.t, pitch_up)),
         max_abs_roll=float(np.abs(rpy[:, 0]).max()),
         max_back_foot_slip=float(slip.max()),
-        max_back_foot_slip_during_plan=float(slip[in_plan].max()),
+        max_back_foot_slip_during_plan=float(slip[in_plan].max()) if in_plan.any() else None,
         max_back_foot_sliding=float(sliding.max()),
         min_body_height=float(height.min()),
         min_body_geometry_height=float(min(body_low)),

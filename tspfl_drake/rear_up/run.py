@@ -54,11 +54,11 @@ class RearUpResult:
         return log_path, report_path
 
 
-def _jsonable(obj):
+def jsonable(obj):
     if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
+        return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
+        return [jsonable(v) for v in obj]
     if isinstance(obj, (np.bool_, bool)):
         return bool(obj)
     if isinstance(obj, (np.integer, int)):
@@ -66,7 +66,7 @@ def _jsonable(obj):
     if isinstance(obj, (np.floating, float)):
         return float(obj) if math.isfinite(obj) else str(float(obj))
     if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
+        return jsonable(obj.tolist())
     return obj
 
 
@@ -76,6 +76,7 @@ def run_rear_up(
     meshcat=None,
     rear_up_plan: RearUpPlan | None = None,
     on_simulator=None,
+    until: float | None = None,
 ) -> RearUpResult:
     """Plans the rear-up, executes it on the 3-D LittleDog, re-simulates it on the sagittal
     plant and reports both (see :mod:`tspfl_drake.rear_up`).
@@ -85,12 +86,15 @@ def run_rear_up(
       meshcat: optional Meshcat for the 3-D run (never started here).
       rear_up_plan: reuse a plan instead of planning.
       on_simulator: called with the 3-D run's Simulator before it advances.
+      until: end the 3-D run at this time (s) if that is before the motion's end.
     Raises:
       NoPathFoundError: the planner found no rear-up (nothing is executed then).
     """
     config = (config or RearUpConfig()).validate()
     rear_up_plan = rear_up_plan or plan_rear_up(config)
-    log = simulate_littledog(rear_up_plan, config, meshcat=meshcat, on_simulator=on_simulator)
+    log = simulate_littledog(
+        rear_up_plan, config, meshcat=meshcat, on_simulator=on_simulator, until=until
+    )
     resim = simulate_sagittal(rear_up_plan)
     ws = rear_up_plan.weight_shift
     t1 = ws.end_time if ws is not None else 0.0
@@ -120,7 +124,7 @@ def run_rear_up(
     gap = {f"{k} (3-D minus sagittal)": dog[k] - sag[k] for k in keys}
     gap["max_back_foot_slip (3-D; sagittal is pinned)"] = dog["max_back_foot_slip"]
     cfg = asdict(config)
-    report = _jsonable(dict(plan=plan_report, littledog=dog, sagittal=sag, gap=gap, config=cfg))
+    report = jsonable(dict(plan=plan_report, littledog=dog, sagittal=sag, gap=gap, config=cfg))
     return RearUpResult(
         plan=rear_up_plan,
         t=log.t,

@@ -8,7 +8,7 @@ import functools
 import math
 
 import numpy as np
-from pydrake.geometry import Mesh, Role
+from pydrake.geometry import Capsule, Mesh, Role
 from pydrake.multibody.plant import MultibodyPlant
 
 from tspfl_drake.errors import ModelParameterError
@@ -56,6 +56,20 @@ def chain_points(kernel: PlanarChainKernel, q: np.ndarray, points) -> np.ndarray
     return np.stack([joints[i] + rot(theta[:, i], off) for i, off in points], axis=1)
 
 
+def link_points(kernel: PlanarChainKernel, q: np.ndarray, link: int, offsets) -> np.ndarray:
+    """World (x, z) of many points fixed in one link, shape (B, N, 2), in m: the same numbers
+    as :func:`chain_points` with ``[(link, o) for o in offsets]``, with the link's pose computed
+    once per configuration."""
+    q = np.atleast_2d(q)
+    theta = link_angles(kernel, q)[:, link]
+    origin = chain_points(kernel, q, [(link, (0.0, 0.0))])[:, 0]
+    P = np.asarray(offsets, dtype=float)
+    c, s = np.cos(theta)[:, None], np.sin(theta)[:, None]
+    x = c * P[:, 0] + s * P[:, 1]
+    z = -s * P[:, 0] + c * P[:, 1]
+    return origin[:, None, :] + np.stack([x, z], axis=-1)
+
+
 def pivot_force(kernel: PlanarChainKernel, q, v, u) -> np.ndarray:
     """Ground force on the chain at its pivot, F = m (a_COM - g), shape (B, 2) [x, z], in N."""
     vdot = kernel.forward_dynamics(q, v, u)
@@ -93,11 +107,67 @@ def body_outline() -> np.ndarray:
     return np.array(half(pts) + half(pts[::-1]))
 
 
+@functools.lru_cache(maxsize=1)
+def shank_capsule() -> tuple[tuple[float, float], tuple[float, float], float]:
+    """The front lower leg's collision capsule in the front shank's frame: the (x, z) ends of
+    its axis and its radius, m (read from the 3-D robot's URDF; the left and right legs' are
+    alike, the sagittal shank frame is LittleDog's lower-leg frame at the knee)."""
+    parts = make_littledog_plant(finalize=False)
+    plant, inspector = parts.plant, parts.scene_graph.model_inspector()
+    body = plant.GetBodyByName("front_left_lower_leg")
+    for gid in plant.GetCollisionGeometriesForBody(body):
+        shape = inspector.GetShape(gid)
+        if isinstance(shape, Capsule):
+            X = inspector.GetPoseInFrame(gid)
+            half = X.rotation().matrix()[:, 2] * shape.length() / 2
+            a, b = X.translation() - half, X.translation() + half
+            return (float(a[0]), float(a[2])), (float(b[0]), float(b[2])), shape.radius()
+    raise ModelParameterError("LittleDog's front lower leg has no collision capsule")
+
+
+#: How far (m) the coarse body outline may lie inside the exact one (:func:`coarse_body_outline`).
+COARSE_OUTLINE_TOLERANCE = 1e-3
+
+
+@functools.lru_cache(maxsize=1)
+def coarse_body_outline() -> tuple[np.ndarray, float]:
+    """A subset of :func:`body_outline`'s vertices, (M, 2), and how far (m) the exact outline
+    reaches beyond it: vertices are dropped while every dropped vertex stays within
+    :data:`COARSE_OUTLINE_TOLERANCE` of the polygon kept. The kept polygon lies inside the
+    exact (convex) one, so a clearance computed on it, less that distance, is a lower bound of
+    the exact clearance; it has several times fewer vertices to test."""
+    full = body_outline()
+    keep = list(range(len(full)))
+
+    def error(keep_idx):
+        """The largest distance of an exact vertex to the polygon of ``keep_idx``'s edges."""
+        a = full[keep_idx]
+        e = np.roll(a, -1, axis=0) - a
+        w = full[:, None, :] - a[None]
+        t = np.clip(np.sum(w * e, axis=2) / np.sum(e * e, axis=1), 0.0, 1.0)
+        return float(np.linalg.norm(w - t[..., None] * e, axis=2).min(axis=1).max())
+
+    changed = True
+    while changed:
+        changed = False
+        for i in range(len(keep)):
+            trial = keep[:i] + keep[i + 1 :]
+            if len(trial) >= 3 and error(trial) <= COARSE_OUTLINE_TOLERANCE:
+                keep = trial
+                changed = True
+                break
+    return full[keep], error(keep)
+
+
 def body_low(kernel, q, p_BodyLo_Bo) -> np.ndarray:
     """Lowest point of the body outline above the ground (z = -foot_radius), m, per q."""
     radius = sagittal_parameters().foot_radius
-    pts = [(BODY, tuple(p_BodyLo_Bo + v)) for v in body_outline()]
-    return chain_points(kernel, q, pts)[:, :, 1].min(axis=1) + radius
+    return body_outline_points(kernel, q, p_BodyLo_Bo)[:, :, 1].min(axis=1) + radius
+
+
+def body_outline_points(kernel, q, p_BodyLo_Bo) -> np.ndarray:
+    """The body outline's vertices (:func:`body_outline`) in the world, (B, N, 2), m."""
+    return link_points(kernel, q, BODY, np.asarray(p_BodyLo_Bo) + body_outline())
 
 
 def make_sagittal_plant(*, unlimited: bool = False) -> MultibodyPlant:

@@ -96,10 +96,11 @@ class WeightShift:
         return float(self.t[-1])
 
 
-class _WeightShiftKinematics:
-    """Sagittal IK of a body pose with both feet fixed where the nominal stance puts them."""
+class StanceKinematics:
+    """Sagittal IK of a body pose with both feet fixed: the back foot at the pivot and the front
+    foot where the nominal stance puts it, or at ``front_foot`` (template x, z) if given."""
 
-    def __init__(self, kernel: PlanarChainKernel):
+    def __init__(self, kernel: PlanarChainKernel, front_foot=None):
         self.kernel = kernel
         params = sagittal_parameters()
         self.geometry = littledog_leg_geometry()
@@ -113,6 +114,8 @@ class _WeightShiftKinematics:
         body = (BODY, tuple(params.p_BodyLo_Bo))
         pts = chain_points(kernel, q0[None], [front, body])[0]
         self.feet = {"back": np.zeros(2), "front": pts[0]}
+        if front_foot is not None:
+            self.feet["front"] = np.asarray(front_foot, dtype=float)
         self.stance_body = np.array([pts[1, 0], pts[1, 1], 0.0])
 
     def q(self, body: np.ndarray) -> np.ndarray:
@@ -134,7 +137,7 @@ class _WeightShiftKinematics:
 
 
 def _weight_shift_margins(
-    kin: _WeightShiftKinematics, plant: MultibodyPlant, body: np.ndarray, config
+    kin: StanceKinematics, plant: MultibodyPlant, body: np.ndarray, config
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per body pose: sagittal q and whether it keeps the phase-1 margins (WeightShiftConfig)."""
     c = config
@@ -166,7 +169,7 @@ def weight_shift_target(config: RearUpConfig | None = None) -> np.ndarray:
     """
     c = (config or RearUpConfig()).validate()
     plant = make_sagittal_plant()
-    kin = _WeightShiftKinematics(PlanarChainKernel.from_plant(plant))
+    kin = StanceKinematics(PlanarChainKernel.from_plant(plant))
     dx = np.arange(0.0, 0.16 + 1e-9, 0.005)
     dz = np.arange(-0.05, 0.05 + 1e-9, 0.005)
     pitch = np.arange(0.0, c.weight_shift.max_pitch + 1e-9, 0.025)
@@ -199,7 +202,7 @@ def weight_shift_trajectory(config: RearUpConfig | None = None) -> WeightShift:
     """
     c = (config or RearUpConfig()).validate()
     plant = make_sagittal_plant()
-    kin = _WeightShiftKinematics(PlanarChainKernel.from_plant(plant))
+    kin = StanceKinematics(PlanarChainKernel.from_plant(plant))
     goal = weight_shift_target(c)
     T, period = c.weight_shift.duration, c.weight_shift.sample
     K = max(2, int(math.ceil(T / period)) + 1)

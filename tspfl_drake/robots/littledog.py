@@ -116,6 +116,47 @@ def add_ground(plant: MultibodyPlant, *, friction: float = GROUND_FRICTION) -> N
     plant.RegisterVisualGeometry(world, X_WG, box, "ground_visual", np.array([0.85, 0.8, 0.7, 1]))
 
 
+def add_step(
+    plant: MultibodyPlant,
+    height: float,
+    x_edge: float,
+    *,
+    depth: float = 0.5,
+    width: float = 0.8,
+    friction: float = GROUND_FRICTION,
+) -> None:
+    """Adds a step, a box on the ground welded to the world, with collision and visual geometry.
+
+    The box spans x in [x_edge, x_edge + depth], y in [-width/2, width/2] and z in [0, height]
+    (world frame, m): its near face is the plane x = x_edge, its top the plane z = height. It is
+    named ``step`` (collision) and ``step_visual``.
+
+    Args:
+      plant: an unfinalized plant registered with a SceneGraph.
+      height, x_edge, depth, width: the box, m.
+      friction: static and dynamic Coulomb friction coefficient (dimensionless).
+    Raises:
+      ModelParameterError: a size that is not a positive finite number, or a non-finite edge.
+    """
+    for name, value in (("height", height), ("depth", depth), ("width", width)):
+        if not (np.isfinite(value) and value > 0):
+            raise ModelParameterError(f"add_step: {name} must be a positive length, got {value!r}")
+    if not np.isfinite(x_edge):
+        raise ModelParameterError(f"add_step: x_edge must be finite, got {x_edge!r}")
+    if not (np.isfinite(friction) and friction >= 0):
+        raise ModelParameterError(f"add_step: friction must be >= 0, got {friction!r}")
+    if not plant.geometry_source_is_registered():
+        raise ValueError(
+            "the step needs contact geometry, but the plant is not registered with a SceneGraph: "
+            "build it with AddMultibodyPlantSceneGraph"
+        )
+    world = plant.world_body()
+    X_WS = RigidTransform([x_edge + depth / 2, 0.0, height / 2])
+    box = Box(depth, width, height)
+    plant.RegisterCollisionGeometry(world, X_WS, box, "step", CoulombFriction(friction, friction))
+    plant.RegisterVisualGeometry(world, X_WS, box, "step_visual", np.array([0.55, 0.5, 0.45, 1]))
+
+
 def add_littledog(plant: MultibodyPlant, *, ground: bool = True) -> ModelInstanceIndex:
     """Adds LittleDog (12 actuators; 19 positions, 18 velocities) to an unfinalized plant.
 

@@ -28,6 +28,7 @@ from tspfl_drake.robots.pendulum import acrobot_spec, paper_pendulum
 from tspfl_drake.scenarios.checks import load_planner_config, model_source, resolve
 from tspfl_drake.scenarios.schema import (
     LittleDogRearUpExperiment,
+    LittleDogStepExperiment,
     Scenario,
     SwingupExperiment,
     TaskTrackingExperiment,
@@ -54,6 +55,8 @@ def build(sc: Scenario, path: Path, *, meshcat=None, stream=None) -> Built:
         return _build_task_tracking(sc, e, meshcat)
     if isinstance(e, SwingupExperiment):
         return _build_swingup(sc, e, path, meshcat, stream)
+    if isinstance(e, LittleDogStepExperiment):
+        return _build_littledog_step(sc, e, meshcat)
     return _build_littledog(sc, e, meshcat)
 
 
@@ -271,7 +274,9 @@ def _build_littledog(sc, e: LittleDogRearUpExperiment, meshcat) -> Built:
         return rear_up.build_littledog_execution(rear_up.plan_rear_up(config), config).diagram
 
     def run(duration, on_simulator=None):
-        result = rear_up.run_rear_up(config, meshcat=meshcat, on_simulator=on_simulator)
+        result = rear_up.run_rear_up(
+            config, meshcat=meshcat, on_simulator=on_simulator, until=duration
+        )
         keep = result.t <= duration + 1e-9 if duration is not None else slice(None)
         report = dict(result.report)
         report["duration_s"] = float(result.t[keep][-1])
@@ -284,3 +289,30 @@ def _build_littledog(sc, e: LittleDogRearUpExperiment, meshcat) -> Built:
 
     return Built(diagram, None, math.inf, run, extent=0.5)
 
+
+def _build_littledog_step(sc, e: LittleDogStepExperiment, meshcat) -> Built:
+    base = rear_up.StepUpConfig()
+    config = dataclasses.replace(
+        base,
+        step=dataclasses.replace(base.step, height=e.height, x_edge=e.x_edge),
+        body_shift=dataclasses.replace(base.body_shift, enabled=e.body_shift, hold=e.hold),
+        planner=dataclasses.replace(base.planner, seed=e.seed),
+    ).validate()
+
+    def diagram():
+        """Plans, then assembles the 3-D execution diagram (for ``tspfl diagram``)."""
+        plan = rear_up.plan_step_up(config)
+        return rear_up.build_step_up_execution(plan, config)[0].diagram
+
+    def run(duration, on_simulator=None):
+        result = rear_up.run_step_up(
+            config, meshcat=meshcat, on_simulator=on_simulator, until=duration
+        )
+        report = dict(result.report)
+        report["duration_s"] = float(result.t[-1])
+        arrays = dict(
+            t=result.t, x=result.x, position_names=np.array(result.position_names, dtype=str)
+        )
+        return report, arrays
+
+    return Built(diagram, None, math.inf, run, extent=0.5)

@@ -19,10 +19,16 @@ from pydrake.common.yaml import yaml_load, yaml_load_typed
 from tspfl_drake.errors import ScenarioError, TspflError
 from tspfl_drake.execution.plan_tracking import MODES
 from tspfl_drake.planning.config import PRESETS
+from tspfl_drake.rear_up.step_config import STEP_HEIGHT_RANGE
 from tspfl_drake.robots.actuation import joint_pattern
 from tspfl_drake.robots.model_file import ModelFile, load_model
 from tspfl_drake.robots.pendulum import validate_pattern
-from tspfl_drake.scenarios.schema import Scenario, SwingupExperiment, TaskTrackingExperiment
+from tspfl_drake.scenarios.schema import (
+    LittleDogStepExperiment,
+    Scenario,
+    SwingupExperiment,
+    TaskTrackingExperiment,
+)
 
 #: Exponent-notation numbers that YAML 1.1 leaves as strings (1e3, 5e-1, -2E+2).
 _FLOAT_TEXT = re.compile(r"[-+]?(\d+(\.\d*)?|\.\d+)[eE][-+]?\d+")
@@ -197,6 +203,8 @@ def _validate(sc: Scenario, path: Path) -> None:
         bad("name", f"must be a plain name (letters, digits, _ . -), got {sc.name!r}")
     if sc.record.publish_period <= 0:
         bad("record.publish_period", f"must be positive, got {sc.record.publish_period}")
+    if isinstance(e, LittleDogStepExperiment):
+        _validate_step(e, bad)
     if isinstance(e, TaskTrackingExperiment):
         if e.model != "acrobot":
             try:
@@ -271,6 +279,17 @@ def _validate(sc: Scenario, path: Path) -> None:
                 "experiment.torque_limit",
                 f"must be 0 (the paper's) or positive, got {e.torque_limit}",
             )
+
+
+def _validate_step(e: LittleDogStepExperiment, bad) -> None:
+    """The step-up's fields: a height in the range it is made for, a step ahead of the robot."""
+    lo, hi = STEP_HEIGHT_RANGE
+    if not lo <= e.height <= hi:
+        bad("experiment.height", f"must be within [{lo}, {hi}] m, got {e.height}")
+    if not 0.2 < e.x_edge <= 0.4:
+        bad("experiment.x_edge", f"must be in (0.2, 0.4] m ahead of the back feet, got {e.x_edge}")
+    if e.hold < 0 or e.seed < 0:
+        bad("experiment.hold/seed", "must not be negative")
 
 
 def model_source(e: SwingupExperiment, path: Path) -> ModelFile | None:

@@ -192,5 +192,7 @@ def render_diagram(path, out_svg, *, stream=None) -> Path:
 def _positions(sc) -> int:
     """Joints of the scenario's model (for the log-size check before it is built)."""
     e = sc.experiment
-    model = getattr(e, "model", None) or getattr(e, "pattern", "")
-    return 2 if model == "acrobot" else len(model)
+    model = getattr(e, "model", None)
+    if isinstance(model, str):  # a task-tracking experiment's model: acrobot or a pattern
+        return 2 if model == "acrobot" else len(model)
+    return len(getattr(e, "pattern", "") or "")  # a swing-up's (its checks resolved it)

@@ -2,7 +2,8 @@
 
 A scenario file (``diagrams/*.yaml``) is a :class:`Scenario`; its ``experiment`` is one of the
 tagged variants (YAML tag ``!ClassName``): :class:`TaskTrackingExperiment`,
-:class:`SwingupExperiment`, :class:`LittleDogRearUpExperiment`.
+:class:`SwingupExperiment`, :class:`LittleDogRearUpExperiment`,
+:class:`LittleDogStepExperiment`.
 """
 
 from dataclasses import dataclass, field
@@ -140,6 +141,27 @@ class LittleDogRearUpExperiment:
 
 
 @dataclass
+class LittleDogStepExperiment:
+    """LittleDog climbs a step: weight shift, a rear-up planned in the sagittal template with
+    the front feet carried over the step's edge, set down on its top, then the body shifted
+    forward over it (:mod:`tspfl_drake.rear_up.step_run`); the 3-D robot with contact.
+
+    Attributes:
+      seed: planner seed.
+      height: the step's height, m (0.06 to 0.12).
+      x_edge: its near face's distance ahead of the back feet, m.
+      body_shift: shift the body forward over the step after the landing.
+      hold: simulated time the final pose is held, s.
+    """
+
+    seed: int = 0
+    height: float = 0.08
+    x_edge: float = 0.24
+    body_shift: bool = True
+    hold: float = 0.5
+
+
+@dataclass
 class Record:
     """What to record: log period (s) and whether to draw figures."""
 
@@ -153,10 +175,18 @@ class Scenario:
 
     name: str = ""
     description: str = ""
-    experiment: TaskTrackingExperiment | SwingupExperiment | LittleDogRearUpExperiment = field(
-        default_factory=SwingupExperiment
-    )
+    experiment: (
+        TaskTrackingExperiment
+        | SwingupExperiment
+        | LittleDogRearUpExperiment
+        | LittleDogStepExperiment
+    ) = field(default_factory=SwingupExperiment)
     record: Record = field(default_factory=Record)
 
 
-_VARIANTS = (TaskTrackingExperiment, SwingupExperiment, LittleDogRearUpExperiment)
+_VARIANTS = (
+    TaskTrackingExperiment,
+    SwingupExperiment,
+    LittleDogRearUpExperiment,
+    LittleDogStepExperiment,
+)

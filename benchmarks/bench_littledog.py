@@ -1,0 +1,158 @@
+"""LittleDog's rear-up and step-up (prints figures; nothing asserted on time): the sagittal plan,
+the 3-D run on the full robot with contact, the gap between them, and the step-up per step
+height. Writes the ``bench_littledog/rear_up`` and ``bench_littledog/rear_up/step`` sections of
+``docs/results.md``.
+
+    python benchmarks/bench_littledog.py [--seed 0] [--section rear_up|step|all]
+        [--steps 0.06:0.24,0.08:0.24,0.10:0.24,0.12:0.26]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+
+import results
+
+from tspfl_drake.errors import NoPathFoundError, TspflError
+from tspfl_drake.rear_up import RearUpConfig, StepUpConfig, run_rear_up, run_step_up
+
+SECTION = "bench_littledog/rear_up"
+STEP_SECTION = "bench_littledog/rear_up/step"
+PHASES = ("weight_shift", "rear_up", "landing", "body_shift", "hold")
+
+
+def rear_up_section(seed: int) -> str:
+    base = RearUpConfig()
+    config = dataclasses.replace(base, planner=dataclasses.replace(base.planner, seed=seed))
+    t0 = time.perf_counter()
+    result = run_rear_up(config)
+    wall = time.perf_counter() - t0
+    rep = result.report
+    plan, dog, sag = rep["plan"], rep["littledog"], rep["sagittal"]
+    rows = [
+        ["search", f"{plan['wall_s']:.2f} s wall, {plan['nodes_simulated']} nodes", ""],
+        ["rear-up motion (plan)", f"{plan['duration']:.2f} s", ""],
+        [
+            "max front-foot height, m",
+            f"{dog['max_front_foot_height']:.3f}",
+            f"{sag['max_front_foot_height']:.3f}",
+        ],
+        [
+            "max body pitch nose-up, rad",
+            f"{dog['max_body_pitch']:.3f}",
+            f"{sag['max_body_pitch']:.3f}",
+        ],
+        ["max back-foot slip (centre), m", f"{dog['max_back_foot_slip']:.4f}", "0 (pinned)"],
+        ["of which sliding, m", f"{dog['max_back_foot_sliding']:.4f}", ""],
+        ["lowest point of the body mesh, m", f"{dog['min_body_geometry_height']:.3f}", ""],
+        ["fell", str(dog["fell"]), str(sag["fell"])],
+        ["whole pipeline wall, s", f"{wall:.1f}", ""],
+    ]
+    phases = [
+        [
+            name,
+            f"{p['max_joint_torque']:.2f}",
+            f"{p['max_torque_ratio']:.2f}",
+            f"{p['time_fraction_saturated']:.3f}",
+        ]
+        for name, p in dog["phases"].items()
+    ]
+    return (
+        f"Seed {seed}; the 3-D robot (discrete plant, SAP contact, actuator PD + the plan's "
+        "feedforward) against the sagittal template's open-loop re-simulation.\n\n"
+        + results.table(["", "3-D robot", "sagittal template"], rows)
+        + "\n\nThe servos' demanded torque per phase (PD + feedforward, before the plant clamps "
+        "it at the effort limit, at every plant step; 'after' is the landing and hold):\n\n"
+        + results.table(["phase", "max N m", "max / limit", "share of samples saturated"], phases)
+    )
+
+
+def step_section(seed: int, steps: list[tuple[float, float]]) -> str:
+    rows, demand = [], []
+    for height, x_edge in steps:
+        base = StepUpConfig()
+        config = dataclasses.replace(
+            base,
+            step=dataclasses.replace(base.step, height=height, x_edge=x_edge),
+            planner=dataclasses.replace(base.planner, seed=seed),
+        )
+        t0 = time.perf_counter()
+        try:
+            result = run_step_up(config)
+        except (NoPathFoundError, TspflError) as e:
+            rows.append(
+                [f"{height:.2f}", f"{x_edge:.2f}", f"no step-up: {str(e)[:160]}"] + [""] * 6
+            )
+            continue
+        wall = time.perf_counter() - t0
+        dog, plan = result.report["littledog"], result.report["plan"]
+        front = [dog["feet"][leg] for leg in ("front_left", "front_right")]
+        rows.append(
+            [
+                f"{height:.2f}",
+                f"{x_edge:.2f}",
+                f"seed {plan['seed']}, {plan['wall_s']:.1f} s, {plan['depth']} steps",
+                f"{min(f['past_edge'] for f in front):.3f}",
+                f"{max(abs(f['height_above_top']) for f in front):.4f}",
+                "yes" if dog["front_feet_on_step"] else "no",
+                f"{dog['min_body_step_clearance']:.3f}",
+                str(dog["fell"]),
+                f"{wall:.1f}",
+            ]
+        )
+        demand.append(
+            [f"{height:.2f}"]
+            + [f"{dog['phases'][p]['max_demand_ratio']:.2f}" for p in PHASES if p in dog["phases"]]
+        )
+    return (
+        f"Seed {seed} (then the next seeds if it finds no plan); the step's near face x_edge m "
+        "ahead of the back feet. Front feet: their spheres' least distance past the edge and "
+        "largest distance from the top at the end; body: the least signed distance (Drake) of "
+        "the body mesh's hull to the step over the run.\n\n"
+        + results.table(
+            [
+                "height, m",
+                "x_edge, m",
+                "plan",
+                "front feet past edge, m",
+                "front feet off the top, m",
+                "front feet on step",
+                "body to step, m",
+                "fell",
+                "wall, s",
+            ],
+            rows,
+        )
+        + "\n\nThe servos' largest demanded torque against the effort limit, per phase (every "
+        "plant step):\n\n"
+        + results.table(["height, m", *[p.replace("_", " ") for p in PHASES]], demand)
+    )
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seed", type=int, default=0, help="planner seed")
+    ap.add_argument("--section", choices=("rear_up", "step", "all"), default="all")
+    ap.add_argument(
+        "--steps",
+        default="0.06:0.24,0.08:0.24,0.10:0.24,0.12:0.26",
+        help="step height:x_edge pairs, m",
+    )
+    results.add_arguments(ap)
+    args = ap.parse_args(argv)
+    page = results.page_from_args(ap, args)
+    if args.section in ("rear_up", "all"):
+        body = rear_up_section(args.seed)
+        print(body)
+        results.write_section(page, SECTION, "LittleDog rears up", body)
+    if args.section in ("step", "all"):
+        steps = [tuple(float(v) for v in s.split(":")) for s in args.steps.split(",")]
+        body = step_section(args.seed, steps)
+        print(body)
+        results.write_section(page, STEP_SECTION, "LittleDog climbs a step", body)
+
+
+if __name__ == "__main__":
+    main()

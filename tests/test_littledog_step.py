@@ -1,0 +1,358 @@
+"""LittleDog climbs a step: a rear-up planned in the sagittal template carries the front feet
+over the step's edge, they are set down on its top and held, and the body shifts forward over
+it, on the 3-D robot with contact.
+
+One plan and one 3-D run serve the module (fixture); every check recomputes its quantity from
+the logged states, the plant or Drake's geometry queries rather than trusting the report.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydrake.geometry import Box, Capsule, Convex, Mesh, Meshcat, Role
+from pydrake.math import RollPitchYaw
+from pydrake.multibody.plant import CoulombFriction
+
+from tspfl_drake import scenarios
+from tspfl_drake.errors import ModelParameterError, ScenarioError
+from tspfl_drake.rear_up import (
+    StepConfig,
+    StepUpConfig,
+    StepUpProblem,
+    make_sagittal_plant,
+    plan_step_up,
+    run_step_up,
+)
+from tspfl_drake.rear_up.terrain import Terrain
+from tspfl_drake.robots.littledog import (
+    LEGS,
+    LITTLEDOG_MODEL_NAME,
+    add_step,
+    make_littledog_plant,
+)
+from tspfl_drake.robots.littledog_sagittal import sagittal_parameters
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = StepUpConfig()
+STEP = CONFIG.step
+RADIUS = sagittal_parameters().foot_radius
+
+
+@pytest.fixture(scope="module")
+def result():
+    return run_step_up(CONFIG)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    """The run's scene, rebuilt here: LittleDog, ground, the step, and the body's mesh hull
+    registered as a collision shape (the body has none) so Drake measures its distances."""
+    parts = make_littledog_plant(CONFIG.execution.time_step, finalize=False)
+    plant, scene_graph = parts.plant, parts.scene_graph
+    add_step(plant, STEP.height, STEP.x_edge, depth=STEP.depth, width=STEP.width)
+    inspector = scene_graph.model_inspector()
+    body = plant.GetBodyByName("body", plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME))
+    hulls = []
+    for gid in inspector.GetGeometries(
+        plant.GetBodyFrameIdOrThrow(body.index()), Role.kIllustration
+    ):
+        shape = inspector.GetShape(gid)
+        if isinstance(shape, Mesh):
+            hulls.append(
+                plant.RegisterCollisionGeometry(
+                    body,
+                    inspector.GetPoseInFrame(gid),
+                    Convex(shape.source(), shape.scale3()),
+                    f"hull{len(hulls)}",
+                    CoulombFriction(1.0, 1.0),
+                )
+            )
+    plant.Finalize()
+    diagram = parts.builder.Build()
+    context = diagram.CreateDefaultContext()
+    names = {inspector.GetName(g): g for g in inspector.GetAllGeometryIds()}
+    step = names["step"]
+    shins, soles = {}, {}
+    for leg in LEGS:
+        for g in plant.GetCollisionGeometriesForBody(plant.GetBodyByName(f"{leg}_lower_leg")):
+            (shins if isinstance(inspector.GetShape(g), Capsule) else soles)[leg] = g
+    return dict(
+        plant=plant,
+        diagram=diagram,
+        context=plant.GetMyMutableContextFromRoot(context),
+        hulls=hulls,
+        step=step,
+        shins=shins,
+        soles=soles,
+    )
+
+
+def _distances(scene, x, pairs):
+    plant, ctx = scene["plant"], scene["context"]
+    plant.SetPositions(ctx, x[: plant.num_positions()])
+    query = plant.get_geometry_query_input_port().Eval(ctx)
+    return [query.ComputeSignedDistancePairClosestPoints(a, b).distance for a, b in pairs]
+
+
+def _feet(scene, x):
+    """World positions of the four foot centres per logged state, {leg: (T, 3)}."""
+    plant, ctx = scene["plant"], scene["context"]
+    frames = {leg: plant.GetFrameByName(f"{leg}_foot_center") for leg in LEGS}
+    out = {leg: [] for leg in LEGS}
+    for xi in x:
+        plant.SetPositions(ctx, xi[: plant.num_positions()])
+        for leg, f in frames.items():
+            out[leg].append(f.CalcPoseInWorld(ctx).translation())
+    return {leg: np.array(p) for leg, p in out.items()}
+
+
+def _phase(result, name):
+    t0, t1 = result.motion.phases[name]
+    return (result.t >= t0 - 1e-9) & (result.t <= t1 + 1e-9)
+
+
+def test_add_step_is_a_box_with_collision_and_visual_geometry():
+    """The step's collision box spans [x_edge, x_edge + depth] x ±width/2 x [0, height]; bad
+    sizes are refused by name."""
+    parts = make_littledog_plant(finalize=False)
+    plant, inspector = parts.plant, parts.scene_graph.model_inspector()
+    add_step(plant, 0.1, 0.3, depth=0.4, width=0.6)
+    found = {}
+    for role in (Role.kProximity, Role.kIllustration):
+        for gid in inspector.GetGeometries(
+            plant.GetBodyFrameIdOrThrow(plant.world_body().index()), role
+        ):
+            if "step" in inspector.GetName(gid):
+                found[role] = (inspector.GetShape(gid), inspector.GetPoseInFrame(gid))
+    assert set(found) == {Role.kProximity, Role.kIllustration}
+    for shape, X in found.values():
+        assert isinstance(shape, Box)
+        lo = X.translation() - np.array([shape.width(), shape.depth(), shape.height()]) / 2
+        hi = X.translation() + np.array([shape.width(), shape.depth(), shape.height()]) / 2
+        np.testing.assert_allclose(lo, [0.3, -0.3, 0.0], atol=1e-12)
+        np.testing.assert_allclose(hi, [0.7, 0.3, 0.1], atol=1e-12)
+    for kwargs, name in (
+        (dict(height=0.0, x_edge=0.3), "height"),
+        (dict(height=0.1, x_edge=math.nan), "x_edge"),
+        (dict(height=0.1, x_edge=0.3, depth=-1.0), "depth"),
+    ):
+        with pytest.raises(ModelParameterError, match=name):
+            add_step(make_littledog_plant(finalize=False).plant, **kwargs)
+
+
+def test_template_terrain_clearances_are_distances_to_the_box():
+    """Terrain's signed clearances equal the Euclidean distance to the step box (outside) and
+    minus the depth to its nearest face (inside), and the convex-outline test catches the step's
+    corner inside an outline whose vertices all lie outside the box."""
+    tr = Terrain.with_step(0.1, 0.3, 0.5)
+    top = tr.top_z
+    pts = np.array([[0.2, top + 0.05], [0.25, top - 0.02], [0.35, top - 0.01], [0.31, top + 0.2]])
+    expected = [
+        min(np.hypot(0.1, 0.05), top + 0.05 - tr.ground_z),
+        0.05,
+        -0.01,
+        0.2,
+    ]
+    np.testing.assert_allclose(tr.point_clearance(pts), expected, atol=1e-12)
+    # A triangle straddling the corner: its vertices are outside, the corner is inside it.
+    tri = np.array([[[0.29, top - 0.02], [0.36, top + 0.03], [0.24, top + 0.03]]])
+    assert tr.point_clearance(tri[0]).min() > 0
+    assert tr.polygon_clearance(tri)[0] < 0
+
+
+def test_bad_step_settings_are_refused_by_name():
+    with pytest.raises(ModelParameterError, match="step.height"):
+        StepUpConfig(step=StepConfig(height=-0.05)).validate()
+    with pytest.raises(ModelParameterError, match="restarts"):
+        StepUpConfig(restarts=-1).validate()
+    # A tall step right in front of the robot overlaps its body in the stance.
+    with pytest.raises(ModelParameterError, match="move step.x_edge away"):
+        plan_step_up(StepUpConfig(step=StepConfig(height=0.12, x_edge=0.22)))
+
+
+def test_template_plan_keeps_out_of_the_step_and_ends_over_it(result):
+    """The plan's knots: nothing of the template enters the step (foot sphere, shin capsule,
+    knees and hips, body outline), the pivot force stays in the friction cone, and the front
+    foot ends over the top past the edge, within the hover band."""
+    plan = result.plan
+    problem = StepUpProblem(make_sagittal_plant(), CONFIG, plan.x[0, :5])
+    q, v = plan.x[:, :5], plan.x[:, 5:]
+    u = np.vstack([plan.u, plan.u[-1:]])
+    m = problem.contact_margins(q, v, u)
+    assert m["step_foot"].min() >= -CONFIG.goal.foot_tolerance
+    assert m["step_shank"].min() >= 0.0
+    assert m["step_body"].min() >= CONFIG.goal.body_clearance
+    F = m["force"]
+    assert np.all(F[:, 1] >= 0) and np.all(np.abs(F[:, 0]) <= CONFIG.goal.friction * F[:, 1])
+    g = problem.goal_parts(q[-1:], v[-1:])
+    lo, hi = problem.x_window()
+    assert lo <= g["foot_x"][0] <= hi and g["foot_x"][0] - RADIUS > STEP.x_edge
+    assert CONFIG.step_goal.hover_min <= g["hover"][0] <= CONFIG.step_goal.hover_max
+
+
+def test_front_feet_end_on_the_step_and_back_feet_on_the_ground(result, scene):
+    """Recomputed from the last logged state: both front feet rest on the top (sphere bottom
+    within 3 mm of it) wholly past the edge; both back feet on the ground behind the step."""
+    feet = _feet(scene, result.x[-1:])
+    for leg in ("front_left", "front_right"):
+        p = feet[leg][0]
+        assert p[0] - RADIUS > STEP.x_edge, (leg, p)
+        assert abs(p[2] - RADIUS - STEP.height) < 0.003, (leg, p)
+    for leg in ("back_left", "back_right"):
+        p = feet[leg][0]
+        assert abs(p[2] - RADIUS) < 0.003 and p[0] + RADIUS < STEP.x_edge, (leg, p)
+    final = result.report["littledog"]["feet"]
+    assert result.report["littledog"]["front_feet_on_step"]
+    assert not result.report["littledog"]["all_feet_on_step"]
+    assert final["front_left"]["height_above_top"] == pytest.approx(
+        feet["front_left"][0][2] - RADIUS - STEP.height, abs=1e-9
+    )
+
+
+def test_front_feet_are_held_on_the_step_after_the_landing(result, scene):
+    """From the end of the landing on (settle, body shift, hold), the front feet stay over the
+    top, within 5 mm of it, and within 1 cm of where they landed: they land reaching over the
+    edge with the shank nearly flat, so the shin (whose capsule is thicker than the foot's
+    sphere) rests on the top beside the foot until the body shift stands the shank up."""
+    after = result.t >= result.motion.phases["landing"][1] - 1e-9
+    feet = _feet(scene, result.x[after])
+    for leg in ("front_left", "front_right"):
+        p = feet[leg]
+        assert np.abs(p[:, 2] - RADIUS - STEP.height).max() < 0.005, leg
+        assert np.all(p[:, 0] - RADIUS > STEP.x_edge), leg
+        assert np.linalg.norm(p[:, :2] - p[0, :2], axis=1).max() < 0.01, leg
+
+
+def test_front_feet_carry_the_front_at_the_end(result, scene):
+    """In the final pose the front feet's spheres touch the step's top (Drake's signed
+    distance within 1 mm) and the shins' capsules are clear of the step."""
+    for leg in ("front_left", "front_right"):
+        sole, shin = _distances(
+            scene,
+            result.x[-1],
+            [(scene["soles"][leg], scene["step"]), (scene["shins"][leg], scene["step"])],
+        )
+        assert abs(sole) < 1e-3 and shin > 0.0, (leg, sole, shin)
+
+
+def test_body_mesh_never_touches_the_step_or_the_ground(result, scene):
+    """Drake's signed distance from the body's mesh hull to the step and to the ground stays
+    positive over the whole run."""
+    pairs = [(h, scene["step"]) for h in scene["hulls"]]
+    d = np.array([min(_distances(scene, x, pairs)) for x in result.x[::5]])
+    assert d.min() > 0.0, d.min()
+    assert result.report["littledog"]["min_body_step_clearance"] > 0.0
+
+
+def test_legs_meet_the_step_only_when_set_down(result, scene):
+    """Before the landing no lower leg (foot sphere, shin capsule) touches the step: the foot
+    is carried over the edge, not into it."""
+    before = result.t <= result.motion.phases["rear_up"][1] + 1e-9
+    pairs = [(g, scene["step"]) for g in (*scene["shins"].values(), *scene["soles"].values())]
+    d = np.array([min(_distances(scene, x, pairs)) for x in result.x[before][::4]])
+    assert d.min() > 0.0, d.min()
+
+
+def test_robot_does_not_fall_and_back_feet_hold(result, scene):
+    """The fall criteria (body height, roll, pitch) recomputed from the log, and the back feet
+    within 1 cm of where they started."""
+    plant, ctx = scene["plant"], scene["context"]
+    body = plant.GetBodyByName("body")
+    height, rpy = [], []
+    for x in result.x[::5]:
+        plant.SetPositions(ctx, x[: plant.num_positions()])
+        X = plant.EvalBodyPoseInWorld(ctx, body)
+        height.append(X.translation()[2])
+        rpy.append(RollPitchYaw(X.rotation()).vector())
+    rpy = np.abs(np.array(rpy))
+    assert min(height) > CONFIG.fall.height
+    assert rpy[:, 0].max() < CONFIG.fall.roll and rpy[:, 1].max() < CONFIG.fall.pitch
+    assert not result.report["littledog"]["fell"]
+    feet = _feet(scene, result.x[::5])
+    for leg in ("back_left", "back_right"):
+        assert np.linalg.norm(feet[leg][:, :2] - feet[leg][0, :2], axis=1).max() < 0.01
+
+
+def test_servo_demand_within_effort_limits_in_every_phase(result, scene):
+    """u_ff + kp (q_d - q) + kd (v_d - v), recomputed at every logged step with the gains the
+    plant's actuators were built with, stays within every effort limit in every phase, the
+    landing included."""
+    plant = scene["plant"]
+    log = result.log
+    nq = plant.num_positions()
+    ex_plant = result.plant  # the run's own plant holds the servo gains
+    joints = [plant.GetJointByName(j) for j in log.actuator_joint_names]
+    q = log.x[:, [j.position_start() for j in joints]]
+    v = log.x[:, [nq + j.velocity_start() for j in joints]]
+    kp, kd, limits = [], [], []
+    for j in log.actuator_joint_names:
+        a = ex_plant.GetJointActuatorByName(j)
+        g = a.get_controller_gains()
+        kp.append(g.p)
+        kd.append(g.d)
+        limits.append(a.effort_limit())
+    demand = (
+        log.u_feedforward + np.array(kp) * (log.q_desired - q) + np.array(kd) * (log.v_desired - v)
+    )
+    ratio = np.abs(demand) / np.array(limits)
+    assert np.mean(np.diff(result.t)) == pytest.approx(CONFIG.execution.time_step)
+    phases = result.report["littledog"]["phases"]
+    assert set(phases) == {"weight_shift", "rear_up", "landing", "body_shift", "hold"}
+    for name in phases:
+        mask = _phase(result, name)
+        assert ratio[mask].max() <= 1.0, (name, ratio[mask].max())
+        assert phases[name]["max_demand_ratio"] == pytest.approx(ratio[mask].max(), rel=1e-9)
+
+
+def test_body_shift_moves_the_body_forward_over_the_edge(result, scene):
+    """The rear legs follow: over the body shift the body frame moves forward (toward the
+    step) and up, with all four feet still where they were."""
+    plant, ctx = scene["plant"], scene["context"]
+    body = plant.GetBodyByName("body")
+    t0, t1 = result.motion.phases["body_shift"]
+    ends = [np.argmin(np.abs(result.t - t)) for t in (t0, t1)]
+    p = []
+    for i in ends:
+        plant.SetPositions(ctx, result.x[i, : plant.num_positions()])
+        p.append(plant.EvalBodyPoseInWorld(ctx, body).translation())
+    assert p[1][0] - p[0][0] > 0.02 and p[1][2] > p[0][2]
+
+
+def test_save_writes_log_and_report(result, tmp_path):
+    log_path, report_path = result.save(tmp_path / "out")
+    with np.load(log_path) as z:
+        assert set(z.files) == {"t", "x", "position_names"}
+        np.testing.assert_array_equal(z["x"], result.x)
+    report = json.loads(report_path.read_text())
+    dog = report["littledog"]
+    assert dog["step"] == {"height": STEP.height, "x_edge": STEP.x_edge, "depth": STEP.depth}
+    for leg in LEGS:
+        assert {"position", "height_above_top", "past_edge", "on_step"} <= set(dog["feet"][leg])
+    assert {"max_demand_ratio", "time_fraction_saturated"} <= set(dog["phases"]["landing"])
+    assert isinstance(dog["fell"], bool)
+
+
+def test_step_is_drawn_in_meshcat():
+    """The step's visual box is in the Meshcat scene of a run (here one that ends during the
+    weight shift, which needs no plan)."""
+    meshcat = Meshcat()
+    short = run_step_up(CONFIG, meshcat=meshcat, until=0.05)
+    assert meshcat.HasPath("/drake/visualizer/step_visual")
+    assert short.report["plan"]["weight_shift_only"] and short.t[-1] == pytest.approx(0.05)
+
+
+def test_step_scenario_refuses_a_height_out_of_range(tmp_path):
+    """The scenario checks name the field and the file before anything runs."""
+    text = (ROOT / "diagrams" / "littledog_step.yaml").read_text()
+    assert scenarios.load(ROOT / "diagrams" / "littledog_step.yaml").experiment.height == 0.08
+    for field, bad in (("height", "0.2"), ("x_edge", "0.1")):
+        path = tmp_path / f"bad_{field}.yaml"
+        path.write_text(text.replace(f"  {field}: ", f"  {field}: {bad} #"))
+        with pytest.raises(ScenarioError, match=f"experiment.{field}") as e:
+            scenarios.load(path)
+        assert str(path) in str(e.value)
