@@ -28,7 +28,7 @@ import numba
 import numpy as np
 import results
 
-from tspfl_drake.planning.kernel import PlanarChainKernel
+from tspfl_drake.dynamics import PlanarChainKernel
 from tspfl_drake.robots import make_pendulum_plant, paper_pendulum
 
 SECTION = "bench_kernel/rollout"

@@ -196,7 +196,9 @@ def best_us(fns: dict, reps: int, rounds: int) -> dict:
 
 
 def closed_form_comparison(reps: int, rounds: int):
-    """Rows (case, TaskSpacePFL µs, closed form µs, max |Δτ| N m, max |τ| N m)."""
+    """Rows (case, TaskSpacePFL µs, closed form µs, max |Δτ| N m, max |τ| N m, reference path
+    µs, max |Δτ| of the reference path N m): TaskSpacePFL as built (its compiled fast path where
+    it applies) and with ``fast_path=False`` (the plant's terms and the law in Python)."""
     cases = [
         ("Acrobot, joint task (collocated)", acrobot_spec(), ActuatedJoints, acrobot_collocated),
         ("PAAAA, COM angle + length", unlimited("PAAAA"), ComAngleLength, chain_com_block),
@@ -206,18 +208,23 @@ def closed_form_comparison(reps: int, rounds: int):
         plant = make_pendulum_plant(spec)
         task = make_task(plant)
         ctrl = TaskSpacePFL(plant, task)
+        ref = TaskSpacePFL(plant, task, fast_path=False)
         rng = np.random.default_rng(0)
         states = rng.uniform(-1.0, 1.0, (reps, plant.num_multibody_states()))
         v = np.ones(task.p)
         f_ctrl, f_cf = _controller_eval(ctrl, states, v), closed_form(spec)
-        diff = big = 0.0
+        f_ref = _controller_eval(ref, states, v)
+        diff = big = diff_ref = 0.0
         for i in range(reps):
             u, u_cf = np.array(f_ctrl(i)), np.array(f_cf(states[i], v))
             diff, big = max(diff, float(np.max(np.abs(u - u_cf)))), max(big, np.abs(u).max())
+            diff_ref = max(diff_ref, float(np.max(np.abs(np.array(f_ref(i)) - u_cf))))
         us = best_us(
-            {"ctrl": f_ctrl, "cf": lambda i, f=f_cf, s=states, v=v: f(s[i], v)}, reps, rounds
+            {"ctrl": f_ctrl, "cf": lambda i, f=f_cf, s=states, v=v: f(s[i], v), "ref": f_ref},
+            reps,
+            rounds,
         )
-        rows.append((label, us["ctrl"], us["cf"], diff, float(big)))
+        rows.append((label, us["ctrl"], us["cf"], diff, float(big), us["ref"], diff_ref))
     return rows
 
 
@@ -256,10 +263,26 @@ def markdown(tracking, comparison, evals: dict, reps: int, rounds: int) -> str:
             "law in the same run, and the largest torque difference between the two:",
             "",
             results.table(
-                ("case", "TaskSpacePFL us", "closed form us", "max abs diff N m", "max torque"),
+                (
+                    "case",
+                    "TaskSpacePFL us",
+                    "closed form us",
+                    "max abs diff N m",
+                    "max torque",
+                    "fast_path=False us",
+                    "its max abs diff N m",
+                ),
                 [
-                    (label, f"{a:.1f}", f"{b:.1f}", f"{d:.1e}", f"{big:.3g}")
-                    for label, a, b, d, big in comparison
+                    (
+                        label,
+                        f"{a:.1f}",
+                        f"{b:.1f}",
+                        f"{d:.1e}",
+                        f"{big:.3g}",
+                        f"{r:.1f}",
+                        f"{dr:.1e}",
+                    )
+                    for label, a, b, d, big, r, dr in comparison
                 ],
             ),
             "",
@@ -282,10 +305,11 @@ def main(argv=None) -> None:
     args = ap.parse_args(argv)
     page = results.page_from_args(ap, args)
     comparison = closed_form_comparison(args.evals, args.rounds)
-    for label, a, b, d, big in comparison:
+    for label, a, b, d, big, r, dr in comparison:
         print(
             f"{label}: TaskSpacePFL {a:7.1f} µs, closed form {b:7.1f} µs, "
-            f"max |Δτ| {d:.1e} N m (torques up to {big:.3g} N m)"
+            f"max |Δτ| {d:.1e} N m (torques up to {big:.3g} N m); fast_path=False {r:7.1f} µs "
+            f"(max |Δτ| {dr:.1e} N m)"
         )
     evals = {}
     for pattern in PATTERNS:

@@ -56,6 +56,7 @@ SECTIONS = (
     ("bench_kernel/rollout", "kernel rollouts by chain length, kernel vs MultibodyPlant"),
     ("bench_pfl/cost", "TaskSpacePFL cost per evaluation, real-time factor"),
     ("bench_planner/seeds", "planner success over seeds, per preset"),
+    ("bench_default/seeds", "the default strategy (no preset) over seeds"),
     ("bench_planner/jointspace", "the same search in joint space"),
     ("bench_planner/invariance", "cost per depth by number of links"),
     ("bench_direct_collocation/comparison", "planner vs DirectCollocation + SNOPT"),

@@ -54,7 +54,7 @@ def test_bridge_ends_at_rest_upright_within_limits(papaa, bridged, tmp_path):
     assert design.tf == pytest.approx(br.t_end)
 
 
-@pytest.mark.parametrize("mass_scale", [1.0, 1.05])
+@pytest.mark.parametrize("mass_scale", [1.0, pytest.param(1.05, marks=pytest.mark.slow)])
 def test_bridged_tvlqr_then_lqr_holds_papaa_upright(papaa, bridged, mass_scale):
     """Without the bridge the LQR holds the PAPAA plan's end for 0.09 s (scenario
     swingup_PAPAA_tvlqr before this change); with it, 10 s, also with 5 % heavier links."""

@@ -44,6 +44,9 @@ def test_cli_swingup_writes_plan_report_and_figure(tmp_path):
     for key in ("passed", "max_abs_torque", "max_joint_excursion", "final_com_angle_error"):
         assert key in rep["resim"]
     assert rep["success"] and rep["resim"]["passed"]
+    # Verified at three integrator accuracies, each run reported.
+    assert set(rep["resim"]["by_accuracy"]) == {"1e-08", "1e-10", "1e-12"}
+    assert all(r["passed"] for r in rep["resim"]["by_accuracy"].values())
     assert rep["max_abs_torque"] <= 2.0 and rep["final_com_angle_error"] <= 0.1
     plan = Plan.load(tmp_path / "plan.npz")
     assert plan.meta["seed"] == rep["seed"] and plan.meta["planner"]["pattern"] == "PAAAA"
@@ -230,3 +233,10 @@ def test_ten_link_swingup_with_scaled_torque_verified_by_drake(tmp_path):
     for bad in ("-1", "inf", "nan"):
         assert cli.main(argv + ["--torque-limit", bad, "--out", str(tmp_path / "bad")]) == 2
     assert not (tmp_path / "bad").exists()
+
+
+def test_cli_start_state_is_checked_before_planning(tmp_path, capsys):
+    out = tmp_path / "o"
+    assert cli.main(["swingup", "PAAAA", "--start", "0", "0", "--out", str(out)]) == 2
+    assert "has 2 entries; the PAAAA chain needs 10" in capsys.readouterr().err
+    assert not out.exists()

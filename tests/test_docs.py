@@ -13,11 +13,19 @@ PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 BLOCK = re.compile(r"^```python\n(.*?)^```", re.M | re.S)
 
 
+#: Written on the line before a block whose run takes tens of seconds (a whole plan + catch):
+#: it runs with the slow checks (``-m slow``), not in the default run.
+SLOW_BLOCK = "<!-- test: slow -->"
+
+
 def _blocks():
     for page in PAGES:
-        for i, m in enumerate(BLOCK.finditer(page.read_text())):
-            line = page.read_text()[: m.start()].count("\n") + 1
-            yield pytest.param(m.group(1), id=f"{page.relative_to(ROOT)}:{line}"), i
+        text = page.read_text()
+        for i, m in enumerate(BLOCK.finditer(text)):
+            line = text[: m.start()].count("\n") + 1
+            slow = text[: m.start()].rstrip("\n").endswith(SLOW_BLOCK)
+            marks = [pytest.mark.slow] if slow else []
+            yield pytest.param(m.group(1), id=f"{page.relative_to(ROOT)}:{line}", marks=marks), i
 
 
 BLOCKS = [p for p, _ in _blocks()]

@@ -28,9 +28,9 @@ from pydrake.multibody.tree import (
 )
 from pydrake.systems.analysis import Simulator
 
-from tspfl_drake.planning.kernel.blocks import _sincos
-from tspfl_drake.planning.kernel.chain import NotPlanarChainError
-from tspfl_drake.planning.kernel.core import PlanarChainKernel
+from tspfl_drake.dynamics import PlanarChainKernel
+from tspfl_drake.dynamics.blocks import _sincos
+from tspfl_drake.errors import NotPlanarChainError
 from tspfl_drake.robots import (
     PendulumSpec,
     acrobot_spec,

@@ -192,6 +192,7 @@ def test_over_limit_rear_up_is_rejected_by_the_planner(result):
     assert e.value.stats["best_foot_clearance"] < CONFIG.goal.foot_clearance
 
 
+@pytest.mark.slow  # a whole failed search (~10 s)
 def test_minimum_norm_solution_alone_cannot_rear_up():
     """Without the null-space foot task the minimum-norm solution leaves the light front leg to
     gravity: the search never lifts the foot to 0.10 m before the template falls forward."""

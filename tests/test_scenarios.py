@@ -98,6 +98,7 @@ def _broken(tmp_path, text, name="broken.yaml"):
     [
         ("name: x\nexperiment: !SwingupExperiment\n  patern: PAAAA\n", "experiment.patern"),
         ("name: x\nexperiment: !SwingupExperiment\n  hold: lots\n", "experiment.hold"),
+        ("name: x\nexperiment: !SwingupExperiment\n  start: [0.0, 1.0]\n", "experiment.start"),
         ("name: x\nexperiment: !SwingupExperiment\n  kp: [1.0, fast]\n", "experiment.kp[1]"),
         ("name: x\nexperiment: !SwingupExperiment\n  mode: telepathy\n", "experiment.mode"),
         ("name: x\nexperiment: !SwingupExperiment\n  pattern: PAXAA\n", "experiment.pattern"),

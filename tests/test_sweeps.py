@@ -113,6 +113,7 @@ def test_two_worker_local_cluster_sweep_writes_one_row_per_task(tmp_path):
     assert json.loads((run.out / "sweep.json").read_text())["grid"] == ["depth_limit"]
 
 
+@pytest.mark.slow  # a worker process is killed and restarted: ~30 s
 def test_a_task_that_kills_its_worker_is_recorded_and_the_sweep_goes_on(tmp_path):
     """os.kill inside a task: that task's row says killed, with the signal; every other task
     has its row, none charged with the death (4 tasks on 2 workers: Dask would hand each
@@ -279,6 +280,7 @@ def test_sweep_on_a_scheduler_and_a_worker_in_their_own_processes(tmp_path):
 # ---------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # two spawned processes each load Drake and plan (~15 s)
 def test_parallel_restarts_give_the_serial_plan_bit_for_bit():
     """Seeds 0-2 on 2 processes, seeds 0 and 1 rejected by the judge: seed 2 wins in both,
     with the same arrays bit for bit and the same failures, whichever process finished first."""

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from tspfl_drake import robots
+from tspfl_drake.dynamics import PlanarChainKernel
 from tspfl_drake.errors import NoActuatorsError, NoPathFoundError, PlanModelMismatchError
 from tspfl_drake.planning import (
     ChainProblem,
@@ -18,7 +19,6 @@ from tspfl_drake.planning import (
     plan_swingup_with_restarts,
     resimulate,
 )
-from tspfl_drake.planning.kernel import PlanarChainKernel
 from tspfl_drake.planning.swingup import _energy_and_com, com_angular_rate
 from tspfl_drake.task_space import ComAngleLength
 
@@ -175,3 +175,56 @@ def test_saved_hard_swingups_pass_drakes_re_simulation(saved_plan, name, torque_
         assert rs.max_abs_torque > 2.0
     with pytest.raises(PlanModelMismatchError):  # judged on the wrong pendulum: refused
         resimulate(robots.make_pendulum_plant(robots.paper_pendulum(plan.pattern, 3.0)), plan)
+
+
+def test_plans_from_perturbed_mid_swing_states(plants, saved_plan):
+    """plan_swingup(..., start=x0): from a few perturbed states halfway through a saved PAAAA
+    swing-up, the plan starts exactly there and Drake's re-simulation from there verifies it."""
+    from tspfl_drake.planning import swingup_meta, verify
+
+    plant = plants["PAAAA"]
+    mid = saved_plan("swingup_PAAAA").x[10]
+    rng = np.random.default_rng(0)
+    for k in range(3):
+        x0 = mid + rng.normal(0.0, 0.05, mid.size)
+        cfg = PlannerConfig.preset("tuned", pattern="PAAAA", seed=k)
+        result, used, _ = plan_swingup_with_restarts(plant, cfg, 4, start=x0)
+        assert result is not None
+        plan = plan_from_search(plant, result, meta=swingup_meta(used, result, start=x0))
+        assert np.array_equal(plan.x[0], x0)
+        assert plan.meta["problem"]["start"] == pytest.approx(x0.tolist())
+        assert verify(plant, plan).passed
+
+
+def test_bad_start_states_are_refused_by_name(plants):
+    from tspfl_drake.errors import StartStateError
+
+    plant = plants["PAAAA"]
+    cfg = PlannerConfig.preset("tuned", pattern="PAAAA")
+    with pytest.raises(StartStateError, match="has 3 entries; the PAAAA chain needs 10"):
+        plan_swingup(plant, cfg, start=[0.0, 0.0, 0.0])
+    with pytest.raises(StartStateError, match=r"NaN or inf at entries \[4\]"):
+        plan_swingup(plant, cfg, start=[0, 0, 0, 0, math.nan, 0, 0, 0, 0, 0])
+    with pytest.raises(StartStateError, match="position 2 is 3, outside its joint limits"):
+        plan_swingup(plant, cfg, start=[0, 0, 3.0, 0, 0, 0, 0, 0, 0, 0])
+    with pytest.raises(StartStateError, match="must be numbers"):
+        plan_swingup(plant, cfg, start=["up"] * 10)
+
+
+def test_verification_at_three_accuracies_rejects_a_knife_edge_plan(saved_plan):
+    """The saved PAPAP plan passes Drake's re-simulation at accuracy 1e-12 only: at 1e-10 and
+    1e-8 the same torques end elsewhere (a chaotic plan, lucky rather than feasible). A PAAAA
+    plan passes at all three, within 1e-4 rad of itself."""
+    from tspfl_drake.planning import VERIFY_ACCURACIES, verify
+
+    papap = saved_plan("swingup_PAPAP")
+    v = verify(papap.make_plant(), papap)
+    runs = v.summary()["by_accuracy"]
+    assert set(runs) == {f"{a:.0e}" for a in VERIFY_ACCURACIES}
+    assert runs["1e-12"]["passed"] and not v.passed
+    paaaa = saved_plan("swingup_PAAAA")
+    v = verify(paaaa.make_plant(), paaaa)
+    ends = [r.final_com_angle_error for r in v.runs.values()]
+    assert v.passed and max(ends) - min(ends) < 1e-4
+    with pytest.raises(ValueError, match="accuracies"):
+        verify(paaaa.make_plant(), paaaa, accuracies=(0.0,))

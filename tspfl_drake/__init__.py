@@ -9,8 +9,8 @@ keeps it so): ``robots`` < ``control`` < ``planning`` < ``execution`` | ``rear_u
 ``scenarios`` < ``cli``; ``errors``, ``files`` and ``values`` are shared by all.
 """
 
-from tspfl_drake import task_space
-from tspfl_drake.control.pfl import TaskSpacePFL
+import importlib
+
 from tspfl_drake.errors import (
     MissingDependencyError,
     ModelParameterError,
@@ -27,6 +27,21 @@ from tspfl_drake.errors import (
 )
 
 __version__ = "0.1.0"
+
+# Importing the package (or any module of it) does not load Drake: ``TaskSpacePFL`` and
+# ``task_space`` are imported on first access (PEP 562), so that a program can start compiling
+# the dynamics kernel (tspfl_drake.dynamics.warmup) before it spends seconds loading Drake.
+_LAZY = {"TaskSpacePFL": "tspfl_drake.control.pfl", "task_space": "tspfl_drake.task_space"}
+
+
+def __getattr__(name: str):
+    if name not in _LAZY:
+        raise AttributeError(f"module 'tspfl_drake' has no attribute {name!r}")
+    module = importlib.import_module(_LAZY[name])
+    value = module if name == "task_space" else getattr(module, name)
+    globals()[name] = value
+    return value
+
 
 __all__ = [
     "MissingDependencyError",

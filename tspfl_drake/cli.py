@@ -3,7 +3,7 @@
 tspfl                      # the main job: default swing-up (PAAAA), see `tspfl swingup -h`
 tspfl models               # load every model, print joints/actuators/masses
 tspfl swingup [PATTERN] [--out DIR] [--seed S] [--restarts R] [--config FILE] [--preset P]
-             [--torque-limit NM] [--model FILE]
+             [--torque-limit NM] [--model FILE] [--start X ...] [--jobs N]
 tspfl run diagrams/NAME.yaml [--meshcat] [--html FILE] [--out DIR] [--duration T]
 tspfl diagram diagrams/NAME.yaml --out FILE.svg
 tspfl sweep SWEEP.yaml [--scheduler ADDRESS] [--workers N] [--out DIR] [--resume]
@@ -151,7 +151,13 @@ def main(argv=None) -> int:
     )
     sw.add_argument("--out", default=None, help="output folder (default out/swingup_PATTERN)")
     sw.add_argument("--seed", type=int, default=None, help="(default: the config's, else 0)")
-    sw.add_argument("--restarts", type=int, default=0, help="retry with the next seeds")
+    sw.add_argument(
+        "--restarts",
+        type=int,
+        default=None,
+        help="retry with the next seeds (default: 0 with --preset; the default strategy's "
+        "own otherwise)",
+    )
     sw.add_argument(
         "--jobs",
         type=int,
@@ -164,7 +170,8 @@ def main(argv=None) -> int:
         "--preset",
         default=None,
         choices=sorted(PRESETS),
-        help="planner preset (default: tuned; model with --model)",
+        help="planner preset, for experts (default: the default strategy picks the preset "
+        "for the chain and retries seeds until Drake verifies a plan)",
     )
     sw.add_argument(
         "--model",
@@ -180,6 +187,15 @@ def main(argv=None) -> int:
         metavar="NM",
         help="effort limit of every actuator, N m (N for a prismatic one; default: the "
         "paper's 2, or the model file's limits, which --model needs if the file has none)",
+    )
+    sw.add_argument(
+        "--start",
+        type=float,
+        nargs="+",
+        default=None,
+        metavar="X",
+        help="plan from this state: the n joint positions, then the n velocities "
+        "(default: hanging at rest)",
     )
     sw.add_argument("--no-progress", action="store_true")
     rn = sub.add_parser("run", help="run a scenario file (diagrams/*.yaml)")
@@ -218,7 +234,7 @@ def main(argv=None) -> int:
             models_table()
             return 0
         if args.command is None:
-            rep = swingup_job.swingup("PAAAA", out="out/swingup_PAAAA", restarts=4)
+            rep = swingup_job.swingup("PAAAA", out="out/swingup_PAAAA")
             return 0 if rep["success"] and rep["resim"]["passed"] else 1
         if args.command == "swingup":
             rep = swingup_job.swingup(
@@ -231,6 +247,7 @@ def main(argv=None) -> int:
                 preset=args.preset,
                 torque_limit=args.torque_limit,
                 model=args.model,
+                start=args.start,
                 progress=not args.no_progress,
             )
             return 0 if rep["success"] and rep["resim"]["passed"] else 1

@@ -43,6 +43,10 @@ class NonFiniteStateError(TspflError, ValueError):
     """A state or command contains NaN or inf."""
 
 
+class StartStateError(TspflError, ValueError):
+    """A planning start state of the wrong size, with NaN or inf, or outside the joint limits."""
+
+
 class NonFiniteTorqueError(TspflError, ArithmeticError):
     """TS-PFL's terms or solution overflowed to NaN/inf (e.g. a finite but huge state, or a
     user task returning NaN): raised instead of putting a non-finite torque on a port."""

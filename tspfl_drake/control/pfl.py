@@ -20,6 +20,7 @@ from pydrake.multibody.tree import MultibodyForces_
 from pydrake.systems.framework import LeafSystem_, ValueProducer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
+from tspfl_drake.control.pfl_fast import fast_law
 from tspfl_drake.control.pfl_solver import (
     DEFAULT_SIGMA_THRESHOLD,
     TspflResult,
@@ -30,6 +31,7 @@ from tspfl_drake.control.pfl_solver import (
 )
 from tspfl_drake.control.scalars import scalar_type, value_of, values_of
 from tspfl_drake.control.task_space import TaskSpace, check_task_plant
+from tspfl_drake.dynamics.law import OK
 from tspfl_drake.errors import NonFiniteStateError
 from tspfl_drake.robots.actuation import actuated_velocity_mask, require_actuators
 
@@ -146,6 +148,15 @@ def TaskSpacePFL_(T):
         finiteness checks) are taken on the values. Symbolic is not supported: the rank
         policy branches on the value of σ_min, and an Expression has none.
 
+        Fast path: the double controller on a planar serial chain with the COM angle (and
+        distance) task or a joint task of one or two coordinates evaluates every port with one
+        compiled call (:mod:`tspfl_drake.control.pfl_fast`): the dynamics kernel's M, h and
+        COM terms and the same law, operation for operation, instead of a dozen plant calls
+        and the law in Python. The two paths agree to rounding (the tests hold them to 1e-12);
+        wherever the fast path meets a non-finite value or the "raise" policy's rank loss it
+        hands the state to the plant's path, which raises with its message. Both read the
+        plant's parameters from the scratch context made when the controller is built.
+
         .. pydrake_system::
 
             name: TaskSpacePFL
@@ -168,6 +179,8 @@ def TaskSpacePFL_(T):
           alpha: gain α of the null-space term of Theorem 2.
           sigma_threshold: see the rank policy above.
           rank_policy: "damped" or "raise".
+          fast_path: use the fast path where it applies (False: always the plant's terms, the
+            reference the tests and benchmarks compare it with).
         """
 
         def _construct(
@@ -178,6 +191,7 @@ def TaskSpacePFL_(T):
             alpha: float = 1.0,
             sigma_threshold: float = DEFAULT_SIGMA_THRESHOLD,
             rank_policy: str = "damped",
+            fast_path: bool = True,
             converter=None,
         ):
             LeafSystem_[T].__init__(self, converter=converter)
@@ -200,6 +214,12 @@ def TaskSpacePFL_(T):
                 sigma_threshold,
                 rank_policy,
             )
+            # The compiled law where it applies; None: the plant's terms and the solver.
+            self._fast_path = bool(fast_path)
+            self._fast = None
+            if fast_path and T is float:
+                self._fast = fast_law(plant, task, terms, self._solver)
+            fast = self._fast is not None
             self._nq = plant.num_positions()
             nx = plant.num_multibody_states()
             l_ = int(terms.actuated.sum())
@@ -214,7 +234,8 @@ def TaskSpacePFL_(T):
             self._task_terms = self.DeclareCacheEntry(
                 description="task y, J, Jdotv",
                 value_producer=ValueProducer(
-                    allocate=AbstractValue.Make(object()).Clone, calc=self._calc_task_terms
+                    allocate=AbstractValue.Make(object()).Clone,
+                    calc=self._calc_task_fast if fast else self._calc_task_terms,
                 ),
                 prerequisites_of_calc=state_ticket,
             )
@@ -227,12 +248,17 @@ def TaskSpacePFL_(T):
             )
             sol = {self._solution.ticket()}
             self.DeclareVectorOutputPort(
-                "actuation", plant.num_actuators(), self._calc_actuation, all_inputs
+                "actuation",
+                plant.num_actuators(),
+                self._calc_actuation_fast if fast else self._calc_actuation,
+                all_inputs,
             )
             # y and ydot depend on the state only, so a PD law fed by them makes no algebraic
             # loop.
             self.DeclareVectorOutputPort("y", p, self._calc_y, state_ticket)
-            self.DeclareVectorOutputPort("ydot", p, self._calc_ydot, state_ticket)
+            self.DeclareVectorOutputPort(
+                "ydot", p, self._calc_ydot_fast if fast else self._calc_ydot, state_ticket
+            )
             self.DeclareVectorOutputPort("q2dd", l_, self._calc_q2dd, sol)
             self.DeclareVectorOutputPort("sigma_min", 1, self._calc_sigma_min, sol)
             self.DeclareVectorOutputPort("effort_ratio", 1, self._calc_effort_ratio, sol)
@@ -247,12 +273,18 @@ def TaskSpacePFL_(T):
                 alpha=other._alpha,
                 sigma_threshold=other._sigma_threshold,
                 rank_policy=other._rank_policy,
+                fast_path=other._fast_path,
                 converter=converter,
             )
 
         @property
         def task(self) -> TaskSpace:
             return self._task
+
+        @property
+        def uses_fast_path(self) -> bool:
+            """Whether this controller evaluates through the compiled law (see Fast path)."""
+            return self._fast is not None
 
         @property
         def plant(self):
@@ -287,8 +319,9 @@ def TaskSpacePFL_(T):
             """(y, J, J̇v, x, v): the task cache entry if it is up to date, else computed here
             without filling it. In a closed loop the PD law has filled it (through y and ẏ)
             before ``v_desired`` is known; with ``v_desired`` fixed nothing else reads it, and
-            computing it here saves a callback."""
-            if self._task_terms.is_out_of_date(context):
+            computing it here saves a callback. (On the fast path the entry holds y and ẏ
+            only.)"""
+            if self._fast is not None or self._task_terms.is_out_of_date(context):
                 return self._eval_task(context)
             return self._task_terms.Eval(context)
 
@@ -319,7 +352,39 @@ def TaskSpacePFL_(T):
             return self._solver.solve(*args, value_of, _generic_sqrt)
 
         def _calc_solution(self, context, abstract_value):
-            abstract_value.set_value(self._solve(context))
+            abstract_value.set_value(
+                self._solve_fast(context) if self._fast else self._solve(context)
+            )
+
+        # -- the fast path (self._fast: the compiled law) ------------------------------------
+
+        def _run_fast(self, context) -> bool:
+            """Runs the compiled law at the context; False: the plant's path must answer."""
+            v_des = self._v_desired.Eval(context)
+            ref = self._q2dd_ref.Eval(context) if self._q2dd_ref.HasValue(context) else None
+            return self._fast.solve(self._state.Eval(context), v_des, ref) == OK
+
+        def _solve_fast(self, context):
+            if self._run_fast(context):
+                return self._fast.solution()
+            return self._solve(context)  # raises with the plant's message, or answers
+
+        def _calc_actuation_fast(self, context, output):
+            if self._run_fast(context):
+                output.SetFromVector(self._fast.u)
+            else:
+                output.SetFromVector(self._solve(context)[0])
+
+        def _calc_task_fast(self, context, abstract_value):
+            f = self._fast
+            if f.task(self._state.Eval(context)) == OK:
+                abstract_value.set_value((f.y(), f.ydot.tolist()))
+                return
+            y, J, _, _, v = self._eval_task(context)  # raises on a non-finite state
+            abstract_value.set_value((y, [sum(map(mul, row, v)) for row in J]))
+
+        def _calc_ydot_fast(self, context, output):
+            output.SetFromVector(self._task_terms.Eval(context)[1])
 
         def _calc_actuation(self, context, output):
             # Solved here rather than read from the solution cache entry: that saves a

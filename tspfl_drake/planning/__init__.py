@@ -10,17 +10,18 @@ from tspfl_drake.planning.config import MAX_SEED, PRESETS, PlannerConfig, Search
 from tspfl_drake.planning.plan import FORMAT_VERSION, Plan, plan_from_search
 from tspfl_drake.planning.problem import PlanningProblem, SearchResult
 from tspfl_drake.planning.reference import PlanReference, plan_reference
-from tspfl_drake.planning.resim import Resimulation, check_plant_matches, resimulate
+from tspfl_drake.planning.resim import (
+    VERIFY_ACCURACIES,
+    Resimulation,
+    Verification,
+    check_plant_matches,
+    resimulate,
+    verify,
+)
+from tspfl_drake.planning.restarts import check_restarts, plan_swingup_with_restarts
 from tspfl_drake.planning.rollout import KernelRollout, PlantRollout, RolloutModel
 from tspfl_drake.planning.search import plan
-from tspfl_drake.planning.swingup import (
-    ChainProblem,
-    check_restarts,
-    plan_swingup,
-    plan_swingup_with_restarts,
-    swingup_meta,
-    swingup_task,
-)
+from tspfl_drake.planning.swingup import ChainProblem, plan_swingup, swingup_meta, swingup_task
 
 __all__ = [
     "FORMAT_VERSION",
@@ -49,6 +50,9 @@ __all__ = [
     "plan_swingup",
     "plan_swingup_with_restarts",
     "resimulate",
+    "verify",
+    "VERIFY_ACCURACIES",
+    "Verification",
     "swingup_meta",
     "swingup_task",
 ]

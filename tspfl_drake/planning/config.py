@@ -31,6 +31,26 @@ MAX_SEED = 2**63 - 1
 TASKS = ("auto", "com", "actuated", "passive")
 
 
+#: The search algorithms (SearchConfig.algorithm) and the RRT's reachable sets (rrt_reach).
+ALGORITHMS = ("tree", "rrt")
+RRT_REACH = ("predicted", "simulated", "none")
+
+
+def _box_checks(cfg, low: str, high: str) -> list[tuple[str, bool]]:
+    """A box given as two lists: finite values, both empty or of one length, low <= high (a
+    length or order mismatch is reported on ``high``)."""
+    lo, hi = getattr(cfg, low), getattr(cfg, high)
+    return [
+        (low, all(_finite(x) for x in lo)),
+        (
+            high,
+            all(_finite(x) for x in hi)
+            and len(lo) == len(hi)
+            and all(a <= b for a, b in zip(lo, hi)),
+        ),
+    ]
+
+
 def _finite(x) -> bool:
     """A real number (numpy scalars too), not bool, not NaN or inf."""
     return is_real_number(x) and math.isfinite(x)
@@ -105,6 +125,40 @@ class SearchConfig:
     leaf_substeps: int = 0
     # Stop (NoPathFoundError) once this many children were simulated; 0 = no budget.
     max_nodes: int = 0
+    # The search algorithm: "tree" (Algorithms 1 + 2, exactly as above) or "rrt" (a kinodynamic
+    # RRT in the problem's task state, tspfl_drake.planning.rrt: the paper's future work). The
+    # RRT also reads the action grid, dt, substeps, torque_limit_scale, sigma_threshold, seed,
+    # depth_limit (the longest path, in steps), max_nodes, dedup_resolution, goal_substeps and
+    # refine_substeps; the rrt_* fields below are its own (the tree ignores them).
+    algorithm: str = "tree"
+    # Task-state samples drawn per iteration; their extensions share one kernel call, so a
+    # larger batch keeps the kernel busy at the price of a less greedy tree.
+    rrt_batch: int = 64
+    # Fraction of the samples drawn from the goal region instead of the whole sample box.
+    rrt_goal_bias: float = 0.05
+    # Reachable set of a node under the discrete actions (RG-RRT): "simulated" (every action
+    # within the torque limits simulated for dt, Shkolnik's exact reachable set), "predicted"
+    # (the torque test at the node and a second-order Taylor step of the forward dynamics per
+    # action, mapped to the task state; only the chosen extension is simulated; at dt = 0.15
+    # its error is up to ~30 % of the children's move, see rrt.py) or "none" (a plain RRT: the
+    # nearest node extends with its predicted action that gets closest, even if no closer).
+    rrt_reach: str = "simulated"
+    # Nearest nodes (by the task-space metric) checked per sample for one whose reachable set
+    # lies closer to the sample than the node itself; none = the sample is dropped.
+    rrt_candidates: int = 8
+    # Steps one sample may extend the tree by (each step's child must get closer to it).
+    rrt_extend_steps: int = 1
+    # Stop (NoPathFoundError) once the tree holds this many nodes.
+    rrt_max_tree: int = 20000
+    # Weights of the task-space metric per task-state coordinate (empty = 1/range of the
+    # sample box per coordinate, so every coordinate spans the same length; see rrt.py).
+    rrt_weights: list[float] = field(default_factory=list)
+    # Sample box and goal box in the task state (empty = the problem's; the swing-up's is
+    # derived from the chain, see rrt.py); each a value per task-state coordinate.
+    rrt_sample_low: list[float] = field(default_factory=list)
+    rrt_sample_high: list[float] = field(default_factory=list)
+    rrt_goal_low: list[float] = field(default_factory=list)
+    rrt_goal_high: list[float] = field(default_factory=list)
 
     def validate(self) -> "SearchConfig":
         """Returns self; raises ``ValueError`` naming the first field out of range."""
@@ -146,6 +200,20 @@ class SearchConfig:
                 all(_finite(r) and r > 0 for r in self.diversity_resolution),
             ),
             ("max_nodes", self.max_nodes >= 0),
+            ("algorithm", self.algorithm in ALGORITHMS),
+            ("rrt_batch", self.rrt_batch >= 1),
+            ("rrt_goal_bias", _finite(self.rrt_goal_bias) and 0 <= self.rrt_goal_bias <= 1),
+            ("rrt_reach", self.rrt_reach in RRT_REACH),
+            ("rrt_candidates", self.rrt_candidates >= 1),
+            ("rrt_extend_steps", self.rrt_extend_steps >= 1),
+            ("rrt_max_tree", self.rrt_max_tree >= 2),
+            ("rrt_weights", all(_finite(w) and w >= 0 for w in self.rrt_weights)),
+            *_box_checks(self, "rrt_sample_low", "rrt_sample_high"),
+            *_box_checks(self, "rrt_goal_low", "rrt_goal_high"),
+            (
+                "torque_mode",
+                self.algorithm != "rrt" or self.torque_mode == "hold",
+            ),
         ]
 
     @property
@@ -186,6 +254,13 @@ class SwingupGoal:
     # whose COM sits next to the pivot).
     goal_angle_tol: float = 0.1
     goal_distance_fraction: float = 0.9
+    # Improvement beyond the paper (0 = off): the search's own goal test is tighter than the
+    # verification's by this fraction: the COM angle within goal_angle_tol·(1 − goal_margin),
+    # the distance at least goal_distance_fraction + goal_margin·(1 − goal_distance_fraction)
+    # of the straight chain's. Drake's re-simulation keeps the nominal goal, so a plan that
+    # ends at the edge of the goal region under the search's integrator does not count on
+    # luck under Drake's.
+    goal_margin: float = 0.0
     # Improvement beyond the paper (0 = off): the goal also requires the COM's angular rate
     # about the pivot to be at most goal_rate_max (rad/s), so the plan ends slowly enough for a
     # balance controller to catch it (the paper's goal bounds only where the COM is).
@@ -246,6 +321,7 @@ class SwingupGoal:
                 "goal_lqr_cost_max",
                 _finite(self.goal_lqr_cost_max) and self.goal_lqr_cost_max >= 0,
             ),
+            ("goal_margin", _finite(self.goal_margin) and 0 <= self.goal_margin < 1),
             ("posture_kp", _finite(self.posture_kp) and self.posture_kp >= 0),
             ("posture_kd", _finite(self.posture_kd) and self.posture_kd >= 0),
             ("task", self.task in TASKS),
@@ -327,6 +403,15 @@ PRESETS["diverse"] = dict(
 # most one joint to straighten, and penalizing it kept Drake's Acrobot from pumping).
 PRESETS["model"] = dict(PRESETS["diverse"], straight_weight=0.0)
 PRESETS["long"] = dict(PRESETS["diverse"], straight_weight=0.5, substeps=10)
+# The task-space RRT (SearchConfig.algorithm "rrt") on the tuned preset's action grid, goal tests
+# and re-integration, with reachability guidance.
+PRESETS["rrt"] = dict(
+    PRESETS["tuned"],
+    algorithm="rrt",
+    rrt_batch=256,
+    rrt_goal_bias=0.2,
+    rrt_extend_steps=8,
+)
 PRESETS["papap"] = dict(
     PRESETS["diverse"],
     pattern="PAPAP",

@@ -36,7 +36,7 @@ class PlanningProblem:
     :class:`~tspfl_drake.planning.swingup.ChainProblem`).
 
     Every method works on batches: ``q``, ``v`` of shape (B, n) in the plant's velocity order,
-    ``kernel`` the rollout's :class:`~tspfl_drake.planning.kernel.PlanarChainKernel`. ``assess``
+    ``kernel`` the rollout's :class:`~tspfl_drake.dynamics.PlanarChainKernel`. ``assess``
     returns ``(goal, info)``: the goal mask (B,) and whatever the other methods need about the
     batch.
     """

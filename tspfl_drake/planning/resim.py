@@ -188,3 +188,44 @@ def resimulate(
         t=np.array(ts),
         x=X,
     )
+
+
+#: Integrator accuracies a verified plan must pass at (error-controlled RK5): a chaotic plan
+#: whose end depends on integration error passes at one and fails at another.
+VERIFY_ACCURACIES = (1e-8, 1e-10, 1e-12)
+
+
+@dataclass
+class Verification:
+    """Drake's verdict on a plan at several integrator accuracies (:func:`verify`)."""
+
+    passed: bool
+    runs: dict  # accuracy -> Resimulation
+
+    @property
+    def strictest(self) -> Resimulation:
+        """The run at the tightest accuracy."""
+        return self.runs[min(self.runs)]
+
+    def summary(self) -> dict:
+        """The strictest run's summary with ``passed`` over all accuracies, and every run's
+        summary under ``by_accuracy`` (keys like ``"1e-08"``)."""
+        out = self.strictest.summary()
+        out["passed"] = bool(self.passed)
+        out["by_accuracy"] = {f"{a:.0e}": r.summary() for a, r in sorted(self.runs.items())}
+        return out
+
+
+def verify(plant, plan: Plan, *, accuracies=VERIFY_ACCURACIES, **options) -> Verification:
+    """:func:`resimulate` at every accuracy of ``accuracies``; the plan passes only if it passes
+    at all of them (``options``: the goal tolerances and sampling of :func:`resimulate`).
+
+    Raises:
+      ValueError: no accuracies, or one that is not a positive number below 1.
+      PlanModelMismatchError: as :func:`resimulate`.
+    """
+    accuracies = tuple(accuracies)
+    if not accuracies or not all(isinstance(a, float | int) and 0 < a < 1 for a in accuracies):
+        raise ValueError(f"accuracies must be numbers in (0, 1), got {accuracies!r}")
+    runs = {float(a): resimulate(plant, plan, accuracy=float(a), **options) for a in accuracies}
+    return Verification(passed=all(r.passed for r in runs.values()), runs=runs)

@@ -10,7 +10,7 @@ The planner never evaluates dynamics itself; it asks a :class:`RolloutModel` for
   stage and the task command held (the other reading of Algorithm 1);
 
 each returning the child states and a validity flag (joint limits at every sub-step, finite).
-:class:`KernelRollout` is the fast one (numba, :mod:`tspfl_drake.planning.kernel`);
+:class:`KernelRollout` is the fast one (numba, :mod:`tspfl_drake.dynamics`);
 :class:`PlantRollout` evaluates everything through the MultibodyPlant itself and serves as the
 reference in tests. Both integrate with classic RK4 in ``substeps`` equal steps per Δt; the
 tests check that the two agree and compare them with Drake's Simulator.
@@ -22,7 +22,7 @@ import numpy as np
 
 from tspfl_drake.control.pfl import DEFAULT_SIGMA_THRESHOLD, PlantTerms, solve_tspfl
 from tspfl_drake.control.task_space import ComAngleLength
-from tspfl_drake.planning.kernel import PlanarChainKernel
+from tspfl_drake.dynamics import PlanarChainKernel
 
 
 class RolloutModel:

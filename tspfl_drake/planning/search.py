@@ -23,7 +23,9 @@ from collections.abc import Callable
 import numpy as np
 
 from tspfl_drake.errors import NoPathFoundError
+from tspfl_drake.planning import rrt  # SearchConfig.algorithm "rrt"
 from tspfl_drake.planning.config import SearchConfig
+from tspfl_drake.planning.paths import goal_between_nodes, refine, without_diverged
 from tspfl_drake.planning.problem import PlanningProblem, SearchResult
 from tspfl_drake.planning.rollout import KernelRollout, RolloutModel
 
@@ -57,7 +59,7 @@ def _expand(rollout, kernel, problem, config, q, v, V, limits, stats, depth, t0)
         else:  # TS-PFL re-evaluated at every stage, v held
             qc, vc, ok, ratio = rollout.step_pfl(qs[nodes], vs[nodes], V[acts])
             ok = ok & (ratio < 1.0)
-        qc, vc, ok = _without_diverged(qc, vc, ok)
+        qc, vc, ok = without_diverged(qc, vc, ok)
         stats["nodes_simulated"] += len(nodes)
         stats["rejected_joint_limit"] += int(len(ok) - ok.sum())  # line 9
         extra = problem.admissible(kernel, qs[nodes], vs[nodes], u_child, qc, vc)
@@ -105,8 +107,14 @@ def plan(
     Raises:
       NoPathFoundError: with diagnostics in ``.stats`` if the depth limit is reached or every
         child is rejected (torque limits, joint limits or the problem's constraints).
+
+    ``config.algorithm`` "rrt" hands the search to :func:`~tspfl_drake.planning.rrt.rrt_plan`.
     """
     config.validate()
+    if config.algorithm == "rrt":
+        return rrt.rrt_plan(
+            plant, problem, config, rollout=rollout, actions=actions, progress=progress
+        )
     t0 = time.perf_counter()
     rollout = rollout or KernelRollout(
         plant, dt=config.dt, substeps=config.substeps, sigma_threshold=config.sigma_threshold
@@ -171,7 +179,7 @@ def plan(
         if not candidates and config.goal_substeps > 0 and config.torque_mode == "hold":
             candidates = [
                 (levels + [one], 0, last)
-                for one, last in _goal_between_nodes(
+                for one, last in goal_between_nodes(
                     kern, problem, config, levels[-1], level, problem.near_goal(info)
                 )
             ]
@@ -183,7 +191,7 @@ def plan(
                     found.durations[-1] = last
                 if config.refine_substeps <= 0 or config.torque_mode != "hold":
                     break
-                refined = _refine(kern, problem, found, config)
+                refined = refine(kern, problem, found, config)
                 stats["refine_rejected"] = stats.get("refine_rejected", 0) + (refined is None)
                 if refined is not None:
                     found = refined
@@ -222,23 +230,11 @@ def plan(
     )
 
 
-def _without_diverged(q, v, ok):
-    """Rows whose rollout diverged (NaN/inf; the rollout already flags them) set to 0, so the
-    batch evaluations that follow (goal tests, constraints, the next piece), which refuse
-    non-finite input, stay finite; the rows stay rejected (``ok`` False)."""
-    bad = ~(np.isfinite(q).all(axis=1) & np.isfinite(v).all(axis=1))
-    if bad.any():
-        q, v = q.copy(), v.copy()
-        q[bad], v[bad] = 0.0, 0.0
-        ok = ok & ~bad
-    return q, v, ok
-
-
 def _reintegrate(kernel, problem, config, parents, level, stats, depth):
     """The kept leaves re-integrated from their parents (SearchConfig.leaf_substeps)."""
     par = level["parent"]
     qp, vp = parents["q"][par], parents["v"][par]
-    q, v, ok = _without_diverged(
+    q, v, ok = without_diverged(
         *kernel.integrate(qp, vp, level["u"], config.dt, config.leaf_substeps)
     )
     extra = problem.admissible(kernel, qp, vp, level["u"], q, v)
@@ -295,76 +291,6 @@ def _one_per_cell_first(order: np.ndarray, cell: np.ndarray) -> np.ndarray:
     lead = np.zeros(len(order), dtype=bool)
     lead[first] = True
     return np.concatenate([order[lead], order[~lead]])
-
-
-def _goal_between_nodes(kernel, problem, config, parents, level, near_mask):
-    """Children near the goal re-integrated in ``goal_substeps`` pieces; goal hits inside Δt.
-
-    Returns ``(level, last_duration)`` pairs in child order: a one-entry tree level holding the
-    child's state at the hit, and the shortened length of its interval.
-    """
-    if near_mask is None:
-        return []
-    near = np.flatnonzero(near_mask)
-    if len(near) == 0:
-        return []
-    G = config.goal_substeps
-    sub = max(1, -(-config.substeps // G))
-    par = level["parent"][near]
-    q, v = parents["q"][par], parents["v"][par]
-    u = level["u"][near]
-    hit_at = np.full(len(near), -1)
-    hq, hv = np.zeros_like(q), np.zeros_like(v)
-    alive = np.ones(len(near), dtype=bool)
-    q_prev, v_prev = q, v
-    for g in range(G):
-        q, v, ok = _without_diverged(*kernel.integrate(q, v, u, config.dt / G, sub))
-        alive &= ok
-        extra = problem.admissible(kernel, q_prev, v_prev, u, q, v)
-        if extra is not None:
-            alive &= extra
-        q_prev, v_prev = q, v
-        goal, _ = problem.assess(kernel, q, v)
-        new = alive & (hit_at < 0) & goal
-        hit_at[new], hq[new], hv[new] = g, q[new], v[new]
-    out = []
-    for i in np.flatnonzero(hit_at >= 0):
-        c = near[i]
-        one = dict(
-            parent=level["parent"][c : c + 1],
-            action=level["action"][c : c + 1],
-            u=level["u"][c : c + 1],
-            q=hq[i : i + 1],
-            v=hv[i : i + 1],
-        )
-        out.append((one, (hit_at[i] + 1) * config.dt / G))
-    return out
-
-
-def _refine(kernel, problem, found: SearchResult, config) -> SearchResult | None:
-    """Re-integrates a found path's torques accurately (see SearchConfig.refine_substeps)."""
-    n = found.x.shape[1] // 2
-    q, v = found.x[:1, :n].copy(), found.x[:1, n:].copy()
-    xs = [found.x[0]]
-    for u, d in zip(found.u, found.durations):
-        steps = max(1, int(np.ceil(config.refine_substeps * d / config.dt - 1e-9)))
-        q_prev, v_prev = q, v
-        q, v, ok = kernel.integrate(q, v, u[None, :], float(d), steps)
-        if not ok[0]:
-            return None
-        extra = problem.admissible(kernel, q_prev, v_prev, u[None, :], q, v)
-        if extra is not None and not extra[0]:
-            return None
-        xs.append(np.concatenate([q[0], v[0]]))
-    goal, _ = problem.assess(kernel, q, v)
-    if not goal[0]:
-        return None
-    x = np.array(xs)
-    stats = dict(found.stats)
-    stats["refine_max_deviation"] = float(np.max(np.abs(x[:, :n] - found.x[:, :n])))
-    return SearchResult(
-        success=True, x=x, u=found.u, v=found.v, dt=found.dt, stats=stats, durations=found.durations
-    )
 
 
 def _extract(levels, hit, V, dt, stats) -> SearchResult:

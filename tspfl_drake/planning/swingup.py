@@ -12,18 +12,15 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, replace
-from multiprocessing import get_context
+from dataclasses import asdict
 from pathlib import Path
 
-import numba
 import numpy as np
 
 from tspfl_drake.control.balance import upright_lqr
-from tspfl_drake.errors import ModelParameterError, NoPathFoundError
+from tspfl_drake.dynamics import PlanarChainKernel
+from tspfl_drake.errors import ModelParameterError, StartStateError
 from tspfl_drake.planning.config import PlannerConfig
-from tspfl_drake.planning.kernel import PlanarChainKernel
 from tspfl_drake.planning.problem import PlanningProblem, SearchResult
 from tspfl_drake.planning.rollout import KernelRollout, RolloutModel
 from tspfl_drake.planning.search import plan
@@ -38,7 +35,6 @@ from tspfl_drake.robots.chain import (
 from tspfl_drake.robots.loading import make_pendulum_plant
 from tspfl_drake.robots.model_file import sha256 as model_sha256
 from tspfl_drake.robots.pendulum import paper_pendulum
-from tspfl_drake.values import is_int_like
 
 
 class ChainProblem(PlanningProblem):
@@ -53,9 +49,10 @@ class ChainProblem(PlanningProblem):
     of a cart-pole; bodies welded to the world are not part of it.
     """
 
-    def __init__(self, plant, config: PlannerConfig):
+    def __init__(self, plant, config: PlannerConfig, start=None):
         ctx = plant.CreateDefaultContext()  # all angles zero: hanging straight down at rest
         self.n = plant.num_positions()
+        self._start = None if start is None else check_start(plant, start)
         self._plant, self._lqr = plant, None
         self._actuated = np.flatnonzero(actuated_velocity_mask(plant))
         self.chain = read_planar_chain(plant)
@@ -162,6 +159,8 @@ class ChainProblem(PlanningProblem):
         return self.pendulum_energy(q, v), angle, r
 
     def start(self):
+        if self._start is not None:
+            return self._start[: self.n].copy(), self._start[self.n :].copy()
         return np.zeros(self.n), np.zeros(self.n)
 
     def initial_stats(self):
@@ -266,9 +265,13 @@ class ChainProblem(PlanningProblem):
 
     def goal_reached(self, com_angle_wrapped: np.ndarray, r: np.ndarray) -> np.ndarray:
         c = self.config
-        return (np.abs(com_angle_wrapped) <= c.goal_angle_tol) & (
-            r >= c.goal_distance_fraction * self.r_max
-        )
+        if c.goal_margin == 0:  # the paper's goal (as published, no margin arithmetic)
+            return (np.abs(com_angle_wrapped) <= c.goal_angle_tol) & (
+                r >= c.goal_distance_fraction * self.r_max
+            )
+        tol = c.goal_angle_tol * (1.0 - c.goal_margin)
+        fraction = c.goal_distance_fraction + c.goal_margin * (1.0 - c.goal_distance_fraction)
+        return (np.abs(com_angle_wrapped) <= tol) & (r >= fraction * self.r_max)
 
     def energy_metric(self, energy: np.ndarray, q: np.ndarray, com=None) -> np.ndarray:
         """H in [0, 1]: 1 closest. Energy difference (normalized) plus the straightness penalty,
@@ -289,6 +292,39 @@ class ChainProblem(PlanningProblem):
         if hi - lo < 1e-15:
             return np.ones_like(cost)
         return 1.0 - (cost - lo) / (hi - lo)
+
+
+def check_start(plant, start) -> np.ndarray:
+    """``start`` as the state [q, v] (2n,) a search may start from.
+
+    Raises:
+      StartStateError: it has the wrong size, NaN or inf, or positions outside the joint
+        limits (the message names the entries).
+    """
+    n = plant.num_positions()
+    try:
+        x = np.asarray(start, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as e:
+        raise StartStateError(
+            f"the start state must be numbers [q, v], got {start!r}: {e}"
+        ) from None
+    if x.size != 2 * n:
+        raise StartStateError(
+            f"the start state has {x.size} entries; the {joint_pattern(plant)} chain needs "
+            f"{2 * n} (its {n} positions, then its {n} velocities)"
+        )
+    bad = np.flatnonzero(~np.isfinite(x))
+    if bad.size:
+        raise StartStateError(f"the start state has NaN or inf at entries {bad.tolist()}: {x}")
+    lo, hi = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
+    out = np.flatnonzero((x[:n] < lo) | (x[:n] > hi))
+    if out.size:
+        k = int(out[0])
+        raise StartStateError(
+            f"the start state's position {k} is {x[k]:.6g}, outside its joint limits "
+            f"[{lo[k]:.6g}, {hi[k]:.6g}]"
+        )
+    return x
 
 
 def com_task_state(kernel, q, v) -> np.ndarray:
@@ -325,12 +361,15 @@ def plan_swingup(
     rollout: RolloutModel | None = None,
     actions: np.ndarray | None = None,
     progress: Callable[[int, dict], None] | None = None,
+    start=None,
 ) -> SearchResult:
-    """Algorithm 1 + 2 from the hanging rest state to the COM-upright goal.
+    """Algorithm 1 + 2 from the hanging rest state (or ``start``) to the COM-upright goal.
 
     Args:
       plant: the finalized (continuous) pendulum plant.
       config: planner settings (validated here).
+      start: the state [q, v] to plan from (default: hanging at rest), e.g. where the robot
+        is now (:func:`check_start`: the right size, finite, within the joint limits).
       rollout: the dynamics; defaults to :class:`KernelRollout`.
       actions: the discrete commands handed to ``rollout.torques``; defaults to
         ``config.actions()`` (task-space accelerations). A rollout that interprets commands
@@ -339,6 +378,7 @@ def plan_swingup(
     Raises:
       NoPathFoundError: with diagnostics in ``.stats`` if the depth limit is reached or every
         child is rejected.
+      StartStateError: a bad ``start``.
     """
     config.validate()
     require_actuators(plant, "the swing-up planner")
@@ -358,7 +398,7 @@ def plan_swingup(
         )
     return plan(
         plant,
-        ChainProblem(plant, config),
+        ChainProblem(plant, config, start),
         config,
         rollout=rollout,
         actions=actions,
@@ -390,125 +430,7 @@ def swingup_task(plant, config) -> tuple[str, np.ndarray | None]:
     return name, np.eye(plant.num_positions())[rows]
 
 
-#: Diagnostics kept per failed attempt of :func:`plan_swingup_with_restarts`.
-FAILURE_KEYS = (
-    "depth_reached",
-    "nodes_simulated",
-    "rejected_torque",
-    "rejected_joint_limit",
-    "min_angle_error",
-    "upright_distance_fraction",
-)
-
-
-def check_restarts(restarts) -> int:
-    """``restarts`` as an int; raises ``ValueError`` unless it is a non-negative integer."""
-    if not is_int_like(restarts) or restarts < 0:
-        raise ValueError(f"restarts must be a non-negative integer, got {restarts!r}")
-    return int(restarts)
-
-
-def plan_swingup_with_restarts(
-    plant,
-    config: PlannerConfig,
-    restarts: int,
-    *,
-    progress_for: Callable[[PlannerConfig], Callable | None] | None = None,
-    on_failure: Callable[[PlannerConfig, NoPathFoundError], None] | None = None,
-    accept: Callable[[PlannerConfig, SearchResult], bool] | None = None,
-    jobs: int = 1,
-    make_plant: Callable[[], object] | None = None,
-):
-    """:func:`plan_swingup` with ``config.seed``, then the next ``restarts`` seeds.
-
-    Args:
-      progress_for: called with each attempt's config; returns its ``progress`` callback
-        (serial runs only: a search in another process reports nothing until it ends).
-      on_failure: called with the config and the error of each failed attempt.
-      accept: judges a plan found (e.g. Drake's re-simulation passes it); a rejected plan is a
-        failure and the next seed is tried. If none is accepted, the lowest seed's plan found
-        is returned all the same (None only if no seed found one).
-      jobs: processes to search in. With more than one, every seed is searched at once in a
-        ``concurrent.futures.ProcessPoolExecutor`` (spawned, one thread each), each process
-        building its own plant with ``make_plant`` (picklable, e.g. ``functools.partial(
-        make_pendulum_plant, spec)``: nothing from pydrake crosses a process). The outcome is
-        the serial one, whatever the timing: seeds are judged in ascending order (``accept``
-        and ``on_failure`` run here), the lowest accepted wins, and the processes still
-        searching higher seeds are stopped.
-    Returns:
-      ``(result, config_used, failures)``: ``result`` is None if every seed failed; each
-      failure is a dict with ``seed``, ``message`` and the :data:`FAILURE_KEYS` statistics.
-    """
-
-    restarts = check_restarts(restarts)
-    if not is_int_like(jobs) or jobs < 1:
-        raise ValueError(f"jobs must be a positive integer, got {jobs!r}")
-    configs = [replace(config, seed=config.seed + a) for a in range(restarts + 1)]
-    pool = None
-    if jobs > 1 and len(configs) > 1:
-        if make_plant is None:
-            raise ValueError("jobs > 1 needs make_plant: each process builds its own plant")
-        # Spawned, not forked: the parent's pydrake and numba threads do not survive a fork.
-        pool = ProcessPoolExecutor(int(min(jobs, len(configs))), mp_context=get_context("spawn"))
-        futures = [pool.submit(_search_in_process, make_plant, c) for c in configs]
-        outcomes = (f.result() for f in futures)
-    else:
-        outcomes = (
-            _search_seed(plant, c, progress_for(c) if progress_for else None) for c in configs
-        )
-    failures, fallback = [], None
-    try:
-        for c, (result, message, stats) in zip(configs, outcomes):
-            if result is not None and (accept is None or accept(c, result)):
-                return result, c, failures
-            if result is not None:
-                message = f"seed {c.seed}: the plan found was not accepted"
-                fallback = fallback or (result, c, len(failures))
-            failures.append(
-                dict(seed=c.seed, message=message, **{k: stats.get(k) for k in FAILURE_KEYS})
-            )
-            if on_failure:
-                on_failure(c, NoPathFoundError(message, stats))
-    finally:
-        if pool is not None:
-            _stop(pool, futures)
-    if fallback is not None:
-        result, c, i = fallback
-        return result, c, failures[:i] + failures[i + 1 :]
-    return None, config, failures
-
-
-def _search_seed(plant, config, progress=None):
-    """One attempt as plain data: ``(result, None, stats)`` or ``(None, message, stats)``."""
-    try:
-        result = plan_swingup(plant, config, progress=progress)
-    except NoPathFoundError as e:  # its stats do not survive pickling: sent as data
-        return None, str(e), e.stats
-    return result, None, result.stats
-
-
-def _search_in_process(make_plant, config):
-    """:func:`_search_seed` in a pool process, on one thread: the pool's processes are the
-    parallelism (the kernel's results do not depend on its thread count)."""
-    numba.set_num_threads(1)
-    return _search_seed(make_plant(), config)
-
-
-def _stop(pool: ProcessPoolExecutor, futures) -> None:
-    """Cancels the queued searches and ends the running ones (no public API before Python
-    3.14's ``terminate_workers``; a search holds no resource worth a clean exit)."""
-    for f in futures:
-        f.cancel()
-    terminate = getattr(pool, "terminate_workers", None)
-    if terminate is not None:
-        terminate()
-        return
-    for process in list((getattr(pool, "_processes", None) or {}).values()):
-        process.terminate()
-    pool.shutdown(wait=True, cancel_futures=True)
-
-
-def swingup_meta(config, result, spec=None, *, model=None, plant=None) -> dict:
+def swingup_meta(config, result, spec=None, *, model=None, plant=None, start=None) -> dict:
     """``meta`` of a swing-up plan (JSON-ready): the problem, the planner parameters, the seed
     and the search statistics.
 
@@ -518,7 +440,7 @@ def swingup_meta(config, result, spec=None, *, model=None, plant=None) -> dict:
     ``model`` (a :class:`~tspfl_drake.robots.model_file.ModelFile`; its path or URL, SHA-256,
     torque limit and the plant's effort and position limits); and the task the search
     commanded (its matrix C for a linear task; ``plant`` is needed to resolve it, default: the
-    pendulum's plant).
+    pendulum's plant); the ``start`` state if the search did not start hanging at rest.
     """
     if model is not None:
         if plant is None:
@@ -549,7 +471,7 @@ def swingup_meta(config, result, spec=None, *, model=None, plant=None) -> dict:
             joint_limit=spec.joint_limit,
         )
     problem.update(
-        start="hanging at rest",
+        start="hanging at rest" if start is None else [float(x) for x in np.ravel(start)],
         goal=dict(angle_tol=config.goal_angle_tol, distance_fraction=config.goal_distance_fraction),
     )
     if config.task != "com":

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 
+from tspfl_drake.dynamics import PlanarChainKernel
 from tspfl_drake.errors import ModelParameterError
-from tspfl_drake.planning.kernel import PlanarChainKernel
 from tspfl_drake.planning.problem import PlanningProblem, SearchResult
 from tspfl_drake.planning.search import plan
 from tspfl_drake.rear_up.config import RearUpConfig

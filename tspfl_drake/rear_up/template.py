@@ -11,8 +11,8 @@ import numpy as np
 from pydrake.geometry import Capsule, Mesh, Role
 from pydrake.multibody.plant import MultibodyPlant
 
+from tspfl_drake.dynamics import PlanarChainKernel
 from tspfl_drake.errors import ModelParameterError
-from tspfl_drake.planning.kernel import PlanarChainKernel
 from tspfl_drake.robots.littledog import make_littledog_plant
 from tspfl_drake.robots.littledog_sagittal import (
     SAGITTAL_LINK_NAMES,

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 
+from tspfl_drake.dynamics import PlanarChainKernel
 from tspfl_drake.errors import ModelParameterError
-from tspfl_drake.planning.kernel import PlanarChainKernel
 from tspfl_drake.rear_up.config import RearUpConfig
 from tspfl_drake.rear_up.template import (
     BODY,

@@ -14,7 +14,7 @@ limits) and refuses what it cannot represent with :class:`~tspfl_drake.errors.No
 naming the joint or body: a floating base, a branch, a joint that is neither revolute, prismatic
 nor a weld, an axis out of the plane, a frame rotated out of it, other force elements.
 
-Conventions (as the kernel's, see :mod:`tspfl_drake.planning.kernel`): segment k is the child
+Conventions (as the kernel's, see :mod:`tspfl_drake.dynamics`): segment k is the child
 body of moving joint k with what is welded to it, and its frame is that body's frame. The
 rotation by φ about +y maps (a, b) to R(φ)(a, b) = (a cos φ + b sin φ, -a sin φ + b cos φ).
 """

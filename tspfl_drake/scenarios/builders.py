@@ -14,13 +14,14 @@ from pydrake.systems.analysis import Simulator
 
 from tspfl_drake import rear_up
 from tspfl_drake.control import task_space
-from tspfl_drake.errors import NoPathFoundError, ScenarioError
+from tspfl_drake.errors import NoPathFoundError, ScenarioError, StartStateError
 from tspfl_drake.execution.catch import bridged_tvlqr
 from tspfl_drake.execution.plan_tracking import build_plan_tracking, simulate_plan_tracking
 from tspfl_drake.execution.task_tracking import SinusoidSetpoint, build_task_tracking
 from tspfl_drake.planning.config import PlannerConfig
 from tspfl_drake.planning.plan import Plan, check_model_file, plan_from_search
-from tspfl_drake.planning.swingup import plan_swingup_with_restarts, swingup_meta
+from tspfl_drake.planning.restarts import plan_swingup_with_restarts
+from tspfl_drake.planning.swingup import check_start, swingup_meta
 from tspfl_drake.robots.chain import read_planar_chain
 from tspfl_drake.robots.loading import make_pendulum_plant
 from tspfl_drake.robots.model_file import ModelFile, load_model
@@ -163,10 +164,17 @@ def plan_for(e: SwingupExperiment, path: Path, stream):
     else:
         plant = load_model(source)
     cfg = dataclasses.replace(cfg, pattern=e.pattern, seed=e.seed)
+    start = None
+    if e.start:
+        try:
+            start = check_start(plant, e.start)
+        except StartStateError as err:
+            raise ScenarioError(f"{path}: field 'experiment.start' {err}") from None
     result, used, failures = plan_swingup_with_restarts(
         plant,
         cfg,
         e.restarts,
+        start=start,
         on_failure=lambda c, err: print(f"{e.pattern} seed {c.seed}: {err}", file=stream),
     )
     if result is None:
@@ -175,9 +183,9 @@ def plan_for(e: SwingupExperiment, path: Path, stream):
             stats=dict(failures=failures),
         )
     if source is None:
-        meta = swingup_meta(used, result, spec)
+        meta = swingup_meta(used, result, spec, start=start)
     else:
-        meta = swingup_meta(used, result, model=source, plant=plant)
+        meta = swingup_meta(used, result, model=source, plant=plant, start=start)
     plan = plan_from_search(plant, result, meta=meta)
     return plan, dict(source="planned", seed=used.seed, failures=failures, **meta["stats"])
 

@@ -19,8 +19,10 @@ from pydrake.common.yaml import yaml_load, yaml_load_typed
 from tspfl_drake.errors import ScenarioError, TspflError
 from tspfl_drake.execution.plan_tracking import MODES
 from tspfl_drake.planning.config import PRESETS
+from tspfl_drake.planning.swingup import check_start
 from tspfl_drake.rear_up.step_config import STEP_HEIGHT_RANGE
 from tspfl_drake.robots.actuation import joint_pattern
+from tspfl_drake.robots.loading import make_pendulum_plant
 from tspfl_drake.robots.model_file import ModelFile, load_model
 from tspfl_drake.robots.pendulum import validate_pattern
 from tspfl_drake.scenarios.schema import (
@@ -246,6 +248,12 @@ def _validate(sc: Scenario, path: Path) -> None:
                 )
             e.pattern = joint_pattern(plant)
         e.pattern = e.pattern or "PAAAA"
+        if e.start:
+            try:
+                plant = load_model(model_source(e, path)) if e.model.file else None
+                check_start(plant or make_pendulum_plant(e.pattern), e.start)
+            except (TspflError, ValueError) as err:
+                bad("experiment.start", str(err))
         if e.mode not in MODES:
             bad("experiment.mode", f"must be one of {', '.join(MODES)}, got {e.mode!r}")
         if e.finish not in ("none", "bridge"):

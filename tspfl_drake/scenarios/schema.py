@@ -95,6 +95,7 @@ class SwingupExperiment:
         attraction.
       planner_config: optional PlannerConfig YAML overriding the preset ("" = none).
       seed, restarts: the first seed and how many next seeds to try.
+      start: the state [q, v] to plan from (empty = hanging at rest).
       mode: ``task`` (TS-PFL + task PD + the plan's posture in the null space), ``joint``
         (PD on the actuated joints + feedforward), ``open_loop`` or ``tvlqr`` (time-varying
         LQR along the plan, Drake's FiniteHorizonLinearQuadraticRegulator).
@@ -115,6 +116,7 @@ class SwingupExperiment:
     planner_config: str = ""
     seed: int = 0
     restarts: int = 4
+    start: list[float] = field(default_factory=list)
     mode: str = "task"
     kp: list[float] = field(default_factory=list)
     kd: list[float] = field(default_factory=list)

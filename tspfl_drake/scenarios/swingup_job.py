@@ -22,6 +22,8 @@ import numpy as np
 from tqdm import tqdm
 
 from tspfl_drake.control.task_space import ComAngleLength
+from tspfl_drake.dynamics import threads
+from tspfl_drake.dynamics.warmup import start_compiling
 from tspfl_drake.errors import ModelParameterError
 from tspfl_drake.execution.figures import plot_com
 from tspfl_drake.files import (
@@ -33,12 +35,10 @@ from tspfl_drake.files import (
 )
 from tspfl_drake.planning.config import MAX_SEED, PlannerConfig
 from tspfl_drake.planning.plan import plan_from_search
-from tspfl_drake.planning.resim import pendulum_polar, resimulate
-from tspfl_drake.planning.swingup import (
-    check_restarts,
-    plan_swingup_with_restarts,
-    swingup_meta,
-)
+from tspfl_drake.planning.resim import pendulum_polar, verify
+from tspfl_drake.planning.restarts import check_restarts, plan_swingup_with_restarts
+from tspfl_drake.planning.strategy import DEFAULT_ATTEMPTS, default_preset
+from tspfl_drake.planning.swingup import check_start, swingup_meta
 from tspfl_drake.robots.actuation import joint_pattern, require_actuators
 from tspfl_drake.robots.chain import read_planar_chain
 from tspfl_drake.robots.loading import make_pendulum_plant
@@ -73,12 +73,13 @@ def swingup(
     *,
     out=None,
     seed=None,
-    restarts=0,
+    restarts=None,
     jobs=1,
     config=None,
     preset=None,
     torque_limit=None,
     model=None,
+    start=None,
     progress=True,
     stream=None,
 ) -> dict:
@@ -87,17 +88,21 @@ def swingup(
     Args:
       pattern, seed: override the config file when given; the config file (PlannerConfig
         YAML) overrides the preset.
-      restarts: retry with the next seeds until a plan is found.
+      restarts: retry with the next seeds until a verified plan is found (default: none
+        with a preset; with the default strategy, DEFAULT_ATTEMPTS - 1).
       jobs: search the seeds in this many processes at once; the lowest seed whose plan Drake
         verifies wins, serially and in parallel alike, so the result does not depend on timing.
       out: output folder, default ``out/swingup_<PATTERN>``.
-      preset: the planner preset (default ``tuned`` for a pendulum, ``model`` for a model file).
+      preset: a planner preset for experts; default: the default strategy
+        (:mod:`tspfl_drake.planning.strategy`: the preset the chain's shape calls for, with
+        restarts).
       torque_limit: effort limit of every actuated joint (N m), replacing the paper's 2 N m,
         e.g. 2 (n/5)² N m for an n-link chain, or a model file's own limits; recorded in the
         plan's problem and used by Drake's verification.
       model: a URDF/SDF path or ``package://`` URL of the user's planar chain to swing up
         instead of a pendulum (its pattern is read from the file; a given ``pattern`` must
         match it); the file must give effort limits unless ``torque_limit`` does.
+      start: the state [q, v] to plan from (default: hanging at rest).
       progress: show a progress bar per seed (stderr).
       stream: where the summary lines go (default: the current ``sys.stdout``).
     Returns:
@@ -119,7 +124,15 @@ def swingup(
                 "leave it out, the model file gives it"
             )
         pattern = joint_pattern(plant)
-    cfg = PlannerConfig.preset(preset or ("model" if source is not None else "tuned"))
+    if preset is None:  # the default strategy: the chain's preset, with restarts
+        chain = pattern
+        if chain is None:  # the config file's pattern, else PAAAA
+            chain = load_planner_config(config, PlannerConfig()).pattern if config else "PAAAA"
+        cfg = PlannerConfig.preset(default_preset(chain, model_file=source is not None))
+        restarts = DEFAULT_ATTEMPTS - 1 if restarts is None else restarts
+    else:
+        cfg = PlannerConfig.preset(preset)
+        restarts = 0 if restarts is None else restarts
     if config:
         cfg = load_planner_config(config, cfg)
     if seed is not None:
@@ -134,32 +147,44 @@ def swingup(
         spec = paper_pendulum(cfg.pattern, torque_limit)
         plant = make_pendulum_plant(spec)
         require_actuators(plant, "the swing-up planner")
+    if start is not None:
+        start = check_start(plant, start)
     stem = cfg.pattern if source is None else source.name
     out = check_output_dir(out if out is not None else f"out/swingup_{stem}")
     for name in OUTPUTS:  # a folder or device in the way is refused before minutes of search
         require_replaceable(out / name)
     t0 = time.perf_counter()
+    compiled = _compile(stream)
+    t_search = time.perf_counter()
     judged = {}  # seed -> (plan, Drake's verdict) of every plan found
 
     def verified(c, result):
         if source is None:
-            meta = swingup_meta(c, result, spec)
+            meta = swingup_meta(c, result, spec, start=start)
         else:
-            meta = swingup_meta(c, result, model=source, plant=plant)
+            meta = swingup_meta(c, result, model=source, plant=plant, start=start)
         plan = plan_from_search(plant, result, meta=meta)
-        rs = resimulate(
+        verdict = verify(
             plant,
             plan,
             goal_angle_tol=c.goal_angle_tol,
             goal_distance_fraction=c.goal_distance_fraction,
         )
-        judged[c.seed] = plan, rs
-        return rs.passed
+        judged[c.seed] = plan, verdict
+        return verdict.passed
 
     # What a process of --jobs builds its own plant from (nothing from pydrake is pickled).
     make_plant = partial(load_model, source) if source else partial(make_pendulum_plant, spec)
     result, cfg, failures = _search(
-        plant, cfg, restarts, progress, stream, accept=verified, jobs=jobs, make_plant=make_plant
+        plant,
+        cfg,
+        restarts,
+        progress,
+        stream,
+        accept=verified,
+        jobs=jobs,
+        make_plant=make_plant,
+        start=start,
     )
     tried = [f["seed"] for f in failures] + ([cfg.seed] if result is not None else [])
     limits = sorted({float(x) for x in plant.GetEffortUpperLimits()})
@@ -171,6 +196,11 @@ def swingup(
         seeds_tried=tried,
         success=result is not None,
         wall_s=time.perf_counter() - t0,
+        # wall_s = compile_s (waiting for the kernel's first compilation; 0 once numba's cache
+        # holds it) + search_s (the searches and Drake's verifications).
+        compile_s=compiled.waited,
+        search_s=time.perf_counter() - t_search,
+        kernels_compiled=list(compiled.compiled),
         failures=failures,
         planner=asdict(cfg),
     )
@@ -187,7 +217,8 @@ def swingup(
             file=stream,
         )
         return report
-    plan, rs = judged[cfg.seed]
+    plan, verdict = judged[cfg.seed]
+    rs = verdict.strictest
     y_plan = com_polar(plant, plan.x)
     yw = (y_plan[:, 0] + np.pi) % (2 * np.pi) - np.pi
     report.update(
@@ -200,7 +231,7 @@ def swingup(
         max_abs_torque=float(np.max(np.abs(plan.u))),
         final_com_angle_error=float(abs(yw[-1])),
         final_com_distance=float(y_plan[-1, 1]),
-        resim=rs.summary(),
+        resim=verdict.summary(),
     )
     output_dir(out)
     with tempfile.TemporaryDirectory(dir=out, prefix=".staging-") as tmp:
@@ -212,13 +243,22 @@ def swingup(
     print(
         f"{stem}: plan found (seed {cfg.seed}, depth {len(plan.u)}, "
         f"{plan.duration:.2f} s of motion, {report['nodes_simulated']} nodes, "
-        f"{report['wall_s']:.2f} s wall); Drake re-simulation "
-        f"{'PASSED' if rs.passed else 'FAILED'} (final COM angle error "
+        f"{report['wall_s']:.2f} s wall); Drake re-simulation at accuracies "
+        f"{', '.join(f'{a:g}' for a in sorted(verdict.runs, reverse=True))} "
+        f"{'PASSED' if verdict.passed else 'FAILED'} (final COM angle error "
         f"{rs.final_com_angle_error:.3f} rad, max |tau| {rs.max_abs_torque:.3f} N m)",
         file=stream,
     )
     print("wrote " + ", ".join(str(w) for w in written), file=stream)
     return report
+
+
+def _compile(stream):
+    """Waits until the planner's kernels are compiled (in numba's cache), saying so on
+    ``stream`` if that takes a compilation; returns the :class:`CompileReport`. Reuses the job
+    ``tspfl`` started before loading Drake (:mod:`tspfl_drake.launch`), else starts one."""
+    job = threads.pending or start_compiling()
+    return job.wait(notify=lambda message: print(f"{message} ...", file=stream, flush=True))
 
 
 def _search(plant, cfg, restarts, progress, stream, **parallel):

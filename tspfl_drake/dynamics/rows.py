@@ -1,18 +1,16 @@
-"""The kernel's batched, parallel loops: each a worker over rows [lo, hi) of the batch that
-allocates its chunk's scratch once, and a thin ``prange`` over fixed chunks around it.
+"""The kernel's row workers: each computes rows [lo, hi) of a batch, allocating its scratch
+once, and releases the GIL (:mod:`~tspfl_drake.dynamics.threads` runs parts of a batch on
+several threads at once). Rows are independent, so a result never depends on how a batch is
+split.
 """
 
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
-from numba import njit, prange, set_parallel_chunksize
-from numba.core.errors import NumbaPerformanceWarning
 
-from tspfl_drake.planning.kernel.blocks import (
-    _CHUNK,
+from tspfl_drake.dynamics.blocks import (
     _E0,
     _GX,
     _GZ,
@@ -37,17 +35,12 @@ from tspfl_drake.planning.kernel.blocks import (
     _pfl_node,
     _state_ok,
     _vdot,
+    jit,
+    jit_entry,
 )
 
-# Batched kernels. Each is a worker for the rows [lo, hi) of the batch, allocating its own
-# scratch, and a thin prange over fixed chunks of rows around it. The workers hold no prange
-# but are compiled with parallel=True anyway: numba's parallel pipeline optimizes these loops
-# better than serial njit of the same source does, and keeping the prange in a thin wrapper
-# keeps its compile time down. Numba's "no transformation for parallel execution" warning
-# about the workers is silenced (see :func:`_run`).
 
-
-@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+@jit_entry
 def _terms_rows(lo, hi, q, v, prm, sc, M, cv, tg, pc, Jc):
     n = q.shape[1]
     w = np.empty((_NW, n))
@@ -60,15 +53,7 @@ def _terms_rows(lo, hi, q, v, prm, sc, M, cv, tg, pc, Jc):
         _com_terms(v[b], prm, sc, w, pc[b], Jc[b])
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
-def _terms_batch(q, v, prm, sc, M, cv, tg, pc, Jc):
-    """Mass matrix, C v, τ_g, COM (x, z, J̇v x, J̇v z) and COM Jacobian for every row."""
-    nb = q.shape[0]
-    for ch in prange((nb + _CHUNK - 1) // _CHUNK):
-        _terms_rows(ch * _CHUNK, min(nb, (ch + 1) * _CHUNK), q, v, prm, sc, M, cv, tg, pc, Jc)
-
-
-@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+@jit_entry
 def _com_state_rows(lo, hi, q, v, prm, sc, out):
     """Energy, COM position and COM velocity for rows [lo, hi) in one O(n) outward sweep."""
     n = q.shape[1]
@@ -106,15 +91,7 @@ def _com_state_rows(lo, hi, q, v, prm, sc, out):
         out[b, 4] = vz / mt
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
-def _com_state_batch(q, v, prm, sc, out):
-    """Rows of [kinetic + potential energy, COM x, z, COM ẋ, ż]."""
-    nb = q.shape[0]
-    for ch in prange((nb + _CHUNK - 1) // _CHUNK):
-        _com_state_rows(ch * _CHUNK, min(nb, (ch + 1) * _CHUNK), q, v, prm, sc, out)
-
-
-@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+@jit_entry
 def _forward_dynamics_rows(lo, hi, q, v, u, prm, sc, bmat, elim, out):
     n = q.shape[1]
     w = np.empty((_NW, n))
@@ -124,16 +101,7 @@ def _forward_dynamics_rows(lo, hi, q, v, u, prm, sc, bmat, elim, out):
         _vdot(q[b], v[b], tau, prm, sc, w, out[b])
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
-def _forward_dynamics_batch(q, v, u, prm, sc, bmat, elim, out):
-    nb = q.shape[0]
-    for ch in prange((nb + _CHUNK - 1) // _CHUNK):
-        _forward_dynamics_rows(
-            ch * _CHUNK, min(nb, (ch + 1) * _CHUNK), q, v, u, prm, sc, bmat, elim, out
-        )
-
-
-@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+@jit_entry
 def _integrate_rows(lo, hi, q, v, u, hh, substeps, prm, sc, bmat, elim, qlo, qhi, qout, vout, ok):
     """RK4 with B u held for rows [lo, hi); stops a row at the first substep end out of limits."""
     n = q.shape[1]
@@ -158,7 +126,7 @@ def _integrate_rows(lo, hi, q, v, u, hh, substeps, prm, sc, bmat, elim, qlo, qhi
                 vs[i] = vb[i]
                 sq[i] = 0.0
                 sv[i] = 0.0
-            for st in range(4):  # stages k1..k4 (one call site: _vdot is inlined once)
+            for st in range(4):  # stages k1..k4
                 _vdot(qs, vs, tau, prm, sc, w, a)
                 wt = 2.0 if st == 1 or st == 2 else 1.0
                 c = hh if st == 2 else 0.5 * hh
@@ -176,32 +144,7 @@ def _integrate_rows(lo, hi, q, v, u, hh, substeps, prm, sc, bmat, elim, qlo, qhi
         ok[b] = good
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
-def _integrate_batch(q, v, u, dt, substeps, prm, sc, bmat, elim, qlo, qhi, qout, vout, ok):
-    nb = q.shape[0]
-    hh = dt / substeps
-    for ch in prange((nb + _CHUNK - 1) // _CHUNK):
-        _integrate_rows(
-            ch * _CHUNK,
-            min(nb, (ch + 1) * _CHUNK),
-            q,
-            v,
-            u,
-            hh,
-            substeps,
-            prm,
-            sc,
-            bmat,
-            elim,
-            qlo,
-            qhi,
-            qout,
-            vout,
-            ok,
-        )
-
-
-@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+@jit_entry
 def _pfl_rows(lo, hi, q, v, V, R, use_ref, prm, sc, pidx, aidx, b2p, sig_th, tau, sig):
     """Torques of nodes lo..hi-1 under every action; with ``use_ref`` plus Theorem 2's
     null-space reference R[b] (nl,) of every node (R is ignored otherwise)."""
@@ -258,7 +201,7 @@ def _pfl_rows(lo, hi, q, v, V, R, use_ref, prm, sc, pidx, aidx, b2p, sig_th, tau
                 tau[b, ia, k] = au[k, 0] * v0 + au[k, 1] * v1 + bu[k]
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+@jit
 def _null_space_term(r, M, X, jb, K, pidx, aidx, b2p, dq, bu):
     """Adds Theorem 2's α (I - J̄⁺J̄) q̈2_ref (``r``, α folded in) to a node's map (bu).
 
@@ -292,30 +235,7 @@ def _null_space_term(r, M, X, jb, K, pidx, aidx, b2p, dq, bu):
                 bu[k] += bk * t
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
-def _pfl_batch(q, v, V, R, use_ref, prm, sc, pidx, aidx, b2p, sig_th, tau, sig):
-    nb = q.shape[0]
-    for ch in prange((nb + _CHUNK - 1) // _CHUNK):
-        _pfl_rows(
-            ch * _CHUNK,
-            min(nb, (ch + 1) * _CHUNK),
-            q,
-            v,
-            V,
-            R,
-            use_ref,
-            prm,
-            sc,
-            pidx,
-            aidx,
-            b2p,
-            sig_th,
-            tau,
-            sig,
-        )
-
-
-@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+@jit_entry
 def _pfl_integrate_rows(
     lo,
     hi,
@@ -378,7 +298,7 @@ def _pfl_integrate_rows(
                 vs[i] = vb[i]
                 sq[i] = 0.0
                 sv[i] = 0.0
-            for st in range(4):  # one call site: _pfl_node is inlined once
+            for st in range(4):  # stages k1..k4
                 _pfl_node(
                     qs,
                     vs,
@@ -425,76 +345,3 @@ def _pfl_integrate_rows(
                 break
         ok[b] = good
         ratio[b] = rmax
-
-
-@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
-def _pfl_integrate_batch(
-    q,
-    v,
-    vsel,
-    dt,
-    substeps,
-    prm,
-    sc,
-    pidx,
-    aidx,
-    b2p,
-    sig_th,
-    elim,
-    qlo,
-    qhi,
-    qout,
-    vout,
-    ok,
-    ratio,
-):
-    nb = q.shape[0]
-    hh = dt / substeps
-    for ch in prange((nb + _CHUNK - 1) // _CHUNK):
-        _pfl_integrate_rows(
-            ch * _CHUNK,
-            min(nb, (ch + 1) * _CHUNK),
-            q,
-            v,
-            vsel,
-            hh,
-            substeps,
-            prm,
-            sc,
-            pidx,
-            aidx,
-            b2p,
-            sig_th,
-            elim,
-            qlo,
-            qhi,
-            qout,
-            vout,
-            ok,
-            ratio,
-        )
-
-
-_STARTED: set = set()
-
-
-def _run(kernel, *args) -> None:
-    """Calls a batched kernel with chunks handed out to threads one by one (so a thread slowed by
-    another process does not hold up the batch; results do not depend on it). The first call
-    (which compiles the kernel or loads it from numba's cache) hides numba's warning that the
-    row workers hold no prange (intended, see above)."""
-    chunk = set_parallel_chunksize(1)
-    try:
-        if kernel in _STARTED:
-            kernel(*args)
-            return
-        with warnings.catch_warnings():
-            warnings.filterwarnings(
-                "ignore",
-                message=r"(?s).*parallel=True.*no transformation",
-                category=NumbaPerformanceWarning,
-            )
-            kernel(*args)
-        _STARTED.add(kernel)
-    finally:
-        set_parallel_chunksize(chunk)

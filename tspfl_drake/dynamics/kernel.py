@@ -7,17 +7,7 @@ import math
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 
-from tspfl_drake.errors import NonFiniteStateError
-from tspfl_drake.planning.kernel.batched import (
-    _com_state_batch,
-    _forward_dynamics_batch,
-    _integrate_batch,
-    _pfl_batch,
-    _pfl_integrate_batch,
-    _run,
-    _terms_batch,
-)
-from tspfl_drake.planning.kernel.blocks import (
+from tspfl_drake.dynamics.blocks import (
     _DAMP,
     _DX,
     _DZ,
@@ -40,17 +30,30 @@ from tspfl_drake.planning.kernel.blocks import (
     _S,
     COM_RADIUS_EPS,
 )
-from tspfl_drake.planning.kernel.chain import PRISMATIC, ChainParameters, read_planar_chain
-from tspfl_drake.planning.kernel.general import (
+from tspfl_drake.dynamics.general import (
     TASK_COM,
     TASK_LINEAR,
-    _gcom_state_batch,
-    _gforward_batch,
-    _gintegrate_batch,
-    _gpfl_batch,
-    _gpfl_integrate_batch,
-    _gterms_batch,
+    _gcom_state_rows,
+    _gforward_rows,
+    _gintegrate_rows,
+    _gpfl_integrate_rows,
+    _gpfl_rows,
+    _gterms_rows,
 )
+from tspfl_drake.dynamics.rows import (
+    _com_state_rows,
+    _forward_dynamics_rows,
+    _integrate_rows,
+    _pfl_integrate_rows,
+    _pfl_rows,
+    _terms_rows,
+)
+from tspfl_drake.dynamics.threads import run_rows
+from tspfl_drake.errors import NonFiniteStateError
+from tspfl_drake.robots.chain import PRISMATIC, PlanarChain, read_planar_chain
+
+#: The kernel's parameters are the planar chain read from the plant.
+ChainParameters = PlanarChain
 
 
 def _fresh(x) -> np.ndarray:
@@ -81,10 +84,10 @@ class PlanarChainKernel:
     """Batched, compiled dynamics of a planar serial chain read from a MultibodyPlant.
 
     Build with :meth:`from_plant`. Every method takes batches (B rows) of float64 states in the
-    plant's velocity order and returns float64 arrays; see :mod:`tspfl_drake.planning.kernel`
-    for the mathematics. Chains of revolute joints run the O(n) recursions of
-    :mod:`~tspfl_drake.planning.kernel.blocks`; a chain with a prismatic joint, and every linear
-    task, run :mod:`~tspfl_drake.planning.kernel.general`. Results are deterministic
+    plant's velocity order and returns float64 arrays; see :mod:`tspfl_drake.dynamics` for the
+    mathematics. Chains of revolute joints run the O(n) recursions of
+    :mod:`~tspfl_drake.dynamics.blocks`; a chain with a prismatic joint, and every linear task,
+    run :mod:`~tspfl_drake.dynamics.general`. Results are deterministic
     (independent of the thread count).
     """
 
@@ -167,9 +170,10 @@ class PlanarChainKernel:
         pc = np.empty((nb, 4))
         Jc = np.empty((nb, 2, self.n))
         if self.general:
-            _run(_gterms_batch, q, v, self._prm, self._typ, self._sl, self._sc, M, cv, tg, pc, Jc)
+            run_rows(_gterms_rows, nb, q, v, self._prm, self._typ, self._sl, self._sc, M, cv, tg,
+                     pc, Jc)  # fmt: skip
         else:
-            _run(_terms_batch, q, v, self._prm, self._sc, M, cv, tg, pc, Jc)
+            run_rows(_terms_rows, nb, q, v, self._prm, self._sc, M, cv, tg, pc, Jc)
         return M, cv, tg, pc, Jc
 
     def mass_matrix(self, q) -> np.ndarray:
@@ -209,9 +213,11 @@ class PlanarChainKernel:
         q, v = self._qv(q, v)
         out = np.empty((q.shape[0], 5))
         if self.general:
-            _run(_gcom_state_batch, q, v, self._prm, self._typ, self._sl, self._sc, out)
+            run_rows(
+                _gcom_state_rows, q.shape[0], q, v, self._prm, self._typ, self._sl, self._sc, out
+            )
         else:
-            _run(_com_state_batch, q, v, self._prm, self._sc, out)
+            run_rows(_com_state_rows, q.shape[0], q, v, self._prm, self._sc, out)
         return out[:, 0], out[:, 1:3], out[:, 3:5]
 
     # -- forward dynamics and rollouts --------------------------------------------------------
@@ -233,16 +239,11 @@ class PlanarChainKernel:
         """
         q, v, u = self._qvu(q, v, u)
         out = np.empty_like(q)
+        nb, lim = q.shape[0], (self._bmat, self._elim, out)
         if self.general:
-            _run(
-                _gforward_batch,
-                *(q, v, u, self._prm, self._typ, self._sl, self._sc, self._bmat, self._elim, out),
-            )
+            run_rows(_gforward_rows, nb, q, v, u, self._prm, self._typ, self._sl, self._sc, *lim)
         else:
-            _run(
-                _forward_dynamics_batch,
-                *(q, v, u, self._prm, self._sc, self._bmat, self._elim, out),
-            )
+            run_rows(_forward_dynamics_rows, nb, q, v, u, self._prm, self._sc, *lim)
         return out
 
     @staticmethod
@@ -269,11 +270,12 @@ class PlanarChainKernel:
         vo = np.empty_like(v)
         ok = np.empty(q.shape[0], dtype=np.bool_)
         limits = (self._bmat, self._elim, self._qlo, self._qhi, qo, vo, ok)
+        nb, hh = q.shape[0], dt / substeps
         if self.general:
-            _run(_gintegrate_batch, q, v, u, dt, substeps, self._prm, self._typ, self._sl, self._sc,
-                 *limits)  # fmt: skip
+            run_rows(_gintegrate_rows, nb, q, v, u, hh, substeps, self._prm, self._typ, self._sl,
+                     self._sc, *limits)  # fmt: skip
         else:
-            _run(_integrate_batch, q, v, u, dt, substeps, self._prm, self._sc, *limits)
+            run_rows(_integrate_rows, nb, q, v, u, hh, substeps, self._prm, self._sc, *limits)
         return qo, vo, ok
 
     # -- TS-PFL with the COM angle + distance task --------------------------------------------
@@ -292,7 +294,7 @@ class PlanarChainKernel:
         Args:
           q, v: node states, shape (B, n).
           V: task accelerations, shape (A, 2): [θ̈ in rad/s², r̈ in m/s²] per action.
-          sigma_threshold: σ_min below which J̄⁺ is damped (see :mod:`tspfl_drake.planning.kernel`).
+          sigma_threshold: σ_min below which J̄⁺ is damped (see :mod:`tspfl_drake.dynamics`).
           q2dd_ref: optional null-space reference α q̈2_ref of Theorem 2 per node, shape
             (B, number of actuated joints), in rad/s², actuated joints in velocity order: adds
             (I - J̄⁺J̄) q̈2_ref to q̈2, which leaves ÿ = V unchanged (where J̄ has full rank).
@@ -318,12 +320,13 @@ class PlanarChainKernel:
                     f"q2dd_ref must have one row per state, got {R.shape} for {q.shape}"
                 )
         node = (self.passive_indices, self.actuated_indices, self._b2p, s, tau, sig)
+        nb = q.shape[0]
         if self.general:
             C = np.zeros((2, self.n))
-            _run(_gpfl_batch, q, v, V, R, use_ref, self._prm, self._typ, self._sl, self._sc,
-                 TASK_COM, C, *node)  # fmt: skip
+            run_rows(_gpfl_rows, nb, q, v, V, R, use_ref, self._prm, self._typ, self._sl, self._sc,
+                     TASK_COM, C, *node)  # fmt: skip
         else:
-            _run(_pfl_batch, q, v, V, R, use_ref, self._prm, self._sc, *node)
+            run_rows(_pfl_rows, nb, q, v, V, R, use_ref, self._prm, self._sc, *node)
         return tau, sig
 
     def pfl_com_task_integrate(self, q, v, Vsel, dt: float, substeps: int, sigma_threshold: float):
@@ -360,12 +363,14 @@ class PlanarChainKernel:
         ratio = np.empty(q.shape[0])
         node = (self.passive_indices, self.actuated_indices, self._b2p, s, self._elim)
         out = (self._qlo, self._qhi, qo, vo, ok, ratio)
+        nb, hh = q.shape[0], dt / substeps
         if self.general:
             C = np.zeros((2, self.n))
-            _run(_gpfl_integrate_batch, q, v, Vsel, dt, substeps, self._prm, self._typ, self._sl,
-                 self._sc, TASK_COM, C, *node, *out)  # fmt: skip
+            run_rows(_gpfl_integrate_rows, nb, q, v, Vsel, hh, substeps, self._prm, self._typ,
+                     self._sl, self._sc, TASK_COM, C, *node, *out)  # fmt: skip
         else:
-            _run(_pfl_integrate_batch, q, v, Vsel, dt, substeps, self._prm, self._sc, *node, *out)
+            run_rows(_pfl_integrate_rows, nb, q, v, Vsel, hh, substeps, self._prm, self._sc, *node,
+                     *out)  # fmt: skip
         return qo, vo, ok, ratio
 
     # -- TS-PFL with a linear task y = C q ------------------------------------------------------
@@ -400,8 +405,8 @@ class PlanarChainKernel:
                     f"q2dd_ref must have one row per state, got {R.shape} for {q.shape}"
                 )
         node = (self.passive_indices, self.actuated_indices, self._b2p, s, tau, sig)
-        _run(_gpfl_batch, q, v, V, R, use_ref, self._prm, self._typ, self._sl, self._sc,
-             TASK_LINEAR, C, *node)  # fmt: skip
+        run_rows(_gpfl_rows, q.shape[0], q, v, V, R, use_ref, self._prm, self._typ, self._sl,
+                 self._sc, TASK_LINEAR, C, *node)  # fmt: skip
         return tau, sig
 
     def pfl_linear_task_integrate(
@@ -421,6 +426,6 @@ class PlanarChainKernel:
         ratio = np.empty(q.shape[0])
         node = (self.passive_indices, self.actuated_indices, self._b2p, s, self._elim)
         out = (self._qlo, self._qhi, qo, vo, ok, ratio)
-        _run(_gpfl_integrate_batch, q, v, Vsel, dt, substeps, self._prm, self._typ, self._sl,
-             self._sc, TASK_LINEAR, C, *node, *out)  # fmt: skip
+        run_rows(_gpfl_integrate_rows, q.shape[0], q, v, Vsel, dt / substeps, substeps,
+                 self._prm, self._typ, self._sl, self._sc, TASK_LINEAR, C, *node, *out)  # fmt: skip
         return qo, vo, ok, ratio

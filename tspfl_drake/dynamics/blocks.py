@@ -1,11 +1,19 @@
 """The kernel's compiled per-element building blocks (kinematics, composite inertia, mass
 matrix, generalized forces, COM terms, articulated-body forward dynamics, the damped
 pseudo-inverse and one node's TS-PFL map). The mathematics is in the package docstring
-(:mod:`tspfl_drake.planning.kernel`); the batched loops around these are in
-:mod:`~tspfl_drake.planning.kernel.batched`.
+(:mod:`tspfl_drake.dynamics`); the loops over a batch's rows are in
+:mod:`~tspfl_drake.dynamics.rows`.
 
-Every function takes its scratch arrays from the caller: a batched worker allocates one
-workspace per chunk of rows and passes it down, so nothing here allocates.
+Every function takes its scratch arrays from the caller: a row worker allocates one workspace
+and passes it down, so nothing here allocates.
+
+Compile time is what the first run pays (numba's type inference and lowering, in Python, per
+statement compiled), so most blocks are ordinary compiled functions that their callers call:
+each is compiled once, not once per caller. Only the blocks of the rollout's inner loop
+(:func:`_sincos`, :func:`_kinematics`, :func:`_vdot`, :func:`_actuation`, :func:`_state_ok`)
+are inlined into their callers by numba (``jit_inline``), where a call would cost as much as
+the work. Neither changes a result: without fastmath every operation rounds as written (no
+reassociation, no fused multiply-add), inlined or called.
 """
 
 from __future__ import annotations
@@ -16,8 +24,17 @@ from numba import njit
 
 #: Below this fraction of the chain's reach the COM distance r counts as zero (task singular).
 COM_RADIUS_EPS = 1e-9
-#: Batch elements per parallel work item (a scratch workspace is allocated per item).
-_CHUNK = 32
+
+#: How every kernel function is compiled: cached on disk (the first run compiles, later runs
+#: load), IEEE arithmetic (no fastmath), and NaN/inf rather than an exception on a division by
+#: zero, as numpy does.
+jit = njit(cache=True, fastmath=False, error_model="numpy")
+#: The same for the entry points called from Python, which release the GIL so that several
+#: threads can run them on parts of one batch (:mod:`~tspfl_drake.dynamics.threads`).
+jit_entry = njit(cache=True, fastmath=False, error_model="numpy", nogil=True)
+#: The blocks of the rollout's inner loop (forward dynamics at every RK4 stage), which numba
+#: inlines into their callers: there a call would cost as much as the work.
+jit_inline = njit(cache=True, fastmath=False, error_model="numpy", inline="always")
 
 
 # Rows of the per-link parameter table `prm` (shape (_NPRM, n)).
@@ -49,7 +66,7 @@ _C1, _C2, _C3 = 4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015
 _C4, _C5, _C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+@jit_inline
 def _sincos(x):
     """(sin x, cos x)."""
     if not abs(x) < 1e5:
@@ -79,7 +96,7 @@ def _sincos(x):
     return ss * a, sc * b
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+@jit_inline
 def _kinematics(q, v, prm, sc, w):
     """Fills the rotated offsets R(θ_i) d_i, R(θ_i) ℓ_i and the v̇ = 0 COM accelerations."""
     n = q.shape[0]
@@ -111,7 +128,7 @@ def _kinematics(q, v, prm, sc, w):
         ajz -= w2 * rlz
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+@jit
 def _composite(prm, w):
     """Backward sweep: composite first moments h_k (rows _HX, _HZ) and inertias Ic_k about J_k."""
     n = w.shape[1]
@@ -140,7 +157,7 @@ def _composite(prm, w):
         w[_IC, k] = ic
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+@jit
 def _mass_matrix(prm, w, M):
     """M_jk = s_j s_k [Ic_k + (J_k - J_j) · h_k] (j <= k), reflected inertia on the diagonal."""
     n = w.shape[1]
@@ -160,7 +177,7 @@ def _mass_matrix(prm, w, M):
             M[k, j] = val
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+@jit
 def _gen_forces(v, prm, sc, w, kv, kg, kd, out):
     """out_j = s_j Σ_{i>=j} ((c_i - J_j) × m_i (kv c̈_i + kg g))_y + kd d_j v_j (backward sweep).
 
@@ -182,7 +199,7 @@ def _gen_forces(v, prm, sc, w, kv, kg, kd, out):
         out[j] = prm[_S, j] * mom + kd * prm[_DAMP, j] * v[j]
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+@jit
 def _com_terms(v, prm, sc, w, pc, Jc):
     """COM position, Jacobian (2 x n, wrt v) and bias J̇_c v; returns (x, z, ax, az)."""
     n = w.shape[1]
@@ -200,7 +217,7 @@ def _com_terms(v, prm, sc, w, pc, Jc):
     pc[3] = az / mt
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+@jit_inline
 def _vdot(q, v, tau_u, prm, sc, w, out):
     """Forward dynamics v̇ = M⁻¹ (B u - h) by the articulated-body algorithm, O(n).
 
@@ -285,7 +302,7 @@ def _vdot(q, v, tau_u, prm, sc, w, out):
         al += prm[_S, i] * qdd
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+@jit
 def _damped_pinv(jb, sig_th, K):
     """K := damped pseudo-inverse J̄⁺ (l x 2) of jb (2 x l); returns σ_min (2nd singular value)."""
     l = jb.shape[1]
@@ -352,7 +369,7 @@ def _damped_pinv(jb, sig_th, K):
     return smin
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+@jit
 def _pfl_node(
     q, v, prm, sc, pidx, aidx, b2p, sig_th, w, M, h, pc, Jc, A11, X, jt, jb, K, aq, bq, au, bu
 ):
@@ -361,9 +378,6 @@ def _pfl_node(
     The arrays from ``w`` on are scratch (see :func:`_pfl_rows` for their shapes).
     """
     n = q.shape[0]
-    nm = pidx.shape[0]
-    nl = aidx.shape[0]
-    na = b2p.shape[0]
     _kinematics(q, v, prm, sc, w)
     _composite(prm, w)
     _mass_matrix(prm, w, M)
@@ -393,6 +407,37 @@ def _pfl_node(
         for i in range(n):
             jt[0, i] = 0.0
             jt[1, i] = 0.0
+    return _pfl_solve(M, h, jt, jv0, jv1, pidx, aidx, b2p, sig_th, A11, X, jb, K, aq, bq, au, bu)
+
+
+@jit
+def _damped_pinv1(jb, sig_th, K):
+    """K := damped pseudo-inverse (l x 1) of the 1 x l row jb; returns its singular value."""
+    l = jb.shape[1]
+    s2 = 0.0
+    for k in range(l):
+        s2 += jb[0, k] * jb[0, k]
+    smin = math.sqrt(s2)
+    lam2 = 0.0
+    if smin < sig_th:
+        r = smin / sig_th
+        lam2 = sig_th * sig_th * (1.0 - r * r)
+    den = s2 + lam2
+    for k in range(l):
+        K[k, 0] = jb[0, k] / den if den > 0.0 else 0.0
+    return smin
+
+
+@jit
+def _pfl_solve(M, h, jt, jv0, jv1, pidx, aidx, b2p, sig_th, A11, X, jb, K, aq, bq, au, bu):
+    """The TS-PFL map of one state from its terms: M, h = C v - τ_g + D v, the task Jacobian
+    jt (p x n, p = 1 or 2) and bias J̇v = (jv0, jv1); fills q̈ = aq V + bq and u = au V + bu
+    and returns σ_min. A11 (m x m), X (m x (l + 1)), jb (p x l), K (l x p) are scratch."""
+    n = M.shape[0]
+    nm = pidx.shape[0]
+    nl = aidx.shape[0]
+    na = b2p.shape[0]
+    p = jt.shape[0]
     # X = M11⁻¹ [M12 | h1]  (nm x (nl + 1)).
     for a in range(nm):
         for b in range(nm):
@@ -407,60 +452,63 @@ def _pfl_node(
     cc1 = -jv1
     for a in range(nm):
         cc0 += jt[0, pidx[a]] * X[a, nl]
-        cc1 += jt[1, pidx[a]] * X[a, nl]
-    for c in range(nl):
-        t0 = jt[0, aidx[c]]
-        t1 = jt[1, aidx[c]]
-        for a in range(nm):
-            t0 -= jt[0, pidx[a]] * X[a, c]
-            t1 -= jt[1, pidx[a]] * X[a, c]
-        jb[0, c] = t0
-        jb[1, c] = t1
-    smin = _damped_pinv(jb, sig_th, K)
+        if p > 1:
+            cc1 += jt[1, pidx[a]] * X[a, nl]
+    for ri in range(p):
+        for c in range(nl):
+            t = jt[ri, aidx[c]]
+            for a in range(nm):
+                t -= jt[ri, pidx[a]] * X[a, c]
+            jb[ri, c] = t
+    if p == 2:
+        smin = _damped_pinv(jb, sig_th, K)
+    else:
+        smin = _damped_pinv1(jb, sig_th, K)
     # q̈2 = K V + K c;  q̈1 = -X12 q̈2 - Xh.
     for c in range(nl):
         i = aidx[c]
-        aq[i, 0] = K[c, 0]
-        aq[i, 1] = K[c, 1]
-        bq[i] = K[c, 0] * cc0 + K[c, 1] * cc1
+        for ri in range(p):
+            aq[i, ri] = K[c, ri]
+        t = K[c, 0] * cc0
+        if p > 1:
+            t += K[c, 1] * cc1
+        bq[i] = t
     for a in range(nm):
-        t0 = 0.0
-        t1 = 0.0
         tb = X[a, nl]
+        for ri in range(p):
+            t = 0.0
+            for c in range(nl):
+                t += X[a, c] * K[c, ri]
+            aq[pidx[a], ri] = -t
         for c in range(nl):
-            xa = X[a, c]
-            t0 += xa * K[c, 0]
-            t1 += xa * K[c, 1]
-            tb += xa * bq[aidx[c]]
-        i = pidx[a]
-        aq[i, 0] = -t0
-        aq[i, 1] = -t1
-        bq[i] = -tb
+            tb += X[a, c] * bq[aidx[c]]
+        bq[pidx[a]] = -tb
     # τ2 = [M21 M22] q̈ + h2, then u = B2⁺ τ2.
     for k in range(na):
         bu[k] = 0.0
-        au[k, 0] = 0.0
-        au[k, 1] = 0.0
+        for ri in range(p):
+            au[k, ri] = 0.0
     for c in range(nl):
         i = aidx[c]
-        t0 = 0.0
-        t1 = 0.0
         tb = h[i]
         for j in range(n):
-            mij = M[i, j]
-            t0 += mij * aq[j, 0]
-            t1 += mij * aq[j, 1]
-            tb += mij * bq[j]
+            tb += M[i, j] * bq[j]
         for k in range(na):
             bk = b2p[k, c]
             if bk != 0.0:
-                au[k, 0] += bk * t0
-                au[k, 1] += bk * t1
                 bu[k] += bk * tb
+        for ri in range(p):
+            t = 0.0
+            for j in range(n):
+                t += M[i, j] * aq[j, ri]
+            for k in range(na):
+                bk = b2p[k, c]
+                if bk != 0.0:
+                    au[k, ri] += bk * t
     return smin
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+@jit
 def _chol_multi(A, X, nm, ncol):
     """Solves A Y = X[:nm, :ncol] in place (A := its Cholesky factor)."""
     for j in range(nm):
@@ -487,7 +535,7 @@ def _chol_multi(A, X, nm, ncol):
             X[i, c] = t / A[i, i]
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+@jit_inline
 def _actuation(u, elim, bmat, tau):
     """tau := B clamp(u, ±effort limit), as MultibodyPlant applies its actuation input."""
     n, na = bmat.shape
@@ -503,7 +551,7 @@ def _actuation(u, elim, bmat, tau):
             tau[i] += bmat[i, k] * uk
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+@jit_inline
 def _state_ok(q, v, qlo, qhi):
     for i in range(q.shape[0]):
         qi = q[i]

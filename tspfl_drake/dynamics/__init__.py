@@ -1,12 +1,15 @@
-"""The planner's batched numba dynamics kernel for planar serial chains, read from a plant.
+"""Dynamics: the compiled (numba) kernel for planar serial chains, read from a plant, below the
+planner and the controller. Imports only ``robots`` below it.
 
 The planner expands every search node by every discrete task action and rolls each child
 forward: one short rollout per node and action in every expansion. A MultibodyPlant context
-evaluates the dynamics one state per call, each call paid from Python; this module does the
+evaluates the dynamics one state per call, each call paid from Python; this package does the
 same mathematics for the one kind of robot the planner rolls out -- a planar serial chain of
 revolute joints about +y in the x-z plane (the pendula of :mod:`tspfl_drake.robots.pendulum`,
-1..20 links, and the sagittal LittleDog) -- in compiled, batched loops (docs/results.md has
-its speed against the plant's). Nothing is retyped: :meth:`PlanarChainKernel.from_plant` reads
+1..20 links, and the sagittal LittleDog; prismatic joints run :mod:`~tspfl_drake.dynamics.general`)
+-- in compiled, batched loops (docs/results.md has its speed against the plant's). The same
+terms give :class:`~tspfl_drake.control.pfl.TaskSpacePFL` its fast path for one state
+(:mod:`~tspfl_drake.dynamics.law`). Nothing is retyped: :meth:`PlanarChainKernel.from_plant` reads
 every number (masses, COMs, inertias, joint frame poses, axes, gravity, actuation matrix,
 reflected rotor inertia, joint damping, position and effort limits) from a finalized plant and
 refuses any plant that is not such a chain (:class:`NotPlanarChainError`). The tests check each
@@ -34,7 +37,7 @@ from θ̈ = 0: J̈_{i+1} = J̈_i - ω_i² R(θ_i) ℓ_i, c̈_i = J̈_i - ω_i² 
 one backward Newton-Euler sweep of the forces m_i (c̈_i - g) then gives h = C(q,v) v - τ_g
 (+ the joint damping D v), where moments are y components (r × f)_y = r_z f_x - r_x f_z.
 Forward dynamics (M v̇ = B u - h) runs the articulated-body algorithm in the same planar terms
-(see :func:`~tspfl_drake.planning.kernel.blocks._vdot`) rather than factoring M: O(n) instead
+(see :func:`~tspfl_drake.dynamics.blocks._vdot`) rather than factoring M: O(n) instead
 of the O(n³) of forming M and its Cholesky factor, so the saving grows with the chain's length.
 Drake's equation is M v̇ + C v = τ_g + B u; like
 the plant, the kernel clamps u to ±effort limit before applying it and ignores joint limits
@@ -60,19 +63,55 @@ form without cancellation. τ is affine in V, so each node's map u = A V + b is 
 applied to every action. Where r is below ``COM_RADIUS_EPS`` times the chain's reach the task
 is singular: J and J̇v are taken as zero, so σ_min = 0 and the torques stay finite.
 
-Every batch element is independent and the batch is split into fixed chunks over ``prange``,
-so results do not depend on the number of threads or their scheduling.
+Every batch element is independent and a batch is split into chunks run on several threads
+(:mod:`~tspfl_drake.dynamics.threads`), so results do not depend on the number of threads or
+their scheduling. The compiled functions are cached on disk by numba: the first run on a
+machine compiles them, later runs load them (:mod:`~tspfl_drake.dynamics.warmup` compiles them
+ahead, in another process, and reports how long it took).
 """
 
-from tspfl_drake.planning.kernel.blocks import COM_RADIUS_EPS
-from tspfl_drake.planning.kernel.chain import ChainParameters, NotPlanarChainError
-from tspfl_drake.planning.kernel.core import PlanarChainKernel
-from tspfl_drake.robots.chain import PLANAR_TOL
+import importlib
+
+from tspfl_drake.dynamics.warmup import (
+    COMPILE_MESSAGE,
+    SWINGUP_KERNELS,
+    CompileJob,
+    CompileReport,
+    compile_kernels,
+    compile_status,
+    start_compiling,
+)
+from tspfl_drake.errors import NotPlanarChainError
+
+# The kernel reads plants, so it imports pydrake; the warm-up must not (a program starts it
+# before loading Drake), so the kernel's names are imported on first access (PEP 562).
+_LAZY = {
+    "COM_RADIUS_EPS": "tspfl_drake.dynamics.blocks",
+    "ChainParameters": "tspfl_drake.dynamics.kernel",
+    "PlanarChainKernel": "tspfl_drake.dynamics.kernel",
+    "PLANAR_TOL": "tspfl_drake.robots.chain",
+}
+
+
+def __getattr__(name: str):
+    if name not in _LAZY:
+        raise AttributeError(f"module 'tspfl_drake.dynamics' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_LAZY[name]), name)
+    globals()[name] = value
+    return value
+
 
 __all__ = [
+    "COMPILE_MESSAGE",
     "COM_RADIUS_EPS",
     "PLANAR_TOL",
+    "SWINGUP_KERNELS",
     "ChainParameters",
+    "CompileJob",
+    "CompileReport",
     "NotPlanarChainError",
     "PlanarChainKernel",
+    "compile_kernels",
+    "compile_status",
+    "start_compiling",
 ]

@@ -1,7 +1,7 @@
 """The kernel for any planar serial chain: revolute and prismatic joints (a cart-pole, a cart
 carrying a pendulum), and TS-PFL for the COM task or any linear task y = C q.
 
-The revolute-only chains of :mod:`~tspfl_drake.planning.kernel.blocks` run the O(n) composite-
+The revolute-only chains of :mod:`~tspfl_drake.dynamics.blocks` run the O(n) composite-
 body and articulated-body recursions; this path trades them for the direct formulas, O(n²) per
 state and exact for both joint kinds. With ω_i and θ_i segment i's angular rate and angle, O_i
 its joint point (the axis of a revolute joint, the slider's end of a prismatic one), c_i its COM
@@ -25,10 +25,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
 
-from tspfl_drake.planning.kernel.blocks import (
-    _CHUNK,
+from tspfl_drake.dynamics.blocks import (
     _DAMP,
     _DX,
     _DZ,
@@ -48,9 +46,11 @@ from tspfl_drake.planning.kernel.blocks import (
     _S,
     _actuation,
     _chol_multi,
-    _damped_pinv,
+    _pfl_solve,
     _sincos,
     _state_ok,
+    jit,
+    jit_entry,
 )
 
 # Rows of the general path's per-segment workspace (shape (_GNW, n)).
@@ -60,7 +60,7 @@ _GNW = 12
 TASK_COM, TASK_LINEAR = 0, 1
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+@jit
 def _gkin(q, v, prm, typ, sl, sc, w):
     """Segment angles and rates, joint points, slide directions, COMs with their velocities and
     their accelerations at v̇ = 0, outward from the first joint."""
@@ -123,7 +123,7 @@ def _gkin(q, v, prm, typ, sl, sc, w):
         w[_UZ, k] = uz
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+@jit
 def _gjac(prm, typ, w, Jb):
     """Jb[i, j] := column j of segment i's COM Jacobian (zero for j > i)."""
     n = w.shape[1]
@@ -141,7 +141,7 @@ def _gjac(prm, typ, w, Jb):
                 Jb[i, j, 1] = w[_UZ, j]
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+@jit
 def _gterms(q, v, prm, typ, sl, sc, w, Jb, M, h, kv, kg, kd, pc, Jc):
     """M, the generalized forces h (kv, kg, kd as in blocks._gen_forces: (1, -1, 1) gives
     C v - τ_g + D v), COM (x, z, bias x, bias z) and COM Jacobian."""
@@ -192,7 +192,7 @@ def _gterms(q, v, prm, typ, sl, sc, w, Jb, M, h, kv, kg, kd, pc, Jc):
         Jc[1, j] = tz / mt
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+@jit
 def _gvdot(q, v, tau, prm, typ, sl, sc, w, Jb, M, h, pc, Jc, X, out):
     """v̇ = M⁻¹ (τ - h) (τ the generalized actuation), by Cholesky; M is overwritten."""
     n = q.shape[0]
@@ -204,25 +204,7 @@ def _gvdot(q, v, tau, prm, typ, sl, sc, w, Jb, M, h, pc, Jc, X, out):
         out[i] = X[i, 0]
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
-def _damped_pinv1(jb, sig_th, K):
-    """K := damped pseudo-inverse (l x 1) of the 1 x l row jb; returns its singular value."""
-    l = jb.shape[1]
-    s2 = 0.0
-    for k in range(l):
-        s2 += jb[0, k] * jb[0, k]
-    smin = math.sqrt(s2)
-    lam2 = 0.0
-    if smin < sig_th:
-        r = smin / sig_th
-        lam2 = sig_th * sig_th * (1.0 - r * r)
-    den = s2 + lam2
-    for k in range(l):
-        K[k, 0] = jb[0, k] / den if den > 0.0 else 0.0
-    return smin
-
-
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+@jit
 def _gpfl_node(
     q, v, prm, typ, sl, sc, tk, C, pidx, aidx, b2p, sig_th, w, Jb, M, h, pc, Jc, A11, X, jt,
     jb, K, aq, bq, au, bu,
@@ -230,9 +212,6 @@ def _gpfl_node(
     """One node's TS-PFL map q̈ = aq V + bq, u = au V + bu for the COM task (tk = TASK_COM,
     p = 2) or y = C q (tk = TASK_LINEAR, p = C.shape[0]); returns σ_min."""
     n = q.shape[0]
-    nm = pidx.shape[0]
-    nl = aidx.shape[0]
-    na = b2p.shape[0]
     p = jt.shape[0]
     _gterms(q, v, prm, typ, sl, sc, w, Jb, M, h, 1.0, -1.0, 1.0, pc, Jc)
     jv0 = 0.0
@@ -263,74 +242,10 @@ def _gpfl_node(
         for ri in range(p):
             for i in range(n):
                 jt[ri, i] = C[ri, i]
-    for a in range(nm):
-        for b in range(nm):
-            A11[a, b] = M[pidx[a], pidx[b]]
-    for a in range(nm):
-        for c in range(nl):
-            X[a, c] = M[pidx[a], aidx[c]]
-        X[a, nl] = h[pidx[a]]
-    _chol_multi(A11, X, nm, nl + 1)
-    cc0 = -jv0
-    cc1 = -jv1
-    for a in range(nm):
-        cc0 += jt[0, pidx[a]] * X[a, nl]
-        if p > 1:
-            cc1 += jt[1, pidx[a]] * X[a, nl]
-    for ri in range(p):
-        for c in range(nl):
-            t = jt[ri, aidx[c]]
-            for a in range(nm):
-                t -= jt[ri, pidx[a]] * X[a, c]
-            jb[ri, c] = t
-    if p == 2:
-        smin = _damped_pinv(jb, sig_th, K)
-    else:
-        smin = _damped_pinv1(jb, sig_th, K)
-    for c in range(nl):
-        i = aidx[c]
-        t = 0.0
-        for ri in range(p):
-            aq[i, ri] = K[c, ri]
-        t = K[c, 0] * cc0
-        if p > 1:
-            t += K[c, 1] * cc1
-        bq[i] = t
-    for a in range(nm):
-        tb = X[a, nl]
-        for ri in range(p):
-            t = 0.0
-            for c in range(nl):
-                t += X[a, c] * K[c, ri]
-            aq[pidx[a], ri] = -t
-        for c in range(nl):
-            tb += X[a, c] * bq[aidx[c]]
-        bq[pidx[a]] = -tb
-    for k in range(na):
-        bu[k] = 0.0
-        for ri in range(p):
-            au[k, ri] = 0.0
-    for c in range(nl):
-        i = aidx[c]
-        tb = h[i]
-        for j in range(n):
-            tb += M[i, j] * bq[j]
-        for k in range(na):
-            bk = b2p[k, c]
-            if bk != 0.0:
-                bu[k] += bk * tb
-        for ri in range(p):
-            t = 0.0
-            for j in range(n):
-                t += M[i, j] * aq[j, ri]
-            for k in range(na):
-                bk = b2p[k, c]
-                if bk != 0.0:
-                    au[k, ri] += bk * t
-    return smin
+    return _pfl_solve(M, h, jt, jv0, jv1, pidx, aidx, b2p, sig_th, A11, X, jb, K, aq, bq, au, bu)
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+@jit
 def _gnull_space_term(r, M, X, jb, K, pidx, aidx, b2p, dq, bu):
     """Adds Theorem 2's (I - J̄⁺J̄) q̈2_ref (``r``) to a node's map, for p task rows."""
     n = M.shape[0]
@@ -363,10 +278,10 @@ def _gnull_space_term(r, M, X, jb, K, pidx, aidx, b2p, dq, bu):
 
 
 # ----------------------------------------------------------------------------------------------
-# Batched kernels of the general path (workers over rows [lo, hi), as in batched.py).
+# Row workers of the general path (rows [lo, hi), as in rows.py).
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+@jit_entry
 def _gterms_rows(lo, hi, q, v, prm, typ, sl, sc, M, cv, tg, pc, Jc):
     n = q.shape[1]
     w = np.empty((_GNW, n))
@@ -376,15 +291,7 @@ def _gterms_rows(lo, hi, q, v, prm, typ, sl, sc, M, cv, tg, pc, Jc):
         _gterms(q[b], v[b], prm, typ, sl, sc, w, Jb, M[b], tg[b], 0.0, 1.0, 0.0, pc[b], Jc[b])
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
-def _gterms_batch(q, v, prm, typ, sl, sc, M, cv, tg, pc, Jc):
-    nb = q.shape[0]
-    for ch in prange((nb + _CHUNK - 1) // _CHUNK):
-        lo, hi = ch * _CHUNK, min(nb, (ch + 1) * _CHUNK)
-        _gterms_rows(lo, hi, q, v, prm, typ, sl, sc, M, cv, tg, pc, Jc)
-
-
-@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+@jit_entry
 def _gcom_state_rows(lo, hi, q, v, prm, typ, sl, sc, out):
     n = q.shape[1]
     mt = sc[_MTOT]
@@ -409,14 +316,7 @@ def _gcom_state_rows(lo, hi, q, v, prm, typ, sl, sc, out):
         out[b, 4] = vz / mt
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
-def _gcom_state_batch(q, v, prm, typ, sl, sc, out):
-    nb = q.shape[0]
-    for ch in prange((nb + _CHUNK - 1) // _CHUNK):
-        _gcom_state_rows(ch * _CHUNK, min(nb, (ch + 1) * _CHUNK), q, v, prm, typ, sl, sc, out)
-
-
-@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+@jit_entry
 def _gforward_rows(lo, hi, q, v, u, prm, typ, sl, sc, bmat, elim, out):
     n = q.shape[1]
     w = np.empty((_GNW, n))
@@ -432,19 +332,11 @@ def _gforward_rows(lo, hi, q, v, u, prm, typ, sl, sc, bmat, elim, out):
         _gvdot(q[b], v[b], tau, prm, typ, sl, sc, w, Jb, M, h, pc, Jc, X, out[b])
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
-def _gforward_batch(q, v, u, prm, typ, sl, sc, bmat, elim, out):
-    nb = q.shape[0]
-    for ch in prange((nb + _CHUNK - 1) // _CHUNK):
-        lo, hi = ch * _CHUNK, min(nb, (ch + 1) * _CHUNK)
-        _gforward_rows(lo, hi, q, v, u, prm, typ, sl, sc, bmat, elim, out)
-
-
-@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+@jit_entry
 def _gintegrate_rows(
     lo, hi, q, v, u, hh, substeps, prm, typ, sl, sc, bmat, elim, qlo, qhi, qout, vout, ok
 ):
-    """RK4 with B u held (as batched._integrate_rows) on the general dynamics."""
+    """RK4 with B u held (as rows._integrate_rows) on the general dynamics."""
     n = q.shape[1]
     w = np.empty((_GNW, n))
     Jb = np.empty((n, n, 2))
@@ -491,20 +383,7 @@ def _gintegrate_rows(
         ok[b] = good
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
-def _gintegrate_batch(
-    q, v, u, dt, substeps, prm, typ, sl, sc, bmat, elim, qlo, qhi, qout, vout, ok
-):
-    nb = q.shape[0]
-    hh = dt / substeps
-    for ch in prange((nb + _CHUNK - 1) // _CHUNK):
-        lo, hi = ch * _CHUNK, min(nb, (ch + 1) * _CHUNK)
-        _gintegrate_rows(
-            lo, hi, q, v, u, hh, substeps, prm, typ, sl, sc, bmat, elim, qlo, qhi, qout, vout, ok
-        )
-
-
-@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+@jit_entry
 def _gpfl_rows(lo, hi, q, v, V, R, use_ref, prm, typ, sl, sc, tk, C, pidx, aidx, b2p, sig_th, tau, sig):  # fmt: skip  # noqa: E501
     n = q.shape[1]
     nm = pidx.shape[0]
@@ -542,22 +421,12 @@ def _gpfl_rows(lo, hi, q, v, V, R, use_ref, prm, typ, sl, sc, tk, C, pidx, aidx,
                 tau[b, ia, k] = t
 
 
-@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
-def _gpfl_batch(q, v, V, R, use_ref, prm, typ, sl, sc, tk, C, pidx, aidx, b2p, sig_th, tau, sig):
-    nb = q.shape[0]
-    for ch in prange((nb + _CHUNK - 1) // _CHUNK):
-        lo, hi = ch * _CHUNK, min(nb, (ch + 1) * _CHUNK)
-        _gpfl_rows(
-            lo, hi, q, v, V, R, use_ref, prm, typ, sl, sc, tk, C, pidx, aidx, b2p, sig_th, tau, sig
-        )
-
-
-@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
+@jit_entry
 def _gpfl_integrate_rows(
     lo, hi, q, v, vsel, hh, substeps, prm, typ, sl, sc, tk, C, pidx, aidx, b2p, sig_th, elim,
     qlo, qhi, qout, vout, ok, ratio,
 ):  # fmt: skip
-    """RK4 under the TS-PFL law (as batched._pfl_integrate_rows) on the general path."""
+    """RK4 under the TS-PFL law (as rows._pfl_integrate_rows) on the general path."""
     n = q.shape[1]
     nm = pidx.shape[0]
     nl = aidx.shape[0]
@@ -630,18 +499,3 @@ def _gpfl_integrate_rows(
                 break
         ok[b] = good
         ratio[b] = rmax
-
-
-@njit(cache=True, fastmath=False, error_model="numpy", parallel=True)
-def _gpfl_integrate_batch(
-    q, v, vsel, dt, substeps, prm, typ, sl, sc, tk, C, pidx, aidx, b2p, sig_th, elim, qlo, qhi,
-    qout, vout, ok, ratio,
-):  # fmt: skip
-    nb = q.shape[0]
-    hh = dt / substeps
-    for ch in prange((nb + _CHUNK - 1) // _CHUNK):
-        lo, hi = ch * _CHUNK, min(nb, (ch + 1) * _CHUNK)
-        _gpfl_integrate_rows(
-            lo, hi, q, v, vsel, hh, substeps, prm, typ, sl, sc, tk, C, pidx, aidx, b2p, sig_th,
-            elim, qlo, qhi, qout, vout, ok, ratio,
-        )  # fmt: skip

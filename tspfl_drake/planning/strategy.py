@@ -1,0 +1,63 @@
+"""The default strategy: what ``tspfl swingup PATTERN`` runs when no preset is chosen.
+
+A user should not have to know which preset suits which chain. :func:`default_portfolio` picks
+the settings from the chain's shape (links, passive joints, a model file) and returns a
+*portfolio*: the configs to try in order (:func:`~tspfl_drake.planning.restarts.
+plan_swingup_portfolio`), seeds ``seed``, ``seed + 1``, ... of that preset. The first config
+whose plan Drake verifies wins, in list order, whether the configs run one after another or on
+all cores at once, so the result depends on the seed only, never on timing. Presets stay for
+experts (``--preset``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from tspfl_drake.planning.config import PlannerConfig
+from tspfl_drake.robots.pendulum import validate_pattern
+
+#: Configs in the default portfolio (seeds ``seed`` .. ``seed + DEFAULT_ATTEMPTS - 1``).
+DEFAULT_ATTEMPTS = 8
+
+
+def default_preset(pattern: str, *, model_file: bool = False) -> str:
+    """The preset for a chain of this pattern: ``model`` for a user's model file, ``long`` for
+    7 links or more, ``papap`` with three or more passive joints, ``diverse`` with two, else
+    ``tuned`` (the settings each was tuned for; see docs/planner.md)."""
+    if model_file:
+        return "model"
+    pattern = validate_pattern(pattern)
+    passive = pattern.count("P")
+    if len(pattern) >= 7:
+        return "long"
+    if passive >= 3:
+        return "papap"
+    if passive == 2:
+        return "diverse"
+    return "tuned"
+
+
+def default_portfolio(
+    pattern: str,
+    seed: int = 0,
+    *,
+    attempts: int = DEFAULT_ATTEMPTS,
+    model_file: bool = False,
+    **overrides,
+) -> list[PlannerConfig]:
+    """The default strategy's configs for ``pattern``, in the order they are judged.
+
+    Args:
+      seed: the first seed; the portfolio tries ``seed`` .. ``seed + attempts - 1``.
+      attempts: how many configs (at least 1).
+      model_file: the chain comes from a user's model file (the ``model`` preset).
+      overrides: PlannerConfig fields over the chosen preset (e.g. from a config file).
+    Raises:
+      ValueError: ``attempts`` below 1; PatternError: a bad pattern.
+    """
+    if not isinstance(attempts, int) or attempts < 1:
+        raise ValueError(f"attempts must be a positive integer, got {attempts!r}")
+    preset = default_preset(pattern, model_file=model_file)
+    base = PlannerConfig.preset(preset, **{**overrides, "pattern": pattern, "seed": seed})
+    base.validate()
+    return [replace(base, seed=seed + k) for k in range(attempts)]
