@@ -104,6 +104,12 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1")
     ap.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
+    ap.add_argument(
+        "--tag",
+        default="",
+        help="write the section bench_default/seeds/TAG (e.g. one per group of cases run "
+        "with different --seeds)",
+    )
     results.add_arguments(ap)
     args = ap.parse_args(argv)
     page = results.page_from_args(ap, args)
@@ -153,7 +159,9 @@ def main(argv=None) -> None:
     )
     print(body)
     if page is not None:
-        results.write_section(page, SECTION, "The default strategy over seeds", body)
+        name = f"{SECTION}/{args.tag}" if args.tag else SECTION
+        title = "The default strategy over seeds" + (f" ({args.tag})" if args.tag else "")
+        results.write_section(page, name, title, body)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 """Execution: diagrams that track a plan or a task trajectory (task-space TS-PFL, joint PD,
-open loop, time-varying LQR) and catch it at the top, robustness studies, Meshcat recordings and
-figures. Imports ``planning``, ``control`` and ``robots`` below it.
+open loop, time-varying LQR, replanning from the measured state) and catch it at the top,
+robustness studies, Meshcat recordings and figures. Imports ``planning``, ``control`` and
+``robots`` below it.
 """
 
 from tspfl_drake.execution.catch import bridged_tvlqr, simulate_balance
@@ -12,6 +13,7 @@ from tspfl_drake.execution.plan_tracking import (
     build_plan_tracking,
     simulate_plan_tracking,
 )
+from tspfl_drake.execution.replan import FlagSwitch, Replanner, ReplanRecord, ReplanSettings
 from tspfl_drake.execution.robustness import evaluate, scaled_masses
 from tspfl_drake.execution.task_tracking import (
     TrackingSystems,
@@ -20,8 +22,12 @@ from tspfl_drake.execution.task_tracking import (
 )
 
 __all__ = [
+    "FlagSwitch",
     "MODES",
     "PlanTracking",
+    "ReplanRecord",
+    "ReplanSettings",
+    "Replanner",
     "StateNoise",
     "TrackingRun",
     "TrackingSystems",

@@ -9,6 +9,9 @@ simulation. :func:`build_plan_tracking` follows the plan in one of four modes,
   - ``"tvlqr"``: time-varying LQR along the plan (:mod:`tspfl_drake.control.tvlqr`, Drake's
     ``FiniteHorizonLinearQuadraticRegulator``), the plan's torque plus K(t) times the state
     error;
+  - ``"replan"``: the ``"task"`` mode's controllers fed by a
+    :class:`~tspfl_drake.execution.replan.Replanner`, which replans from the measured state
+    when it leaves a tube around the plan and decides when the upright LQR takes over;
 
 optionally switching to the LQR :class:`~tspfl_drake.control.balance.BalanceController` when
 the plan ends, with Gaussian state-measurement noise, and with a simulated plant that differs
@@ -51,7 +54,15 @@ from tspfl_drake.control.task_space import (
     TaskSpace,
 )
 from tspfl_drake.control.tvlqr import TvlqrController, plan_tvlqr
+from tspfl_drake.execution.replan import (
+    FlagSwitch,
+    Replanner,
+    ReplanOutcome,
+    ReplanSettings,
+    planner_of,
+)
 from tspfl_drake.execution.task_tracking import add_visualizer
+from tspfl_drake.planning.config import PlannerConfig
 from tspfl_drake.planning.plan import Plan
 from tspfl_drake.planning.reference import PlanReference, plan_reference
 from tspfl_drake.planning.resim import check_plant_matches
@@ -94,9 +105,10 @@ class PlanTracking:
     visualizer: object | None = None
     t_switch: float | None = None
     tvlqr: object | None = None  # the PlanTvlqr design in "tvlqr" mode (reusable)
+    replanner: Replanner | None = None  # "replan" mode: its records are the run's searches
 
 
-MODES = ("task", "joint", "open_loop", "tvlqr")
+MODES = ("task", "joint", "open_loop", "tvlqr", "replan")
 
 
 def plan_task(plant, plan: Plan) -> TaskSpace:
@@ -134,6 +146,8 @@ def build_plan_tracking(
     tvlqr_weights: tuple = (10.0, 1.0, 1.0),
     meshcat: Meshcat | None = None,
     publish_period: float = 0.01,
+    planner: PlannerConfig | None = None,
+    replan: ReplanSettings | None = None,
 ) -> PlanTracking:
     """Tracks ``plan`` (see the module docstring for the four modes).
 
@@ -164,6 +178,10 @@ def build_plan_tracking(
       tvlqr_weights: ``(q_weight, v_weight, r_weight)`` of that design when it is computed here.
       meshcat: if given, a MeshcatVisualizer is added.
       publish_period: logging period, in s.
+      planner: ``"replan"`` mode: the planner settings of every replan (default: the preset
+        and settings recorded in the plan's meta, with its seed).
+      replan: ``"replan"`` mode: :class:`~tspfl_drake.execution.replan.ReplanSettings`; the
+        balance LQR (``balance_weights``) always follows, the Replanner decides when.
     Every controller's output passes a ``Saturation`` at the actuators' effort limits before the
     plant, so ``actuation_log`` is what the robot can apply; ``demanded_log`` is the demand.
     """
@@ -201,8 +219,24 @@ def build_plan_tracking(
         builder.Connect(plant.get_state_output_port(), add.get_input_port(0))
         builder.Connect(scale.get_output_port(), add.get_input_port(1))
         measured = add.get_output_port()
-    ctrl = None
-    if mode == "task":
+    ctrl = replanner = lqr = None
+    if mode == "replan":
+        qw, vw, rw = balance_weights
+        lqr = upright_lqr(model, q_weight=qw, v_weight=vw, r_weight=rw)
+        replanner = builder.AddNamedSystem(
+            "replanner",
+            Replanner(
+                model,
+                plan,
+                planner or planner_of(plan),
+                lqr,
+                replan,
+                spec=spec,
+                reference=reference,
+            ),  # fmt: skip
+        )
+        builder.Connect(measured, replanner.GetInputPort("state"))
+    if mode in ("task", "replan"):
         task = plan_task(model, plan)
         ctrl = builder.AddNamedSystem(
             "tspfl", TaskSpacePFL(model, task, **(controller_options or {}))
@@ -211,25 +245,32 @@ def build_plan_tracking(
             "task_pd",
             TaskSpacePD(task.p, kp=25.0 if kp is None else kp, kd=10.0 if kd is None else kd),
         )
-        source = builder.AddNamedSystem(
-            "y_desired", TrajectorySource(reference.y_trajectory(), output_derivative_order=2)
-        )
+        if replanner is None:
+            y_desired = builder.AddNamedSystem(
+                "y_desired",
+                TrajectorySource(reference.y_trajectory(), output_derivative_order=2),
+            ).get_output_port()
+        else:
+            y_desired = replanner.GetOutputPort("y_desired")
         builder.Connect(measured, ctrl.GetInputPort("state"))
         builder.Connect(ctrl.GetOutputPort("y"), pd.GetInputPort("y"))
         builder.Connect(ctrl.GetOutputPort("ydot"), pd.GetInputPort("ydot"))
-        builder.Connect(source.get_output_port(), pd.GetInputPort("desired"))
+        builder.Connect(y_desired, pd.GetInputPort("desired"))
         builder.Connect(pd.GetOutputPort("v_desired"), ctrl.GetInputPort("v_desired"))
         if posture == "plan":
             act = np.flatnonzero(actuated_velocity_mask(model))
             post = builder.AddNamedSystem(
                 "posture", PostureTrackingPD(model, kp=posture_gains[0], kd=posture_gains[1])
             )
-            q2d = builder.AddNamedSystem(
-                "q2_desired",
-                TrajectorySource(reference.joint_trajectory(act), output_derivative_order=2),
-            )
+            if replanner is None:
+                q2_desired = builder.AddNamedSystem(
+                    "q2_desired",
+                    TrajectorySource(reference.joint_trajectory(act), output_derivative_order=2),
+                ).get_output_port()
+            else:
+                q2_desired = replanner.GetOutputPort("q2_desired")
             builder.Connect(measured, post.GetInputPort("state"))
-            builder.Connect(q2d.get_output_port(), post.GetInputPort("desired"))
+            builder.Connect(q2_desired, post.GetInputPort("desired"))
             builder.Connect(post.GetOutputPort("q2dd_ref"), ctrl.GetInputPort("q2dd_ref"))
         elif posture is not None:
             post = builder.AddNamedSystem(
@@ -269,8 +310,16 @@ def build_plan_tracking(
             builder.Connect(ff.get_output_port(), total.get_input_port(0))
             builder.Connect(pid.get_output_port_control(), total.get_input_port(1))
             command = total.get_output_port()
-    lqr, t_switch = None, None
-    if balance:
+    t_switch = None
+    if replanner is not None:
+        bc = builder.AddNamedSystem("balance_lqr", BalanceController(lqr))
+        sw = builder.AddNamedSystem("replan_then_balance", FlagSwitch(nu))
+        builder.Connect(measured, bc.get_input_port())
+        builder.Connect(command, sw.GetInputPort("before"))
+        builder.Connect(bc.get_output_port(), sw.GetInputPort("after"))
+        builder.Connect(replanner.GetOutputPort("balance"), sw.GetInputPort("flag"))
+        command = sw.get_output_port()
+    elif balance:
         qw, vw, rw = balance_weights
         lqr = upright_lqr(model, q_weight=qw, v_weight=vw, r_weight=rw)
         t_switch = float(plan.t_u[-1])
@@ -307,6 +356,7 @@ def build_plan_tracking(
         visualizer=vis,
         t_switch=t_switch,
         tvlqr=tvlqr,
+        replanner=replanner,
         **logs,
     )
 
@@ -325,6 +375,8 @@ class TrackingRun:
     # Position indices of the relative joints: the revolute joints after the pendulum's base
     # joint (None: every joint but the first).
     relative: np.ndarray | None = None
+    # "replan" mode: the run's searches and the balance handover.
+    replans: ReplanOutcome | None = None
 
     def summary(self, effort_limits, t_plan_end: float) -> dict:
         """Figures over the plan window [0, t_plan_end] and the whole run.
@@ -334,9 +386,10 @@ class TrackingRun:
         over the whole run ``final_com_angle_error``, ``max_demand_ratio`` (max |demanded| /
         limit: above 1 the ``Saturation`` clamped), ``saturated_fraction`` (share of log samples
         with some actuator clamped) and ``upright_hold_s`` (time after the plan until the COM
-        angle first leaves 0.1 rad). The applied torque is within the limits by construction
-        (the diagram saturates it), so the demand is what says whether the controller needed
-        more than the actuators have.
+        angle first leaves 0.1 rad) and ``final_hold_s`` (how long the run ends within 0.1 rad
+        of upright: the hold after a replan or a late catch counts too). The applied torque is
+        within the limits by construction (the diagram saturates it), so the demand is what
+        says whether the controller needed more than the actuators have.
         """
         n = self.x.shape[1] // 2
         k = int(np.argmin(np.abs(self.t - t_plan_end)))  # the log sample at the plan's end
@@ -344,7 +397,7 @@ class TrackingRun:
         rel = self.x[win, 1:n] if self.relative is None else self.x[win][:, self.relative]
         after = self.t >= self.t[k] - 1e-12
         ratio = np.abs(self.u_demanded) / np.asarray(effort_limits, dtype=float)
-        return dict(
+        out = dict(
             com_angle_error_at_plan_end=float(self.com_angle_error[k]),
             max_abs_torque=float(np.max(np.abs(self.u[win]))),
             max_abs_torque_demanded=float(np.max(np.abs(self.u_demanded[win]))),
@@ -353,8 +406,12 @@ class TrackingRun:
             max_demand_ratio=float(np.max(ratio)),
             saturated_fraction=float(np.mean(np.any(ratio > 1.0 + 1e-9, axis=1))),
             upright_hold_s=hold_time(self.t[after], self.com_angle_error[after]),
+            final_hold_s=final_hold_time(self.t, self.com_angle_error),
             wall_s=self.wall_s,
         )
+        if self.replans is not None:
+            out.update(self.replans.summary())
+        return out
 
 
 def simulate_plan_tracking(
@@ -365,6 +422,7 @@ def simulate_plan_tracking(
     seed: int = 0,
     accuracy: float | None = None,
     on_simulator=None,
+    pushes=(),
 ) -> TrackingRun:
     """Simulates a :func:`build_plan_tracking` diagram from the plan's start (or ``x0``).
 
@@ -373,7 +431,11 @@ def simulate_plan_tracking(
     so the cheaper target suffices).
     ``seed`` fixes the measurement noise (``Diagram.SetRandomContext``); ``on_simulator`` is
     called with the Simulator before it advances (e.g. to start a Meshcat recording).
+    ``pushes``: ``(t, dv)`` pairs; at simulated time t every joint velocity of the simulated
+    plant jumps by dv (rad/s, m/s for a slider), a push the controllers only see through the
+    measured state.
     """
+    pushes = check_pushes(pushes)
     sim = Simulator(systems.diagram)
     ctx = sim.get_mutable_context()
     systems.diagram.SetRandomContext(ctx, RandomGenerator(int(seed)))
@@ -386,6 +448,13 @@ def simulate_plan_tracking(
     if on_simulator is not None:
         on_simulator(sim)
     t0 = time.perf_counter()
+    plant_ctx = systems.plant.GetMyMutableContextFromRoot(ctx)
+    for t_push, dv in pushes:
+        if t_push >= duration:
+            break
+        sim.AdvanceTo(t_push)
+        v = systems.plant.GetVelocities(plant_ctx)
+        systems.plant.SetVelocities(plant_ctx, v + dv)
     sim.AdvanceTo(float(duration))
     wall = time.perf_counter() - t0
     sl = systems.state_log.FindLog(ctx)
@@ -400,7 +469,41 @@ def simulate_plan_tracking(
         com_angle_error=np.abs((y[:, 0] + np.pi) % (2 * np.pi) - np.pi),
         wall_s=wall,
         relative=relative_joints(systems.plant),
+        replans=None
+        if systems.replanner is None
+        else ReplanOutcome(
+            records=systems.replanner.records(ctx),
+            handover_t=systems.replanner.handover_time(ctx),
+        ),
     )
+
+
+def final_hold_time(t: np.ndarray, error: np.ndarray, tol: float = 0.1) -> float:
+    """Seconds from the last time ``error`` exceeded ``tol`` to the end of the log (0 if the
+    log ends outside; the whole log if it never left)."""
+    out = np.flatnonzero(np.asarray(error) > tol)
+    if out.size == 0:
+        return float(t[-1] - t[0])
+    if out[-1] == len(t) - 1:
+        return 0.0
+    return float(t[-1] - t[out[-1] + 1])
+
+
+def check_pushes(pushes) -> list[tuple[float, float]]:
+    """``pushes`` as sorted ``(t, dv)`` float pairs; ``ValueError`` naming a bad one (t must be
+    a non-negative number, dv a finite one)."""
+    out = []
+    for item in pushes or ():
+        try:
+            t, dv = (float(a) for a in item)
+        except (TypeError, ValueError):
+            raise ValueError(f"a push is a (time, velocity change) pair, got {item!r}") from None
+        if not (np.isfinite(t) and t >= 0 and np.isfinite(dv)):
+            raise ValueError(
+                f"a push needs a time >= 0 and a finite velocity change, got ({t!r}, {dv!r})"
+            )
+        out.append((t, dv))
+    return sorted(out)
 
 
 def relative_joints(plant) -> np.ndarray:

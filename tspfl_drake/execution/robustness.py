@@ -46,9 +46,15 @@ def evaluate(
     seed: int = 0,
     reference: PlanReference | None = None,
     extra_time: float = 0.01,
+    pushes=(),
     **options,
 ) -> dict:
     """Executes ``plan`` in ``mode`` on the perturbed plant; returns the run's summary dict.
+
+    ``pushes``: ``(t, dv)`` velocity jumps of the simulated plant (see
+    :func:`~tspfl_drake.execution.plan_tracking.simulate_plan_tracking`); ``options`` go to
+    :func:`~tspfl_drake.execution.plan_tracking.build_plan_tracking` (e.g. ``balance=True``,
+    ``replan=ReplanSettings(...)`` in ``"replan"`` mode).
 
     Raises:
       ValueError: the plan was made for a model file (only our pendula's link parameters can
@@ -73,8 +79,10 @@ def evaluate(
         reference=reference,
         **options,
     )
-    run = simulate_plan_tracking(systems, plan.duration + extra_time, seed=seed)
+    run = simulate_plan_tracking(systems, plan.duration + extra_time, seed=seed, pushes=pushes)
     limits = [spec.torque_limit] * systems.plant.num_actuators()
     out = run.summary(limits, plan.duration)
-    out.update(mode=mode, mass_scale=mass_scale, noise=noise is not None, seed=seed)
+    out.update(
+        mode=mode, mass_scale=mass_scale, noise=noise is not None, seed=seed, pushes=list(pushes)
+    )
     return out

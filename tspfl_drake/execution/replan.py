@@ -1,0 +1,445 @@
+"""Closed-loop execution by replanning: track the plan, replan from the measured state when the
+robot leaves a tube around it, balance at the top.
+
+:class:`Replanner` is the decision-maker inside the diagram. Every ``check_period`` seconds (a
+periodic unrestricted update) it compares the measured COM angle and distance with the current
+plan's and
+
+- replans from the measured state (:func:`~tspfl_drake.planning.swingup.plan_swingup` with
+  ``start=x``, the planner's from-any-state entry point) when the error leaves the tube
+  (``tube_angle``, ``tube_distance``), within a wall-time budget per search; a search that finds
+  nothing, runs over its budget or is refused (a state outside the joint limits) is recorded
+  and the current plan kept;
+- hands over to the upright LQR when the plan ends inside the LQR's estimated region of
+  attraction (cost-to-go at most ``balance_cost``); when it ends outside, it replans, and if
+  that search fails the LQR takes over all the same (the estimate is conservative);
+- replans while balancing if the COM falls more than ``fall_angle`` from upright.
+
+After a failed search it waits ``retry_period`` before the next one. The simulated plant does
+not enforce joint limits, so the measured state may have a joint beyond the planner's limit;
+the search then starts from the state with those positions moved ``limit_margin`` inside the
+limits (the record's ``projected`` says by how much), and the feedback absorbs the
+difference.
+
+The plan is tracked as in ``build_plan_tracking(mode="task")``: TS-PFL on the plan's COM task
+with a task-space PD, the plan's actuated-joint motion as Theorem 2's null-space task. The
+Replanner's outputs are the references those systems read (``y_desired``, ``q2_desired``, the
+stacks a ``TrajectorySource`` with two derivatives gives) and the ``balance`` flag a
+:class:`FlagSwitch` reads; the wiring is :func:`build_replanning`.
+
+Planning happens inside the simulation: simulated time stands still while the search runs, so
+the wall seconds of each replan (:class:`ReplanRecord`) say how far this is from real time.
+Every search takes its seed from the replan count (``config.seed + k`` for the k-th), so a run
+is reproducible.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, fields, replace
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from tspfl_drake.control.balance import UprightLqr, wrapped_error
+from tspfl_drake.control.task_space import ComAngleLength
+from tspfl_drake.errors import NoPathFoundError, StartStateError
+from tspfl_drake.planning.config import PlannerConfig
+from tspfl_drake.planning.plan import Plan, plan_from_search
+from tspfl_drake.planning.reference import PlanReference, plan_reference
+from tspfl_drake.planning.swingup import plan_swingup, swingup_meta
+from tspfl_drake.robots.actuation import actuated_velocity_mask
+from tspfl_drake.robots.model_file import ModelFile
+from tspfl_drake.values import is_int_like, is_real_number
+
+
+@dataclass(frozen=True)
+class ReplanSettings:
+    """When the :class:`Replanner` replans and hands over.
+
+    Attributes:
+      tube_angle: COM angle error (rad) beyond which it replans.
+      tube_distance: COM distance error (m) beyond which it replans.
+      check_period: seconds of simulated time between checks.
+      budget_s: wall seconds a search may take; one that takes longer is stopped and counts as
+        failed.
+      max_replans: searches per run, failed ones included (then it tracks what it has).
+      balance_cost: the LQR cost-to-go (x − x*)' S (x − x*) under which the balance controller
+        takes over at the plan's end (12: the ``catch`` preset's goal).
+      fall_angle: COM angle error (rad) while balancing that counts as falling: it replans.
+      retry_period: simulated seconds after a failed search before the next one.
+      limit_margin: how far inside the joint limits (rad) a start beyond them is moved.
+    """
+
+    tube_angle: float = 0.3
+    tube_distance: float = 0.1
+    check_period: float = 0.05
+    budget_s: float = 10.0
+    max_replans: int = 20
+    balance_cost: float = 12.0
+    fall_angle: float = 0.5
+    retry_period: float = 0.25
+    limit_margin: float = 0.05
+
+    def validate(self) -> ReplanSettings:
+        """Returns self; raises ``ValueError`` naming the first field out of range."""
+        positive = ("tube_angle", "tube_distance", "check_period", "budget_s", "balance_cost")
+        for name in (*positive, "retry_period", "limit_margin"):
+            value = getattr(self, name)
+            if not (is_real_number(value) and math.isfinite(value) and value > 0) and not (
+                name in ("retry_period", "limit_margin") and value == 0
+            ):
+                raise ValueError(f"ReplanSettings.{name} must be a positive number, got {value!r}")
+        if not (is_real_number(self.fall_angle) and 0 < self.fall_angle <= math.pi):
+            raise ValueError(
+                f"ReplanSettings.fall_angle must be in (0, pi], got {self.fall_angle!r}"
+            )
+        if not is_int_like(self.max_replans) or self.max_replans < 0:
+            raise ValueError(
+                f"ReplanSettings.max_replans must be a non-negative integer, got "
+                f"{self.max_replans!r}"
+            )
+        return self
+
+
+@dataclass(frozen=True)
+class ReplanRecord:
+    """One search of a run: simulated time ``t`` it started at, its wall seconds, its seed,
+    whether it found a plan (``success``; else ``reason``), why it was started (``trigger``:
+    "tube", "plan_end" or "fall"), and the new plan's duration."""
+
+    t: float
+    wall_s: float
+    seed: int
+    success: bool
+    trigger: str
+    reason: str = ""
+    duration_s: float = 0.0
+    projected: float = 0.0  # how far the start's positions were moved into the joint limits
+
+
+@dataclass(frozen=True)
+class _Segment:
+    """The plan being tracked, from simulated time ``t0``: trajectories evaluated at t − t0."""
+
+    reference: PlanReference
+    t0: float
+    y: object  # PiecewisePolynomial of y_d, and its first two derivatives
+    yd: object
+    ydd: object
+    q2: object  # of the actuated joints
+    q2d: object
+    q2dd: object
+
+    @property
+    def duration(self) -> float:
+        return self.reference.duration
+
+    def at(self, t: float):
+        """([y; ẏ; ÿ], [q2; q̇2; q̈2]) at simulated time t (held after the end, at rest)."""
+        tau = min(max(t - self.t0, 0.0), self.duration)
+        moving = 1.0 if t - self.t0 < self.duration else 0.0
+        y = np.concatenate(
+            [
+                self.y.value(tau).ravel(),
+                moving * self.yd.value(tau).ravel(),
+                moving * self.ydd.value(tau).ravel(),
+            ]  # fmt: skip
+        )
+        q = np.concatenate(
+            [
+                self.q2.value(tau).ravel(),
+                moving * self.q2d.value(tau).ravel(),
+                moving * self.q2dd.value(tau).ravel(),
+            ]  # fmt: skip
+        )
+        return y, q
+
+
+def _segment(reference: PlanReference, t0: float, actuated: np.ndarray) -> _Segment:
+    y = reference.y_trajectory()
+    q2 = reference.joint_trajectory(actuated)
+    return _Segment(
+        reference=reference,
+        t0=float(t0),
+        y=y,
+        yd=y.MakeDerivative(1),
+        ydd=y.MakeDerivative(2),
+        q2=q2,
+        q2d=q2.MakeDerivative(1),
+        q2dd=q2.MakeDerivative(2),
+    )
+
+
+@dataclass(frozen=True)
+class _Schedule:
+    """The Replanner's abstract state: immutable, so a copy of the context shares it."""
+
+    segment: _Segment
+    balancing: bool = False
+    records: tuple[ReplanRecord, ...] = ()
+    handover_t: float | None = None
+
+    def __deepcopy__(self, memo):  # immutable: Drake's state copies may share it
+        return self
+
+
+class _OverBudget(Exception):
+    pass
+
+
+class Replanner(LeafSystem):
+    """Tracks a plan's references, replans from the measured state, decides the balance
+    handover (see the module docstring).
+
+    .. pydrake_system::
+
+        name: Replanner
+        input_ports:
+        - state
+        output_ports:
+        - y_desired
+        - q2_desired
+        - balance
+        - replans
+
+    Args:
+      model: the controller's plant (finalized, continuous): what it plans on.
+      plan: the plan to start with.
+      config: the planner settings of every replan (its seed is the first replan's minus 1).
+      lqr: the upright balance design (its S and x* decide the handover).
+      settings: :class:`ReplanSettings`.
+      spec: the model the plans are made for (recorded in each new plan's meta; default: the
+        first plan's own).
+    """
+
+    def __init__(
+        self,
+        model,
+        plan: Plan,
+        config: PlannerConfig,
+        lqr: UprightLqr,
+        settings: ReplanSettings | None = None,
+        *,
+        spec=None,
+        reference: PlanReference | None = None,
+    ):
+        super().__init__()
+        self._model, self._config = model, config.validate()
+        self._lqr = lqr
+        self._settings = (settings or ReplanSettings()).validate()
+        self._spec = spec if spec is not None else plan.model_source()
+        self._actuated = np.flatnonzero(actuated_velocity_mask(model))
+        self._task = ComAngleLength(model)
+        self._ctx = model.CreateDefaultContext()
+        self._n = model.num_positions()
+        lo, hi = model.GetPositionLowerLimits(), model.GetPositionUpperLimits()
+        m = self._settings.limit_margin
+        both = np.isfinite(lo) & np.isfinite(hi)
+        mid = np.where(both, (np.where(both, lo, 0.0) + np.where(both, hi, 0.0)) / 2, 0.0)
+        self._lo = np.where(both, np.minimum(lo + m, mid), lo)
+        self._hi = np.where(both, np.maximum(hi - m, mid), hi)
+        first = _segment(reference or plan_reference(model, plan), 0.0, self._actuated)
+        self._schedule = self.DeclareAbstractState(AbstractValue.Make(_Schedule(first)))
+        self._state = self.DeclareVectorInputPort("state", model.num_multibody_states())
+        deps = {self.time_ticket(), self.abstract_state_ticket(self._schedule)}
+        self.DeclareVectorOutputPort("y_desired", 3 * self._task.p, self._calc_y, deps)
+        self.DeclareVectorOutputPort("q2_desired", 3 * len(self._actuated), self._calc_q2, deps)
+        self.DeclareVectorOutputPort("balance", 1, self._calc_balance, deps)
+        self.DeclareVectorOutputPort("replans", 1, self._calc_replans, deps)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(
+            self._settings.check_period, self._settings.check_period, self._check
+        )
+
+    # -- outputs ----------------------------------------------------------------------------
+
+    def _get(self, context) -> _Schedule:
+        return context.get_abstract_state(0).get_value()
+
+    def _calc_y(self, context, output: BasicVector):
+        output.SetFromVector(self._get(context).segment.at(context.get_time())[0])
+
+    def _calc_q2(self, context, output: BasicVector):
+        output.SetFromVector(self._get(context).segment.at(context.get_time())[1])
+
+    def _calc_balance(self, context, output: BasicVector):
+        output.SetFromVector([1.0 if self._get(context).balancing else 0.0])
+
+    def _calc_replans(self, context, output: BasicVector):
+        output.SetFromVector([float(sum(r.success for r in self._get(context).records))])
+
+    def records(self, context) -> tuple[ReplanRecord, ...]:
+        """Every search so far in this run (the Replanner's own context, or a root one)."""
+        return self._get(self._own(context)).records
+
+    def handover_time(self, context) -> float | None:
+        """Simulated time the balance LQR last took over (None: it has not)."""
+        return self._get(self._own(context)).handover_t
+
+    def current_plan(self, context) -> tuple[Plan, float]:
+        """The plan being tracked and the simulated time it started at."""
+        seg = self._get(self._own(context)).segment
+        return seg.reference.plan, seg.t0
+
+    def _own(self, context):
+        try:
+            return self.GetMyContextFromRoot(context)
+        except RuntimeError:
+            return context
+
+    # -- the decision -----------------------------------------------------------------------
+
+    def _check(self, context, state):
+        s = self._get(context)
+        t, x = context.get_time(), np.asarray(self._state.Eval(context), dtype=float)
+        if not np.all(np.isfinite(x)):
+            return  # the controllers raise NonFiniteStateError on it themselves
+        cfg = self._settings
+        y = self._polar(x)
+        if s.balancing:
+            if abs(_wrap(y[0])) > cfg.fall_angle:
+                self._replan(s, state, t, x, "fall")
+            return
+        seg = s.segment
+        if t - seg.t0 >= seg.duration - 1e-9:
+            e = wrapped_error(x, self._lqr.x_star, self._lqr_angles())
+            if float(e @ self._lqr.S @ e) > cfg.balance_cost and self._replan(
+                s, state, t, x, "plan_end"
+            ):
+                return
+            s = state.get_abstract_state(0).get_value()  # with the failed search's record
+            state.get_mutable_abstract_state(0).set_value(replace(s, balancing=True, handover_t=t))
+            return
+        yd = seg.at(t)[0][: self._task.p]
+        if abs(_wrap(y[0] - yd[0])) > cfg.tube_angle or abs(y[1] - yd[1]) > cfg.tube_distance:
+            self._replan(s, state, t, x, "tube")
+
+    def _lqr_angles(self):
+        return self._n if self._lqr.angles is None else self._lqr.angles
+
+    def _may_replan(self, s: _Schedule, t: float) -> bool:
+        if len(s.records) >= self._settings.max_replans:
+            return False
+        last = s.records[-1] if s.records else None
+        return last is None or last.success or t >= last.t + self._settings.retry_period - 1e-9
+
+    def _polar(self, x) -> np.ndarray:
+        self._model.SetPositionsAndVelocities(self._ctx, x)
+        return np.asarray(self._task.Eval(self._model, self._ctx)[0], dtype=float)
+
+    def _replan(self, s: _Schedule, state, t: float, x: np.ndarray, trigger: str) -> bool:
+        """Searches from ``x``; True if a new plan is being tracked."""
+        if not self._may_replan(s, t):
+            return False
+        seed = self._config.seed + len(s.records) + 1
+        cfg = replace(self._config, seed=seed)
+        budget = self._settings.budget_s
+        t_wall = time.perf_counter()
+
+        def over_budget(depth, stats):
+            if time.perf_counter() - t_wall > budget:
+                raise _OverBudget(f"over the {budget:g} s budget at depth {depth}")
+
+        q = np.clip(x[: self._n], self._lo, self._hi)
+        moved = float(np.max(np.abs(q - x[: self._n]), initial=0.0))
+        if moved > 0:
+            x = np.concatenate([q, x[self._n :]])
+        try:
+            result = plan_swingup(self._model, cfg, start=x, progress=over_budget)
+            plan = plan_from_search(self._model, result, meta=self._meta(cfg, result, x))
+            reference = plan_reference(self._model, plan)
+        except (NoPathFoundError, StartStateError, _OverBudget) as e:
+            rec = ReplanRecord(
+                t, time.perf_counter() - t_wall, seed, False, trigger, str(e), projected=moved
+            )
+            state.get_mutable_abstract_state(0).set_value(replace(s, records=s.records + (rec,)))
+            return False
+        rec = ReplanRecord(
+            t,
+            time.perf_counter() - t_wall,
+            seed,
+            True,
+            trigger,
+            duration_s=plan.duration,
+            projected=moved,
+        )
+        new = _Schedule(
+            segment=_segment(reference, t, self._actuated),
+            balancing=False,
+            records=s.records + (rec,),
+            handover_t=s.handover_t,
+        )
+        state.get_mutable_abstract_state(0).set_value(new)
+        return True
+
+    def _meta(self, cfg, result, x) -> dict:
+        if isinstance(self._spec, ModelFile):
+            return swingup_meta(cfg, result, model=self._spec, plant=self._model, start=x)
+        return swingup_meta(cfg, result, self._spec, start=x)
+
+
+def planner_of(plan: Plan) -> PlannerConfig:
+    """The planner settings recorded in ``plan``'s meta (fields it lacks keep their defaults).
+
+    Raises:
+      ValueError: the plan records no planner settings, or settings out of range."""
+    recorded = plan.meta.get("planner")
+    if not isinstance(recorded, dict):
+        raise ValueError(
+            "the plan records no planner settings (meta['planner']): pass planner= to replan"
+        )
+    names = {f.name for f in fields(PlannerConfig)}
+    return PlannerConfig(**{k: v for k, v in recorded.items() if k in names}).validate()
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+class FlagSwitch(LeafSystem):
+    """Passes ``before`` while the ``flag`` input is below 0.5, ``after`` from then on (the
+    Replanner's ``balance`` output picks the balance controller).
+
+    .. pydrake_system::
+
+        name: FlagSwitch
+        input_ports:
+        - before
+        - after
+        - flag
+        output_ports:
+        - output
+    """
+
+    def __init__(self, size: int):
+        super().__init__()
+        self._before = self.DeclareVectorInputPort("before", size)
+        self._after = self.DeclareVectorInputPort("after", size)
+        self._flag = self.DeclareVectorInputPort("flag", 1)
+        self.DeclareVectorOutputPort("output", size, self._calc)
+
+    def _calc(self, context, output):
+        on = self._flag.Eval(context)[0] >= 0.5
+        output.SetFromVector((self._after if on else self._before).Eval(context))
+
+
+@dataclass
+class ReplanOutcome:
+    """What a replanning run did: its searches and the balance handover."""
+
+    records: tuple[ReplanRecord, ...] = field(default_factory=tuple)
+    handover_t: float | None = None
+
+    def summary(self) -> dict:
+        walls = [r.wall_s for r in self.records]
+        return dict(
+            replans=int(sum(r.success for r in self.records)),
+            replans_failed=int(sum(not r.success for r in self.records)),
+            replan_wall_s=[round(w, 4) for w in walls],
+            replan_wall_s_max=max(walls) if walls else 0.0,
+            replan_times=[round(r.t, 4) for r in self.records],
+            replan_triggers=[r.trigger for r in self.records],
+            balance_from_s=self.handover_t,
+        )
