@@ -47,6 +47,13 @@ class StartStateError(TspflError, ValueError):
     """A planning start state of the wrong size, with NaN or inf, or outside the joint limits."""
 
 
+class TvlqrDesignError(TspflError, ValueError):
+    """A nominal x0(t), u0(t) that the time-varying LQR cannot be designed along: NaN or inf in
+    it, or torques beyond the effort limits that cannot be moved onto them (Drake's
+    FiniteHorizonLinearQuadraticRegulator would crash the process on them, see
+    docs/drake_bug_tvlqr.md). Raised before Drake is called."""
+
+
 class NonFiniteTorqueError(TspflError, ArithmeticError):
     """TS-PFL's terms or solution overflowed to NaN/inf (e.g. a finite but huge state, or a
     user task returning NaN): raised instead of putting a non-finite torque on a port."""

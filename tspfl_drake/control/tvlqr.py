@@ -23,6 +23,10 @@ already steer toward the balance controller that takes over.
 :func:`~tspfl_drake.planning.bridge.bridge_to_upright` re-optimized into the upright
 equilibrium at rest, so that the upright LQR can take over exactly there (how a plan through
 passive joints is caught).
+
+Before Drake is called, the nominal is checked (finite) and its torques are moved onto the
+model's effort limits where they leave them (:func:`_within_effort_limits`): Drake 1.51's design
+ends the process with a segmentation fault otherwise (docs/drake_bug_tvlqr.md).
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.autodiffutils import AutoDiffXd
+from pydrake.polynomial import Polynomial
 from pydrake.systems.analysis import SimulatorConfig
 from pydrake.systems.controllers import (
     FiniteHorizonLinearQuadraticRegulator,
@@ -45,7 +50,7 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from tspfl_drake.control.balance import revolute_positions, upright_lqr, wrapped_error
 from tspfl_drake.control.scalars import value_of, values_of
-from tspfl_drake.errors import NonFiniteStateError
+from tspfl_drake.errors import NonFiniteStateError, TvlqrDesignError
 from tspfl_drake.robots.actuation import require_actuators
 
 
@@ -96,6 +101,135 @@ def _floored(S: np.ndarray) -> np.ndarray:
     return 0.5 * (out + out.T)
 
 
+#: Relative margin inside the effort limits for the ends of sloped torque pieces that reach
+#: them (see :func:`_within_effort_limits`): a few ulps, so that interpolating between the ends
+#: cannot round past the limit.
+EFFORT_LIMIT_MARGIN = 8 * np.finfo(float).eps
+
+
+def _effort_limits(model) -> np.ndarray:
+    """The actuators' effort limits in actuation-port order (the plant clamps to ±limit)."""
+    return np.array(
+        [model.get_joint_actuator(a).effort_limit() for a in model.GetJointActuatorIndices()]
+    )
+
+
+def _segment_range(c: np.ndarray, h: float) -> tuple[float, float]:
+    """Smallest and largest value of the polynomial with coefficients ``c`` (increasing powers,
+    local time) on [0, h]."""
+    pts = [0.0, h]
+    if len(c) > 2:
+        d = np.polynomial.polynomial.polyder(c)
+        r = np.polynomial.polynomial.polyroots(d)
+        pts += [float(z.real) for z in r if abs(z.imag) < 1e-12 and 0.0 < z.real < h]
+    v = np.polynomial.polynomial.polyval(np.array(pts), c)
+    return float(v.min()), float(v.max())
+
+
+def _within_effort_limits(model, u0: PiecewisePolynomial) -> PiecewisePolynomial:
+    """``u0`` with its torques moved onto the model's effort limits where they leave them.
+
+    Drake's continuous MultibodyPlant clamps the actuation to ±effort_limit, and where an input
+    is strictly beyond its limit the clamped value carries no derivative. When every input is
+    beyond its limit at one of the instants where Drake's FiniteHorizonLinearQuadraticRegulator
+    samples the input matrix B for K(t) (``MakeKTrajectories``), B comes out with no columns and
+    the release build's Eigen product reads out of bounds: the process ends with SIGSEGV (PAPAP
+    seed 12's bridge ends 2.8e-14 beyond the 2 N m limit on both actuators;
+    docs/drake_bug_tvlqr.md). The returned trajectory is the clamp the plant applies anyway, so
+    the nominal's dynamics are unchanged (to within the margin below).
+
+    Constant pieces beyond a limit are set to it exactly (the clamp keeps the derivative of a
+    torque exactly at the limit). Linear pieces that reach within EFFORT_LIMIT_MARGIN of a limit
+    are split where they cross it and held that margin inside it, so that interpolation cannot
+    round past it. ``u0`` itself is returned when nothing needs moving (every torque within the
+    limits, as the planner's plans and bridges with a torque margin are). Raises
+    TvlqrDesignError for a piece of higher degree that leaves the limits.
+    """
+    limit = _effort_limits(model)
+    if not np.any(np.isfinite(limit)):
+        return u0
+    nu = u0.rows()
+    breaks = list(u0.get_segment_times())
+    out_breaks, pieces, changed = [breaks[0]], [], False
+    for i in range(u0.get_number_of_segments()):
+        t0, h = breaks[i], breaks[i + 1] - breaks[i]
+        C = [np.array(u0.getPolynomial(i, r, 0).GetCoefficients(), dtype=float) for r in range(nu)]
+        for r, c in enumerate(C):
+            hi = float(limit[r])
+            if len(c) > 2 and np.isfinite(hi):
+                lo_v, hi_v = _segment_range(c, h)
+                if lo_v < -hi or hi_v > hi:
+                    raise TvlqrDesignError(
+                        f"u0 input {r} leaves its effort limit ±{hi:g} on "
+                        f"[{t0:g}, {breaks[i + 1]:g}] (range [{lo_v:g}, {hi_v:g}], a "
+                        f"degree-{len(c) - 1} piece): give a nominal within the limits"
+                    )
+        # Linear rows that come within the margin of a limit, and where they cross it.
+        cuts, touched = [], False
+        for r, c in enumerate(C):
+            hi = float(limit[r])
+            if not np.isfinite(hi):
+                continue
+            if len(c) == 1 or (len(c) == 2 and c[1] == 0.0):
+                touched |= abs(c[0]) > hi
+            elif len(c) == 2:
+                cap = hi * (1.0 - EFFORT_LIMIT_MARGIN)
+                if max(abs(c[0]), abs(c[0] + c[1] * h)) > cap:
+                    touched = True
+                    cuts += [(s - c[0]) / c[1] for s in (-cap, cap)]
+        if not touched:
+            pieces.append([c.copy() for c in C])
+            out_breaks.append(breaks[i + 1])
+            continue
+        changed = True
+        tol = 1e-9 * h
+        inner = sorted(x for x in cuts if tol < x < h - tol)
+        local = [0.0]
+        for x in inner:
+            if x - local[-1] > tol:
+                local.append(x)
+        local.append(h)
+        for a, b in zip(local[:-1], local[1:]):
+            row = []
+            for r, c in enumerate(C):
+                hi = float(limit[r])
+                if len(c) == 1 or (len(c) == 2 and c[1] == 0.0):
+                    v = c[0] if not np.isfinite(hi) or abs(c[0]) <= hi else math.copysign(hi, c[0])
+                    row.append(np.array([v]))
+                elif len(c) == 2:
+                    va, vb = c[0] + c[1] * a, c[0] + c[1] * b
+                    if np.isfinite(hi):
+                        cap = hi * (1.0 - EFFORT_LIMIT_MARGIN)
+                        va, vb = float(np.clip(va, -cap, cap)), float(np.clip(vb, -cap, cap))
+                    row.append(np.array([va, (vb - va) / (b - a)]))
+                else:  # within the limits (checked above): re-expanded about the new start
+                    row.append(_shifted(c, a))
+            pieces.append(row)
+            out_breaks.append(t0 + b if b < h else breaks[i + 1])
+    if not changed:
+        return u0
+    mats = [np.array([[Polynomial(c)] for c in row]) for row in pieces]
+    return PiecewisePolynomial(mats, out_breaks)
+
+
+def _shifted(c: np.ndarray, a: float) -> np.ndarray:
+    """Coefficients of p(τ + a) for the polynomial p with coefficients ``c``."""
+    return np.polynomial.Polynomial(c)(np.polynomial.Polynomial([a, 1.0])).coef
+
+
+def _check_finite(x0: PiecewisePolynomial, u0: PiecewisePolynomial) -> None:
+    """TvlqrDesignError if the nominal has NaN or inf at its breaks or piece midpoints."""
+    for name, p in (("x0", x0), ("u0", u0)):
+        b = np.asarray(p.get_segment_times(), dtype=float)
+        t = np.r_[b, 0.5 * (b[:-1] + b[1:])]
+        if not np.all(np.isfinite(t)):
+            raise TvlqrDesignError(f"{name} has non-finite break times")
+        v = np.column_stack([p.value(float(ti)) for ti in t])
+        if not np.all(np.isfinite(v)):
+            bad = t[~np.all(np.isfinite(v), axis=0)]
+            raise TvlqrDesignError(f"{name} is not finite at t = {bad[:5].tolist()}")
+
+
 def _weights(model, q_weight, v_weight, r_weight, final_cost):
     require_actuators(model)
     for name, w in (("q_weight", q_weight), ("v_weight", v_weight), ("r_weight", r_weight)):
@@ -139,9 +273,15 @@ def design_tvlqr(
         equation. Looser than Drake's default (1e-4): the Riccati integration is the cost of
         the design and grows as the accuracy tightens, while the gains only have to stabilize
         the motion, not be exact; the catches of the tests and benchmarks use this default.
+    Returns:
+      the design; its ``result.u0`` is ``u0`` moved onto the model's effort limits where it
+      leaves them (the plant clamps it there anyway; :func:`_within_effort_limits`), else
+      ``u0`` itself.
     Raises:
       ValueError: for non-positive weights or accuracy, or an unknown ``final_cost``;
-      NoActuatorsError: if the model has no actuators.
+      NoActuatorsError: if the model has no actuators;
+      TvlqrDesignError: for a nominal with NaN or inf, or a u0 piece of degree two or more
+        beyond the effort limits (raised before Drake runs; Drake would crash the process).
     """
     if not (riccati_accuracy > 0 and math.isfinite(riccati_accuracy)):
         raise ValueError(f"riccati_accuracy must be positive, got {riccati_accuracy!r}")
@@ -151,6 +291,8 @@ def design_tvlqr(
             f"nominal has {x0.rows()} states and {u0.rows()} inputs, the model "
             f"{model.num_multibody_states()} and {model.num_actuators()}"
         )
+    _check_finite(x0, u0)
+    u0 = _within_effort_limits(model, u0)  # else Drake can segfault (docs/drake_bug_tvlqr.md)
     options = FiniteHorizonLinearQuadraticRegulatorOptions()
     options.x0 = x0
     options.u0 = u0
