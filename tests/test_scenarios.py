@@ -40,7 +40,7 @@ SLOW_SCENARIOS = {"swingup_10link_tvlqr", "swingup_PAPAP_tvlqr", "swingup_PAPAA_
 #: Catches run in full in the default run: Drake's own Acrobot and cart-pole, the proof that a
 #: user's model file goes end to end (plan, bridge, TVLQR, 10 s held upright).
 FULL_SCENARIOS = SLOW_SCENARIOS | {"drake_acrobot", "drake_cart_pole"}
-PLANNED = ("swingup_", "drake_")
+PLANNED = ("swingup_", "drake_", "replan_")
 
 
 def _with_saved_plan(path: Path, tmp_path: Path) -> Path:
@@ -118,6 +118,19 @@ def _broken(tmp_path, text, name="broken.yaml"):
             "name: x\nexperiment: !SwingupExperiment\n  bridge: {knots: 5}\n",
             "experiment.bridge.knots",
         ),
+        (
+            "name: x\nexperiment: !SwingupExperiment\n  replan: {tube_angle: 0.0}\n",
+            "experiment.replan.tube_angle",
+        ),
+        (
+            "name: x\nexperiment: !SwingupExperiment\n  perturbation: {mass_scale: -1.0}\n",
+            "experiment.perturbation.mass_scale",
+        ),
+        (
+            "name: x\nexperiment: !SwingupExperiment\n  perturbation:\n"
+            "    pushes: [{t: -1.0, dv: 0.5}]\n",
+            "experiment.perturbation.pushes",
+        ),
         ("name: x\nexperiment: !Teleport {}\n", "experiment"),
         ("name: x\nrecord: {publish_period: -1}\n", "record.publish_period"),
         ("name: x\nbogus: 1\n", "bogus"),
@@ -138,6 +151,24 @@ def test_cli_reports_broken_scenario_and_missing_file(tmp_path, capsys):
     assert "experiment.patern" in err and str(p) in err
     assert cli.main(["run", str(tmp_path / "absent.yaml")]) == 2
     assert "no such scenario file" in capsys.readouterr().err
+
+
+def test_cli_run_perturbation_options_are_checked_before_anything_runs(tmp_path, capsys):
+    """--mass-scale and --push are checked like the file's fields (exit 2, nothing written);
+    they apply to swing-up scenarios only."""
+    out = tmp_path / "out"
+    scenario = str(ROOT / "diagrams" / "replan_PAAAA.yaml")
+    assert cli.main(["run", scenario, "--mass-scale", "-1", "--out", str(out)]) == 2
+    assert "--mass-scale must be a positive number" in capsys.readouterr().err
+    assert cli.main(["run", scenario, "--push=-2:0.5", "--out", str(out)]) == 2
+    assert "--push" in capsys.readouterr().err
+    with pytest.raises(SystemExit):  # argparse: not T:DV
+        cli.main(["run", scenario, "--push", "soon"])
+    assert "expected T:DV" in capsys.readouterr().err
+    tip = str(ROOT / "diagrams" / "acrobot_tip.yaml")
+    assert cli.main(["run", tip, "--mass-scale", "1.1", "--out", str(out)]) == 2
+    assert "apply to swing-up scenarios" in capsys.readouterr().err
+    assert not out.exists()
 
 
 def test_wrong_initial_state_length_is_named(tmp_path):

@@ -3,8 +3,9 @@
 tspfl                      # the main job: default swing-up (PAAAA), see `tspfl swingup -h`
 tspfl models               # load every model, print joints/actuators/masses
 tspfl swingup [PATTERN] [--out DIR] [--seed S] [--restarts R] [--config FILE] [--preset P]
-             [--torque-limit NM] [--model FILE] [--start X ...] [--jobs N]
+             [--torque-limit NM] [--model FILE] [--start X ...] [--jobs N] [--polish]
 tspfl run diagrams/NAME.yaml [--meshcat] [--html FILE] [--out DIR] [--duration T]
+          [--mass-scale S] [--push T:DV ...]
 tspfl diagram diagrams/NAME.yaml --out FILE.svg
 tspfl sweep SWEEP.yaml [--scheduler ADDRESS] [--workers N] [--out DIR] [--resume]
 tspfl sweep --report DIR
@@ -74,6 +75,15 @@ def models_table(out=None) -> list[dict]:
     return rows
 
 
+def _push(text: str) -> tuple[float, float]:
+    """``T:DV`` -> (T, DV): argparse's type for ``--push``."""
+    try:
+        t, dv = (float(part) for part in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected T:DV (seconds:rad/s), got {text!r}") from None
+    return t, dv
+
+
 def run_scenario(args) -> int:
     """``tspfl run``: runs a scenario; with ``--meshcat`` live at real time, then waits."""
     meshcat = None
@@ -89,6 +99,8 @@ def run_scenario(args) -> int:
         duration=args.duration,
         realtime=1.0 if args.meshcat else 0.0,
         progress=not args.no_progress,
+        mass_scale=args.mass_scale,
+        pushes=args.push,
     )
     if args.meshcat and sys.stdin.isatty():
         input("The run is published to Meshcat as an animation; press Enter to quit. ")
@@ -197,6 +209,19 @@ def main(argv=None) -> int:
         help="plan from this state: the n joint positions, then the n velocities "
         "(default: hanging at rest)",
     )
+    sw.add_argument(
+        "--polish",
+        action="store_true",
+        help="re-optimize the verified plan with DirectCollocation + SNOPT from the plan itself "
+        "(report.json's polish block, polished_plan.npz if it verifies, overlay in com.png)",
+    )
+    sw.add_argument(
+        "--polish-time-weight",
+        type=float,
+        default=1.0,
+        metavar="W",
+        help="with --polish: the cost is the effort (integral of u^2) + W x the duration",
+    )
     sw.add_argument("--no-progress", action="store_true")
     rn = sub.add_parser("run", help="run a scenario file (diagrams/*.yaml)")
     rn.add_argument("scenario", help="scenario YAML file")
@@ -205,6 +230,21 @@ def main(argv=None) -> int:
     rn.add_argument("--html", default=None, help="save a self-contained HTML recording")
     rn.add_argument("--duration", type=float, default=None, help="override simulated time, s")
     rn.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    rn.add_argument(
+        "--mass-scale",
+        type=float,
+        default=None,
+        metavar="S",
+        help="a swing-up's simulated plant only: every link's mass and inertia times S",
+    )
+    rn.add_argument(
+        "--push",
+        action="append",
+        default=None,
+        type=_push,
+        metavar="T:DV",
+        help="at simulated time T add DV rad/s to every joint velocity (repeatable)",
+    )
     dg = sub.add_parser("diagram", help="render a scenario's Drake diagram (GraphViz SVG)")
     dg.add_argument("scenario", help="scenario YAML file")
     dg.add_argument("--out", required=True, help="SVG file to write")
@@ -248,6 +288,8 @@ def main(argv=None) -> int:
                 torque_limit=args.torque_limit,
                 model=args.model,
                 start=args.start,
+                polish=args.polish,
+                polish_options={"time_weight": args.polish_time_weight},
                 progress=not args.no_progress,
             )
             return 0 if rep["success"] and rep["resim"]["passed"] else 1

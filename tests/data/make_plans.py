@@ -21,7 +21,11 @@ HERE = Path(__file__).resolve().parent
 def scenario_files() -> list[Path]:
     """The swing-up scenarios that plan (no plan_file of their own): the pendula's and those
     of Drake's own models."""
-    return sorted(ROOT.glob("diagrams/swingup_*.yaml")) + sorted(ROOT.glob("diagrams/drake_*.yaml"))
+    return [
+        *sorted(ROOT.glob("diagrams/swingup_*.yaml")),
+        *sorted(ROOT.glob("diagrams/drake_*.yaml")),
+        *sorted(ROOT.glob("diagrams/replan_*.yaml")),
+    ]
 
 
 def plan_scenario(path: Path):

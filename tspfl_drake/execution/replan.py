@@ -7,7 +7,9 @@ plan's and
 
 - replans from the measured state (:func:`~tspfl_drake.planning.swingup.plan_swingup` with
   ``start=x``, the planner's from-any-state entry point) when the error leaves the tube
-  (``tube_angle``, ``tube_distance``), within a wall-time budget per search; a search that finds
+  (``tube_angle``, ``tube_distance``, or a joint ``tube_joint`` away from the plan's: the
+  COM task can stay on track while a link spins in the null space), within a wall-time budget
+  per search; a search that finds
   nothing, runs over its budget or is refused (a state outside the joint limits) is recorded
   and the current plan kept;
 - hands over to the upright LQR when the plan ends inside the LQR's estimated region of
@@ -16,10 +18,10 @@ plan's and
 - replans while balancing if the COM falls more than ``fall_angle`` from upright.
 
 After a failed search it waits ``retry_period`` before the next one. The simulated plant does
-not enforce joint limits, so the measured state may have a joint beyond the planner's limit;
-the search then starts from the state with those positions moved ``limit_margin`` inside the
-limits (the record's ``projected`` says by how much), and the feedback absorbs the
-difference.
+not enforce joint limits, so the measured state may have a joint wound past a full turn or
+beyond the planner's limit: the search starts from the state with every limited revolute angle
+wrapped to [-π, π) (the same configuration) and those still beyond a limit moved ``limit_margin``
+inside it (the record's ``projected`` says by how much; the feedback absorbs it).
 
 The plan is tracked as in ``build_plan_tracking(mode="task")``: TS-PFL on the plan's COM task
 with a task-space PD, the plan's actuated-joint motion as Theorem 2's null-space task. The
@@ -43,7 +45,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from tspfl_drake.control.balance import UprightLqr, wrapped_error
+from tspfl_drake.control.balance import UprightLqr, revolute_positions, wrapped_error
 from tspfl_drake.control.task_space import ComAngleLength
 from tspfl_drake.errors import NoPathFoundError, StartStateError
 from tspfl_drake.planning.config import PlannerConfig
@@ -62,6 +64,9 @@ class ReplanSettings:
     Attributes:
       tube_angle: COM angle error (rad) beyond which it replans.
       tube_distance: COM distance error (m) beyond which it replans.
+      tube_joint: error of any joint angle (rad, wrapped) beyond which it replans; 0 = no
+        joint tube (the default: on the PAAAA push case it replanned from states the planner
+        could not swing up from, where the task tube alone recovered).
       check_period: seconds of simulated time between checks.
       budget_s: wall seconds a search may take; one that takes longer is stopped and counts as
         failed.
@@ -75,6 +80,7 @@ class ReplanSettings:
 
     tube_angle: float = 0.3
     tube_distance: float = 0.1
+    tube_joint: float = 0.0
     check_period: float = 0.05
     budget_s: float = 10.0
     max_replans: int = 20
@@ -85,11 +91,17 @@ class ReplanSettings:
 
     def validate(self) -> ReplanSettings:
         """Returns self; raises ``ValueError`` naming the first field out of range."""
-        positive = ("tube_angle", "tube_distance", "check_period", "budget_s", "balance_cost")
-        for name in (*positive, "retry_period", "limit_margin"):
+        positive = (
+            "tube_angle",
+            "tube_distance",
+            "check_period",
+            "budget_s",
+            "balance_cost",
+        )
+        for name in (*positive, "retry_period", "limit_margin", "tube_joint"):
             value = getattr(self, name)
             if not (is_real_number(value) and math.isfinite(value) and value > 0) and not (
-                name in ("retry_period", "limit_margin") and value == 0
+                name in ("retry_period", "limit_margin", "tube_joint") and value == 0
             ):
                 raise ValueError(f"ReplanSettings.{name} must be a positive number, got {value!r}")
         if not (is_real_number(self.fall_angle) and 0 < self.fall_angle <= math.pi):
@@ -132,6 +144,7 @@ class _Segment:
     q2: object  # of the actuated joints
     q2d: object
     q2dd: object
+    q: object  # every position, for the joint tube
 
     @property
     def duration(self) -> float:
@@ -170,6 +183,7 @@ def _segment(reference: PlanReference, t0: float, actuated: np.ndarray) -> _Segm
         q2=q2,
         q2d=q2.MakeDerivative(1),
         q2dd=q2.MakeDerivative(2),
+        q=reference.joint_trajectory(np.arange(reference.x.shape[1] // 2)),
     )
 
 
@@ -235,6 +249,14 @@ class Replanner(LeafSystem):
         self._task = ComAngleLength(model)
         self._ctx = model.CreateDefaultContext()
         self._n = model.num_positions()
+        # Revolute joints with limits (a pendulum's relative joints): a full turn there is the
+        # same configuration. The unlimited base joint is never wrapped, so that the new plan's
+        # COM angle continues the measured one (the task PD does not wrap it).
+        limited = np.isfinite(model.GetPositionLowerLimits()) | np.isfinite(
+            model.GetPositionUpperLimits()
+        )
+        rev = revolute_positions(model)
+        self._revolute = rev[limited[rev]]
         lo, hi = model.GetPositionLowerLimits(), model.GetPositionUpperLimits()
         m = self._settings.limit_margin
         both = np.isfinite(lo) & np.isfinite(hi)
@@ -313,7 +335,13 @@ class Replanner(LeafSystem):
             state.get_mutable_abstract_state(0).set_value(replace(s, balancing=True, handover_t=t))
             return
         yd = seg.at(t)[0][: self._task.p]
-        if abs(_wrap(y[0] - yd[0])) > cfg.tube_angle or abs(y[1] - yd[1]) > cfg.tube_distance:
+        tau = min(max(t - seg.t0, 0.0), seg.duration)
+        dq = np.abs(_wrap_all(x[: self._n] - seg.q.value(tau).ravel()))
+        if (
+            abs(_wrap(y[0] - yd[0])) > cfg.tube_angle
+            or abs(y[1] - yd[1]) > cfg.tube_distance
+            or (cfg.tube_joint > 0 and float(dq.max()) > cfg.tube_joint)
+        ):
             self._replan(s, state, t, x, "tube")
 
     def _lqr_angles(self):
@@ -342,10 +370,12 @@ class Replanner(LeafSystem):
             if time.perf_counter() - t_wall > budget:
                 raise _OverBudget(f"over the {budget:g} s budget at depth {depth}")
 
-        q = np.clip(x[: self._n], self._lo, self._hi)
-        moved = float(np.max(np.abs(q - x[: self._n]), initial=0.0))
-        if moved > 0:
-            x = np.concatenate([q, x[self._n :]])
+        q = x[: self._n].copy()
+        rev = q[self._revolute]
+        q[self._revolute] = np.where(np.abs(rev) > math.pi, _wrap_all(rev), rev)
+        clipped = np.clip(q, self._lo, self._hi)
+        moved = float(np.max(np.abs(clipped - q), initial=0.0))
+        x = np.concatenate([clipped, x[self._n :]])
         try:
             result = plan_swingup(self._model, cfg, start=x, progress=over_budget)
             plan = plan_from_search(self._model, result, meta=self._meta(cfg, result, x))
@@ -396,6 +426,10 @@ def planner_of(plan: Plan) -> PlannerConfig:
 
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def _wrap_all(a: np.ndarray) -> np.ndarray:
+    return (np.asarray(a, dtype=float) + math.pi) % (2 * math.pi) - math.pi
 
 
 class FlagSwitch(LeafSystem):

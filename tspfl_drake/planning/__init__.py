@@ -1,13 +1,22 @@
 """Planning in the task space: settings, Algorithms 1 and 2 over any
 :class:`~tspfl_drake.planning.problem.PlanningProblem`, the pendulum swing-up problem, the
 batched dynamics kernel and its rollouts, the Plan record with Drake's re-simulation, the plan as
-a reference to track, and the DirectCollocation finish into the upright equilibrium.
+a reference to track, the DirectCollocation finish into the upright equilibrium, and the
+polish of a whole plan by DirectCollocation from the plan itself.
 Imports ``control`` and ``robots`` below it.
 """
 
 from tspfl_drake.planning.bridge import BridgeInfeasibleError, UprightBridge, bridge_to_upright
 from tspfl_drake.planning.config import MAX_SEED, PRESETS, PlannerConfig, SearchConfig, SwingupGoal
 from tspfl_drake.planning.plan import FORMAT_VERSION, Plan, plan_from_search
+from tspfl_drake.planning.polish import (
+    PlanCost,
+    PolishResult,
+    polish_plan,
+    polish_reference,
+    polish_tvlqr,
+)
+from tspfl_drake.planning.polish_check import PieceCheck, verify_pieces
 from tspfl_drake.planning.problem import PlanningProblem, SearchResult
 from tspfl_drake.planning.reference import PlanReference, plan_reference
 from tspfl_drake.planning.resim import (
@@ -31,10 +40,13 @@ __all__ = [
     "ChainProblem",
     "KernelRollout",
     "Plan",
+    "PieceCheck",
+    "PlanCost",
     "PlanReference",
     "PlannerConfig",
     "PlanningProblem",
     "PlantRollout",
+    "PolishResult",
     "Resimulation",
     "RolloutModel",
     "SearchConfig",
@@ -49,8 +61,12 @@ __all__ = [
     "plan_reference",
     "plan_swingup",
     "plan_swingup_with_restarts",
+    "polish_plan",
+    "polish_reference",
+    "polish_tvlqr",
     "resimulate",
     "verify",
+    "verify_pieces",
     "VERIFY_ACCURACIES",
     "Verification",
     "swingup_meta",

@@ -1,5 +1,5 @@
 """Assembling a scenario's diagram: task tracking, a swing-up (planned or loaded, optionally
-bridged to upright) or LittleDog's rear-up; each with the function that runs it."""
+polished or bridged to upright) or LittleDog's rear-up; each with the function that runs it."""
 
 import dataclasses
 import math
@@ -16,10 +16,17 @@ from tspfl_drake import rear_up
 from tspfl_drake.control import task_space
 from tspfl_drake.errors import NoPathFoundError, ScenarioError, StartStateError
 from tspfl_drake.execution.catch import bridged_tvlqr
-from tspfl_drake.execution.plan_tracking import build_plan_tracking, simulate_plan_tracking
+from tspfl_drake.execution.plan_tracking import (
+    StateNoise,
+    build_plan_tracking,
+    simulate_plan_tracking,
+)
+from tspfl_drake.execution.replan import ReplanSettings
+from tspfl_drake.execution.robustness import scaled_masses
 from tspfl_drake.execution.task_tracking import SinusoidSetpoint, build_task_tracking
 from tspfl_drake.planning.config import PlannerConfig
 from tspfl_drake.planning.plan import Plan, check_model_file, plan_from_search
+from tspfl_drake.planning.polish import polish_plan, polish_reference, polish_tvlqr
 from tspfl_drake.planning.restarts import plan_swingup_with_restarts
 from tspfl_drake.planning.swingup import check_start, swingup_meta
 from tspfl_drake.robots.chain import read_planar_chain
@@ -194,7 +201,19 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
     plan, plan_info = plan_for(e, path, stream)
     model = plan.make_plant()  # the bridge keeps the plan's meta, so also the bridged plan's
     planned = plan  # what plan.npz keeps: replayable by this scenario with plan_file
-    design, bridge_info = None, None
+    design, bridge_info, polish_info, reference = None, None, None, None
+    if e.polish.enabled:
+        if stream:
+            print("polishing the plan (DirectCollocation + SNOPT from the plan) ...", file=stream)
+        polished = polish_plan(model, plan, **e.polish.options())
+        polish_info = polished.report()
+        if polished.polished:
+            plan = polished.plan
+            design = polish_tvlqr(model, polished)
+            reference = polish_reference(model, polished)
+            polish_info["tvlqr_design_s"] = design.wall_s
+        elif stream:
+            print(f"polish: {polished.reason}", file=stream)
     if e.finish == "bridge":
         if stream:
             print("re-optimizing the plan's tail into the upright equilibrium ...", file=stream)
@@ -217,6 +236,16 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
             tvlqr_design_s=design.wall_s,
             attempts=br.attempts,
         )
+    pt = e.perturbation
+    source = plan.model_source()
+    simulated = None
+    if pt.mass_scale != 1:
+        if isinstance(source, ModelFile):
+            raise ScenarioError(
+                f"{path}: field 'experiment.perturbation.mass_scale' scales a pendulum's links, "
+                f"but the plan is for the model file {source.file}"
+            )
+        simulated = scaled_masses(source, pt.mass_scale)
     systems = build_plan_tracking(
         plan=plan,
         mode=e.mode,
@@ -224,12 +253,16 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
         kd=e.kd or None,
         balance=e.balance,
         tvlqr=design,
+        reference=reference,
         meshcat=meshcat,
         publish_period=sc.record.publish_period,
+        simulated_spec=simulated,
+        noise=StateNoise() if pt.noise else None,
+        replan=ReplanSettings(**dataclasses.asdict(e.replan)),
     )
+    pushes = [(p.t, p.dv) for p in pt.pushes]
     limits = [float(x) for x in model.GetEffortUpperLimits()]
     lqr = systems.balance
-    source = plan.model_source()
     report = dict(
         pattern=e.pattern,
         model=source.file if isinstance(source, ModelFile) else None,
@@ -237,6 +270,8 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
         mode=e.mode,
         plan=dict(duration_s=plan.duration, depth=len(plan.u), **plan_info),
         bridge=bridge_info,
+        polish=polish_info,
+        perturbation=dict(mass_scale=pt.mass_scale, noise=pt.noise, pushes=pushes),
         balance=None
         if lqr is None
         else dict(
@@ -247,7 +282,7 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
     )
 
     def run(duration, on_simulator=None):
-        r = simulate_plan_tracking(systems, duration, on_simulator=on_simulator)
+        r = simulate_plan_tracking(systems, duration, on_simulator=on_simulator, pushes=pushes)
         out = dict(report)
         out.update(duration_s=float(duration), plan_completed=bool(duration >= plan.duration))
         out.update(r.summary(limits, plan.duration))

@@ -17,8 +17,10 @@ import yaml
 from pydrake.common.yaml import yaml_load, yaml_load_typed
 
 from tspfl_drake.errors import ScenarioError, TspflError
-from tspfl_drake.execution.plan_tracking import MODES
+from tspfl_drake.execution.plan_tracking import MODES, check_pushes
+from tspfl_drake.execution.replan import ReplanSettings
 from tspfl_drake.planning.config import PRESETS
+from tspfl_drake.planning.polish import check_polish_options
 from tspfl_drake.planning.swingup import check_start
 from tspfl_drake.rear_up.step_config import STEP_HEIGHT_RANGE
 from tspfl_drake.robots.actuation import joint_pattern
@@ -282,6 +284,22 @@ def _validate(sc: Scenario, path: Path) -> None:
             bad("experiment.bridge.samples", f"must be at least 3, got {bs.samples}")
         if not 0 < bs.torque_fraction <= 1:
             bad("experiment.bridge.torque_fraction", f"must be in (0, 1], got {bs.torque_fraction}")
+        if e.polish.enabled:
+            if e.mode != "tvlqr":
+                bad("experiment.polish", f"needs mode: tvlqr, got mode: {e.mode}")
+            if e.finish != "none":
+                bad("experiment.polish", "ends upright at rest already: needs finish: none")
+        try:
+            check_polish_options(e.polish.options())
+        except ValueError as err:
+            name = str(err).split(" ", 1)[0]
+            bad(f"experiment.polish.{name}", str(err).split(" ", 1)[1])
+        try:
+            ReplanSettings(**dataclasses.asdict(e.replan)).validate()
+        except (TypeError, ValueError) as err:
+            name = str(err).split(" ", 1)[0].rsplit(".", 1)[-1]
+            bad(f"experiment.replan.{name}", str(err))
+        check_perturbation(e, bad)
         if not e.torque_limit >= 0:  # also rejects NaN
             bad(
                 "experiment.torque_limit",
@@ -332,3 +350,21 @@ def load_planner_config(path, defaults):
         return cfg.validate()
     except ValueError as e:
         raise ScenarioError(f"{path}: {e}") from None
+
+
+def check_perturbation(e, bad) -> None:
+    """A swing-up's ``perturbation`` block (``bad(field, message)`` reports a problem)."""
+    pt = e.perturbation
+    scale = pt.mass_scale
+    if not (isinstance(scale, int | float) and math.isfinite(scale) and scale > 0):
+        bad("experiment.perturbation.mass_scale", f"must be a positive number, got {scale!r}")
+    elif scale != 1 and e.model.file:
+        bad(
+            "experiment.perturbation.mass_scale",
+            "scales a pendulum's links; a model file's plant cannot be scaled (use 1, or a "
+            "modified copy of the file)",
+        )
+    try:
+        check_pushes([(p.t, p.dv) for p in pt.pushes])
+    except ValueError as err:
+        bad("experiment.perturbation.pushes", str(err))

@@ -1,5 +1,6 @@
 """Running a scenario (``tspfl run``) and drawing its diagram (``tspfl diagram``)."""
 
+import dataclasses
 import math
 import shutil
 import subprocess
@@ -22,9 +23,9 @@ from tspfl_drake.files import (
     write_json,
 )
 from tspfl_drake.scenarios.builders import build
-from tspfl_drake.scenarios.checks import check_log_fits, load
+from tspfl_drake.scenarios.checks import check_log_fits, check_perturbation, load
 from tspfl_drake.scenarios.plots import plot
-from tspfl_drake.scenarios.schema import LittleDogRearUpExperiment
+from tspfl_drake.scenarios.schema import LittleDogRearUpExperiment, Push, SwingupExperiment
 from tspfl_drake.values import is_real_number
 
 
@@ -38,6 +39,8 @@ def run(
     realtime: float = 0.0,
     progress: bool = True,
     stream=None,
+    mass_scale=None,
+    pushes=None,
 ) -> dict:
     """Runs the scenario file ``path``; writes DIR/report.json, DIR/log.npz (+ figure, HTML).
 
@@ -49,6 +52,8 @@ def run(
       duration: override the simulated time (smoke tests).
       realtime: Simulator target real-time rate (0 = as fast as possible).
       progress: show the simulated time against the duration while it runs (stderr).
+      mass_scale, pushes: override a swing-up's ``perturbation`` (the simulated plant's link
+        masses; ``(t, dv)`` velocity jumps), e.g. from ``tspfl run --mass-scale --push``.
     Returns the report dict.
     Raises:
       ScenarioError: a bad scenario file or override, or a duration whose log cannot fit in
@@ -57,6 +62,8 @@ def run(
     stream = sys.stdout if stream is None else stream
     path = Path(path)
     sc = load(path)
+    if mass_scale is not None or pushes is not None:
+        sc = _perturbed(sc, path, mass_scale, pushes)
     if duration is not None and not (
         is_real_number(duration) and math.isfinite(duration) and duration > 0
     ):
@@ -196,3 +203,26 @@ def _positions(sc) -> int:
     if isinstance(model, str):  # a task-tracking experiment's model: acrobot or a pattern
         return 2 if model == "acrobot" else len(model)
     return len(getattr(e, "pattern", "") or "")  # a swing-up's (its checks resolved it)
+
+
+def _perturbed(sc, path: Path, mass_scale, pushes):
+    """``sc`` with its swing-up's perturbation overridden (checked as the file's would be)."""
+    e = sc.experiment
+    if not isinstance(e, SwingupExperiment):
+        raise ScenarioError(
+            f"{path}: --mass-scale and --push apply to swing-up scenarios, not to "
+            f"{type(e).__name__}"
+        )
+    pt = e.perturbation
+    if mass_scale is not None:
+        pt = dataclasses.replace(pt, mass_scale=mass_scale)
+    if pushes is not None:
+        pt = dataclasses.replace(pt, pushes=[Push(t=t, dv=dv) for t, dv in pushes])
+    e = dataclasses.replace(e, perturbation=pt)
+    problems = []
+    check_perturbation(e, lambda field, msg: problems.append(f"{field} {msg}"))
+    if problems:
+        text = "; ".join(problems)
+        text = text.replace("experiment.perturbation.mass_scale", "--mass-scale")
+        raise ScenarioError(f"{path}: " + text.replace("experiment.perturbation.pushes", "--push"))
+    return dataclasses.replace(sc, experiment=e)

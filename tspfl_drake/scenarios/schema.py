@@ -63,6 +63,84 @@ class BridgeSettings:
 
 
 @dataclass
+class PolishSettings:
+    """The ``polish:`` block: re-optimize the whole plan with DirectCollocation + SNOPT from the
+    plan itself (:func:`tspfl_drake.planning.polish.polish_plan`, whose defaults these are),
+    then track the polished plan with the time-varying LQR along the collocation (needs
+    ``mode: tvlqr``). If the polish fails or does not verify, the search plan is tracked and
+    the report's ``polish`` block says why.
+
+    Attributes:
+      enabled: polish the plan.
+      time_weight: weight of the duration T in the cost ∫ u'u dt + time_weight · T.
+      knot_spacing: the stages' knot intervals, s, coarse to fine.
+      finish: ``feasible`` (the last stage only restores feasibility) or ``optimal``.
+      torque_fraction: the torques stay within this fraction of the effort limits.
+      joint_margin: the knots keep this much (rad) inside the joint limits.
+      defect_tol: the interval-by-interval verification's tolerance, rad.
+      major_iterations_limit: SNOPT's major iterations limit per stage.
+    """
+
+    enabled: bool = False
+    time_weight: float = 1.0
+    knot_spacing: list[float] = field(default_factory=lambda: [0.45, 0.1])
+    finish: str = "feasible"
+    torque_fraction: float = 1.0
+    joint_margin: float = 0.05
+    defect_tol: float = 0.05
+    major_iterations_limit: int = 1000
+
+    def options(self) -> dict:
+        """The keyword arguments of ``polish_plan``."""
+        out = {k: v for k, v in self.__dict__.items() if k != "enabled"}
+        out["knot_spacing"] = tuple(out["knot_spacing"])
+        return out
+
+
+@dataclass
+class ReplanBlock:
+    """The ``replan:`` block of ``mode: replan``: when the Replanner replans and hands over
+    (the fields of :class:`tspfl_drake.execution.replan.ReplanSettings`, whose defaults these
+    are; docs/execution.md)."""
+
+    tube_angle: float = 0.3
+    tube_distance: float = 0.1
+    tube_joint: float = 0.0
+    check_period: float = 0.05
+    budget_s: float = 10.0
+    max_replans: int = 20
+    balance_cost: float = 12.0
+    fall_angle: float = 0.5
+    retry_period: float = 0.25
+    limit_margin: float = 0.05
+
+
+@dataclass
+class Push:
+    """At simulated time ``t`` (s) every joint velocity of the simulated plant jumps by ``dv``
+    (rad/s)."""
+
+    t: float = 0.0
+    dv: float = 0.0
+
+
+@dataclass
+class Perturbation:
+    """What the simulated plant meets and the controllers' model does not.
+
+    Attributes:
+      mass_scale: every link's mass and rotational inertia times this (a pendulum's; a model
+        file's plant is not scaled, 1 only).
+      noise: Gaussian noise on the measured state (σ_q 1e-3 rad, σ_v 1e-2 rad/s at 200 Hz).
+      pushes: velocity jumps (:class:`Push`).
+    """
+
+    mass_scale: float = 1.0
+    noise: bool = False
+    pushes: list[Push] = field(default_factory=list)
+
+
+@dataclass
 class ModelFileSettings:
     """A user's planar chain for the swing-up (:class:`~tspfl_drake.robots.model_file.
     ModelFile`).
@@ -97,8 +175,9 @@ class SwingupExperiment:
       seed, restarts: the first seed and how many next seeds to try.
       start: the state [q, v] to plan from (empty = hanging at rest).
       mode: ``task`` (TS-PFL + task PD + the plan's posture in the null space), ``joint``
-        (PD on the actuated joints + feedforward), ``open_loop`` or ``tvlqr`` (time-varying
-        LQR along the plan, Drake's FiniteHorizonLinearQuadraticRegulator).
+        (PD on the actuated joints + feedforward), ``open_loop``, ``tvlqr`` (time-varying
+        LQR along the plan, Drake's FiniteHorizonLinearQuadraticRegulator) or ``replan``
+        (``task`` fed by a Replanner that replans from the measured state, then the LQR).
       kp, kd: PD gains (empty = the mode's defaults, see diagrams.build_plan_tracking).
       balance: switch to the upright LQR when the plan ends.
       hold: simulated time after the plan ends, s.
@@ -106,6 +185,11 @@ class SwingupExperiment:
         at rest (DirectCollocation, :mod:`tspfl_drake.bridge`) and track plan + tail with the
         time-varying LQR (needs ``mode: tvlqr``), so the upright LQR can take over there.
       bridge: the bridge's settings (:class:`BridgeSettings`).
+      polish: re-optimize the whole plan first (:class:`PolishSettings`; needs ``mode:
+        tvlqr`` and ``finish: none``, the polished plan already ends upright at rest).
+      replan: ``mode: replan``'s settings (:class:`ReplanBlock`).
+      perturbation: mass error, noise and pushes on the simulated plant (:class:`Perturbation`;
+        ``tspfl run --mass-scale S --push T:DV`` override it).
     """
 
     pattern: str = ""
@@ -124,6 +208,9 @@ class SwingupExperiment:
     hold: float = 3.0
     finish: str = "none"
     bridge: BridgeSettings = field(default_factory=BridgeSettings)
+    polish: PolishSettings = field(default_factory=PolishSettings)
+    replan: ReplanBlock = field(default_factory=ReplanBlock)
+    perturbation: Perturbation = field(default_factory=Perturbation)
 
 
 @dataclass

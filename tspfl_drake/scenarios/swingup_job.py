@@ -35,6 +35,7 @@ from tspfl_drake.files import (
 )
 from tspfl_drake.planning.config import MAX_SEED, PlannerConfig
 from tspfl_drake.planning.plan import plan_from_search
+from tspfl_drake.planning.polish import check_polish_options, polish_plan
 from tspfl_drake.planning.resim import pendulum_polar, verify
 from tspfl_drake.planning.restarts import check_restarts, plan_swingup_with_restarts
 from tspfl_drake.planning.strategy import DEFAULT_ATTEMPTS, default_preset
@@ -49,6 +50,10 @@ from tspfl_drake.values import is_int_like, is_real_number
 
 #: What a successful run writes, in the order it is moved into the output folder.
 OUTPUTS = ("plan.npz", "com.png", "report.json")
+
+#: With ``polish=True``, the polished plan (written before report.json only if it verified;
+#: report.json's ``polish.plan_file`` names it, or is null).
+POLISHED = "polished_plan.npz"
 
 
 def check_seed(seed, what: str = "seed") -> int:
@@ -80,6 +85,8 @@ def swingup(
     torque_limit=None,
     model=None,
     start=None,
+    polish=False,
+    polish_options=None,
     progress=True,
     stream=None,
 ) -> dict:
@@ -103,6 +110,12 @@ def swingup(
         instead of a pendulum (its pattern is read from the file; a given ``pattern`` must
         match it); the file must give effort limits unless ``torque_limit`` does.
       start: the state [q, v] to plan from (default: hanging at rest).
+      polish: re-optimize the verified plan with DirectCollocation + SNOPT from the plan itself
+        (:func:`~tspfl_drake.planning.polish.polish_plan`); ``report["polish"]`` holds its
+        figures, ``polished_plan.npz`` the polished plan if it verified, and com.png overlays
+        its COM path on the search plan's. plan.npz stays the search plan.
+      polish_options: keyword arguments of ``polish_plan`` (e.g. ``time_weight``), checked
+        before the search.
       progress: show a progress bar per seed (stderr).
       stream: where the summary lines go (default: the current ``sys.stdout``).
     Returns:
@@ -149,9 +162,14 @@ def swingup(
         require_actuators(plant, "the swing-up planner")
     if start is not None:
         start = check_start(plant, start)
+    if not isinstance(polish, bool):
+        raise ValueError(f"--polish must be true or false, got {polish!r}")
+    polish_options = check_polish_options(polish_options) if polish else None
     stem = cfg.pattern if source is None else source.name
     out = check_output_dir(out if out is not None else f"out/swingup_{stem}")
-    for name in OUTPUTS:  # a folder or device in the way is refused before minutes of search
+    for name in (
+        (*OUTPUTS, POLISHED) if polish else OUTPUTS
+    ):  # a folder or device in the way is refused before minutes of search
         require_replaceable(out / name)
     t0 = time.perf_counter()
     compiled = _compile(stream)
@@ -211,6 +229,7 @@ def swingup(
             max_abs_torque=None,
             final_com_angle_error=None,
             resim=None,
+            **({"polish": None} if polish else {}),
         )
         print(
             f"no plan found for {cfg.pattern} (seeds {tried}); nothing was written to {out}",
@@ -233,13 +252,26 @@ def swingup(
         final_com_distance=float(y_plan[-1, 1]),
         resim=verdict.summary(),
     )
+    polished = None
+    if polish:
+        print(f"polishing the seed {cfg.seed} plan (DirectCollocation + SNOPT) ...", file=stream)
+        polished = polish_plan(plant, plan, **polish_options)
+        report["polish"] = dict(
+            polished.report(), plan_file=POLISHED if polished.polished else None
+        )
+        report["wall_s"] = time.perf_counter() - t0
+    names = [*OUTPUTS[:-1], POLISHED, OUTPUTS[-1]] if polished and polished.polished else OUTPUTS
     output_dir(out)
     with tempfile.TemporaryDirectory(dir=out, prefix=".staging-") as tmp:
         stage = Path(tmp)
         plan.save(stage / "plan.npz")
-        _plot(plant, plan, rs, cfg, stage / "com.png", y_plan)
+        extra = []
+        if polished is not None and polished.polished:
+            polished.plan.save(stage / POLISHED)
+            extra = [(f"{cfg.pattern} polished", *_sampled_com(plant, polished))]
+        _plot(plant, plan, rs, cfg, stage / "com.png", y_plan, extra)
         write_json(stage / "report.json", report)
-        written = publish(stage, out, list(OUTPUTS))
+        written = publish(stage, out, list(names))
     print(
         f"{stem}: plan found (seed {cfg.seed}, depth {len(plan.u)}, "
         f"{plan.duration:.2f} s of motion, {report['nodes_simulated']} nodes, "
@@ -249,6 +281,18 @@ def swingup(
         f"{rs.final_com_angle_error:.3f} rad, max |tau| {rs.max_abs_torque:.3f} N m)",
         file=stream,
     )
+    if polished is not None:
+        p = report["polish"]
+        print(
+            f"polish: {p['status']} in {p['wall_s']:.2f} s (SNOPT {p['snopt_status'] or '-'})"
+            + (
+                f": {p['duration_s']:.2f} s of motion, effort {p['effort']:.3f} (search "
+                f"{p['search']['effort']:.3f}), max |tau| {p['max_abs_torque']:.3f} N m"
+                if polished.polished
+                else f"; {p['reason']}"
+            ),
+            file=stream,
+        )
     print("wrote " + ", ".join(str(w) for w in written), file=stream)
     return report
 
@@ -323,12 +367,24 @@ def com_polar(plant, X) -> np.ndarray:
     return y
 
 
-def _plot(plant, plan, rs, cfg, path: Path, y_plan) -> Path:
-    """COM angle and length over time, planned vs Drake's re-simulation (like Fig. 4)."""
+def _sampled_com(plant, polished, per_knot: int = 10):
+    """(t, COM polar) of a polished plan along the collocation's state trajectory, sampled
+    ``per_knot`` times per knot interval."""
+    h = polished.plan.t
+    t = np.unique(np.concatenate([np.linspace(a, b, per_knot + 1) for a, b in zip(h, h[1:])]))
+    y = com_polar(plant, np.array([polished.x.value(float(tk)).ravel() for tk in t]))
+    y[:, 0] = np.unwrap(y[:, 0])  # continuous through a pass of the COM near the pivot
+    return t, y
+
+
+def _plot(plant, plan, rs, cfg, path: Path, y_plan, extra=()) -> Path:
+    """COM angle and length over time, planned vs Drake's re-simulation (like Fig. 4), and
+    ``extra`` curves (label, t, y), e.g. the polished plan's."""
     return plot_com(
         [
             (f"{cfg.pattern} planned", plan.t, y_plan),
             (f"{cfg.pattern} Drake re-simulation", rs.t, com_polar(plant, rs.x)),
+            *extra,
         ],
         path,
         title=f"{cfg.pattern} swing-up (seed {cfg.seed})",

@@ -1,0 +1,214 @@
+"""Polishing a search plan with DirectCollocation + SNOPT from the plan itself: never worse in
+the cost it minimizes, verified interval by interval in Drake's Simulator, a fallback to the
+search plan when the optimizer fails, and a polished plan held upright closed loop."""
+
+import json
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from tspfl_drake import scenarios
+from tspfl_drake.errors import ScenarioError
+from tspfl_drake.execution import build_plan_tracking, simulate_plan_tracking
+from tspfl_drake.planning import (
+    PlanCost,
+    polish_plan,
+    polish_reference,
+    polish_tvlqr,
+    resimulate,
+    verify_pieces,
+)
+from tspfl_drake.planning.polish_check import _interval
+from tspfl_drake.scenarios.swingup_job import swingup
+
+
+@pytest.fixture(scope="module")
+def paaaa(saved_plan):
+    """The tuned PAAAA search plan of diagrams/swingup_PAAAA.yaml (saved) and its plant."""
+    plan = saved_plan("swingup_PAAAA")
+    return plan.make_plant(), plan
+
+
+@pytest.fixture(scope="module")
+def polished(paaaa):
+    model, plan = paaaa
+    return polish_plan(model, plan)
+
+
+def effort_and_cost(plan, time_weight):
+    """∫ u'u dt for torques held on [t_u[i], t_u[i+1]), and J = effort + w T, from scratch."""
+    effort = sum(
+        (plan.t_u[i + 1] - plan.t_u[i]) * float(plan.u[i] @ plan.u[i]) for i in range(len(plan.u))
+    )
+    return effort, effort + time_weight * (plan.t_u[-1] - plan.t_u[0])
+
+
+def test_polished_plan_is_cheaper_in_its_own_cost(paaaa, polished):
+    model, plan = paaaa
+    assert polished.status == "polished", polished.reason
+    w = polished.time_weight
+    e_search, j_search = effort_and_cost(plan, w)
+    e_pol, j_pol = effort_and_cost(polished.plan, w)
+    assert polished.search.cost == pytest.approx(j_search, rel=1e-12)
+    assert polished.candidate.cost == pytest.approx(j_pol, rel=1e-12)
+    assert j_pol < j_search
+    # Within the same limits as the search: the effort limit of every actuator.
+    limit = model.GetEffortUpperLimits()
+    assert np.all(np.abs(polished.plan.u) <= limit + 1e-9)
+    assert polished.candidate.max_abs_torque == pytest.approx(np.max(np.abs(polished.plan.u)))
+    assert polished.snopt_status == "kSolutionFound"
+
+
+def test_polished_plan_goes_from_the_start_to_upright_at_rest(paaaa, polished):
+    _, plan = paaaa
+    x = polished.plan.x
+    assert np.array_equal(x[0], plan.x[0])
+    assert math.cos(x[-1, 0]) == pytest.approx(-1.0, abs=1e-9)  # base joint at π + 2πk
+    assert np.allclose(x[-1, 1:], 0.0, atol=1e-9)  # straight and at rest
+    assert polished.x.end_time() == pytest.approx(polished.plan.duration)
+
+
+def test_polished_plan_verifies_interval_by_interval(paaaa, polished):
+    """Every knot interval, replayed from its knot state in Drake's Simulator under the held
+    torques, ends near the next knot; the open-loop replay from the start, by contrast, is
+    reported but not required (the upright end is unstable)."""
+    model, _ = paaaa
+    check = polished.check
+    assert check.passed and polished.verified, check.why()
+    assert check.max_defect <= check.defect_tol and check.joint_limits_ok and check.goal_reached
+    assert check.open_loop_max_deviation is not None
+    # Re-check one interval independently: the worst one ends within the tolerance.
+    k = check.worst_interval
+    rs = resimulate(model, _interval(polished.plan, k))
+    nq = model.num_positions()
+    gap = np.max(np.abs(rs.x[-1][:nq] - polished.plan.x[k + 1][:nq]))
+    assert gap == pytest.approx(check.max_defect, abs=1e-6)
+    # The same verification with a tolerance below the defect rejects the plan, naming why.
+    strict = verify_pieces(model, polished.plan, defect_tol=0.5 * check.max_defect, open_loop=False)
+    assert not strict.passed and f"interval {k}" in strict.why()
+
+
+def test_report_block_is_json_with_the_issue_fields(polished):
+    block = json.loads(json.dumps(polished.report()))
+    for key in ("duration_s", "effort", "max_abs_torque", "snopt_status", "wall_s"):
+        assert block[key] is not None, key
+    assert block["kept"] == "polished" and block["verified"] is True
+    assert block["effort"] == pytest.approx(polished.candidate.effort)
+    assert block["search"]["effort"] > block["effort"]
+    assert polished.plan.meta["polish"]["cost"]["cost"] == pytest.approx(polished.candidate.cost)
+
+
+def test_optimizer_failure_keeps_the_search_plan(paaaa):
+    model, plan = paaaa
+    result = polish_plan(model, plan, major_iterations_limit=1)
+    assert result.status == "solver_failed" and not result.polished
+    assert result.plan is plan  # unchanged
+    assert "SNOPT ended with" in result.reason and "search plan is kept" in result.reason
+    assert result.snopt_status not in ("", "kSolutionFound")
+    assert result.report()["kept"] == "search" and result.report()["effort"] is None
+    with pytest.raises(ValueError, match="no polished plan"):
+        polish_tvlqr(model, result)
+
+
+@pytest.mark.parametrize(
+    "argument, value",
+    [
+        ("time_weight", -1.0),
+        ("time_weight", math.nan),
+        ("knot_spacing", ()),
+        ("knot_spacing", (0.3, -0.1)),
+        ("finish", "best"),
+        ("duration", (3.0, 1.0)),
+        ("torque_fraction", 1.5),
+        ("joint_margin", -0.1),
+        ("tail_s", 0.0),
+        ("zoh", 0),
+        ("defect_tol", 0.0),
+        ("major_iterations_limit", 0),
+    ],
+)
+def test_bad_arguments_are_named(paaaa, argument, value):
+    model, plan = paaaa
+    with pytest.raises(ValueError, match=argument):
+        polish_plan(model, plan, **{argument: value})
+
+
+def test_plan_cost_of_held_torques():
+    """The effort of held torques is exact: 2 N m for 0.5 s, then -1 N m for 1.5 s."""
+    plan = type("P", (), {})()
+    plan.t_u, plan.u, plan.duration = np.array([0.0, 0.5, 2.0]), np.array([[2.0], [-1.0]]), 2.0
+    c = PlanCost.of(plan, time_weight=0.5)
+    assert c.effort == pytest.approx(4 * 0.5 + 1 * 1.5) and c.cost == pytest.approx(3.5 + 1.0)
+    assert c.max_abs_torque == 2.0
+
+
+@pytest.mark.parametrize("mass_scale", [1.0, pytest.param(1.05, marks=pytest.mark.slow)])
+def test_polished_plan_tracked_by_tvlqr_holds_upright(paaaa, polished, mass_scale):
+    """The time-varying LQR along the collocation, then the upright LQR, holds the polished
+    plan's end upright (also with every link 5 % heavier, slow)."""
+    model, _ = paaaa
+    plan = polished.plan
+    spec = plan.pendulum_spec()
+    heavier = replace(spec, masses=tuple(mass_scale * m for m in spec.masses))
+    systems = build_plan_tracking(
+        plan=plan,
+        mode="tvlqr",
+        tvlqr=polish_tvlqr(model, polished),
+        reference=polish_reference(model, polished),
+        balance=True,
+        simulated_spec=heavier,
+    )
+    hold = 3.0
+    run = simulate_plan_tracking(systems, plan.duration + hold)
+    summary = run.summary(model.GetEffortUpperLimits(), plan.duration)
+    assert summary["upright_hold_s"] >= hold - 0.02
+    assert summary["final_com_angle_error"] < 0.01
+    assert summary["max_demand_ratio"] <= 1.0  # never asked for more than the actuators have
+
+
+@pytest.mark.parametrize(
+    "block, field",
+    [
+        ("  mode: task\n  polish: {enabled: true}\n", "experiment.polish"),
+        (
+            "  mode: tvlqr\n  finish: bridge\n  polish: {enabled: true}\n",
+            "experiment.polish",
+        ),
+        ("  polish: {defect_tol: 0.0}\n", "experiment.polish.defect_tol"),
+        ("  polish: {knot_spacing: []}\n", "experiment.polish.knot_spacing"),
+        ("  polish: {finish: best}\n", "experiment.polish.finish"),
+        ("  polish: {knots: 5}\n", "experiment.polish.knots"),
+    ],
+)
+def test_bad_polish_block_names_its_field(tmp_path, block, field):
+    path = tmp_path / "broken.yaml"
+    path.write_text(f"name: x\nexperiment: !SwingupExperiment\n{block}")
+    with pytest.raises(ScenarioError) as err:
+        scenarios.load(path)
+    assert f"'{field}'" in str(err.value) or field in str(err.value)
+
+
+def test_swingup_job_refuses_bad_polish_options_before_searching(tmp_path):
+    with pytest.raises(ValueError, match="time_weight"):
+        swingup("PAAAA", out=tmp_path / "out", polish=True, polish_options={"time_weight": -1})
+    with pytest.raises(ValueError, match="unknown polish option"):
+        swingup("PAAAA", out=tmp_path / "out", polish=True, polish_options={"weight": 1})
+    assert not (tmp_path / "out").exists()  # nothing was searched or written
+
+
+@pytest.mark.slow
+def test_papap_polish_is_never_worse_than_its_search_plan(saved_plan):
+    """Three passive joints: whatever SNOPT finds from the search plan, the plan returned is
+    never worse than the search plan in J, and one that is not better is not returned."""
+    plan = saved_plan("swingup_PAPAP")
+    model = plan.make_plant()
+    result = polish_plan(model, plan, open_loop=False)
+    w = result.time_weight
+    assert effort_and_cost(result.plan, w)[1] <= effort_and_cost(plan, w)[1] + 1e-12
+    if result.candidate is not None and result.candidate.cost >= result.search.cost:
+        assert result.status == "not_better" and result.plan is plan
+        assert "is not below the search plan's" in result.reason
+    if result.polished:
+        assert result.check.passed
