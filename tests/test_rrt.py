@@ -37,6 +37,7 @@ def found(plant):
     return cfg, plan_swingup(plant, cfg)
 
 
+@pytest.mark.slow  # an RRT search (~17 s) and its repeat on 1 and 2 threads
 def test_same_seed_same_plan_on_any_thread_count(plant, found):
     cfg, first = found
     threads = numba.get_num_threads()
@@ -51,6 +52,7 @@ def test_same_seed_same_plan_on_any_thread_count(plant, found):
     assert same == {k: v for k, v in again.stats.items() if k != "wall_s"}
 
 
+@pytest.mark.slow  # shares the search above
 def test_a_found_plan_passes_drakes_resimulation_within_the_limits(plant, found):
     cfg, res = found
     limits = np.asarray(plant.GetEffortUpperLimits())
