@@ -232,19 +232,20 @@ def solve_dc(setting: dict) -> dict:
     return out
 
 
-def _dc_child(conn, setting: dict) -> None:
+def _child(conn, solve, setting: dict) -> None:
     try:
-        conn.send(solve_dc(setting))
+        conn.send(solve(setting))
     except Exception as e:  # reported in the table, not fatal for the benchmark
         conn.send(dict(setting, error=f"{type(e).__name__}: {e}"))
     conn.close()
 
 
-def run_dc_setting(setting: dict, budget_s: float) -> dict:
-    """``solve_dc`` in a child process, killed (by its pid) after ``budget_s``."""
+def run_in_child(solve, setting: dict, budget_s: float) -> dict:
+    """``solve(setting)`` (a module-level function) in a spawned child process, killed after
+    ``budget_s``: a solve that hangs or crashes in native code costs that setting only."""
     ctx = mp.get_context("spawn")
     recv, send = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_dc_child, args=(send, setting), daemon=True)
+    proc = ctx.Process(target=_child, args=(send, solve, setting), daemon=True)
     t0 = time.perf_counter()
     proc.start()
     send.close()
@@ -255,14 +256,12 @@ def run_dc_setting(setting: dict, budget_s: float) -> dict:
     if proc.is_alive():
         proc.kill()
         proc.join()
-    if out is None:
-        out = dict(setting, timed_out=True, wall_s=time.perf_counter() - t0)
-    return out
+    return out or dict(setting, timed_out=True, wall_s=time.perf_counter() - t0)
 
 
-# ---------------------------------------------------------------------------------------------
-# Report
-# ---------------------------------------------------------------------------------------------
+def run_dc_setting(setting: dict, budget_s: float) -> dict:
+    """``solve_dc`` in a child process (:func:`run_in_child`)."""
+    return run_in_child(solve_dc, setting, budget_s)
 
 
 def _f(x, fmt="{:.3f}") -> str:

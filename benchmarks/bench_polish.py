@@ -32,12 +32,12 @@ from __future__ import annotations
 
 import argparse
 import math
-import multiprocessing as mp
 import time
 from dataclasses import replace
 
 import numpy as np
 import results
+from bench_direct_collocation import run_in_child
 from pydrake.trajectories import PiecewisePolynomial
 
 from tspfl_drake.errors import NoPathFoundError
@@ -149,30 +149,10 @@ def cold_dc(setting: dict) -> dict:
     return out
 
 
-def _dc_child(conn, setting: dict) -> None:
-    try:
-        conn.send(cold_dc(setting))
-    except Exception as e:  # reported in the table, not fatal for the benchmark
-        conn.send(dict(setting, error=f"{type(e).__name__}: {e}"))
-    conn.close()
-
-
 def run_cold_dc(setting: dict, budget_s: float) -> dict:
-    """``cold_dc`` in a child process, killed (by its pid) after ``budget_s``."""
-    ctx = mp.get_context("spawn")
-    recv, send = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_dc_child, args=(send, setting), daemon=True)
-    t0 = time.perf_counter()
-    proc.start()
-    send.close()
-    out = recv.recv() if recv.poll(max(budget_s, 0.0)) else None
-    if out is None:
-        proc.terminate()
-    proc.join(5.0)
-    if proc.is_alive():
-        proc.kill()
-        proc.join()
-    return out or dict(setting, timed_out=True, wall_s=time.perf_counter() - t0)
+    """``cold_dc`` in a child process killed after ``budget_s`` (bench_direct_collocation's
+    :func:`run_in_child`)."""
+    return run_in_child(cold_dc, setting, budget_s)
 
 
 def _f(x, fmt="{:.3f}") -> str:

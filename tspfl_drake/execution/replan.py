@@ -35,8 +35,8 @@ Every search takes its seed from the replan count (``config.seed + k`` for the k
 is reproducible.
 """
 
-from __future__ import annotations
-
+# No ``from __future__ import annotations``: a scenario's ``replan:`` block is read into
+# ReplanSettings by yaml_load_typed, which needs the fields' types at run time.
 import math
 import time
 from dataclasses import dataclass, field, fields, replace
@@ -57,7 +57,7 @@ from tspfl_drake.robots.model_file import ModelFile
 from tspfl_drake.values import is_int_like, is_real_number
 
 
-@dataclass(frozen=True)
+@dataclass
 class ReplanSettings:
     """When the :class:`Replanner` replans and hands over.
 
@@ -89,7 +89,7 @@ class ReplanSettings:
     retry_period: float = 0.25
     limit_margin: float = 0.05
 
-    def validate(self) -> ReplanSettings:
+    def validate(self) -> "ReplanSettings":
         """Returns self; raises ``ValueError`` naming the first field out of range."""
         positive = (
             "tube_angle",
@@ -138,52 +138,40 @@ class _Segment:
 
     reference: PlanReference
     t0: float
-    y: object  # PiecewisePolynomial of y_d, and its first two derivatives
-    yd: object
-    ydd: object
-    q2: object  # of the actuated joints
-    q2d: object
-    q2dd: object
-    q: object  # every position, for the joint tube
+    y: tuple  # y_d(τ) and its first two derivatives (PiecewisePolynomial)
+    q: tuple  # every position q_d(τ) and its first two derivatives
 
     @property
     def duration(self) -> float:
         return self.reference.duration
 
-    def at(self, t: float):
-        """([y; ẏ; ÿ], [q2; q̇2; q̈2]) at simulated time t (held after the end, at rest)."""
+    def _stack(self, trajectories: tuple, t: float, rows=slice(None)) -> np.ndarray:
+        """[value; rate; acceleration] of ``rows`` at simulated time t (held at rest after the
+        end)."""
         tau = min(max(t - self.t0, 0.0), self.duration)
         moving = 1.0 if t - self.t0 < self.duration else 0.0
-        y = np.concatenate(
-            [
-                self.y.value(tau).ravel(),
-                moving * self.yd.value(tau).ravel(),
-                moving * self.ydd.value(tau).ravel(),
-            ]  # fmt: skip
-        )
-        q = np.concatenate(
-            [
-                self.q2.value(tau).ravel(),
-                moving * self.q2d.value(tau).ravel(),
-                moving * self.q2dd.value(tau).ravel(),
-            ]  # fmt: skip
-        )
-        return y, q
+        value, rate, accel = (traj.value(tau).ravel()[rows] for traj in trajectories)
+        return np.concatenate([value, moving * rate, moving * accel])
+
+    def y_at(self, t: float) -> np.ndarray:
+        """[y; ẏ; ÿ] at t."""
+        return self._stack(self.y, t)
+
+    def q_at(self, t: float, rows=slice(None)) -> np.ndarray:
+        """[q; q̇; q̈] of the positions ``rows`` at t."""
+        return self._stack(self.q, t, rows)
 
 
-def _segment(reference: PlanReference, t0: float, actuated: np.ndarray) -> _Segment:
-    y = reference.y_trajectory()
-    q2 = reference.joint_trajectory(actuated)
+def _segment(reference: PlanReference, t0: float) -> _Segment:
+    def with_derivatives(traj):
+        return (traj, traj.MakeDerivative(1), traj.MakeDerivative(2))
+
+    n = reference.x.shape[1] // 2
     return _Segment(
         reference=reference,
         t0=float(t0),
-        y=y,
-        yd=y.MakeDerivative(1),
-        ydd=y.MakeDerivative(2),
-        q2=q2,
-        q2d=q2.MakeDerivative(1),
-        q2dd=q2.MakeDerivative(2),
-        q=reference.joint_trajectory(np.arange(reference.x.shape[1] // 2)),
+        y=with_derivatives(reference.y_trajectory()),
+        q=with_derivatives(reference.joint_trajectory(np.arange(n))),
     )
 
 
@@ -263,7 +251,7 @@ class Replanner(LeafSystem):
         mid = np.where(both, (np.where(both, lo, 0.0) + np.where(both, hi, 0.0)) / 2, 0.0)
         self._lo = np.where(both, np.minimum(lo + m, mid), lo)
         self._hi = np.where(both, np.maximum(hi - m, mid), hi)
-        first = _segment(reference or plan_reference(model, plan), 0.0, self._actuated)
+        first = _segment(reference or plan_reference(model, plan), 0.0)
         self._schedule = self.DeclareAbstractState(AbstractValue.Make(_Schedule(first)))
         self._state = self.DeclareVectorInputPort("state", model.num_multibody_states())
         deps = {self.time_ticket(), self.abstract_state_ticket(self._schedule)}
@@ -281,10 +269,10 @@ class Replanner(LeafSystem):
         return context.get_abstract_state(0).get_value()
 
     def _calc_y(self, context, output: BasicVector):
-        output.SetFromVector(self._get(context).segment.at(context.get_time())[0])
+        output.SetFromVector(self._get(context).segment.y_at(context.get_time()))
 
     def _calc_q2(self, context, output: BasicVector):
-        output.SetFromVector(self._get(context).segment.at(context.get_time())[1])
+        output.SetFromVector(self._get(context).segment.q_at(context.get_time(), self._actuated))
 
     def _calc_balance(self, context, output: BasicVector):
         output.SetFromVector([1.0 if self._get(context).balancing else 0.0])
@@ -334,9 +322,8 @@ class Replanner(LeafSystem):
             s = state.get_abstract_state(0).get_value()  # with the failed search's record
             state.get_mutable_abstract_state(0).set_value(replace(s, balancing=True, handover_t=t))
             return
-        yd = seg.at(t)[0][: self._task.p]
-        tau = min(max(t - seg.t0, 0.0), seg.duration)
-        dq = np.abs(_wrap_all(x[: self._n] - seg.q.value(tau).ravel()))
+        yd = seg.y_at(t)[: self._task.p]
+        dq = np.abs(_wrap_all(x[: self._n] - seg.q_at(t)[: self._n]))
         if (
             abs(_wrap(y[0] - yd[0])) > cfg.tube_angle
             or abs(y[1] - yd[1]) > cfg.tube_distance
@@ -396,7 +383,7 @@ class Replanner(LeafSystem):
             projected=moved,
         )
         new = _Schedule(
-            segment=_segment(reference, t, self._actuated),
+            segment=_segment(reference, t),
             balancing=False,
             records=s.records + (rec,),
             handover_t=s.handover_t,

@@ -21,7 +21,6 @@ from tspfl_drake.execution.plan_tracking import (
     build_plan_tracking,
     simulate_plan_tracking,
 )
-from tspfl_drake.execution.replan import ReplanSettings
 from tspfl_drake.execution.robustness import scaled_masses
 from tspfl_drake.execution.task_tracking import SinusoidSetpoint, build_task_tracking
 from tspfl_drake.planning.config import PlannerConfig
@@ -258,7 +257,7 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
         publish_period=sc.record.publish_period,
         simulated_spec=simulated,
         noise=StateNoise() if pt.noise else None,
-        replan=ReplanSettings(**dataclasses.asdict(e.replan)),
+        replan=e.replan,
     )
     pushes = [(p.t, p.dv) for p in pt.pushes]
     limits = [float(x) for x in model.GetEffortUpperLimits()]

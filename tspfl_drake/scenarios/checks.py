@@ -18,7 +18,6 @@ from pydrake.common.yaml import yaml_load, yaml_load_typed
 
 from tspfl_drake.errors import ScenarioError, TspflError
 from tspfl_drake.execution.plan_tracking import MODES, check_pushes
-from tspfl_drake.execution.replan import ReplanSettings
 from tspfl_drake.planning.config import PRESETS
 from tspfl_drake.planning.polish import check_polish_options
 from tspfl_drake.planning.swingup import check_start
@@ -295,8 +294,8 @@ def _validate(sc: Scenario, path: Path) -> None:
             name = str(err).split(" ", 1)[0]
             bad(f"experiment.polish.{name}", str(err).split(" ", 1)[1])
         try:
-            ReplanSettings(**dataclasses.asdict(e.replan)).validate()
-        except (TypeError, ValueError) as err:
+            e.replan.validate()
+        except ValueError as err:
             name = str(err).split(" ", 1)[0].rsplit(".", 1)[-1]
             bad(f"experiment.replan.{name}", str(err))
         check_perturbation(e, bad)

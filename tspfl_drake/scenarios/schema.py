@@ -8,6 +8,8 @@ tagged variants (YAML tag ``!ClassName``): :class:`TaskTrackingExperiment`,
 
 from dataclasses import dataclass, field
 
+from tspfl_drake.execution.replan import ReplanSettings
+
 # No ``from __future__ import annotations`` here: yaml_load_typed reads the dataclass fields'
 # types at run time.
 
@@ -98,24 +100,6 @@ class PolishSettings:
 
 
 @dataclass
-class ReplanBlock:
-    """The ``replan:`` block of ``mode: replan``: when the Replanner replans and hands over
-    (the fields of :class:`tspfl_drake.execution.replan.ReplanSettings`, whose defaults these
-    are; docs/execution.md)."""
-
-    tube_angle: float = 0.3
-    tube_distance: float = 0.1
-    tube_joint: float = 0.0
-    check_period: float = 0.05
-    budget_s: float = 10.0
-    max_replans: int = 20
-    balance_cost: float = 12.0
-    fall_angle: float = 0.5
-    retry_period: float = 0.25
-    limit_margin: float = 0.05
-
-
-@dataclass
 class Push:
     """At simulated time ``t`` (s) every joint velocity of the simulated plant jumps by ``dv``
     (rad/s)."""
@@ -187,7 +171,8 @@ class SwingupExperiment:
       bridge: the bridge's settings (:class:`BridgeSettings`).
       polish: re-optimize the whole plan first (:class:`PolishSettings`; needs ``mode:
         tvlqr`` and ``finish: none``, the polished plan already ends upright at rest).
-      replan: ``mode: replan``'s settings (:class:`ReplanBlock`).
+      replan: ``mode: replan``'s settings
+        (:class:`tspfl_drake.execution.replan.ReplanSettings`, read as they are).
       perturbation: mass error, noise and pushes on the simulated plant (:class:`Perturbation`;
         ``tspfl run --mass-scale S --push T:DV`` override it).
     """
@@ -209,7 +194,7 @@ class SwingupExperiment:
     finish: str = "none"
     bridge: BridgeSettings = field(default_factory=BridgeSettings)
     polish: PolishSettings = field(default_factory=PolishSettings)
-    replan: ReplanBlock = field(default_factory=ReplanBlock)
+    replan: ReplanSettings = field(default_factory=ReplanSettings)
     perturbation: Perturbation = field(default_factory=Perturbation)
 
 
