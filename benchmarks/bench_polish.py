@@ -3,20 +3,26 @@ DirectCollocation from a straight-line guess, in the same run (prints; writes a 
 
 For each pattern and seed 0..N-1:
 
-1. The search: the default strategy's preset for the pattern (``default_preset``), one seed, no
-   restarts; its plan must pass the search's own verification (Drake's open-loop replay at the
-   three accuracies of ``verify``). A seed without a verified plan counts as a failure of the
-   search (its time is reported).
+1. The search (``--search default``): the default strategy, as ``tspfl swingup PATTERN`` runs it:
+   the pattern's preset at seeds s, s+1, ... (``default_portfolio``) until a plan passes
+   Drake's open-loop replay at the three accuracies of ``verify``; the time is that of all the
+   attempts made. An attempt is the same search whichever benchmark seed reaches it, so each
+   runs once and is charged to every seed that reaches it. ``--search preset``: the first
+   attempt alone (one seed, no restarts). A seed without a verified plan counts as a failure
+   of the search (its time is reported).
 2. The polish (:func:`tspfl_drake.planning.polish.polish_plan`, its defaults and
    ``--time-weight``): cost ∫ u'u dt + w T, the plan's torque and joint limits, into the
    upright equilibrium at rest; verified interval by interval (``verify_pieces``: the open-loop
    replay of a plan ending at the unstable upright equilibrium diverges, see
    ``tspfl_drake/planning/polish_check.py``). Time = search + polish (its verification
    included).
-3. Closed loop (``--mass-scales``): the polished plan tracked by the time-varying LQR along the
-   collocation, then the upright LQR, for ``--hold`` s after the plan; "held" means the COM
-   stayed within 0.1 rad of upright for the whole hold (links ``scale`` times heavier in the
-   simulated plant, the controllers keep the nominal model).
+3. The catch (:func:`tspfl_drake.execution.catch_plan`): the polished plan, or, if the polish
+   does not verify, the bridge of the search plan's tail into upright; then the time-varying
+   LQR design along it. Its time = polish (+ bridge) + design.
+4. Closed loop (``--mass-scales``): the caught plan tracked by the time-varying LQR, then the
+   upright LQR, for ``--hold`` s after the plan; "held" means the COM stayed within 0.1 rad of
+   upright for the whole hold (links ``scale`` times heavier in the simulated plant, the
+   controllers keep the nominal model).
 
 Cold DC, once per pattern (deterministic): the same problem (``solve_collocation``, the same
 limits, cost and final state) from a straight-line guess from the start to upright, zero
@@ -33,7 +39,6 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from dataclasses import replace
 
 import numpy as np
 import results
@@ -41,50 +46,79 @@ from bench_direct_collocation import run_in_child
 from pydrake.trajectories import PiecewisePolynomial
 
 from tspfl_drake.errors import NoPathFoundError
-from tspfl_drake.execution import build_plan_tracking, simulate_plan_tracking
+from tspfl_drake.execution import catch_plan, evaluate
 from tspfl_drake.planning import (
     PlanCost,
-    PlannerConfig,
     plan_from_search,
     plan_swingup,
-    polish_plan,
-    polish_reference,
-    polish_tvlqr,
     swingup_meta,
     verify,
     verify_pieces,
 )
 from tspfl_drake.planning.bridge import collocation_plan, upright_bounds
 from tspfl_drake.planning.polish import solve_collocation
-from tspfl_drake.planning.strategy import default_preset
+from tspfl_drake.planning.strategy import default_portfolio
 from tspfl_drake.robots import make_pendulum_plant
 from tspfl_drake.robots.pendulum import paper_pendulum
 
 SECTION = "bench_polish/comparison"
 
 
+#: The default strategy's attempts already run: (pattern, preset seed) -> (search s, plan or
+#: None, verified). Seed s of the default strategy tries preset seeds s, s+1, ...: an attempt
+#: is the same search whichever benchmark seed reaches it, so it runs once and its own wall
+#: time is charged to every benchmark seed that reaches it.
+_ATTEMPTS: dict = {}
+
+
+def _attempt(plant, spec, cfg) -> tuple[float, object, bool]:
+    key = (cfg.pattern, cfg.seed)
+    if key not in _ATTEMPTS:
+        t0 = time.perf_counter()
+        try:
+            result = plan_swingup(plant, cfg)
+        except NoPathFoundError:
+            _ATTEMPTS[key] = (time.perf_counter() - t0, None, False)
+        else:
+            plan = plan_from_search(plant, result, meta=swingup_meta(cfg, result, spec))
+            ok = verify(
+                plant,
+                plan,
+                goal_angle_tol=cfg.goal_angle_tol,
+                goal_distance_fraction=cfg.goal_distance_fraction,
+            ).passed
+            _ATTEMPTS[key] = (time.perf_counter() - t0, plan, bool(ok))
+    return _ATTEMPTS[key]
+
+
+def search(plant, spec, pattern: str, seed: int, how: str) -> tuple[float, object, int]:
+    """The search of one benchmark seed: ``(seconds to a verified plan or to giving up, the
+    verified plan or None, attempts made)``. ``how``: ``default``, the default strategy
+    (:func:`~tspfl_drake.planning.strategy.default_portfolio`, first verified attempt in
+    order, exactly as ``tspfl swingup PATTERN``), or ``preset``, its first attempt only."""
+    configs = default_portfolio(pattern, seed=seed)
+    if how == "preset":
+        configs = configs[:1]
+    total = 0.0
+    for k, cfg in enumerate(configs, 1):
+        wall, plan, ok = _attempt(plant, spec, cfg)
+        total += wall
+        if ok:
+            return total, plan, k
+    return total, None, len(configs)
+
+
 def search_then_polish(pattern: str, seed: int, args) -> dict:
-    """One seed: search, verify, polish, track closed loop."""
+    """One seed: search (verified), catch (polish, else bridge; then the TVLQR design), track
+    closed loop."""
     spec = paper_pendulum(pattern)
     plant = make_pendulum_plant(spec)
-    cfg = PlannerConfig.preset(default_preset(pattern), pattern=pattern, seed=seed)
-    t0 = time.perf_counter()
-    try:
-        result = plan_swingup(plant, cfg)
-    except NoPathFoundError:
-        return dict(seed=seed, search_s=time.perf_counter() - t0, searched=False)
-    plan = plan_from_search(plant, result, meta=swingup_meta(cfg, result, spec))
-    verdict = verify(
-        plant,
-        plan,
-        goal_angle_tol=cfg.goal_angle_tol,
-        goal_distance_fraction=cfg.goal_distance_fraction,
-    )
-    search_s = time.perf_counter() - t0
-    row = dict(seed=seed, search_s=search_s, searched=bool(verdict.passed))
-    if not verdict.passed:
+    search_s, plan, attempts = search(plant, spec, pattern, seed, args.search)
+    row = dict(seed=seed, search_s=search_s, searched=plan is not None, attempts=attempts)
+    if plan is None:
         return row
-    pol = polish_plan(plant, plan, time_weight=args.time_weight)
+    catch = catch_plan(plant, plan, polish=dict(time_weight=args.time_weight))
+    pol = catch.polish
     row.update(
         search=pol.search.summary(),
         status=pol.status,
@@ -93,24 +127,12 @@ def search_then_polish(pattern: str, seed: int, args) -> dict:
         total_s=search_s + pol.wall_s,
         verified=pol.verified,
         polished=pol.candidate.summary() if pol.polished else None,
+        catch=catch.summary(),
         held={},
     )
-    if pol.polished and args.mass_scales:
-        design = polish_tvlqr(plant, pol)
-        reference = polish_reference(plant, pol)
-        nominal = pol.plan.pendulum_spec()  # per-link tuples
+    if catch.caught:
         for scale in args.mass_scales:
-            heavier = replace(nominal, masses=tuple(scale * m for m in nominal.masses))
-            systems = build_plan_tracking(
-                plan=pol.plan,
-                mode="tvlqr",
-                tvlqr=design,
-                reference=reference,
-                balance=True,
-                simulated_spec=heavier,
-            )
-            run = simulate_plan_tracking(systems, pol.plan.duration + args.hold)
-            s = run.summary(plant.GetEffortUpperLimits(), pol.plan.duration)
+            s = evaluate(mass_scale=scale, extra_time=args.hold, **catch.tracking())
             row["held"][scale] = s["upright_hold_s"] >= args.hold - 0.02
     return row
 
@@ -173,6 +195,7 @@ def pattern_rows(pattern: str, rows: list[dict], dc: dict, scales) -> list[tuple
                 _f(p and p["max_abs_torque"]),
                 f"{r['search_s']:.1f} + {_f(r.get('polish_s'), '{:.1f}')}",
                 "no search plan" if not r["searched"] else r["status"],
+                _catch_cell(r.get("catch")),
                 " ".join(f"x{k:g}: {'yes' if v else 'no'}" for k, v in r.get("held", {}).items())
                 or "-",
             )
@@ -196,9 +219,19 @@ def pattern_rows(pattern: str, rows: list[dict], dc: dict, scales) -> list[tuple
             f"{dc['wall_s']:.1f}",
             status,
             "-",
+            "-",
         )
     )
     return out
+
+
+def _catch_cell(c) -> str:
+    if c is None:
+        return "-"
+    if c["method"] == "none":
+        return "none"
+    parts = f"{c['polish_s']:.1f}" + (f" + {c['bridge_s']:.1f}" if c["bridge_s"] else "")
+    return f"{c['method']}: {parts} + {c['design_s']:.1f} = {c['wall_s']:.1f}"
 
 
 def summary_lines(pattern: str, rows: list[dict], dc: dict) -> list[str]:
@@ -221,13 +254,33 @@ def summary_lines(pattern: str, rows: list[dict], dc: dict) -> list[str]:
             )
     if not dc_ok:
         line += "; cold DC gave no verified plan"
-    return [line]
+    caught = [r for r in searched if r["catch"]["method"] != "none"]
+    held = [r for r in caught if r["held"] and all(r["held"].values())]
+    scales = ", ".join(f"x{k:g}" for k in (searched[0]["held"] if searched else {}))
+    catch = (
+        f"{pattern} catch: {len(caught)}/{len(searched)} verified plans caught "
+        f"({sum(r['catch']['method'] == 'polish' for r in caught)} by the polish, "
+        f"{sum(r['catch']['method'] == 'bridge' for r in caught)} by the bridge), "
+        f"{len(held)}/{len(searched)} held upright for the whole hold at {scales or '-'}"
+    )
+    if caught:
+        walls = [r["catch"]["wall_s"] for r in caught]
+        catch += f"; catch wall (polish/bridge + TVLQR design) median {np.median(walls):.1f} s, "
+        catch += f"max {max(walls):.1f} s"
+    return [line, catch]
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--patterns", nargs="+", default=["PAAAA", "PAPAA", "PAPAP"])
     ap.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 per pattern")
+    ap.add_argument(
+        "--search",
+        choices=("default", "preset"),
+        default="default",
+        help="default: the default strategy (restarts until a verified plan, as `tspfl "
+        "swingup`); preset: its first attempt only",
+    )
     ap.add_argument("--time-weight", type=float, default=1.0)
     ap.add_argument("--mass-scales", type=float, nargs="*", default=[1.0, 1.05])
     ap.add_argument("--hold", type=float, default=10.0, help="s held upright after the plan")
@@ -248,6 +301,7 @@ def main(argv=None) -> int:
         "max abs u (N m)",
         "wall s (search + polish)",
         "outcome",
+        "catch: method, s (polish + bridge + design)",
         "held upright (TVLQR + LQR)",
     )
     table, lines = [], []
@@ -274,9 +328,10 @@ def main(argv=None) -> int:
                     + (
                         f", effort {r['search']['effort']:.3f} -> {p['effort']:.3f}, "
                         f"duration {r['search']['duration_s']:.2f} -> {p['duration_s']:.2f} s, "
+                        f"catch {r['catch']['method']} {r['catch']['wall_s']:.1f} s, "
                         f"held {r['held']}"
                         if p
-                        else f" ({r['reason']})"
+                        else f" ({r['reason']}); catch {r['catch']['method']}, held {r['held']}"
                     )
                     if r["searched"]
                     else "(no verified search plan)"
@@ -297,8 +352,18 @@ def main(argv=None) -> int:
         "\n".join(
             [
                 f"Cost ∫ u'u dt + {args.time_weight:g} T for both; every plan verified interval "
-                "by interval (polish_check.verify_pieces). Search: the default preset, one seed, "
-                f"no restarts. Held: TVLQR + upright LQR for {args.hold:g} s after the plan.",
+                "by interval (polish_check.verify_pieces). Search: "
+                + (
+                    "the default strategy (seed s tries the pattern's preset at seeds s, s+1, "
+                    "... until Drake verifies a plan at 1e-8, 1e-10 and 1e-12; search s is the "
+                    "time to that plan)"
+                    if args.search == "default"
+                    else "the default preset, one seed, no restarts"
+                )
+                + ". Catch (tspfl_drake.execution.catch_plan): the polish, or the bridge of the "
+                "tail if the polish does not verify, then the TVLQR design. Held: TVLQR + "
+                f"upright LQR for {args.hold:g} s after the plan, nominal and heavier links "
+                "(the controllers keep the nominal model).",
                 "",
                 results.table(head, table),
                 "",

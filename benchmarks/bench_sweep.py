@@ -12,6 +12,13 @@ Measured (nothing is asserted on time):
   sweep                 ``run_sweep`` on the local cluster: start-up (cluster up, workers
                         connected and warm), the tasks (first submitted to last row written)
                         and the whole command (start-up, tasks, shut-down);
+  processes             the same tasks on as many plain ``multiprocessing`` processes (spawned,
+                        warm, one task at a time each), without Dask: what the machine itself
+                        allows, so that Dask's share of a shortfall is visible;
+  rounds                serial, processes and sweep run ``--rounds`` times in turn; each
+                        round's speed-up is its own serial time over its own sweep, and the
+                        table gives the median and the range (a shared 2-core host moves single
+                        runs by 10-20 %, both ways);
   overhead per task     (workers x the sweep's task phase - the tasks' own wall times) / tasks:
                         what a task costs beyond its own run (scheduling, moving the task and
                         its row, the row's fsync, a worker idle at the end); and, on the warm
@@ -25,6 +32,7 @@ machine: on a shared one the workers compete with whatever else runs.
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import statistics
 import tempfile
 import time
@@ -53,6 +61,21 @@ def serial(tasks: list[dict], threads: int) -> tuple[float, list[dict]]:
     t0 = time.perf_counter()
     rows = [run_task(t, threads=threads) for t in tasks]
     return time.perf_counter() - t0, rows
+
+
+def _pool_task(task: dict) -> float:
+    return float(run_task(task, threads=1)["wall_s"])
+
+
+def processes(tasks: list[dict], workers: int) -> float:
+    """Wall time of the tasks on ``workers`` plain spawned processes, warm before the clock
+    starts, each taking the next task as it finishes one (as the sweep does)."""
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(workers, initializer=warm_worker) as pool:
+        pool.map(abs, range(workers))  # every process up and warm
+        t0 = time.perf_counter()
+        list(pool.imap_unordered(_pool_task, tasks, chunksize=1))
+        return time.perf_counter() - t0
 
 
 def swept(sweep: Sweep, workers: int, noop: int) -> dict:
@@ -86,6 +109,7 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, default=20, help="seeds 0..N-1 per pattern")
     ap.add_argument("--preset", default="tuned", choices=sorted(PRESETS))
     ap.add_argument("--noop", type=int, default=200, help="empty tasks for Dask's own cost")
+    ap.add_argument("--rounds", type=int, default=3, help="serial / processes / sweep rounds")
     results.add_arguments(ap)
     args = ap.parse_args(argv)
     page = results.page_from_args(ap, args)
@@ -99,23 +123,40 @@ def main(argv=None):
     n = len(tasks)
     print(f"{n} tasks ({' '.join(args.patterns)} x seeds 0-{args.seeds - 1}, {args.preset})")
     warm_worker()  # the kernel compiled/loaded here before anything is timed
-    one_s, one_rows = serial(tasks, threads=1)
-    print(f"serial, 1 thread:        {one_s:7.2f} s")
     all_threads = numba.config.NUMBA_NUM_THREADS
     many_s, _ = serial(tasks, threads=all_threads)
     print(f"serial, {all_threads} kernel threads: {many_s:7.2f} s")
-    sw = swept(sweep, args.workers, args.noop)
+    rounds = []
+    for k in range(max(1, args.rounds)):
+        one_s, one_rows = serial(tasks, threads=1)
+        pool_s = processes(tasks, args.workers)
+        sw = swept(sweep, args.workers, args.noop)
+        rounds.append(dict(one_s=one_s, one_rows=one_rows, pool_s=pool_s, sw=sw))
+        print(
+            f"round {k + 1}: serial 1 thread {one_s:6.2f} s, {args.workers} processes "
+            f"{pool_s:6.2f} s ({one_s / pool_s:.2f}x), sweep tasks {sw['tasks_s']:6.2f} s "
+            f"({one_s / sw['tasks_s']:.2f}x)"
+        )
+    speedups = [r["one_s"] / r["sw"]["tasks_s"] for r in rounds]
+    pool_speedups = [r["one_s"] / r["pool_s"] for r in rounds]
+    whole_speedups = [r["one_s"] / r["sw"]["total_s"] for r in rounds]
+    mid = sorted(range(len(rounds)), key=lambda i: speedups[i])[len(rounds) // 2]
+    one_s, one_rows, sw = rounds[mid]["one_s"], rounds[mid]["one_rows"], rounds[mid]["sw"]
     task_sum = sum(float(r["wall_s"]) for r in sw["rows"])
     overhead = (sw["workers"] * sw["tasks_s"] - task_sum) / n
     print(
-        f"sweep on {sw['workers']} workers: cluster up {sw['cluster_s']:.2f} s, warm "
-        f"{sw['warm_s']:.2f} s, tasks {sw['tasks_s']:.2f} s, whole {sw['total_s']:.2f} s"
+        f"sweep on {sw['workers']} workers (median round): cluster up {sw['cluster_s']:.2f} s, "
+        f"warm {sw['warm_s']:.2f} s, tasks {sw['tasks_s']:.2f} s, whole {sw['total_s']:.2f} s"
     )
-    speedup = one_s / sw["tasks_s"]
+
+    def spread(values):
+        return f"{statistics.median(values):.2f}x ({min(values):.2f}-{max(values):.2f})"
+
     print(
-        f"speed-up over serial 1 thread: {speedup:.2f}x on the tasks, "
-        f"{one_s / sw['total_s']:.2f}x with start-up and shut-down; over serial "
-        f"{all_threads} kernel threads: {many_s / sw['tasks_s']:.2f}x on the tasks"
+        f"speed-up over serial 1 thread, median (range) of {len(rounds)} rounds: sweep "
+        f"{spread(speedups)} on the tasks, {spread(whole_speedups)} with start-up and "
+        f"shut-down; plain processes {spread(pool_speedups)}; over serial {all_threads} kernel "
+        f"threads: {many_s / sw['tasks_s']:.2f}x on the tasks"
     )
     serial_task = statistics.median(float(r["wall_s"]) for r in one_rows)
     sweep_task = statistics.median(float(r["wall_s"]) for r in sw["rows"])
@@ -131,8 +172,12 @@ def main(argv=None):
             f"`{args.preset}`, plan + Drake re-simulation). Serial = the same tasks in one "
             "process; the speed-up compares the sweep's task phase (first task submitted to "
             "last row written) with the serial run at one kernel thread, the sweep workers' "
-            "own setting. Overhead per task = (workers x task phase - the tasks' own wall "
-            "times) / tasks.",
+            "own setting. Plain processes = the same tasks on as many spawned "
+            "`multiprocessing` processes without Dask (the machine's own ceiling). Serial, "
+            f"processes and sweep ran {len(rounds)} times in turn; speed-ups are the median "
+            "(range) of the rounds, each against its own serial run, and the other rows are "
+            "the median round's. Overhead per task = (workers x task phase - the tasks' own "
+            "wall times) / tasks.",
             "",
             results.table(
                 ("measure", "value"),
@@ -144,8 +189,9 @@ def main(argv=None):
                     ("sweep: workers warm, s", f"{sw['warm_s']:.2f}"),
                     ("sweep: task phase, s", f"{sw['tasks_s']:.2f}"),
                     ("sweep: whole, with shut-down, s", f"{sw['total_s']:.2f}"),
-                    ("speed-up on the tasks (vs 1 thread)", f"{speedup:.2f}x"),
-                    ("speed-up with start-up (vs 1 thread)", f"{one_s / sw['total_s']:.2f}x"),
+                    ("speed-up on the tasks (vs 1 thread)", spread(speedups)),
+                    ("speed-up with start-up (vs 1 thread)", spread(whole_speedups)),
+                    (f"plain processes: speed-up on {args.workers}", spread(pool_speedups)),
                     (f"speed-up vs {all_threads} kernel threads", f"{many_s / sw['tasks_s']:.2f}x"),
                     (
                         "median task wall, serial / sweep, s",

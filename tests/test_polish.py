@@ -11,7 +11,7 @@ import pytest
 
 from tspfl_drake import scenarios
 from tspfl_drake.errors import ScenarioError
-from tspfl_drake.execution import build_plan_tracking, simulate_plan_tracking
+from tspfl_drake.execution import build_plan_tracking, catch_plan, evaluate, simulate_plan_tracking
 from tspfl_drake.planning import (
     PlanCost,
     polish_plan,
@@ -166,6 +166,50 @@ def test_polished_plan_tracked_by_tvlqr_holds_upright(paaaa, polished, mass_scal
     assert summary["upright_hold_s"] >= hold - 0.02
     assert summary["final_com_angle_error"] < 0.01
     assert summary["max_demand_ratio"] <= 1.0  # never asked for more than the actuators have
+
+
+def test_catch_uses_the_polish_when_it_verifies(paaaa, polished):
+    model, plan = paaaa
+    catch = catch_plan(model, plan)
+    assert catch.method == "polish" and catch.reason == "" and catch.bridge is None
+    assert catch.polish.verified and catch.bridge_s == 0.0
+    # The same polish as polish_plan's (deterministic), tracked along the collocation's states.
+    np.testing.assert_array_equal(catch.plan.u, polished.plan.u)
+    kw = catch.tracking()
+    assert kw["mode"] == "tvlqr" and kw["balance"] and kw["plan"] is catch.plan
+    np.testing.assert_allclose(kw["reference"].x[-1], polished.x.value(polished.plan.t[-1]).ravel())
+
+
+def test_catch_falls_back_to_the_bridge_when_the_polish_fails_and_holds(paaaa):
+    """catch_plan: a polish that fails (SNOPT's iteration limit) hands over to the bridge of the
+    plan's tail; the bridged plan tracked by its TVLQR, then the upright LQR, holds upright."""
+    model, plan = paaaa
+    catch = catch_plan(model, plan, polish=dict(major_iterations_limit=1))
+    assert catch.method == "bridge" and catch.caught
+    assert catch.reason.startswith("polish solver_failed") and "kIterationLimit" in catch.reason
+    assert catch.polish.plan is plan and "bridge" in catch.plan.meta
+    assert catch.wall_s == pytest.approx(catch.polish_s + catch.bridge_s + catch.design_s)
+    assert catch.bridge_s > 0 and catch.design_s > 0
+    hold = 3.0
+    summary = evaluate(extra_time=hold, **catch.tracking())
+    assert summary["upright_hold_s"] >= hold - 0.02
+    assert summary["final_com_angle_error"] < 0.01
+    assert json.loads(json.dumps(catch.summary()))["method"] == "bridge"
+
+
+def test_catch_that_fails_says_why_and_cannot_be_executed(paaaa):
+    model, plan = paaaa
+    catch = catch_plan(
+        model,
+        plan,
+        polish=dict(major_iterations_limit=1),
+        bridge=dict(lead_steps=(1,), torque_fraction=0.001),
+    )
+    assert catch.method == "none" and not catch.caught and catch.tvlqr is None
+    assert "polish solver_failed" in catch.reason and "bridge: no collocated tail" in catch.reason
+    assert catch.plan is plan
+    with pytest.raises(ValueError, match="no catch to execute"):
+        catch.tracking()
 
 
 @pytest.mark.parametrize(

@@ -4,7 +4,7 @@ robustness studies, Meshcat recordings and figures. Imports ``planning``, ``cont
 ``robots`` below it.
 """
 
-from tspfl_drake.execution.catch import bridged_tvlqr, simulate_balance
+from tspfl_drake.execution.catch import Catch, bridged_tvlqr, catch_plan, simulate_balance
 from tspfl_drake.execution.plan_tracking import (
     MODES,
     PlanTracking,
@@ -22,6 +22,7 @@ from tspfl_drake.execution.task_tracking import (
 )
 
 __all__ = [
+    "Catch",
     "FlagSwitch",
     "MODES",
     "PlanTracking",
@@ -35,6 +36,7 @@ __all__ = [
     "bridged_tvlqr",
     "build_plan_tracking",
     "build_task_tracking",
+    "catch_plan",
     "evaluate",
     "scaled_masses",
     "simulate_balance",

@@ -6,9 +6,17 @@ upright LQR (:mod:`tspfl_drake.control.balance`) cannot hold it. :func:`simulate
 whether it can from a given state; :func:`bridged_tvlqr` re-optimizes the plan's tail into the
 upright equilibrium at rest (:func:`~tspfl_drake.planning.bridge.bridge_to_upright`) and designs
 the time-varying LQR along plan + tail, so the LQR takes over exactly where the tail ends.
+
+:func:`catch_plan` is the catch for any verified plan: the whole plan polished into the upright
+equilibrium at rest (:func:`~tspfl_drake.planning.polish.polish_plan`) and the time-varying LQR
+along the collocation; if the polish does not verify, the bridge of the plan's tail; the
+:class:`Catch` says which, why, and what each step cost.
 """
 
 from __future__ import annotations
+
+import time
+from dataclasses import dataclass
 
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.analysis import Simulator
@@ -16,8 +24,12 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
 from tspfl_drake.control.balance import BalanceController, UprightLqr, upright_lqr
-from tspfl_drake.control.tvlqr import design_tvlqr
-from tspfl_drake.planning.bridge import bridge_to_upright
+from tspfl_drake.control.tvlqr import PlanTvlqr, design_tvlqr
+from tspfl_drake.errors import TvlqrDesignError
+from tspfl_drake.planning.bridge import BridgeInfeasibleError, UprightBridge, bridge_to_upright
+from tspfl_drake.planning.plan import Plan
+from tspfl_drake.planning.polish import PolishResult, polish_plan, polish_reference, polish_tvlqr
+from tspfl_drake.planning.reference import PlanReference, plan_reference
 from tspfl_drake.robots.loading import add_pendulum
 
 
@@ -28,6 +40,149 @@ def bridged_tvlqr(model, plan, reference=None, *, weights: dict | None = None, *
     tvlqr=design, balance=True)``."""
     br = bridge_to_upright(model, plan, reference, **bridge)
     return br, design_tvlqr(model, br.x, br.u, **(weights or {}))
+
+
+#: How a :class:`Catch` was made.
+CATCH_METHODS = ("polish", "bridge", "none")
+
+
+@dataclass
+class Catch:
+    """The catch of one plan (:func:`catch_plan`).
+
+    Attributes:
+      method: ``"polish"`` (the whole plan re-optimized into upright), ``"bridge"`` (its tail
+        re-optimized) or ``"none"`` (neither worked: ``reason`` says why).
+      plan: the plan to execute (the polished or bridged plan; the input plan for ``"none"``).
+      tvlqr: the time-varying LQR along it (None for ``"none"``).
+      reference: the reference to track it with (the collocation's states for a polish, the
+        bridged plan's replay for a bridge).
+      reason: why the polish was not used (empty when it was).
+      polish: the polish's result (its status, figures and stages).
+      bridge: the bridge, if one was made.
+      polish_s, bridge_s, design_s: wall seconds of each step (0 when not run).
+    """
+
+    method: str
+    plan: Plan
+    tvlqr: PlanTvlqr | None
+    reference: PlanReference | None
+    reason: str
+    polish: PolishResult | None = None
+    bridge: UprightBridge | None = None
+    polish_s: float = 0.0
+    bridge_s: float = 0.0
+    design_s: float = 0.0
+
+    @property
+    def caught(self) -> bool:
+        return self.method != "none"
+
+    @property
+    def wall_s(self) -> float:
+        """Polish, bridge and design together."""
+        return self.polish_s + self.bridge_s + self.design_s
+
+    def tracking(self) -> dict:
+        """Keyword arguments of ``build_plan_tracking`` (or ``evaluate``) that execute the catch:
+        the plan, tvlqr mode, the design, the reference and the upright LQR at the end.
+
+        Raises:
+          ValueError: the catch failed (``method == "none"``).
+        """
+        if not self.caught:
+            raise ValueError(f"no catch to execute: {self.reason}")
+        return dict(
+            plan=self.plan, mode="tvlqr", tvlqr=self.tvlqr, reference=self.reference, balance=True
+        )
+
+    def summary(self) -> dict:
+        """JSON-ready figures: method, reason, the seconds of each step, the executed plan's
+        duration and the polish's status."""
+        return dict(
+            method=self.method,
+            reason=self.reason,
+            polish_status=self.polish.status if self.polish else None,
+            duration_s=self.plan.duration,
+            polish_s=self.polish_s,
+            bridge_s=self.bridge_s,
+            design_s=self.design_s,
+            wall_s=self.wall_s,
+        )
+
+
+def catch_plan(
+    model,
+    plan: Plan,
+    *,
+    polish: dict | None = None,
+    bridge: dict | None = None,
+    weights: dict | None = None,
+) -> Catch:
+    """A catch for ``plan``: polish it whole into the upright equilibrium at rest and design
+    the time-varying LQR along the collocation; if the polish does not verify (or its design
+    fails), bridge the plan's tail instead and design along plan + tail.
+
+    Args:
+      model: the (continuous, finalized) plant of ``plan``.
+      polish: keyword arguments of :func:`~tspfl_drake.planning.polish.polish_plan`.
+      bridge: keyword arguments of :func:`~tspfl_drake.planning.bridge.bridge_to_upright`.
+      weights: keyword arguments of :func:`~tspfl_drake.control.tvlqr.design_tvlqr`.
+    Returns:
+      a :class:`Catch`; ``method == "none"`` (with the reasons) if neither step worked.
+    Raises:
+      PlanModelMismatchError: ``model`` is not the plan's plant; ValueError: a bad option.
+    """
+    weights = dict(weights or {})
+    pol = polish_plan(model, plan, **(polish or {}))
+    polish_s, reasons = pol.wall_s, []
+    if pol.polished:
+        t0 = time.perf_counter()
+        try:
+            design = polish_tvlqr(model, pol, **weights)
+        except TvlqrDesignError as e:
+            reasons.append(f"TVLQR along the polished plan: {e}")
+        else:
+            return Catch(
+                "polish",
+                pol.plan,
+                design,
+                polish_reference(model, pol),
+                "",
+                polish=pol,
+                polish_s=polish_s,
+                design_s=time.perf_counter() - t0,
+            )
+    else:
+        reasons.append(f"polish {pol.status}: {pol.reason}")
+    t0 = time.perf_counter()
+    try:
+        br = bridge_to_upright(model, plan, plan_reference(model, plan), **(bridge or {}))
+    except BridgeInfeasibleError as e:
+        reasons.append(f"bridge: {e}")
+        return Catch("none", plan, None, None, "; ".join(reasons), polish=pol, polish_s=polish_s,
+                     bridge_s=time.perf_counter() - t0)  # fmt: skip
+    bridge_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    try:
+        design = design_tvlqr(model, br.x, br.u, **weights)
+    except TvlqrDesignError as e:
+        reasons.append(f"TVLQR along the bridge: {e}")
+        return Catch("none", plan, None, None, "; ".join(reasons), polish=pol, bridge=br,
+                     polish_s=polish_s, bridge_s=bridge_s,
+                     design_s=time.perf_counter() - t0)  # fmt: skip
+    return Catch(
+        "bridge",
+        br.plan,
+        design,
+        plan_reference(model, br.plan),
+        "; ".join(reasons),
+        polish=pol,
+        bridge=br,
+        polish_s=polish_s,
+        bridge_s=bridge_s,
+        design_s=time.perf_counter() - t0,
+    )
 
 
 def simulate_balance(spec, x0, duration: float, *, lqr: UprightLqr | None = None, **weights):
