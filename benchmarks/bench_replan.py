@@ -13,6 +13,13 @@ a push of +0.5 rad/s on every joint velocity at 40 % of the plan. Each run lasts
 ``--hold`` seconds; "held" means the run ends with at least 10 s inside 0.1 rad of upright
 (``final_hold_s``), which a replanned run may reach later than the plan's end. The replanning
 columns give its searches and their wall seconds (simulated time stands still while it plans).
+
+Modes on the search plan: ``open_loop``, ``task``, ``tvlqr`` (the TVLQR along the search plan,
+which does not end at rest) and ``replan`` (task tracking, replanning by the search). Modes on
+the caught plan (``catch_plan``: the plan polished, else its tail bridged, into the upright
+equilibrium at rest; made once per plan): ``caught`` (its TVLQR, then the upright LQR) and
+``replan_tvlqr`` (``ReplanSettings(tracking="tvlqr")``: the same TVLQR, re-optimizing from the
+measured state when the robot leaves the tube).
 """
 
 from __future__ import annotations
@@ -25,14 +32,16 @@ import results
 
 from tspfl_drake.control.tvlqr import plan_tvlqr
 from tspfl_drake.errors import NoPathFoundError
-from tspfl_drake.execution import StateNoise, evaluate
+from tspfl_drake.execution import ReplanSettings, StateNoise, catch_plan, evaluate
 from tspfl_drake.planning import PlannerConfig, plan_from_search, plan_reference, plan_swingup
 from tspfl_drake.planning.strategy import default_preset
 from tspfl_drake.planning.swingup import swingup_meta
 from tspfl_drake.robots import make_pendulum_plant
 
 SECTION = "bench_replan/table"
-MODES = ("open_loop", "task", "tvlqr", "replan")
+MODES = ("open_loop", "task", "tvlqr", "replan", "caught", "replan_tvlqr")
+#: Modes that execute the caught plan (catch_plan: polished, else bridged, into upright at rest).
+CAUGHT = ("caught", "replan_tvlqr")
 HELD_S = 10.0
 
 
@@ -67,7 +76,7 @@ def main(argv=None) -> None:
     results.add_arguments(ap)
     args = ap.parse_args(argv)
     page = results.page_from_args(ap, args)
-    rows, held = [], {m: [0, 0] for m in args.modes}
+    rows, held, catches = [], {m: [0, 0] for m in args.modes}, []
     for pattern in args.patterns:
         for seed in args.seeds:
             plan, preset, s = make_plan(pattern, seed)
@@ -75,14 +84,29 @@ def main(argv=None) -> None:
             ref = plan_reference(model, plan)
             design = plan_tvlqr(model, ref) if "tvlqr" in args.modes else None
             print(f"# {pattern} {preset} seed {s}: {plan.duration:.2f} s", flush=True)
+            catch = None
+            if set(args.modes) & set(CAUGHT):
+                catch = catch_plan(model, plan)
+                print(f"# catch: {catch.summary()}", flush=True)
+                catches.append((pattern, s, catch))
             for label, kw in cases(plan.duration):
                 for mode in args.modes:
-                    extra = dict(tvlqr=design) if mode == "tvlqr" else {}
                     t0 = time.perf_counter()
-                    r = evaluate(
-                        plan, mode, reference=ref, balance=True, extra_time=args.hold, **kw,
-                        **extra,
-                    )  # fmt: skip
+                    if mode in CAUGHT and not catch.caught:
+                        r = dict(final_hold_s=0.0, final_com_angle_error=float("nan"))
+                    elif mode == "caught":
+                        r = evaluate(extra_time=args.hold, **catch.tracking(), **kw)
+                    elif mode == "replan_tvlqr":
+                        r = evaluate(
+                            catch.plan, "replan", reference=catch.reference, tvlqr=catch.tvlqr,
+                            replan=ReplanSettings(tracking="tvlqr"), extra_time=args.hold, **kw,
+                        )  # fmt: skip
+                    else:
+                        extra = dict(tvlqr=design) if mode == "tvlqr" else {}
+                        r = evaluate(
+                            plan, mode, reference=ref, balance=True, extra_time=args.hold, **kw,
+                            **extra,
+                        )  # fmt: skip
                     wall = time.perf_counter() - t0
                     ok = r["final_hold_s"] >= HELD_S - 1e-9
                     held[mode][0] += int(ok)
@@ -96,7 +120,7 @@ def main(argv=None) -> None:
                         "yes" if ok else "no",
                         f"{r['final_hold_s']:.1f}",
                         f"{r['final_com_angle_error']:.3f}",
-                        "-" if mode != "replan" else f"{r['replans']}/{len(walls)}",
+                        "-" if "replans" not in r else f"{r['replans']}/{len(walls)}",
                         "-" if not walls else f"{statistics.median(walls):.2f}/{max(walls):.2f}",
                         f"{wall:.1f}",
                     ]
@@ -115,9 +139,18 @@ def main(argv=None) -> None:
         "run wall s",
     ]
     summary = ", ".join(f"{m} {a}/{b}" for m, (a, b) in held.items())
+    caught = "".join(
+        f"\n- {p} seed {sd}: catch by {c.method} in {c.wall_s:.1f} s"
+        + (f" ({c.reason})" if c.reason else "")
+        for p, sd, c in catches
+    )
     body = (
         f"Runs of plan + {args.hold:g} s; held = ends with at least {HELD_S:g} s within 0.1 rad "
-        f"of upright. Held per mode: {summary}.\n\n" + results.table(head, rows)
+        f"of upright. Modes: open_loop, task, tvlqr (along the search plan) and replan (task "
+        "tracking, replanning by the search) run the search plan; caught (its TVLQR) and "
+        "replan_tvlqr (TVLQR tracking, re-optimization from the measured state) run the "
+        "caught plan (catch_plan: polished, else bridged, into upright at rest)."
+        f" Held per mode: {summary}.\n{caught}\n\n" + results.table(head, rows)
     )
     print(body)
     if page is not None:

@@ -216,6 +216,9 @@ def test_catch_that_fails_says_why_and_cannot_be_executed(paaaa):
     "block, field",
     [
         ("  mode: task\n  polish: {enabled: true}\n", "experiment.polish"),
+        ("  mode: replan\n  polish: {enabled: true}\n", "experiment.polish"),
+        ("  mode: replan\n  replan: {tracking: tvlqr}\n", "experiment.replan.tracking"),
+        ("  mode: replan\n  replan: {tracking: search}\n", "experiment.replan.tracking"),
         (
             "  mode: tvlqr\n  finish: bridge\n  polish: {enabled: true}\n",
             "experiment.polish",

@@ -10,9 +10,10 @@ import pytest
 from pydrake.systems.analysis import Simulator
 
 from tspfl_drake.control.balance import upright_lqr, upright_state
-from tspfl_drake.execution import build_plan_tracking, simulate_plan_tracking
+from tspfl_drake.execution import build_plan_tracking, catch_plan, evaluate, simulate_plan_tracking
 from tspfl_drake.execution.plan_tracking import check_pushes, final_hold_time
 from tspfl_drake.execution.replan import Replanner, ReplanSettings, planner_of
+from tspfl_drake.execution.tvlqr_replan import TvlqrReplanner
 from tspfl_drake.planning.reference import plan_reference
 
 
@@ -105,6 +106,8 @@ def test_at_the_end_inside_the_lqr_region_the_lqr_takes_over(setup):
         ("max_replans", -1),
         ("fall_angle", 4.0),
         ("check_period", -0.1),
+        ("tracking", "search"),
+        ("tube_cost", -1.0),
     ],  # fmt: skip
 )
 def test_bad_settings_are_refused_by_name(field, value):
@@ -143,3 +146,63 @@ def test_a_pushed_swingup_replans_and_ends_upright(saved_plan):
     assert np.max(np.abs(run.u)) <= 2.0 + 1e-9
     # Nothing left the tube before the push.
     assert min(s["replan_times"]) >= 0.4 * T
+
+
+# ---------------------------------------------------------------------------------------------
+# tracking="tvlqr": the TvlqrReplanner (TVLQR along a caught plan, re-optimization)
+
+
+@pytest.fixture(scope="module")
+def caught(setup):
+    """The PAAAA plan caught (polished into upright at rest) with its TVLQR."""
+    plan, model, _, _ = setup
+    catch = catch_plan(model, plan)
+    assert catch.method == "polish", catch.reason
+    return catch
+
+
+def _tvlqr_replan(catch, **kw):
+    return evaluate(
+        catch.plan,
+        "replan",
+        reference=catch.reference,
+        tvlqr=catch.tvlqr,
+        replan=ReplanSettings(tracking="tvlqr"),
+        **kw,
+    )
+
+
+def test_tvlqr_replanner_law_is_the_tvlqr_on_the_plan(setup, caught):
+    """Unperturbed, it is the caught plan's TVLQR (the same torque at a state off the nominal)
+    and hands over to the LQR at the plan's end without re-optimizing."""
+    _, model, _, lqr = setup
+    rp = TvlqrReplanner(model, caught.tvlqr, lqr)
+    ctx = rp.CreateDefaultContext()
+    r = caught.tvlqr.result
+    t = 0.5 * caught.plan.duration
+    x = r.x0.value(t).ravel() + 0.01
+    rp.GetInputPort("state").FixValue(ctx, x)
+    ctx.SetTime(t)
+    e = x - r.x0.value(t).ravel()
+    expected = r.u0.value(t).ravel() - r.K.value(t) @ e - r.k0.value(t).ravel()
+    np.testing.assert_allclose(rp.GetOutputPort("actuation").Eval(ctx), expected, atol=1e-12)
+    rp.GetInputPort("state").FixValue(ctx, np.full(x.size, np.nan))
+    with pytest.raises(Exception, match="non-finite"):
+        rp.GetOutputPort("actuation").Eval(ctx)
+    s = _tvlqr_replan(caught, extra_time=2.0)
+    assert s["replans"] == 0 and s["replans_failed"] == 0
+    assert s["balance_from_s"] == pytest.approx(caught.plan.duration, abs=0.06)
+    assert s["final_com_angle_error"] < 1e-3
+
+
+@pytest.mark.slow
+def test_tvlqr_replanning_recovers_a_push_the_tvlqr_alone_does_not(caught):
+    """1.5 rad/s on every joint at 40 % of the caught PAAAA plan: its TVLQR alone falls; with
+    re-optimization from the measured state the robot ends upright and stays there."""
+    push = dict(pushes=[(0.4 * caught.plan.duration, 1.5)], extra_time=5.0)
+    alone = evaluate(**caught.tracking(), **push)
+    assert alone["final_hold_s"] < 1.0
+    s = _tvlqr_replan(caught, **push)
+    assert s["replans"] >= 1 and "tube" in s["replan_triggers"]
+    assert min(s["replan_times"]) >= 0.4 * caught.plan.duration
+    assert s["final_hold_s"] >= 4.9 and s["final_com_angle_error"] < 0.02

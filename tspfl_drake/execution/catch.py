@@ -16,7 +16,7 @@ along the collocation; if the polish does not verify, the bridge of the plan's t
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.analysis import Simulator
@@ -29,6 +29,7 @@ from tspfl_drake.errors import TvlqrDesignError
 from tspfl_drake.planning.bridge import BridgeInfeasibleError, UprightBridge, bridge_to_upright
 from tspfl_drake.planning.plan import Plan
 from tspfl_drake.planning.polish import PolishResult, polish_plan, polish_reference, polish_tvlqr
+from tspfl_drake.planning.polish_check import verify_pieces
 from tspfl_drake.planning.reference import PlanReference, plan_reference
 from tspfl_drake.robots.loading import add_pendulum
 
@@ -57,7 +58,9 @@ class Catch:
       tvlqr: the time-varying LQR along it (None for ``"none"``).
       reference: the reference to track it with (the collocation's states for a polish, the
         bridged plan's replay for a bridge).
-      reason: why the polish was not used (empty when it was).
+      reason: why the polish was not used (empty when it was), or that its plan was used
+        although it costs more than the search plan's (a feasible plan into upright at rest
+        is what a catch needs).
       polish: the polish's result (its status, figures and stages).
       bridge: the bridge, if one was made.
       polish_s, bridge_s, design_s: wall seconds of each step (0 when not run).
@@ -121,7 +124,9 @@ def catch_plan(
 ) -> Catch:
     """A catch for ``plan``: polish it whole into the upright equilibrium at rest and design
     the time-varying LQR along the collocation; if the polish does not verify (or its design
-    fails), bridge the plan's tail instead and design along plan + tail.
+    fails), bridge the plan's tail instead and design along plan + tail. A polished plan that
+    costs more than the search plan (``not_better``) is still used if it verifies: it ends
+    upright at rest, the search plan does not.
 
     Args:
       model: the (continuous, finalized) plant of ``plan``.
@@ -136,24 +141,36 @@ def catch_plan(
     weights = dict(weights or {})
     pol = polish_plan(model, plan, **(polish or {}))
     polish_s, reasons = pol.wall_s, []
-    if pol.polished:
+    usable, note = pol, ""
+    if pol.status == "not_better":
+        # Dearer than the search plan in the polish's cost, but it may still end upright at
+        # rest where the search plan does not: for a catch, feasibility is what counts.
+        t0 = time.perf_counter()
+        check = verify_pieces(model, pol.candidate_plan, **_goal_of(plan))
+        polish_s += time.perf_counter() - t0
+        if check.passed:
+            usable = replace(pol, plan=pol.candidate_plan, status="polished", check=check)
+            note = f"the polish's plan was used although {pol.reason.split(':')[0]}"
+        else:
+            reasons.append(f"polish not_better and not verified: {check.why()}")
+    if usable.polished:
         t0 = time.perf_counter()
         try:
-            design = polish_tvlqr(model, pol, **weights)
+            design = polish_tvlqr(model, usable, **weights)
         except TvlqrDesignError as e:
             reasons.append(f"TVLQR along the polished plan: {e}")
         else:
             return Catch(
                 "polish",
-                pol.plan,
+                usable.plan,
                 design,
-                polish_reference(model, pol),
-                "",
+                polish_reference(model, usable),
+                note,
                 polish=pol,
                 polish_s=polish_s,
                 design_s=time.perf_counter() - t0,
             )
-    else:
+    elif pol.status != "not_better":
         reasons.append(f"polish {pol.status}: {pol.reason}")
     t0 = time.perf_counter()
     try:
@@ -182,6 +199,16 @@ def catch_plan(
         polish_s=polish_s,
         bridge_s=bridge_s,
         design_s=time.perf_counter() - t0,
+    )
+
+
+def _goal_of(plan: Plan) -> dict:
+    """The goal test of the plan's problem (its meta), as verify_pieces' keywords."""
+    problem = plan.meta.get("problem") if isinstance(plan.meta.get("problem"), dict) else {}
+    goal = problem.get("goal") or {}
+    return dict(
+        goal_angle_tol=float(goal.get("angle_tol", 0.1)),
+        goal_distance_fraction=float(goal.get("distance_fraction", 0.9)),
     )
 
 

@@ -11,7 +11,11 @@ simulation. :func:`build_plan_tracking` follows the plan in one of four modes,
     error;
   - ``"replan"``: the ``"task"`` mode's controllers fed by a
     :class:`~tspfl_drake.execution.replan.Replanner`, which replans from the measured state
-    when it leaves a tube around the plan and decides when the upright LQR takes over;
+    when it leaves a tube around the plan and decides when the upright LQR takes over; with
+    ``ReplanSettings(tracking="tvlqr")`` a
+    :class:`~tspfl_drake.execution.tvlqr_replan.TvlqrReplanner` instead, which tracks the plan
+    with its time-varying LQR and re-optimizes from the measured state (give it a caught plan:
+    :func:`~tspfl_drake.execution.catch.catch_plan`);
 
 optionally switching to the LQR :class:`~tspfl_drake.control.balance.BalanceController` when
 the plan ends, with Gaussian state-measurement noise, and with a simulated plant that differs
@@ -62,6 +66,7 @@ from tspfl_drake.execution.replan import (
     planner_of,
 )
 from tspfl_drake.execution.task_tracking import add_visualizer
+from tspfl_drake.execution.tvlqr_replan import TvlqrReplanner
 from tspfl_drake.planning.config import PlannerConfig
 from tspfl_drake.planning.plan import Plan
 from tspfl_drake.planning.reference import PlanReference, plan_reference
@@ -173,15 +178,16 @@ def build_plan_tracking(
       reference: a precomputed :func:`plan_reference` (it costs one re-simulation).
       controller_options: keyword options of :class:`TaskSpacePFL`.
       tvlqr: a precomputed :func:`~tspfl_drake.control.tvlqr.plan_tvlqr` design for
-        ``"tvlqr"`` mode (designing one integrates the Riccati equation over the whole plan, so
-        pass it in to reuse it across runs).
+        ``"tvlqr"`` mode and ``"replan"`` mode's tvlqr tracking (designing one integrates the
+        Riccati equation over the whole plan, so pass it in to reuse it across runs).
       tvlqr_weights: ``(q_weight, v_weight, r_weight)`` of that design when it is computed here.
       meshcat: if given, a MeshcatVisualizer is added.
       publish_period: logging period, in s.
       planner: ``"replan"`` mode: the planner settings of every replan (default: the preset
         and settings recorded in the plan's meta, with its seed).
       replan: ``"replan"`` mode: :class:`~tspfl_drake.execution.replan.ReplanSettings`; the
-        balance LQR (``balance_weights``) always follows, the Replanner decides when.
+        balance LQR (``balance_weights``) always follows, the Replanner decides when; its
+        ``tracking`` picks the Replanner (``"task"``) or the TvlqrReplanner (``"tvlqr"``).
     Every controller's output passes a ``Saturation`` at the actuators' effort limits before the
     plant, so ``actuation_log`` is what the robot can apply; ``demanded_log`` is the demand.
     """
@@ -220,7 +226,19 @@ def build_plan_tracking(
         builder.Connect(scale.get_output_port(), add.get_input_port(1))
         measured = add.get_output_port()
     ctrl = replanner = lqr = None
-    if mode == "replan":
+    replan = (replan or ReplanSettings()).validate() if mode == "replan" else replan
+    if mode == "replan" and replan.tracking == "tvlqr":
+        qw, vw, rw = balance_weights
+        lqr = upright_lqr(model, q_weight=qw, v_weight=vw, r_weight=rw)
+        if tvlqr is None:
+            qw, vw, rw = tvlqr_weights
+            tvlqr = plan_tvlqr(model, reference, q_weight=qw, v_weight=vw, r_weight=rw)
+        replanner = ctrl = builder.AddNamedSystem(
+            "tvlqr_replanner", TvlqrReplanner(model, tvlqr, lqr, replan)
+        )
+        builder.Connect(measured, replanner.GetInputPort("state"))
+        command = replanner.GetOutputPort("actuation")
+    elif mode == "replan":
         qw, vw, rw = balance_weights
         lqr = upright_lqr(model, q_weight=qw, v_weight=vw, r_weight=rw)
         replanner = builder.AddNamedSystem(
@@ -236,7 +254,9 @@ def build_plan_tracking(
             ),  # fmt: skip
         )
         builder.Connect(measured, replanner.GetInputPort("state"))
-    if mode in ("task", "replan"):
+    if isinstance(replanner, TvlqrReplanner):
+        pass  # the TvlqrReplanner is the controller
+    elif mode in ("task", "replan"):
         task = plan_task(model, plan)
         ctrl = builder.AddNamedSystem(
             "tspfl", TaskSpacePFL(model, task, **(controller_options or {}))

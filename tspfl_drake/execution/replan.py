@@ -56,6 +56,9 @@ from tspfl_drake.robots.actuation import actuated_velocity_mask
 from tspfl_drake.robots.model_file import ModelFile
 from tspfl_drake.values import is_int_like, is_real_number
 
+#: How a replanning run tracks its plan (``ReplanSettings.tracking``).
+TRACKINGS = ("task", "tvlqr")
+
 
 @dataclass
 class ReplanSettings:
@@ -76,6 +79,12 @@ class ReplanSettings:
       fall_angle: COM angle error (rad) while balancing that counts as falling: it replans.
       retry_period: simulated seconds after a failed search before the next one.
       limit_margin: how far inside the joint limits (rad) a start beyond them is moved.
+      tracking: ``"task"`` (TS-PFL + task PD on the plan, replanning by the search) or
+        ``"tvlqr"`` (the plan's time-varying LQR, replanning by re-optimization from the
+        measured state: :class:`~tspfl_drake.execution.tvlqr_replan.TvlqrReplanner`; give it
+        a caught plan, which ends upright at rest).
+      tube_cost: ``"tvlqr"`` tracking: also replan when the TVLQR cost-to-go
+        (x − x0)' S(t) (x − x0) exceeds this (0 = no cost tube).
     """
 
     tube_angle: float = 0.3
@@ -88,6 +97,8 @@ class ReplanSettings:
     fall_angle: float = 0.5
     retry_period: float = 0.25
     limit_margin: float = 0.05
+    tracking: str = "task"
+    tube_cost: float = 0.0
 
     def validate(self) -> "ReplanSettings":
         """Returns self; raises ``ValueError`` naming the first field out of range."""
@@ -98,15 +109,21 @@ class ReplanSettings:
             "budget_s",
             "balance_cost",
         )
-        for name in (*positive, "retry_period", "limit_margin", "tube_joint"):
+        zero_ok = ("retry_period", "limit_margin", "tube_joint", "tube_cost")
+        for name in (*positive, *zero_ok):
             value = getattr(self, name)
             if not (is_real_number(value) and math.isfinite(value) and value > 0) and not (
-                name in ("retry_period", "limit_margin", "tube_joint") and value == 0
+                name in zero_ok and value == 0
             ):
                 raise ValueError(f"ReplanSettings.{name} must be a positive number, got {value!r}")
         if not (is_real_number(self.fall_angle) and 0 < self.fall_angle <= math.pi):
             raise ValueError(
                 f"ReplanSettings.fall_angle must be in (0, pi], got {self.fall_angle!r}"
+            )
+        if self.tracking not in TRACKINGS:
+            raise ValueError(
+                f"ReplanSettings.tracking must be one of {', '.join(TRACKINGS)}, got "
+                f"{self.tracking!r}"
             )
         if not is_int_like(self.max_replans) or self.max_replans < 0:
             raise ValueError(

@@ -94,7 +94,8 @@ class PolishResult:
       snopt_status: SNOPT's result of the last stage run (``SolutionResult`` name).
       stages: per stage: knots, whether it minimized J, SNOPT status and info, seconds.
       x, u: the collocation's state (cubic) and input (first-order hold) trajectories, the
-        nominal for a time-varying LQR (None unless polished).
+        nominal for a time-varying LQR (None if SNOPT gave no solution; they are the
+        candidate's whatever the verdict).
       wall_s, cpu_s: the whole call, wall-clock and process time.
     """
 
@@ -275,6 +276,8 @@ def polish_plan(
         candidate_plan=candidate_plan,
         snopt_status=solution.status,
         stages=stages,
+        x=solution.x,
+        u=solution.u,
     )
     if not candidate.cost < search.cost:
         return result(
@@ -299,9 +302,7 @@ def polish_plan(
             check=check,
             **common,
         )
-    return result(
-        "polished", "", kept=candidate_plan, check=check, x=solution.x, u=solution.u, **common
-    )
+    return result("polished", "", kept=candidate_plan, check=check, **common)
 
 
 @dataclass

@@ -283,9 +283,13 @@ def _validate(sc: Scenario, path: Path) -> None:
             bad("experiment.bridge.samples", f"must be at least 3, got {bs.samples}")
         if not 0 < bs.torque_fraction <= 1:
             bad("experiment.bridge.torque_fraction", f"must be in (0, 1], got {bs.torque_fraction}")
+        tvlqr_replan = e.mode == "replan" and e.replan.tracking == "tvlqr"
         if e.polish.enabled:
-            if e.mode != "tvlqr":
-                bad("experiment.polish", f"needs mode: tvlqr, got mode: {e.mode}")
+            if e.mode != "tvlqr" and not tvlqr_replan:
+                bad(
+                    "experiment.polish",
+                    f"needs mode: tvlqr (or replan with tracking: tvlqr), got mode: {e.mode}",
+                )
             if e.finish != "none":
                 bad("experiment.polish", "ends upright at rest already: needs finish: none")
         try:
@@ -293,6 +297,11 @@ def _validate(sc: Scenario, path: Path) -> None:
         except ValueError as err:
             name = str(err).split(" ", 1)[0]
             bad(f"experiment.polish.{name}", str(err).split(" ", 1)[1])
+        if tvlqr_replan and not e.polish.enabled:
+            bad(
+                "experiment.replan.tracking",
+                "tvlqr tracks a plan that ends upright at rest: enable experiment.polish",
+            )
         try:
             e.replan.validate()
         except ValueError as err:

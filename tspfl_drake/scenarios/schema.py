@@ -172,7 +172,9 @@ class SwingupExperiment:
       polish: re-optimize the whole plan first (:class:`PolishSettings`; needs ``mode:
         tvlqr`` and ``finish: none``, the polished plan already ends upright at rest).
       replan: ``mode: replan``'s settings
-        (:class:`tspfl_drake.execution.replan.ReplanSettings`, read as they are).
+        (:class:`tspfl_drake.execution.replan.ReplanSettings`, read as they are); ``tracking:
+        tvlqr`` tracks the polished plan with its TVLQR and re-optimizes from the measured
+        state (needs ``polish: {enabled: true}``).
       perturbation: mass error, noise and pushes on the simulated plant (:class:`Perturbation`;
         ``tspfl run --mass-scale S --push T:DV`` override it).
     """

@@ -1,0 +1,318 @@
+"""Replanning by re-optimization, tracked by the time-varying LQR: the ``"tvlqr"`` tracking of
+``mode: replan`` (``ReplanSettings.tracking``).
+
+:class:`TvlqrReplanner` is controller and decision-maker in one system. It tracks a nominal
+that ends at the upright equilibrium at rest (a caught plan: :func:`~tspfl_drake.execution.
+catch.catch_plan`) with its time-varying LQR, u = u0(τ) − K(τ) (x − x0(τ)), and every
+``check_period`` seconds (a periodic unrestricted update) it
+
+- re-optimizes from the measured state when the robot leaves the tube around the nominal (the
+  COM angle or distance tube of :class:`~tspfl_drake.execution.replan.ReplanSettings`, or the
+  TVLQR cost-to-go (x − x0)' S(τ) (x − x0) above ``tube_cost``): Drake's DirectCollocation +
+  SNOPT from the measured state into the upright equilibrium at rest, the rest of the nominal
+  (its error to the measured state faded out) as the initial guess, the plant's torque and
+  joint limits, cost ∫ u'u dt + T; then a new TVLQR along it. The search is not used here: the
+  nominal already knows how to swing up, and a state near it is swung up best by bending the
+  nominal, not by searching again. A solve that fails or runs over ``budget_s`` is recorded and
+  the current nominal kept;
+- hands over to the upright LQR at the nominal's end (``balance`` output, read by a
+  :class:`~tspfl_drake.execution.replan.FlagSwitch`), and re-optimizes while balancing if the
+  COM falls more than ``fall_angle`` from upright (a straight line to upright as the guess).
+
+Simulated time stands still while it re-optimizes; each :class:`~tspfl_drake.execution.replan.
+ReplanRecord` has the wall seconds (solve plus Riccati design). A run is deterministic (SNOPT
+and the Riccati integration are), so the record's seed is the replan count.
+"""
+
+import math
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.trajectories import PiecewisePolynomial
+
+from tspfl_drake.control.balance import UprightLqr, revolute_positions, wrapped_error
+from tspfl_drake.control.task_space import ComAngleLength
+from tspfl_drake.control.tvlqr import PlanTvlqr, design_tvlqr
+from tspfl_drake.errors import NonFiniteStateError, TvlqrDesignError
+from tspfl_drake.execution.replan import ReplanRecord, ReplanSettings
+from tspfl_drake.planning.bridge import upright_bounds
+from tspfl_drake.planning.polish import solve_collocation
+
+#: Knot spacing (s) of a re-optimization, and its bounds on the number of knots.
+REOPT_SPACING, REOPT_MIN_KNOTS, REOPT_MAX_KNOTS = 0.15, 8, 60
+
+
+@dataclass(frozen=True)
+class _Nominal:
+    """The nominal being tracked from simulated time ``t0``: its TVLQR design (whose own time
+    runs from ``design.t0``), so the law at simulated t uses τ = design.t0 + (t − t0)."""
+
+    design: PlanTvlqr
+    t0: float
+
+    @property
+    def duration(self) -> float:
+        return self.design.tf - self.design.t0
+
+    def tau(self, t: float) -> float:
+        return min(max(self.design.t0 + (t - self.t0), self.design.t0), self.design.tf)
+
+    def x0(self, t: float) -> np.ndarray:
+        return self.design.result.x0.value(self.tau(t)).ravel()
+
+
+@dataclass(frozen=True)
+class _Schedule:
+    nominal: _Nominal
+    balancing: bool = False
+    records: tuple[ReplanRecord, ...] = ()
+    handover_t: float | None = None
+
+    def __deepcopy__(self, memo):  # immutable: Drake's state copies may share it
+        return self
+
+
+class TvlqrReplanner(LeafSystem):
+    """TVLQR tracking of a caught nominal with re-optimization from the measured state (see the
+    module docstring).
+
+    .. pydrake_system::
+
+        name: TvlqrReplanner
+        input_ports:
+        - state
+        output_ports:
+        - actuation
+        - balance
+        - replans
+
+    Args:
+      model: the controller's plant (finalized, continuous): what it re-optimizes and designs
+        on.
+      design: the TVLQR design of the first nominal (e.g. ``catch_plan(...).tvlqr``); the
+        nominal should end at the upright equilibrium at rest.
+      lqr: the upright balance design (the handover at the end).
+      settings: :class:`~tspfl_drake.execution.replan.ReplanSettings` (``budget_s`` bounds each
+        re-optimization; ``tube_cost`` adds the cost-to-go tube).
+      weights: keyword arguments of :func:`~tspfl_drake.control.tvlqr.design_tvlqr` for the
+        new designs.
+    """
+
+    def __init__(
+        self,
+        model,
+        design: PlanTvlqr,
+        lqr: UprightLqr,
+        settings: ReplanSettings | None = None,
+        *,
+        weights: dict | None = None,
+    ):
+        super().__init__()
+        self._model, self._lqr = model, lqr
+        self._settings = (settings or ReplanSettings()).validate()
+        self._weights = dict(weights or {})
+        self._task = ComAngleLength(model)
+        self._ctx = model.CreateDefaultContext()
+        self._n = model.num_positions()
+        self._angles = revolute_positions(model)
+        # The simulated plant does not enforce joint limits; the collocation does (with its
+        # margin): a start beyond them is wrapped (a full turn is the same configuration) and
+        # moved inside (the record's ``projected``), as the Replanner does.
+        lo, hi = model.GetPositionLowerLimits(), model.GetPositionUpperLimits()
+        m = self._settings.limit_margin + 0.05  # the collocation's joint_margin is 0.05
+        both = np.isfinite(lo) & np.isfinite(hi)
+        mid = np.where(both, (np.where(both, lo, 0.0) + np.where(both, hi, 0.0)) / 2, 0.0)
+        self._lo = np.where(both, np.minimum(lo + m, mid), lo)
+        self._hi = np.where(both, np.maximum(hi - m, mid), hi)
+        self._limited = np.flatnonzero(both)
+        self._schedule = self.DeclareAbstractState(
+            AbstractValue.Make(_Schedule(_Nominal(design, 0.0)))
+        )
+        self._state = self.DeclareVectorInputPort("state", model.num_multibody_states())
+        deps = {self.time_ticket(), self.abstract_state_ticket(self._schedule)}
+        self.DeclareVectorOutputPort(
+            "actuation", model.num_actuators(), self._calc_u, deps | {self.all_input_ports_ticket()}
+        )
+        self.DeclareVectorOutputPort("balance", 1, self._calc_balance, deps)
+        self.DeclareVectorOutputPort("replans", 1, self._calc_replans, deps)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(
+            self._settings.check_period, self._settings.check_period, self._check
+        )
+
+    # -- outputs ----------------------------------------------------------------------------
+
+    def _get(self, context) -> _Schedule:
+        return context.get_abstract_state(0).get_value()
+
+    def _calc_u(self, context, output: BasicVector):
+        x = np.asarray(self._state.Eval(context), dtype=float)
+        if not np.all(np.isfinite(x)):
+            bad = np.flatnonzero(~np.isfinite(x)).tolist()
+            raise NonFiniteStateError(f"state has non-finite entries at indices {bad}: {x}")
+        nom = self._get(context).nominal
+        r, tau = nom.design.result, nom.tau(context.get_time())
+        e = wrapped_error(x, r.x0.value(tau).ravel(), self._angles)
+        u = r.u0.value(tau).ravel() - r.K.value(tau) @ e - r.k0.value(tau).ravel()
+        output.SetFromVector(u)
+
+    def _calc_balance(self, context, output: BasicVector):
+        output.SetFromVector([1.0 if self._get(context).balancing else 0.0])
+
+    def _calc_replans(self, context, output: BasicVector):
+        output.SetFromVector([float(sum(r.success for r in self._get(context).records))])
+
+    def records(self, context) -> tuple[ReplanRecord, ...]:
+        """Every re-optimization so far in this run (its own context, or a root one)."""
+        return self._get(self._own(context)).records
+
+    def handover_time(self, context) -> float | None:
+        """Simulated time the balance LQR last took over (None: it has not)."""
+        return self._get(self._own(context)).handover_t
+
+    def current_design(self, context) -> tuple[PlanTvlqr, float]:
+        """The TVLQR design being tracked and the simulated time its nominal started at."""
+        nom = self._get(self._own(context)).nominal
+        return nom.design, nom.t0
+
+    def _own(self, context):
+        try:
+            return self.GetMyContextFromRoot(context)
+        except RuntimeError:
+            return context
+
+    # -- the decision -----------------------------------------------------------------------
+
+    def _polar(self, x) -> np.ndarray:
+        self._model.SetPositionsAndVelocities(self._ctx, x)
+        return np.asarray(self._task.Eval(self._model, self._ctx)[0], dtype=float)
+
+    def _check(self, context, state):
+        s = self._get(context)
+        t, x = context.get_time(), np.asarray(self._state.Eval(context), dtype=float)
+        if not np.all(np.isfinite(x)):
+            return  # the actuation output raises NonFiniteStateError on it
+        cfg = self._settings
+        y = self._polar(x)
+        if s.balancing:
+            if abs(_wrap(y[0])) > cfg.fall_angle:
+                self._reoptimize(s, state, t, x, "fall")
+            return
+        nom = s.nominal
+        if t - nom.t0 >= nom.duration - 1e-9:
+            e = wrapped_error(x, self._lqr.x_star, self._angles)
+            if float(e @ self._lqr.S @ e) > cfg.balance_cost and self._reoptimize(
+                s, state, t, x, "plan_end"
+            ):
+                return
+            s = state.get_abstract_state(0).get_value()  # with the failed solve's record
+            state.get_mutable_abstract_state(0).set_value(replace(s, balancing=True, handover_t=t))
+            return
+        x0 = nom.x0(t)
+        yd = self._polar(x0)
+        e = wrapped_error(x, x0, self._angles)
+        cost = float(e @ nom.design.result.S.value(nom.tau(t)) @ e)
+        if (
+            abs(_wrap(y[0] - yd[0])) > cfg.tube_angle
+            or abs(y[1] - yd[1]) > cfg.tube_distance
+            or (cfg.tube_cost > 0 and cost > cfg.tube_cost)
+        ):
+            self._reoptimize(s, state, t, x, "tube")
+
+    def _may_replan(self, s: _Schedule, t: float) -> bool:
+        if len(s.records) >= self._settings.max_replans:
+            return False
+        last = s.records[-1] if s.records else None
+        return last is None or last.success or t >= last.t + self._settings.retry_period - 1e-9
+
+    def _reoptimize(self, s: _Schedule, state, t: float, x: np.ndarray, trigger: str) -> bool:
+        """Re-optimizes from ``x``; True if a new nominal is being tracked."""
+        if not self._may_replan(s, t):
+            return False
+        wall0 = time.perf_counter()
+        k = len(s.records) + 1
+        q = x[: self._n].copy()
+        lim = q[self._limited]
+        q[self._limited] = np.where(np.abs(lim) > math.pi, _wrap_all(lim), lim)
+        clipped = np.clip(q, self._lo, self._hi)
+        moved = float(np.max(np.abs(clipped - q), initial=0.0))
+        x = np.concatenate([clipped, x[self._n :]])
+        try:
+            design, duration = self._solve(s, t, x, trigger)
+        except _ReoptFailed as e:
+            rec = ReplanRecord(
+                t, time.perf_counter() - wall0, k, False, trigger, str(e), projected=moved
+            )
+            state.get_mutable_abstract_state(0).set_value(replace(s, records=s.records + (rec,)))
+            return False
+        rec = ReplanRecord(
+            t, time.perf_counter() - wall0, k, True, trigger, duration_s=duration, projected=moved
+        )
+        state.get_mutable_abstract_state(0).set_value(
+            _Schedule(_Nominal(design, t), False, s.records + (rec,), s.handover_t)
+        )
+        return True
+
+    def _solve(self, s: _Schedule, t: float, x: np.ndarray, trigger: str):
+        nom = s.nominal
+        r = nom.design.result
+        tau = nom.tau(t)
+        remaining = nom.design.tf - tau
+        x_end = r.x0.value(nom.design.tf).ravel()
+        if trigger == "fall" or remaining < REOPT_SPACING:
+            x_end = self._lqr.x_star.copy()
+            x_end[0] = x[0] + _wrap(x_end[0] - x[0])  # the upright pose nearest the base angle
+            remaining = 2.0
+            times = np.array([0.0, remaining])
+            xg = PiecewisePolynomial.FirstOrderHold(times, np.column_stack([x, x_end]))
+            ug = PiecewisePolynomial.ZeroOrderHold(
+                times, np.zeros((self._model.num_actuators(), 2))
+            )
+        else:
+            knots = np.linspace(tau, nom.design.tf, 25)
+            xs = np.column_stack([r.x0.value(tk).ravel() for tk in knots])
+            gap = x - xs[:, 0]
+            gap[self._angles] = wrapped_error(x, xs[:, 0], self._angles)[self._angles]
+            fade = 1.0 - (knots - tau) / remaining
+            xs = xs + np.outer(gap, fade)
+            us = np.column_stack([r.u0.value(tk).ravel() for tk in knots])
+            xg = PiecewisePolynomial.FirstOrderHold(knots - tau, xs)
+            ug = PiecewisePolynomial.FirstOrderHold(knots - tau, us)
+        samples = round(remaining / REOPT_SPACING) + 1
+        samples = int(np.clip(samples, REOPT_MIN_KNOTS, REOPT_MAX_KNOTS))
+        lo, hi = upright_bounds(self._model, x_end)
+        budget = self._settings.budget_s
+        sol = solve_collocation(
+            self._model,
+            x,
+            (lo, hi),
+            xg,
+            ug,
+            samples=samples,
+            duration=(max(0.2, 0.5 * remaining), 1.5 * remaining + 1.0),
+            time_weight=1.0,
+            major_iterations_limit=500,
+        )
+        if not sol.success:
+            raise _ReoptFailed(f"SNOPT: {sol.status} on {samples} knots in {sol.seconds:.2f} s")
+        if sol.seconds > budget:
+            raise _ReoptFailed(f"over the {budget:g} s budget ({sol.seconds:.2f} s)")
+        try:
+            design = design_tvlqr(self._model, sol.x, sol.u, **self._weights)
+        except TvlqrDesignError as e:
+            raise _ReoptFailed(f"TVLQR design: {e}") from None
+        return design, sol.duration
+
+
+class _ReoptFailed(Exception):
+    pass
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def _wrap_all(a: np.ndarray) -> np.ndarray:
+    return (np.asarray(a, dtype=float) + math.pi) % (2 * math.pi) - math.pi
