@@ -69,6 +69,9 @@ SECTION = "bench_polish/comparison"
 #: is the same search whichever benchmark seed reaches it, so it runs once and its own wall
 #: time is charged to every benchmark seed that reaches it.
 _ATTEMPTS: dict = {}
+#: (pattern, the plan's attempt seed) -> its row: seeds that reach the same verified attempt
+#: share its catch and closed-loop runs (deterministic), computed once.
+_CAUGHT: dict = {}
 
 
 def _attempt(plant, spec, cfg) -> tuple[float, object, bool]:
@@ -117,6 +120,10 @@ def search_then_polish(pattern: str, seed: int, args) -> dict:
     row = dict(seed=seed, search_s=search_s, searched=plan is not None, attempts=attempts)
     if plan is None:
         return row
+    key = (pattern, plan.meta["planner"]["seed"])
+    if key in _CAUGHT:  # the same plan as an earlier seed's: the same (deterministic) catch
+        return dict(_CAUGHT[key], seed=seed, search_s=search_s, attempts=attempts,
+                    total_s=search_s + _CAUGHT[key]["polish_s"])  # fmt: skip
     catch = catch_plan(plant, plan, polish=dict(time_weight=args.time_weight))
     pol = catch.polish
     row.update(
@@ -134,6 +141,7 @@ def search_then_polish(pattern: str, seed: int, args) -> dict:
         for scale in args.mass_scales:
             s = evaluate(mass_scale=scale, extra_time=args.hold, **catch.tracking())
             row["held"][scale] = s["upright_hold_s"] >= args.hold - 0.02
+    _CAUGHT[key] = row
     return row
 
 

@@ -73,6 +73,9 @@ def main(argv=None) -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
     ap.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES)
     ap.add_argument("--hold", type=float, default=15.0, help="simulated s after the plan")
+    ap.add_argument(
+        "--tag", default="", help="write the section bench_replan/table/TAG (one per study)"
+    )
     results.add_arguments(ap)
     args = ap.parse_args(argv)
     page = results.page_from_args(ap, args)
@@ -154,7 +157,9 @@ def main(argv=None) -> None:
     )
     print(body)
     if page is not None:
-        results.write_section(page, SECTION, "Execution under model error and pushes", body)
+        name = f"{SECTION}/{args.tag}" if args.tag else SECTION
+        title = "Execution under model error and pushes" + (f" ({args.tag})" if args.tag else "")
+        results.write_section(page, name, title, body)
 
 
 if __name__ == "__main__":
