@@ -290,6 +290,7 @@ def main(argv=None) -> int:
         "swingup`); preset: its first attempt only",
     )
     ap.add_argument("--time-weight", type=float, default=1.0)
+    ap.add_argument("--tag", default="", help="write the section bench_polish/comparison/TAG")
     ap.add_argument("--mass-scales", type=float, nargs="*", default=[1.0, 1.05])
     ap.add_argument("--hold", type=float, default=10.0, help="s held upright after the plan")
     ap.add_argument("--dc-samples", type=int, default=31)
@@ -355,8 +356,9 @@ def main(argv=None) -> int:
         print(line)
     results.write_section(
         page,
-        SECTION,
-        "Search then polish (DirectCollocation from the search plan) vs cold DirectCollocation",
+        f"{SECTION}/{args.tag}" if args.tag else SECTION,
+        "Search then polish (DirectCollocation from the search plan) vs cold DirectCollocation"
+        + (f" ({args.tag})" if args.tag else ""),
         "\n".join(
             [
                 f"Cost ∫ u'u dt + {args.time_weight:g} T for both; every plan verified interval "
