@@ -18,8 +18,8 @@ Modes on the search plan: ``open_loop``, ``task``, ``tvlqr`` (the TVLQR along th
 which does not end at rest) and ``replan`` (task tracking, replanning by the search). Modes on
 the caught plan (``catch_plan``: the plan polished, else its tail bridged, into the upright
 equilibrium at rest; made once per plan): ``caught`` (its TVLQR, then the upright LQR) and
-``replan_tvlqr`` (``ReplanSettings(tracking="tvlqr")``: the same TVLQR, re-optimizing from the
-measured state when the robot leaves the tube).
+``replan_tvlqr`` (``ReplanSettings(tracking="tvlqr", tube_angle=0.1)``: the same TVLQR,
+re-optimizing from the measured state when the robot leaves the tube).
 """
 
 from __future__ import annotations
@@ -40,6 +40,9 @@ from tspfl_drake.robots import make_pendulum_plant
 
 SECTION = "bench_replan/table"
 MODES = ("open_loop", "task", "tvlqr", "replan", "caught", "replan_tvlqr")
+#: replan_tvlqr's settings: a COM tube of 0.1 rad (not the task tracking's 0.3), so that it
+#: re-optimizes before a disturbed robot near the top is beyond recovery.
+TVLQR_REPLAN = ReplanSettings(tracking="tvlqr", tube_angle=0.1)
 #: Modes that execute the caught plan (catch_plan: polished, else bridged, into upright at rest).
 CAUGHT = ("caught", "replan_tvlqr")
 HELD_S = 10.0
@@ -102,7 +105,7 @@ def main(argv=None) -> None:
                     elif mode == "replan_tvlqr":
                         r = evaluate(
                             catch.plan, "replan", reference=catch.reference, tvlqr=catch.tvlqr,
-                            replan=ReplanSettings(tracking="tvlqr"), extra_time=args.hold, **kw,
+                            replan=TVLQR_REPLAN, extra_time=args.hold, **kw,
                         )  # fmt: skip
                     else:
                         extra = dict(tvlqr=design) if mode == "tvlqr" else {}

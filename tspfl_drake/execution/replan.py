@@ -65,7 +65,9 @@ class ReplanSettings:
     """When the :class:`Replanner` replans and hands over.
 
     Attributes:
-      tube_angle: COM angle error (rad) beyond which it replans.
+      tube_angle: COM angle error (rad) beyond which it replans. With ``tracking="tvlqr"`` a
+        tighter tube (0.1) re-optimizes before a robot pushed near the top is beyond recovery
+        (bench_replan.py uses 0.1 there).
       tube_distance: COM distance error (m) beyond which it replans.
       tube_joint: error of any joint angle (rad, wrapped) beyond which it replans; 0 = no
         joint tube (the default: on the PAAAA push case it replanned from states the planner

@@ -43,6 +43,8 @@ from tspfl_drake.planning.polish import solve_collocation
 
 #: Knot spacing (s) of a re-optimization, and its bounds on the number of knots.
 REOPT_SPACING, REOPT_MIN_KNOTS, REOPT_MAX_KNOTS = 0.15, 8, 60
+#: The longest a re-optimized nominal may last is at least this (s).
+REOPT_MIN_HORIZON = 3.0
 
 
 @dataclass(frozen=True)
@@ -280,7 +282,10 @@ class TvlqrReplanner(LeafSystem):
             us = np.column_stack([r.u0.value(tk).ravel() for tk in knots])
             xg = PiecewisePolynomial.FirstOrderHold(knots - tau, xs)
             ug = PiecewisePolynomial.FirstOrderHold(knots - tau, us)
-        samples = round(remaining / REOPT_SPACING) + 1
+        # Near the end of the nominal a disturbed robot needs longer than what is left: the
+        # duration may stretch to at least REOPT_MIN_HORIZON s, with knots for that.
+        longest = max(1.5 * remaining + 1.0, REOPT_MIN_HORIZON)
+        samples = round(0.5 * (remaining + longest) / REOPT_SPACING) + 1
         samples = int(np.clip(samples, REOPT_MIN_KNOTS, REOPT_MAX_KNOTS))
         lo, hi = upright_bounds(self._model, x_end)
         budget = self._settings.budget_s
@@ -291,7 +296,7 @@ class TvlqrReplanner(LeafSystem):
             xg,
             ug,
             samples=samples,
-            duration=(max(0.2, 0.5 * remaining), 1.5 * remaining + 1.0),
+            duration=(max(0.2, 0.5 * remaining), longest),
             time_weight=1.0,
             major_iterations_limit=500,
         )
