@@ -211,7 +211,77 @@ class _OverBudget(Exception):
     pass
 
 
-class Replanner(LeafSystem):
+class _ReplanningBase(LeafSystem):
+    """What the :class:`Replanner` and the
+    :class:`~tspfl_drake.execution.tvlqr_replan.TvlqrReplanner` share: the schedule in abstract
+    state 0 (with ``balancing``, ``records`` and ``handover_t``), its ``balance`` and
+    ``replans`` outputs, the records and the handover, the retry rule, the measured COM polar
+    coordinates and the start projected into the joint limits."""
+
+    def _setup(self, model, settings: ReplanSettings | None, extra_margin: float = 0.0) -> None:
+        self._model = model
+        self._settings = (settings or ReplanSettings()).validate()
+        self._task = ComAngleLength(model)
+        self._ctx = model.CreateDefaultContext()
+        self._n = model.num_positions()
+        # Revolute joints with limits (a pendulum's relative joints): a full turn there is the
+        # same configuration. The unlimited base joint is never wrapped, so that the new plan's
+        # COM angle continues the measured one (the task PD does not wrap it).
+        lo, hi = model.GetPositionLowerLimits(), model.GetPositionUpperLimits()
+        rev = revolute_positions(model)
+        self._revolute = rev[(np.isfinite(lo) | np.isfinite(hi))[rev]]
+        m = self._settings.limit_margin + extra_margin
+        both = np.isfinite(lo) & np.isfinite(hi)
+        mid = np.where(both, (np.where(both, lo, 0.0) + np.where(both, hi, 0.0)) / 2, 0.0)
+        self._lo = np.where(both, np.minimum(lo + m, mid), lo)
+        self._hi = np.where(both, np.maximum(hi - m, mid), hi)
+
+    def _get(self, context):
+        return context.get_abstract_state(0).get_value()
+
+    def _calc_balance(self, context, output: BasicVector):
+        output.SetFromVector([1.0 if self._get(context).balancing else 0.0])
+
+    def _calc_replans(self, context, output: BasicVector):
+        output.SetFromVector([float(sum(r.success for r in self._get(context).records))])
+
+    def records(self, context) -> tuple[ReplanRecord, ...]:
+        """Every replan so far in this run (the system's own context, or a root one)."""
+        return self._get(self._own(context)).records
+
+    def handover_time(self, context) -> float | None:
+        """Simulated time the balance LQR last took over (None: it has not)."""
+        return self._get(self._own(context)).handover_t
+
+    def _own(self, context):
+        try:
+            return self.GetMyContextFromRoot(context)
+        except RuntimeError:
+            return context
+
+    def _may_replan(self, s, t: float) -> bool:
+        if len(s.records) >= self._settings.max_replans:
+            return False
+        last = s.records[-1] if s.records else None
+        return last is None or last.success or t >= last.t + self._settings.retry_period - 1e-9
+
+    def _polar(self, x) -> np.ndarray:
+        self._model.SetPositionsAndVelocities(self._ctx, x)
+        return np.asarray(self._task.Eval(self._model, self._ctx)[0], dtype=float)
+
+    def _projected(self, x: np.ndarray) -> tuple[np.ndarray, float]:
+        """``x`` with every limited revolute angle wrapped to [-π, π) (the same configuration)
+        and the positions still beyond a limit moved ``limit_margin`` (+ the extra margin)
+        inside it; and how far they moved."""
+        q = x[: self._n].copy()
+        rev = q[self._revolute]
+        q[self._revolute] = np.where(np.abs(rev) > math.pi, _wrap_all(rev), rev)
+        clipped = np.clip(q, self._lo, self._hi)
+        moved = float(np.max(np.abs(clipped - q), initial=0.0))
+        return np.concatenate([clipped, x[self._n :]]), moved
+
+
+class Replanner(_ReplanningBase):
     """Tracks a plan's references, replans from the measured state, decides the balance
     handover (see the module docstring).
 
@@ -248,28 +318,11 @@ class Replanner(LeafSystem):
         reference: PlanReference | None = None,
     ):
         super().__init__()
-        self._model, self._config = model, config.validate()
+        self._setup(model, settings)
+        self._config = config.validate()
         self._lqr = lqr
-        self._settings = (settings or ReplanSettings()).validate()
         self._spec = spec if spec is not None else plan.model_source()
         self._actuated = np.flatnonzero(actuated_velocity_mask(model))
-        self._task = ComAngleLength(model)
-        self._ctx = model.CreateDefaultContext()
-        self._n = model.num_positions()
-        # Revolute joints with limits (a pendulum's relative joints): a full turn there is the
-        # same configuration. The unlimited base joint is never wrapped, so that the new plan's
-        # COM angle continues the measured one (the task PD does not wrap it).
-        limited = np.isfinite(model.GetPositionLowerLimits()) | np.isfinite(
-            model.GetPositionUpperLimits()
-        )
-        rev = revolute_positions(model)
-        self._revolute = rev[limited[rev]]
-        lo, hi = model.GetPositionLowerLimits(), model.GetPositionUpperLimits()
-        m = self._settings.limit_margin
-        both = np.isfinite(lo) & np.isfinite(hi)
-        mid = np.where(both, (np.where(both, lo, 0.0) + np.where(both, hi, 0.0)) / 2, 0.0)
-        self._lo = np.where(both, np.minimum(lo + m, mid), lo)
-        self._hi = np.where(both, np.maximum(hi - m, mid), hi)
         first = _segment(reference or plan_reference(model, plan), 0.0)
         self._schedule = self.DeclareAbstractState(AbstractValue.Make(_Schedule(first)))
         self._state = self.DeclareVectorInputPort("state", model.num_multibody_states())
@@ -284,39 +337,16 @@ class Replanner(LeafSystem):
 
     # -- outputs ----------------------------------------------------------------------------
 
-    def _get(self, context) -> _Schedule:
-        return context.get_abstract_state(0).get_value()
-
     def _calc_y(self, context, output: BasicVector):
         output.SetFromVector(self._get(context).segment.y_at(context.get_time()))
 
     def _calc_q2(self, context, output: BasicVector):
         output.SetFromVector(self._get(context).segment.q_at(context.get_time(), self._actuated))
 
-    def _calc_balance(self, context, output: BasicVector):
-        output.SetFromVector([1.0 if self._get(context).balancing else 0.0])
-
-    def _calc_replans(self, context, output: BasicVector):
-        output.SetFromVector([float(sum(r.success for r in self._get(context).records))])
-
-    def records(self, context) -> tuple[ReplanRecord, ...]:
-        """Every search so far in this run (the Replanner's own context, or a root one)."""
-        return self._get(self._own(context)).records
-
-    def handover_time(self, context) -> float | None:
-        """Simulated time the balance LQR last took over (None: it has not)."""
-        return self._get(self._own(context)).handover_t
-
     def current_plan(self, context) -> tuple[Plan, float]:
         """The plan being tracked and the simulated time it started at."""
         seg = self._get(self._own(context)).segment
         return seg.reference.plan, seg.t0
-
-    def _own(self, context):
-        try:
-            return self.GetMyContextFromRoot(context)
-        except RuntimeError:
-            return context
 
     # -- the decision -----------------------------------------------------------------------
 
@@ -353,16 +383,6 @@ class Replanner(LeafSystem):
     def _lqr_angles(self):
         return self._n if self._lqr.angles is None else self._lqr.angles
 
-    def _may_replan(self, s: _Schedule, t: float) -> bool:
-        if len(s.records) >= self._settings.max_replans:
-            return False
-        last = s.records[-1] if s.records else None
-        return last is None or last.success or t >= last.t + self._settings.retry_period - 1e-9
-
-    def _polar(self, x) -> np.ndarray:
-        self._model.SetPositionsAndVelocities(self._ctx, x)
-        return np.asarray(self._task.Eval(self._model, self._ctx)[0], dtype=float)
-
     def _replan(self, s: _Schedule, state, t: float, x: np.ndarray, trigger: str) -> bool:
         """Searches from ``x``; True if a new plan is being tracked."""
         if not self._may_replan(s, t):
@@ -376,12 +396,7 @@ class Replanner(LeafSystem):
             if time.perf_counter() - t_wall > budget:
                 raise _OverBudget(f"over the {budget:g} s budget at depth {depth}")
 
-        q = x[: self._n].copy()
-        rev = q[self._revolute]
-        q[self._revolute] = np.where(np.abs(rev) > math.pi, _wrap_all(rev), rev)
-        clipped = np.clip(q, self._lo, self._hi)
-        moved = float(np.max(np.abs(clipped - q), initial=0.0))
-        x = np.concatenate([clipped, x[self._n :]])
+        x, moved = self._projected(x)
         try:
             result = plan_swingup(self._model, cfg, start=x, progress=over_budget)
             plan = plan_from_search(self._model, result, meta=self._meta(cfg, result, x))

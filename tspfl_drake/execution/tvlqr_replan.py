@@ -30,14 +30,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector
 from pydrake.trajectories import PiecewisePolynomial
 
 from tspfl_drake.control.balance import UprightLqr, revolute_positions, wrapped_error
-from tspfl_drake.control.task_space import ComAngleLength
 from tspfl_drake.control.tvlqr import PlanTvlqr, design_tvlqr
 from tspfl_drake.errors import NonFiniteStateError, TvlqrDesignError
-from tspfl_drake.execution.replan import ReplanRecord, ReplanSettings
+from tspfl_drake.execution.replan import ReplanRecord, ReplanSettings, _ReplanningBase
 from tspfl_drake.planning.bridge import upright_bounds
 from tspfl_drake.planning.polish import solve_collocation
 
@@ -77,7 +76,7 @@ class _Schedule:
         return self
 
 
-class TvlqrReplanner(LeafSystem):
+class TvlqrReplanner(_ReplanningBase):
     """TVLQR tracking of a caught nominal with re-optimization from the measured state (see the
     module docstring).
 
@@ -113,23 +112,12 @@ class TvlqrReplanner(LeafSystem):
         weights: dict | None = None,
     ):
         super().__init__()
-        self._model, self._lqr = model, lqr
-        self._settings = (settings or ReplanSettings()).validate()
+        # The collocation keeps its knots 0.05 rad inside the joint limits (its joint_margin):
+        # a start is moved that much further in.
+        self._setup(model, settings, extra_margin=0.05)
+        self._lqr = lqr
         self._weights = dict(weights or {})
-        self._task = ComAngleLength(model)
-        self._ctx = model.CreateDefaultContext()
-        self._n = model.num_positions()
         self._angles = revolute_positions(model)
-        # The simulated plant does not enforce joint limits; the collocation does (with its
-        # margin): a start beyond them is wrapped (a full turn is the same configuration) and
-        # moved inside (the record's ``projected``), as the Replanner does.
-        lo, hi = model.GetPositionLowerLimits(), model.GetPositionUpperLimits()
-        m = self._settings.limit_margin + 0.05  # the collocation's joint_margin is 0.05
-        both = np.isfinite(lo) & np.isfinite(hi)
-        mid = np.where(both, (np.where(both, lo, 0.0) + np.where(both, hi, 0.0)) / 2, 0.0)
-        self._lo = np.where(both, np.minimum(lo + m, mid), lo)
-        self._hi = np.where(both, np.maximum(hi - m, mid), hi)
-        self._limited = np.flatnonzero(both)
         self._schedule = self.DeclareAbstractState(
             AbstractValue.Make(_Schedule(_Nominal(design, 0.0)))
         )
@@ -146,9 +134,6 @@ class TvlqrReplanner(LeafSystem):
 
     # -- outputs ----------------------------------------------------------------------------
 
-    def _get(self, context) -> _Schedule:
-        return context.get_abstract_state(0).get_value()
-
     def _calc_u(self, context, output: BasicVector):
         x = np.asarray(self._state.Eval(context), dtype=float)
         if not np.all(np.isfinite(x)):
@@ -160,36 +145,12 @@ class TvlqrReplanner(LeafSystem):
         u = r.u0.value(tau).ravel() - r.K.value(tau) @ e - r.k0.value(tau).ravel()
         output.SetFromVector(u)
 
-    def _calc_balance(self, context, output: BasicVector):
-        output.SetFromVector([1.0 if self._get(context).balancing else 0.0])
-
-    def _calc_replans(self, context, output: BasicVector):
-        output.SetFromVector([float(sum(r.success for r in self._get(context).records))])
-
-    def records(self, context) -> tuple[ReplanRecord, ...]:
-        """Every re-optimization so far in this run (its own context, or a root one)."""
-        return self._get(self._own(context)).records
-
-    def handover_time(self, context) -> float | None:
-        """Simulated time the balance LQR last took over (None: it has not)."""
-        return self._get(self._own(context)).handover_t
-
     def current_design(self, context) -> tuple[PlanTvlqr, float]:
         """The TVLQR design being tracked and the simulated time its nominal started at."""
         nom = self._get(self._own(context)).nominal
         return nom.design, nom.t0
 
-    def _own(self, context):
-        try:
-            return self.GetMyContextFromRoot(context)
-        except RuntimeError:
-            return context
-
     # -- the decision -----------------------------------------------------------------------
-
-    def _polar(self, x) -> np.ndarray:
-        self._model.SetPositionsAndVelocities(self._ctx, x)
-        return np.asarray(self._task.Eval(self._model, self._ctx)[0], dtype=float)
 
     def _check(self, context, state):
         s = self._get(context)
@@ -223,24 +184,13 @@ class TvlqrReplanner(LeafSystem):
         ):
             self._reoptimize(s, state, t, x, "tube")
 
-    def _may_replan(self, s: _Schedule, t: float) -> bool:
-        if len(s.records) >= self._settings.max_replans:
-            return False
-        last = s.records[-1] if s.records else None
-        return last is None or last.success or t >= last.t + self._settings.retry_period - 1e-9
-
     def _reoptimize(self, s: _Schedule, state, t: float, x: np.ndarray, trigger: str) -> bool:
         """Re-optimizes from ``x``; True if a new nominal is being tracked."""
         if not self._may_replan(s, t):
             return False
         wall0 = time.perf_counter()
         k = len(s.records) + 1
-        q = x[: self._n].copy()
-        lim = q[self._limited]
-        q[self._limited] = np.where(np.abs(lim) > math.pi, _wrap_all(lim), lim)
-        clipped = np.clip(q, self._lo, self._hi)
-        moved = float(np.max(np.abs(clipped - q), initial=0.0))
-        x = np.concatenate([clipped, x[self._n :]])
+        x, moved = self._projected(x)
         try:
             design, duration = self._solve(s, t, x, trigger)
         except _ReoptFailed as e:
@@ -317,7 +267,3 @@ class _ReoptFailed(Exception):
 
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
-
-
-def _wrap_all(a: np.ndarray) -> np.ndarray:
-    return (np.asarray(a, dtype=float) + math.pi) % (2 * math.pi) - math.pi
