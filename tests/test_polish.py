@@ -21,6 +21,7 @@ from tspfl_drake.planning import (
     verify_pieces,
 )
 from tspfl_drake.planning.polish_check import _interval
+from tspfl_drake.planning.resim import VERIFY_ACCURACIES, verify
 from tspfl_drake.scenarios.swingup_job import swingup
 
 
@@ -88,6 +89,22 @@ def test_polished_plan_verifies_interval_by_interval(paaaa, polished):
     # The same verification with a tolerance below the defect rejects the plan, naming why.
     strict = verify_pieces(model, polished.plan, defect_tol=0.5 * check.max_defect, open_loop=False)
     assert not strict.passed and f"interval {k}" in strict.why()
+
+
+def test_verification_in_threads_is_the_serial_verdict_bit_for_bit(paaaa, polished):
+    """The replays of verify (three accuracies) and verify_pieces (every interval and the
+    open-loop replay) run in threads; each has its own Simulator, so every number equals the
+    serial run's exactly."""
+    model, plan = paaaa
+    serial, threaded = verify(model, plan, workers=1), verify(model, plan, workers=3)
+    assert serial.passed == threaded.passed and serial.summary() == threaded.summary()
+    for a in VERIFY_ACCURACIES:
+        assert np.array_equal(serial.runs[a].x, threaded.runs[a].x)
+    one = verify_pieces(model, polished.plan, workers=1)
+    two = verify_pieces(model, polished.plan, workers=2)
+    assert one.summary() == two.summary() and one.passed
+    with pytest.raises(ValueError, match="workers must be a positive integer"):
+        verify(model, plan, workers=0)
 
 
 def test_report_block_is_json_with_the_issue_fields(polished):

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tspfl_drake.planning.plan import Plan
-from tspfl_drake.planning.resim import resimulate
+from tspfl_drake.planning.resim import in_threads, replay, resimulate, torques_within_limits
 from tspfl_drake.values import is_real_number
 
 
@@ -91,6 +91,7 @@ def verify_pieces(
     goal_distance_fraction: float = 0.9,
     samples_per_step: int = 2,
     open_loop: bool = True,
+    workers: int | None = None,
 ) -> PieceCheck:
     """Judges ``plan`` knot interval by knot interval with
     :func:`~tspfl_drake.planning.resim.resimulate` (see the module docstring): each interval
@@ -98,49 +99,58 @@ def verify_pieces(
     joint limits and end within ``defect_tol`` (rad, every position) of the next knot; the last
     one's end must pass resim's goal test (``goal_angle_tol`` rad, ``goal_distance_fraction``).
 
+    The replays are independent (each has its own Simulator) and run in ``workers`` threads
+    (:func:`~tspfl_drake.planning.resim.in_threads`; default one per core); the verdict and
+    its numbers are those of ``workers=1``.
+
     Raises:
-      ValueError: ``defect_tol`` is not a positive number.
+      ValueError: ``defect_tol`` is not a positive number, or ``workers`` not a positive
+        integer.
     """
     if not (is_real_number(defect_tol) and defect_tol > 0):
         raise ValueError(f"defect_tol must be a positive number, got {defect_tol!r}")
     nq = model.num_positions()
-    defects, torque_ok, joints_ok, last = [], True, True, None
-    for k in range(len(plan.t) - 1):
-        rs = resimulate(
-            model,
-            _interval(plan, k),
-            samples_per_step=samples_per_step,
-            goal_angle_tol=goal_angle_tol,
-            goal_distance_fraction=goal_distance_fraction,
-        )
-        defects.append(float(np.max(np.abs(rs.x[-1][:nq] - plan.x[k + 1][:nq]))))
-        torque_ok &= rs.torque_within_limits
-        joints_ok &= rs.joint_limits_ok
-        last = rs
+    judge = dict(
+        samples_per_step=samples_per_step,
+        goal_angle_tol=goal_angle_tol,
+        goal_distance_fraction=goal_distance_fraction,
+    )
+    last_k = len(plan.t) - 2
+
+    def run(job):
+        if job == "open_loop":
+            return resimulate(model, plan, **judge)
+        if job == last_k:  # the last interval's end is judged against the goal
+            rs = resimulate(model, _interval(plan, job), **judge)
+            return rs.x[-1], rs.joint_limits_ok, rs
+        _, X, joint_ok, _, _ = replay(model, _interval(plan, job), 1e-12, samples_per_step)
+        return X[-1], joint_ok, None
+
+    # Independent replays, each with its own Simulator: in threads (the open-loop replay, the
+    # longest, first); the verdict is that of the serial loop.
+    jobs = (["open_loop"] if open_loop else []) + list(range(last_k + 1))
+    done = in_threads(run, jobs, workers)
+    whole = done.pop(0) if open_loop else None
+    defects = [float(np.max(np.abs(x_end[:nq] - plan.x[k + 1][:nq]))) for k, (x_end, _, _) in
+               enumerate(done)]  # fmt: skip
+    last = done[-1][2]
     worst = int(np.argmax(defects))
     check = PieceCheck(
         passed=False,
         max_defect=defects[worst],
         worst_interval=worst,
         defect_tol=float(defect_tol),
-        torque_within_limits=bool(torque_ok),
-        joint_limits_ok=bool(joints_ok),
+        torque_within_limits=torques_within_limits(model, plan.u),
+        joint_limits_ok=all(ok for _, ok, _ in done),
         goal_reached=bool(last.goal_reached),
         final_com_angle_error=float(last.final_com_angle_error),
         final_com_distance=float(last.final_com_distance),
     )
     check.passed = check.why() == ""
-    if open_loop:
-        rs = resimulate(
-            model,
-            plan,
-            samples_per_step=samples_per_step,
-            goal_angle_tol=goal_angle_tol,
-            goal_distance_fraction=goal_distance_fraction,
-        )
-        check.open_loop_goal_reached = bool(rs.goal_reached)
-        check.open_loop_final_com_angle_error = float(rs.final_com_angle_error)
-        check.open_loop_max_deviation = float(rs.max_state_deviation)
+    if whole is not None:
+        check.open_loop_goal_reached = bool(whole.goal_reached)
+        check.open_loop_final_com_angle_error = float(whole.final_com_angle_error)
+        check.open_loop_max_deviation = float(whole.max_state_deviation)
     return check
 
 

@@ -8,6 +8,8 @@ limits, the joint limits (sampled, a continuous plant does not enforce them) and
 from __future__ import annotations
 
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -98,6 +100,42 @@ def pendulum_polar(plant, context, chain=None) -> tuple[float, float]:
     return float(math.atan2(d[0], d[2])), float(math.hypot(d[0], d[2]))
 
 
+def replay(plant, plan: Plan, accuracy: float = 1e-12, samples_per_step: int = 10):
+    """The open-loop replay behind :func:`resimulate`, without its judgement: ``(t, x, joint
+    limits kept, max |q_replay − q_plan| at the knots, the final context)``. A Simulator of
+    its own (error-controlled RK5 at ``accuracy``) from ``plan.x[0]``; ``u[i]`` held over each
+    interval, the state sampled ``samples_per_step`` times per interval. Safe to run in
+    several threads at once on one plant (each replay has its own Simulator and Context)."""
+    sim = Simulator(plant)
+    ctx = sim.get_mutable_context()
+    plant.SetPositionsAndVelocities(ctx, plan.x[0])
+    # Error-controlled 5th-order Runge-Kutta: at a tight target accuracy (default 1e-12) a
+    # higher-order method reaches the same error as RK3 in far fewer steps.
+    ResetIntegratorFromFlags(sim, "runge_kutta5", 0.01)
+    sim.get_mutable_integrator().set_target_accuracy(accuracy)
+    sim.Initialize()
+    port = plant.get_actuation_input_port()
+    lo, hi = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
+    ts, xs = [plan.t_u[0]], [plan.x[0].copy()]
+    joint_ok = True
+    knots = {round(float(tk), 9): k for k, tk in enumerate(plan.t)}
+    dev = 0.0
+    nq = plant.num_positions()
+    for i in range(len(plan.u)):
+        port.FixValue(ctx, plan.u[i])
+        for tt in np.linspace(plan.t_u[i], plan.t_u[i + 1], samples_per_step + 1)[1:]:
+            sim.AdvanceTo(float(tt))
+            x = plant.GetPositionsAndVelocities(ctx)
+            q = x[:nq]
+            joint_ok &= bool(np.all(q >= lo - 1e-9) and np.all(q <= hi + 1e-9))
+            ts.append(float(tt))
+            xs.append(x.copy())
+        k = knots.get(round(float(plan.t_u[i + 1]), 9))
+        if k is not None:
+            dev = max(dev, float(np.max(np.abs(xs[-1][:nq] - plan.x[k][:nq]))))
+    return np.array(ts), np.array(xs), bool(joint_ok), dev, ctx
+
+
 def resimulate(
     plant,
     plan: Plan,
@@ -120,37 +158,8 @@ def resimulate(
         plant's effort limits are not that pendulum's.
     """
     check_plant_matches(plant, plan)
-    sim = Simulator(plant)
-    ctx = sim.get_mutable_context()
-    plant.SetPositionsAndVelocities(ctx, plan.x[0])
-    # Error-controlled 5th-order Runge-Kutta: at a tight target accuracy (default 1e-12) a
-    # higher-order method reaches the same error as RK3 in far fewer steps.
-    ResetIntegratorFromFlags(sim, "runge_kutta5", 0.01)
-    sim.get_mutable_integrator().set_target_accuracy(accuracy)
-    sim.Initialize()
-    port = plant.get_actuation_input_port()
-    limits = np.array(
-        [plant.get_joint_actuator(a).effort_limit() for a in plant.GetJointActuatorIndices()]
-    )
-    lo, hi = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
-    ts, xs = [plan.t_u[0]], [plan.x[0].copy()]
-    joint_ok = True
-    knots = {round(float(tk), 9): k for k, tk in enumerate(plan.t)}
-    dev = 0.0
-    nq = plant.num_positions()
-    for i in range(len(plan.u)):
-        port.FixValue(ctx, plan.u[i])
-        for tt in np.linspace(plan.t_u[i], plan.t_u[i + 1], samples_per_step + 1)[1:]:
-            sim.AdvanceTo(float(tt))
-            x = plant.GetPositionsAndVelocities(ctx)
-            q = x[:nq]
-            joint_ok &= bool(np.all(q >= lo - 1e-9) and np.all(q <= hi + 1e-9))
-            ts.append(float(tt))
-            xs.append(x.copy())
-        k = knots.get(round(float(plan.t_u[i + 1]), 9))
-        if k is not None:
-            dev = max(dev, float(np.max(np.abs(xs[-1][:nq] - plan.x[k][:nq]))))
-    X = np.array(xs)
+    ts, X, joint_ok, dev, ctx = replay(plant, plan, accuracy, samples_per_step)
+    nq, hi = plant.num_positions(), plant.GetPositionUpperLimits()
     c0 = plant.CreateDefaultContext()
     chain = read_planar_chain(plant)
     problem = plan.meta.get("problem")
@@ -172,7 +181,7 @@ def resimulate(
         in_box = True
     goal = ang <= goal_angle_tol and r >= goal_distance_fraction * r_max and in_box
     max_tau = float(np.max(np.abs(plan.u))) if plan.u.size else 0.0
-    torque_ok = bool(np.all(np.abs(plan.u) <= limits))
+    torque_ok = torques_within_limits(plant, plan.u)
     limited = np.isfinite(hi)  # relative joints (the base joint is unlimited)
     exc = float(np.max(np.abs(X[:, :nq][:, limited]))) if limited.any() else 0.0
     return Resimulation(
@@ -185,9 +194,17 @@ def resimulate(
         final_com_distance=r,
         goal_reached=bool(goal),
         max_state_deviation=dev,
-        t=np.array(ts),
+        t=ts,
         x=X,
     )
+
+
+def torques_within_limits(plant, u: np.ndarray) -> bool:
+    """Every held torque of ``u`` (pieces × actuators) within the actuators' effort limits."""
+    limits = np.array(
+        [plant.get_joint_actuator(a).effort_limit() for a in plant.GetJointActuatorIndices()]
+    )
+    return bool(np.all(np.abs(u) <= limits))
 
 
 #: Integrator accuracies a verified plan must pass at (error-controlled RK5): a chaotic plan
@@ -216,16 +233,45 @@ class Verification:
         return out
 
 
-def verify(plant, plan: Plan, *, accuracies=VERIFY_ACCURACIES, **options) -> Verification:
+def verify(
+    plant, plan: Plan, *, accuracies=VERIFY_ACCURACIES, workers: int | None = None, **options
+) -> Verification:
     """:func:`resimulate` at every accuracy of ``accuracies``; the plan passes only if it passes
     at all of them (``options``: the goal tolerances and sampling of :func:`resimulate`).
 
+    The replays are independent and run in ``workers`` threads (default: one per accuracy, at
+    most one per core; Drake's Simulator releases the GIL while it integrates), the tightest
+    accuracy, the longest, first. Each replay has its own Simulator, so the verdict and every
+    number in it are those of the serial run (``workers=1``).
+
     Raises:
-      ValueError: no accuracies, or one that is not a positive number below 1.
+      ValueError: no accuracies, or one that is not a positive number below 1, or ``workers``
+        not a positive integer.
       PlanModelMismatchError: as :func:`resimulate`.
     """
     accuracies = tuple(accuracies)
     if not accuracies or not all(isinstance(a, float | int) and 0 < a < 1 for a in accuracies):
         raise ValueError(f"accuracies must be numbers in (0, 1), got {accuracies!r}")
-    runs = {float(a): resimulate(plant, plan, accuracy=float(a), **options) for a in accuracies}
+    order = sorted({float(a) for a in accuracies})
+    runs = dict(
+        zip(
+            order,
+            in_threads(lambda a: resimulate(plant, plan, accuracy=a, **options), order, workers),
+        )  # fmt: skip
+    )
     return Verification(passed=all(r.passed for r in runs.values()), runs=runs)
+
+
+def in_threads(fn, items, workers: int | None = None) -> list:
+    """``[fn(item) for item in items]``, run in ``workers`` threads (default: one per item, at
+    most one per core), results in the order of ``items``, the first exception raised. For
+    replays in Drake's Simulator, which releases the GIL while it integrates."""
+    items = list(items)
+    if workers is None:
+        workers = min(len(items), os.cpu_count() or 1)
+    if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    if workers == 1 or len(items) <= 1:
+        return [fn(item) for item in items]
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        return list(pool.map(fn, items))
