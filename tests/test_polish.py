@@ -107,6 +107,23 @@ def test_verification_in_threads_is_the_serial_verdict_bit_for_bit(paaaa, polish
         verify(model, plan, workers=0)
 
 
+def test_polish_time_limit_stops_snopt_mid_solve_and_keeps_the_search_plan(paaaa, polished):
+    """time_limit_s stops SNOPT mid-solve (a callback on every evaluation): the search plan
+    is kept with the reason; a limit the solve does not reach changes nothing, to the bit."""
+    model, plan = paaaa
+    short = polish_plan(model, plan, time_limit_s=1e-3, open_loop=False)
+    assert short.status == "solver_failed" and short.plan is plan
+    assert short.snopt_status == "kTimeLimit" and "time limit of 0.001 s" in short.reason
+    assert [s["status"] for s in short.stages] == ["kTimeLimit"]
+    assert short.wall_s < polished.wall_s
+    roomy = polish_plan(model, plan, time_limit_s=3600.0)
+    assert roomy.status == "polished"
+    assert np.array_equal(roomy.plan.x, polished.plan.x)
+    assert np.array_equal(roomy.plan.u, polished.plan.u)
+    with pytest.raises(ValueError, match="time_limit_s"):
+        polish_plan(model, plan, time_limit_s=0.0)
+
+
 def test_report_block_is_json_with_the_issue_fields(polished):
     block = json.loads(json.dumps(polished.report()))
     for key in ("duration_s", "effort", "max_abs_torque", "snopt_status", "wall_s"):

@@ -195,6 +195,36 @@ def test_tvlqr_replanner_law_is_the_tvlqr_on_the_plan(setup, caught):
     assert s["final_com_angle_error"] < 1e-3
 
 
+def test_a_reoptimization_over_its_budget_is_stopped_mid_solve(setup, caught):
+    """Off the nominal (outside the tube) with a budget of 1 ms: SNOPT is stopped at its
+    first evaluation after the budget (solve_collocation's time limit), the failure recorded
+    with why, and the caught plan's TVLQR kept; the same state with the default budget
+    re-optimizes."""
+    _, model, _, lqr = setup
+    r = caught.tvlqr.result
+    t = 0.5 * caught.plan.duration
+    x = r.x0.value(t).ravel()
+    x[0] += 0.5  # the COM 0.5 rad off the nominal's: outside the 0.3 rad tube
+
+    def decide(settings):
+        rp = TvlqrReplanner(model, caught.tvlqr, lqr, settings)
+        sim = Simulator(rp)
+        ctx = sim.get_mutable_context()
+        rp.GetInputPort("state").FixValue(ctx, x)
+        period = settings.check_period
+        check = math.ceil(t / period - 1e-9) * period
+        ctx.SetTime(check - period / 2)
+        sim.Initialize()
+        sim.AdvanceTo(check + 1e-6)
+        return rp.records(ctx)
+
+    (rec,) = decide(ReplanSettings(tracking="tvlqr", budget_s=1e-3))
+    assert not rec.success and "over the 0.001 s budget: SNOPT stopped" in rec.reason
+    (full,) = decide(ReplanSettings(tracking="tvlqr"))
+    assert full.success, full.reason
+    assert rec.wall_s < full.wall_s
+
+
 @pytest.mark.slow
 def test_tvlqr_replanning_recovers_a_push_the_tvlqr_alone_does_not(caught):
     """1.5 rad/s on every joint at 40 % of the caught PAAAA plan: its TVLQR alone falls; with

@@ -73,7 +73,8 @@ class ReplanSettings:
         joint tube (the default: on the PAAAA push case it replanned from states the planner
         could not swing up from, where the task tube alone recovered).
       check_period: seconds of simulated time between checks.
-      budget_s: wall seconds a search may take; one that takes longer is stopped and counts as
+      budget_s: wall seconds a search (``"task"``) or a re-optimization's SNOPT solve
+        (``"tvlqr"``) may take; one still running then is stopped mid-way and counts as
         failed.
       max_replans: searches per run, failed ones included (then it tracks what it has).
       balance_cost: the LQR cost-to-go (x − x*)' S (x − x*) under which the balance controller

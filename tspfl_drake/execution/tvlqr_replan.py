@@ -13,8 +13,9 @@ catch.catch_plan`) with its time-varying LQR, u = u0(τ) − K(τ) (x − x0(τ)
   (its error to the measured state faded out) as the initial guess, the plant's torque and
   joint limits, cost ∫ u'u dt + T; then a new TVLQR along it. The search is not used here: the
   nominal already knows how to swing up, and a state near it is swung up best by bending the
-  nominal, not by searching again. A solve that fails or runs over ``budget_s`` is recorded and
-  the current nominal kept;
+  nominal, not by searching again. A solve that fails is recorded and the current nominal
+  kept; one still running when ``budget_s`` is up is stopped there, mid-solve
+  (``solve_collocation``'s time limit), and recorded as failed;
 - hands over to the upright LQR at the nominal's end (``balance`` output, read by a
   :class:`~tspfl_drake.execution.replan.FlagSwitch`), and re-optimizes while balancing if the
   COM falls more than ``fall_angle`` from upright (a straight line to upright as the guess).
@@ -192,7 +193,7 @@ class TvlqrReplanner(_ReplanningBase):
         k = len(s.records) + 1
         x, moved = self._projected(x)
         try:
-            design, duration = self._solve(s, t, x, trigger)
+            design, duration = self._solve(s, t, x, trigger, wall0)
         except _ReoptFailed as e:
             rec = ReplanRecord(
                 t, time.perf_counter() - wall0, k, False, trigger, str(e), projected=moved
@@ -207,7 +208,7 @@ class TvlqrReplanner(_ReplanningBase):
         )
         return True
 
-    def _solve(self, s: _Schedule, t: float, x: np.ndarray, trigger: str):
+    def _solve(self, s: _Schedule, t: float, x: np.ndarray, trigger: str, wall0: float):
         nom = s.nominal
         r = nom.design.result
         tau = nom.tau(t)
@@ -249,11 +250,14 @@ class TvlqrReplanner(_ReplanningBase):
             duration=(max(0.2, 0.5 * remaining), longest),
             time_weight=1.0,
             major_iterations_limit=500,
+            time_limit_s=max(budget - (time.perf_counter() - wall0), 1e-3),
         )
+        if sol.status == "kTimeLimit":
+            raise _ReoptFailed(
+                f"over the {budget:g} s budget: SNOPT stopped after {sol.seconds:.2f} s"
+            )
         if not sol.success:
             raise _ReoptFailed(f"SNOPT: {sol.status} on {samples} knots in {sol.seconds:.2f} s")
-        if sol.seconds > budget:
-            raise _ReoptFailed(f"over the {budget:g} s budget ({sol.seconds:.2f} s)")
         try:
             design = design_tvlqr(self._model, sol.x, sol.u, **self._weights)
         except TvlqrDesignError as e:

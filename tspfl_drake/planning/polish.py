@@ -164,6 +164,7 @@ def polish_plan(
     major_iterations_limit: int = 1000,
     optimality_tolerance: float | None = None,
     open_loop: bool = True,
+    time_limit_s: float | None = None,
 ) -> PolishResult:
     """Re-optimizes the whole of ``plan`` with DirectCollocation + SNOPT (see the module
     docstring) and returns the polished plan, or the search plan with the reason.
@@ -187,6 +188,9 @@ def polish_plan(
         it counts as a failure: the search plan is kept).
       optimality_tolerance: SNOPT's "Major optimality tolerance" (None: SNOPT's default).
       open_loop: also replay the polished plan open loop from its start (information).
+      time_limit_s: wall seconds the SNOPT stages may take together (None: no limit); a
+        stage still running then is stopped mid-solve (``solve_collocation``) and the search
+        plan is kept (``solver_failed``, SNOPT status ``kTimeLimit``).
     Raises:
       PlanModelMismatchError: ``model``'s effort limits are not the plan's.
       ValueError: an argument out of range (named in the message).
@@ -204,6 +208,7 @@ def polish_plan(
         defect_tol,
         major_iterations_limit,
         optimality_tolerance,
+        time_limit_s,
     )
     check_plant_matches(model, plan)
     T = plan.duration
@@ -244,8 +249,18 @@ def polish_plan(
             joint_margin=joint_margin,
             major_iterations_limit=major_iterations_limit,
             optimality_tolerance=optimality_tolerance,
-        )
+            time_limit_s=None if time_limit_s is None else time_limit_s - (
+                time.perf_counter() - wall0),
+        )  # fmt: skip
         stages.append(solution.record(optimize))
+        if solution.status == "kTimeLimit":
+            return result(
+                "solver_failed",
+                f"the polish ran over its time limit of {time_limit_s:g} s on stage {i + 1} of "
+                f"{len(spacing)} ({knots} knots): the search plan is kept",
+                snopt_status=solution.status,
+                stages=stages,
+            )
         if not solution.success:
             return result(
                 "solver_failed",
@@ -312,20 +327,21 @@ class CollocationSolution:
     success: bool
     status: str
     info: int
-    h: np.ndarray  # knot times
-    X: np.ndarray  # knot states (K, 2n)
-    x: PiecewisePolynomial  # cubic state trajectory
-    u: PiecewisePolynomial  # first-order-hold inputs
+    h: np.ndarray | None  # knot times (None: stopped at the time limit, no solution)
+    X: np.ndarray | None  # knot states (K, 2n)
+    x: PiecewisePolynomial | None  # cubic state trajectory
+    u: PiecewisePolynomial | None  # first-order-hold inputs
     cost: float
     seconds: float
+    knots: int = 0
 
     @property
-    def duration(self) -> float:
-        return float(self.h[-1] - self.h[0])
+    def duration(self) -> float | None:
+        return None if self.h is None else float(self.h[-1] - self.h[0])
 
     def record(self, optimized: bool) -> dict:
         return dict(
-            knots=len(self.h),
+            knots=int(self.knots),
             minimized=bool(optimized),
             status=self.status,
             info=int(self.info),
@@ -348,12 +364,19 @@ def solve_collocation(
     joint_margin: float = 0.05,
     major_iterations_limit: int = 1000,
     optimality_tolerance: float | None = None,
+    time_limit_s: float | None = None,
 ) -> CollocationSolution:
     """DirectCollocation (:func:`~tspfl_drake.planning.bridge.collocation`) from ``x_start``
     to a final state within ``final_bounds`` (lower, upper), from the guess, solved with SNOPT.
     The cost is ∫ u'u dt + ``time_weight`` · T, or none (a feasibility problem) if
     ``time_weight`` is None. Shared by the polish and the cold-start benchmark, so both solve
-    the same problem."""
+    the same problem.
+
+    ``time_limit_s`` (wall seconds from the call, None: none) stops SNOPT mid-solve: a
+    callback on every evaluation of the costs and constraints raises once the time is up, and
+    Drake ends the solve there; the solution then has ``success=False``, status
+    ``"kTimeLimit"`` and no trajectories. The callback does not change the iterates: a solve
+    that ends within the limit is the one without it, to the bit."""
     start = time.perf_counter()
     dc = collocation(
         model,
@@ -379,7 +402,26 @@ def solve_collocation(
         options.SetOption(
             solver.solver_id(), "Major optimality tolerance", float(optimality_tolerance)
         )
-    result = solver.Solve(prog, None, options)
+    stop = _Deadline(start, time_limit_s)
+    if time_limit_s is not None:
+        prog.AddVisualizationCallback(stop, prog.decision_variables())
+    try:
+        result = solver.Solve(prog, None, options)
+    except RuntimeError:
+        if not stop.fired:
+            raise
+        return CollocationSolution(
+            success=False,
+            status="kTimeLimit",
+            info=-1,
+            h=None,
+            X=None,
+            x=None,
+            u=None,
+            cost=math.inf,
+            seconds=time.perf_counter() - start,
+            knots=samples,
+        )
     return CollocationSolution(
         success=bool(result.is_success()),
         status=result.get_solution_result().name,
@@ -390,7 +432,26 @@ def solve_collocation(
         u=dc.ReconstructInputTrajectory(result),
         cost=float(result.get_optimal_cost()),
         seconds=time.perf_counter() - start,
+        knots=samples,
     )
+
+
+class _Deadline:
+    """SNOPT's evaluation callback that stops the solve after ``limit`` s from ``start`` (by
+    raising; Drake turns it into a RuntimeError out of Solve); ``fired`` tells the caller the
+    error was this one."""
+
+    class Stop(Exception):
+        pass
+
+    def __init__(self, start: float, limit: float | None):
+        self.deadline = math.inf if limit is None else start + float(limit)
+        self.fired = False
+
+    def __call__(self, _x) -> None:
+        if time.perf_counter() > self.deadline:
+            self.fired = True
+            raise self.Stop("the collocation's time limit is up")
 
 
 def polish_reference(model, result: PolishResult, *, per_knot: int = 10) -> PlanReference:
@@ -461,6 +522,7 @@ def _check_arguments(
     defect_tol,
     major_iterations_limit,
     optimality_tolerance=None,
+    time_limit_s=None,
 ) -> tuple[float, ...]:
     """Raises ValueError naming the first bad argument of :func:`polish_plan`; returns the
     knot spacings as floats."""
@@ -505,6 +567,8 @@ def _check_arguments(
         raise ValueError(
             f"optimality_tolerance must be a positive number or None, got {optimality_tolerance!r}"
         )
+    if time_limit_s is not None and not positive(time_limit_s):
+        raise ValueError(f"time_limit_s must be a positive number or None, got {time_limit_s!r}")
     return tuple(float(s) for s in spacing)
 
 
