@@ -9,7 +9,8 @@ catch.catch_plan`) with its time-varying LQR, u = u0(τ) − K(τ) (x − x0(τ)
 - re-optimizes from the measured state when the robot leaves the tube around the nominal (the
   COM angle or distance tube of :class:`~tspfl_drake.execution.replan.ReplanSettings`, or the
   TVLQR cost-to-go (x − x0)' S(τ) (x − x0) above ``tube_cost``): Drake's DirectCollocation +
-  SNOPT from the measured state into the upright equilibrium at rest, the rest of the nominal
+  SNOPT (J minimized on coarse knots, then feasibility on fine ones, as the polish does) from
+  the measured state into the upright equilibrium at rest, the rest of the nominal
   (its error to the measured state faded out) as the initial guess, the plant's torque and
   joint limits, cost ∫ u'u dt + T; then a new TVLQR along it. The search is not used here: the
   nominal already knows how to swing up, and a state near it is swung up best by bending the
@@ -43,6 +44,9 @@ from tspfl_drake.planning.polish import solve_collocation
 
 #: Knot spacing (s) of a re-optimization, and its bounds on the number of knots.
 REOPT_SPACING, REOPT_MIN_KNOTS, REOPT_MAX_KNOTS = 0.15, 8, 60
+#: The first (J-minimizing) stage of a re-optimization has this many times fewer knots, and
+#: at least REOPT_MIN_COARSE_KNOTS; the second restores feasibility on the fine knots.
+REOPT_COARSE_FACTOR, REOPT_MIN_COARSE_KNOTS = 3, 6
 #: The longest a re-optimized nominal may last is at least this (s).
 REOPT_MIN_HORIZON = 3.0
 
@@ -240,24 +244,33 @@ class TvlqrReplanner(_ReplanningBase):
         samples = int(np.clip(samples, REOPT_MIN_KNOTS, REOPT_MAX_KNOTS))
         lo, hi = upright_bounds(self._model, x_end)
         budget = self._settings.budget_s
-        sol = solve_collocation(
-            self._model,
-            x,
-            (lo, hi),
-            xg,
-            ug,
-            samples=samples,
-            duration=(max(0.2, 0.5 * remaining), longest),
-            time_weight=1.0,
-            major_iterations_limit=500,
-            time_limit_s=max(budget - (time.perf_counter() - wall0), 1e-3),
-        )
-        if sol.status == "kTimeLimit":
-            raise _ReoptFailed(
-                f"over the {budget:g} s budget: SNOPT stopped after {sol.seconds:.2f} s"
+        # In two stages, as the polish does: J minimized on coarse knots, where SNOPT converges
+        # in few cheap iterations, then feasibility only on the fine knots from there (on a
+        # pushed PAPAA swing-up 2-5 s of SNOPT instead of 18-50 s in one solve).
+        coarse = max(REOPT_MIN_COARSE_KNOTS, round(samples / REOPT_COARSE_FACTOR))
+        sol = None
+        for knots, weight in ((coarse, 1.0), (samples, None)):
+            sol = solve_collocation(
+                self._model,
+                x,
+                (lo, hi),
+                xg if sol is None else sol.x,
+                ug if sol is None else sol.u,
+                samples=knots,
+                duration=(max(0.2, 0.5 * remaining), longest),
+                time_weight=weight,
+                major_iterations_limit=500,
+                time_limit_s=max(budget - (time.perf_counter() - wall0), 1e-3),
             )
-        if not sol.success:
-            raise _ReoptFailed(f"SNOPT: {sol.status} on {samples} knots in {sol.seconds:.2f} s")
+            if sol.status == "kTimeLimit":
+                raise _ReoptFailed(
+                    f"over the {budget:g} s budget: SNOPT stopped on {knots} knots after "
+                    f"{time.perf_counter() - wall0:.2f} s"
+                )
+            if not sol.success:
+                raise _ReoptFailed(
+                    f"SNOPT: {sol.status} on {knots} knots in {sol.seconds:.2f} s"
+                )  # fmt: skip
         try:
             design = design_tvlqr(self._model, sol.x, sol.u, **self._weights)
         except TvlqrDesignError as e:
