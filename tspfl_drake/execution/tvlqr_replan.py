@@ -262,15 +262,13 @@ class TvlqrReplanner(_ReplanningBase):
                 major_iterations_limit=500,
                 time_limit_s=max(budget - (time.perf_counter() - wall0), 1e-3),
             )
-            if sol.status == "kTimeLimit":
+            if sol.timed_out:
                 raise _ReoptFailed(
                     f"over the {budget:g} s budget: SNOPT stopped on {knots} knots after "
                     f"{time.perf_counter() - wall0:.2f} s"
                 )
             if not sol.success:
-                raise _ReoptFailed(
-                    f"SNOPT: {sol.status} on {knots} knots in {sol.seconds:.2f} s"
-                )  # fmt: skip
+                raise _ReoptFailed(f"SNOPT: {sol.status} on {knots} knots in {sol.seconds:.2f} s")
         try:
             design = design_tvlqr(self._model, sol.x, sol.u, **self._weights)
         except TvlqrDesignError as e:

@@ -230,6 +230,9 @@ def polish_plan(
             **kw,
         )
 
+    def left() -> float | None:  # of time_limit_s, for the next stage
+        return None if time_limit_s is None else time_limit_s - (time.perf_counter() - wall0)
+
     x_guess, u_guess = search_guess(plan, np.clip(plan.x[-1], up_lo, up_hi), tail_s)
     stages, solution = [], None
     T_guess = T + tail_s
@@ -249,11 +252,10 @@ def polish_plan(
             joint_margin=joint_margin,
             major_iterations_limit=major_iterations_limit,
             optimality_tolerance=optimality_tolerance,
-            time_limit_s=None if time_limit_s is None else time_limit_s - (
-                time.perf_counter() - wall0),
-        )  # fmt: skip
+            time_limit_s=left(),
+        )
         stages.append(solution.record(optimize))
-        if solution.status == "kTimeLimit":
+        if solution.timed_out:
             return result(
                 "solver_failed",
                 f"the polish ran over its time limit of {time_limit_s:g} s on stage {i + 1} of "
@@ -320,6 +322,10 @@ def polish_plan(
     return result("polished", "", kept=candidate_plan, check=check, **common)
 
 
+#: :attr:`CollocationSolution.status` of a solve stopped at its ``time_limit_s``.
+TIME_LIMIT = "kTimeLimit"
+
+
 @dataclass
 class CollocationSolution:
     """One SNOPT solve of :func:`solve_collocation`."""
@@ -334,6 +340,11 @@ class CollocationSolution:
     cost: float
     seconds: float
     knots: int = 0
+
+    @property
+    def timed_out(self) -> bool:
+        """Stopped at :func:`solve_collocation`'s ``time_limit_s`` (no solution)."""
+        return self.status == TIME_LIMIT
 
     @property
     def duration(self) -> float | None:
@@ -412,7 +423,7 @@ def solve_collocation(
             raise
         return CollocationSolution(
             success=False,
-            status="kTimeLimit",
+            status=TIME_LIMIT,
             info=-1,
             h=None,
             X=None,

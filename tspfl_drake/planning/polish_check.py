@@ -25,7 +25,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from tspfl_drake.planning.plan import Plan
-from tspfl_drake.planning.resim import in_threads, replay, resimulate, torques_within_limits
+from tspfl_drake.planning.resim import (
+    VERIFY_ACCURACIES,
+    in_threads,
+    replay,
+    resimulate,
+    torques_within_limits,
+)
 from tspfl_drake.values import is_real_number
 
 
@@ -116,14 +122,15 @@ def verify_pieces(
         goal_distance_fraction=goal_distance_fraction,
     )
     last_k = len(plan.t) - 2
+    accuracy = min(VERIFY_ACCURACIES)  # the strictest (see the module docstring)
 
     def run(job):
         if job == "open_loop":
-            return resimulate(model, plan, **judge)
+            return resimulate(model, plan, accuracy=accuracy, **judge)
         if job == last_k:  # the last interval's end is judged against the goal
-            rs = resimulate(model, _interval(plan, job), **judge)
+            rs = resimulate(model, _interval(plan, job), accuracy=accuracy, **judge)
             return rs.x[-1], rs.joint_limits_ok, rs
-        _, X, joint_ok, _, _ = replay(model, _interval(plan, job), 1e-12, samples_per_step)
+        _, X, joint_ok, _, _ = replay(model, _interval(plan, job), accuracy, samples_per_step)
         return X[-1], joint_ok, None
 
     # Independent replays, each with its own Simulator: in threads (the open-loop replay, the
@@ -131,13 +138,13 @@ def verify_pieces(
     jobs = (["open_loop"] if open_loop else []) + list(range(last_k + 1))
     done = in_threads(run, jobs, workers)
     whole = done.pop(0) if open_loop else None
-    defects = [float(np.max(np.abs(x_end[:nq] - plan.x[k + 1][:nq]))) for k, (x_end, _, _) in
-               enumerate(done)]  # fmt: skip
+    ends = np.array([x_end[:nq] for x_end, _, _ in done])
+    defects = np.max(np.abs(ends - plan.x[1:, :nq]), axis=1)
     last = done[-1][2]
     worst = int(np.argmax(defects))
     check = PieceCheck(
         passed=False,
-        max_defect=defects[worst],
+        max_defect=float(defects[worst]),
         worst_interval=worst,
         defect_tol=float(defect_tol),
         torque_within_limits=torques_within_limits(model, plan.u),

@@ -253,12 +253,8 @@ def verify(
     if not accuracies or not all(isinstance(a, float | int) and 0 < a < 1 for a in accuracies):
         raise ValueError(f"accuracies must be numbers in (0, 1), got {accuracies!r}")
     order = sorted({float(a) for a in accuracies})
-    runs = dict(
-        zip(
-            order,
-            in_threads(lambda a: resimulate(plant, plan, accuracy=a, **options), order, workers),
-        )  # fmt: skip
-    )
+    done = in_threads(lambda a: resimulate(plant, plan, accuracy=a, **options), order, workers)
+    runs = dict(zip(order, done))
     return Verification(passed=all(r.passed for r in runs.values()), runs=runs)
 
 
@@ -268,7 +264,7 @@ def in_threads(fn, items, workers: int | None = None) -> list:
     replays in Drake's Simulator, which releases the GIL while it integrates."""
     items = list(items)
     if workers is None:
-        workers = min(len(items), os.cpu_count() or 1)
+        workers = max(1, min(len(items), os.cpu_count() or 1))
     if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
         raise ValueError(f"workers must be a positive integer, got {workers!r}")
     if workers == 1 or len(items) <= 1:
