@@ -67,15 +67,16 @@ def _pool_task(task: dict) -> float:
     return float(run_task(task, threads=1)["wall_s"])
 
 
-def processes(tasks: list[dict], workers: int) -> float:
+def processes(tasks: list[dict], workers: int) -> tuple[float, list[float]]:
     """Wall time of the tasks on ``workers`` plain spawned processes, warm before the clock
-    starts, each taking the next task as it finishes one (as the sweep does)."""
+    starts, each taking the next task as it finishes one (as the sweep does), and the tasks'
+    own wall times."""
     ctx = multiprocessing.get_context("spawn")
     with ctx.Pool(workers, initializer=warm_worker) as pool:
         pool.map(abs, range(workers))  # every process up and warm
         t0 = time.perf_counter()
-        list(pool.imap_unordered(_pool_task, tasks, chunksize=1))
-        return time.perf_counter() - t0
+        walls = list(pool.imap_unordered(_pool_task, tasks, chunksize=1))
+        return time.perf_counter() - t0, walls
 
 
 def swept(sweep: Sweep, workers: int, noop: int) -> dict:
@@ -129,9 +130,11 @@ def main(argv=None):
     rounds = []
     for k in range(max(1, args.rounds)):
         one_s, one_rows = serial(tasks, threads=1)
-        pool_s = processes(tasks, args.workers)
+        pool_s, pool_walls = processes(tasks, args.workers)
         sw = swept(sweep, args.workers, args.noop)
-        rounds.append(dict(one_s=one_s, one_rows=one_rows, pool_s=pool_s, sw=sw))
+        rounds.append(
+            dict(one_s=one_s, one_rows=one_rows, pool_s=pool_s, pool_walls=pool_walls, sw=sw)
+        )
         print(
             f"round {k + 1}: serial 1 thread {one_s:6.2f} s, {args.workers} processes "
             f"{pool_s:6.2f} s ({one_s / pool_s:.2f}x), sweep tasks {sw['tasks_s']:6.2f} s "
@@ -149,8 +152,8 @@ def main(argv=None):
         f"warm {sw['warm_s']:.2f} s, tasks {sw['tasks_s']:.2f} s, whole {sw['total_s']:.2f} s"
     )
 
-    def spread(values):
-        return f"{statistics.median(values):.2f}x ({min(values):.2f}-{max(values):.2f})"
+    def spread(values, unit="x"):
+        return f"{statistics.median(values):.2f}{unit} ({min(values):.2f}-{max(values):.2f})"
 
     print(
         f"speed-up over serial 1 thread, median (range) of {len(rounds)} rounds: sweep "
@@ -160,6 +163,14 @@ def main(argv=None):
     )
     serial_task = statistics.median(float(r["wall_s"]) for r in one_rows)
     sweep_task = statistics.median(float(r["wall_s"]) for r in sw["rows"])
+    # The tasks' own time in a sweep worker against a plain process: what Dask's worker costs
+    # the task itself (its other threads, the GIL), apart from scheduling and the tail.
+    task_ratios = [
+        sum(float(r["wall_s"]) for r in rd["sw"]["rows"]) / sum(rd["pool_walls"]) for rd in rounds
+    ]
+    print(
+        f"tasks' own wall, sweep worker / plain process: {spread(task_ratios, '')} (median, range)"
+    )
     print(
         f"median task wall: {serial_task:.3f} s serially, {sweep_task:.3f} s in the sweep; "
         f"overhead per task {1e3 * overhead:.1f} ms; {args.noop} empty tasks "
@@ -196,6 +207,10 @@ def main(argv=None):
                     (
                         "median task wall, serial / sweep, s",
                         f"{serial_task:.3f} / {sweep_task:.3f}",
+                    ),
+                    (
+                        "tasks' own wall, sweep worker / plain process",
+                        spread(task_ratios, ""),
                     ),
                     ("overhead per task, ms", f"{1e3 * overhead:.1f}"),
                     (

@@ -113,6 +113,26 @@ def test_two_worker_local_cluster_sweep_writes_one_row_per_task(tmp_path):
     assert json.loads((run.out / "sweep.json").read_text())["grid"] == ["depth_limit"]
 
 
+def worker_settings():
+    import dask
+
+    keys = ("distributed.worker.profile.enabled", "distributed.admin.system-monitor.interval")
+    return {k: dask.config.get(k) for k in keys}
+
+
+def test_the_local_cluster_workers_run_without_dask_s_diagnostics():
+    """The local cluster's workers take the runner's settings (no statistical profiler taking
+    the GIL every 10 ms, slow system monitor): set in the workers' own processes, not only here."""
+    with sweep_client(workers=1) as client:
+        (settings,) = client.run(worker_settings).values()
+        pids = client.run(os.getpid)
+    assert settings == {
+        "distributed.worker.profile.enabled": False,
+        "distributed.admin.system-monitor.interval": "5s",
+    }
+    assert os.getpid() not in pids.values()  # a worker process, not this one
+
+
 @pytest.mark.slow  # a worker process is killed and restarted: ~30 s
 def test_a_task_that_kills_its_worker_is_recorded_and_the_sweep_goes_on(tmp_path):
     """os.kill inside a task: that task's row says killed, with the signal; every other task

@@ -50,8 +50,21 @@ from tspfl_drake.sweeps import schema
 from tspfl_drake.sweeps.results_file import open_rows, read_rows
 from tspfl_drake.sweeps.task import base_row, describe, run_task, task_key, warm_worker, worker_name
 
-#: Scheduler settings of the local cluster (see the module docstring).
-LOCAL_CLUSTER_CONFIG = {"distributed.scheduler.allowed-failures": 0}
+#: Settings of the local cluster: no retry of a task that killed its worker (see the module
+#: docstring), and none of Dask's periodic diagnostics that compete with the tasks for the GIL
+#: and the two cores: a worker's statistical profiler takes the GIL every 10 ms to sample the
+#: task's stack, the system and memory monitors poll psutil every 0.5 s and 0.1 s (here 5 s and
+#: 1 s), and each event loop checks its own latency every 20 ms. The runner keeps one task per
+#: worker thread in flight, so work stealing has nothing to balance. The tasks' own time with
+#: and without them is in docs/results.md (``bench_sweep/speedup``).
+LOCAL_CLUSTER_CONFIG = {
+    "distributed.scheduler.allowed-failures": 0,
+    "distributed.scheduler.work-stealing": False,
+    "distributed.worker.profile.enabled": False,
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.admin.tick.interval": "1s",
+}
 
 #: Seconds within which a scheduler must answer the probe and the connection.
 CONNECT_TIMEOUT = 5.0
