@@ -2,6 +2,7 @@
 into numba's on-disk cache, and later runs load it from there (tspfl_drake.dynamics.warmup,
 tspfl_drake.launch)."""
 
+import io
 import json
 import os
 import subprocess
@@ -51,6 +52,74 @@ def test_a_kernel_compiles_in_a_helper_into_the_cache_and_loads_from_it_later(tm
 def test_unknown_kernel_names_are_refused():
     with pytest.raises(ValueError, match="unknown kernels \\['rollout'\\]"):
         warmup.start_compiling(("energy", "rollout"))
+
+
+def test_the_com_task_is_split_over_two_helpers_with_its_parts_first(monkeypatch):
+    """With two helpers, the TS-PFL map's solve compiles first in the other helper, the map
+    compiles last in its own (after its other parts and the smaller kernels), and nothing is
+    planned twice; with one helper, every part still precedes its kernel."""
+    monkeypatch.setattr(warmup, "_in_cache", lambda name: False)  # an empty cache
+    two = warmup._plan(warmup.SWINGUP_KERNELS, 2)
+    mine = next(p for p in two if "com_task" in p)
+    other = next(p for p in two if p is not mine)
+    assert other[0] == "pfl_solve" and mine[-1] == "com_task"
+    names = [n for p in two for n in p]
+    assert sorted(names) == sorted(set(names))
+    assert set(names) == set(warmup.SWINGUP_KERNELS) | {p for p, _ in warmup._PFL_MAP_PARTS}
+    (one,) = warmup._plan(warmup.SWINGUP_KERNELS, 1)
+    for part, _ in warmup.KERNEL_PARTS["com_task"]:
+        assert one.index(part) < one.index("com_task")
+    # A part the cache holds is not compiled again, and the map then waits for nothing.
+    monkeypatch.setattr(warmup, "_in_cache", lambda name: name == "pfl_solve")
+    for plan in warmup._plan(warmup.SWINGUP_KERNELS, 2):
+        assert "pfl_solve" not in plan
+
+
+@pytest.mark.parametrize(
+    "relayed", ["composite\npfl_solve\n", "gone\n", "integrate\n"], ids=["part", "gone", "eof"]
+)
+def test_a_kernel_waits_for_its_part_from_the_other_helper_until_it_arrives_or_ends(
+    monkeypatch, relayed
+):
+    """The map waits for the solve another helper compiles until the caller relays that it is
+    done, or that the other helper has ended, or its input closes (the caller has ended): it
+    never waits for a helper that is gone."""
+    monkeypatch.setattr(warmup, "_in_cache", lambda name: False)
+    relay = io.StringIO(relayed)
+    mine = ["energy", "composite", "mass_matrix", "com_task"]
+    assert warmup._wait_for_parts("com_task", mine, relay) >= 0.0
+    assert relay.read() == ""  # it read everything up to the end of its wait
+    # Parts this helper compiles itself are not waited for: nothing is read.
+    relay = io.StringIO("gone\n")
+    everything = [*(p for p, _ in warmup._PFL_MAP_PARTS), "com_task"]
+    warmup._wait_for_parts("com_task", everything, relay)
+    assert relay.read() == "gone\n"
+
+
+@pytest.mark.slow  # two cold compiles of the swing-up kernels: ~40 s on 2 cores
+@pytest.mark.parametrize("workers", [2, 1])
+def test_a_split_compilation_compiles_every_function_once_and_the_caller_loads_it(
+    tmp_path, workers
+):
+    """From an empty cache, the helpers compile each of the package's functions once (the
+    parts' signatures are the ones their kernels call them with, else the kernel would compile
+    them again), and a new process then finds every kernel in the cache."""
+    code = (
+        "import json, sys\n"
+        "from tspfl_drake.dynamics import warmup\n"
+        f"r = warmup.start_compiling(workers={workers}).wait()\n"
+        "print(json.dumps(dict(functions=r.functions, compiled=r.compiled, error=r.error)))\n"
+    )
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    out = json.loads(done.stdout.splitlines()[-1])
+    assert out["error"] is None and sorted(out["compiled"]) == sorted(warmup.SWINGUP_KERNELS)
+    functions = out["functions"]
+    assert functions.count("_pfl_solve") == 1 and functions.count("_mass_matrix") == 1
+    assert len(functions) == len(set(functions)), functions
+    again = _probe(tmp_path / "numba", *warmup.SWINGUP_KERNELS)
+    assert again["missing"] == [] and again["compiled"] == []
 
 
 @pytest.mark.parametrize(

@@ -11,9 +11,12 @@ caller goes on loading Drake and building its plant. The kernel's first call, or
 
 The helpers import only numba and the compiled modules (:mod:`~tspfl_drake.dynamics.blocks`,
 ``rows``, ``general``, ``law``), never pydrake or the package's ``__init__``, so they start
-compiling within a second. Each compiles the kernels that share compiled callees (the TS-PFL
-map with the controller's law; the rollout with the energies), so no function is compiled
-twice. A compiled function gives the same results whichever process compiled it: the machine
+compiling within a second. The largest kernel, the TS-PFL map (``com_task``), is split between
+them: one helper compiles its TS-PFL solve (:data:`PARTS`) while the other compiles the mass
+matrix, the forces and the smaller kernels, then waits for the solve to reach the cache and
+compiles the map itself, which loads the solve from there; kernels that share callees compile
+in the same helper, so no function is compiled twice (:attr:`CompileReport.functions` lists
+them). A compiled function gives the same results whichever process compiled it: the machine
 code depends only on the source and the CPU.
 
 If a helper cannot start or fails, the kernel compiles in the caller on first use, as it does
@@ -22,6 +25,7 @@ without a warm-up; :attr:`CompileReport.error` says why.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import json
 import os
@@ -30,7 +34,7 @@ import sys
 import tempfile
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -91,37 +95,155 @@ KERNELS = {
     "controller": ("law", "_law_revolute", 0),
     "terms": ("rows", "_terms_rows", 0),
     "integrate": ("rows", "_integrate_rows", 1),
-    "energy": ("rows", "_com_state_rows", 1),
+    "energy": ("rows", "_com_state_rows", 0),
     "forward": ("rows", "_forward_dynamics_rows", 1),
     "controller_general": ("law", "_law_general", 1),
 }
 
+#: Callees compiled on their own, for the signature their kernels call them with, before the
+#: kernel: part name -> (module, function). A kernel's compilation includes its callees', so a
+#: kernel that takes longer than the rest together (``com_task``: its TS-PFL solve, mass matrix
+#: and forces) would otherwise keep one helper busy while the other idles; compiled as parts,
+#: its callees spread over both helpers, and the kernel loads them from the cache.
+PARTS = {
+    "pfl_solve": ("blocks", "_pfl_solve"),
+    "composite": ("blocks", "_composite"),
+    "mass_matrix": ("blocks", "_mass_matrix"),
+    "gen_forces": ("blocks", "_gen_forces"),
+    "com_terms": ("blocks", "_com_terms"),
+    "null_space_term": ("rows", "_null_space_term"),
+}
+
+#: Kernel -> its parts and the helper of each (the kernel's own helper or the other). A kernel
+#: whose part is compiled in another helper waits for that part to reach the cache (or for that
+#: helper to end) and compiles last in its helper, after everything that does not wait.
+_PFL_MAP_PARTS = (
+    ("pfl_solve", 1),
+    ("composite", 0),
+    ("mass_matrix", 0),
+    ("gen_forces", 0),
+    ("com_terms", 0),
+    ("null_space_term", 0),
+)
+KERNEL_PARTS = {"com_task": _PFL_MAP_PARTS, "com_task_integrate": _PFL_MAP_PARTS}
+
+
+def _part_args(name: str) -> tuple:
+    """Values with the types a part is called with inside its kernel (scratch arrays from
+    ``np.empty``, rows of C-ordered batches: float64 or int64, C order, writable). Only their
+    types are used: a part is compiled for them, never run on them."""
+    z = np.zeros
+    f1, f2, i1 = z(2), z((2, 2)), np.zeros(2, dtype=_I)
+    if name == "pfl_solve":  # M, h, jt, jv0, jv1, pidx, aidx, b2p, sig_th, A11 .. bu
+        return (f2, f1, f2, 0.0, 0.0, i1, i1, f2, 0.0, f2, f2, f2, f2, f2, f1, f2, f1)
+    if name in ("composite", "mass_matrix"):  # prm, w (, M)
+        return (f2, f2) if name == "composite" else (f2, f2, f2)
+    if name == "gen_forces":  # v, prm, sc, w, kv, kg, kd, out
+        return (f1, f2, f1, f2, 1.0, 1.0, 1.0, f1)
+    if name == "com_terms":  # v, prm, sc, w, pc, Jc
+        return (f1, f2, f1, f2, f1, f2)
+    if name == "null_space_term":  # r, M, X, jb, K, pidx, aidx, b2p, dq, bu
+        return (f1, f2, f2, f2, f2, i1, i1, f2, f1, f1)
+    raise KeyError(name)
+
 
 def _dispatcher(name: str):
-    module, function, _ = KERNELS[name]
+    module, function = PARTS[name] if name in PARTS else KERNELS[name][:2]
     return getattr(importlib.import_module(f"tspfl_drake.dynamics.{module}"), function)
 
 
+def _signature(name: str) -> tuple:
+    """The argument types a kernel (from its example arguments) or a part is compiled for."""
+    disp = _dispatcher(name)
+    args = _part_args(name) if name in PARTS else _example_args(name)
+    return tuple(disp.typeof_pyval(a) for a in args)
+
+
 def _in_cache(name: str) -> bool:
-    """Whether numba's cache holds the kernel for the signature its wrapper calls, looked up
-    in the cache's index (numba's own key) without loading it. False when in doubt: the
-    lookup uses numba internals, and an unneeded compile only costs time."""
-    disp, args = _dispatcher(name), _example_args(name)
+    """Whether numba's cache holds the kernel or part for the signature it is called with,
+    looked up in the cache's index (numba's own key) without loading it. False when in doubt:
+    the lookup uses numba internals, and an unneeded compile only costs time."""
     try:
-        sig = tuple(disp.typeof_pyval(a) for a in args)
+        disp = _dispatcher(name)
         cache = disp._cache
-        key = cache._index_key(sig, disp.targetctx.codegen())
+        key = cache._index_key(_signature(name), disp.targetctx.codegen())
         return key in cache._cache_file._load_index()
     except Exception:  # noqa: BLE001
         return False
 
 
+def _plan(missing: tuple[str, ...], workers: int) -> list[list[str]]:
+    """What each helper compiles, in order: parts before their kernels, and a kernel that
+    waits for a part from another helper after everything else of its own helper. Parts
+    already in the cache are left out."""
+    plans: list[list[str]] = [[] for _ in range(workers)]
+    waiting: list[tuple[int, str]] = []
+    for name in missing:
+        slot = KERNELS[name][2] % workers
+        waits = False
+        for part, part_slot in KERNEL_PARTS.get(name, ()):
+            if any(part in p for p in plans):
+                waits = waits or part_slot % workers != slot
+            elif not _in_cache(part):
+                plans[part_slot % workers].append(part)
+                waits = waits or part_slot % workers != slot
+        if waits:
+            waiting.append((slot, name))
+        else:
+            plans[slot].append(name)
+    for slot, name in waiting:
+        plans[slot].append(name)
+    # Parts another helper waits for go first in their own helper.
+    awaited = {part for _, name in waiting for part, _ in KERNEL_PARTS[name]}
+    return [sorted(p, key=lambda n: n not in awaited) for p in plans if p]
+
+
+def _wait_for_parts(name: str, names: list[str], relay) -> float:
+    """Waits until the parts of kernel ``name`` that another helper compiles (those not in
+    this helper's ``names``) are in the cache; returns the seconds waited. ``relay`` is this
+    helper's stdin, on which the caller passes on each name another helper finished, and
+    ``gone`` once another helper has ended (also one the caller stopped after TIMEOUT_S): a
+    part that then is not in the cache (its helper failed) is compiled with the kernel, as
+    without parts. End of input (the caller has ended) stops the wait too."""
+    t0 = time.perf_counter()
+    parts = [p for p, _ in KERNEL_PARTS.get(name, ()) if p not in names and not _in_cache(p)]
+    while parts:
+        line = relay.readline().strip()
+        if line in ("", "gone"):  # the caller or the other helper has ended
+            break
+        parts = [p for p in parts if p != line]
+    return time.perf_counter() - t0
+
+
 def _helper(names: list[str]) -> None:
-    """A helper process's work: compile each kernel, one JSON line per kernel on stdout."""
+    """A helper process's work: compile each kernel or part, one JSON line per name on stdout
+    (with the seconds it waited for parts from another helper, and the package's functions
+    numba compiled for it, so that a test can check that none is compiled twice)."""
+    from numba.core import event
+
+    class Compiled(event.Listener):
+        def __init__(self):
+            self.names: list[str] = []
+
+        def on_start(self, ev):
+            func = ev.data["dispatcher"].py_func
+            if func.__module__.startswith("tspfl_drake"):
+                self.names.append(func.__name__)
+
+        def on_end(self, ev):
+            pass
+
     for name in names:
         t0 = time.perf_counter()
-        _dispatcher(name)(*_example_args(name))
-        print(json.dumps({"kernel": name, "seconds": time.perf_counter() - t0}), flush=True)
+        waited = 0.0 if name in PARTS else _wait_for_parts(name, names, sys.stdin)
+        compiled = Compiled()
+        with event.install_listener("numba:compile", compiled):
+            if name in PARTS:
+                _dispatcher(name).compile(_signature(name))
+            else:
+                _dispatcher(name)(*_example_args(name))
+        line = dict(kernel=name, seconds=time.perf_counter() - t0, waited=waited)
+        print(json.dumps({**line, "functions": compiled.names}), flush=True)
 
 
 # A helper starts without the package's __init__ (which imports pydrake): the two packages are
@@ -149,6 +271,9 @@ class CompileReport:
       waited: wall seconds the caller spent in :meth:`CompileJob.wait` (or in the kernel's first
         call): the part of the compilation the caller could not do something else during.
       error: why a helper failed (the kernel then compiles in the caller), else None.
+      functions: the package's functions numba compiled in the helpers, each time it did
+        (kernels, parts and their callees; a name twice was compiled twice).
+      seconds_by_name: the helpers' seconds per kernel and part, waiting for parts included.
     """
 
     kernels: tuple[str, ...]
@@ -156,10 +281,17 @@ class CompileReport:
     seconds: float
     waited: float
     error: str | None = None
+    functions: tuple[str, ...] = ()
+    seconds_by_name: dict = field(default_factory=dict)
 
 
 class CompileJob:
-    """Helper processes compiling kernels into numba's cache (see :func:`start_compiling`)."""
+    """Helper processes compiling kernels into numba's cache (see :func:`start_compiling`).
+
+    A thread per helper reads its lines as they come and passes each finished name on to the
+    other helpers (on their stdin), so that a kernel waiting for a part another helper
+    compiles starts as soon as the part is in the cache, and stops waiting if that helper
+    ends without it."""
 
     def __init__(self, kernels: tuple[str, ...], missing: tuple[str, ...], workers: int):
         self.kernels, self.missing = kernels, missing
@@ -167,26 +299,54 @@ class CompileJob:
         self._lock = threading.Lock()
         self._report: CompileReport | None = None
         self._error: str | None = None
-        groups: dict[int, list[str]] = {}
-        for name in missing:
-            groups.setdefault(KERNELS[name][2] % workers, []).append(name)
+        self.plan = _plan(missing, workers) if missing else []
         root = str(Path(__file__).parent.parent.parent)
         self._procs = []  # (process, its stderr: a file, so that a chatty helper cannot block)
+        self._lines: list[list[str]] = []
+        self._readers: list[threading.Thread] = []
         try:
-            for names in groups.values():
+            for names in self.plan:
                 argv = [sys.executable, "-c", _BOOT, root, json.dumps(names)]
                 err = tempfile.TemporaryFile(mode="w+")
                 proc = subprocess.Popen(
                     argv,
                     stdout=subprocess.PIPE,
                     stderr=err,
-                    stdin=subprocess.DEVNULL,
+                    stdin=subprocess.PIPE,
                     text=True,
                     env=dict(os.environ),
                 )
                 self._procs.append((proc, err))
         except OSError as e:
             self._error = f"could not start a compile helper: {e}"
+        for k in range(len(self._procs)):
+            self._lines.append([])
+            reader = threading.Thread(target=self._read, args=(k,), daemon=True)
+            reader.start()
+            self._readers.append(reader)
+
+    def _read(self, k: int) -> None:
+        """Collects helper k's lines and relays each finished name, then ``gone``, to the
+        other helpers."""
+        proc = self._procs[k][0]
+        for line in proc.stdout:
+            self._lines[k].append(line)
+            try:
+                name = json.loads(line)["kernel"]
+            except (ValueError, KeyError, TypeError):
+                continue
+            self._relay(k, f"{name}\n")
+        self._relay(k, "gone\n")
+
+    def _relay(self, k: int, text: str) -> None:
+        for j, (proc, _) in enumerate(self._procs):
+            if j == k or proc.stdin is None:
+                continue
+            try:
+                proc.stdin.write(text)
+                proc.stdin.flush()
+            except (OSError, ValueError):  # that helper has ended
+                pass
 
     def done(self) -> bool:
         """Whether every helper has finished."""
@@ -208,24 +368,33 @@ class CompileJob:
         errors = [] if self._error is None else [self._error]
         if notify is not None and self._procs and not self.done():
             notify(COMPILE_MESSAGE)
-        compiled = []
-        for p, err_file in self._procs:
+        compiled, functions, seconds = [], [], {}
+        for k, (p, err_file) in enumerate(self._procs):
             try:
-                out, _ = p.communicate(timeout=max(1.0, TIMEOUT_S - self._elapsed()))
+                p.wait(timeout=max(1.0, TIMEOUT_S - self._elapsed()))
             except subprocess.TimeoutExpired:
                 p.kill()
-                out, _ = p.communicate()
+                p.wait()
                 errors.append(f"a compile helper took more than {TIMEOUT_S:.0f} s")
+            self._readers[k].join()
             err_file.seek(0)
             err = err_file.read()
             err_file.close()
-            for line in out.splitlines():
+            for line in self._lines[k]:
                 try:
-                    compiled.append(json.loads(line)["kernel"])
+                    done = json.loads(line)
+                    name = done["kernel"]
+                    seconds[name] = float(done["seconds"])
+                    functions.extend(done["functions"])
                 except (ValueError, KeyError, TypeError):
                     continue
+                if name in KERNELS:
+                    compiled.append(name)
             if p.returncode != 0:
                 errors.append(f"a compile helper failed ({p.returncode}): {err.strip()[-500:]}")
+        for p, _ in self._procs:
+            with contextlib.suppress(OSError, ValueError):
+                p.stdin.close()
         now = time.perf_counter()
         return CompileReport(
             kernels=self.kernels,
@@ -233,6 +402,8 @@ class CompileJob:
             seconds=now - self._t0 if self.missing else 0.0,
             waited=now - t_wait if self.missing else 0.0,
             error="; ".join(errors) or None,
+            functions=tuple(functions),
+            seconds_by_name=seconds,
         )
 
     def _elapsed(self) -> float:
