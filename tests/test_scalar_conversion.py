@@ -389,3 +389,43 @@ def test_tspfl_declares_no_symbolic_conversion():
     assert ctrl.ToSymbolicMaybe() is None
     with pytest.raises(RuntimeError, match="does not support scalar conversion"):
         ctrl.ToSymbolic()
+
+
+def test_the_default_instantiation_is_pydrake_s_and_leaves_pydrake_as_it_was():
+    """default_instantiation gives what ``template[None]`` gives through pydrake's own module
+    lookup: the class, its module and its scalar-conversion methods; pydrake's lookup is
+    restored afterwards, and a converted copy still works."""
+    import sys
+
+    import pydrake.common.cpp_template as cpp_template
+    from pydrake.systems.framework import LeafSystem_
+    from pydrake.systems.scalar_conversion import TemplateSystem
+
+    from tspfl_drake.control import scalars
+
+    def make(name):
+        @TemplateSystem.define(name, scope=sys.modules[__name__])
+        def template(T):
+            class Impl(LeafSystem_[T]):
+                def _construct(self, converter=None):
+                    LeafSystem_[T].__init__(self, converter)
+                    self.DeclareVectorOutputPort("y", 1, lambda c, out: out.SetAtIndex(0, 2.0))
+
+                def _construct_copy(self, other, converter=None):
+                    Impl._construct(self, converter=converter)
+
+            return Impl
+
+        return template
+
+    lookup = cpp_template._get_module_from_stack
+    fast, slow = make("FastProbe_"), make("SlowProbe_")
+    fast_cls, slow_cls = scalars.default_instantiation(fast), slow[None]
+    assert cpp_template._get_module_from_stack is lookup
+    assert fast_cls is fast[float] and slow_cls is slow[float]
+    for cls in (fast_cls, slow_cls):
+        assert cls.__module__ == __name__
+        assert cls.ToScalarType._scope is slow_cls.ToScalarType._scope
+    system = fast_cls().ToAutoDiffXd()
+    context = system.CreateDefaultContext()
+    assert system.get_output_port(0).Eval(context)[0].value() == 2.0

@@ -20,6 +20,7 @@ the values; a clamped torque has zero derivative. They have no symbolic form.
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,10 +30,14 @@ from pydrake.systems.framework import LeafSystem_
 from pydrake.systems.primitives import Linearize
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from tspfl_drake.control.scalars import value_of
+from tspfl_drake.control.scalars import default_instantiation, value_of
 from tspfl_drake.control.task_space import ComAngleLength
 from tspfl_drake.robots.actuation import require_actuators
 from tspfl_drake.robots.chain import REVOLUTE, read_planar_chain
+
+#: This module, for TemplateSystem.define: without it pydrake looks the module up through
+#: inspect.stack(), which took most of the package's import time.
+_MODULE = sys.modules[__name__]
 
 
 @dataclass
@@ -194,7 +199,7 @@ def _clamp(u: np.ndarray, limit: np.ndarray) -> np.ndarray:
     return out
 
 
-@TemplateSystem.define("BalanceController_", T_list=(float, AutoDiffXd))
+@TemplateSystem.define("BalanceController_", T_list=(float, AutoDiffXd), scope=_MODULE)
 def BalanceController_(T):
     class Impl(LeafSystem_[T]):
         """u = clamp(−K wrap(x − x*), ±effort limit): LQR balance at the upright pose.
@@ -230,10 +235,10 @@ def BalanceController_(T):
     return Impl
 
 
-BalanceController = BalanceController_[None]
+BalanceController = default_instantiation(BalanceController_)
 
 
-@TemplateSystem.define("TimeSwitch_", T_list=(float, AutoDiffXd))
+@TemplateSystem.define("TimeSwitch_", T_list=(float, AutoDiffXd), scope=_MODULE)
 def TimeSwitch_(T):
     class Impl(LeafSystem_[T]):
         """Passes ``before`` until ``t_switch`` (s), then ``after``: plan tracking, then balance.
@@ -273,7 +278,7 @@ def TimeSwitch_(T):
     return Impl
 
 
-TimeSwitch = TimeSwitch_[None]
+TimeSwitch = default_instantiation(TimeSwitch_)
 
 
 def com_angle_error(plant, xs: np.ndarray) -> np.ndarray:

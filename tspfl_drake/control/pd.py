@@ -11,6 +11,7 @@ built, to find which inputs feed through, so they must evaluate for any symbolic
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 from pydrake.math import floor
@@ -18,7 +19,12 @@ from pydrake.symbolic import Expression
 from pydrake.systems.framework import LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
+from tspfl_drake.control.scalars import default_instantiation
 from tspfl_drake.robots.actuation import actuated_velocity_mask
+
+#: This module, for TemplateSystem.define: without it pydrake looks the module up through
+#: inspect.stack(), which took most of the package's import time.
+_MODULE = sys.modules[__name__]
 
 _TWO_PI = 2.0 * math.pi
 
@@ -56,7 +62,7 @@ def _wrapped(e):
     return e - _TWO_PI * floor((e + math.pi) / _TWO_PI)
 
 
-@TemplateSystem.define("TaskSpacePD_")
+@TemplateSystem.define("TaskSpacePD_", scope=_MODULE)
 def TaskSpacePD_(T):
     class Impl(LeafSystem_[T]):
         """Task-space PD with acceleration feedforward.
@@ -122,10 +128,10 @@ def TaskSpacePD_(T):
     return Impl
 
 
-TaskSpacePD = TaskSpacePD_[None]
+TaskSpacePD = default_instantiation(TaskSpacePD_)
 
 
-@TemplateSystem.define("PosturePD_")
+@TemplateSystem.define("PosturePD_", scope=_MODULE)
 def PosturePD_(T):
     class Impl(LeafSystem_[T]):
         """Secondary task of Theorem 2: q̈2_ref = Kp (q2* − q2) − Kd q̇2 on the actuated joints.
@@ -179,10 +185,10 @@ def PosturePD_(T):
     return Impl
 
 
-PosturePD = PosturePD_[None]
+PosturePD = default_instantiation(PosturePD_)
 
 
-@TemplateSystem.define("PostureTrackingPD_")
+@TemplateSystem.define("PostureTrackingPD_", scope=_MODULE)
 def PostureTrackingPD_(T):
     class Impl(LeafSystem_[T]):
         """Secondary task of Theorem 2 along a trajectory:
@@ -239,4 +245,4 @@ def PostureTrackingPD_(T):
     return Impl
 
 
-PostureTrackingPD = PostureTrackingPD_[None]
+PostureTrackingPD = default_instantiation(PostureTrackingPD_)

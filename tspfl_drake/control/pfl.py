@@ -9,6 +9,7 @@ on the plant.
 from __future__ import annotations
 
 import math
+import sys
 from operator import mul
 
 import numpy as np
@@ -29,11 +30,15 @@ from tspfl_drake.control.pfl_solver import (
     damping_for,
     solve_tspfl,
 )
-from tspfl_drake.control.scalars import scalar_type, value_of, values_of
+from tspfl_drake.control.scalars import default_instantiation, scalar_type, value_of, values_of
 from tspfl_drake.control.task_space import TaskSpace, check_task_plant
 from tspfl_drake.dynamics.law import OK
 from tspfl_drake.errors import NonFiniteStateError
 from tspfl_drake.robots.actuation import actuated_velocity_mask, require_actuators
+
+#: This module, for TemplateSystem.define: without it pydrake looks the module up through
+#: inspect.stack(), which took most of the package's import time.
+_MODULE = sys.modules[__name__]
 
 __all__ = [
     "DEFAULT_SIGMA_THRESHOLD",
@@ -103,7 +108,7 @@ class PlantTerms:
         return M, h
 
 
-@TemplateSystem.define("TaskSpacePFL_", T_list=(float, AutoDiffXd))
+@TemplateSystem.define("TaskSpacePFL_", T_list=(float, AutoDiffXd), scope=_MODULE)
 def TaskSpacePFL_(T):
     class Impl(LeafSystem_[T]):
         r"""Task-space partial feedback linearization (Shkolnik & Tedrake, Theorems 1 and 2).
@@ -416,4 +421,4 @@ def TaskSpacePFL_(T):
 
 
 #: The double instantiation: ``TaskSpacePFL(plant, task, ...)``.
-TaskSpacePFL = TaskSpacePFL_[None]
+TaskSpacePFL = default_instantiation(TaskSpacePFL_)

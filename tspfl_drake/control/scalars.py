@@ -1,9 +1,14 @@
-"""Drake's scalar types as the control systems meet them: which one a plant has, and the float
-value of a scalar (for the branches a system takes on values: rank policy, wrap, clamp)."""
+"""Drake's scalar types as the control systems meet them: which one a plant has, the float
+value of a scalar (for the branches a system takes on values: rank policy, wrap, clamp), and a
+template system's default instantiation without pydrake's stack inspection."""
 
 from __future__ import annotations
 
+import inspect
+import sys
+
 import numpy as np
+import pydrake.common.cpp_template as _cpp_template
 from pydrake.autodiffutils import AutoDiffXd
 from pydrake.multibody.plant import MultibodyPlant_
 from pydrake.symbolic import Expression
@@ -32,3 +37,30 @@ def values_of(a) -> np.ndarray:
     if a.dtype != object:
         return a.astype(float)
     return np.array([value_of(s) for s in a.flat], dtype=float).reshape(a.shape)
+
+
+def _module_of_frame(frame=2):
+    """What pydrake's ``_get_module_from_stack`` returns (the module of the code ``frame``
+    levels up), from that one frame: pydrake builds ``inspect.stack()``, every frame's source
+    context, for it."""
+    return inspect.getmodule(sys._getframe(frame))
+
+
+def default_instantiation(template):
+    """``template[None]``: the default (float) instantiation of a ``TemplateSystem``.
+
+    Instantiating one gives its class two ``TemplateMethod`` (``ToScalarType`` and
+    ``ToScalarTypeMaybe``), and pydrake finds each one's module by ``inspect.stack()``, which
+    reads the source context of every frame on the stack: about 0.1 s per call inside an
+    import, 1.7 s of the 2.4 s that ``import tspfl_drake.cli`` took (docs/results.md,
+    ``import_time``). For the instantiation the lookup reads the one frame it needs, which gives
+    the same module; pydrake's own function is restored afterwards. (If pydrake has no such
+    function, the instantiation goes through pydrake unchanged.)"""
+    original = getattr(_cpp_template, "_get_module_from_stack", None)
+    if original is None:
+        return template[None]
+    _cpp_template._get_module_from_stack = _module_of_frame
+    try:
+        return template[None]
+    finally:
+        _cpp_template._get_module_from_stack = original

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import copy
 import math
+import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from operator import mul
@@ -43,9 +44,13 @@ from pydrake.symbolic import Expression, if_then_else
 from pydrake.systems.framework import LeafSystem_, ValueProducer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from tspfl_drake.control.scalars import scalar_type, value_of, values_of
+from tspfl_drake.control.scalars import default_instantiation, scalar_type, value_of, values_of
 from tspfl_drake.robots.actuation import actuated_velocity_mask
 from tspfl_drake.robots.chain import read_planar_chain
+
+#: This module, for TemplateSystem.define: without it pydrake looks the module up through
+#: inspect.stack(), which took most of the package's import time.
+_MODULE = sys.modules[__name__]
 
 _TWO_PI = 2.0 * math.pi
 _KV = JacobianWrtVariable.kV
@@ -564,7 +569,7 @@ class UserTaskSpace(TaskSpace):
         return y, J, Jdv
 
 
-@TemplateSystem.define("TaskOutput_")
+@TemplateSystem.define("TaskOutput_", scope=_MODULE)
 def TaskOutput_(T):
     class Impl(LeafSystem_[T]):
         """y = f(q) and ẏ = J(q) q̇ of a task, as a system (for logging the true task output).
@@ -637,7 +642,7 @@ def TaskOutput_(T):
     return Impl
 
 
-TaskOutput = TaskOutput_[None]
+TaskOutput = default_instantiation(TaskOutput_)
 
 
 def check_task_plant(task: TaskSpace, plant, what: str = "the controller") -> None:

@@ -32,6 +32,7 @@ ends the process with a segmentation fault otherwise (docs/drake_bug_tvlqr.md).
 from __future__ import annotations
 
 import math
+import sys
 import time
 from dataclasses import dataclass
 
@@ -49,9 +50,13 @@ from pydrake.systems.scalar_conversion import TemplateSystem
 from pydrake.trajectories import PiecewisePolynomial
 
 from tspfl_drake.control.balance import revolute_positions, upright_lqr, wrapped_error
-from tspfl_drake.control.scalars import value_of, values_of
+from tspfl_drake.control.scalars import default_instantiation, value_of, values_of
 from tspfl_drake.errors import NonFiniteStateError, TvlqrDesignError
 from tspfl_drake.robots.actuation import require_actuators
+
+#: This module, for TemplateSystem.define: without it pydrake looks the module up through
+#: inspect.stack(), which took most of the package's import time.
+_MODULE = sys.modules[__name__]
 
 
 @dataclass
@@ -326,7 +331,7 @@ def plan_tvlqr(model, reference, **weights) -> PlanTvlqr:
     return design_tvlqr(model, x0, reference.u_trajectory(), **weights)
 
 
-@TemplateSystem.define("TvlqrController_", T_list=(float, AutoDiffXd))
+@TemplateSystem.define("TvlqrController_", T_list=(float, AutoDiffXd), scope=_MODULE)
 def TvlqrController_(T):
     class Impl(LeafSystem_[T]):
         """u = u0(t) − K(t) (x − x0(t)) − k0(t) from a :class:`PlanTvlqr`; angle errors wrapped.
@@ -368,4 +373,4 @@ def TvlqrController_(T):
     return Impl
 
 
-TvlqrController = TvlqrController_[None]
+TvlqrController = default_instantiation(TvlqrController_)
