@@ -3,7 +3,11 @@ fresh process with an empty numba cache (the kernel compiles), then again with t
 warm (prints figures; nothing asserted on time). Writes the ``bench_first_run/main_job``
 section of ``docs/results.md``.
 
-    python benchmarks/bench_first_run.py [--repeats 2]
+    python benchmarks/bench_first_run.py [--repeats 3] [--baseline DIR]
+
+``--baseline DIR`` runs the same command from another checkout (``git worktree add DIR
+COMMIT``) in turn with this one, each repeat both, and reports both and their ratios: this
+host's speed moves by tens of percent between minutes, so only runs made side by side compare.
 """
 
 from __future__ import annotations
@@ -22,12 +26,13 @@ import results
 
 SECTION = "bench_first_run/main_job"
 TSPFL = Path(sys.executable).with_name("tspfl")
+HERE = Path(__file__).resolve().parent.parent
 
 
-def run_once(cache: Path, out: Path) -> tuple[float, dict]:
-    """Wall seconds of one ``tspfl swingup PAAAA`` with numba's cache in ``cache``, and its
-    report."""
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache))
+def run_once(cache: Path, out: Path, source: Path) -> tuple[float, dict]:
+    """Wall seconds of one ``tspfl swingup PAAAA`` of the package in ``source`` with numba's
+    cache in ``cache``, and its report."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), PYTHONPATH=str(source))
     argv = [str(TSPFL), "swingup", "PAAAA", "--restarts", "4", "--no-progress", "--out", str(out)]
     t0 = time.perf_counter()
     done = subprocess.run(argv, env=env, capture_output=True, text=True, check=False)
@@ -37,38 +42,72 @@ def run_once(cache: Path, out: Path) -> tuple[float, dict]:
     return wall, json.loads((out / "report.json").read_text())
 
 
+def cold_and_warm(source: Path) -> tuple[float, float, float]:
+    """One cold run (empty cache), then one warm run: their wall seconds and the warm search's."""
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        cold, _ = run_once(tmp / "numba", tmp / "cold", source)
+        warm, rep = run_once(tmp / "numba", tmp / "warm", source)
+    return cold, warm, rep["planner_wall_s"]
+
+
+def rows_of(runs: list[tuple[float, float, float]]) -> list[float]:
+    cold = statistics.median(r[0] for r in runs)
+    warm = statistics.median(r[1] for r in runs)
+    return [cold, warm, statistics.median(r[2] for r in runs), cold - warm]
+
+
+LABELS = [
+    "first run (empty numba cache)",
+    "later runs (cache warm)",
+    "of which the search (warm)",
+    "compilation (first minus later)",
+]
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=2, help="cold and warm runs each")
+    ap.add_argument("--repeats", type=int, default=3, help="cold and warm runs each")
+    ap.add_argument("--baseline", type=Path, help="another checkout, run in turn with this one")
     results.add_arguments(ap)
     args = ap.parse_args(argv)
     page = results.page_from_args(ap, args)
-    cold, warm, search = [], [], []
+    mine, base = [], []
     for _ in range(args.repeats):
-        with tempfile.TemporaryDirectory() as tmp:
-            tmp = Path(tmp)
-            wall, _ = run_once(tmp / "numba", tmp / "cold")
-            cold.append(wall)
-            wall, rep = run_once(tmp / "numba", tmp / "warm")
-            warm.append(wall)
-            search.append(rep["planner_wall_s"])
-        print(f"cold {cold[-1]:.1f} s, warm {warm[-1]:.1f} s, search {search[-1]:.2f} s")
-    rows = [
-        ["first run (empty numba cache)", f"{statistics.median(cold):.1f}"],
-        ["later runs (cache warm)", f"{statistics.median(warm):.1f}"],
-        ["of which the search (warm)", f"{statistics.median(search):.2f}"],
-        [
-            "compilation (first minus later)",
-            f"{statistics.median(cold) - statistics.median(warm):.1f}",
-        ],
-    ]
-    body = (
+        if args.baseline is not None:
+            base.append(cold_and_warm(args.baseline.resolve()))
+            print("baseline: cold {:.1f} s, warm {:.1f} s, search {:.2f} s".format(*base[-1]))
+        mine.append(cold_and_warm(HERE))
+        print("cold {:.1f} s, warm {:.1f} s, search {:.2f} s".format(*mine[-1]))
+    now = rows_of(mine)
+    text = (
         f"`tspfl swingup PAAAA --restarts 4` in a fresh process, median of {args.repeats}; "
-        "wall seconds including Python start-up, Drake's verification and the outputs.\n\n"
-        + results.table(["run", "wall s"], rows)
+        "wall seconds including Python start-up, Drake's verification and the outputs."
     )
+    if base:
+        before = rows_of(base)
+        rows = [
+            [label, f"{b:.1f}", f"{m:.1f}", f"{m / b:.2f}"]
+            for label, b, m in zip(LABELS, before, now, strict=True)
+        ]
+        text += (
+            f" Baseline: the checkout `{args.baseline.name}` at "
+            f"`{_commit(args.baseline)}`, run in turn with this one (each repeat both)."
+        )
+        table = results.table(["run", "baseline, s", "this commit, s", "ratio"], rows)
+    else:
+        rows = [[label, f"{m:.1f}"] for label, m in zip(LABELS, now, strict=True)]
+        table = results.table(["run", "wall s"], rows)
+    body = text + "\n\n" + table
     print(body)
     results.write_section(page, SECTION, "First run: compiling the kernel", body)
+
+
+def _commit(path: Path) -> str:
+    done = subprocess.run(
+        ["git", "-C", str(path), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
+    )
+    return done.stdout.strip() or "?"
 
 
 if __name__ == "__main__":
