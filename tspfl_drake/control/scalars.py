@@ -52,10 +52,11 @@ def default_instantiation(template):
     Instantiating one gives its class two ``TemplateMethod`` (``ToScalarType`` and
     ``ToScalarTypeMaybe``), and pydrake finds each one's module by ``inspect.stack()``, which
     reads the source context of every frame on the stack: about 0.1 s per call inside an
-    import, 1.7 s of the 2.4 s that ``import tspfl_drake.cli`` took (docs/results.md,
-    ``import_time``). For the instantiation the lookup reads the one frame it needs, which gives
-    the same module; pydrake's own function is restored afterwards. (If pydrake has no such
-    function, the instantiation goes through pydrake unchanged.)"""
+    import: 1.7 s of the 2.4 s that ``import tspfl_drake.cli`` took after pydrake and
+    matplotlib (docs/results.md, ``bench_first_run/main_job``). For the instantiation the
+    lookup reads the one frame it needs, which gives the same module; pydrake's own function
+    is restored afterwards. (If pydrake has no such function, the instantiation goes through
+    pydrake unchanged.)"""
     original = getattr(_cpp_template, "_get_module_from_stack", None)
     if original is None:
         return template[None]
