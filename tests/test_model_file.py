@@ -251,11 +251,36 @@ def test_cli_plans_a_model_file_end_to_end(tmp_path):
     assert plan.model_source() == ModelFile(CART_POLE, 30.0) and (out / "com.png").is_file()
 
 
-def test_robustness_study_refuses_a_model_file_plan(cart_pole_plan):
+def test_a_model_file_plan_is_perturbed_by_mass_scale_in_the_simulation_only(cart_pole_plan):
+    """``mass_scale`` on a model file's plan: the simulated plant's bodies are 10 % heavier in
+    the simulation's context (Drake's body parameters), the controller's model is not, the
+    open-loop replay ends elsewhere than at nominal masses, and at scale 1 it is the unscaled
+    replay to the bit; the robustness study runs on it."""
+    from tspfl_drake.execution.plan_tracking import build_plan_tracking, simulate_plan_tracking
     from tspfl_drake.execution.robustness import evaluate
 
-    with pytest.raises(ValueError, match="model file"):
-        evaluate(cart_pole_plan[2], "open_loop", mass_scale=1.05)
+    plan = cart_pole_plan[2]
+    runs, masses = {}, {}
+    for scale in (None, 1.0, 1.1):
+        extra = {} if scale is None else dict(mass_scale=scale)
+        systems = build_plan_tracking(plan=plan, mode="open_loop", **extra)
+        seen = {}
+
+        def grab(sim, systems=systems, seen=seen):
+            ctx = systems.plant.GetMyContextFromRoot(sim.get_context())
+            seen["mass"] = systems.plant.CalcTotalMass(ctx)
+
+        runs[scale] = simulate_plan_tracking(systems, plan.duration, on_simulator=grab)
+        masses[scale] = seen["mass"]
+        model_mass = systems.model.CalcTotalMass(systems.model.CreateDefaultContext())
+        assert model_mass == pytest.approx(masses[None], rel=1e-15)  # controllers: nominal
+    assert masses[1.1] == pytest.approx(1.1 * masses[None], rel=1e-12)
+    np.testing.assert_array_equal(runs[1.0].x, runs[None].x)
+    assert np.max(np.abs(runs[1.1].x[-1] - runs[None].x[-1])) > 1e-3
+    out = evaluate(plan, "tvlqr", mass_scale=1.05)
+    assert out["mass_scale"] == 1.05 and np.isfinite(out["final_com_angle_error"])
+    with pytest.raises(ValueError, match="mass_scale"):
+        build_plan_tracking(plan=plan, mode="open_loop", mass_scale=0.0)
 
 
 @pytest.mark.parametrize("name", ["drake_acrobot", "drake_cart_pole"])

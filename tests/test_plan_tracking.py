@@ -115,6 +115,29 @@ def test_scaled_masses_scale_the_plant():
         scaled_masses(spec, 0.0)
 
 
+def test_body_masses_scaled_in_the_context_are_the_scaled_pendulum():
+    """scale_body_masses (Drake's body parameters in a context, for any plant) gives the nominal
+    pendulum the mass matrix, bias and gravity terms of the pendulum built with scaled links."""
+    from tspfl_drake.execution.plan_tracking import scale_body_masses
+
+    spec = robots.paper_pendulum("PAPAA")
+    nominal, heavy = (robots.make_pendulum_plant(s) for s in (spec, scaled_masses(spec, 1.1)))
+    cn, ch = nominal.CreateDefaultContext(), heavy.CreateDefaultContext()
+    scale_body_masses(nominal, cn, 1.1)
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        q, v = rng.uniform(-2, 2, 5), rng.uniform(-3, 3, 5)
+        for p, c in ((nominal, cn), (heavy, ch)):
+            p.SetPositions(c, q)
+            p.SetVelocities(c, v)
+        for f in ("CalcMassMatrix", "CalcBiasTerm", "CalcGravityGeneralizedForces"):
+            a, b = getattr(nominal, f)(cn), getattr(heavy, f)(ch)
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * np.max(np.abs(b)), err_msg=f)
+    for bad in (0.0, -1.0, float("nan"), "heavy"):
+        with pytest.raises(ValueError, match="mass_scale"):
+            scale_body_masses(nominal, cn, bad)
+
+
 def test_measurement_noise_is_seeded(paaaa):
     _, plan, ref = paaaa
     sysn = build_plan_tracking(plan=plan, mode="joint", reference=ref, noise=StateNoise())

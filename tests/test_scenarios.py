@@ -389,3 +389,17 @@ def test_diagram_checks_dot_and_the_output_before_it_plans(tmp_path, monkeypatch
     with pytest.raises(MissingDependencyError, match="graphviz"):
         scenarios.render_diagram(swingup, tmp_path / "d.svg")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "taken.svg"]
+
+
+def test_a_model_file_scenario_takes_a_mass_scale(tmp_path):
+    """Model error applies to a model file's plant too (its bodies are scaled in the
+    simulation's context): the perturbation block is accepted, and --mass-scale overrides it."""
+    text = (ROOT / "diagrams" / "drake_cart_pole.yaml").read_text()
+    assert "  hold: 10.0\n" in text
+    p = tmp_path / "heavy_cart_pole.yaml"
+    p.write_text(
+        text.replace("  hold: 10.0\n", "  hold: 10.0\n  perturbation: {mass_scale: 1.05}\n")
+    )
+    sc = scenarios.load(p)
+    assert sc.experiment.perturbation.mass_scale == 1.05
+    assert sc.experiment.model.file.endswith("cart_pole.sdf")

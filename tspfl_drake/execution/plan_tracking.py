@@ -34,6 +34,7 @@ import numpy as np
 from pydrake.common import RandomDistribution, RandomGenerator
 from pydrake.geometry import Meshcat
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
+from pydrake.multibody.tree import BodyIndex, SpatialInertia
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.controllers import PidController
 from pydrake.systems.framework import Diagram, DiagramBuilder
@@ -111,6 +112,7 @@ class PlanTracking:
     t_switch: float | None = None
     tvlqr: object | None = None  # the PlanTvlqr design in "tvlqr" mode (reusable)
     replanner: Replanner | None = None  # "replan" mode: its records are the run's searches
+    mass_scale: float = 1.0  # the simulated plant's bodies, scaled in the context (a model file)
 
 
 MODES = ("task", "joint", "open_loop", "tvlqr", "replan")
@@ -153,6 +155,7 @@ def build_plan_tracking(
     publish_period: float = 0.01,
     planner: PlannerConfig | None = None,
     replan: ReplanSettings | None = None,
+    mass_scale: float = 1.0,
 ) -> PlanTracking:
     """Tracks ``plan`` (see the module docstring for the four modes).
 
@@ -163,6 +166,10 @@ def build_plan_tracking(
       spec: the controller's model (default: the plan's own); its effort limits must be the
         plan's (:class:`~tspfl_drake.errors.PlanModelMismatchError` otherwise).
       simulated_spec: the simulated plant (default: ``spec``); e.g. with perturbed masses.
+      mass_scale: every body of the simulated plant gets this times its mass and rotational
+        inertia (its center of mass stays), in the simulation's context
+        (:func:`scale_body_masses`, applied by :func:`simulate_plan_tracking`); for any plant,
+        a model file's included. The controllers keep the nominal model.
       The task mode tracks the task the plan's search commanded (:func:`plan_task`).
       kp, kd: PD gains: task space (p entries) in ``"task"`` mode, per actuated joint in
         ``"joint"`` mode; defaults 25/10 (task) and 50/5 (joint).
@@ -193,6 +200,7 @@ def build_plan_tracking(
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    mass_scale = check_mass_scale(mass_scale)
     if spec is None:
         model = plan.make_plant()  # refuses a model file changed since planning
         spec = plan.model_source()
@@ -377,8 +385,37 @@ def build_plan_tracking(
         t_switch=t_switch,
         tvlqr=tvlqr,
         replanner=replanner,
+        mass_scale=mass_scale,
         **logs,
     )
+
+
+def check_mass_scale(mass_scale) -> float:
+    """``mass_scale`` as a float; ``ValueError`` unless it is a finite positive number."""
+    try:
+        s = float(mass_scale)
+    except (TypeError, ValueError):
+        raise ValueError(f"mass_scale must be a positive number, got {mass_scale!r}") from None
+    if not (np.isfinite(s) and s > 0):
+        raise ValueError(f"mass_scale must be a finite positive number, got {mass_scale!r}")
+    return s
+
+
+def scale_body_masses(plant: MultibodyPlant, context, mass_scale: float) -> None:
+    """Multiplies the mass and the rotational inertia of every body of ``plant`` by
+    ``mass_scale`` in ``context`` (the plant's own): Drake's body parameters
+    (``RigidBody.SetSpatialInertiaInBodyFrame``), the center of mass and the unit inertia kept,
+    so a body keeps its shape and gets a different density. Works on any plant, one parsed from
+    a model file included; the world and massless bodies are left alone."""
+    s = check_mass_scale(mass_scale)
+    if s == 1.0:
+        return
+    for i in range(1, plant.num_bodies()):
+        body = plant.get_body(BodyIndex(i))
+        M = body.CalcSpatialInertiaInBodyFrame(context)
+        if M.get_mass() > 0:
+            scaled = SpatialInertia(s * M.get_mass(), M.get_com(), M.get_unit_inertia())
+            body.SetSpatialInertiaInBodyFrame(context, scaled)
 
 
 @dataclass
@@ -459,6 +496,9 @@ def simulate_plan_tracking(
     sim = Simulator(systems.diagram)
     ctx = sim.get_mutable_context()
     systems.diagram.SetRandomContext(ctx, RandomGenerator(int(seed)))
+    scale_body_masses(
+        systems.plant, systems.plant.GetMyMutableContextFromRoot(ctx), systems.mass_scale
+    )
     start = systems.reference.plan.x[0] if x0 is None else np.asarray(x0, float)
     systems.plant.SetPositionsAndVelocities(systems.plant.GetMyMutableContextFromRoot(ctx), start)
     if accuracy is None:

@@ -4,7 +4,8 @@
 joint-space tracking, time-varying LQR;
 :func:`~tspfl_drake.execution.plan_tracking.build_plan_tracking`) on a simulated plant whose
 link masses (and, with them, inertias: same shape, different density) are scaled by
-``mass_scale``, while every controller keeps the nominal model.
+``mass_scale``, while every controller keeps the nominal model; a plan on a model file as well
+as one on our pendula.
 ``benchmarks/bench_robustness.py`` prints the table (and writes it to docs/results.md); the
 tests check its ±5 % rows.
 """
@@ -56,31 +57,23 @@ def evaluate(
     :func:`~tspfl_drake.execution.plan_tracking.build_plan_tracking` (e.g. ``balance=True``,
     ``replan=ReplanSettings(...)`` in ``"replan"`` mode).
 
-    Raises:
-      ValueError: the plan was made for a model file (only our pendula's link parameters can
-        be scaled here; simulate a modified copy of the file with ``build_plan_tracking(...,
-        simulated_spec=ModelFile(copy))``)."""
+    Works for a plan on a model file as for one on our pendula: the simulated plant's bodies
+    are scaled in its context (:func:`~tspfl_drake.execution.plan_tracking.scale_body_masses`),
+    which gives a pendulum exactly the dynamics of :func:`scaled_masses`' spec."""
     source = plan.model_source()
-    if isinstance(source, ModelFile):
-        raise ValueError(
-            f"robustness.evaluate scales a pendulum's link masses, but the plan is for the model "
-            f"file {source.file}: simulate a modified copy of the file with "
-            "build_plan_tracking(..., simulated_spec=ModelFile(copy))"
-        )
-    spec = source
+    model = plan.make_plant() if isinstance(source, ModelFile) else make_pendulum_plant(source)
     if reference is None:
-        reference = plan_reference(make_pendulum_plant(spec), plan)
+        reference = plan_reference(model, plan)
     systems = build_plan_tracking(
         plan=plan,
         mode=mode,
-        spec=spec,
-        simulated_spec=scaled_masses(spec, mass_scale),
+        mass_scale=mass_scale,
         noise=noise,
         reference=reference,
         **options,
     )
     run = simulate_plan_tracking(systems, plan.duration + extra_time, seed=seed, pushes=pushes)
-    limits = [spec.torque_limit] * systems.plant.num_actuators()
+    limits = [float(x) for x in systems.plant.GetEffortUpperLimits()]
     out = run.summary(limits, plan.duration)
     out.update(
         mode=mode, mass_scale=mass_scale, noise=noise is not None, seed=seed, pushes=list(pushes)

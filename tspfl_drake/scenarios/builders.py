@@ -21,7 +21,6 @@ from tspfl_drake.execution.plan_tracking import (
     build_plan_tracking,
     simulate_plan_tracking,
 )
-from tspfl_drake.execution.robustness import scaled_masses
 from tspfl_drake.execution.task_tracking import SinusoidSetpoint, build_task_tracking
 from tspfl_drake.planning.config import PlannerConfig
 from tspfl_drake.planning.plan import Plan, check_model_file, plan_from_search
@@ -237,14 +236,6 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
         )
     pt = e.perturbation
     source = plan.model_source()
-    simulated = None
-    if pt.mass_scale != 1:
-        if isinstance(source, ModelFile):
-            raise ScenarioError(
-                f"{path}: field 'experiment.perturbation.mass_scale' scales a pendulum's links, "
-                f"but the plan is for the model file {source.file}"
-            )
-        simulated = scaled_masses(source, pt.mass_scale)
     systems = build_plan_tracking(
         plan=plan,
         mode=e.mode,
@@ -255,7 +246,7 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
         reference=reference,
         meshcat=meshcat,
         publish_period=sc.record.publish_period,
-        simulated_spec=simulated,
+        mass_scale=pt.mass_scale,
         noise=StateNoise() if pt.noise else None,
         replan=e.replan,
     )

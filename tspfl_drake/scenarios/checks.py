@@ -366,12 +366,6 @@ def check_perturbation(e, bad) -> None:
     scale = pt.mass_scale
     if not (isinstance(scale, int | float) and math.isfinite(scale) and scale > 0):
         bad("experiment.perturbation.mass_scale", f"must be a positive number, got {scale!r}")
-    elif scale != 1 and e.model.file:
-        bad(
-            "experiment.perturbation.mass_scale",
-            "scales a pendulum's links; a model file's plant cannot be scaled (use 1, or a "
-            "modified copy of the file)",
-        )
     try:
         check_pushes([(p.t, p.dv) for p in pt.pushes])
     except ValueError as err:

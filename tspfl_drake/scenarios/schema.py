@@ -113,8 +113,8 @@ class Perturbation:
     """What the simulated plant meets and the controllers' model does not.
 
     Attributes:
-      mass_scale: every link's mass and rotational inertia times this (a pendulum's; a model
-        file's plant is not scaled, 1 only).
+      mass_scale: every body's mass and rotational inertia times this, in the simulated
+        plant only (a pendulum's links or a model file's bodies alike).
       noise: Gaussian noise on the measured state (σ_q 1e-3 rad, σ_v 1e-2 rad/s at 200 Hz).
       pushes: velocity jumps (:class:`Push`).
     """
