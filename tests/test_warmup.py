@@ -76,24 +76,34 @@ def test_the_com_task_is_split_over_two_helpers_with_its_parts_first(monkeypatch
 
 
 @pytest.mark.parametrize(
-    "relayed", ["composite\npfl_solve\n", "gone\n", "integrate\n"], ids=["part", "gone", "eof"]
+    "relayed, unread",
+    [
+        ("composite\npfl_solve\nintegrate\n", "integrate\n"),  # the part arrives
+        ("integrate\ngone\nenergy\n", "energy\n"),  # the other helper has ended
+        ("integrate\n", ""),  # end of input: the caller has ended
+    ],
+    ids=["part", "gone", "eof"],
 )
 def test_a_kernel_waits_for_its_part_from_the_other_helper_until_it_arrives_or_ends(
-    monkeypatch, relayed
+    monkeypatch, relayed, unread
 ):
     """The map waits for the solve another helper compiles until the caller relays that it is
     done, or that the other helper has ended, or its input closes (the caller has ended): it
-    never waits for a helper that is gone."""
-    monkeypatch.setattr(warmup, "_in_cache", lambda name: False)
-    relay = io.StringIO(relayed)
-    mine = ["energy", "composite", "mass_matrix", "com_task"]
-    assert warmup._wait_for_parts("com_task", mine, relay) >= 0.0
-    assert relay.read() == ""  # it read everything up to the end of its wait
-    # Parts this helper compiles itself are not waited for: nothing is read.
-    relay = io.StringIO("gone\n")
-    everything = [*(p for p, _ in warmup._PFL_MAP_PARTS), "com_task"]
-    warmup._wait_for_parts("com_task", everything, relay)
-    assert relay.read() == "gone\n"
+    reads no further than that, and a later wait for a helper already gone does not block."""
+    monkeypatch.setattr(warmup, "_in_cache", lambda name: False)  # an empty cache
+    plans = warmup._plan(warmup.SWINGUP_KERNELS, 2)
+    k = next(i for i, p in enumerate(plans) if "com_task" in p)
+    waits = warmup._awaited(plans)
+    assert waits[k] == {"com_task": ["pfl_solve"]} and waits[1 - k] == {}
+    assert warmup._awaited([plans[0] + plans[1]]) == [{}]  # one helper waits for nothing
+    relay = warmup._Relay(io.StringIO(relayed))
+    assert relay.wait_for(waits[k]["com_task"]) >= 0.0
+    assert relay._stream.read() == unread
+    relay._stream = io.StringIO("")  # nothing more will come
+    if relay.gone:
+        assert relay.wait_for(["null_space_term", "pfl_solve"]) >= 0.0  # returns at once
+    else:
+        assert relay.wait_for(["pfl_solve"]) >= 0.0  # already seen
 
 
 @pytest.mark.slow  # two cold compiles of the swing-up kernels: ~40 s on 2 cores

@@ -15,9 +15,10 @@ compiling within a second. The largest kernel, the TS-PFL map (``com_task``), is
 them: one helper compiles its TS-PFL solve (:data:`PARTS`) while the other compiles the mass
 matrix, the forces and the smaller kernels, then waits for the solve to reach the cache and
 compiles the map itself, which loads the solve from there; kernels that share callees compile
-in the same helper, so no function is compiled twice (:attr:`CompileReport.functions` lists
-them). A compiled function gives the same results whichever process compiled it: the machine
-code depends only on the source and the CPU.
+in the same helper, so the swing-up's kernels compile each function once (a test checks it
+through :attr:`CompileReport.functions`; with every kernel, the controllers' laws may compile
+the solve again beside the map). A compiled function gives the same results whichever process
+compiled it: the machine code depends only on the source and the CPU.
 
 If a helper cannot start or fails, the kernel compiles in the caller on first use, as it does
 without a warm-up; :attr:`CompileReport.error` says why.
@@ -162,7 +163,8 @@ def _signature(name: str) -> tuple:
 def _in_cache(name: str) -> bool:
     """Whether numba's cache holds the kernel or part for the signature it is called with,
     looked up in the cache's index (numba's own key) without loading it. False when in doubt:
-    the lookup uses numba internals, and an unneeded compile only costs time."""
+    the lookup uses numba internals, and an unneeded compile only costs time (no helper waits
+    on it: a kernel waits for a part only on the caller's word that it is done)."""
     try:
         disp = _dispatcher(name)
         cache = disp._cache
@@ -198,27 +200,52 @@ def _plan(missing: tuple[str, ...], workers: int) -> list[list[str]]:
     return [sorted(p, key=lambda n: n not in awaited) for p in plans if p]
 
 
-def _wait_for_parts(name: str, names: list[str], relay) -> float:
-    """Waits until the parts of kernel ``name`` that another helper compiles (those not in
-    this helper's ``names``) are in the cache; returns the seconds waited. ``relay`` is this
-    helper's stdin, on which the caller passes on each name another helper finished, and
-    ``gone`` once another helper has ended (also one the caller stopped after TIMEOUT_S): a
-    part that then is not in the cache (its helper failed) is compiled with the kernel, as
-    without parts. End of input (the caller has ended) stops the wait too."""
-    t0 = time.perf_counter()
-    parts = [p for p, _ in KERNEL_PARTS.get(name, ()) if p not in names and not _in_cache(p)]
-    while parts:
-        line = relay.readline().strip()
-        if line in ("", "gone"):  # the caller or the other helper has ended
-            break
-        parts = [p for p in parts if p != line]
-    return time.perf_counter() - t0
+class _Relay:
+    """What a helper hears from the caller on its stdin: the names other helpers have finished,
+    one per line, and ``gone`` when one of them has ended (end of input: the caller has
+    ended, or it started fewer helpers than planned). Kept across waits, so a second kernel
+    waiting for the same part, or for a helper already gone, does not wait again."""
+
+    def __init__(self, stream):
+        self._stream = stream
+        self.seen: set[str] = set()
+        self.gone = False
+
+    def wait_for(self, parts) -> float:
+        """Waits until every name of ``parts`` has been seen, or another helper has ended (a
+        part it did not finish then compiles with the kernel, as without parts); returns the
+        seconds waited."""
+        t0 = time.perf_counter()
+        while not self.gone and not set(parts) <= self.seen:
+            line = self._stream.readline()
+            name = line.strip()
+            if not line or name == "gone":
+                self.gone = True
+            elif name:
+                self.seen.add(name)
+        return time.perf_counter() - t0
 
 
-def _helper(names: list[str]) -> None:
-    """A helper process's work: compile each kernel or part, one JSON line per name on stdout
-    (with the seconds it waited for parts from another helper, and the package's functions
-    numba compiled for it, so that a test can check that none is compiled twice)."""
+def _awaited(plans: list[list[str]]) -> list[dict[str, list[str]]]:
+    """Per helper: each of its kernels -> the parts of it that another helper compiles."""
+    out = []
+    for k, names in enumerate(plans):
+        elsewhere = {n for j, p in enumerate(plans) if j != k for n in p}
+        waits = {}
+        for name in names:
+            parts = [p for p, _ in KERNEL_PARTS.get(name, ()) if p in elsewhere]
+            if parts:
+                waits[name] = parts
+        out.append(waits)
+    return out
+
+
+def _helper(names: list[str], waits: dict | None = None, relay=None) -> None:
+    """A helper process's work: compile each kernel or part of ``names``, one JSON line per
+    name on stdout (with the seconds it waited for parts from another helper, and the
+    package's functions numba compiled for it, so that a test can check that none is compiled
+    twice). ``waits``: kernel -> the parts another helper compiles, waited for on ``relay``
+    (default: stdin) before the kernel compiles."""
     from numba.core import event
 
     class Compiled(event.Listener):
@@ -233,9 +260,11 @@ def _helper(names: list[str]) -> None:
         def on_end(self, ev):
             pass
 
+    waits = waits or {}
+    heard = _Relay(sys.stdin if relay is None else relay)
     for name in names:
         t0 = time.perf_counter()
-        waited = 0.0 if name in PARTS else _wait_for_parts(name, names, sys.stdin)
+        waited = heard.wait_for(waits[name]) if name in waits else 0.0
         compiled = Compiled()
         with event.install_listener("numba:compile", compiled):
             if name in PARTS:
@@ -256,7 +285,7 @@ for name in ("tspfl_drake", "tspfl_drake.dynamics"):
     m.__path__ = [root + "/" + name.replace(".", "/")]
     sys.modules[name] = m
 from tspfl_drake.dynamics.warmup import _helper
-_helper(json.loads(sys.argv[2]))
+_helper(json.loads(sys.argv[2]), json.loads(sys.argv[3]))
 """
 
 
@@ -282,7 +311,7 @@ class CompileReport:
     waited: float
     error: str | None = None
     functions: tuple[str, ...] = ()
-    seconds_by_name: dict = field(default_factory=dict)
+    seconds_by_name: dict = field(default_factory=dict, hash=False, compare=False)
 
 
 class CompileJob:
@@ -304,9 +333,10 @@ class CompileJob:
         self._procs = []  # (process, its stderr: a file, so that a chatty helper cannot block)
         self._lines: list[list[str]] = []
         self._readers: list[threading.Thread] = []
+        waits = _awaited(self.plan)
         try:
-            for names in self.plan:
-                argv = [sys.executable, "-c", _BOOT, root, json.dumps(names)]
+            for names, wait in zip(self.plan, waits, strict=True):
+                argv = [sys.executable, "-c", _BOOT, root, json.dumps(names), json.dumps(wait)]
                 err = tempfile.TemporaryFile(mode="w+")
                 proc = subprocess.Popen(
                     argv,
@@ -319,6 +349,10 @@ class CompileJob:
                 self._procs.append((proc, err))
         except OSError as e:
             self._error = f"could not start a compile helper: {e}"
+        if len(self._procs) < len(self.plan):  # nobody will finish what the others wait for
+            for proc, _ in self._procs:
+                with contextlib.suppress(OSError, ValueError):
+                    proc.stdin.close()
         for k in range(len(self._procs)):
             self._lines.append([])
             reader = threading.Thread(target=self._read, args=(k,), daemon=True)
@@ -329,18 +363,20 @@ class CompileJob:
         """Collects helper k's lines and relays each finished name, then ``gone``, to the
         other helpers."""
         proc = self._procs[k][0]
-        for line in proc.stdout:
-            self._lines[k].append(line)
-            try:
-                name = json.loads(line)["kernel"]
-            except (ValueError, KeyError, TypeError):
-                continue
-            self._relay(k, f"{name}\n")
-        self._relay(k, "gone\n")
+        try:
+            for line in proc.stdout:
+                self._lines[k].append(line)
+                try:
+                    name = json.loads(line)["kernel"]
+                except (ValueError, KeyError, TypeError):
+                    continue
+                self._relay(k, f"{name}\n")
+        finally:
+            self._relay(k, "gone\n")
 
     def _relay(self, k: int, text: str) -> None:
         for j, (proc, _) in enumerate(self._procs):
-            if j == k or proc.stdin is None:
+            if j == k or proc.stdin is None or proc.stdin.closed:
                 continue
             try:
                 proc.stdin.write(text)

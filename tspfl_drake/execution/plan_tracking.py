@@ -27,6 +27,7 @@ Library code never starts Meshcat: pass one in (``meshcat=Meshcat()``) to visual
 
 from __future__ import annotations
 
+import numbers
 import time
 from dataclasses import dataclass
 
@@ -169,7 +170,8 @@ def build_plan_tracking(
       mass_scale: every body of the simulated plant gets this times its mass and rotational
         inertia (its center of mass stays), in the simulation's context
         (:func:`scale_body_masses`, applied by :func:`simulate_plan_tracking`); for any plant,
-        a model file's included. The controllers keep the nominal model.
+        a model file's included, and on top of ``simulated_spec`` if both are given. The
+        controllers keep the nominal model.
       The task mode tracks the task the plan's search commanded (:func:`plan_task`).
       kp, kd: PD gains: task space (p entries) in ``"task"`` mode, per actuated joint in
         ``"joint"`` mode; defaults 25/10 (task) and 50/5 (joint).
@@ -391,11 +393,11 @@ def build_plan_tracking(
 
 
 def check_mass_scale(mass_scale) -> float:
-    """``mass_scale`` as a float; ``ValueError`` unless it is a finite positive number."""
-    try:
-        s = float(mass_scale)
-    except (TypeError, ValueError):
-        raise ValueError(f"mass_scale must be a positive number, got {mass_scale!r}") from None
+    """``mass_scale`` as a float; ``ValueError`` unless it is a finite positive number (a bool
+    or a string is not one)."""
+    if isinstance(mass_scale, bool) or not isinstance(mass_scale, numbers.Real):
+        raise ValueError(f"mass_scale must be a positive number, got {mass_scale!r}")
+    s = float(mass_scale)
     if not (np.isfinite(s) and s > 0):
         raise ValueError(f"mass_scale must be a finite positive number, got {mass_scale!r}")
     return s
@@ -406,7 +408,11 @@ def scale_body_masses(plant: MultibodyPlant, context, mass_scale: float) -> None
     ``mass_scale`` in ``context`` (the plant's own): Drake's body parameters
     (``RigidBody.SetSpatialInertiaInBodyFrame``), the center of mass and the unit inertia kept,
     so a body keeps its shape and gets a different density. Works on any plant, one parsed from
-    a model file included; the world and massless bodies are left alone."""
+    a model file included; the world and massless bodies are left alone. It scales what the
+    context holds, so calling it twice on one context scales twice; :func:`simulate_plan_tracking`
+    calls it once, after ``SetRandomContext`` has reset the parameters. A Simulator of your own
+    on a :class:`PlanTracking` diagram gets the nominal masses unless you call it on its
+    context (``plant.GetMyMutableContextFromRoot(root)``, ``systems.mass_scale``)."""
     s = check_mass_scale(mass_scale)
     if s == 1.0:
         return

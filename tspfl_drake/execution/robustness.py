@@ -59,7 +59,8 @@ def evaluate(
 
     Works for a plan on a model file as for one on our pendula: the simulated plant's bodies
     are scaled in its context (:func:`~tspfl_drake.execution.plan_tracking.scale_body_masses`),
-    which gives a pendulum exactly the dynamics of :func:`scaled_masses`' spec."""
+    which gives a pendulum the dynamics of :func:`scaled_masses`' spec to rounding (the mass
+    matrix, bias and gravity terms agreed to the bit at the states tested)."""
     source = plan.model_source()
     model = plan.make_plant() if isinstance(source, ModelFile) else make_pendulum_plant(source)
     if reference is None:
