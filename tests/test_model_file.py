@@ -277,7 +277,7 @@ def test_a_model_file_plan_is_perturbed_by_mass_scale_in_the_simulation_only(car
     assert masses[1.1] == pytest.approx(1.1 * masses[None], rel=1e-12)
     np.testing.assert_array_equal(runs[1.0].x, runs[None].x)
     assert np.max(np.abs(runs[1.1].x[-1] - runs[None].x[-1])) > 1e-3
-    out = evaluate(plan, "tvlqr", mass_scale=1.05)
+    out = evaluate(plan, "open_loop", mass_scale=1.05)
     assert out["mass_scale"] == 1.05 and np.isfinite(out["final_com_angle_error"])
     with pytest.raises(ValueError, match="mass_scale"):
         build_plan_tracking(plan=plan, mode="open_loop", mass_scale=0.0)
