@@ -93,9 +93,20 @@ def _keys(rows):
 def test_two_worker_local_cluster_sweep_writes_one_row_per_task(tmp_path):
     """The default engine: a local cluster of 2 processes runs 4 real tasks; every task gets
     exactly one row, and a row is the one the same task gives in this process (the results do
-    not depend on where or in which order tasks ran)."""
+    not depend on where or in which order tasks ran). The workers run without Dask's
+    diagnostics (no statistical profiler taking the GIL every 10 ms, a slow system monitor):
+    the runner's settings reach the workers' own processes."""
     sweep = _tiny_sweep()
-    run = run_sweep(sweep, tmp_path / "sweep", workers=2, progress=False, report=False)
+    with sweep_client(workers=2) as client:
+        settings = list(client.run(worker_settings).values())
+        assert os.getpid() not in client.run(os.getpid).values()  # workers, not this process
+        run = run_sweep(sweep, tmp_path / "sweep", client=client, progress=False, report=False)
+    assert settings == 2 * [
+        {
+            "distributed.worker.profile.enabled": False,
+            "distributed.admin.system-monitor.interval": "5s",
+        }
+    ]
     rows = read_rows(run.results)
     tasks = sweeps.expand(sweep)
     assert run.workers == 2 and run.written == 4 and run.skipped == 0
@@ -118,19 +129,6 @@ def worker_settings():
 
     keys = ("distributed.worker.profile.enabled", "distributed.admin.system-monitor.interval")
     return {k: dask.config.get(k) for k in keys}
-
-
-def test_the_local_cluster_workers_run_without_dask_s_diagnostics():
-    """The local cluster's workers take the runner's settings (no statistical profiler taking
-    the GIL every 10 ms, slow system monitor): set in the workers' own processes, not only here."""
-    with sweep_client(workers=1) as client:
-        (settings,) = client.run(worker_settings).values()
-        pids = client.run(os.getpid)
-    assert settings == {
-        "distributed.worker.profile.enabled": False,
-        "distributed.admin.system-monitor.interval": "5s",
-    }
-    assert os.getpid() not in pids.values()  # a worker process, not this one
 
 
 @pytest.mark.slow  # a worker process is killed and restarted: ~30 s
