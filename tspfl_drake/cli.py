@@ -235,7 +235,8 @@ def main(argv=None) -> int:
         type=float,
         default=None,
         metavar="S",
-        help="a swing-up's simulated plant only: every link's mass and inertia times S",
+        help="a swing-up's simulated plant only (a model file's too): every body's mass and "
+        "inertia times S",
     )
     rn.add_argument(
         "--push",
