@@ -56,7 +56,8 @@ def default_instantiation(template):
     matplotlib (docs/results.md, ``bench_first_run/main_job``). For the instantiation the
     lookup reads the one frame it needs, which gives the same module; pydrake's own function
     is restored afterwards. (If pydrake has no such function, the instantiation goes through
-    pydrake unchanged.)"""
+    pydrake unchanged.) A Drake bug report draft with a reproduction:
+    docs/drake_bug_template_scope.md."""
     original = getattr(_cpp_template, "_get_module_from_stack", None)
     if original is None:
         return template[None]
