@@ -198,6 +198,9 @@ def test_ctrl_c_prints_one_line_exits_130_and_leaves_the_outputs(tmp_path):
         stderr=subprocess.PIPE,
         stdout=subprocess.PIPE,
         text=True,
+        # Ctrl-C's default action in the child, also where this run ignores SIGINT (nohup):
+        # Python then installs its KeyboardInterrupt handler, as in a terminal.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     # Wait for the search's progress bar (planning has started), then interrupt.
     seen, deadline = "", time.monotonic() + 120

@@ -96,10 +96,15 @@ def test_publish_holds_a_ctrl_c_until_its_moves_are_done(tmp_path, monkeypatch):
             os.kill(os.getpid(), signal.SIGINT)
 
     monkeypatch.setattr(os, "replace", replace_then_interrupt)
-    with pytest.raises(KeyboardInterrupt):
-        publish(stage, out, ["a", "b", "c"])
+    # Python's own Ctrl-C handler, also where the run was started with SIGINT ignored (nohup).
+    started_with = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            publish(stage, out, ["a", "b", "c"])
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+    finally:
+        signal.signal(signal.SIGINT, started_with)
     assert sorted(p.name for p in out.iterdir()) == ["a", "b", "c"]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
 def test_write_json_and_save_npz_are_atomic(tmp_path, monkeypatch):
