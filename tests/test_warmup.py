@@ -97,13 +97,15 @@ def test_a_kernel_waits_for_its_part_from_the_other_helper_until_it_arrives_or_e
     assert waits[k] == {"com_task": ["pfl_solve"]} and waits[1 - k] == {}
     assert warmup._awaited([plans[0] + plans[1]]) == [{}]  # one helper waits for nothing
     relay = warmup._Relay(io.StringIO(relayed))
-    assert relay.wait_for(waits[k]["com_task"]) >= 0.0
+    relay.wait_for(waits[k]["com_task"])
     assert relay._stream.read() == unread
     relay._stream = io.StringIO("")  # nothing more will come
-    if relay.gone:
-        assert relay.wait_for(["null_space_term", "pfl_solve"]) >= 0.0  # returns at once
-    else:
-        assert relay.wait_for(["pfl_solve"]) >= 0.0  # already seen
+    gone = relayed != "composite\npfl_solve\nintegrate\n"
+    assert relay.gone == gone and ("pfl_solve" in relay.seen) != gone
+    # Later waits return without reading: for a part already seen (reading the empty input
+    # would mark the other helper gone), or with the other helper gone.
+    relay.wait_for(["null_space_term", "pfl_solve"] if gone else ["pfl_solve"])
+    assert relay.gone == gone
 
 
 @pytest.mark.slow  # two cold compiles of the swing-up kernels: ~40 s on 2 cores

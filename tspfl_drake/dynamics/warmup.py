@@ -35,7 +35,7 @@ import sys
 import tempfile
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -175,29 +175,22 @@ def _in_cache(name: str) -> bool:
 
 
 def _plan(missing: tuple[str, ...], workers: int) -> list[list[str]]:
-    """What each helper compiles, in order: parts before their kernels, and a kernel that
-    waits for a part from another helper after everything else of its own helper. Parts
-    already in the cache are left out."""
+    """What each helper compiles, in order: each kernel in its helper after its own parts, the
+    parts another helper waits for first in theirs, and a kernel that waits for one last in
+    its own (after everything that does not wait). Parts already in the cache are left out."""
     plans: list[list[str]] = [[] for _ in range(workers)]
-    waiting: list[tuple[int, str]] = []
+    placed: set[str] = set()
     for name in missing:
-        slot = KERNELS[name][2] % workers
-        waits = False
-        for part, part_slot in KERNEL_PARTS.get(name, ()):
-            if any(part in p for p in plans):
-                waits = waits or part_slot % workers != slot
-            elif not _in_cache(part):
-                plans[part_slot % workers].append(part)
-                waits = waits or part_slot % workers != slot
-        if waits:
-            waiting.append((slot, name))
-        else:
-            plans[slot].append(name)
-    for slot, name in waiting:
-        plans[slot].append(name)
-    # Parts another helper waits for go first in their own helper.
-    awaited = {part for _, name in waiting for part, _ in KERNEL_PARTS[name]}
-    return [sorted(p, key=lambda n: n not in awaited) for p in plans if p]
+        for part, slot in KERNEL_PARTS.get(name, ()):
+            if part not in placed and not _in_cache(part):
+                plans[slot % workers].append(part)
+                placed.add(part)
+        plans[KERNELS[name][2] % workers].append(name)
+    plans = [p for p in plans if p]
+    waits = _awaited(plans)
+    awaited = {part for w in waits for parts in w.values() for part in parts}
+    # A stable sort: awaited parts to the front, waiting kernels to the back.
+    return [sorted(p, key=lambda n, w=w: (n in w) - (n in awaited)) for p, w in zip(plans, waits)]
 
 
 class _Relay:
@@ -211,11 +204,9 @@ class _Relay:
         self.seen: set[str] = set()
         self.gone = False
 
-    def wait_for(self, parts) -> float:
+    def wait_for(self, parts) -> None:
         """Waits until every name of ``parts`` has been seen, or another helper has ended (a
-        part it did not finish then compiles with the kernel, as without parts); returns the
-        seconds waited."""
-        t0 = time.perf_counter()
+        part it did not finish then compiles with the kernel, as without parts)."""
         while not self.gone and not set(parts) <= self.seen:
             line = self._stream.readline()
             name = line.strip()
@@ -223,7 +214,6 @@ class _Relay:
                 self.gone = True
             elif name:
                 self.seen.add(name)
-        return time.perf_counter() - t0
 
 
 def _awaited(plans: list[list[str]]) -> list[dict[str, list[str]]]:
@@ -242,10 +232,10 @@ def _awaited(plans: list[list[str]]) -> list[dict[str, list[str]]]:
 
 def _helper(names: list[str], waits: dict | None = None, relay=None) -> None:
     """A helper process's work: compile each kernel or part of ``names``, one JSON line per
-    name on stdout (with the seconds it waited for parts from another helper, and the
-    package's functions numba compiled for it, so that a test can check that none is compiled
-    twice). ``waits``: kernel -> the parts another helper compiles, waited for on ``relay``
-    (default: stdin) before the kernel compiles."""
+    name on stdout (with its seconds, waiting for parts included, and the package's functions
+    numba compiled for it, so that a test can check that none is compiled twice).
+    ``waits``: kernel -> the parts another helper compiles, waited for on ``relay`` (default:
+    stdin) before the kernel compiles."""
     from numba.core import event
 
     class Compiled(event.Listener):
@@ -264,15 +254,16 @@ def _helper(names: list[str], waits: dict | None = None, relay=None) -> None:
     heard = _Relay(sys.stdin if relay is None else relay)
     for name in names:
         t0 = time.perf_counter()
-        waited = heard.wait_for(waits[name]) if name in waits else 0.0
+        if name in waits:
+            heard.wait_for(waits[name])
         compiled = Compiled()
         with event.install_listener("numba:compile", compiled):
             if name in PARTS:
                 _dispatcher(name).compile(_signature(name))
             else:
                 _dispatcher(name)(*_example_args(name))
-        line = dict(kernel=name, seconds=time.perf_counter() - t0, waited=waited)
-        print(json.dumps({**line, "functions": compiled.names}), flush=True)
+        line = dict(kernel=name, seconds=time.perf_counter() - t0, functions=compiled.names)
+        print(json.dumps(line), flush=True)
 
 
 # A helper starts without the package's __init__ (which imports pydrake): the two packages are
@@ -302,7 +293,6 @@ class CompileReport:
       error: why a helper failed (the kernel then compiles in the caller), else None.
       functions: the package's functions numba compiled in the helpers, each time it did
         (kernels, parts and their callees; a name twice was compiled twice).
-      seconds_by_name: the helpers' seconds per kernel and part, waiting for parts included.
     """
 
     kernels: tuple[str, ...]
@@ -311,7 +301,6 @@ class CompileReport:
     waited: float
     error: str | None = None
     functions: tuple[str, ...] = ()
-    seconds_by_name: dict = field(default_factory=dict, hash=False, compare=False)
 
 
 class CompileJob:
@@ -404,7 +393,7 @@ class CompileJob:
         errors = [] if self._error is None else [self._error]
         if notify is not None and self._procs and not self.done():
             notify(COMPILE_MESSAGE)
-        compiled, functions, seconds = [], [], {}
+        compiled, functions = [], []
         for k, (p, err_file) in enumerate(self._procs):
             try:
                 p.wait(timeout=max(1.0, TIMEOUT_S - self._elapsed()))
@@ -420,7 +409,6 @@ class CompileJob:
                 try:
                     done = json.loads(line)
                     name = done["kernel"]
-                    seconds[name] = float(done["seconds"])
                     functions.extend(done["functions"])
                 except (ValueError, KeyError, TypeError):
                     continue
@@ -439,7 +427,6 @@ class CompileJob:
             waited=now - t_wait if self.missing else 0.0,
             error="; ".join(errors) or None,
             functions=tuple(functions),
-            seconds_by_name=seconds,
         )
 
     def _elapsed(self) -> float:

@@ -113,7 +113,7 @@ class PlanTracking:
     t_switch: float | None = None
     tvlqr: object | None = None  # the PlanTvlqr design in "tvlqr" mode (reusable)
     replanner: Replanner | None = None  # "replan" mode: its records are the run's searches
-    mass_scale: float = 1.0  # the simulated plant's bodies, scaled in the context (a model file)
+    mass_scale: float = 1.0  # the simulated plant's bodies, scaled in the simulation's context
 
 
 MODES = ("task", "joint", "open_loop", "tvlqr", "replan")

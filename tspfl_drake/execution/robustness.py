@@ -20,9 +20,7 @@ from tspfl_drake.execution.plan_tracking import (
     simulate_plan_tracking,
 )
 from tspfl_drake.planning.plan import Plan
-from tspfl_drake.planning.reference import PlanReference, plan_reference
-from tspfl_drake.robots.loading import make_pendulum_plant
-from tspfl_drake.robots.model_file import ModelFile
+from tspfl_drake.planning.reference import PlanReference
 from tspfl_drake.robots.pendulum import PendulumSpec
 
 
@@ -61,10 +59,6 @@ def evaluate(
     are scaled in its context (:func:`~tspfl_drake.execution.plan_tracking.scale_body_masses`),
     which gives a pendulum the dynamics of :func:`scaled_masses`' spec to rounding (the mass
     matrix, bias and gravity terms agreed to the bit at the states tested)."""
-    source = plan.model_source()
-    model = plan.make_plant() if isinstance(source, ModelFile) else make_pendulum_plant(source)
-    if reference is None:
-        reference = plan_reference(model, plan)
     systems = build_plan_tracking(
         plan=plan,
         mode=mode,
