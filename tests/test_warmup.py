@@ -55,20 +55,28 @@ def test_unknown_kernel_names_are_refused():
 
 
 def test_the_com_task_is_split_over_two_helpers_with_its_parts_first(monkeypatch):
-    """With two helpers, the TS-PFL map's solve compiles first in the other helper, the map
-    compiles last in its own (after its other parts and the smaller kernels), and nothing is
-    planned twice; with one helper, every part still precedes its kernel."""
+    """With two helpers, the TS-PFL map's solve compiles first in the map's helper and its
+    node terms first in the other; the kernels that wait for the other helper's parts compile
+    last in theirs, and nothing is planned twice; with one helper, every part still precedes
+    its kernel."""
     monkeypatch.setattr(warmup, "_in_cache", lambda name: False)  # an empty cache
     two = warmup._plan(warmup.SWINGUP_KERNELS, 2)
-    mine = next(p for p in two if "com_task" in p)
-    other = next(p for p in two if p is not mine)
-    assert other[0] == "pfl_solve" and mine[-1] == "com_task"
+    k = next(i for i, p in enumerate(two) if "com_task" in p)
+    mine, other = two[k], two[1 - k]
+    waits = warmup._awaited(two)[k]
+    assert mine[0] == "pfl_solve" and set(mine[-len(waits) :]) == set(waits) == {
+        "com_task",
+        "energy",
+    }
+    awaited = {part for parts in waits.values() for part in parts}
+    assert awaited == {"kinematics", "pfl_terms"} and set(other[: len(awaited)]) == awaited
     names = [n for p in two for n in p]
     assert sorted(names) == sorted(set(names))
     assert set(names) == set(warmup.SWINGUP_KERNELS) | {p for p, _ in warmup._PFL_MAP_PARTS}
     (one,) = warmup._plan(warmup.SWINGUP_KERNELS, 1)
-    for part, _ in warmup.KERNEL_PARTS["com_task"]:
-        assert one.index(part) < one.index("com_task")
+    for kernel in warmup.SWINGUP_KERNELS:
+        for part, _ in warmup.KERNEL_PARTS.get(kernel, ()):
+            assert one.index(part) < one.index(kernel)
     # A part the cache holds is not compiled again, and the map then waits for nothing.
     monkeypatch.setattr(warmup, "_in_cache", lambda name: name == "pfl_solve")
     for plan in warmup._plan(warmup.SWINGUP_KERNELS, 2):
@@ -78,7 +86,7 @@ def test_the_com_task_is_split_over_two_helpers_with_its_parts_first(monkeypatch
 @pytest.mark.parametrize(
     "relayed, unread",
     [
-        ("composite\npfl_solve\nintegrate\n", "integrate\n"),  # the part arrives
+        ("kinematics\npfl_terms\nintegrate\n", "integrate\n"),  # the parts arrive
         ("integrate\ngone\nenergy\n", "energy\n"),  # the other helper has ended
         ("integrate\n", ""),  # end of input: the caller has ended
     ],
@@ -87,24 +95,24 @@ def test_the_com_task_is_split_over_two_helpers_with_its_parts_first(monkeypatch
 def test_a_kernel_waits_for_its_part_from_the_other_helper_until_it_arrives_or_ends(
     monkeypatch, relayed, unread
 ):
-    """The map waits for the solve another helper compiles until the caller relays that it is
+    """The map waits for the node terms another helper compiles until the caller relays they are
     done, or that the other helper has ended, or its input closes (the caller has ended): it
     reads no further than that, and a later wait for a helper already gone does not block."""
     monkeypatch.setattr(warmup, "_in_cache", lambda name: False)  # an empty cache
     plans = warmup._plan(warmup.SWINGUP_KERNELS, 2)
     k = next(i for i, p in enumerate(plans) if "com_task" in p)
     waits = warmup._awaited(plans)
-    assert waits[k] == {"com_task": ["pfl_solve"]} and waits[1 - k] == {}
+    assert waits[k]["com_task"] == ["kinematics", "pfl_terms"] and waits[1 - k] == {}
     assert warmup._awaited([plans[0] + plans[1]]) == [{}]  # one helper waits for nothing
     relay = warmup._Relay(io.StringIO(relayed))
     relay.wait_for(waits[k]["com_task"])
     assert relay._stream.read() == unread
     relay._stream = io.StringIO("")  # nothing more will come
-    gone = relayed != "composite\npfl_solve\nintegrate\n"
-    assert relay.gone == gone and ("pfl_solve" in relay.seen) != gone
+    gone = relayed != "kinematics\npfl_terms\nintegrate\n"
+    assert relay.gone == gone and ("pfl_terms" in relay.seen) != gone
     # Later waits return without reading: for a part already seen (reading the empty input
     # would mark the other helper gone), or with the other helper gone.
-    relay.wait_for(["null_space_term", "pfl_solve"] if gone else ["pfl_solve"])
+    relay.wait_for(["null_space_term", "pfl_terms"] if gone else ["kinematics"])
     assert relay.gone == gone
 
 

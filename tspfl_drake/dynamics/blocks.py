@@ -10,10 +10,12 @@ and passes it down, so nothing here allocates.
 Compile time is what the first run pays (numba's type inference and lowering, in Python, per
 statement compiled), so most blocks are ordinary compiled functions that their callers call:
 each is compiled once, not once per caller. Only the blocks of the rollout's inner loop
-(:func:`_sincos`, :func:`_kinematics`, :func:`_vdot`, :func:`_actuation`, :func:`_state_ok`)
-are inlined into their callers by numba (``jit_inline``), where a call would cost as much as
-the work. Neither changes a result: without fastmath every operation rounds as written (no
-reassociation, no fused multiply-add), inlined or called.
+(:func:`_sincos`, the kinematics, :func:`_vdot`, :func:`_actuation`, :func:`_state_ok`) are
+inlined into their callers by numba (``jit_inline``), where a call would cost as much as the
+work (a call's reference counting of its array arguments: calling the kinematics from the
+rollout made it 10-15 % slower); the node terms and the energy call the kinematics. Neither
+changes a result: without fastmath every operation rounds as written (no reassociation, no
+fused multiply-add), inlined or called.
 """
 
 from __future__ import annotations
@@ -96,8 +98,7 @@ def _sincos(x):
     return ss * a, sc * b
 
 
-@jit_inline
-def _kinematics(q, v, prm, sc, w):
+def _kinematics_py(q, v, prm, sc, w):
     """Fills the rotated offsets R(θ_i) d_i, R(θ_i) ℓ_i and the v̇ = 0 COM accelerations."""
     n = q.shape[0]
     th = 0.0
@@ -126,6 +127,13 @@ def _kinematics(q, v, prm, sc, w):
         w[_AZ, i] = ajz - w2 * rdz
         ajx -= w2 * rlx
         ajz -= w2 * rlz
+
+
+#: The kinematics, compiled once and called (the node terms, the energy) ...
+_kinematics = jit(_kinematics_py)
+#: ... and inlined into the rollout's forward dynamics, where a call costs 10-15 % of the
+#: rollout (benchmarks/bench_kernel.py).
+_kinematics_inline = jit_inline(_kinematics_py)
 
 
 @jit
@@ -228,7 +236,7 @@ def _vdot(q, v, tau_u, prm, sc, w, out):
     (α, a + α e(R ℓ_i)); gravity enters as the base acceleration -g.
     """
     n = q.shape[0]
-    _kinematics(q, v, prm, sc, w)
+    _kinematics_inline(q, v, prm, sc, w)
     # Backward sweep: articulated inertia (a00, a01, a02, a11, a12, a22) and bias force.
     a00 = a01 = a02 = a11 = a12 = a22 = 0.0
     p0 = p1 = p2 = 0.0
@@ -370,12 +378,13 @@ def _damped_pinv(jb, sig_th, K):
 
 
 @jit
-def _pfl_node(
-    q, v, prm, sc, pidx, aidx, b2p, sig_th, w, M, h, pc, Jc, A11, X, jt, jb, K, aq, bq, au, bu
-):
-    """One node's TS-PFL map: q̈ = aq V + bq (n x 2, n) and u = au V + bu; returns σ_min.
+def _pfl_terms(q, v, prm, sc, w, M, h, pc, Jc, jt):
+    """One node's terms of the COM task's TS-PFL map: M, h = C v - τ_g + D v, the task Jacobian
+    jt (2 x n) of y = (COM angle, COM distance); returns its bias J̇v = (jv0, jv1).
+    :func:`_pfl_solve` then makes the map from them (a node's map is the two in turn: compiled
+    apart, the two can compile at the same time in two processes on the first run).
 
-    The arrays from ``w`` on are scratch (see :func:`_pfl_rows` for their shapes).
+    ``w``, ``pc``, ``Jc`` are scratch (see :func:`~tspfl_drake.dynamics.rows._pfl_rows`).
     """
     n = q.shape[0]
     _kinematics(q, v, prm, sc, w)
@@ -407,7 +416,7 @@ def _pfl_node(
         for i in range(n):
             jt[0, i] = 0.0
             jt[1, i] = 0.0
-    return _pfl_solve(M, h, jt, jv0, jv1, pidx, aidx, b2p, sig_th, A11, X, jb, K, aq, bq, au, bu)
+    return jv0, jv1
 
 
 @jit

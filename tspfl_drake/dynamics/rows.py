@@ -32,7 +32,8 @@ from tspfl_drake.dynamics.blocks import (
     _gen_forces,
     _kinematics,
     _mass_matrix,
-    _pfl_node,
+    _pfl_solve,
+    _pfl_terms,
     _state_ok,
     _vdot,
     jit,
@@ -168,30 +169,8 @@ def _pfl_rows(lo, hi, q, v, V, R, use_ref, prm, sc, pidx, aidx, b2p, sig_th, tau
     bu = np.empty(na)
     dq = np.empty(n)
     for b in range(lo, hi):
-        sig[b] = _pfl_node(
-            q[b],
-            v[b],
-            prm,
-            sc,
-            pidx,
-            aidx,
-            b2p,
-            sig_th,
-            w,
-            M,
-            h,
-            pc,
-            Jc,
-            A11,
-            X,
-            jt,
-            jb,
-            K,
-            aq,
-            bq,
-            au,
-            bu,
-        )
+        jv0, jv1 = _pfl_terms(q[b], v[b], prm, sc, w, M, h, pc, Jc, jt)
+        sig[b] = _pfl_solve(M, h, jt, jv0, jv1, pidx, aidx, b2p, sig_th, A11, X, jb, K, aq, bq, au, bu)  # fmt: skip  # noqa: E501
         if use_ref:
             _null_space_term(R[b], M, X, jb, K, pidx, aidx, b2p, dq, bu)
         for ia in range(V.shape[0]):
@@ -299,30 +278,8 @@ def _pfl_integrate_rows(
                 sq[i] = 0.0
                 sv[i] = 0.0
             for st in range(4):  # stages k1..k4
-                _pfl_node(
-                    qs,
-                    vs,
-                    prm,
-                    sc,
-                    pidx,
-                    aidx,
-                    b2p,
-                    sig_th,
-                    w,
-                    M,
-                    h,
-                    pc,
-                    Jc,
-                    A11,
-                    X,
-                    jt,
-                    jb,
-                    K,
-                    aq,
-                    bq,
-                    au,
-                    bu,
-                )
+                jv0, jv1 = _pfl_terms(qs, vs, prm, sc, w, M, h, pc, Jc, jt)
+                _pfl_solve(M, h, jt, jv0, jv1, pidx, aidx, b2p, sig_th, A11, X, jb, K, aq, bq, au, bu)  # fmt: skip  # noqa: E501
                 for i in range(n):
                     a[i] = aq[i, 0] * c0 + aq[i, 1] * c1 + bq[i]
                 for k in range(na):

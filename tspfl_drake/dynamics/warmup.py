@@ -12,13 +12,14 @@ caller goes on loading Drake and building its plant. The kernel's first call, or
 The helpers import only numba and the compiled modules (:mod:`~tspfl_drake.dynamics.blocks`,
 ``rows``, ``general``, ``law``), never pydrake or the package's ``__init__``, so they start
 compiling within a second. The largest kernel, the TS-PFL map (``com_task``), is split between
-them: one helper compiles its TS-PFL solve (:data:`PARTS`) while the other compiles the mass
-matrix, the forces and the smaller kernels, then waits for the solve to reach the cache and
-compiles the map itself, which loads the solve from there; kernels that share callees compile
-in the same helper, so the swing-up's kernels compile each function once (a test checks it
-through :attr:`CompileReport.functions`; with every kernel, the controllers' laws may compile
-the solve again beside the map). A compiled function gives the same results whichever process
-compiled it: the machine code depends only on the source and the CPU.
+them: one helper compiles its TS-PFL solve (:data:`PARTS`) while the other compiles a node's
+terms (kinematics, mass matrix, forces and task Jacobian) and the rollout; the first then
+compiles the map itself, which loads the terms from the cache once they are there. Kernels
+that share callees compile in the same helper or wait for them, so the swing-up's kernels
+compile each function once (a test checks it through :attr:`CompileReport.functions`; with
+every kernel, the controllers' laws may compile the solve again beside the map). A compiled
+function gives the same results whichever process compiled it: the machine code depends only
+on the source and the CPU.
 
 If a helper cannot start or fails, the kernel compiles in the caller on first use, as it does
 without a warm-up; :attr:`CompileReport.error` says why.
@@ -91,42 +92,40 @@ def _example_args(name: str) -> tuple:
 
 #: Kernel name -> (module, function, which helper compiles it).
 KERNELS = {
-    "com_task": ("rows", "_pfl_rows", 0),
-    "com_task_integrate": ("rows", "_pfl_integrate_rows", 0),
+    "com_task": ("rows", "_pfl_rows", 1),
+    "com_task_integrate": ("rows", "_pfl_integrate_rows", 1),
     "controller": ("law", "_law_revolute", 0),
     "terms": ("rows", "_terms_rows", 0),
-    "integrate": ("rows", "_integrate_rows", 1),
-    "energy": ("rows", "_com_state_rows", 0),
+    "integrate": ("rows", "_integrate_rows", 0),
+    "energy": ("rows", "_com_state_rows", 1),
     "forward": ("rows", "_forward_dynamics_rows", 1),
     "controller_general": ("law", "_law_general", 1),
 }
 
 #: Callees compiled on their own, for the signature their kernels call them with, before the
 #: kernel: part name -> (module, function). A kernel's compilation includes its callees', so a
-#: kernel that takes longer than the rest together (``com_task``: its TS-PFL solve, mass matrix
-#: and forces) would otherwise keep one helper busy while the other idles; compiled as parts,
-#: its callees spread over both helpers, and the kernel loads them from the cache.
+#: kernel that takes longer than the rest together (``com_task``: its node terms, with the
+#: kinematics, mass matrix and forces, and its TS-PFL solve) would otherwise keep one helper
+#: busy while the other idles; compiled as parts, its callees spread over both helpers, and the
+#: kernel loads them from the cache.
 PARTS = {
     "pfl_solve": ("blocks", "_pfl_solve"),
-    "composite": ("blocks", "_composite"),
-    "mass_matrix": ("blocks", "_mass_matrix"),
-    "gen_forces": ("blocks", "_gen_forces"),
-    "com_terms": ("blocks", "_com_terms"),
+    "kinematics": ("blocks", "_kinematics"),
+    "pfl_terms": ("blocks", "_pfl_terms"),
     "null_space_term": ("rows", "_null_space_term"),
 }
 
 #: Kernel -> its parts and the helper of each (the kernel's own helper or the other). A kernel
 #: whose part is compiled in another helper waits for that part to reach the cache (or for that
-#: helper to end) and compiles last in its helper, after everything that does not wait.
-_PFL_MAP_PARTS = (
-    ("pfl_solve", 1),
-    ("composite", 0),
-    ("mass_matrix", 0),
-    ("gen_forces", 0),
-    ("com_terms", 0),
-    ("null_space_term", 0),
-)
-KERNEL_PARTS = {"com_task": _PFL_MAP_PARTS, "com_task_integrate": _PFL_MAP_PARTS}
+#: helper to end) and compiles last in its helper, after everything that does not wait. With
+#: two helpers, one compiles the kinematics, the node terms and the rollout (which inlines its
+#: own kinematics), the other the solve, then the energy and the map; about 7 s each.
+_PFL_MAP_PARTS = (("pfl_solve", 1), ("null_space_term", 1), ("kinematics", 0), ("pfl_terms", 0))
+KERNEL_PARTS = {
+    "com_task": _PFL_MAP_PARTS,
+    "com_task_integrate": _PFL_MAP_PARTS,
+    "energy": (("kinematics", 0),),
+}
 
 
 def _part_args(name: str) -> tuple:
@@ -137,12 +136,10 @@ def _part_args(name: str) -> tuple:
     f1, f2, i1 = z(2), z((2, 2)), np.zeros(2, dtype=_I)
     if name == "pfl_solve":  # M, h, jt, jv0, jv1, pidx, aidx, b2p, sig_th, A11 .. bu
         return (f2, f1, f2, 0.0, 0.0, i1, i1, f2, 0.0, f2, f2, f2, f2, f2, f1, f2, f1)
-    if name in ("composite", "mass_matrix"):  # prm, w (, M)
-        return (f2, f2) if name == "composite" else (f2, f2, f2)
-    if name == "gen_forces":  # v, prm, sc, w, kv, kg, kd, out
-        return (f1, f2, f1, f2, 1.0, 1.0, 1.0, f1)
-    if name == "com_terms":  # v, prm, sc, w, pc, Jc
-        return (f1, f2, f1, f2, f1, f2)
+    if name == "kinematics":  # q, v, prm, sc, w
+        return (f1, f1, f2, f1, f2)
+    if name == "pfl_terms":  # q, v, prm, sc, w, M, h, pc, Jc, jt
+        return (f1, f1, f2, f1, f2, f2, f1, f1, f2, f2)
     if name == "null_space_term":  # r, M, X, jb, K, pidx, aidx, b2p, dq, bu
         return (f1, f2, f2, f2, f2, i1, i1, f2, f1, f1)
     raise KeyError(name)
