@@ -55,24 +55,23 @@ def test_unknown_kernel_names_are_refused():
 
 
 def test_the_com_task_is_split_over_two_helpers_with_its_parts_first(monkeypatch):
-    """With two helpers, the TS-PFL map's solve compiles first in the map's helper and its
-    node terms first in the other; the kernels that wait for the other helper's parts compile
-    last in theirs, and nothing is planned twice; with one helper, every part still precedes
+    """With two helpers, the TS-PFL map's solve compiles first in the map's helper and the
+    kinematics first in the other; what waits for the other helper's parts compiles last in
+    its helper, and nothing is planned twice; with one helper, every part still precedes
     its kernel."""
     monkeypatch.setattr(warmup, "_in_cache", lambda name: False)  # an empty cache
     two = warmup._plan(warmup.SWINGUP_KERNELS, 2)
     k = next(i for i, p in enumerate(two) if "com_task" in p)
     mine, other = two[k], two[1 - k]
     waits = warmup._awaited(two)[k]
-    assert mine[0] == "pfl_solve" and set(mine[-len(waits) :]) == set(waits) == {
-        "com_task",
-        "energy",
-    }
+    assert mine[0] == "pfl_solve" and set(mine[-len(waits) :]) == set(waits)
+    assert set(waits) == {"pfl_terms", "com_task"}  # both call the kinematics
     awaited = {part for parts in waits.values() for part in parts}
-    assert awaited == {"kinematics", "pfl_terms"} and set(other[: len(awaited)]) == awaited
+    assert awaited == {"kinematics"} and other[0] == "kinematics"
     names = [n for p in two for n in p]
     assert sorted(names) == sorted(set(names))
-    assert set(names) == set(warmup.SWINGUP_KERNELS) | {p for p, _ in warmup._PFL_MAP_PARTS}
+    parts = {p for n in warmup.SWINGUP_KERNELS for p, _ in warmup.KERNEL_PARTS.get(n, ())}
+    assert set(names) == set(warmup.SWINGUP_KERNELS) | parts
     (one,) = warmup._plan(warmup.SWINGUP_KERNELS, 1)
     for kernel in warmup.SWINGUP_KERNELS:
         for part, _ in warmup.KERNEL_PARTS.get(kernel, ()):
@@ -86,7 +85,7 @@ def test_the_com_task_is_split_over_two_helpers_with_its_parts_first(monkeypatch
 @pytest.mark.parametrize(
     "relayed, unread",
     [
-        ("kinematics\npfl_terms\nintegrate\n", "integrate\n"),  # the parts arrive
+        ("kinematics\nintegrate\n", "integrate\n"),  # the part arrives
         ("integrate\ngone\nenergy\n", "energy\n"),  # the other helper has ended
         ("integrate\n", ""),  # end of input: the caller has ended
     ],
@@ -102,14 +101,14 @@ def test_a_kernel_waits_for_its_part_from_the_other_helper_until_it_arrives_or_e
     plans = warmup._plan(warmup.SWINGUP_KERNELS, 2)
     k = next(i for i, p in enumerate(plans) if "com_task" in p)
     waits = warmup._awaited(plans)
-    assert waits[k]["com_task"] == ["kinematics", "pfl_terms"] and waits[1 - k] == {}
+    assert waits[k]["com_task"] == ["kinematics"] and waits[1 - k] == {}
     assert warmup._awaited([plans[0] + plans[1]]) == [{}]  # one helper waits for nothing
     relay = warmup._Relay(io.StringIO(relayed))
     relay.wait_for(waits[k]["com_task"])
     assert relay._stream.read() == unread
     relay._stream = io.StringIO("")  # nothing more will come
-    gone = relayed != "kinematics\npfl_terms\nintegrate\n"
-    assert relay.gone == gone and ("pfl_terms" in relay.seen) != gone
+    gone = relayed != "kinematics\nintegrate\n"
+    assert relay.gone == gone and ("kinematics" in relay.seen) != gone
     # Later waits return without reading: for a part already seen (reading the empty input
     # would mark the other helper gone), or with the other helper gone.
     relay.wait_for(["null_space_term", "pfl_terms"] if gone else ["kinematics"])

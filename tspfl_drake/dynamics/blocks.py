@@ -73,6 +73,12 @@ def _sincos(x):
     """(sin x, cos x)."""
     if not abs(x) < 1e5:
         return math.sin(x), math.cos(x)
+    return _sincos_reduced(x)
+
+
+@jit_inline
+def _sincos_reduced(x):
+    """(sin x, cos x) for |x| < 1e5 (no branch on x: it vectorizes over a block of rows)."""
     fn = x * _INVPIO2 + _TOINT - _TOINT  # nearest integer (round-half-even)
     r = x - fn * _PIO2_1  # exact
     wt = fn * _PIO2_1T

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 
+from tspfl_drake.dynamics.blocked import _NACC, _NWB, BLOCK_ROWS, _vdot_block
 from tspfl_drake.dynamics.blocks import (
     _E0,
     _GX,
@@ -104,45 +105,77 @@ def _forward_dynamics_rows(lo, hi, q, v, u, prm, sc, bmat, elim, out):
 
 @jit_entry
 def _integrate_rows(lo, hi, q, v, u, hh, substeps, prm, sc, bmat, elim, qlo, qhi, qout, vout, ok):
-    """RK4 with B u held for rows [lo, hi); stops a row at the first substep end out of limits."""
+    """RK4 with B u held for rows [lo, hi); stops a row at the first substep end out of limits.
+
+    The rows go through in blocks of BLOCK_ROWS, stored link-major (:mod:`~tspfl_drake.
+    dynamics.blocked`): every row gets the arithmetic of RK4 on blocks._vdot row by row, to the
+    bit; a row that has stopped keeps its state while the rest of its block goes on."""
     n = q.shape[1]
-    w = np.empty((_NW, n))
-    tau = np.empty(n)
-    qs = np.empty(n)
-    vs = np.empty(n)
-    a = np.empty(n)
-    sq = np.empty(n)
-    sv = np.empty(n)
-    for b in range(lo, hi):
-        _actuation(u[b], elim, bmat, tau)
-        qb = qout[b]
-        vb = vout[b]
-        for i in range(n):
-            qb[i] = q[b, i]
-            vb[i] = v[b, i]
-        good = True
+    m0 = BLOCK_ROWS
+    W = np.empty((_NWB, max(n, _NACC), m0))
+    qb = np.empty((n, m0))
+    vb = np.empty((n, m0))
+    qs = np.empty((n, m0))
+    vs = np.empty((n, m0))
+    sq = np.empty((n, m0))
+    sv = np.empty((n, m0))
+    a = np.empty((n, m0))
+    tau = np.empty((n, m0))
+    live = np.empty(m0, dtype=np.bool_)
+    taurow = np.empty(n)
+    h6 = hh / 6.0
+    for start in range(lo, hi, m0):
+        m = min(m0, hi - start)
+        for j in range(m):
+            b = start + j
+            _actuation(u[b], elim, bmat, taurow)
+            for i in range(n):
+                tau[i, j] = taurow[i]
+                qb[i, j] = q[b, i]
+                vb[i, j] = v[b, i]
+            live[j] = True
         for _ in range(substeps):
             for i in range(n):
-                qs[i] = qb[i]
-                vs[i] = vb[i]
-                sq[i] = 0.0
-                sv[i] = 0.0
+                for j in range(m):
+                    qs[i, j] = qb[i, j]
+                    vs[i, j] = vb[i, j]
+                    sq[i, j] = 0.0
+                    sv[i, j] = 0.0
             for st in range(4):  # stages k1..k4
-                _vdot(qs, vs, tau, prm, sc, w, a)
+                _vdot_block(m, qs, vs, tau, prm, sc, a, W)
                 wt = 2.0 if st == 1 or st == 2 else 1.0
                 c = hh if st == 2 else 0.5 * hh
                 for i in range(n):
-                    sq[i] += wt * vs[i]
-                    sv[i] += wt * a[i]
-                    qs[i] = qb[i] + c * vs[i]
-                    vs[i] = vb[i] + c * a[i]
+                    for j in range(m):
+                        sq[i, j] += wt * vs[i, j]
+                        sv[i, j] += wt * a[i, j]
+                        qs[i, j] = qb[i, j] + c * vs[i, j]
+                        vs[i, j] = vb[i, j] + c * a[i, j]
             for i in range(n):
-                qb[i] += hh / 6.0 * sq[i]
-                vb[i] += hh / 6.0 * sv[i]
-            if not _state_ok(qb, vb, qlo, qhi):
-                good = False
+                for j in range(m):
+                    if live[j]:
+                        qb[i, j] += h6 * sq[i, j]
+                        vb[i, j] += h6 * sv[i, j]
+            going = False
+            for j in range(m):  # blocks._state_ok, per row
+                if live[j]:
+                    for i in range(n):
+                        qi = qb[i, j]
+                        if not (math.isfinite(qi) and math.isfinite(vb[i, j])):
+                            live[j] = False
+                        elif qi < qlo[i] or qi > qhi[i]:
+                            live[j] = False
+                        if not live[j]:
+                            break
+                    going = going or live[j]
+            if not going:
                 break
-        ok[b] = good
+        for j in range(m):
+            b = start + j
+            for i in range(n):
+                qout[b, i] = qb[i, j]
+                vout[b, i] = vb[i, j]
+            ok[b] = live[j]
 
 
 @jit_entry

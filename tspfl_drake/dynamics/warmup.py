@@ -97,7 +97,7 @@ KERNELS = {
     "controller": ("law", "_law_revolute", 0),
     "terms": ("rows", "_terms_rows", 0),
     "integrate": ("rows", "_integrate_rows", 0),
-    "energy": ("rows", "_com_state_rows", 1),
+    "energy": ("rows", "_com_state_rows", 0),
     "forward": ("rows", "_forward_dynamics_rows", 1),
     "controller_general": ("law", "_law_general", 1),
 }
@@ -109,23 +109,28 @@ KERNELS = {
 #: busy while the other idles; compiled as parts, its callees spread over both helpers, and the
 #: kernel loads them from the cache.
 PARTS = {
-    "pfl_solve": ("blocks", "_pfl_solve"),
     "kinematics": ("blocks", "_kinematics"),
-    "pfl_terms": ("blocks", "_pfl_terms"),
+    "pfl_solve": ("blocks", "_pfl_solve"),
     "null_space_term": ("rows", "_null_space_term"),
+    "pfl_terms": ("blocks", "_pfl_terms"),
+    "vdot_block": ("blocked", "_vdot_block"),
 }
 
-#: Kernel -> its parts and the helper of each (the kernel's own helper or the other). A kernel
-#: whose part is compiled in another helper waits for that part to reach the cache (or for that
-#: helper to end) and compiles last in its helper, after everything that does not wait. With
-#: two helpers, one compiles the kinematics, the node terms and the rollout (which inlines its
-#: own kinematics), the other the solve, then the energy and the map; about 7 s each.
-_PFL_MAP_PARTS = (("pfl_solve", 1), ("null_space_term", 1), ("kinematics", 0), ("pfl_terms", 0))
+#: Kernel -> its parts and the helper of each (the kernel's own helper or the other), callees
+#: before their callers. A kernel or part that calls a part compiled in another helper waits
+#: for that part to reach the cache (or for that helper to end) and compiles after everything
+#: in its helper that does not wait. With two helpers, one compiles the kinematics, the
+#: rollout and the energy, the other the TS-PFL solve, the node terms and the map: about 9 s
+#: each here.
+_PFL_MAP_PARTS = (("kinematics", 0), ("pfl_solve", 1), ("null_space_term", 1), ("pfl_terms", 1))
 KERNEL_PARTS = {
     "com_task": _PFL_MAP_PARTS,
     "com_task_integrate": _PFL_MAP_PARTS,
     "energy": (("kinematics", 0),),
+    "integrate": (("vdot_block", 0),),
 }
+#: Part -> the parts it calls (it waits for them like a kernel when another helper has them).
+PART_NEEDS = {"pfl_terms": ("kinematics",)}
 
 
 def _part_args(name: str) -> tuple:
@@ -142,6 +147,8 @@ def _part_args(name: str) -> tuple:
         return (f1, f1, f2, f1, f2, f2, f1, f1, f2, f2)
     if name == "null_space_term":  # r, M, X, jb, K, pidx, aidx, b2p, dq, bu
         return (f1, f2, f2, f2, f2, i1, i1, f2, f1, f1)
+    if name == "vdot_block":  # m, qs, vs, tau, prm, sc, out, W
+        return (1, f2, f2, f2, f2, f1, f2, z((2, 2, 2)))
     raise KeyError(name)
 
 
@@ -214,13 +221,15 @@ class _Relay:
 
 
 def _awaited(plans: list[list[str]]) -> list[dict[str, list[str]]]:
-    """Per helper: each of its kernels -> the parts of it that another helper compiles."""
+    """Per helper: each of its kernels and parts -> the parts it calls that another helper
+    compiles."""
     out = []
     for k, names in enumerate(plans):
         elsewhere = {n for j, p in enumerate(plans) if j != k for n in p}
         waits = {}
         for name in names:
-            parts = [p for p, _ in KERNEL_PARTS.get(name, ()) if p in elsewhere]
+            needs = [p for p, _ in KERNEL_PARTS.get(name, ())] + list(PART_NEEDS.get(name, ()))
+            parts = [p for p in needs if p in elsewhere]
             if parts:
                 waits[name] = parts
         out.append(waits)
