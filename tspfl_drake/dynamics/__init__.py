@@ -67,7 +67,8 @@ Every batch element is independent and a batch is split into chunks run on sever
 (:mod:`~tspfl_drake.dynamics.threads`), so results do not depend on the number of threads or
 their scheduling. The compiled functions are cached on disk by numba: the first run on a
 machine compiles them, later runs load them (:mod:`~tspfl_drake.dynamics.warmup` compiles them
-ahead, in another process, and reports how long it took).
+ahead, in another process, and reports how long it took), until any of the kernel's modules
+changes (:mod:`~tspfl_drake.dynamics.cache`: one stamp for all of them).
 """
 
 import importlib

@@ -24,6 +24,12 @@ import math
 
 from numba import njit
 
+from tspfl_drake.dynamics import cache
+
+#: Every kernel module's cache entries carry one stamp of all their sources (a change to a
+#: callee in another module recompiles its callers; numba alone would load them stale).
+cache.install()
+
 #: Below this fraction of the chain's reach the COM distance r counts as zero (task singular).
 COM_RADIUS_EPS = 1e-9
 
