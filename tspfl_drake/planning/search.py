@@ -24,6 +24,7 @@ import numpy as np
 
 from tspfl_drake.errors import NoPathFoundError
 from tspfl_drake.planning import rrt  # SearchConfig.algorithm "rrt"
+from tspfl_drake.planning.cells import first_of_each, labels
 from tspfl_drake.planning.config import SearchConfig
 from tspfl_drake.planning.paths import goal_between_nodes, refine, without_diverged
 from tspfl_drake.planning.problem import PlanningProblem, SearchResult
@@ -168,8 +169,7 @@ def plan(
             )
         if config.dedup_resolution > 0:
             cells = np.round(np.hstack([qc, vc]) / config.dedup_resolution).astype(np.int64)
-            _, first = np.unique(cells, axis=0, return_index=True)
-            first.sort()
+            first = first_of_each(cells)
             stats["dedup_dropped"] += len(keep) - len(first)
             nodes, acts, u_child, qc, vc = (a[first] for a in (nodes, acts, u_child, qc, vc))
         goal, info = problem.assess(kern, qc, vc)
@@ -280,8 +280,7 @@ def _cells(problem, kernel, level, config) -> np.ndarray:
             f"SearchConfig.diversity_resolution has {len(res)} entries, but the task state of "
             f"{type(problem).__name__} has {ts.shape[1]} ({problem.task_state_names})"
         )
-    _, cell = np.unique(np.floor(ts / res).astype(np.int64), axis=0, return_inverse=True)
-    return cell.ravel()
+    return labels(np.floor(ts / res).astype(np.int64))
 
 
 def _one_per_cell_first(order: np.ndarray, cell: np.ndarray) -> np.ndarray:
