@@ -4,6 +4,12 @@ figures; nothing is asserted on time). Writes ``bench_default/seeds`` of ``docs/
 
     python benchmarks/bench_default.py                    # seeds 0-9, every case below
     python benchmarks/bench_default.py --seeds 3 --cases AAAAA PAAAA
+    python benchmarks/bench_default.py --baseline DIR   # and another checkout, in turn
+
+``--baseline DIR`` (a ``git worktree add DIR COMMIT``) runs each case from that checkout and
+then from this one, each in a fresh process, and adds the baseline's median and the ratio:
+this host's speed moves by tens of percent between days, so only runs made side by side
+compare.
 
 For seed s the default strategy (:func:`tspfl_drake.planning.strategy.default_portfolio`)
 tries the chain's preset with seeds s, s+1, ... (at most DEFAULT_ATTEMPTS) until Drake's
@@ -17,8 +23,13 @@ Chains of 7 and 10 links get equal authority, 2 (n/5)^2 N m.
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import statistics
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import results
 
@@ -29,6 +40,7 @@ from tspfl_drake.robots import make_pendulum_plant
 from tspfl_drake.robots.pendulum import paper_pendulum
 
 SECTION = "bench_default/seeds"
+HERE = Path(__file__).resolve().parent.parent
 #: Pattern -> torque limit (N m): the paper's four 5-link chains at 2 N m, P + (n-1)A at equal
 #: authority for n = 7 and 10.
 CASES = {
@@ -100,6 +112,34 @@ def run_case(pattern: str, torque_limit: float, seeds: range) -> dict:
     return out
 
 
+def _warm_up() -> None:
+    make_pendulum_plant("PAAAA")
+    try:  # compile the kernel before the first timed run
+        plan_swingup_portfolio(
+            make_pendulum_plant("PAAAA"), default_portfolio("PAAAA", attempts=1, depth_limit=2)
+        )
+    except Exception:  # noqa: BLE001 - a warm-up only
+        pass
+
+
+def _in_process(source: Path, pattern: str, seeds: int) -> dict:
+    """run_case of ``pattern`` in a fresh process with the package of checkout ``source``."""
+    argv = [sys.executable, __file__, "--worker", pattern, "--seeds", str(seeds)]
+    env = dict(os.environ, PYTHONPATH=str(source))
+    done = subprocess.run(argv, env=env, capture_output=True, text=True, check=False)
+    lines = [ln for ln in done.stdout.splitlines() if ln.startswith("RESULT ")]
+    if done.returncode != 0 or not lines:
+        raise SystemExit(f"the case {pattern} failed in {source}: {done.stderr[-2000:]}")
+    return json.loads(lines[-1][len("RESULT ") :])
+
+
+def _commit(path: Path) -> str:
+    done = subprocess.run(
+        ["git", "-C", str(path), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
+    )
+    return done.stdout.strip() or "?"
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1")
@@ -110,21 +150,27 @@ def main(argv=None) -> None:
         help="write the section bench_default/seeds/TAG (e.g. one per group of cases run "
         "with different --seeds)",
     )
+    ap.add_argument("--baseline", type=Path, help="another checkout, run in turn with this one")
+    ap.add_argument("--worker", choices=list(CASES), help=argparse.SUPPRESS)
     results.add_arguments(ap)
     args = ap.parse_args(argv)
-    page = results.page_from_args(ap, args)
-    make_pendulum_plant("PAAAA")
-    try:  # compile the kernel before the first timed run
-        plan_swingup_portfolio(
-            make_pendulum_plant("PAAAA"), default_portfolio("PAAAA", attempts=1, depth_limit=2)
-        )
-    except Exception:  # noqa: BLE001 - a warm-up only
-        pass
-    rows = []
     n = args.seeds
+    if args.worker:  # one case in this process, for --baseline
+        _warm_up()
+        r = run_case(args.worker, CASES[args.worker], range(n))
+        print("RESULT " + json.dumps(r), flush=True)
+        return
+    page = results.page_from_args(ap, args)
+    rows = []
+    if args.baseline is None:
+        _warm_up()
     for pattern in args.cases:
         tl = CASES[pattern]
-        r = run_case(pattern, tl, range(n))
+        if args.baseline is None:
+            r = run_case(pattern, tl, range(n))
+        else:
+            b = _in_process(args.baseline.resolve(), pattern, n)
+            r = _in_process(HERE, pattern, n)
         rows.append(
             [
                 pattern,
@@ -139,6 +185,14 @@ def main(argv=None) -> None:
                 " ".join(map(str, r["misses"])) or "-",
             ]
         )
+        if args.baseline is not None:
+            same = b["nodes"] == r["nodes"] and b["misses"] == r["misses"]
+            rows[-1] += [
+                f"{b['verified']}/{n}",
+                f"{_med(b['wall']):.2f}",
+                f"{_med(r['wall']) / _med(b['wall']):.2f}",
+                "yes" if same else "no",
+            ]
         print(rows[-1], flush=True)
     head = [
         "pattern",
@@ -152,11 +206,19 @@ def main(argv=None) -> None:
         "first attempt median nodes",
         "seeds without a verified plan",
     ]
-    body = (
+    text = (
         f"Default strategy, seeds 0-{n - 1}, at most {DEFAULT_ATTEMPTS} attempts each, serial, "
         "one process; verified = Drake's re-simulation passes at accuracies 1e-8, 1e-10 and "
-        "1e-12. Wall time includes the verifications.\n\n" + results.table(head, rows)
+        "1e-12. Wall time includes the verifications."
     )
+    if args.baseline is not None:
+        head += ["baseline verified", "baseline median wall s", "ratio", "same searches"]
+        text += (
+            f" Baseline: the checkout `{args.baseline.name}` at `{_commit(args.baseline)}`, "
+            "each case run from it and then from this one, each in a fresh process; same "
+            "searches: every seed's nodes and misses equal."
+        )
+    body = text + "\n\n" + results.table(head, rows)
     print(body)
     if page is not None:
         name = f"{SECTION}/{args.tag}" if args.tag else SECTION
