@@ -133,6 +133,14 @@ def _in_process(source: Path, pattern: str, seeds: int) -> dict:
     return json.loads(lines[-1][len("RESULT ") :])
 
 
+def _fastest(runs: list[dict]) -> dict:
+    """One case's repeated runs (the same searches) with each seed's fastest wall time."""
+    walls = [r["wall"] for r in runs]
+    if any(len(w) != len(walls[0]) for w in walls):
+        raise SystemExit("the repeats verified different seeds: the searches are not repeatable")
+    return dict(runs[0], wall=[min(w) for w in zip(*walls)])
+
+
 def _commit(path: Path) -> str:
     done = subprocess.run(
         ["git", "-C", str(path), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
@@ -151,6 +159,13 @@ def main(argv=None) -> None:
         "with different --seeds)",
     )
     ap.add_argument("--baseline", type=Path, help="another checkout, run in turn with this one")
+    ap.add_argument(
+        "--repeats",
+        type=int,
+        default=1,
+        help="with --baseline: run both this many times in turn; each seed's fastest wall time "
+        "counts (the searches are deterministic, the host's load is not)",
+    )
     ap.add_argument("--worker", choices=list(CASES), help=argparse.SUPPRESS)
     results.add_arguments(ap)
     args = ap.parse_args(argv)
@@ -169,8 +184,11 @@ def main(argv=None) -> None:
         if args.baseline is None:
             r = run_case(pattern, tl, range(n))
         else:
-            b = _in_process(args.baseline.resolve(), pattern, n)
-            r = _in_process(HERE, pattern, n)
+            runs = [
+                (_in_process(args.baseline.resolve(), pattern, n), _in_process(HERE, pattern, n))
+                for _ in range(max(1, args.repeats))
+            ]
+            b, r = (_fastest([run[k] for run in runs]) for k in (0, 1))
         rows.append(
             [
                 pattern,
@@ -215,7 +233,8 @@ def main(argv=None) -> None:
         head += ["baseline verified", "baseline median wall s", "ratio", "same searches"]
         text += (
             f" Baseline: the checkout `{args.baseline.name}` at `{_commit(args.baseline)}`, "
-            "each case run from it and then from this one, each in a fresh process; same "
+            f"each case run from it and then from this one, each in a fresh process, "
+            f"{max(1, args.repeats)} time(s) in turn (each seed's fastest wall time); same "
             "searches: every seed's nodes and misses equal."
         )
     body = text + "\n\n" + results.table(head, rows)
