@@ -125,7 +125,8 @@ def _warm_up() -> None:
 def _in_process(source: Path, pattern: str, seeds: int) -> dict:
     """run_case of ``pattern`` in a fresh process with the package of checkout ``source``."""
     argv = [sys.executable, __file__, "--worker", pattern, "--seeds", str(seeds)]
-    env = dict(os.environ, PYTHONPATH=str(source))
+    path = os.environ.get("PYTHONPATH")
+    env = dict(os.environ, PYTHONPATH=str(source) + (os.pathsep + path if path else ""))
     done = subprocess.run(argv, env=env, capture_output=True, text=True, check=False)
     lines = [ln for ln in done.stdout.splitlines() if ln.startswith("RESULT ")]
     if done.returncode != 0 or not lines:
@@ -135,10 +136,15 @@ def _in_process(source: Path, pattern: str, seeds: int) -> dict:
 
 def _fastest(runs: list[dict]) -> dict:
     """One case's repeated runs (the same searches) with each seed's fastest wall time."""
-    walls = [r["wall"] for r in runs]
-    if any(len(w) != len(walls[0]) for w in walls):
-        raise SystemExit("the repeats verified different seeds: the searches are not repeatable")
-    return dict(runs[0], wall=[min(w) for w in zip(*walls)])
+    first = runs[0]
+    for r in runs[1:]:
+        if (r["nodes"], r["misses"], r["first_nodes"]) != (
+            first["nodes"],
+            first["misses"],
+            first["first_nodes"],
+        ):
+            raise SystemExit("the repeats searched differently: the searches are not repeatable")
+    return dict(first, wall=[min(w) for w in zip(*(r["wall"] for r in runs))])
 
 
 def _commit(path: Path) -> str:
@@ -170,6 +176,8 @@ def main(argv=None) -> None:
     results.add_arguments(ap)
     args = ap.parse_args(argv)
     n = args.seeds
+    if args.repeats != 1 and args.baseline is None:
+        ap.error("--repeats needs --baseline (a run without one is not repeated)")
     if args.worker:  # one case in this process, for --baseline
         _warm_up()
         r = run_case(args.worker, CASES[args.worker], range(n))

@@ -30,6 +30,8 @@ def test_grouping_equals_numpy_unique(monkeypatch, collide):
     if collide:
         monkeypatch.setattr(cells, "_keys", lambda rows: np.zeros(len(rows), dtype=np.uint64))
     for x in _cases():
+        if not collide and len(x):  # the hashed path itself answers, not the fallback
+            assert cells._sorted_groups(x) is not None
         want = np.sort(np.unique(x, axis=0, return_index=True)[1])
         np.testing.assert_array_equal(cells.first_of_each(x), want)
         inv = np.unique(x, axis=0, return_inverse=True)[1].ravel()

@@ -570,9 +570,17 @@ def test_integrate_flags_limits_and_non_finite_states():
 
 
 def _rk4_row_by_row(k, q, v, u, hh, substeps):
-    """RK4 as the rollout states it, on forward_dynamics (blocks._vdot, one row at a time):
-    numpy's element-wise operations round each row exactly as the compiled loops do. A row
-    stops at the first substep end that leaves a limit or is not finite."""
+    """RK4 as the rollout states it, on the row-by-row forward dynamics (the row worker of
+    blocks._vdot, called directly: it takes non-finite states as they come): numpy's
+    element-wise operations round each row exactly as the compiled loops do. A row stops at the
+    first substep end that leaves a limit or is not finite."""
+    from tspfl_drake.dynamics.rows import _forward_dynamics_rows
+
+    def vdot(qs, vs, ur):
+        out = np.empty_like(qs)
+        _forward_dynamics_rows(0, len(qs), qs, vs, ur, k._prm, k._sc, k._bmat, k._elim, out)
+        return out
+
     qo, vo = q.copy(), v.copy()
     ok = np.ones(len(q), dtype=bool)
     for _ in range(substeps):
@@ -580,30 +588,31 @@ def _rk4_row_by_row(k, q, v, u, hh, substeps):
         q0, v0, ur = qo[r], vo[r], u[r]
         qs, vs = q0.copy(), v0.copy()
         sq, sv = np.zeros_like(q0), np.zeros_like(v0)
-        for st in range(4):
-            a = k.forward_dynamics(qs, vs, ur)
-            wt = 2.0 if st in (1, 2) else 1.0
-            c = hh if st == 2 else 0.5 * hh
-            sq += wt * vs
-            sv += wt * a
-            qs, vs = q0 + c * vs, v0 + c * a
-            if st < 3 and not (np.isfinite(qs).all() and np.isfinite(vs).all()):
-                raise AssertionError("a stage state went non-finite: pick other test rows")
-        qo[r] = q0 + hh / 6.0 * sq
-        vo[r] = v0 + hh / 6.0 * sv
+        with np.errstate(all="ignore"):  # the overflowing row
+            for st in range(4):
+                a = vdot(qs, vs, ur)
+                wt = 2.0 if st in (1, 2) else 1.0
+                c = hh if st == 2 else 0.5 * hh
+                sq += wt * vs
+                sv += wt * a
+                qs, vs = q0 + c * vs, v0 + c * a
+            qo[r] = q0 + hh / 6.0 * sq
+            vo[r] = v0 + hh / 6.0 * sv
         finite = np.isfinite(qo[r]).all(axis=1) & np.isfinite(vo[r]).all(axis=1)
-        within = np.all((qo[r] >= k._qlo) & (qo[r] <= k._qhi), axis=1)
+        with np.errstate(invalid="ignore"):
+            within = np.all((qo[r] >= k._qlo) & (qo[r] <= k._qhi), axis=1)
         ok[r] = finite & within
     return qo, vo, ok
 
 
-@pytest.mark.parametrize("pattern", ["PAAAA", "PAPAP", "AAA", "PAAAAAAAAA"])
+@pytest.mark.parametrize("pattern", ["PAAAA", "PAPAP", "AAA", "PAAAAAAAAA", "PA" * 8])
 def test_blocked_rollout_equals_the_row_by_row_dynamics_to_the_bit(pattern):
     """The rollout integrates blocks of rows at once, link-major (dynamics/blocked.py); every
     row must get exactly the arithmetic of RK4 on the row-by-row forward dynamics: equal to the
     bit for a batch that is not a multiple of the block, with rows that leave a joint limit
-    (and stop there while their block goes on) and rows whose base angle is beyond the reduced
-    sin/cos's range."""
+    (and stop there while their block goes on), a row that overflows to non-finite values,
+    rows whose base angle is beyond the reduced sin/cos's range, and a chain (16 links) longer
+    than the block workspace's accumulator rows."""
     plant = make_pendulum_plant(paper_pendulum(pattern))
     k = PlanarChainKernel.from_plant(plant)
     rng = np.random.default_rng(7)
@@ -611,10 +620,12 @@ def test_blocked_rollout_equals_the_row_by_row_dynamics_to_the_bit(pattern):
     q = rng.uniform(-2.5, 2.5, size=(nb, k.n))
     v = rng.normal(scale=3.0, size=(nb, k.n))
     u = rng.uniform(-3.0, 3.0, size=(nb, k.num_actuators))
+    v[11, 1] = 1e200  # finite, but its square overflows: the row goes non-finite and stops
     q[64, 0], q[65, 0] = 2.0e5, -3.0e7  # the base joint is unlimited: libm's sin and cos
     qn, vn, ok = k.integrate(q, v, u, 0.15, 10)
     qr, vr, okr = _rk4_row_by_row(k, q, v, u, 0.015, 10)
-    assert 0 < ok.sum() < nb and np.array_equal(ok, okr)
+    assert 0 < ok.sum() < nb and np.array_equal(ok, okr) and not ok[11]
+    assert not np.isfinite(np.r_[qn[11], vn[11]]).all()
     np.testing.assert_array_equal(qn, qr)
     np.testing.assert_array_equal(vn, vr)
 

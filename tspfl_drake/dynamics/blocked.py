@@ -10,7 +10,8 @@ benchmarks/bench_kernel.py).
 
 Each row sees exactly the operations of :func:`~tspfl_drake.dynamics.blocks._vdot`, in the same
 order, with no fastmath: the results are the same to the bit (a test compares them, rows with
-angles beyond the reduced sin/cos's range and non-finite rows included).
+angles beyond the reduced sin/cos's range, rows that overflow and chains longer than the
+workspace's accumulator rows included).
 """
 
 from __future__ import annotations
@@ -81,7 +82,8 @@ def _vdot_block(m, qs, vs, tau, prm, sc, out, W):
             o = oms[b] + s_ * vi[b]
             oms[b] = o
             omi[b] = o
-            s, c = _sincos_reduced(t)
+            # Out of range (or NaN): a harmless argument, overwritten by the pass below.
+            s, c = _sincos_reduced(t if abs(t) < 1e5 else 0.0)
             rdx[b] = c * dx + s * dz
             rdz[b] = -s * dx + c * dz
             rlx[b] = c * lx + s * lz

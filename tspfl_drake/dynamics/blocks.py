@@ -141,7 +141,9 @@ def _kinematics_py(q, v, prm, sc, w):
         ajz -= w2 * rlz
 
 
-#: The kinematics, compiled once and called (the node terms, the energy) ...
+#: The kinematics, compiled once and called (the node terms, the energy) ... (both come from
+#: one source function, so numba names both ``_kinematics_py``; only this one is ever compiled
+#: on its own and cached, the inlined one exists only inside ``_vdot``)
 _kinematics = jit(_kinematics_py)
 #: ... and inlined into the rollout's forward dynamics, where a call costs 10-15 % of the
 #: rollout (benchmarks/bench_kernel.py).

@@ -11,13 +11,15 @@ kernel's modules carry one stamp, a digest of all of their sources together
 It adds locator classes in front of numba's own (they answer only for the kernel's files and
 otherwise behave as numba's: ``NUMBA_CACHE_DIR``, then ``__pycache__`` beside the sources,
 then the user-wide cache). This uses numba's ``caching`` module, which has no public API for
-it; if that changes, :func:`install` leaves numba's per-file stamps in place
-(:data:`INSTALLED` is then False, and a test fails).
+it (both its current names and the older ones with a leading underscore); if that changes, or
+``NUMBA_CACHE_LOCATOR_CLASSES`` replaces numba's list, :func:`install` warns and leaves numba's
+per-file stamps in place (:data:`INSTALLED` is then False, and a test fails).
 """
 
 from __future__ import annotations
 
 import hashlib
+import warnings
 from pathlib import Path
 
 #: The modules whose compiled functions call one another (in this directory).
@@ -61,24 +63,49 @@ class _KernelStamp:
 INSTALLED = False
 
 
+def _numba_locators():
+    """numba's source-file locator classes (named with a leading underscore before numba 0.6x)
+    and its list of locator classes to try."""
+    from numba.core import caching
+
+    def one(name):
+        return getattr(caching, name, None) or getattr(caching, "_" + name)
+
+    names = ("UserProvidedCacheLocator", "InTreeCacheLocator", "UserWideCacheLocator")
+    impl = getattr(caching, "CacheImpl", None) or caching._CacheImpl
+    return tuple(one(n) for n in names), impl._locator_classes
+
+
 def install() -> bool:
-    """Puts the kernel's locators in front of numba's (once); returns whether they are there."""
+    """Puts the kernel's locators in front of numba's (once); returns whether they are there.
+    Warns (RuntimeWarning) and leaves numba's per-file stamps if it cannot: a numba without
+    these internals, or ``NUMBA_CACHE_LOCATOR_CLASSES`` set (numba then uses that list only)."""
     global INSTALLED
     if INSTALLED:
         return True
-    try:
-        from numba.core import caching
+    from numba.core import config
 
-        bases = (
-            caching.UserProvidedCacheLocator,
-            caching.InTreeCacheLocator,
-            caching.UserWideCacheLocator,
+    why = None
+    if getattr(config, "CACHE_LOCATOR_CLASSES", None):
+        why = "NUMBA_CACHE_LOCATOR_CLASSES is set, and numba then tries only those locators"
+    else:
+        try:
+            bases, classes = _numba_locators()
+        except (ImportError, AttributeError) as e:
+            why = f"this numba's caching module has no locator classes to extend ({e})"
+    if why is not None:
+        warnings.warn(
+            f"tspfl_drake: {why}; a kernel module edited alone may leave its callers' cached "
+            "machine code stale (clear the numba cache after changing the kernel)",
+            RuntimeWarning,
+            stacklevel=2,
         )
-        classes = caching.CacheImpl._locator_classes
-    except (ImportError, AttributeError):
         return False
     _KernelStamp.stamp = sources_digest()
-    ours = [type(f"Kernel{b.__name__}", (_KernelStamp, b), {"__module__": __name__}) for b in bases]
+    ours = [
+        type(f"Kernel{b.__name__.lstrip('_')}", (_KernelStamp, b), {"__module__": __name__})
+        for b in bases
+    ]
     classes[:0] = ours
     INSTALLED = True
     return True
