@@ -22,6 +22,8 @@ import hashlib
 import warnings
 from pathlib import Path
 
+from numba.core import caching, config
+
 #: The modules whose compiled functions call one another (in this directory).
 KERNEL_MODULES = ("blocks.py", "blocked.py", "rows.py", "general.py", "law.py")
 
@@ -66,7 +68,6 @@ INSTALLED = False
 def _numba_locators():
     """numba's source-file locator classes (named with a leading underscore before numba 0.6x)
     and its list of locator classes to try."""
-    from numba.core import caching
 
     def one(name):
         return getattr(caching, name, None) or getattr(caching, "_" + name)
@@ -83,8 +84,6 @@ def install() -> bool:
     global INSTALLED
     if INSTALLED:
         return True
-    from numba.core import config
-
     why = None
     if getattr(config, "CACHE_LOCATOR_CLASSES", None):
         why = "NUMBA_CACHE_LOCATOR_CLASSES is set, and numba then tries only those locators"
