@@ -16,13 +16,20 @@ The tables go to the ``bench_kernel/rollout`` section of ``docs/results.md`` (se
 ``benchmarks/results.py``).
 
 Run: ``python benchmarks/bench_kernel.py`` (``--threads N`` to pin numba's thread count;
-``--nodes 20 --grid 5 --links 3 5`` for a quick check).
+``--nodes 20 --grid 5 --links 3 5`` for a quick check; ``--baseline DIR`` also runs another
+checkout, first, each in a fresh process, and adds a table of both and their ratios: the
+host's speed moves by tens of percent between days, so only runs made side by side compare).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -309,14 +316,77 @@ def main(argv=None) -> None:
     parser.add_argument(
         "--links", type=int, nargs="+", default=[3, 5, 7, 10], help="chain lengths to time"
     )
+    parser.add_argument("--baseline", type=Path, help="another checkout, run before this one")
+    parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     results.add_arguments(parser)
     args = parser.parse_args(argv)
-    page = results.page_from_args(parser, args)
     if args.threads:
         numba.set_num_threads(args.threads)
-    out = run(nodes=args.nodes, grid=args.grid, links=tuple(args.links))
+    if args.worker:  # one run in this process, for --baseline
+        out = run(nodes=args.nodes, grid=args.grid, links=tuple(args.links))
+        print("RESULT " + json.dumps(out), flush=True)
+        return
+    page = results.page_from_args(parser, args)
+    if args.baseline is None:
+        out = run(nodes=args.nodes, grid=args.grid, links=tuple(args.links))
+        text = markdown(out)
+    else:
+        rest = [a for a in (argv if argv is not None else sys.argv[1:])]
+        base = _in_process(args.baseline.resolve(), rest)
+        out = _in_process(Path(__file__).resolve().parent.parent, rest)
+        text = markdown(out) + "\n\n" + comparison(base, out, args.baseline)
+    print(text)
     results.write_section(
-        page, SECTION, "Kernel rollouts: cost per child, kernel vs MultibodyPlant", markdown(out)
+        page, SECTION, "Kernel rollouts: cost per child, kernel vs MultibodyPlant", text
+    )
+
+
+def _in_process(source: Path, argv: list[str]) -> dict:
+    """:func:`run`'s figures from a fresh process with the package of checkout ``source``."""
+    keep, skip = [], False
+    for a in argv:  # this run's options, without --baseline and the results page's
+        if skip:
+            skip = False
+            continue
+        if a in ("--baseline", "--results"):
+            skip = True
+            continue
+        if a.startswith(("--baseline=", "--results=")) or a == "--no-results":
+            continue
+        keep.append(a)
+    path = os.environ.get("PYTHONPATH")
+    env = dict(os.environ, PYTHONPATH=str(source) + (os.pathsep + path if path else ""))
+    done = subprocess.run(
+        [sys.executable, __file__, "--worker", *keep], env=env, capture_output=True, text=True
+    )
+    lines = [ln for ln in done.stdout.splitlines() if ln.startswith("RESULT ")]
+    if done.returncode != 0 or not lines:
+        raise SystemExit(f"bench_kernel failed in {source}: {done.stderr[-2000:]}")
+    out = json.loads(lines[-1][len("RESULT ") :])
+    out["per_link"] = {int(n): r for n, r in out["per_link"].items()}
+    return out
+
+
+def comparison(base: dict, out: dict, baseline: Path) -> str:
+    """A table of the baseline's figures beside this checkout's, with their ratios."""
+    done = subprocess.run(
+        ["git", "-C", str(baseline), "rev-parse", "--short", "HEAD"],
+        capture_output=True,
+        text=True,
+    )
+    rows = []
+    for (call, sub, t_b, _, _), (_, _, t, _, _) in zip(base["expansion"], out["expansion"]):
+        rows.append((f"{call}, {sub} substeps (ms per expansion)", f"{t_b * 1e3:.2f}",
+                     f"{t * 1e3:.2f}", f"{t / t_b:.2f}"))  # fmt: skip
+    for n in out["per_link"]:
+        if n in base["per_link"]:
+            b, r = base["per_link"][n]["integrate_us"], out["per_link"][n]["integrate_us"]
+            rows.append((f"integrate, {n} links (us/child, one thread)", f"{b:.2f}", f"{r:.2f}",
+                         f"{r / b:.2f}"))  # fmt: skip
+    return (
+        f"Against the checkout `{baseline.name}` at `{done.stdout.strip() or '?'}`, run first, "
+        "each in a fresh process:\n\n"
+        + results.table(("figure", "baseline", "this commit", "ratio"), rows)
     )
 
 
