@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
 import subprocess
 import sys
@@ -125,9 +124,9 @@ def _warm_up() -> None:
 def _in_process(source: Path, pattern: str, seeds: int) -> dict:
     """run_case of ``pattern`` in a fresh process with the package of checkout ``source``."""
     argv = [sys.executable, __file__, "--worker", pattern, "--seeds", str(seeds)]
-    path = os.environ.get("PYTHONPATH")
-    env = dict(os.environ, PYTHONPATH=str(source) + (os.pathsep + path if path else ""))
-    done = subprocess.run(argv, env=env, capture_output=True, text=True, check=False)
+    done = subprocess.run(
+        argv, env=results.checkout_env(source), capture_output=True, text=True, check=False
+    )
     lines = [ln for ln in done.stdout.splitlines() if ln.startswith("RESULT ")]
     if done.returncode != 0 or not lines:
         raise SystemExit(f"the case {pattern} failed in {source}: {done.stderr[-2000:]}")
@@ -145,13 +144,6 @@ def _fastest(runs: list[dict]) -> dict:
         ):
             raise SystemExit("the repeats searched differently: the searches are not repeatable")
     return dict(first, wall=[min(w) for w in zip(*(r["wall"] for r in runs))])
-
-
-def _commit(path: Path) -> str:
-    done = subprocess.run(
-        ["git", "-C", str(path), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
-    )
-    return done.stdout.strip() or "?"
 
 
 def main(argv=None) -> None:
@@ -240,7 +232,8 @@ def main(argv=None) -> None:
     if args.baseline is not None:
         head += ["baseline verified", "baseline median wall s", "ratio", "same searches"]
         text += (
-            f" Baseline: the checkout `{args.baseline.name}` at `{_commit(args.baseline)}`, "
+            f" Baseline: the checkout `{args.baseline.name}` at "
+            f"`{results.checkout_commit(args.baseline)}`, "
             f"each case run from it and then from this one, each in a fresh process, "
             f"{max(1, args.repeats)} time(s) in turn (each seed's fastest wall time); same "
             "searches: every seed's nodes and misses equal."

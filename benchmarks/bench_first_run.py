@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
 import subprocess
 import sys
@@ -32,7 +31,7 @@ HERE = Path(__file__).resolve().parent.parent
 def run_once(cache: Path, out: Path, source: Path) -> tuple[float, dict]:
     """Wall seconds of one ``tspfl swingup PAAAA`` of the package in ``source`` with numba's
     cache in ``cache``, and its report."""
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), PYTHONPATH=str(source))
+    env = results.checkout_env(source, NUMBA_CACHE_DIR=str(cache))
     argv = [str(TSPFL), "swingup", "PAAAA", "--restarts", "4", "--no-progress", "--out", str(out)]
     t0 = time.perf_counter()
     done = subprocess.run(argv, env=env, capture_output=True, text=True, check=False)
@@ -92,7 +91,8 @@ def main(argv=None) -> None:
         ]
         text += (
             f" Baseline: the checkout `{args.baseline.name}` at "
-            f"`{_commit(args.baseline)}`, run in turn with this one (each repeat both)."
+            f"`{results.checkout_commit(args.baseline)}`, run in turn with this one "
+            "(each repeat both)."
         )
         table = results.table(["run", "baseline, s", "this commit, s", "ratio"], rows)
     else:
@@ -101,13 +101,6 @@ def main(argv=None) -> None:
     body = text + "\n\n" + table
     print(body)
     results.write_section(page, SECTION, "First run: compiling the kernel", body)
-
-
-def _commit(path: Path) -> str:
-    done = subprocess.run(
-        ["git", "-C", str(path), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
-    )
-    return done.stdout.strip() or "?"
 
 
 if __name__ == "__main__":

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
 import time
@@ -354,10 +353,11 @@ def _in_process(source: Path, argv: list[str]) -> dict:
         if a.startswith(("--baseline=", "--results=")) or a == "--no-results":
             continue
         keep.append(a)
-    path = os.environ.get("PYTHONPATH")
-    env = dict(os.environ, PYTHONPATH=str(source) + (os.pathsep + path if path else ""))
     done = subprocess.run(
-        [sys.executable, __file__, "--worker", *keep], env=env, capture_output=True, text=True
+        [sys.executable, __file__, "--worker", *keep],
+        env=results.checkout_env(source),
+        capture_output=True,
+        text=True,
     )
     lines = [ln for ln in done.stdout.splitlines() if ln.startswith("RESULT ")]
     if done.returncode != 0 or not lines:
@@ -369,11 +369,6 @@ def _in_process(source: Path, argv: list[str]) -> dict:
 
 def comparison(base: dict, out: dict, baseline: Path) -> str:
     """A table of the baseline's figures beside this checkout's, with their ratios."""
-    done = subprocess.run(
-        ["git", "-C", str(baseline), "rev-parse", "--short", "HEAD"],
-        capture_output=True,
-        text=True,
-    )
     rows = []
     for (call, sub, t_b, _, _), (_, _, t, _, _) in zip(base["expansion"], out["expansion"]):
         rows.append((f"{call}, {sub} substeps (ms per expansion)", f"{t_b * 1e3:.2f}",
@@ -384,7 +379,8 @@ def comparison(base: dict, out: dict, baseline: Path) -> str:
             rows.append((f"integrate, {n} links (us/child, one thread)", f"{b:.2f}", f"{r:.2f}",
                          f"{r / b:.2f}"))  # fmt: skip
     return (
-        f"Against the checkout `{baseline.name}` at `{done.stdout.strip() or '?'}`, run first, "
+        f"Against the checkout `{baseline.name}` at `{results.checkout_commit(baseline)}`, "
+        "run first, "
         "each in a fresh process:\n\n"
         + results.table(("figure", "baseline", "this commit", "ratio"), rows)
     )

@@ -114,6 +114,26 @@ def git_commit(exclude: tuple[str | os.PathLike, ...] = ()) -> tuple[str, bool]:
     return head.stdout.strip(), bool(status.stdout.strip())
 
 
+def checkout_commit(path: str | os.PathLike) -> str:
+    """Short HEAD hash of another checkout (a benchmark's ``--baseline``); "?" without one."""
+    try:
+        done = subprocess.run(
+            ["git", "-C", str(path), "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+        )
+    except OSError:
+        return "?"
+    return done.stdout.strip() or "?"
+
+
+def checkout_env(source: str | os.PathLike, **extra: str) -> dict[str, str]:
+    """This process's environment with the package of checkout ``source`` first on
+    ``PYTHONPATH`` (a run of another checkout, in a child process), plus ``extra``."""
+    path = os.environ.get("PYTHONPATH")
+    return dict(os.environ, PYTHONPATH=str(source) + (os.pathsep + path if path else ""), **extra)
+
+
 def drake_version() -> str:
     """``pydrake.__version__`` where a build defines it, else the installed ``drake``
     distribution's version, else "unknown"."""

@@ -18,26 +18,23 @@ from pathlib import Path
 
 import numpy as np
 
-from tspfl_drake.dynamics import cache
+from tspfl_drake.dynamics import cache, warmup
 
 DYNAMICS = Path(cache.__file__).parent
 
 # The copy is imported without the package's __init__ (which imports pydrake), as the compile
-# helpers are: the two packages are stubbed with the copy's paths.
-_RUN = """
-import json, sys, types
+# helpers are (warmup.STUB_PACKAGES): the two packages are stubbed with the copy's paths.
+_RUN = (
+    warmup.STUB_PACKAGES
+    + """
 import numpy as np
-root = sys.argv[1]
-for name in ("tspfl_drake", "tspfl_drake.dynamics"):
-    m = types.ModuleType(name)
-    m.__path__ = [root + "/" + name.replace(".", "/")]
-    sys.modules[name] = m
 from tspfl_drake.dynamics import cache, rows
 prm = np.zeros((11, 2)); prm[0] = 1.0; prm[2] = 0.2; prm[4] = 0.1; prm[6] = 0.2; prm[8] = 0.05
 q = np.array([[0.3, -0.2]]); v = np.array([[1.0, 2.0]]); out = np.zeros((1, 5))
 rows._com_state_rows(0, 1, q, v, prm, np.zeros(7), out)
 print(json.dumps(dict(energy=out[0, 0], installed=cache.INSTALLED)))
 """
+)
 
 
 def _energy(root: Path, numba_cache: Path) -> dict:

@@ -94,7 +94,7 @@ def test_the_com_task_is_split_over_two_helpers_with_its_parts_first(monkeypatch
 def test_a_kernel_waits_for_its_part_from_the_other_helper_until_it_arrives_or_ends(
     monkeypatch, relayed, unread
 ):
-    """The map waits for the node terms another helper compiles until the caller relays they are
+    """The map waits for the kinematics another helper compiles until the caller relays it is
     done, or that the other helper has ended, or its input closes (the caller has ended): it
     reads no further than that, and a later wait for a helper already gone does not block."""
     monkeypatch.setattr(warmup, "_in_cache", lambda name: False)  # an empty cache

@@ -157,17 +157,10 @@ def _integrate_rows(lo, hi, q, v, u, hh, substeps, prm, sc, bmat, elim, qlo, qhi
                         qb[i, j] += h6 * sq[i, j]
                         vb[i, j] += h6 * sv[i, j]
             going = False
-            for j in range(m):  # blocks._state_ok, per row
-                if live[j]:
-                    for i in range(n):
-                        qi = qb[i, j]
-                        if not (math.isfinite(qi) and math.isfinite(vb[i, j])):
-                            live[j] = False
-                        elif qi < qlo[i] or qi > qhi[i]:
-                            live[j] = False
-                        if not live[j]:
-                            break
-                    going = going or live[j]
+            for j in range(m):
+                if live[j] and not _state_ok(qb[:, j], vb[:, j], qlo, qhi):
+                    live[j] = False
+                going = going or live[j]
             if not going:
                 break
         for j in range(m):

@@ -122,6 +122,8 @@ PARTS = {
 #: in its helper that does not wait. With two helpers, one compiles the kinematics, the
 #: rollout and the energy, the other the TS-PFL solve, the node terms and the map: about 9 s
 #: each here.
+#: The map lists the kinematics too (its terms call them): so it waits for them as its terms
+#: do, and the stable sort of :func:`_plan` keeps it after its terms among the waiting names.
 _PFL_MAP_PARTS = (("kinematics", 0), ("pfl_solve", 1), ("null_space_term", 1), ("pfl_terms", 1))
 KERNEL_PARTS = {
     "com_task": _PFL_MAP_PARTS,
@@ -129,7 +131,8 @@ KERNEL_PARTS = {
     "energy": (("kinematics", 0),),
     "integrate": (("vdot_block", 0),),
 }
-#: Part -> the parts it calls (it waits for them like a kernel when another helper has them).
+#: Part -> the parts it calls (it waits for them like a kernel when another helper has them):
+#: the node terms call the kinematics, which the energy's helper compiles first.
 PART_NEEDS = {"pfl_terms": ("kinematics",)}
 
 
@@ -272,18 +275,23 @@ def _helper(names: list[str], waits: dict | None = None, relay=None) -> None:
         print(json.dumps(line), flush=True)
 
 
-# A helper starts without the package's __init__ (which imports pydrake): the two packages are
-# stubbed with their real paths, so module names, files and numba's cache are the caller's.
-_BOOT = """
+#: A helper starts without the package's __init__ (which imports pydrake): the two packages are
+#: stubbed with the paths under ``sys.argv[1]``, so module names, files and numba's cache are
+#: the caller's (tests/test_kernel_cache.py boots a copy of the kernel the same way).
+STUB_PACKAGES = """
 import json, sys, types
 root = sys.argv[1]
 for name in ("tspfl_drake", "tspfl_drake.dynamics"):
     m = types.ModuleType(name)
     m.__path__ = [root + "/" + name.replace(".", "/")]
     sys.modules[name] = m
-from tspfl_drake.dynamics.warmup import _helper
+"""
+_BOOT = (
+    STUB_PACKAGES
+    + """from tspfl_drake.dynamics.warmup import _helper
 _helper(json.loads(sys.argv[2]), json.loads(sys.argv[3]))
 """
+)
 
 
 @dataclass(frozen=True)

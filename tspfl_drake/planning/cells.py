@@ -32,7 +32,10 @@ def _keys(rows: np.ndarray) -> np.ndarray:
 
 def _sorted_groups(rows: np.ndarray):
     """(order, starts): a stable order of the rows by key, and where each group of equal rows
-    starts in it; None if two different rows share a key."""
+    starts in it; None if two different rows share a key, or ``rows`` is not a non-empty
+    matrix (``np.unique`` then answers)."""
+    if rows.ndim != 2 or len(rows) == 0:
+        return None
     keys = _keys(rows)
     order = np.argsort(keys, kind="stable")
     ks = keys[order]
@@ -48,8 +51,6 @@ def first_of_each(rows: np.ndarray) -> np.ndarray:
     """Indices of each distinct row's first occurrence, ascending: ``np.unique(rows, axis=0,
     return_index=True)[1]`` sorted."""
     rows = np.asarray(rows)
-    if rows.ndim != 2 or len(rows) == 0:
-        return np.sort(np.unique(rows, axis=0, return_index=True)[1])
     groups = _sorted_groups(rows)
     if groups is None:
         return np.sort(np.unique(rows, axis=0, return_index=True)[1])
@@ -61,14 +62,12 @@ def labels(rows: np.ndarray) -> np.ndarray:
     """A label per row, equal exactly for equal rows (numbered by first occurrence's key
     order, not lexicographically as ``np.unique``'s inverse: only the partition is the same)."""
     rows = np.asarray(rows)
-    if rows.ndim != 2 or len(rows) == 0:
-        return np.unique(rows, axis=0, return_inverse=True)[1].ravel()
     groups = _sorted_groups(rows)
     if groups is None:
         return np.unique(rows, axis=0, return_inverse=True)[1].ravel()
     order, starts = groups
-    out = np.empty(len(rows), dtype=np.int64)
     group = np.zeros(len(rows), dtype=np.int64)
     group[starts[1:]] = 1
+    out = np.empty(len(rows), dtype=np.int64)
     out[order] = np.cumsum(group)
     return out
