@@ -135,7 +135,7 @@ def test_a_split_compilation_compiles_every_function_once_and_the_caller_loads_i
     out = json.loads(done.stdout.splitlines()[-1])
     assert out["error"] is None and sorted(out["compiled"]) == sorted(warmup.SWINGUP_KERNELS)
     functions = out["functions"]
-    assert functions.count("_pfl_solve") == 1 and functions.count("_mass_matrix") == 1
+    assert functions.count("_pfl_solve") == 1 and functions.count("_pfl_terms") == 1
     assert len(functions) == len(set(functions)), functions
     again = _probe(tmp_path / "numba", *warmup.SWINGUP_KERNELS)
     assert again["missing"] == [] and again["compiled"] == []

@@ -7,14 +7,19 @@ pseudo-inverse and one node's TS-PFL map). The mathematics is in the package doc
 Every function takes its scratch arrays from the caller: a row worker allocates one workspace
 and passes it down, so nothing here allocates.
 
-Compile time is what the first run pays (numba's type inference and lowering, in Python, per
-statement compiled), so most blocks are ordinary compiled functions that their callers call:
-each is compiled once, not once per caller. Only the blocks of the rollout's inner loop
+Compile time is what the first run pays: numba's type inference and lowering (in Python, per
+statement compiled), then LLVM, which optimizes and generates a callee's machine code once for
+the callee and again inside each caller that links it. So the blocks that several callers share
+(the kinematics, the node terms :func:`_pfl_terms`, the solve :func:`_pfl_solve`) are compiled
+functions their callers call, with no Python or C wrapper (``jit``: nothing calls them from
+Python, and a wrapper's argument unboxing is compiled code too). The small helpers (the Cholesky
+solve, the pseudo-inverses, the composite inertia, mass matrix, forces and COM terms) are
+inlined by numba (``jit_inline``): as functions of their own they were compiled once for
+themselves and then optimized again inside each caller. The blocks of the rollout's inner loop
 (:func:`_sincos`, the kinematics, :func:`_vdot`, :func:`_actuation`, :func:`_state_ok`) are
-inlined into their callers by numba (``jit_inline``), where a call would cost as much as the
-work (a call's reference counting of its array arguments: calling the kinematics from the
-rollout made it 10-15 % slower); the node terms and the energy call the kinematics. Neither
-changes a result: without fastmath every operation rounds as written (no reassociation, no
+inlined too, because there a call would cost as much as the work (a call's reference counting of
+its array arguments: calling the kinematics from the rollout made it 10-15 % slower). None of
+this changes a result: without fastmath every operation rounds as written (no reassociation, no
 fused multiply-add), inlined or called.
 """
 
@@ -35,13 +40,20 @@ COM_RADIUS_EPS = 1e-9
 
 #: How every kernel function is compiled: cached on disk (the first run compiles, later runs
 #: load), IEEE arithmetic (no fastmath), and NaN/inf rather than an exception on a division by
-#: zero, as numpy does.
-jit = njit(cache=True, fastmath=False, error_model="numpy")
+#: zero, as numpy does. Called only from compiled code: no wrappers for Python or C callers
+#: (their argument unboxing would be compiled code too; see the module docstring).
+jit = njit(
+    cache=True,
+    fastmath=False,
+    error_model="numpy",
+    no_cpython_wrapper=True,
+    no_cfunc_wrapper=True,
+)
 #: The same for the entry points called from Python, which release the GIL so that several
 #: threads can run them on parts of one batch (:mod:`~tspfl_drake.dynamics.threads`).
 jit_entry = njit(cache=True, fastmath=False, error_model="numpy", nogil=True)
-#: The blocks of the rollout's inner loop (forward dynamics at every RK4 stage), which numba
-#: inlines into their callers: there a call would cost as much as the work.
+#: Blocks numba inlines into their callers: the rollout's inner loop (forward dynamics at every
+#: RK4 stage), where a call would cost as much as the work, and helpers with one caller.
 jit_inline = njit(cache=True, fastmath=False, error_model="numpy", inline="always")
 
 
@@ -150,7 +162,7 @@ _kinematics = jit(_kinematics_py)
 _kinematics_inline = jit_inline(_kinematics_py)
 
 
-@jit
+@jit_inline
 def _composite(prm, w):
     """Backward sweep: composite first moments h_k (rows _HX, _HZ) and inertias Ic_k about J_k."""
     n = w.shape[1]
@@ -179,7 +191,7 @@ def _composite(prm, w):
         w[_IC, k] = ic
 
 
-@jit
+@jit_inline
 def _mass_matrix(prm, w, M):
     """M_jk = s_j s_k [Ic_k + (J_k - J_j) · h_k] (j <= k), reflected inertia on the diagonal."""
     n = w.shape[1]
@@ -199,7 +211,7 @@ def _mass_matrix(prm, w, M):
             M[k, j] = val
 
 
-@jit
+@jit_inline
 def _gen_forces(v, prm, sc, w, kv, kg, kd, out):
     """out_j = s_j Σ_{i>=j} ((c_i - J_j) × m_i (kv c̈_i + kg g))_y + kd d_j v_j (backward sweep).
 
@@ -221,7 +233,7 @@ def _gen_forces(v, prm, sc, w, kv, kg, kd, out):
         out[j] = prm[_S, j] * mom + kd * prm[_DAMP, j] * v[j]
 
 
-@jit
+@jit_inline
 def _com_terms(v, prm, sc, w, pc, Jc):
     """COM position, Jacobian (2 x n, wrt v) and bias J̇_c v; returns (x, z, ax, az)."""
     n = w.shape[1]
@@ -324,7 +336,7 @@ def _vdot(q, v, tau_u, prm, sc, w, out):
         al += prm[_S, i] * qdd
 
 
-@jit
+@jit_inline
 def _damped_pinv(jb, sig_th, K):
     """K := damped pseudo-inverse J̄⁺ (l x 2) of jb (2 x l); returns σ_min (2nd singular value)."""
     l = jb.shape[1]
@@ -433,7 +445,7 @@ def _pfl_terms(q, v, prm, sc, w, M, h, pc, Jc, jt):
     return jv0, jv1
 
 
-@jit
+@jit_inline
 def _damped_pinv1(jb, sig_th, K):
     """K := damped pseudo-inverse (l x 1) of the 1 x l row jb; returns its singular value."""
     l = jb.shape[1]
@@ -531,7 +543,7 @@ def _pfl_solve(M, h, jt, jv0, jv1, pidx, aidx, b2p, sig_th, A11, X, jb, K, aq, b
     return smin
 
 
-@jit
+@jit_inline
 def _chol_multi(A, X, nm, ncol):
     """Solves A Y = X[:nm, :ncol] in place (A := its Cholesky factor)."""
     for j in range(nm):
