@@ -44,9 +44,10 @@ def _stub_packages(warmup: Path) -> str:
     raise LookupError(f"no STUB_PACKAGES in {warmup}")
 
 
-def compile_kernels_into(root: Path) -> str:
-    """Compiles the swing-up kernels of the package under ``root`` into numba's cache; returns
-    a line saying what happened (never raises)."""
+def compile_kernels_into(root: Path, env: dict | None = None) -> str:
+    """Compiles the swing-up kernels of the package under ``root`` into numba's cache (beside
+    the sources, or ``NUMBA_CACHE_DIR`` of ``env``, default this process's environment);
+    returns a line saying what happened (never raises)."""
     try:
         code = _stub_packages(root / _WARMUP) + _COMPILE
         done = subprocess.run(
@@ -54,6 +55,7 @@ def compile_kernels_into(root: Path) -> str:
             capture_output=True,
             text=True,
             timeout=_TIMEOUT_S,
+            env=env,
         )
     except (OSError, LookupError, SyntaxError, ValueError, subprocess.TimeoutExpired) as e:
         return f"not compiled ({type(e).__name__}: {e}); the first run compiles"
@@ -61,8 +63,8 @@ def compile_kernels_into(root: Path) -> str:
         why = (done.stderr.strip().splitlines() or ["no message"])[-1]
         return f"not compiled ({why}); the first run compiles"
     report = json.loads(done.stdout.strip().splitlines()[-1])
-    if report["error"]:
-        return f"not compiled ({report['error']}); the first run compiles"
+    if report["error"]:  # a helper's failure: its last line says what it was
+        return f"not compiled ({report['error'].strip().splitlines()[-1]}); the first run compiles"
     if not report["compiled"]:
         return "already in numba's cache"
     return f"compiled {', '.join(report['compiled'])} in {report['seconds']:.1f} s"
@@ -82,4 +84,5 @@ class BuildPyCompilingKernels(build_py):
         print(f"tspfl_drake: numba kernels {compile_kernels_into(root.resolve())}", flush=True)
 
 
-setup(cmdclass={"build_py": BuildPyCompilingKernels})
+if __name__ == "__main__":  # setuptools runs this file as __main__; tests import it
+    setup(cmdclass={"build_py": BuildPyCompilingKernels})

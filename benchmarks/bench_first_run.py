@@ -1,7 +1,8 @@
 """What the first run costs: ``tspfl swingup`` (the main job's planner and verification) in a
 fresh process with an empty numba cache (the kernel compiles), then again with the cache
-warm (prints figures; nothing asserted on time). Writes the ``bench_first_run/main_job``
-section of ``docs/results.md``.
+warm; and the install step's compile ahead of time (setup.py) with the first run after it
+(prints figures; nothing asserted on time). Writes the ``bench_first_run/main_job`` section of
+``docs/results.md``.
 
     python benchmarks/bench_first_run.py [--repeats 3] [--baseline DIR]
 
@@ -13,7 +14,10 @@ host's speed moves by tens of percent between minutes, so only runs made side by
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
+import math
+import os
 import statistics
 import subprocess
 import sys
@@ -41,19 +45,42 @@ def run_once(cache: Path, out: Path, source: Path) -> tuple[float, dict]:
     return wall, json.loads((out / "report.json").read_text())
 
 
-def cold_and_warm(source: Path) -> tuple[float, float, float]:
-    """One cold run (empty cache), then one warm run: their wall seconds and the warm search's."""
+def install_compile(source: Path, cache: Path) -> float | None:
+    """Wall seconds of the install step's compile (``source``'s setup.py) into ``cache``; None
+    for a checkout without it."""
+    if not (source / "setup.py").is_file():
+        return None
+    spec = importlib.util.spec_from_file_location(f"setup_{abs(hash(source))}", source / "setup.py")
+    setup = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(setup)
+    if not hasattr(setup, "compile_kernels_into"):
+        return None
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache))
+    t0 = time.perf_counter()
+    said = setup.compile_kernels_into(source, env=env)
+    if not said.startswith("compiled"):
+        raise SystemExit(f"the install step's compile did not run: {said}")
+    return time.perf_counter() - t0
+
+
+def cold_and_warm(source: Path) -> tuple[float, ...]:
+    """One cold run (empty cache), then one warm run: their wall seconds and the warm search's;
+    then the install step's compile into another empty cache and the first run after it (both
+    NaN for a checkout without the step)."""
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         cold, _ = run_once(tmp / "numba", tmp / "cold", source)
         warm, rep = run_once(tmp / "numba", tmp / "warm", source)
-    return cold, warm, rep["planner_wall_s"]
+        ahead = install_compile(source, tmp / "installed")
+        after = math.nan
+        if ahead is not None:
+            after, _ = run_once(tmp / "installed", tmp / "after", source)
+    return cold, warm, rep["planner_wall_s"], math.nan if ahead is None else ahead, after
 
 
-def rows_of(runs: list[tuple[float, float, float]]) -> list[float]:
-    cold = statistics.median(r[0] for r in runs)
-    warm = statistics.median(r[1] for r in runs)
-    return [cold, warm, statistics.median(r[2] for r in runs), cold - warm]
+def rows_of(runs: list[tuple[float, ...]]) -> list[float]:
+    cold, warm, search, ahead, after = (statistics.median(r[k] for r in runs) for k in range(5))
+    return [cold, warm, search, cold - warm, ahead, after]
 
 
 LABELS = [
@@ -61,7 +88,13 @@ LABELS = [
     "later runs (cache warm)",
     "of which the search (warm)",
     "compilation (first minus later)",
+    "the install step's compile ahead of time (setup.py)",
+    "first run after the install step",
 ]
+
+
+def _fmt(x: float) -> str:
+    return "(none)" if math.isnan(x) else f"{x:.1f}"
 
 
 def main(argv=None) -> None:
@@ -75,9 +108,12 @@ def main(argv=None) -> None:
     for _ in range(args.repeats):
         if args.baseline is not None:
             base.append(cold_and_warm(args.baseline.resolve()))
-            print("baseline: cold {:.1f} s, warm {:.1f} s, search {:.2f} s".format(*base[-1]))
+            print("baseline: cold {:.1f} s, warm {:.1f} s, search {:.2f} s".format(*base[-1][:3]))
         mine.append(cold_and_warm(HERE))
-        print("cold {:.1f} s, warm {:.1f} s, search {:.2f} s".format(*mine[-1]))
+        print(
+            "cold {:.1f} s, warm {:.1f} s, search {:.2f} s, install compile {:.1f} s, "
+            "first run after it {:.1f} s".format(*mine[-1])
+        )
     now = rows_of(mine)
     text = (
         f"`tspfl swingup PAAAA --restarts 4` in a fresh process, median of {args.repeats}; "
@@ -86,7 +122,7 @@ def main(argv=None) -> None:
     if base:
         before = rows_of(base)
         rows = [
-            [label, f"{b:.1f}", f"{m:.1f}", f"{m / b:.2f}"]
+            [label, _fmt(b), _fmt(m), "" if math.isnan(b) else f"{m / b:.2f}"]
             for label, b, m in zip(LABELS, before, now, strict=True)
         ]
         text += (
@@ -96,7 +132,7 @@ def main(argv=None) -> None:
         )
         table = results.table(["run", "baseline, s", "this commit, s", "ratio"], rows)
     else:
-        rows = [[label, f"{m:.1f}"] for label, m in zip(LABELS, now, strict=True)]
+        rows = [[label, _fmt(m)] for label, m in zip(LABELS, now, strict=True)]
         table = results.table(["run", "wall s"], rows)
     body = text + "\n\n" + table
     print(body)
