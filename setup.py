@@ -11,8 +11,11 @@ in the build environment), exactly as the compile helpers import them
 (``tspfl_drake.dynamics.warmup.STUB_PACKAGES``). The cache entries carry the kernel sources'
 digest (``tspfl_drake/dynamics/cache.py``) and numba's own key (its version, the CPU), so an
 entry that does not fit the installed numba or this machine is simply compiled again on first
-use. A failed compile never fails the install: it prints why, and the first run compiles as it
-would have. ``TSPFL_NO_INSTALL_COMPILE=1`` skips the step.
+use. The cache always goes beside the package's files (``NUMBA_CACHE_DIR`` is not passed on):
+a program run with ``NUMBA_CACHE_DIR`` set looks only there and compiles on first use, as does
+a ``strict`` editable install (its modules are imported from a copy). A failed compile never
+fails the install: it prints why, and the first run compiles as it would have.
+``TSPFL_NO_INSTALL_COMPILE=1`` skips the step.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from __future__ import annotations
 import ast
 import json
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -28,12 +32,20 @@ from setuptools import setup
 from setuptools.command.build_py import build_py
 
 _WARMUP = Path("tspfl_drake", "dynamics", "warmup.py")
-_COMPILE = """
-from tspfl_drake.dynamics.warmup import compile_kernels
-r = compile_kernels()
+_PYCACHE = Path("tspfl_drake", "dynamics", "__pycache__")
+#: The install's budget for the compile (about 6 s on 2 cores): the helpers' own limit, and
+#: a minute more for this process's.
+_HELPER_TIMEOUT_S = 300
+_TIMEOUT_S = _HELPER_TIMEOUT_S + 60
+_COMPILE = f"""
+import json
+from tspfl_drake.dynamics import warmup
+warmup.TIMEOUT_S = {_HELPER_TIMEOUT_S}
+r = warmup.compile_kernels()
 print(json.dumps(dict(compiled=r.compiled, seconds=r.seconds, error=r.error)))
 """
-_TIMEOUT_S = 900
+#: What a compile leaves in the cache for each swing-up kernel (the row workers' indexes).
+_INDEXES = ("rows._pfl_rows-*.nbi", "rows._integrate_rows-*.nbi", "rows._com_state_rows-*.nbi")
 
 
 def _stub_packages(warmup: Path) -> str:
@@ -44,30 +56,59 @@ def _stub_packages(warmup: Path) -> str:
     raise LookupError(f"no STUB_PACKAGES in {warmup}")
 
 
-def compile_kernels_into(root: Path, env: dict | None = None) -> str:
-    """Compiles the swing-up kernels of the package under ``root`` into numba's cache (beside
-    the sources, or ``NUMBA_CACHE_DIR`` of ``env``, default this process's environment);
-    returns a line saying what happened (never raises)."""
+def _last_line(text: str) -> str:
+    return (text.strip().splitlines() or ["no message"])[-1]
+
+
+def _run(code: str, root: Path, env: dict) -> subprocess.CompletedProcess:
+    """``code`` in a new process group, killed whole (the compile helpers too) on timeout."""
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code, str(root)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        start_new_session=True,
+    )
     try:
-        code = _stub_packages(root / _WARMUP) + _COMPILE
-        done = subprocess.run(
-            [sys.executable, "-c", code, str(root)],
-            capture_output=True,
-            text=True,
-            timeout=_TIMEOUT_S,
-            env=env,
-        )
-    except (OSError, LookupError, SyntaxError, ValueError, subprocess.TimeoutExpired) as e:
+        out, err = proc.communicate(timeout=_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        raise
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
+
+
+def compile_kernels_into(root: Path, env: dict | None = None) -> str:
+    """Compiles the swing-up kernels of the package under ``root`` into numba's cache beside
+    its sources (``root/tspfl_drake/dynamics/__pycache__``; ``env``: the environment, default
+    this process's, without ``NUMBA_CACHE_DIR``); returns a line saying what happened (never
+    raises)."""
+    env = {k: v for k, v in (os.environ if env is None else env).items()}
+    env.pop("NUMBA_CACHE_DIR", None)
+    try:
+        done = _run(_stub_packages(root / _WARMUP) + _COMPILE, root, env)
+        if done.returncode != 0:
+            return f"not compiled ({_last_line(done.stderr)}); the first run compiles"
+        report = json.loads(done.stdout.strip().splitlines()[-1])
+        if report["error"]:  # a helper's failure: its last line says what it was
+            return f"not compiled ({_last_line(report['error'])}); the first run compiles"
+    except Exception as e:  # noqa: BLE001 -- whatever it is, the install goes on
         return f"not compiled ({type(e).__name__}: {e}); the first run compiles"
-    if done.returncode != 0:
-        why = (done.stderr.strip().splitlines() or ["no message"])[-1]
-        return f"not compiled ({why}); the first run compiles"
-    report = json.loads(done.stdout.strip().splitlines()[-1])
-    if report["error"]:  # a helper's failure: its last line says what it was
-        return f"not compiled ({report['error'].strip().splitlines()[-1]}); the first run compiles"
+    missing = [p for p in _INDEXES if not list((root / _PYCACHE).glob(p))]
+    if missing:
+        return f"not compiled (no {', '.join(missing)} beside the sources); the first run compiles"
     if not report["compiled"]:
         return "already in numba's cache"
     return f"compiled {', '.join(report['compiled'])} in {report['seconds']:.1f} s"
+
+
+def _clear_numba_cache(root: Path) -> None:
+    """Removes numba's files (and any a killed compile left) from a build directory's cache, so
+    that a wheel ships only this build's entries."""
+    for pattern in ("*.nbi", "*.nbc", "*.tmp*"):
+        for f in (root / _PYCACHE).glob(pattern):
+            f.unlink()
 
 
 class BuildPyCompilingKernels(build_py):
@@ -75,13 +116,15 @@ class BuildPyCompilingKernels(build_py):
 
     def run(self):
         super().run()
-        if os.environ.get("TSPFL_NO_INSTALL_COMPILE"):
+        if os.environ.get("TSPFL_NO_INSTALL_COMPILE", "") not in ("", "0"):
             return
         editable = getattr(self, "editable_mode", False)
-        root = Path(__file__).resolve().parent if editable else Path(self.build_lib)
+        root = Path(__file__).resolve().parent if editable else Path(self.build_lib).resolve()
         if not (root / _WARMUP).is_file():
             return
-        print(f"tspfl_drake: numba kernels {compile_kernels_into(root.resolve())}", flush=True)
+        if not editable:
+            _clear_numba_cache(root)
+        print(f"tspfl_drake: numba kernels {compile_kernels_into(root)}", flush=True)
 
 
 if __name__ == "__main__":  # setuptools runs this file as __main__; tests import it

@@ -17,7 +17,7 @@ import argparse
 import importlib.util
 import json
 import math
-import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -32,10 +32,13 @@ TSPFL = Path(sys.executable).with_name("tspfl")
 HERE = Path(__file__).resolve().parent.parent
 
 
-def run_once(cache: Path, out: Path, source: Path) -> tuple[float, dict]:
+def run_once(cache: Path | None, out: Path, source: Path) -> tuple[float, dict]:
     """Wall seconds of one ``tspfl swingup PAAAA`` of the package in ``source`` with numba's
-    cache in ``cache``, and its report."""
-    env = results.checkout_env(source, NUMBA_CACHE_DIR=str(cache))
+    cache in ``cache`` (None: beside the package's sources), and its report."""
+    env = results.checkout_env(source)
+    env.pop("NUMBA_CACHE_DIR", None)
+    if cache is not None:
+        env["NUMBA_CACHE_DIR"] = str(cache)
     argv = [str(TSPFL), "swingup", "PAAAA", "--restarts", "4", "--no-progress", "--out", str(out)]
     t0 = time.perf_counter()
     done = subprocess.run(argv, env=env, capture_output=True, text=True, check=False)
@@ -45,37 +48,40 @@ def run_once(cache: Path, out: Path, source: Path) -> tuple[float, dict]:
     return wall, json.loads((out / "report.json").read_text())
 
 
-def install_compile(source: Path, cache: Path) -> float | None:
-    """Wall seconds of the install step's compile (``source``'s setup.py) into ``cache``; None
-    for a checkout without it."""
-    if not (source / "setup.py").is_file():
-        return None
-    spec = importlib.util.spec_from_file_location(f"setup_{abs(hash(source))}", source / "setup.py")
+def install_compile(source: Path, tmp: Path) -> tuple[float, float]:
+    """The install step of ``source``'s setup.py on a copy of its package (a wheel's build
+    directory, nothing cached), then ``tspfl`` from that copy: wall seconds of both; NaN for a
+    checkout without the step."""
+    spec = importlib.util.spec_from_file_location("setup_under_test", source / "setup.py")
+    if spec is None or not (source / "setup.py").is_file():
+        return math.nan, math.nan
     setup = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(setup)
     if not hasattr(setup, "compile_kernels_into"):
-        return None
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache))
+        return math.nan, math.nan
+    root = tmp / "installed"
+    ignore = shutil.ignore_patterns("__pycache__")
+    shutil.copytree(source / "tspfl_drake", root / "tspfl_drake", ignore=ignore)
     t0 = time.perf_counter()
-    said = setup.compile_kernels_into(source, env=env)
+    said = setup.compile_kernels_into(root)
+    ahead = time.perf_counter() - t0
     if not said.startswith("compiled"):
         raise SystemExit(f"the install step's compile did not run: {said}")
-    return time.perf_counter() - t0
+    after, rep = run_once(None, tmp / "after", root)
+    if rep["compile_s"] != 0.0:
+        raise SystemExit(f"the first run after the install step compiled {rep['kernels_compiled']}")
+    return ahead, after
 
 
 def cold_and_warm(source: Path) -> tuple[float, ...]:
     """One cold run (empty cache), then one warm run: their wall seconds and the warm search's;
-    then the install step's compile into another empty cache and the first run after it (both
-    NaN for a checkout without the step)."""
+    then the install step's compile and the first run after it (see :func:`install_compile`)."""
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         cold, _ = run_once(tmp / "numba", tmp / "cold", source)
         warm, rep = run_once(tmp / "numba", tmp / "warm", source)
-        ahead = install_compile(source, tmp / "installed")
-        after = math.nan
-        if ahead is not None:
-            after, _ = run_once(tmp / "installed", tmp / "after", source)
-    return cold, warm, rep["planner_wall_s"], math.nan if ahead is None else ahead, after
+        ahead, after = install_compile(source, tmp)
+    return cold, warm, rep["planner_wall_s"], ahead, after
 
 
 def rows_of(runs: list[tuple[float, ...]]) -> list[float]:

@@ -8,8 +8,10 @@ from Drake's COM Jacobian and bias, and that helper is itself checked by finite 
 
 from __future__ import annotations
 
+import ast
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -858,3 +860,66 @@ def test_pfl_linear_task_integrate_matches_the_plant_under_the_same_law():
     slow = ref.step_pfl(q, v, Vsel)
     for a, b in zip(fast[:3], slow[:3]):
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
+
+
+_NUMBA_DECORATORS = {"jit", "jit_entry", "jit_inline"}
+
+
+def _jit_names(tree: ast.Module) -> set[str]:
+    """Functions of a kernel module compiled with ``jit`` (no Python wrapper): decorated with
+    it, or assigned ``name = jit(f)``."""
+    names = set()
+    for node in tree.body:
+        if isinstance(node, ast.FunctionDef) and any(
+            isinstance(d, ast.Name) and d.id == "jit" for d in node.decorator_list
+        ):
+            names.add(node.name)
+        if isinstance(node, ast.Assign) and isinstance(node.value, ast.Call):
+            f = node.value.func
+            if isinstance(f, ast.Name) and f.id == "jit":
+                names.update(t.id for t in node.targets if isinstance(t, ast.Name))
+    return names
+
+
+def _python_calls(tree: ast.Module) -> set[str]:
+    """Names called outside compiled functions (module level, plain functions, classes)."""
+    called = set()
+
+    def visit(node):
+        if isinstance(node, ast.FunctionDef) and any(
+            (isinstance(d, ast.Name) and d.id in _NUMBA_DECORATORS)
+            or (isinstance(d, ast.Call) and getattr(d.func, "id", "") in ("njit", "jit"))
+            for d in node.decorator_list
+        ):
+            return  # compiled: its calls are compiled calls
+        if isinstance(node, ast.Call):
+            f = node.func
+            called.add(f.id if isinstance(f, ast.Name) else getattr(f, "attr", ""))
+        for child in ast.iter_child_nodes(node):
+            visit(child)
+
+    visit(tree)
+    return called
+
+
+def test_no_python_code_calls_a_kernel_function_compiled_without_its_wrapper():
+    """``blocks.jit`` compiles callees without a Python wrapper; a call from Python would crash
+    the interpreter. Every such function is called only from compiled code (package, tests,
+    benchmarks, examples)."""
+    root = Path(__file__).resolve().parent.parent
+    dynamics = root / "tspfl_drake" / "dynamics"
+    wrapperless = set()
+    for f in dynamics.glob("*.py"):
+        wrapperless |= _jit_names(ast.parse(f.read_text()))
+    assert {"_pfl_solve", "_pfl_terms", "_vdot_block", "_kinematics"} <= wrapperless
+    sources = [
+        *root.joinpath("tspfl_drake").rglob("*.py"),
+        *root.joinpath("tests").rglob("*.py"),
+        *root.joinpath("benchmarks").rglob("*.py"),
+        *root.joinpath("examples").rglob("*.py"),
+    ]
+    offenders = {
+        str(f.relative_to(root)): sorted(_python_calls(ast.parse(f.read_text())) & wrapperless)
+        for f in sources
+    }
+    assert {f: c for f, c in offenders.items() if c} == {}

@@ -136,6 +136,8 @@ def test_a_split_compilation_compiles_every_function_once_and_the_caller_loads_i
     assert out["error"] is None and sorted(out["compiled"]) == sorted(warmup.SWINGUP_KERNELS)
     functions = out["functions"]
     assert functions.count("_pfl_solve") == 1 and functions.count("_pfl_terms") == 1
+    # The small helpers are inlined into their callers, not compiled on their own.
+    assert not {"_mass_matrix", "_chol_multi", "_damped_pinv"} & set(functions)
     assert len(functions) == len(set(functions)), functions
     again = _probe(tmp_path / "numba", *warmup.SWINGUP_KERNELS)
     assert again["missing"] == [] and again["compiled"] == []

@@ -41,7 +41,9 @@ COM_RADIUS_EPS = 1e-9
 #: How every kernel function is compiled: cached on disk (the first run compiles, later runs
 #: load), IEEE arithmetic (no fastmath), and NaN/inf rather than an exception on a division by
 #: zero, as numpy does. Called only from compiled code: no wrappers for Python or C callers
-#: (their argument unboxing would be compiled code too; see the module docstring).
+#: (their argument unboxing would be compiled code too; see the module docstring). Calling one
+#: from Python would crash the interpreter, not raise (numba has no entry point to call):
+#: tests/test_kernel.py checks that nothing outside compiled code calls a ``jit`` function.
 jit = njit(
     cache=True,
     fastmath=False,
@@ -49,11 +51,12 @@ jit = njit(
     no_cpython_wrapper=True,
     no_cfunc_wrapper=True,
 )
-#: The same for the entry points called from Python, which release the GIL so that several
-#: threads can run them on parts of one batch (:mod:`~tspfl_drake.dynamics.threads`).
+#: The entry points called from Python: the same, with their wrappers, and releasing the GIL
+#: so that several threads can run them on parts of one batch
+#: (:mod:`~tspfl_drake.dynamics.threads`).
 jit_entry = njit(cache=True, fastmath=False, error_model="numpy", nogil=True)
 #: Blocks numba inlines into their callers: the rollout's inner loop (forward dynamics at every
-#: RK4 stage), where a call would cost as much as the work, and helpers with one caller.
+#: RK4 stage), where a call would cost as much as the work, and the small helpers.
 jit_inline = njit(cache=True, fastmath=False, error_model="numpy", inline="always")
 
 
