@@ -53,6 +53,18 @@ def test_cli_swingup_writes_plan_report_and_figure(tmp_path):
     assert (tmp_path / "com.png").stat().st_size > 10_000
 
 
+def test_cli_swingup_with_the_rrt_and_its_progress_bar(tmp_path, capsys):
+    """``--preset rrt`` with the progress bar on: the RRT reports iterations and its tree's
+    size, not the tree's depths and leaves (a KeyError ended the run before)."""
+    out = tmp_path / "rrt"
+    assert cli.main(["swingup", "AAAAA", "--preset", "rrt", "--out", str(out)]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["planner"]["algorithm"] == "rrt" and rep["resim"]["passed"]
+    assert rep["max_abs_torque"] <= 2.0
+    bar = capsys.readouterr().err
+    assert "iteration" in bar and "nodes=" in bar and "leaves=" not in bar
+
+
 def test_a_rerun_replaces_all_outputs_and_a_failed_one_none(tmp_path, capsys):
     """A second run into the same folder replaces plan, figure and report together; a search
     that finds nothing leaves the previous run's three files as they were and says so."""

@@ -311,23 +311,27 @@ def _search(plant, cfg, restarts, progress, stream, **parallel):
     bars = []
 
     def progress_for(c):
+        # The tree reports (depth, stats) once per depth, up to depth_limit; the RRT reports
+        # (iteration, stats) once per batch of samples, with no known end, and its tree's size.
+        rrt = c.algorithm == "rrt"
         bar = tqdm(
-            total=c.depth_limit,
+            total=None if rrt else c.depth_limit,
             desc=f"{c.pattern} seed {c.seed}",
-            unit="depth",
+            unit="iteration" if rrt else "depth",
             disable=not progress,
             file=sys.stderr,
             leave=False,
         )
         bars.append(bar)
 
-        def tick(depth, st):
-            bar.update(depth - bar.n)
+        def tick(step, st):
+            bar.update(step - bar.n)
+            size = st.get("tree_nodes", 0) if rrt else (st.get("leaves_per_depth") or [0])[-1]
             bar.set_postfix(
-                best=f"{st['best_metric_cost']:.3f}",
-                leaves=st["leaves_per_depth"][-1] if st["leaves_per_depth"] else 0,
-                rejT=st["rejected_torque"],
-                rejJ=st["rejected_joint_limit"],
+                best=f"{st.get('best_metric_cost', float('nan')):.3f}",
+                **{"nodes" if rrt else "leaves": size},
+                rejT=st.get("rejected_torque", 0),
+                rejJ=st.get("rejected_joint_limit", 0),
             )
 
         return tick
