@@ -170,6 +170,10 @@ def test_cli_reports_bad_input_without_a_traceback_or_a_folder(tmp_path, capsys)
             "while parsing a flow sequence",
         ),
         (["swingup", "AAAAA", "--out", str(tmp_path / "afile")], "not a folder"),
+        (
+            ["swingup", "AAAAA", "--polish-time-weight", "2", "--out", str(tmp_path / "f")],
+            "only means something with --polish",
+        ),
         (["run", str(ACROBOT), "--out", str(tmp_path / "afile")], "not a folder"),
         (["run", str(uses_pc), "--out", str(tmp_path / "e")], "goal_angle_tol"),
     ]

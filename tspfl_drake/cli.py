@@ -218,9 +218,10 @@ def main(argv=None) -> int:
     sw.add_argument(
         "--polish-time-weight",
         type=float,
-        default=1.0,
+        default=None,
         metavar="W",
-        help="with --polish: the cost is the effort (integral of u^2) + W x the duration",
+        help="with --polish: the cost is the effort (integral of u^2) + W x the duration "
+        "(default 1)",
     )
     sw.add_argument("--no-progress", action="store_true")
     rn = sub.add_parser("run", help="run a scenario file (diagrams/*.yaml)")
@@ -278,6 +279,9 @@ def main(argv=None) -> int:
             rep = swingup_job.swingup("PAAAA", out="out/swingup_PAAAA")
             return 0 if rep["success"] and rep["resim"]["passed"] else 1
         if args.command == "swingup":
+            weight = args.polish_time_weight
+            if weight is not None and not args.polish:
+                raise ValueError("--polish-time-weight only means something with --polish")
             rep = swingup_job.swingup(
                 args.pattern,
                 out=args.out,
@@ -290,7 +294,7 @@ def main(argv=None) -> int:
                 model=args.model,
                 start=args.start,
                 polish=args.polish,
-                polish_options={"time_weight": args.polish_time_weight},
+                polish_options={"time_weight": 1.0 if weight is None else weight},
                 progress=not args.no_progress,
             )
             return 0 if rep["success"] and rep["resim"]["passed"] else 1
