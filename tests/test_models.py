@@ -189,7 +189,12 @@ def test_package_url_loads_in_a_scene_graph_diagram():
 
 
 def test_plain_non_editable_install_ships_the_models(tmp_path):
-    """`pip install .` (not editable) puts the URDFs inside the package: load them from there."""
+    """`pip install .` (not editable) puts the URDFs inside the package: load them from there.
+
+    Built with this environment's setuptools (no isolated build environment to fill) and without
+    the install's kernel compile, which tests/test_install_compile.py covers: only the files
+    the wheel ships matter here."""
+    import os
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1]
@@ -202,12 +207,14 @@ def test_plain_non_editable_install_ships_the_models(tmp_path):
             "install",
             "--quiet",
             "--no-deps",
+            "--no-build-isolation",
             "--target",
             str(target),
             str(root),
         ],
         capture_output=True,
         text=True,
+        env={**os.environ, "TSPFL_NO_INSTALL_COMPILE": "1"},
     )
     assert build.returncode == 0, build.stderr[-2000:]
     code = (
