@@ -214,6 +214,8 @@ def test_catch_uses_the_polish_when_it_verifies(paaaa, polished):
     np.testing.assert_allclose(kw["reference"].x[-1], polished.x.value(polished.plan.t[-1]).ravel())
 
 
+@pytest.mark.slow  # a bridge (SNOPT), a TVLQR design and a 3 s hold: ~26 s on 2 cores; the
+# bridge itself stays in the default run (tests/test_bridge.py)
 def test_catch_falls_back_to_the_bridge_when_the_polish_fails_and_holds(paaaa):
     """catch_plan: a polish that fails (SNOPT's iteration limit) hands over to the bridge of the
     plan's tail; the bridged plan tracked by its TVLQR, then the upright LQR, holds upright."""
