@@ -42,10 +42,9 @@ import json
 from tspfl_drake.dynamics import warmup
 warmup.TIMEOUT_S = {_HELPER_TIMEOUT_S}
 r = warmup.compile_kernels()
-print(json.dumps(dict(compiled=r.compiled, seconds=r.seconds, error=r.error)))
+missing = [k for k in warmup.SWINGUP_KERNELS if not warmup._in_cache(k)]
+print(json.dumps(dict(compiled=r.compiled, seconds=r.seconds, error=r.error, missing=missing)))
 """
-#: What a compile leaves in the cache for each swing-up kernel (the row workers' indexes).
-_INDEXES = ("rows._pfl_rows-*.nbi", "rows._integrate_rows-*.nbi", "rows._com_state_rows-*.nbi")
 
 
 def _stub_packages(warmup: Path) -> str:
@@ -84,7 +83,7 @@ def compile_kernels_into(root: Path, env: dict | None = None) -> str:
     its sources (``root/tspfl_drake/dynamics/__pycache__``; ``env``: the environment, default
     this process's, without ``NUMBA_CACHE_DIR``); returns a line saying what happened (never
     raises)."""
-    env = {k: v for k, v in (os.environ if env is None else env).items()}
+    env = dict(os.environ if env is None else env)
     env.pop("NUMBA_CACHE_DIR", None)
     try:
         done = _run(_stub_packages(root / _WARMUP) + _COMPILE, root, env)
@@ -95,9 +94,9 @@ def compile_kernels_into(root: Path, env: dict | None = None) -> str:
             return f"not compiled ({_last_line(report['error'])}); the first run compiles"
     except Exception as e:  # noqa: BLE001 -- whatever it is, the install goes on
         return f"not compiled ({type(e).__name__}: {e}); the first run compiles"
-    missing = [p for p in _INDEXES if not list((root / _PYCACHE).glob(p))]
-    if missing:
-        return f"not compiled (no {', '.join(missing)} beside the sources); the first run compiles"
+    if report["missing"]:  # numba's own index lookup, in the cache beside the sources
+        where = "not in the cache beside the sources"
+        return f"not compiled ({', '.join(report['missing'])}: {where}); the first run compiles"
     if not report["compiled"]:
         return "already in numba's cache"
     return f"compiled {', '.join(report['compiled'])} in {report['seconds']:.1f} s"

@@ -52,9 +52,9 @@ def install_compile(source: Path, tmp: Path) -> tuple[float, float]:
     """The install step of ``source``'s setup.py on a copy of its package (a wheel's build
     directory, nothing cached), then ``tspfl`` from that copy: wall seconds of both; NaN for a
     checkout without the step."""
-    spec = importlib.util.spec_from_file_location("setup_under_test", source / "setup.py")
-    if spec is None or not (source / "setup.py").is_file():
+    if not (source / "setup.py").is_file():
         return math.nan, math.nan
+    spec = importlib.util.spec_from_file_location("setup_under_test", source / "setup.py")
     setup = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(setup)
     if not hasattr(setup, "compile_kernels_into"):

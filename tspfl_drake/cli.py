@@ -294,7 +294,7 @@ def main(argv=None) -> int:
                 model=args.model,
                 start=args.start,
                 polish=args.polish,
-                polish_options={"time_weight": 1.0 if weight is None else weight},
+                polish_options={} if weight is None else {"time_weight": weight},
                 progress=not args.no_progress,
             )
             return 0 if rep["success"] and rep["resim"]["passed"] else 1

@@ -326,12 +326,15 @@ def _search(plant, cfg, restarts, progress, stream, **parallel):
 
         def tick(step, st):
             bar.update(step - bar.n)
-            size = st.get("tree_nodes", 0) if rrt else (st.get("leaves_per_depth") or [0])[-1]
+            if rrt:
+                size = dict(nodes=st["tree_nodes"])
+            else:
+                size = dict(leaves=st["leaves_per_depth"][-1] if st["leaves_per_depth"] else 0)
             bar.set_postfix(
-                best=f"{st.get('best_metric_cost', float('nan')):.3f}",
-                **{"nodes" if rrt else "leaves": size},
-                rejT=st.get("rejected_torque", 0),
-                rejJ=st.get("rejected_joint_limit", 0),
+                best=f"{st['best_metric_cost']:.3f}",
+                **size,
+                rejT=st["rejected_torque"],
+                rejJ=st["rejected_joint_limit"],
             )
 
         return tick
