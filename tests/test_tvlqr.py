@@ -1,5 +1,5 @@
 """The time-varying LQR along a plan (tspfl_drake.control.tvlqr): bad input, the final-cost
-floor that lets passive chains design, and tracking through model error."""
+floor that lets passive chains design, the Riccati integrators, and tracking through model error."""
 
 import numpy as np
 import pytest
@@ -7,7 +7,7 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from tspfl_drake import robots
 from tspfl_drake.control import TvlqrController, balance, design_tvlqr, plan_tvlqr
-from tspfl_drake.control.tvlqr import QF_EIGENVALUE_FLOOR, _floored
+from tspfl_drake.control.tvlqr import QF_EIGENVALUE_FLOOR, RICCATI_SCHEMES, _floored
 from tspfl_drake.errors import NoActuatorsError, NonFiniteStateError
 from tspfl_drake.execution import evaluate
 from tspfl_drake.planning import plan_reference
@@ -23,6 +23,11 @@ def test_tvlqr_bad_input(saved_plan):
         plan_tvlqr(plant, ref, final_cost="nope")
     with pytest.raises(NoActuatorsError):
         plan_tvlqr(robots.make_pendulum_plant("PP"), ref)
+    # Drake's implicit integrators abort the process in this design (measured on the PAPAA
+    # bridge), the fixed-step ones ignore the accuracy: refused before Drake runs.
+    for scheme in ("radau3", "implicit_euler", "runge_kutta2", "rk5"):
+        with pytest.raises(ValueError, match="riccati_scheme must be one of runge_kutta5"):
+            plan_tvlqr(plant, ref, riccati_scheme=scheme)
     ctrl = TvlqrController(plan_tvlqr(plant, ref, final_cost="running"))
     ctx = ctrl.CreateDefaultContext()
     x = np.zeros(10)
@@ -30,6 +35,28 @@ def test_tvlqr_bad_input(saved_plan):
     ctrl.get_input_port().FixValue(ctx, x)
     with pytest.raises(NonFiniteStateError, match="indices \\[3\\]"):
         ctrl.get_output_port().Eval(ctx)
+
+
+def test_rk5_riccati_gains_are_rk3_gains(saved_plan):
+    """The default Riccati integrator (RK5, fewer steps and so fewer dense-output pieces for
+    Drake to multiply) gives the gains RK3 gives, to a fraction of a percent, along the PAPAA
+    plan's first second (benchmarks/bench_tvlqr.py measures the whole of such designs)."""
+    plan = saved_plan("swingup_PAPAA_tvlqr")
+    plant = robots.make_pendulum_plant(plan.pendulum_spec())
+    ref = plan_reference(plant, plan)
+    x0, u0 = ref.state_trajectory(plant), ref.u_trajectory()
+    cut = x0.get_segment_index(1.0)
+    x0, u0 = x0.slice(0, cut + 1), u0.slice(0, u0.get_segment_index(x0.end_time()) + 1)
+    designs = {s: design_tvlqr(plant, x0, u0, riccati_scheme=s) for s in RICCATI_SCHEMES}
+    rk3, rk5 = designs["runge_kutta3"], designs["runge_kutta5"]
+    assert rk5.tf == rk3.tf and rk5.tf >= 1.0
+    t = np.linspace(rk3.t0, rk3.tf, 200)
+    K3 = np.array([rk3.gain(float(ti)) for ti in t])
+    for scheme, d in designs.items():
+        K = np.array([d.gain(float(ti)) for ti in t])
+        assert np.max(np.abs(K - K3)) <= 0.01 * np.max(np.abs(K3)), scheme
+    # Fewer steps: fewer pieces in the dense output (the design's cost).
+    assert rk5.result.S.get_number_of_segments() < rk3.result.S.get_number_of_segments()
 
 
 def test_tvlqr_final_cost_floor_lets_papap_design():

@@ -106,6 +106,17 @@ def _floored(S: np.ndarray) -> np.ndarray:
     return 0.5 * (out + out.T)
 
 
+#: Drake integrators :func:`design_tvlqr` may integrate the Riccati equation with: the explicit,
+#: error-controlled ones. Drake 1.51's implicit integrators (implicit_euler, radau1, radau3,
+#: velocity_implicit_euler) abort the process in the design's dense output
+#: (``PiecewisePolynomial::RemoveFinalSegment(): condition '!empty()' failed``, measured on the
+#: PAPAA bridge), and the fixed-step ones ignore the accuracy. The first is the default:
+#: Drake's square-root design spends most of its time multiplying the dense output's polynomial
+#: pieces (S = P Pᵀ), so its cost grows with the number of steps, and RK5 takes the fewest
+#: (0.21-0.92 of RK3's wall time on the designs of ``benchmarks/bench_tvlqr.py``, the gains within
+#: 0.3 % of RK3's; docs/results.md, ``bench_tvlqr/design``).
+RICCATI_SCHEMES = ("runge_kutta5", "runge_kutta3", "bogacki_shampine3")
+
 #: Relative margin inside the effort limits for the ends of sloped torque pieces that reach
 #: them (see :func:`_within_effort_limits`): a few ulps, so that interpolating between the ends
 #: cannot round past the limit.
@@ -263,6 +274,7 @@ def design_tvlqr(
     r_weight: float = 1.0,
     final_cost: str = "upright",
     riccati_accuracy: float = 1e-2,
+    riccati_scheme: str = RICCATI_SCHEMES[0],
 ) -> PlanTvlqr:
     """Time-varying LQR along the nominal ``x0(t)``, ``u0(t)`` (Drake's Riccati integration in
     its square-root form, which stays finite on the long, nearly uncontrollable stretches of
@@ -274,22 +286,31 @@ def design_tvlqr(
         R = r_weight I.
       final_cost: ``"upright"`` (Qf = the upright LQR's S with the same weights) or
         ``"running"`` (Qf = Q).
-      riccati_accuracy: target accuracy of Drake's error-controlled RK3 on the Riccati
+      riccati_accuracy: target accuracy of Drake's error-controlled integrator on the Riccati
         equation. Looser than Drake's default (1e-4): the Riccati integration is the cost of
         the design and grows as the accuracy tightens, while the gains only have to stabilize
         the motion, not be exact; the catches of the tests and benchmarks use this default.
+      riccati_scheme: that integrator, one of :data:`RICCATI_SCHEMES` (the default, RK5, is
+        the fastest measured; see there).
     Returns:
       the design; its ``result.u0`` is ``u0`` moved onto the model's effort limits where it
       leaves them (the plant clamps it there anyway; :func:`_within_effort_limits`), else
       ``u0`` itself.
     Raises:
-      ValueError: for non-positive weights or accuracy, or an unknown ``final_cost``;
+      ValueError: for non-positive weights or accuracy, an unknown ``final_cost``, or a
+        ``riccati_scheme`` not in :data:`RICCATI_SCHEMES`;
       NoActuatorsError: if the model has no actuators;
       TvlqrDesignError: for a nominal with NaN or inf, or a u0 piece of degree two or more
         beyond the effort limits (raised before Drake runs; Drake would crash the process).
     """
     if not (riccati_accuracy > 0 and math.isfinite(riccati_accuracy)):
         raise ValueError(f"riccati_accuracy must be positive, got {riccati_accuracy!r}")
+    if riccati_scheme not in RICCATI_SCHEMES:
+        raise ValueError(
+            f"riccati_scheme must be one of {', '.join(RICCATI_SCHEMES)} (Drake's explicit "
+            f"error-controlled integrators; its implicit ones abort the process in this "
+            f"design), got {riccati_scheme!r}"
+        )
     Q, R, Qf = _weights(model, q_weight, v_weight, r_weight, final_cost)
     if (x0.rows(), u0.rows()) != (model.num_multibody_states(), model.num_actuators()):
         raise ValueError(
@@ -304,7 +325,7 @@ def design_tvlqr(
     options.Qf = Qf
     options.use_square_root_method = True
     options.simulator_config = SimulatorConfig(
-        integration_scheme="runge_kutta3", accuracy=riccati_accuracy, max_step_size=0.1
+        integration_scheme=riccati_scheme, accuracy=riccati_accuracy, max_step_size=0.1
     )
     options.input_port_index = model.get_actuation_input_port().get_index()
     t0, tf = float(x0.start_time()), float(x0.end_time())
