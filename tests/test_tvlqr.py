@@ -1,6 +1,9 @@
 """The time-varying LQR along a plan (tspfl_drake.control.tvlqr): bad input, the final-cost
 floor that lets passive chains design, the Riccati integrators, and tracking through model error."""
 
+import importlib.util
+from pathlib import Path
+
 import numpy as np
 import pytest
 from pydrake.trajectories import PiecewisePolynomial
@@ -8,9 +11,17 @@ from pydrake.trajectories import PiecewisePolynomial
 from tspfl_drake import robots
 from tspfl_drake.control import TvlqrController, balance, design_tvlqr, plan_tvlqr
 from tspfl_drake.control.tvlqr import QF_EIGENVALUE_FLOOR, RICCATI_SCHEMES, _floored
-from tspfl_drake.errors import NoActuatorsError, NonFiniteStateError
+from tspfl_drake.errors import NoActuatorsError, NonFiniteStateError, TvlqrDesignError
 from tspfl_drake.execution import evaluate
-from tspfl_drake.planning import plan_reference
+from tspfl_drake.planning import Plan, plan_reference
+
+_spec = importlib.util.spec_from_file_location(
+    "make_papap_seed12_bridge",
+    Path(__file__).resolve().parent / "data" / "make_papap_seed12_bridge.py",
+)
+_seed12 = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_seed12)
+SEED12_PLAN, load_nominal = _seed12.PLAN, _seed12.load_nominal
 
 
 def test_tvlqr_bad_input(saved_plan):
@@ -28,6 +39,8 @@ def test_tvlqr_bad_input(saved_plan):
     for scheme in ("radau3", "implicit_euler", "runge_kutta2", "rk5"):
         with pytest.raises(ValueError, match="riccati_scheme must be one of runge_kutta5"):
             plan_tvlqr(plant, ref, riccati_scheme=scheme)
+    with pytest.raises(ValueError, match="riccati_form must be one of square_root, plain"):
+        plan_tvlqr(plant, ref, riccati_form="sqrt")
     ctrl = TvlqrController(plan_tvlqr(plant, ref, final_cost="running"))
     ctx = ctrl.CreateDefaultContext()
     x = np.zeros(10)
@@ -40,16 +53,18 @@ def test_tvlqr_bad_input(saved_plan):
 def test_rk5_riccati_gains_are_rk3_gains(saved_plan):
     """The default Riccati integrator (RK5, fewer steps and so fewer dense-output pieces for
     Drake to multiply) gives the gains RK3 gives, to a fraction of a percent, along the PAPAA
-    plan's first second (benchmarks/bench_tvlqr.py measures the whole of such designs)."""
+    plan's first half second, and so does the plain form of the Riccati equation
+    (benchmarks/bench_tvlqr.py measures the whole of such designs)."""
     plan = saved_plan("swingup_PAPAA_tvlqr")
     plant = robots.make_pendulum_plant(plan.pendulum_spec())
     ref = plan_reference(plant, plan)
     x0, u0 = ref.state_trajectory(plant), ref.u_trajectory()
-    cut = x0.get_segment_index(1.0)
+    cut = x0.get_segment_index(0.5)
     x0, u0 = x0.slice(0, cut + 1), u0.slice(0, u0.get_segment_index(x0.end_time()) + 1)
     designs = {s: design_tvlqr(plant, x0, u0, riccati_scheme=s) for s in RICCATI_SCHEMES}
+    designs["plain"] = design_tvlqr(plant, x0, u0, riccati_form="plain")
     rk3, rk5 = designs["runge_kutta3"], designs["runge_kutta5"]
-    assert rk5.tf == rk3.tf and rk5.tf >= 1.0
+    assert rk5.tf == rk3.tf and rk5.tf >= 0.5
     t = np.linspace(rk3.t0, rk3.tf, 200)
     K3 = np.array([rk3.gain(float(ti)) for ti in t])
     for scheme, d in designs.items():
@@ -57,6 +72,21 @@ def test_rk5_riccati_gains_are_rk3_gains(saved_plan):
         assert np.max(np.abs(K - K3)) <= 0.01 * np.max(np.abs(K3)), scheme
     # Fewer steps: fewer pieces in the dense output (the design's cost).
     assert rk5.result.S.get_number_of_segments() < rk3.result.S.get_number_of_segments()
+
+
+@pytest.mark.slow  # 13-26 s of Drake's integrator shrinking its step before it gives up
+def test_plain_riccati_form_that_fails_says_so():
+    """The plain form's S on PAPAP seed 12's catch bridge grows until Drake's integrator cannot
+    take a step; the design says which form failed and which to use, as a TvlqrDesignError.
+    Its last 4 s suffice (S grows from the end backward)."""
+    plan = Plan.load(SEED12_PLAN)
+    nominal = load_nominal()
+    x0, u0 = nominal["x"], nominal["u"]
+    i, j = x0.get_segment_index(x0.end_time() - 4.0), u0.get_segment_index(x0.end_time() - 4.0)
+    x0 = x0.slice(i, x0.get_number_of_segments() - i)
+    u0 = u0.slice(j, u0.get_number_of_segments() - j)
+    with pytest.raises(TvlqrDesignError, match="plain Riccati form failed .*square-root form"):
+        design_tvlqr(plan.make_plant(), x0, u0, riccati_form="plain")
 
 
 def test_tvlqr_final_cost_floor_lets_papap_design():

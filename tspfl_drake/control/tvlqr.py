@@ -113,9 +113,17 @@ def _floored(S: np.ndarray) -> np.ndarray:
 #: PAPAA bridge), and the fixed-step ones ignore the accuracy. The first is the default:
 #: Drake's square-root design spends most of its time multiplying the dense output's polynomial
 #: pieces (S = P Pᵀ), so its cost grows with the number of steps, and RK5 takes the fewest
-#: (0.21-0.92 of RK3's wall time on the designs of ``benchmarks/bench_tvlqr.py``, the gains within
+#: (0.28-0.90 of RK3's wall time on the designs of ``benchmarks/bench_tvlqr.py``, the gains within
 #: 0.3 % of RK3's; docs/results.md, ``bench_tvlqr/design``).
 RICCATI_SCHEMES = ("runge_kutta5", "runge_kutta3", "bogacki_shampine3")
+
+#: Forms of the Riccati equation :func:`design_tvlqr` integrates. ``"square_root"`` (the
+#: default) integrates a factor P of S = P Pᵀ: it stays finite on the long, nearly
+#: uncontrollable stretches of passive-joint motions, where the plain form's S grows until the
+#: integrator's step collapses (PAPAP seed 12's 12.6 s bridge, after 26.5 s of work). ``"plain"``
+#: integrates S itself and needs no product of the dense output afterwards: 0.31-0.79 of the
+#: square-root form's time on the other four designs of ``benchmarks/bench_tvlqr.py``.
+RICCATI_FORMS = ("square_root", "plain")
 
 #: Relative margin inside the effort limits for the ends of sloped torque pieces that reach
 #: them (see :func:`_within_effort_limits`): a few ulps, so that interpolating between the ends
@@ -275,10 +283,11 @@ def design_tvlqr(
     final_cost: str = "upright",
     riccati_accuracy: float = 1e-2,
     riccati_scheme: str = RICCATI_SCHEMES[0],
+    riccati_form: str = RICCATI_FORMS[0],
 ) -> PlanTvlqr:
-    """Time-varying LQR along the nominal ``x0(t)``, ``u0(t)`` (Drake's Riccati integration in
-    its square-root form, which stays finite on the long, nearly uncontrollable stretches of
-    passive-joint motions where the plain form's step size collapses).
+    """Time-varying LQR along the nominal ``x0(t)``, ``u0(t)`` (Drake's Riccati integration, by
+    default in its square-root form, which stays finite on the long, nearly uncontrollable
+    stretches of passive-joint motions where the plain form's step size collapses).
 
     Args:
       model: the controller's (continuous, finalized) plant.
@@ -292,16 +301,21 @@ def design_tvlqr(
         the motion, not be exact; the catches of the tests and benchmarks use this default.
       riccati_scheme: that integrator, one of :data:`RICCATI_SCHEMES` (the default, RK5, is
         the fastest measured; see there).
+      riccati_form: ``"square_root"`` or ``"plain"`` (:data:`RICCATI_FORMS`: the plain form is
+        about twice as fast where it works, and raises TvlqrDesignError where it does not).
     Returns:
       the design; its ``result.u0`` is ``u0`` moved onto the model's effort limits where it
       leaves them (the plant clamps it there anyway; :func:`_within_effort_limits`), else
       ``u0`` itself.
     Raises:
       ValueError: for non-positive weights or accuracy, an unknown ``final_cost``, or a
-        ``riccati_scheme`` not in :data:`RICCATI_SCHEMES`;
+        ``riccati_scheme`` or ``riccati_form`` not among :data:`RICCATI_SCHEMES` and
+        :data:`RICCATI_FORMS`;
       NoActuatorsError: if the model has no actuators;
       TvlqrDesignError: for a nominal with NaN or inf, or a u0 piece of degree two or more
-        beyond the effort limits (raised before Drake runs; Drake would crash the process).
+        beyond the effort limits (raised before Drake runs; Drake would crash the process);
+        and when the plain form's integration fails (its step size collapses: use the
+        square-root form).
     """
     if not (riccati_accuracy > 0 and math.isfinite(riccati_accuracy)):
         raise ValueError(f"riccati_accuracy must be positive, got {riccati_accuracy!r}")
@@ -310,6 +324,10 @@ def design_tvlqr(
             f"riccati_scheme must be one of {', '.join(RICCATI_SCHEMES)} (Drake's explicit "
             f"error-controlled integrators; its implicit ones abort the process in this "
             f"design), got {riccati_scheme!r}"
+        )
+    if riccati_form not in RICCATI_FORMS:
+        raise ValueError(
+            f"riccati_form must be one of {', '.join(RICCATI_FORMS)}, got {riccati_form!r}"
         )
     Q, R, Qf = _weights(model, q_weight, v_weight, r_weight, final_cost)
     if (x0.rows(), u0.rows()) != (model.num_multibody_states(), model.num_actuators()):
@@ -323,16 +341,25 @@ def design_tvlqr(
     options.x0 = x0
     options.u0 = u0
     options.Qf = Qf
-    options.use_square_root_method = True
+    options.use_square_root_method = riccati_form == "square_root"
     options.simulator_config = SimulatorConfig(
         integration_scheme=riccati_scheme, accuracy=riccati_accuracy, max_step_size=0.1
     )
     options.input_port_index = model.get_actuation_input_port().get_index()
     t0, tf = float(x0.start_time()), float(x0.end_time())
     start = time.perf_counter()
-    result = FiniteHorizonLinearQuadraticRegulator(
-        model, model.CreateDefaultContext(), t0, tf, Q, R, options
-    )
+    try:
+        result = FiniteHorizonLinearQuadraticRegulator(
+            model, model.CreateDefaultContext(), t0, tf, Q, R, options
+        )
+    except RuntimeError as e:
+        if riccati_form != "plain":
+            raise
+        raise TvlqrDesignError(
+            f"the plain Riccati form failed after {time.perf_counter() - start:.1f} s on "
+            f"[{t0:g}, {tf:g}] s ({str(e).splitlines()[0][:160]}); the square-root form "
+            f"(riccati_form='square_root', the default) stays finite where S grows this fast"
+        ) from e
     wall = time.perf_counter() - start
     return PlanTvlqr(result, Q, R, Qf, t0, tf, wall, angles=revolute_positions(model))
 
