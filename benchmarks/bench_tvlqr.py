@@ -13,7 +13,7 @@ relative to RK3's largest gain, over 400 instants. Then the same with the plain 
 (S itself integrated, no product of pieces afterwards; ``--no-plain`` skips it), which fails
 where S grows too fast (its row says after how long).
 
-    python benchmarks/bench_tvlqr.py                          # all nominals, ~5 min on 2 cores
+    python benchmarks/bench_tvlqr.py                          # all nominals, 10-15 min
     python benchmarks/bench_tvlqr.py --cases papaa_bridge paaaa_polish --no-results
 
 The nominals are the repository's saved plans (tests/data): the PAPAA plan's catch bridge
@@ -85,62 +85,88 @@ CASES = {
 }
 
 
-def run_case(name: str, schemes: list[str], plain: bool) -> list[dict]:
+def run_case(name: str, schemes: list[str], plain: bool, repeats: int = 1) -> list[dict]:
     """Designs along one nominal with the baseline, each of ``schemes`` and, if ``plain``, the
-    default integrator on the plain Riccati form; prints and returns one row per design."""
+    default integrator on the plain Riccati form, ``repeats`` rounds (each round in another
+    order: the host's speed drifts); prints and returns one row per design, its wall time the
+    median over the rounds."""
     model, x0, u0 = CASES[name][1]()
     variants = [(BASELINE, "square_root")] + [(s, "square_root") for s in schemes if s != BASELINE]
     if plain:
         variants.append((RICCATI_SCHEMES[0], "plain"))
-    rows, K0, wall0 = [], None, None
+    walls = {v: [] for v in variants}
+    outcome = {}
+    for r in range(repeats):
+        k = r % len(variants)
+        for scheme, form in variants[k:] + variants[:k]:
+            start = time.perf_counter()
+            try:
+                design = design_tvlqr(model, x0, u0, riccati_scheme=scheme, riccati_form=form)
+            except (TvlqrDesignError, RuntimeError) as e:  # RuntimeError: Drake's own, unwrapped
+                design = f"{type(e).__name__}: {e}"
+            walls[(scheme, form)].append(time.perf_counter() - start)
+            outcome.setdefault((scheme, form), design)
+    K = {}
+    for v, design in outcome.items():
+        if not isinstance(design, str):
+            t = np.linspace(design.t0, design.tf, 400)
+            K[v] = np.array([design.result.K.value(float(ti)) for ti in t])
+    base = (BASELINE, "square_root")
+    wall0 = float(np.median(walls[base])) if base in K else None
+    rows = []
     for scheme, form in variants:
-        start = time.perf_counter()
-        try:
-            design = design_tvlqr(model, x0, u0, riccati_scheme=scheme, riccati_form=form)
-        except TvlqrDesignError as e:
-            design, error = None, str(e)
-        wall = time.perf_counter() - start
+        design = outcome[(scheme, form)]
+        wall = float(np.median(walls[(scheme, form)]))
+        failed = isinstance(design, str)
         row = dict(
             case=name,
             scheme=scheme,
             form=form,
             wall_s=wall,
-            ratio=wall / wall0 if wall0 else 1.0,
+            walls=walls[(scheme, form)],
+            ratio=None if wall0 is None else wall / wall0,
             nominal_pieces=int(x0.get_number_of_segments()),
             duration_s=float(x0.end_time() - x0.start_time()),
+            failed=failed,
+            error=design if failed else "",
+            pieces=None if failed else int(design.result.S.get_number_of_segments()),
+            gain_difference=None,
         )
-        if design is None:
-            row.update(pieces=None, gain_difference=None, failed=error)
-            print(f"{name:20s} {scheme:18s} {form:11s} failed after {wall:.2f} s: {error}")
-            rows.append(row)
-            continue
-        t = np.linspace(design.t0, design.tf, 400)
-        K = np.array([design.result.K.value(float(ti)) for ti in t])
-        if K0 is None:
-            K0, wall0 = K, wall
-        row.update(
-            pieces=int(design.result.S.get_number_of_segments()),
-            gain_difference=float(np.max(np.abs(K - K0)) / np.max(np.abs(K0))),
-            failed="",
-        )
+        if not failed and base in K:
+            K0 = K[base]
+            row["gain_difference"] = float(
+                np.max(np.abs(K[(scheme, form)] - K0)) / np.max(np.abs(K0))
+            )
         rows.append(row)
+        spread = " ".join(f"{w:.2f}" for w in row["walls"])
+        if failed:
+            print(f"{name:20s} {scheme:18s} {form:11s} failed after {spread} s: {design}")
+            continue
         print(
-            f"{name:20s} {scheme:18s} {form:11s} {wall:7.2f} s  x{row['ratio']:.2f} of "
-            f"{BASELINE}  {row['pieces']:5d} pieces (nominal {row['nominal_pieces']}, "
-            f"{row['duration_s']:.2f} s)  gains within {row['gain_difference']:.2g}",
+            f"{name:20s} {scheme:18s} {form:11s} {wall:7.2f} s ({spread})  "
+            f"x{_fmt(row['ratio'], '.2f')} of {BASELINE}  {row['pieces']:5d} pieces (nominal "
+            f"{row['nominal_pieces']}, {row['duration_s']:.2f} s)  gains within "
+            f"{_fmt(row['gain_difference'], '.2g')}",
             flush=True,
         )
     return rows
 
 
-def markdown(rows: list[dict]) -> str:
+def _fmt(value, spec: str) -> str:
+    """``value`` formatted, or "-" for None (no baseline to compare with)."""
+    return "-" if value is None else format(value, spec)
+
+
+def markdown(rows: list[dict], repeats: int = 1) -> str:
     return "\n".join(
         [
             f"`design_tvlqr` along each nominal with each Riccati integrator on the square-root "
             f"form, and the default integrator on the plain form (accuracy 1e-2, max step "
-            f"0.1 s), one process; ratio = wall time / {BASELINE}'s on the same nominal "
+            f"0.1 s), one process, {repeats} round(s) per nominal in rotating order, wall s = "
+            f"their median; ratio = wall time / {BASELINE}'s on the same nominal "
             f"(square-root form); gains = max |K - K_{BASELINE}| / max |K_{BASELINE}| over 400 "
-            f"instants; a failed design's wall time is the time to its failure.",
+            f"instants ('-' where the baseline failed); a failed design's wall time is the "
+            f"time to its failure.",
             "",
             results.table(
                 (
@@ -162,9 +188,9 @@ def markdown(rows: list[dict]) -> str:
                         r["scheme"] + (" (default)" if r["scheme"] == RICCATI_SCHEMES[0] else ""),
                         r["form"] + (" (default)" if r["form"] == RICCATI_FORMS[0] else ""),
                         f"{r['wall_s']:.2f}" + (" (failed)" if r["failed"] else ""),
-                        f"{r['ratio']:.2f}",
-                        "-" if r["failed"] else r["pieces"],
-                        "-" if r["failed"] else f"{r['gain_difference']:.1e}",
+                        _fmt(r["ratio"], ".2f"),
+                        _fmt(r["pieces"], "d"),
+                        _fmt(r["gain_difference"], ".1e"),
                     )
                     for r in rows
                 ],
@@ -180,12 +206,26 @@ def main(argv=None):
         "--schemes", nargs="+", default=list(RICCATI_SCHEMES), choices=list(RICCATI_SCHEMES)
     )
     ap.add_argument("--no-plain", action="store_true", help="skip the plain Riccati form's design")
+    ap.add_argument(
+        "--repeats", type=int, default=1, help="rounds per nominal; wall time = their median"
+    )
+    ap.add_argument("--tag", default="", help="write the section bench_tvlqr/design/TAG")
     results.add_arguments(ap)
     args = ap.parse_args(argv)
+    if args.repeats < 1:
+        ap.error("--repeats must be at least 1")
     page = results.page_from_args(ap, args)
-    rows = [row for case in args.cases for row in run_case(case, args.schemes, not args.no_plain)]
+    rows = [
+        row
+        for case in args.cases
+        for row in run_case(case, args.schemes, not args.no_plain, args.repeats)
+    ]
     results.write_section(
-        page, "bench_tvlqr/design", "TVLQR design time per Riccati integrator", markdown(rows)
+        page,
+        "bench_tvlqr/design" + (f"/{args.tag}" if args.tag else ""),
+        "TVLQR design time per Riccati integrator and form"
+        + (f" ({args.tag})" if args.tag else ""),
+        markdown(rows, args.repeats),
     )
 
 

@@ -10,7 +10,7 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from tspfl_drake import robots
 from tspfl_drake.control import TvlqrController, balance, design_tvlqr, plan_tvlqr
-from tspfl_drake.control.tvlqr import QF_EIGENVALUE_FLOOR, RICCATI_SCHEMES, _floored
+from tspfl_drake.control.tvlqr import QF_EIGENVALUE_FLOOR, _floored
 from tspfl_drake.errors import NoActuatorsError, NonFiniteStateError, TvlqrDesignError
 from tspfl_drake.execution import evaluate
 from tspfl_drake.planning import Plan, plan_reference
@@ -52,29 +52,30 @@ def test_tvlqr_bad_input(saved_plan):
 
 def test_rk5_riccati_gains_are_rk3_gains(saved_plan):
     """The default Riccati integrator (RK5, fewer steps and so fewer dense-output pieces for
-    Drake to multiply) gives the gains RK3 gives, to a fraction of a percent, along the PAPAA
-    plan's first half second, and so does the plain form of the Riccati equation
-    (benchmarks/bench_tvlqr.py measures the whole of such designs)."""
+    Drake to multiply) gives the gains RK3 gives, to within 1 % of the largest gain, along the
+    PAPAA plan's first half second, and so does the plain form of the Riccati equation
+    (benchmarks/bench_tvlqr.py measures whole designs, Bogacki-Shampine 3's too)."""
     plan = saved_plan("swingup_PAPAA_tvlqr")
     plant = robots.make_pendulum_plant(plan.pendulum_spec())
     ref = plan_reference(plant, plan)
     x0, u0 = ref.state_trajectory(plant), ref.u_trajectory()
-    cut = x0.get_segment_index(0.5)
-    x0, u0 = x0.slice(0, cut + 1), u0.slice(0, u0.get_segment_index(x0.end_time()) + 1)
-    designs = {s: design_tvlqr(plant, x0, u0, riccati_scheme=s) for s in RICCATI_SCHEMES}
-    designs["plain"] = design_tvlqr(plant, x0, u0, riccati_form="plain")
-    rk3, rk5 = designs["runge_kutta3"], designs["runge_kutta5"]
-    assert rk5.tf == rk3.tf and rk5.tf >= 0.5
+    x0 = x0.slice(0, x0.get_segment_index(0.5) + 1)
+    u0 = u0.slice(0, u0.get_segment_index(x0.end_time()) + 1)
+    assert u0.end_time() < 1.0  # both sliced
+    rk3 = design_tvlqr(plant, x0, u0, riccati_scheme="runge_kutta3")
+    rk5 = design_tvlqr(plant, x0, u0)  # the default
+    plain = design_tvlqr(plant, x0, u0, riccati_form="plain")
     t = np.linspace(rk3.t0, rk3.tf, 200)
     K3 = np.array([rk3.gain(float(ti)) for ti in t])
-    for scheme, d in designs.items():
+    for name, d in (("rk5", rk5), ("plain", plain)):
         K = np.array([d.gain(float(ti)) for ti in t])
-        assert np.max(np.abs(K - K3)) <= 0.01 * np.max(np.abs(K3)), scheme
+        assert np.all(np.isfinite(K)) and np.max(np.abs(K3)) > 1.0, name
+        assert np.max(np.abs(K - K3)) <= 0.01 * np.max(np.abs(K3)), name
     # Fewer steps: fewer pieces in the dense output (the design's cost).
     assert rk5.result.S.get_number_of_segments() < rk3.result.S.get_number_of_segments()
 
 
-@pytest.mark.slow  # 13-26 s of Drake's integrator shrinking its step before it gives up
+@pytest.mark.slow  # 25-30 s of Drake's integrator shrinking its step before it gives up
 def test_plain_riccati_form_that_fails_says_so():
     """The plain form's S on PAPAP seed 12's catch bridge grows until Drake's integrator cannot
     take a step; the design says which form failed and which to use, as a TvlqrDesignError.
@@ -85,7 +86,9 @@ def test_plain_riccati_form_that_fails_says_so():
     i, j = x0.get_segment_index(x0.end_time() - 4.0), u0.get_segment_index(x0.end_time() - 4.0)
     x0 = x0.slice(i, x0.get_number_of_segments() - i)
     u0 = u0.slice(j, u0.get_number_of_segments() - j)
-    with pytest.raises(TvlqrDesignError, match="plain Riccati form failed .*square-root form"):
+    with pytest.raises(
+        TvlqrDesignError, match="plain Riccati form failed .*step smaller than minimum.*square-root"
+    ):
         design_tvlqr(plan.make_plant(), x0, u0, riccati_form="plain")
 
 

@@ -112,17 +112,20 @@ def _floored(S: np.ndarray) -> np.ndarray:
 #: (``PiecewisePolynomial::RemoveFinalSegment(): condition '!empty()' failed``, measured on the
 #: PAPAA bridge), and the fixed-step ones ignore the accuracy. The first is the default:
 #: Drake's square-root design spends most of its time multiplying the dense output's polynomial
-#: pieces (S = P Pᵀ), so its cost grows with the number of steps, and RK5 takes the fewest
-#: (0.28-0.90 of RK3's wall time on the designs of ``benchmarks/bench_tvlqr.py``, the gains within
-#: 0.3 % of RK3's; docs/results.md, ``bench_tvlqr/design``).
+#: pieces (S = P Pᵀ), so its cost grows with the number of steps. RK5 is the fastest over the
+#: designs of ``benchmarks/bench_tvlqr.py`` taken together: 0.28-0.98 of RK3's wall time, the
+#: gains within 0.3 % of RK3's (docs/results.md, ``bench_tvlqr/design`` and ``.../repeats``).
+#: Bogacki-Shampine 3 matched or beat it on the three shorter nominals but took 0.99 and 0.63
+#: of RK3's time on the 10-link chain and PAPAP seed 12's bridge (RK5: 0.90 and 0.28).
 RICCATI_SCHEMES = ("runge_kutta5", "runge_kutta3", "bogacki_shampine3")
 
 #: Forms of the Riccati equation :func:`design_tvlqr` integrates. ``"square_root"`` (the
 #: default) integrates a factor P of S = P Pᵀ: it stays finite on the long, nearly
 #: uncontrollable stretches of passive-joint motions, where the plain form's S grows until the
-#: integrator's step collapses (PAPAP seed 12's 12.6 s bridge, after 26.5 s of work). ``"plain"``
-#: integrates S itself and needs no product of the dense output afterwards: 0.31-0.79 of the
-#: square-root form's time on the other four designs of ``benchmarks/bench_tvlqr.py``.
+#: integrator's step collapses (PAPAP seed 12's 12.6 s bridge, after 26.5 s of wall time).
+#: ``"plain"`` integrates S itself and needs no product of the dense output afterwards: 0.31-0.79
+#: of the square-root form's time on the other four designs of ``benchmarks/bench_tvlqr.py``.
+#: Not the default for that reason: where it fails it has spent tens of seconds first.
 RICCATI_FORMS = ("square_root", "plain")
 
 #: Relative margin inside the effort limits for the ends of sloped torque pieces that reach
@@ -301,8 +304,9 @@ def design_tvlqr(
         the motion, not be exact; the catches of the tests and benchmarks use this default.
       riccati_scheme: that integrator, one of :data:`RICCATI_SCHEMES` (the default, RK5, is
         the fastest measured; see there).
-      riccati_form: ``"square_root"`` or ``"plain"`` (:data:`RICCATI_FORMS`: the plain form is
-        about twice as fast where it works, and raises TvlqrDesignError where it does not).
+      riccati_form: ``"square_root"`` or ``"plain"`` (:data:`RICCATI_FORMS`: the plain form took
+        0.31-0.79 of the square-root form's time where it worked, and raises TvlqrDesignError
+        where it does not).
     Returns:
       the design; its ``result.u0`` is ``u0`` moved onto the model's effort limits where it
       leaves them (the plant clamps it there anyway; :func:`_within_effort_limits`), else
@@ -314,8 +318,8 @@ def design_tvlqr(
       NoActuatorsError: if the model has no actuators;
       TvlqrDesignError: for a nominal with NaN or inf, or a u0 piece of degree two or more
         beyond the effort limits (raised before Drake runs; Drake would crash the process);
-        and when the plain form's integration fails (its step size collapses: use the
-        square-root form).
+        when the plain form's integration fails (its step size collapses: use the
+        square-root form); and when the gains come out non-finite.
     """
     if not (riccati_accuracy > 0 and math.isfinite(riccati_accuracy)):
         raise ValueError(f"riccati_accuracy must be positive, got {riccati_accuracy!r}")
@@ -353,15 +357,37 @@ def design_tvlqr(
             model, model.CreateDefaultContext(), t0, tf, Q, R, options
         )
     except RuntimeError as e:
-        if riccati_form != "plain":
+        if riccati_form != "plain" or STEP_COLLAPSE not in str(e):
             raise
         raise TvlqrDesignError(
-            f"the plain Riccati form failed after {time.perf_counter() - start:.1f} s on "
-            f"[{t0:g}, {tf:g}] s ({str(e).splitlines()[0][:160]}); the square-root form "
+            f"the plain Riccati form failed after {time.perf_counter() - start:.1f} s of wall "
+            f"time on the nominal's [{t0:g}, {tf:g}] s: Drake's integrator says "
+            f"{str(e).splitlines()[0][:110]!r}; the square-root form "
             f"(riccati_form='square_root', the default) stays finite where S grows this fast"
         ) from e
+    _check_gains(result, riccati_form)
     wall = time.perf_counter() - start
     return PlanTvlqr(result, Q, R, Qf, t0, tf, wall, angles=revolute_positions(model))
+
+
+#: The start of Drake's message when its error-controlled integrator cannot take a step (the
+#: plain Riccati form's failure where S grows fast).
+STEP_COLLAPSE = "Error control wants to select step smaller than minimum allowed"
+
+
+def _check_gains(result: FiniteHorizonLinearQuadraticRegulatorResult, form: str) -> None:
+    """TvlqrDesignError if the design's K(t) is not finite at its breaks and piece midpoints
+    (a controller with it would command NaN torques)."""
+    K = result.K
+    if hasattr(K, "get_segment_times"):
+        b = np.asarray(K.get_segment_times(), dtype=float)
+    else:
+        b = np.linspace(K.start_time(), K.end_time(), 401)
+    for t in np.r_[b, 0.5 * (b[:-1] + b[1:])]:
+        if not np.all(np.isfinite(K.value(float(t)))):
+            raise TvlqrDesignError(
+                f"the {form} Riccati form gave a gain K(t) that is not finite at t = {t:g}"
+            )
 
 
 def plan_tvlqr(model, reference, **weights) -> PlanTvlqr:
