@@ -29,14 +29,22 @@ def papaa(saved_plan):
 
 
 @pytest.fixture(scope="module")
+def bridge(papaa):
+    plant, plan, ref = papaa
+    return bridge_to_upright(plant, plan, ref)
+
+
+@pytest.fixture(scope="module")
 def bridged(papaa):
+    """The bridge and the TVLQR design along it (the slow checks': the default run designs and
+    tracks along a bridge in tests/test_tvlqr_crash.py)."""
     plant, plan, ref = papaa
     return bridged_tvlqr(plant, plan, ref)
 
 
-def test_bridge_ends_at_rest_upright_within_limits(papaa, bridged, tmp_path):
+def test_bridge_ends_at_rest_upright_within_limits(papaa, bridge, tmp_path):
     plant, plan, _ = papaa
-    br, design = bridged
+    br = bridge
     assert br.lead_steps in (7, 14, 21) and br.t_start == pytest.approx(
         plan.t_u[len(plan.u) - br.lead_steps]
     )
@@ -51,14 +59,15 @@ def test_bridge_ends_at_rest_upright_within_limits(papaa, bridged, tmp_path):
     assert np.array_equal(br.plan.u[:k], plan.u[:k]) and br.plan.meta["bridge"]["lead_steps"]
     back = Plan.load(br.plan.save(tmp_path / "bridged.npz"))
     assert np.array_equal(back.u, br.plan.u) and back.duration == pytest.approx(br.t_end)
-    assert design.tf == pytest.approx(br.t_end)
 
 
-@pytest.mark.parametrize("mass_scale", [1.0, pytest.param(1.05, marks=pytest.mark.slow)])
+@pytest.mark.slow  # a TVLQR design (5-12 s) and 16 s of closed loop per mass
+@pytest.mark.parametrize("mass_scale", [1.0, 1.05])
 def test_bridged_tvlqr_then_lqr_holds_papaa_upright(papaa, bridged, mass_scale):
     """Without the bridge the LQR holds the PAPAA plan's end for 0.09 s (scenario
     swingup_PAPAA_tvlqr before this change); with it, 10 s, also with 5 % heavier links."""
     br, design = bridged
+    assert design.tf == pytest.approx(br.t_end)
     s = evaluate(
         br.plan, "tvlqr", mass_scale=mass_scale, tvlqr=design, balance=True, extra_time=10.0
     )

@@ -178,7 +178,9 @@ def test_plan_cost_of_held_torques():
     assert c.max_abs_torque == 2.0
 
 
-@pytest.mark.parametrize("mass_scale", [1.0, pytest.param(1.05, marks=pytest.mark.slow)])
+@pytest.mark.slow  # a TVLQR design and 8 s of closed loop per mass; the default run tracks a
+# caught (polished) PAAAA plan with its TVLQR in tests/test_replan.py
+@pytest.mark.parametrize("mass_scale", [1.0, 1.05])
 def test_polished_plan_tracked_by_tvlqr_holds_upright(paaaa, polished, mass_scale):
     """The time-varying LQR along the collocation, then the upright LQR, holds the polished
     plan's end upright (also with every link 5 % heavier, slow)."""
@@ -202,6 +204,8 @@ def test_polished_plan_tracked_by_tvlqr_holds_upright(paaaa, polished, mass_scal
     assert summary["max_demand_ratio"] <= 1.0  # never asked for more than the actuators have
 
 
+@pytest.mark.slow  # a second polish and a TVLQR design; the default run's catch_plan takes the
+# polish path in tests/test_replan.py (its `caught` fixture asserts method "polish")
 def test_catch_uses_the_polish_when_it_verifies(paaaa, polished):
     model, plan = paaaa
     catch = catch_plan(model, plan)
