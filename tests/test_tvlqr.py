@@ -34,8 +34,9 @@ def test_tvlqr_bad_input(saved_plan):
         plan_tvlqr(plant, ref, final_cost="nope")
     with pytest.raises(NoActuatorsError):
         plan_tvlqr(robots.make_pendulum_plant("PP"), ref)
-    # Drake's implicit integrators abort the process in this design (measured on the PAPAA
-    # bridge), the fixed-step ones ignore the accuracy: refused before Drake runs.
+    # Drake's implicit integrators fail an internal check in this design, raised as SystemExit
+    # (measured on the PAPAA bridge); the fixed-step ones ignore the accuracy: refused before
+    # Drake runs.
     for scheme in ("radau3", "implicit_euler", "runge_kutta2", "rk5"):
         with pytest.raises(ValueError, match="riccati_scheme must be one of runge_kutta5"):
             plan_tvlqr(plant, ref, riccati_scheme=scheme)

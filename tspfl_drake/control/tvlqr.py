@@ -108,9 +108,10 @@ def _floored(S: np.ndarray) -> np.ndarray:
 
 #: Drake integrators :func:`design_tvlqr` may integrate the Riccati equation with: the explicit,
 #: error-controlled ones. Drake 1.51's implicit integrators (implicit_euler, radau1, radau3,
-#: velocity_implicit_euler) abort the process in the design's dense output
+#: velocity_implicit_euler) fail an internal check in the design's dense output within 0.1 s
 #: (``PiecewisePolynomial::RemoveFinalSegment(): condition '!empty()' failed``, measured on the
-#: PAPAA bridge), and the fixed-step ones ignore the accuracy. The first is the default:
+#: PAPAA bridge), which pydrake raises as SystemExit: the caller's process ends unless it
+#: catches SystemExit. The fixed-step ones ignore the accuracy. The first is the default:
 #: Drake's square-root design spends most of its time multiplying the dense output's polynomial
 #: pieces (S = P Pᵀ), so its cost grows with the number of steps. RK5 is the fastest over the
 #: designs of ``benchmarks/bench_tvlqr.py`` taken together: 0.28-0.98 of RK3's wall time, the
@@ -326,8 +327,8 @@ def design_tvlqr(
     if riccati_scheme not in RICCATI_SCHEMES:
         raise ValueError(
             f"riccati_scheme must be one of {', '.join(RICCATI_SCHEMES)} (Drake's explicit "
-            f"error-controlled integrators; its implicit ones abort the process in this "
-            f"design), got {riccati_scheme!r}"
+            f"error-controlled integrators; its implicit ones fail an internal check in this "
+            f"design and raise SystemExit), got {riccati_scheme!r}"
         )
     if riccati_form not in RICCATI_FORMS:
         raise ValueError(
