@@ -1,27 +1,16 @@
 """The time-varying LQR along a plan (tspfl_drake.control.tvlqr): bad input, the final-cost
 floor that lets passive chains design, the Riccati integrators, and tracking through model error."""
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 from pydrake.trajectories import PiecewisePolynomial
 
 from tspfl_drake import robots
 from tspfl_drake.control import TvlqrController, balance, design_tvlqr, plan_tvlqr
-from tspfl_drake.control.tvlqr import QF_EIGENVALUE_FLOOR, _floored
+from tspfl_drake.control.tvlqr import QF_EIGENVALUE_FLOOR, _check_finite, _floored
 from tspfl_drake.errors import NoActuatorsError, NonFiniteStateError, TvlqrDesignError
 from tspfl_drake.execution import evaluate
-from tspfl_drake.planning import Plan, plan_reference
-
-_spec = importlib.util.spec_from_file_location(
-    "make_papap_seed12_bridge",
-    Path(__file__).resolve().parent / "data" / "make_papap_seed12_bridge.py",
-)
-_seed12 = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(_seed12)
-SEED12_PLAN, load_nominal = _seed12.PLAN, _seed12.load_nominal
+from tspfl_drake.planning import plan_reference
 
 
 def test_tvlqr_bad_input(saved_plan):
@@ -76,21 +65,17 @@ def test_rk5_riccati_gains_are_rk3_gains(saved_plan):
     assert rk5.result.S.get_number_of_segments() < rk3.result.S.get_number_of_segments()
 
 
-@pytest.mark.slow  # 25-30 s of Drake's integrator shrinking its step before it gives up
-def test_plain_riccati_form_that_fails_says_so():
-    """The plain form's S on PAPAP seed 12's catch bridge grows until Drake's integrator cannot
-    take a step; the design says which form failed and which to use, as a TvlqrDesignError.
-    Its last 4 s suffice (S grows from the end backward)."""
-    plan = Plan.load(SEED12_PLAN)
-    nominal = load_nominal()
-    x0, u0 = nominal["x"], nominal["u"]
-    i, j = x0.get_segment_index(x0.end_time() - 4.0), u0.get_segment_index(x0.end_time() - 4.0)
-    x0 = x0.slice(i, x0.get_number_of_segments() - i)
-    u0 = u0.slice(j, u0.get_number_of_segments() - j)
-    with pytest.raises(
-        TvlqrDesignError, match="plain Riccati form failed .*step smaller than minimum.*square-root"
-    ):
-        design_tvlqr(plan.make_plant(), x0, u0, riccati_form="plain")
+def test_a_non_finite_gain_is_refused_where_it_is():
+    """The check every design's K(t) passes (a controller with a NaN gain would command NaN
+    torques): matrix-valued, it names the instants (breaks, then piece midpoints) at which an
+    entry is not finite; the piece held on [2, 3) holds at its end too."""
+    K = np.ones((2, 3))
+    bad = K.copy()
+    bad[1, 2] = np.nan
+    gain = PiecewisePolynomial.ZeroOrderHold([0.0, 1.0, 2.0, 3.0], [K, K, bad, K])
+    with pytest.raises(TvlqrDesignError, match=r"gain K is not finite at t = \[2.0, 3.0, 2.5\]"):
+        _check_finite(("gain K", gain))
+    _check_finite(("gain K", PiecewisePolynomial.ZeroOrderHold([0.0, 1.0], [K, K])))
 
 
 def test_tvlqr_final_cost_floor_lets_papap_design():

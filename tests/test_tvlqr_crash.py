@@ -56,11 +56,11 @@ def seed12():
     return plan.make_plant(), plan, fixture.load_nominal()
 
 
-def last_second(nominal: dict):
-    """x, u of the bridge's last second (the instant that crashed Drake is its end)."""
+def last_second(nominal: dict, seconds: float = 1.0):
+    """x, u of the bridge's last ``seconds`` (the instant that crashed Drake is its end)."""
     out = []
     for p in (nominal["x"], nominal["u"]):
-        i = p.get_segment_index(nominal["t_end"] - 1.0)
+        i = p.get_segment_index(nominal["t_end"] - seconds)
         out.append(p.slice(i, p.get_number_of_segments() - i))
     return out
 
@@ -168,6 +168,24 @@ def test_seed12_bridge_designs_and_tracks():
     assert r["tf"] == pytest.approx(fixture.load_nominal()["t_end"])
     assert r["K_finite"] and r["x_finite"] and np.isfinite(r["max_error"]), r
     assert r["u_max"] <= 2.0, r
+
+
+@pytest.mark.slow  # 25-30 s of Drake's integrator shrinking its step before it gives up
+def test_plain_riccati_form_that_fails_says_so():
+    """The plain Riccati form's S on the bridge grows until Drake's integrator cannot take a
+    step: the design raises a TvlqrDesignError that names the square-root form, instead of
+    Drake's RuntimeError. Its last 4 s suffice (S grows from the end backward); the default
+    square-root form designs the same stretch."""
+    model, _, nominal = seed12()
+    x, u = last_second(nominal, 4.0)
+    with pytest.raises(
+        TvlqrDesignError, match="plain Riccati form failed .*step smaller than minimum.*square-root"
+    ):
+        design_tvlqr(model, x, u, riccati_form="plain")
+    design = design_tvlqr(model, x, u)
+    assert design.tf == pytest.approx(nominal["t_end"]) and np.all(
+        np.isfinite(design.gain(design.t0))
+    )
 
 
 def test_nominal_is_clamped_like_the_plant_clamps_it():

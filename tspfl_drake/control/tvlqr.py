@@ -245,17 +245,17 @@ def _shifted(c: np.ndarray, a: float) -> np.ndarray:
     return np.polynomial.Polynomial(c)(np.polynomial.Polynomial([a, 1.0])).coef
 
 
-def _check_finite(x0: PiecewisePolynomial, u0: PiecewisePolynomial) -> None:
-    """TvlqrDesignError if the nominal has NaN or inf at its breaks or piece midpoints."""
-    for name, p in (("x0", x0), ("u0", u0)):
+def _check_finite(*named: tuple[str, PiecewisePolynomial]) -> None:
+    """TvlqrDesignError if a trajectory of the (name, trajectory) pairs (vector or matrix
+    valued) has NaN or inf at its breaks or piece midpoints."""
+    for name, p in named:
         b = np.asarray(p.get_segment_times(), dtype=float)
         t = np.r_[b, 0.5 * (b[:-1] + b[1:])]
         if not np.all(np.isfinite(t)):
             raise TvlqrDesignError(f"{name} has non-finite break times")
-        v = np.column_stack([p.value(float(ti)) for ti in t])
-        if not np.all(np.isfinite(v)):
-            bad = t[~np.all(np.isfinite(v), axis=0)]
-            raise TvlqrDesignError(f"{name} is not finite at t = {bad[:5].tolist()}")
+        ok = np.array([np.all(np.isfinite(p.value(float(ti)))) for ti in t])
+        if not np.all(ok):
+            raise TvlqrDesignError(f"{name} is not finite at t = {t[~ok][:5].tolist()}")
 
 
 def _weights(model, q_weight, v_weight, r_weight, final_cost):
@@ -274,6 +274,11 @@ def _weights(model, q_weight, v_weight, r_weight, final_cost):
     else:
         Qf = Q.copy()
     return Q, R, Qf
+
+
+#: The start of Drake's message when its error-controlled integrator cannot take a step (the
+#: plain Riccati form's failure where S grows fast).
+STEP_COLLAPSE = "Error control wants to select step smaller than minimum allowed"
 
 
 def design_tvlqr(
@@ -340,7 +345,7 @@ def design_tvlqr(
             f"nominal has {x0.rows()} states and {u0.rows()} inputs, the model "
             f"{model.num_multibody_states()} and {model.num_actuators()}"
         )
-    _check_finite(x0, u0)
+    _check_finite(("x0", x0), ("u0", u0))
     u0 = _within_effort_limits(model, u0)  # else Drake can segfault (docs/drake_bug_tvlqr.md)
     options = FiniteHorizonLinearQuadraticRegulatorOptions()
     options.x0 = x0
@@ -366,29 +371,10 @@ def design_tvlqr(
             f"{str(e).splitlines()[0][:110]!r}; the square-root form "
             f"(riccati_form='square_root', the default) stays finite where S grows this fast"
         ) from e
-    _check_gains(result, riccati_form)
     wall = time.perf_counter() - start
+    # A controller with a non-finite gain would command NaN torques.
+    _check_finite((f"the {riccati_form} Riccati form's gain K", result.K))
     return PlanTvlqr(result, Q, R, Qf, t0, tf, wall, angles=revolute_positions(model))
-
-
-#: The start of Drake's message when its error-controlled integrator cannot take a step (the
-#: plain Riccati form's failure where S grows fast).
-STEP_COLLAPSE = "Error control wants to select step smaller than minimum allowed"
-
-
-def _check_gains(result: FiniteHorizonLinearQuadraticRegulatorResult, form: str) -> None:
-    """TvlqrDesignError if the design's K(t) is not finite at its breaks and piece midpoints
-    (a controller with it would command NaN torques)."""
-    K = result.K
-    if hasattr(K, "get_segment_times"):
-        b = np.asarray(K.get_segment_times(), dtype=float)
-    else:
-        b = np.linspace(K.start_time(), K.end_time(), 401)
-    for t in np.r_[b, 0.5 * (b[:-1] + b[1:])]:
-        if not np.all(np.isfinite(K.value(float(t)))):
-            raise TvlqrDesignError(
-                f"the {form} Riccati form gave a gain K(t) that is not finite at t = {t:g}"
-            )
 
 
 def plan_tvlqr(model, reference, **weights) -> PlanTvlqr:
