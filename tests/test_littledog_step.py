@@ -279,32 +279,32 @@ def test_robot_does_not_fall_and_back_feet_hold(result, scene):
 
 
 def test_servo_demand_within_effort_limits_in_every_phase(result, scene):
-    """u_ff + kp (q_d - q) + kd (v_d - v), recomputed at every logged step with the gains the
-    plant's actuators were built with, stays within every effort limit in every phase, the
-    landing included."""
-    plant = scene["plant"]
-    log = result.log
-    nq = plant.num_positions()
+    """u_ff + kp (q_d - q) + kd (v_d - v), recomputed at every plant step with the gains the
+    run's actuators were built with (the command of the step's start against the state at its
+    end), is the torque Drake's plant applied (its net actuation output) and stays within every
+    effort limit in every phase, the landing included."""
+    servo = result.log.servo
     ex_plant = result.plant  # the run's own plant holds the servo gains
-    joints = [plant.GetJointByName(j) for j in log.actuator_joint_names]
-    q = log.x[:, [j.position_start() for j in joints]]
-    v = log.x[:, [nq + j.velocity_start() for j in joints]]
     kp, kd, limits = [], [], []
-    for j in log.actuator_joint_names:
+    for j in result.log.actuator_joint_names:
         a = ex_plant.GetJointActuatorByName(j)
         g = a.get_controller_gains()
         kp.append(g.p)
         kd.append(g.d)
         limits.append(a.effort_limit())
     demand = (
-        log.u_feedforward + np.array(kp) * (log.q_desired - q) + np.array(kd) * (log.v_desired - v)
+        servo.u_feedforward
+        + np.array(kp) * (servo.q_desired - servo.q)
+        + np.array(kd) * (servo.v_desired - servo.v)
     )
+    np.testing.assert_allclose(servo.net_actuation, demand, rtol=0, atol=1e-9)
     ratio = np.abs(demand) / np.array(limits)
-    assert np.mean(np.diff(result.t)) == pytest.approx(CONFIG.execution.time_step)
+    assert np.diff(servo.t) == pytest.approx(CONFIG.execution.time_step)
     phases = result.report["littledog"]["phases"]
     assert set(phases) == {"weight_shift", "rear_up", "landing", "body_shift", "hold"}
     for name in phases:
-        mask = _phase(result, name)
+        t0, t1 = phases[name]["start"], phases[name]["end"]
+        mask = (servo.t > t0 + 1e-9) & (servo.t <= t1 + 1e-9)
         assert ratio[mask].max() <= 1.0, (name, ratio[mask].max())
         assert phases[name]["max_demand_ratio"] == pytest.approx(ratio[mask].max(), rel=1e-9)
 

@@ -255,28 +255,29 @@ def test_back_feet_hold_over_the_whole_run(result, dog_plant):
 
 def test_servos_stay_within_their_limits_in_every_phase(result):
     """The servo demand u_ff + kp (q_d - q) + kd (v_d - v), recomputed at every plant step of
-    the 3-D log with the gains the execution's plant gives each actuator (the front legs'
-    compliant), stays within every actuator's effort limit through the weight shift, the
-    rear-up and the landing: nothing the plant would clamp."""
-    log = result.log
+    the 3-D run with the gains the execution's plant gives each actuator (the front legs'
+    compliant; the command of the step's start against the state at its end, as SAP integrates
+    the PD), is the torque Drake's plant applied and stays within every actuator's effort limit
+    through the weight shift, the rear-up and the landing: nothing the plant would clamp."""
+    servo = result.log.servo
     plant = build_littledog_execution(result.plan, CONFIG).plant
     inst = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
-    nq = plant.num_positions()
-    joints = [plant.GetJointByName(j, inst) for j in log.actuator_joint_names]
-    actuators = [plant.GetJointActuatorByName(j, inst) for j in log.actuator_joint_names]
+    actuators = [plant.GetJointActuatorByName(j, inst) for j in result.log.actuator_joint_names]
     kp = np.array([a.get_controller_gains().p for a in actuators])
     kd = np.array([a.get_controller_gains().d for a in actuators])
     assert set(kp) == {CONFIG.execution.pd_kp, CONFIG.execution.front_pd_kp}
-    q = log.x[:, [j.position_start() for j in joints]]
-    v = log.x[:, [nq + j.velocity_start() for j in joints]]
-    demand = log.u_feedforward + kp * (log.q_desired - q) + kd * (log.v_desired - v)
+    demand = (
+        servo.u_feedforward + kp * (servo.q_desired - servo.q) + kd * (servo.v_desired - servo.v)
+    )
+    np.testing.assert_allclose(servo.net_actuation, demand, rtol=0, atol=1e-9)
     limits = np.array([a.effort_limit() for a in actuators])
     ratio = np.abs(demand) / limits
-    assert np.mean(np.diff(log.t)) == pytest.approx(CONFIG.execution.time_step)
+    assert np.diff(servo.t) == pytest.approx(CONFIG.execution.time_step)
     t_shift = result.plan.weight_shift.end_time
     t_end = t_shift + result.plan.duration
-    shift, rear = log.t < t_shift, (log.t >= t_shift) & (log.t <= t_end)
-    landing = log.t > t_end
+    shift = servo.t < t_shift - 1e-9
+    rear = (servo.t >= t_shift - 1e-9) & (servo.t <= t_end + 1e-9)
+    landing = servo.t > t_end + 1e-9
     assert ratio[shift].max() < 1.0, ratio[shift].max()
     assert ratio[rear].max() <= 1.0, ratio[rear].max()
     assert ratio[landing].max() <= 1.0, ratio[landing].max()

@@ -29,20 +29,51 @@ from tspfl_drake.robots.littledog_poses import (
 
 
 @dataclass
+class ServoLog:
+    """The servos at every plant step, per actuator (plant actuator order).
+
+    Row ``i`` is the step that ends at ``t[i]``: the command the servos were given at its start
+    (``q_desired``, ``v_desired``, ``u_feedforward``, issued at ``t[i]`` - h), the actuated
+    joints' state at its end (``q``, ``v``) and Drake's ``net_actuation`` output at its end,
+    the torque the plant applied over the step. SAP integrates the PD implicitly: over a step
+    the servo pulls the joint toward the command issued at the step's start with the state at
+    its end, so that is the pairing :meth:`demanded` uses (pairing a command with the state
+    of the same instant would count one step of motion, kp h q̇, as demand).
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    q_desired: np.ndarray
+    v_desired: np.ndarray
+    u_feedforward: np.ndarray
+    net_actuation: np.ndarray
+    # Per actuator: the PD gains its servo ran with (N m/rad, N m s/rad), its effort limit (N m).
+    kp: np.ndarray
+    kd: np.ndarray
+    effort_limit: np.ndarray
+
+    def demanded(self) -> np.ndarray:
+        """The torque each servo asks of its motor over each step, before the plant clamps it
+        at the effort limit: u_ff + kp (q_d - q) + kd (v_d - v), N m (equal to
+        ``net_actuation`` wherever it is within the limit)."""
+        return (
+            self.u_feedforward
+            + self.kp * (self.q_desired - self.q)
+            + self.kd * (self.v_desired - self.v)
+        )
+
+
+@dataclass
 class LittleDogLog:
-    """Logged 3-D state: ``x[i]`` = full plant state (positions, then velocities) at ``t[i]``."""
+    """Logged 3-D state: ``x[i]`` = full plant state (positions, then velocities) at ``t[i]``
+    (every ``execution.log_period``), and the servos at every plant step (``servo``)."""
 
     t: np.ndarray
     x: np.ndarray
     position_names: list[str]
-    # Per log sample, per actuator (plant actuator order): commanded (q_d, v_d, u_ff).
-    q_desired: np.ndarray
-    v_desired: np.ndarray
-    u_feedforward: np.ndarray
     actuator_joint_names: list[str]
-    # Per actuator: the PD gains its servo ran with (N m/rad, N m s/rad).
-    kp: np.ndarray
-    kd: np.ndarray
+    servo: ServoLog
 
 
 @dataclass
@@ -219,7 +250,9 @@ class LittleDogExecution:
     t_final: float
     kp: np.ndarray  # per actuator, N m/rad
     kd: np.ndarray  # per actuator, N m s/rad
-    command_log: VectorLogSink  # the desired state the servos were given
+    command_log: VectorLogSink  # the desired state the servos were given, every plant step
+    servo_state_log: VectorLogSink  # the plant state, every plant step
+    actuation_log: VectorLogSink  # Drake's net actuation of the robot, every plant step
 
 
 def build_execution(
@@ -280,10 +313,17 @@ def build_execution(
         builder.Connect(plant.get_state_output_port(), servo.GetInputPort("state"))
         command = servo.GetOutputPort("desired_state")
     builder.Connect(command, plant.get_desired_state_input_port(instance))
-    command_log = builder.AddNamedSystem(
-        "desired_log", VectorLogSink(2 * len(joint_names), config.execution.log_period)
-    )
+    h = config.execution.time_step
+    command_log = builder.AddNamedSystem("desired_log", VectorLogSink(2 * len(joint_names), h))
     builder.Connect(command, command_log.get_input_port())
+    servo_state_log = builder.AddNamedSystem(
+        "servo_state_log", VectorLogSink(plant.num_multibody_states(), h)
+    )
+    builder.Connect(plant.get_state_output_port(), servo_state_log.get_input_port())
+    actuation_log = builder.AddNamedSystem(
+        "actuation_log", VectorLogSink(plant.num_actuated_dofs(instance), h)
+    )
+    builder.Connect(plant.get_net_actuation_output_port(instance), actuation_log.get_input_port())
     ff = builder.AddNamedSystem("feedforward", TrajectorySource(motion.u_traj))
     builder.Connect(ff.get_output_port(), plant.get_actuation_input_port(instance))
     logger = builder.AddNamedSystem(
@@ -305,6 +345,8 @@ def build_execution(
         kp,
         kd,
         command_log,
+        servo_state_log,
+        actuation_log,
     )
 
 
@@ -327,21 +369,46 @@ def run_execution(
         on_simulator(sim)
     sim.AdvanceTo(ex.t_final if until is None else min(until, ex.t_final))
     log = logger.FindLog(sim.get_context())
-    t = np.array(log.sample_times())
-    x = np.array(log.data()).T
-    command = np.array(ex.command_log.FindLog(sim.get_context()).data()).T
-    n = len(ex.joint_names)
-    uff = np.array([ex.u_traj.value(min(float(tt), ex.t_final)).ravel() for tt in t])
     return LittleDogLog(
-        t=t,
-        x=x,
+        t=np.array(log.sample_times()),
+        x=np.array(log.data()).T,
         position_names=list(plant.GetPositionNames()),
-        q_desired=command[:, :n],
-        v_desired=command[:, n:],
-        u_feedforward=uff,
         actuator_joint_names=ex.joint_names,
+        servo=_servo_log(ex, sim.get_context()),
+    )
+
+
+def _servo_log(ex: LittleDogExecution, root_context) -> ServoLog:
+    """The per-step servo record of a finished run (see :class:`ServoLog`)."""
+    plant = ex.plant
+    inst = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
+    states = ex.servo_state_log.FindLog(root_context)
+    t_all = np.array(states.sample_times())
+    x = np.array(states.data()).T
+    command = np.array(ex.command_log.FindLog(root_context).data()).T
+    actuation = np.array(ex.actuation_log.FindLog(root_context).data()).T
+    if not (len(t_all) == len(command) == len(actuation)):  # the three loggers share a period
+        raise RuntimeError("the servo loggers disagree on the plant steps")
+    joints = [plant.GetJointByName(j, inst) for j in ex.joint_names]
+    nq, n = plant.num_positions(), len(ex.joint_names)
+    q = x[:, [j.position_start() for j in joints]]
+    v = x[:, [nq + j.velocity_start() for j in joints]]
+    # The feedforward in force over a step is the source's value at the step's start.
+    uff = np.array([ex.u_traj.value(min(float(tt), ex.t_final)).ravel() for tt in t_all[:-1]])
+    limits = np.array(
+        [plant.GetJointActuatorByName(j, inst).effort_limit() for j in ex.joint_names]
+    )
+    return ServoLog(
+        t=t_all[1:],
+        q=q[1:],
+        v=v[1:],
+        q_desired=command[:-1, :n],
+        v_desired=command[:-1, n:],
+        u_feedforward=uff.reshape(len(t_all) - 1, n),
+        net_actuation=actuation[1:],
         kp=ex.kp,
         kd=ex.kd,
+        effort_limit=limits,
     )
 
 

@@ -32,22 +32,17 @@ def torque_report(demanded: np.ndarray, limits: np.ndarray) -> dict:
     )
 
 
-def demanded_torque(log: LittleDogLog, plant) -> tuple[np.ndarray, np.ndarray]:
-    """The servos' demanded torque per log sample, (T, actuators) in N m, and the effort limits.
+def demanded_torque(log: LittleDogLog) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The servos' demanded torque at every plant step: the steps' end times (T,), the torque
+    (T, actuators) in N m and the effort limits.
 
-    Demanded = u_ff + kp (q_d - q) + kd (v_d - v) with each actuator's own gains (the log's),
-    before MultibodyPlant clamps it at the effort limit: what the servo asks of its motor.
+    Demanded = u_ff + kp (q_d - q) + kd (v_d - v) with each actuator's own gains, the command
+    of the step's start against the state at its end (as SAP integrates the PD;
+    :class:`~tspfl_drake.rear_up.execution.ServoLog`), before MultibodyPlant clamps it at the
+    effort limit: what the servo asks of its motor.
     """
-    inst = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
-    nq = plant.num_positions()
-    joints = [plant.GetJointByName(j, inst) for j in log.actuator_joint_names]
-    q = log.x[:, [j.position_start() for j in joints]]
-    v = log.x[:, [nq + j.velocity_start() for j in joints]]
-    demanded = log.u_feedforward + log.kp * (log.q_desired - q) + log.kd * (log.v_desired - v)
-    limits = np.array(
-        [plant.GetJointActuatorByName(j, inst).effort_limit() for j in log.actuator_joint_names]
-    )
-    return demanded, limits
+    servo = log.servo
+    return servo.t, servo.demanded(), servo.effort_limit
 
 
 def littledog_report(
@@ -106,16 +101,18 @@ def littledog_report(
     # plan_duration is the log time at which the plan (phase 2) ends; it starts at plan_start.
     in_plan = (log.t >= plan_start - 1e-9) & (log.t <= plan_duration + 1e-9)
     in_shift = log.t < plan_start - 1e-9
-    demanded, limits = demanded_torque(log, plant)
+    t_servo, demanded, limits = demanded_torque(log)
     i_peak = int(np.argmax(front_h))
     phases = {}
-    for name, mask in (
-        ("weight_shift", in_shift),
-        ("rear_up", in_plan),
-        ("after", ~in_plan & ~in_shift),
+    s_plan = (t_servo >= plan_start - 1e-9) & (t_servo <= plan_duration + 1e-9)
+    s_shift = t_servo < plan_start - 1e-9
+    for name, mask, s_mask in (
+        ("weight_shift", in_shift, s_shift),
+        ("rear_up", in_plan, s_plan),
+        ("after", ~in_plan & ~in_shift, ~s_plan & ~s_shift),
     ):
         if mask.any():
-            tr = torque_report(demanded[mask], limits)
+            tr = torque_report(demanded[s_mask], limits)
             phases[name] = dict(
                 max_back_foot_slip=float(slip[mask].max()),
                 max_front_foot_height=float(front_h[mask].max()),

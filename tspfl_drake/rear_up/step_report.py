@@ -133,12 +133,13 @@ def step_report(log: LittleDogLog, config: StepUpConfig, phases: dict[str, tuple
         )
     back = P[:, [LEGS.index("back_left"), LEGS.index("back_right")], :2]
     slip = np.linalg.norm(back - back[0], axis=2).max(axis=1)
-    demanded, limits = demanded_torque(log, plant)
+    t_servo, demanded, limits = demanded_torque(log)
     per_phase = {}
     for name, (t0, t1) in phases.items():
         mask = (log.t >= t0 - 1e-9) & (log.t <= t1 + 1e-9)
-        if mask.any():
-            tr = torque_report(demanded[mask], limits)
+        s_mask = (t_servo > t0 + 1e-9) & (t_servo <= t1 + 1e-9)  # steps ending in the phase
+        if mask.any() and s_mask.any():
+            tr = torque_report(demanded[s_mask], limits)
             per_phase[name] = dict(
                 start=float(t0),
                 end=float(t1),
