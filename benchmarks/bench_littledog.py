@@ -5,6 +5,8 @@ height. Writes the ``bench_littledog/rear_up`` and ``bench_littledog/rear_up/ste
 
     python benchmarks/bench_littledog.py [--seed 0] [--section rear_up|step|all]
         [--steps 0.06:0.24,0.08:0.24,0.10:0.24,0.12:0.26]
+    python benchmarks/bench_littledog.py --section step --steps 0.12:0.26 --seeds 0,1,2,3,4 \
+        --tall --tag tall    # the settings tried at 0.12 m (TALL below), one row per seed
 """
 
 from __future__ import annotations
@@ -21,6 +23,31 @@ from tspfl_drake.rear_up import RearUpConfig, StepUpConfig, run_rear_up, run_ste
 SECTION = "bench_littledog/rear_up"
 STEP_SECTION = "bench_littledog/rear_up/step"
 PHASES = ("weight_shift", "rear_up", "landing", "body_shift", "hold")
+
+#: Settings tried for a 0.12 m step, where the defaults find no plan: the goal's COM rate cap
+#: at 3 rad/s, the landing point 0.08 m past the edge, the set-down in 0.1 s, and the body
+#: shift's target allowing the front shins to rest 5 mm into the top's contact beside the feet.
+TALL = dict(goal_com_rate=3.0, land_offset=0.08, reach=0.1, shin_clearance=-0.005)
+
+
+def step_config(height: float, x_edge: float, seed: int, tall: bool, restarts: int | None):
+    base = StepUpConfig()
+    config = dataclasses.replace(
+        base,
+        step=dataclasses.replace(base.step, height=height, x_edge=x_edge),
+        planner=dataclasses.replace(base.planner, seed=seed),
+    )
+    if restarts is not None:
+        config.restarts = restarts
+    if tall:
+        config.step_goal = dataclasses.replace(
+            base.step_goal, goal_com_rate=TALL["goal_com_rate"], land_offset=TALL["land_offset"]
+        )
+        config.drop = dataclasses.replace(base.drop, reach=TALL["reach"])
+        config.body_shift = dataclasses.replace(
+            base.body_shift, shin_clearance=TALL["shin_clearance"]
+        )
+    return config
 
 
 def rear_up_section(seed: int) -> str:
@@ -64,20 +91,18 @@ def rear_up_section(seed: int) -> str:
         "feedforward) against the sagittal template's open-loop re-simulation.\n\n"
         + results.table(["", "3-D robot", "sagittal template"], rows)
         + "\n\nThe servos' demanded torque per phase (PD + feedforward, before the plant clamps "
-        "it at the effort limit, at every plant step; 'after' is the landing and hold):\n\n"
+        "it at the effort limit, at every plant step: the command of the step's start against "
+        "the state at its end, as SAP applies the PD; 'after' is the landing and hold):\n\n"
         + results.table(["phase", "max N m", "max / limit", "share of samples saturated"], phases)
     )
 
 
-def step_section(seed: int, steps: list[tuple[float, float]]) -> str:
+def step_section(seeds: list[int], steps: list[tuple[float, float]], tall: bool = False) -> str:
     rows, demand = [], []
-    for height, x_edge in steps:
-        base = StepUpConfig()
-        config = dataclasses.replace(
-            base,
-            step=dataclasses.replace(base.step, height=height, x_edge=x_edge),
-            planner=dataclasses.replace(base.planner, seed=seed),
-        )
+    one_seed = len(seeds) == 1
+    for (height, x_edge), seed in ((hx, s) for hx in steps for s in seeds):
+        # One seed: the next ones are tried if it finds no plan; several: each on its own.
+        config = step_config(height, x_edge, seed, tall, None if one_seed else 0)
         t0 = time.perf_counter()
         try:
             result = run_step_up(config)
@@ -103,11 +128,22 @@ def step_section(seed: int, steps: list[tuple[float, float]]) -> str:
             ]
         )
         demand.append(
-            [f"{height:.2f}"]
+            [f"{height:.2f}", str(plan["seed"])]
             + [f"{dog['phases'][p]['max_demand_ratio']:.2f}" for p in PHASES if p in dog["phases"]]
         )
+    which = (
+        f"Seed {seeds[0]} (then the next seeds if it finds no plan)"
+        if one_seed
+        else f"Seeds {', '.join(map(str, seeds))}, each on its own (no restarts)"
+    )
+    settings = (
+        f"Settings for a tall step: {TALL} (goal_com_rate, land_offset of the goal; the drop's "
+        "reach; the body shift's shin_clearance). "
+        if tall
+        else ""
+    )
     return (
-        f"Seed {seed} (then the next seeds if it finds no plan); the step's near face x_edge m "
+        settings + f"{which}; the step's near face x_edge m "
         "ahead of the back feet. Front feet: their spheres' least distance past the edge and "
         "largest distance from the top at the end; body: the least signed distance (Drake) of "
         "the body mesh's hull to the step over the run.\n\n"
@@ -126,8 +162,9 @@ def step_section(seed: int, steps: list[tuple[float, float]]) -> str:
             rows,
         )
         + "\n\nThe servos' largest demanded torque against the effort limit, per phase (every "
-        "plant step):\n\n"
-        + results.table(["height, m", *[p.replace("_", " ") for p in PHASES]], demand)
+        "plant step: the command of the step's start against the state at its end, as SAP "
+        "applies the PD; equal to Drake's net actuation wherever within the limit):\n\n"
+        + results.table(["height, m", "seed", *[p.replace("_", " ") for p in PHASES]], demand)
     )
 
 
@@ -140,6 +177,9 @@ def main(argv=None) -> None:
         default="0.06:0.24,0.08:0.24,0.10:0.24,0.12:0.26",
         help="step height:x_edge pairs, m",
     )
+    ap.add_argument("--seeds", help="comma-separated seeds, each run on its own (step section)")
+    ap.add_argument("--tall", action="store_true", help="the TALL settings (step section)")
+    ap.add_argument("--tag", help="appended to the step section's name")
     results.add_arguments(ap)
     args = ap.parse_args(argv)
     page = results.page_from_args(ap, args)
@@ -149,9 +189,12 @@ def main(argv=None) -> None:
         results.write_section(page, SECTION, "LittleDog rears up", body)
     if args.section in ("step", "all"):
         steps = [tuple(float(v) for v in s.split(":")) for s in args.steps.split(",")]
-        body = step_section(args.seed, steps)
+        seeds = [int(v) for v in args.seeds.split(",")] if args.seeds else [args.seed]
+        body = step_section(seeds, steps, tall=args.tall)
         print(body)
-        results.write_section(page, STEP_SECTION, "LittleDog climbs a step", body)
+        name = STEP_SECTION + (f"/{args.tag}" if args.tag else "")
+        title = "LittleDog climbs a step" + (f" ({args.tag})" if args.tag else "")
+        results.write_section(page, name, title, body)
 
 
 if __name__ == "__main__":
