@@ -65,8 +65,9 @@ _S, _GAM, _LX, _LZ, _DX, _DZ, _MASS, _MSUF, _ICM, _REFL, _DAMP = range(11)
 _NPRM = 11
 # Entries of the scalar parameter vector `sc`.
 # _E0: the potential energy of the bodies welded to the world (a constant of the plant's energy).
-_J0X, _J0Z, _GX, _GZ, _MTOT, _REPS, _E0 = range(7)
-_NSC = 7
+# _ROLL, _Q0REF: a rolling first joint's radius and reference angle (general path only).
+_J0X, _J0Z, _GX, _GZ, _MTOT, _REPS, _E0, _ROLL, _Q0REF = range(9)
+_NSC = 9
 # Rows of the per-link workspace `w` (shape (_NW, n)).
 _RDX, _RDZ, _RLX, _RLZ, _AX, _AZ, _HX, _HZ, _IC, _OM, _U0, _U1, _U2, _DI, _UI = range(15)
 _NW = 15

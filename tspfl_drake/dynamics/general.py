@@ -41,8 +41,10 @@ from tspfl_drake.dynamics.blocks import (
     _LZ,
     _MASS,
     _MTOT,
+    _Q0REF,
     _REFL,
     _REPS,
+    _ROLL,
     _S,
     _actuation,
     _chol_multi,
@@ -67,9 +69,10 @@ def _gkin(q, v, prm, typ, sl, sc, w):
     n = q.shape[0]
     th = 0.0
     om = 0.0
-    ox = sc[_J0X]
+    # A rolling first joint: its point moves along x by radius per radian (0 when pinned).
+    ox = sc[_J0X] + sc[_ROLL] * (q[0] - sc[_Q0REF])
     oz = sc[_J0Z]
-    vox = 0.0
+    vox = sc[_ROLL] * v[0]
     voz = 0.0
     aox = 0.0
     aoz = 0.0
@@ -124,8 +127,9 @@ def _gkin(q, v, prm, typ, sl, sc, w):
 
 
 @jit
-def _gjac(prm, typ, w, Jb):
-    """Jb[i, j] := column j of segment i's COM Jacobian (zero for j > i)."""
+def _gjac(prm, typ, sc, w, Jb):
+    """Jb[i, j] := column j of segment i's COM Jacobian (zero for j > i); a rolling first
+    joint adds its point's motion (radius, 0) to column 0."""
     n = w.shape[1]
     for i in range(n):
         for j in range(n):
@@ -136,6 +140,8 @@ def _gjac(prm, typ, w, Jb):
                 s = prm[_S, j]
                 Jb[i, j, 0] = s * (w[_CZ, i] - w[_OZ, j])
                 Jb[i, j, 1] = -s * (w[_CX, i] - w[_OX, j])
+                if j == 0:
+                    Jb[i, j, 0] += sc[_ROLL]
             else:
                 Jb[i, j, 0] = w[_UX, j]
                 Jb[i, j, 1] = w[_UZ, j]
@@ -147,7 +153,7 @@ def _gterms(q, v, prm, typ, sl, sc, w, Jb, M, h, kv, kg, kd, pc, Jc):
     C v - τ_g + D v), COM (x, z, bias x, bias z) and COM Jacobian."""
     n = q.shape[0]
     _gkin(q, v, prm, typ, sl, sc, w)
-    _gjac(prm, typ, w, Jb)
+    _gjac(prm, typ, sc, w, Jb)
     gx = kg * sc[_GX]
     gz = kg * sc[_GZ]
     mt = sc[_MTOT]
@@ -217,8 +223,11 @@ def _gpfl_node(
     jv0 = 0.0
     jv1 = 0.0
     if tk == TASK_COM:
-        x = pc[0] - sc[_J0X]  # the COM from the chain's pivot
+        # The COM from the chain's pivot (a rolling pivot's point moves: the COM relative to
+        # it has the Jacobian Jc less the point's (radius, 0) in column 0, the same bias).
+        x = pc[0] - sc[_J0X] - sc[_ROLL] * (q[0] - sc[_Q0REF])
         z = pc[1] - sc[_J0Z]
+        Jc[0, 0] -= sc[_ROLL]
         r2 = x * x + z * z
         r = math.sqrt(r2)
         if r > sc[_REPS]:

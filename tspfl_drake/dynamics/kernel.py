@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -25,8 +26,10 @@ from tspfl_drake.dynamics.blocks import (
     _MTOT,
     _NPRM,
     _NSC,
+    _Q0REF,
     _REFL,
     _REPS,
+    _ROLL,
     _S,
     COM_RADIUS_EPS,
 )
@@ -50,7 +53,7 @@ from tspfl_drake.dynamics.rows import (
 )
 from tspfl_drake.dynamics.threads import run_rows
 from tspfl_drake.errors import NonFiniteStateError
-from tspfl_drake.robots.chain import PRISMATIC, PlanarChain, read_planar_chain
+from tspfl_drake.robots.chain import PRISMATIC, REVOLUTE, PlanarChain, read_planar_chain
 
 #: The kernel's parameters are the planar chain read from the plant.
 ChainParameters = PlanarChain
@@ -97,8 +100,11 @@ class PlanarChainKernel:
         self.params = p
         self.joint_names = tuple(joint_names) or tuple(p.joint_names)
         self.n = n
-        #: True when some joint is prismatic: every call runs the general path.
-        self.general = bool(np.any(p.joint_type == PRISMATIC))
+        #: True when some joint is prismatic or the first joint rolls: every call runs the
+        #: general path.
+        self.general = bool(np.any(p.joint_type == PRISMATIC)) or p.rolling_radius != 0.0
+        if p.rolling_radius != 0.0 and (p.joint_type[0] != REVOLUTE or p.axis_sign[0] != 1):
+            raise ValueError("a rolling first joint must be revolute about +y")
         self._typ = np.ascontiguousarray(p.joint_type, dtype=np.int64).copy()
         self._sl = _fresh(p.slide_axis)
         B = p.actuation_matrix
@@ -135,6 +141,8 @@ class PlanarChainKernel:
         sc[_MTOT] = p.mass.sum()
         sc[_REPS] = COM_RADIUS_EPS * max(reach, 1e-300)
         sc[_E0] = p.fixed_potential_energy
+        sc[_ROLL] = p.rolling_radius
+        sc[_Q0REF] = p.rolling_reference
         self._sc = sc
         self._bmat = _fresh(B)
         self._qlo = _fresh(p.position_lower)
@@ -142,14 +150,34 @@ class PlanarChainKernel:
         self._elim = _fresh(p.effort_limit)
 
     @classmethod
-    def from_plant(cls, plant: MultibodyPlant, context=None) -> PlanarChainKernel:
+    def from_plant(
+        cls,
+        plant: MultibodyPlant,
+        context=None,
+        *,
+        rolling_radius: float = 0.0,
+        rolling_reference: float = 0.0,
+    ) -> PlanarChainKernel:
         """Reads a finalized plant (parameters from ``context``, default: the plant's defaults).
+
+        ``rolling_radius`` > 0 makes the first (revolute, +y) joint roll: its point is the
+        centre of a disc of that radius rolling on the world's x axis (a sphere foot on flat
+        ground), at the plant's joint origin when q0 = ``rolling_reference``. The plant itself
+        stays pinned; the kernel's dynamics, COM and task are the rolling chain's.
 
         Raises:
           NotPlanarChainError: the plant is not a serial chain of revolute joints about ±y with
             every frame in the x-z plane, has other force elements, PD actuators, ...
         """
         params = read_planar_chain(plant, context)
+        if rolling_radius:
+            if not (0.0 < rolling_radius < math.inf):
+                raise ValueError(f"rolling_radius must be finite and >= 0: {rolling_radius!r}")
+            params = dataclasses.replace(
+                params,
+                rolling_radius=float(rolling_radius),
+                rolling_reference=float(rolling_reference),
+            )
         return cls(params, params.joint_names)
 
     # -- dynamics terms (for checks and the planner's bookkeeping) ---------------------------

@@ -274,6 +274,8 @@ class TspflLaw:
     ):
         wait_for_compile()
         k = kernel
+        if k.params.rolling_radius != 0.0:
+            raise ValueError("the compiled law is for a plant's own chain, not a rolling one")
         n, nm, nl, na = k.n, len(k.passive_indices), len(k.actuated_indices), k.num_actuators
         if kind == LINEAR:
             C = np.array(task_matrix, dtype=float, ndmin=2)

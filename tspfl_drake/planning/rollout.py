@@ -59,8 +59,10 @@ class KernelRollout(RolloutModel):
         substeps: int,
         sigma_threshold: float = DEFAULT_SIGMA_THRESHOLD,
         task=None,
+        kernel: PlanarChainKernel | None = None,
     ):
-        self.kernel = PlanarChainKernel.from_plant(plant)
+        # A caller's kernel of the same plant (e.g. one whose first joint rolls).
+        self.kernel = kernel if kernel is not None else PlanarChainKernel.from_plant(plant)
         self.task = None if task is None else self.kernel._task_matrix(task)
         #: Task dimension p: the width of the commands V.
         self.p = 2 if self.task is None else self.task.shape[0]

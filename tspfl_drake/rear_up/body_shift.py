@@ -59,7 +59,7 @@ def set_down_pose(problem: StepUpProblem, q_stop: np.ndarray) -> np.ndarray:
       ModelParameterError: the surface is out of the front leg's reach from there.
     """
     q = np.asarray(q_stop, dtype=float).copy()
-    foot = chain_points(problem.kernel, q[None], [problem.points[0]])[0, 0]
+    foot = chain_points(problem.stance_kernel, q[None], [problem.points[0]])[0, 0]
     target = np.array([foot[0], problem.terrain.surface_z(foot[:1])[0] + problem._radius])
     p_HF = problem.world_to_hip(q[None], target[None])
     p_HK, p_KF = littledog_leg_geometry()["front"]
@@ -73,8 +73,8 @@ def set_down_pose(problem: StepUpProblem, q_stop: np.ndarray) -> np.ndarray:
 def body_pose(problem: StepUpProblem, q: np.ndarray) -> np.ndarray:
     """The body frame's pose [x, z, pitch nose-up] of template poses q (B, 5)."""
     q = np.atleast_2d(q)
-    centre = chain_points(problem.kernel, q, [problem.points[5]])[:, 0]
-    return np.column_stack([centre, -link_angles(problem.kernel, q)[:, BODY]])
+    centre = chain_points(problem.stance_kernel, q, [problem.points[5]])[:, 0]
+    return np.column_stack([centre, -link_angles(problem.stance_kernel, q)[:, BODY]])
 
 
 def _stance_ok(problem, kin, plant, body, config, shin_floor) -> tuple[np.ndarray, np.ndarray]:
@@ -111,8 +111,8 @@ def body_shift_trajectory(
       ModelParameterError: no such target, or none reachable by a straight path.
     """
     c = config.body_shift
-    foot = chain_points(problem.kernel, q_land[None], [problem.points[0]])[0, 0]
-    kin = StanceKinematics(problem.kernel, front_foot=foot)
+    foot = chain_points(problem.stance_kernel, q_land[None], [problem.points[0]])[0, 0]
+    kin = StanceKinematics(problem.stance_kernel, front_foot=foot)
     kin.knee_ref = {"back": -q_land[1], "front": q_land[4]}
     start = body_pose(problem, q_land)[0]
     q_start = kin.q(start[None])[0]
@@ -126,7 +126,7 @@ def body_shift_trajectory(
     shin = problem.contact_margins(q_land[None], np.zeros((1, 5)), np.zeros((1, 4)))["step_shank"]
     shin_floor = min(float(shin[0]), 0.0) - SHIN_REST
     q, ok = _stance_ok(problem, kin, plant, bodies, config, shin_floor)
-    com = problem.kernel.com(np.where(np.isfinite(q), q, 0.0))
+    com = problem.stance_kernel.com(np.where(np.isfinite(q), q, 0.0))
     ok &= np.abs(com[:, 0] - c.com_fraction * foot[0]) <= c.com_tolerance
     # At the target the front feet carry the load: the shin's capsule (thicker than the foot's
     # sphere) clear of the step, i.e. the shank steep enough that it does not lie on the top.
@@ -168,7 +168,7 @@ def body_shift_trajectory(
             q=qp,
             v=v,
             body=np.vstack([path, np.repeat(path[-1:], n_hold, axis=0)]),
-            com=problem.kernel.com(qp),
+            com=problem.stance_kernel.com(qp),
             duration=float(c.duration),
             settle=float(c.hold),
         )

@@ -76,6 +76,10 @@ class RearUpGoal:
     # Joint-speed cap of the actuated joints (rad/s): a motion the 3-D robot's position servos,
     # limited to their effort limits, can follow.
     max_joint_speed: float = 25.0
+    # The template's back feet roll (spheres of the 3-D feet's radius on the ground) instead of
+    # pivoting about their centre (tspfl_drake.rear_up.rolling): the 3-D robot's feet roll, and
+    # the pinned template over-predicts its passive acceleration by 15-20 %.
+    rolling_feet: bool = False
 
 
 @dataclass

@@ -253,6 +253,7 @@ class LittleDogExecution:
     command_log: VectorLogSink  # the desired state the servos were given, every plant step
     servo_state_log: VectorLogSink  # the plant state, every plant step
     actuation_log: VectorLogSink  # Drake's net actuation of the robot, every plant step
+    feedforward_log: VectorLogSink  # the feedforward the servos were given, every plant step
 
 
 def build_execution(
@@ -304,6 +305,8 @@ def build_execution(
         "desired_joint_state", _DesiredState(motion.q_traj, motion.t_motion)
     )
     command = source.get_output_port()
+    ff = builder.AddNamedSystem("feedforward", TrajectorySource(motion.u_traj))
+    feedforward = ff.get_output_port()
     if set_down is not None:
         servo = builder.AddNamedSystem(
             "front_foot_set_down",
@@ -324,8 +327,11 @@ def build_execution(
         "actuation_log", VectorLogSink(plant.num_actuated_dofs(instance), h)
     )
     builder.Connect(plant.get_net_actuation_output_port(instance), actuation_log.get_input_port())
-    ff = builder.AddNamedSystem("feedforward", TrajectorySource(motion.u_traj))
-    builder.Connect(ff.get_output_port(), plant.get_actuation_input_port(instance))
+    builder.Connect(feedforward, plant.get_actuation_input_port(instance))
+    feedforward_log = builder.AddNamedSystem(
+        "feedforward_log", VectorLogSink(len(joint_names), config.execution.time_step)
+    )
+    builder.Connect(feedforward, feedforward_log.get_input_port())
     logger = builder.AddNamedSystem(
         "state_log", VectorLogSink(plant.num_multibody_states(), config.execution.log_period)
     )
@@ -347,6 +353,7 @@ def build_execution(
         command_log,
         servo_state_log,
         actuation_log,
+        feedforward_log,
     )
 
 
@@ -387,14 +394,13 @@ def _servo_log(ex: LittleDogExecution, root_context) -> ServoLog:
     x = np.array(states.data()).T
     command = np.array(ex.command_log.FindLog(root_context).data()).T
     actuation = np.array(ex.actuation_log.FindLog(root_context).data()).T
-    if not (len(t_all) == len(command) == len(actuation)):  # the three loggers share a period
+    uff = np.array(ex.feedforward_log.FindLog(root_context).data()).T
+    if not (len(t_all) == len(command) == len(actuation) == len(uff)):  # one period
         raise RuntimeError("the servo loggers disagree on the plant steps")
     joints = [plant.GetJointByName(j, inst) for j in ex.joint_names]
     nq, n = plant.num_positions(), len(ex.joint_names)
     q = x[:, [j.position_start() for j in joints]]
     v = x[:, [nq + j.velocity_start() for j in joints]]
-    # The feedforward in force over a step is the source's value at the step's start.
-    uff = np.array([ex.u_traj.value(min(float(tt), ex.t_final)).ravel() for tt in t_all[:-1]])
     limits = np.array(
         [plant.GetJointActuatorByName(j, inst).effort_limit() for j in ex.joint_names]
     )
@@ -404,7 +410,7 @@ def _servo_log(ex: LittleDogExecution, root_context) -> ServoLog:
         v=v[1:],
         q_desired=command[:-1, :n],
         v_desired=command[:-1, n:],
-        u_feedforward=uff.reshape(len(t_all) - 1, n),
+        u_feedforward=uff[:-1],
         net_actuation=actuation[1:],
         kp=ex.kp,
         kd=ex.kd,

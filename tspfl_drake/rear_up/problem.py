@@ -14,6 +14,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from tspfl_drake.dynamics import PlanarChainKernel
 from tspfl_drake.errors import ModelParameterError
 from tspfl_drake.planning.problem import PlanningProblem, SearchResult
+from tspfl_drake.planning.rollout import KernelRollout
 from tspfl_drake.planning.search import plan
 from tspfl_drake.rear_up.config import RearUpConfig
 from tspfl_drake.rear_up.template import (
@@ -27,6 +28,7 @@ from tspfl_drake.rear_up.template import (
     link_points,
     make_sagittal_plant,
     pivot_force,
+    pivot_point,
     rot,
     shank_capsule,
 )
@@ -53,12 +55,32 @@ class RearUpProblem(PlanningProblem):
     ):
         self.config = config
         self.terrain = terrain or Terrain.flat()
-        self.kernel = PlanarChainKernel.from_plant(plant)
+        if q_start is None:
+            q_start = (
+                weight_shift_trajectory(config).q[-1]
+                if config.weight_shift.enabled
+                else sagittal_standing_pose()
+            )
+        self.q0 = np.array(q_start, dtype=float)
+        params = sagittal_parameters()
+        #: The quasi-static four-foot phases' kernel: the back foot pinned at the pivot.
+        self.stance_kernel = PlanarChainKernel.from_plant(plant)
+        #: The rear-up's kernel: with ``goal.rolling_feet`` the back feet roll (their centre at
+        #: the pivot in the nominal stance, where the 3-D robot starts, moving foot_radius per
+        #: radian of the passive joint: the weight shift has rolled them a little already).
+        self.kernel = (
+            PlanarChainKernel.from_plant(
+                plant,
+                rolling_radius=params.foot_radius,
+                rolling_reference=float(sagittal_standing_pose()[0]),
+            )
+            if config.goal.rolling_feet
+            else self.stance_kernel
+        )
         if self.kernel.pattern != "PAAAA" or self.kernel.n != len(SAGITTAL_LINK_NAMES):
             raise ModelParameterError(
                 f"the rear-up needs the sagittal LittleDog (PAAAA), got {self.kernel.pattern}"
             )
-        params = sagittal_parameters()
         links = {lk.name: lk for lk in params.links}
         self._thigh = np.array(links["front_thigh"].p_LoNext)  # front knee in the thigh frame
         self._shank = np.array(links["front_shank"].p_LoNext)  # front foot in the shank frame
@@ -74,18 +96,21 @@ class RearUpProblem(PlanningProblem):
         # robot does not): its axis ends in the shank frame and its radius.
         a, b, self._capsule_radius = shank_capsule()
         self._capsule = ((FRONT_SHANK, a), (FRONT_SHANK, b))
-        if q_start is None:
-            q_start = (
-                weight_shift_trajectory(config).q[-1]
-                if config.weight_shift.enabled
-                else sagittal_standing_pose()
-            )
-        self.q0 = np.array(q_start, dtype=float)
         self._p_BodyLo_Bo = np.array(params.p_BodyLo_Bo)
         self._radius = params.foot_radius
         self._actuated = self.kernel.actuated_indices
         self._front = np.array([FRONT_THIGH, FRONT_SHANK])
         self._front_cols = np.searchsorted(self._actuated, self._front)
+
+    def rollout(self, plant: MultibodyPlant, search) -> KernelRollout:
+        """The search's rollout model on this problem's kernel (rolling feet or pinned)."""
+        return KernelRollout(
+            plant,
+            dt=search.dt,
+            substeps=search.substeps,
+            sigma_threshold=search.sigma_threshold,
+            kernel=self.kernel,
+        )
 
     # -- PlanningProblem ---------------------------------------------------------------------
 
@@ -111,7 +136,7 @@ class RearUpProblem(PlanningProblem):
         joint speed (rad/s) and the COM angle's rate θ̇ = (z ẋ - x ż) / r² (rad/s)."""
         q = np.atleast_2d(q)
         pts, pitch = self.features(q)
-        com = self.kernel.com(q)
+        com = self.kernel.com(q) - pivot_point(self.kernel, q)  # from the back feet's centre
         out = dict(
             foot_clearance=pts[:, 0, 1],
             foot_ahead=pts[:, 0, 0] - pts[:, 2, 0],
@@ -121,6 +146,7 @@ class RearUpProblem(PlanningProblem):
         if v is not None:
             v = np.atleast_2d(v)
             cdot = np.einsum("bij,bj->bi", self.kernel.com_jacobian(q), v)
+            cdot[:, 0] -= self.kernel.params.rolling_radius * v[:, 0]
             r2 = np.sum(com**2, axis=1)
             out["joint_speed"] = np.abs(v[:, self._actuated]).max(axis=1)
             out["com_rate"] = (com[:, 1] * cdot[:, 0] - com[:, 0] * cdot[:, 1]) / r2
@@ -325,7 +351,10 @@ def plan_rear_up(
     shift = weight_shift_trajectory(config) if config.weight_shift.enabled else None
     q_start = shift.q[-1] if shift is not None else sagittal_standing_pose()
     t0 = time.perf_counter()
-    result: SearchResult = plan(plant, RearUpProblem(plant, config, q_start), config.planner)
+    problem = RearUpProblem(plant, config, q_start)
+    result: SearchResult = plan(
+        plant, problem, config.planner, rollout=problem.rollout(plant, config.planner)
+    )
     t = np.concatenate([[0.0], np.cumsum(result.durations)])
     return RearUpPlan(
         t=t,

@@ -15,6 +15,7 @@ from tspfl_drake.rear_up.config import RearUpConfig
 from tspfl_drake.rear_up.execution import LittleDogLog, simulate_littledog, simulate_sagittal
 from tspfl_drake.rear_up.problem import RearUpPlan, RearUpProblem, plan_rear_up
 from tspfl_drake.rear_up.report import littledog_report, sagittal_report
+from tspfl_drake.rear_up.rolling import simulate_rolling
 from tspfl_drake.rear_up.template import make_sagittal_plant
 
 
@@ -95,7 +96,12 @@ def run_rear_up(
     log = simulate_littledog(
         rear_up_plan, config, meshcat=meshcat, on_simulator=on_simulator, until=until
     )
-    resim = simulate_sagittal(rear_up_plan)
+    # The template's own re-simulation: rolling back feet if the plan was made with them.
+    resim = (
+        simulate_rolling(rear_up_plan)
+        if config.goal.rolling_feet
+        else simulate_sagittal(rear_up_plan)
+    )
     ws = rear_up_plan.weight_shift
     t1 = ws.end_time if ws is not None else 0.0
     dog = littledog_report(log, config, t1 + rear_up_plan.duration, t1)
@@ -122,7 +128,9 @@ def run_rear_up(
     )
     keys = ("front_foot_height_at_plan_end", "body_pitch_at_plan_end", "max_body_pitch")
     gap = {f"{k} (3-D minus sagittal)": dog[k] - sag[k] for k in keys}
-    gap["max_back_foot_slip (3-D; sagittal is pinned)"] = dog["max_back_foot_slip"]
+    gap["max_back_foot_slip (3-D; the sagittal pivot rolls or is pinned)"] = dog[
+        "max_back_foot_slip"
+    ]
     cfg = asdict(config)
     report = jsonable(dict(plan=plan_report, littledog=dog, sagittal=sag, gap=gap, config=cfg))
     return RearUpResult(

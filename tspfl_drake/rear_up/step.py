@@ -205,8 +205,9 @@ def plan_step_up(config: StepUpConfig | None = None, *, plant=None) -> RearUpPla
     failures = []
     for seed in seeds:
         try:
+            search = dataclasses.replace(config.planner, seed=seed)
             result: SearchResult = plan(
-                plant, problem, dataclasses.replace(config.planner, seed=seed)
+                plant, problem, search, rollout=problem.rollout(plant, search)
             )
         except NoPathFoundError as e:
             failures.append(e)

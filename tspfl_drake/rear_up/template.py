@@ -38,6 +38,18 @@ def link_angles(kernel: PlanarChainKernel, q: np.ndarray) -> np.ndarray:
     return np.cumsum(p.angle_offset + p.axis_sign * np.asarray(q, dtype=float), axis=1)
 
 
+def pivot_point(kernel: PlanarChainKernel, q: np.ndarray) -> np.ndarray:
+    """World (x, z) of the chain's first joint (the back feet's centre), shape (B, 2), in m: the
+    pivot, moved along x by the rolling radius per radian from its reference angle when the
+    kernel's first joint rolls."""
+    p = kernel.params
+    q = np.atleast_2d(q)
+    o = np.repeat(np.asarray(p.joint_origin, dtype=float)[None], len(q), axis=0)
+    if p.rolling_radius:
+        o[:, 0] += p.rolling_radius * (q[:, 0] - p.rolling_reference)
+    return o
+
+
 def chain_points(kernel: PlanarChainKernel, q: np.ndarray, points) -> np.ndarray:
     """World (x, z) of points fixed in the chain's links, shape (B, len(points), 2), in m.
 
@@ -50,7 +62,7 @@ def chain_points(kernel: PlanarChainKernel, q: np.ndarray, points) -> np.ndarray
     p = kernel.params
     q = np.atleast_2d(q)
     theta = link_angles(kernel, q)
-    joints = [np.broadcast_to(p.joint_origin, (len(q), 2))]
+    joints = [pivot_point(kernel, q)]
     for i in range(kernel.n):
         joints.append(joints[-1] + rot(theta[:, i], p.link_vector[i]))
     return np.stack([joints[i] + rot(theta[:, i], off) for i, off in points], axis=1)

@@ -61,6 +61,11 @@ class PlanarChain:
         or dynamics).
       fixed_potential_energy: their gravitational potential energy (J), the constant that makes
         an energy of the chain equal to the plant's ``CalcPotentialEnergy`` + kinetic energy.
+      rolling_radius, rolling_reference: a first revolute joint that rolls (m; 0 = pinned): the
+        joint point is the centre of a disc of that radius rolling on the world's x axis, at
+        ``joint_origin`` + (radius (q0 - rolling_reference), 0) (rotation about +y moves it to
+        +x). Not read from a plant (a MultibodyPlant has no rolling joint): see
+        :meth:`~tspfl_drake.dynamics.PlanarChainKernel.from_plant`.
     """
 
     joint_names: tuple[str, ...]
@@ -83,6 +88,8 @@ class PlanarChain:
     effort_limit: np.ndarray
     world_bodies: tuple[str, ...] = ()
     fixed_potential_energy: float = 0.0
+    rolling_radius: float = 0.0
+    rolling_reference: float = 0.0
 
     @property
     def n(self) -> int:

@@ -1,0 +1,129 @@
+"""The rolling back feet: the kernel's rolling chain against Drake's terms of the sagittal
+LittleDog on a slider (x = r q0), TS-PFL on it, and the bad inputs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydrake.multibody.tree import JacobianWrtVariable
+from test_kernel import cart_pendulum  # noqa: E402  (tests/ is on the path)
+
+from tspfl_drake.control.task_space import ComAngleLength
+from tspfl_drake.dynamics import PlanarChainKernel
+from tspfl_drake.rear_up.rolling import RollingTemplate
+
+_V = JacobianWrtVariable.kV
+REFERENCE = 0.3  # the pivot's reference angle: the foot centre at the joint origin there
+
+
+@pytest.fixture(scope="module")
+def template():
+    return RollingTemplate()
+
+
+@pytest.fixture(scope="module")
+def kernels(template):
+    rolling = PlanarChainKernel.from_plant(
+        template.pinned, rolling_radius=template.radius, rolling_reference=REFERENCE
+    )
+    return rolling, PlanarChainKernel.from_plant(template.pinned)
+
+
+@pytest.fixture(scope="module")
+def states():
+    rng = np.random.default_rng(7)
+    return rng.uniform(-1.0, 1.0, (6, 5)), rng.uniform(-3.0, 3.0, (6, 5))
+
+
+def _slider_state(template, q, v):
+    """The slider plant's state of a rolling-chain state, the slider at r (q0 - REFERENCE)."""
+    T = template.T
+    qs, vs = T @ q, T @ v
+    qs[np.flatnonzero(T[:, 0] == template.radius)] -= template.radius * REFERENCE
+    return np.concatenate([qs, vs])
+
+
+def test_rolling_kernel_terms_equal_drakes_slider_plant(template, kernels, states):
+    """M, C v - τ_g, the COM, its Jacobian and bias of the kernel's rolling chain equal the
+    terms of Drake's plant with the pivot on a slider, reduced by x = r (q0 - q0_ref)."""
+    rolling, _ = kernels
+    q, v = states
+    M, b, g = rolling.mass_matrix(q), rolling.bias(q, v), rolling.gravity(q)
+    com, Jc, cb = rolling.com(q), rolling.com_jacobian(q), rolling.com_bias(q, v)
+    plant, context = template.plant, template.plant.CreateDefaultContext()
+    T = template.T
+    for i in range(len(q)):
+        M_r, h_r = template.terms(q[i], v[i])
+        np.testing.assert_allclose(M[i], M_r, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(b[i] - g[i], h_r, rtol=0, atol=1e-12)
+        plant.SetPositionsAndVelocities(context, _slider_state(template, q[i], v[i]))
+        np.testing.assert_allclose(
+            com[i], plant.CalcCenterOfMassPositionInWorld(context)[[0, 2]], rtol=0, atol=1e-12
+        )
+        J_s = plant.CalcJacobianCenterOfMassTranslationalVelocity(
+            context, _V, plant.world_frame(), plant.world_frame()
+        )
+        np.testing.assert_allclose(Jc[i], (J_s @ T)[[0, 2]], rtol=0, atol=1e-12)
+        a_s = plant.CalcBiasCenterOfMassTranslationalAcceleration(
+            context, _V, plant.world_frame(), plant.world_frame()
+        )
+        np.testing.assert_allclose(cb[i], a_s[[0, 2]], rtol=0, atol=1e-12)
+
+
+def test_rolling_changes_the_dynamics_and_radius_zero_does_not(template, kernels, states):
+    """The rolling adds to the passive joint's inertia (about 2 r m |c|: percent-level, not
+    rounding), and a kernel with radius 0 is the pinned kernel."""
+    rolling, pinned = kernels
+    q, v = states
+    dM = rolling.mass_matrix(q)[:, 0, 0] - pinned.mass_matrix(q)[:, 0, 0]
+    assert np.all(np.abs(dM) / pinned.mass_matrix(q)[:, 0, 0] > 1e-3)
+    zero = PlanarChainKernel.from_plant(template.pinned, rolling_radius=0.0)
+    assert not zero.general
+    np.testing.assert_array_equal(zero.mass_matrix(q), pinned.mass_matrix(q))
+
+
+def test_tspfl_on_the_rolling_chain_gives_the_commanded_com_acceleration(template, kernels, states):
+    """Theorem 1 on the rolling chain: the kernel's TS-PFL torques, applied to Drake's rolling
+    dynamics, give ÿ = v for the COM angle and distance about the rolling foot centre (the
+    pinned plant's ComAngleLength at the same joint angles: the rolling moves the pivot and the
+    COM together)."""
+    rolling, _ = kernels
+    q, v = states
+    V = np.array([[3.0, -1.0], [0.5, 0.2], [-6.0, 1.5]])
+    tau, sigma = rolling.pfl_com_task(q, v, V, 1e-3)
+    plant, task = template.pinned, ComAngleLength(template.pinned)
+    context = plant.CreateDefaultContext()
+    checked = 0
+    for i in range(len(q)):
+        if sigma[i] < 1e-2:  # damped near singular poses: ÿ = v is not exact there
+            continue
+        plant.SetPositionsAndVelocities(context, np.concatenate([q[i], v[i]]))
+        _, J, Jdv = task.EvalAt(plant, context, q[i], v[i])
+        for a in range(len(V)):
+            vdot = template.forward_dynamics(q[i], v[i], tau[i, a])
+            np.testing.assert_allclose(np.asarray(J) @ vdot + Jdv, V[a], rtol=0, atol=1e-8)
+            checked += 1
+    assert checked >= 9
+
+
+def test_bad_rolling_settings_are_refused(template):
+    with pytest.raises(ValueError, match="rolling_radius"):
+        PlanarChainKernel.from_plant(template.pinned, rolling_radius=-0.01)
+    with pytest.raises(ValueError, match="rolling_radius"):
+        PlanarChainKernel.from_plant(template.pinned, rolling_radius=float("nan"))
+    with pytest.raises(ValueError, match="revolute"):  # its first joint slides
+        PlanarChainKernel.from_plant(cart_pendulum(), rolling_radius=0.01)
+
+
+def test_the_compiled_controller_law_refuses_a_rolling_kernel(kernels):
+    from tspfl_drake.dynamics.law import COM_ANGLE_LENGTH, TspflLaw
+
+    rolling, _ = kernels
+    with pytest.raises(ValueError, match="rolling"):
+        TspflLaw(
+            rolling,
+            kind=COM_ANGLE_LENGTH,
+            alpha=1.0,
+            sigma_threshold=1e-2,
+            raise_on_rank_loss=False,
+        )
