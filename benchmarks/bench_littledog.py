@@ -7,6 +7,8 @@ height. Writes the ``bench_littledog/rear_up`` and ``bench_littledog/rear_up/ste
         [--steps 0.06:0.24,0.08:0.24,0.10:0.24,0.12:0.26]
     python benchmarks/bench_littledog.py --section step --steps 0.12:0.26 --seeds 0,1,2,3,4 \
         --tall --tag tall    # the settings tried at 0.12 m (TALL below), one row per seed
+    python benchmarks/bench_littledog.py --seeds 0,1,2 --set goal.rolling_feet=true \
+        --set execution.pd_kd=1.5 --set drop.reach=0.1 --tag rolling   # any config field
 """
 
 from __future__ import annotations
@@ -30,6 +32,41 @@ PHASES = ("weight_shift", "rear_up", "landing", "body_shift", "hold")
 TALL = dict(goal_com_rate=3.0, land_offset=0.08, reach=0.1, shin_clearance=-0.005)
 
 
+def parse_overrides(pairs: list[str]) -> dict[str, object]:
+    """``part.field=value`` pairs (value: true/false or a number)."""
+    out = {}
+    for pair in pairs:
+        key, _, text = pair.partition("=")
+        if key.count(".") != 1 or not text:
+            raise SystemExit(f"--set wants part.field=value, got {pair!r}")
+        low = text.lower()
+        out[key] = low == "true" if low in ("true", "false") else float(text)
+    return out
+
+
+def apply_overrides(config, overrides: dict[str, object]):
+    """Sets each ``part.field`` that the config has (a step-only part is skipped for the
+    rear-up's config)."""
+    for key, value in overrides.items():
+        part, attr = key.split(".")
+        if not hasattr(config, part):
+            continue
+        if not hasattr(getattr(config, part), attr):
+            raise SystemExit(f"--set: {part} has no field {attr!r}")
+        setattr(getattr(config, part), attr, value)
+    return config.validate()
+
+
+def settings_text(overrides: dict[str, object]) -> str:
+    return (
+        "Settings changed from the defaults: "
+        + ", ".join(f"`{k} = {v}`" for k, v in overrides.items())
+        + ". "
+        if overrides
+        else ""
+    )
+
+
 def step_config(height: float, x_edge: float, seed: int, tall: bool, restarts: int | None):
     base = StepUpConfig()
     config = dataclasses.replace(
@@ -50,9 +87,62 @@ def step_config(height: float, x_edge: float, seed: int, tall: bool, restarts: i
     return config
 
 
-def rear_up_section(seed: int) -> str:
+def rear_up_seeds_section(seeds: list[int], overrides: dict[str, object]) -> str:
+    """One row per seed: the plan, the 3-D run's gap to the template, the servos' demand."""
+    rows = []
+    for seed in seeds:
+        base = RearUpConfig()
+        config = dataclasses.replace(base, planner=dataclasses.replace(base.planner, seed=seed))
+        config = apply_overrides(config, overrides)
+        t0 = time.perf_counter()
+        try:
+            rep = run_rear_up(config).report
+        except (NoPathFoundError, TspflError) as e:
+            rows.append([str(seed), f"no rear-up: {str(e)[:120]}"] + [""] * 7)
+            continue
+        wall = time.perf_counter() - t0
+        plan, dog, gap = rep["plan"], rep["littledog"], rep["gap"]
+        phases = dog["phases"]
+        rows.append(
+            [
+                str(seed),
+                f"{plan['wall_s']:.1f} s, {plan['duration']:.2f} s long",
+                f"{dog['max_front_foot_height']:.3f}",
+                f"{gap['body_pitch_at_plan_end (3-D minus sagittal)']:+.4f}",
+                f"{gap['front_foot_height_at_plan_end (3-D minus sagittal)']:+.4f}",
+                *(f"{phases[p]['max_torque_ratio']:.2f}" for p in ("weight_shift", "rear_up")),
+                f"{phases['after']['max_torque_ratio']:.2f}",
+                f"{dog['fell']} ({wall:.0f} s)",
+            ]
+        )
+    return (
+        settings_text(overrides)
+        + "Per seed: the plan (search wall, motion), the 3-D run's highest front foot, its gap to "
+        "the template's own re-simulation at the plan's end (body pitch, rad; front-foot "
+        "height, m), and the servos' largest demand against the limit per phase (the command of "
+        "each plant step's start against the state at its end; 'after' is the landing and "
+        "hold).\n\n"
+        + results.table(
+            [
+                "seed",
+                "plan",
+                "max front foot, m",
+                "pitch gap",
+                "foot gap",
+                "weight shift",
+                "rear up",
+                "after",
+                "fell (wall)",
+            ],
+            rows,
+        )
+    )
+
+
+def rear_up_section(seed: int, overrides: dict[str, object] | None = None) -> str:
     base = RearUpConfig()
     config = dataclasses.replace(base, planner=dataclasses.replace(base.planner, seed=seed))
+    config = apply_overrides(config, overrides or {})
     t0 = time.perf_counter()
     result = run_rear_up(config)
     wall = time.perf_counter() - t0
@@ -87,7 +177,8 @@ def rear_up_section(seed: int) -> str:
         for name, p in dog["phases"].items()
     ]
     return (
-        f"Seed {seed}; the 3-D robot (discrete plant, SAP contact, actuator PD + the plan's "
+        settings_text(overrides or {})
+        + f"Seed {seed}; the 3-D robot (discrete plant, SAP contact, actuator PD + the plan's "
         "feedforward) against the sagittal template's open-loop re-simulation.\n\n"
         + results.table(["", "3-D robot", "sagittal template"], rows)
         + "\n\nThe servos' demanded torque per phase (PD + feedforward, before the plant clamps "
@@ -97,12 +188,18 @@ def rear_up_section(seed: int) -> str:
     )
 
 
-def step_section(seeds: list[int], steps: list[tuple[float, float]], tall: bool = False) -> str:
+def step_section(
+    seeds: list[int],
+    steps: list[tuple[float, float]],
+    tall: bool = False,
+    overrides: dict[str, object] | None = None,
+) -> str:
     rows, demand = [], []
     one_seed = len(seeds) == 1
     for (height, x_edge), seed in ((hx, s) for hx in steps for s in seeds):
         # One seed: the next ones are tried if it finds no plan; several: each on its own.
         config = step_config(height, x_edge, seed, tall, None if one_seed else 0)
+        config = apply_overrides(config, overrides or {})
         t0 = time.perf_counter()
         try:
             result = run_step_up(config)
@@ -143,7 +240,7 @@ def step_section(seeds: list[int], steps: list[tuple[float, float]], tall: bool 
         else ""
     )
     return (
-        settings + f"{which}; the step's near face x_edge m "
+        settings_text(overrides or {}) + settings + f"{which}; the step's near face x_edge m "
         "ahead of the back feet. Front feet: their spheres' least distance past the edge and "
         "largest distance from the top at the end; body: the least signed distance (Drake) of "
         "the body mesh's hull to the step over the run.\n\n"
@@ -177,22 +274,31 @@ def main(argv=None) -> None:
         default="0.06:0.24,0.08:0.24,0.10:0.24,0.12:0.26",
         help="step height:x_edge pairs, m",
     )
-    ap.add_argument("--seeds", help="comma-separated seeds, each run on its own (step section)")
+    ap.add_argument("--seeds", help="comma-separated seeds, each run on its own")
     ap.add_argument("--tall", action="store_true", help="the TALL settings (step section)")
-    ap.add_argument("--tag", help="appended to the step section's name")
+    ap.add_argument(
+        "--set", action="append", default=[], metavar="PART.FIELD=VALUE", help="config override"
+    )
+    ap.add_argument("--tag", help="appended to the sections' names")
     results.add_arguments(ap)
     args = ap.parse_args(argv)
     page = results.page_from_args(ap, args)
+    overrides = parse_overrides(args.set)
+    seeds = [int(v) for v in args.seeds.split(",")] if args.seeds else [args.seed]
+    suffix = f"/{args.tag}" if args.tag else ""
     if args.section in ("rear_up", "all"):
-        body = rear_up_section(args.seed)
+        if len(seeds) == 1:
+            body = rear_up_section(seeds[0], overrides)
+        else:
+            body = rear_up_seeds_section(seeds, overrides)
         print(body)
-        results.write_section(page, SECTION, "LittleDog rears up", body)
+        title = "LittleDog rears up" + (f" ({args.tag})" if args.tag else "")
+        results.write_section(page, SECTION + suffix, title, body)
     if args.section in ("step", "all"):
         steps = [tuple(float(v) for v in s.split(":")) for s in args.steps.split(",")]
-        seeds = [int(v) for v in args.seeds.split(",")] if args.seeds else [args.seed]
-        body = step_section(seeds, steps, tall=args.tall)
+        body = step_section(seeds, steps, tall=args.tall, overrides=overrides)
         print(body)
-        name = STEP_SECTION + (f"/{args.tag}" if args.tag else "")
+        name = STEP_SECTION + suffix
         title = "LittleDog climbs a step" + (f" ({args.tag})" if args.tag else "")
         results.write_section(page, name, title, body)
 
