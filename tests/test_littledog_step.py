@@ -356,3 +356,20 @@ def test_step_scenario_refuses_a_height_out_of_range(tmp_path):
         with pytest.raises(ScenarioError, match=f"experiment.{field}") as e:
             scenarios.load(path)
         assert str(path) in str(e.value)
+
+
+def test_step_scenario_reads_rolling_feet_into_the_plan_config(tmp_path):
+    """``rolling_feet`` in the scenario reaches the planner's goal (its kernel then rolls): the
+    run's report carries the config (a run shorter than the weight shift needs no plan)."""
+    from tspfl_drake.scenarios.builders import build
+
+    text = (ROOT / "diagrams" / "littledog_step.yaml").read_text()
+    assert (
+        scenarios.load(ROOT / "diagrams" / "littledog_step.yaml").experiment.rolling_feet is False
+    )
+    path = tmp_path / "rolling.yaml"
+    path.write_text(text.replace("  hold: 0.5\n", "  hold: 0.5\n  rolling_feet: true\n"))
+    sc = scenarios.load(path)
+    assert sc.experiment.rolling_feet is True
+    report, _ = build(sc, path).run(0.05)
+    assert report["config"]["goal"]["rolling_feet"] is True

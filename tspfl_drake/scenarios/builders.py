@@ -297,7 +297,9 @@ def _build_littledog(sc, e: LittleDogRearUpExperiment, meshcat) -> Built:
     base = rear_up.RearUpConfig()
     config = dataclasses.replace(
         base,
-        goal=dataclasses.replace(base.goal, foot_clearance=e.foot_clearance),
+        goal=dataclasses.replace(
+            base.goal, foot_clearance=e.foot_clearance, rolling_feet=e.rolling_feet
+        ),
         execution=dataclasses.replace(base.execution, hold=e.hold),
         planner=dataclasses.replace(base.planner, seed=e.seed),
     ).validate()
@@ -328,6 +330,7 @@ def _build_littledog_step(sc, e: LittleDogStepExperiment, meshcat) -> Built:
     config = dataclasses.replace(
         base,
         step=dataclasses.replace(base.step, height=e.height, x_edge=e.x_edge),
+        goal=dataclasses.replace(base.goal, rolling_feet=e.rolling_feet),
         body_shift=dataclasses.replace(base.body_shift, enabled=e.body_shift, hold=e.hold),
         planner=dataclasses.replace(base.planner, seed=e.seed),
     ).validate()

@@ -209,11 +209,13 @@ class LittleDogRearUpExperiment:
       seed: planner seed.
       foot_clearance: required front-foot height above the ground, m.
       hold: simulated time after the motion, s.
+      rolling_feet: plan with the back feet rolling (``RearUpGoal.rolling_feet``).
     """
 
     seed: int = 0
     foot_clearance: float = 0.10
     hold: float = 0.5
+    rolling_feet: bool = False
 
 
 @dataclass
@@ -228,6 +230,7 @@ class LittleDogStepExperiment:
       x_edge: its near face's distance ahead of the back feet, m.
       body_shift: shift the body forward over the step after the landing.
       hold: simulated time the final pose is held, s.
+      rolling_feet: plan with the back feet rolling (``RearUpGoal.rolling_feet``).
     """
 
     seed: int = 0
@@ -235,6 +238,7 @@ class LittleDogStepExperiment:
     x_edge: float = 0.24
     body_shift: bool = True
     hold: float = 0.5
+    rolling_feet: bool = False
 
 
 @dataclass
