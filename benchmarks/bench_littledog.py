@@ -17,10 +17,18 @@ import argparse
 import dataclasses
 import time
 
+import numpy as np
 import results
 
 from tspfl_drake.errors import NoPathFoundError, TspflError
-from tspfl_drake.rear_up import RearUpConfig, StepUpConfig, run_rear_up, run_step_up
+from tspfl_drake.rear_up import (
+    RearUpConfig,
+    StepUpConfig,
+    build_littledog_execution,
+    run_rear_up,
+    run_step_up,
+)
+from tspfl_drake.rear_up.rolling import passive_acceleration_errors, sagittal_state_of_littledog
 
 SECTION = "bench_littledog/rear_up"
 STEP_SECTION = "bench_littledog/rear_up/step"
@@ -32,29 +40,44 @@ PHASES = ("weight_shift", "rear_up", "landing", "body_shift", "hold")
 TALL = dict(goal_com_rate=3.0, land_offset=0.08, reach=0.1, shin_clearance=-0.005)
 
 
+def _value(text: str):
+    low = text.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
 def parse_overrides(pairs: list[str]) -> dict[str, object]:
-    """``part.field=value`` pairs (value: true/false or a number)."""
+    """``part.field=value`` pairs (value: true/false, an integer, a number or a word), each a
+    field of :class:`StepUpConfig` (the rear-up's config has the parts it shares)."""
     out = {}
+    probe = StepUpConfig()
     for pair in pairs:
         key, _, text = pair.partition("=")
         if key.count(".") != 1 or not text:
             raise SystemExit(f"--set wants part.field=value, got {pair!r}")
-        low = text.lower()
-        out[key] = low == "true" if low in ("true", "false") else float(text)
+        part, attr = key.split(".")
+        if not hasattr(getattr(probe, part, None), attr):
+            raise SystemExit(f"--set: the step-up's config has no field {key!r}")
+        out[key] = _value(text)
     return out
 
 
 def apply_overrides(config, overrides: dict[str, object]):
-    """Sets each ``part.field`` that the config has (a step-only part is skipped for the
-    rear-up's config)."""
+    """Sets each ``part.field`` the config has, and returns it validated with the overrides it
+    took (a step-only part, e.g. ``drop``, is not the rear-up's)."""
+    applied = {}
     for key, value in overrides.items():
         part, attr = key.split(".")
-        if not hasattr(config, part):
-            continue
-        if not hasattr(getattr(config, part), attr):
-            raise SystemExit(f"--set: {part} has no field {attr!r}")
-        setattr(getattr(config, part), attr, value)
-    return config.validate()
+        if hasattr(config, part):
+            setattr(getattr(config, part), attr, value)
+            applied[key] = value
+    return config.validate(), applied
 
 
 def settings_text(overrides: dict[str, object]) -> str:
@@ -87,20 +110,28 @@ def step_config(height: float, x_edge: float, seed: int, tall: bool, restarts: i
     return config
 
 
+def model_errors(result, config) -> dict[str, np.ndarray]:
+    """The templates' passive-acceleration errors on a rear-up's 3-D run."""
+    plant = build_littledog_execution(result.plan, config).plant
+    return passive_acceleration_errors(plant, result.log, result.plan)
+
+
 def rear_up_seeds_section(seeds: list[int], overrides: dict[str, object]) -> str:
     """One row per seed: the plan, the 3-D run's gap to the template, the servos' demand."""
     rows = []
     for seed in seeds:
         base = RearUpConfig()
         config = dataclasses.replace(base, planner=dataclasses.replace(base.planner, seed=seed))
-        config = apply_overrides(config, overrides)
+        config, applied = apply_overrides(config, overrides)
         t0 = time.perf_counter()
         try:
-            rep = run_rear_up(config).report
+            result = run_rear_up(config)
         except (NoPathFoundError, TspflError) as e:
-            rows.append([str(seed), f"no rear-up: {str(e)[:120]}"] + [""] * 7)
+            rows.append([str(seed), f"no rear-up: {str(e)[:120]}"] + [""] * 8)
             continue
         wall = time.perf_counter() - t0
+        rep = result.report
+        err = model_errors(result, config)
         plan, dog, gap = rep["plan"], rep["littledog"], rep["gap"]
         phases = dog["phases"]
         rows.append(
@@ -112,16 +143,20 @@ def rear_up_seeds_section(seeds: list[int], overrides: dict[str, object]) -> str
                 f"{gap['front_foot_height_at_plan_end (3-D minus sagittal)']:+.4f}",
                 *(f"{phases[p]['max_torque_ratio']:.2f}" for p in ("weight_shift", "rear_up")),
                 f"{phases['after']['max_torque_ratio']:.2f}",
+                f"{np.median(err['pinned']):.3f} / {np.median(err['rolling']):.3f}",
                 f"{dog['fell']} ({wall:.0f} s)",
             ]
         )
+    applied = apply_overrides(RearUpConfig(), overrides)[1]
     return (
-        settings_text(overrides)
+        settings_text(applied)
         + "Per seed: the plan (search wall, motion), the 3-D run's highest front foot, its gap to "
         "the template's own re-simulation at the plan's end (body pitch, rad; front-foot "
-        "height, m), and the servos' largest demand against the limit per phase (the command of "
+        "height, m), the servos' largest demand against the limit per phase (the command of "
         "each plant step's start against the state at its end; 'after' is the landing and "
-        "hold).\n\n"
+        "hold), and how well each template model predicts the 3-D robot's passive acceleration "
+        "(median relative error over 8 instants of the rear-up, pinned / rolling back feet; "
+        "`rear_up.rolling.passive_acceleration_errors`).\n\n"
         + results.table(
             [
                 "seed",
@@ -132,6 +167,7 @@ def rear_up_seeds_section(seeds: list[int], overrides: dict[str, object]) -> str
                 "weight shift",
                 "rear up",
                 "after",
+                "model error pinned / rolling",
                 "fell (wall)",
             ],
             rows,
@@ -142,10 +178,11 @@ def rear_up_seeds_section(seeds: list[int], overrides: dict[str, object]) -> str
 def rear_up_section(seed: int, overrides: dict[str, object] | None = None) -> str:
     base = RearUpConfig()
     config = dataclasses.replace(base, planner=dataclasses.replace(base.planner, seed=seed))
-    config = apply_overrides(config, overrides or {})
+    config, applied = apply_overrides(config, overrides or {})
     t0 = time.perf_counter()
     result = run_rear_up(config)
     wall = time.perf_counter() - t0
+    err = model_errors(result, config)
     rep = result.report
     plan, dog, sag = rep["plan"], rep["littledog"], rep["sagittal"]
     rows = [
@@ -161,10 +198,20 @@ def rear_up_section(seed: int, overrides: dict[str, object] | None = None) -> st
             f"{dog['max_body_pitch']:.3f}",
             f"{sag['max_body_pitch']:.3f}",
         ],
-        ["max back-foot slip (centre), m", f"{dog['max_back_foot_slip']:.4f}", "0 (pinned)"],
+        [
+            "max back-foot slip (centre), m",
+            f"{dog['max_back_foot_slip']:.4f}",
+            f"{sag['max_back_foot_slip']:.4f}"
+            + (" (pinned)" if sag["back_foot_pinned"] else " (rolling)"),
+        ],
         ["of which sliding, m", f"{dog['max_back_foot_sliding']:.4f}", ""],
         ["lowest point of the body mesh, m", f"{dog['min_body_geometry_height']:.3f}", ""],
         ["fell", str(dog["fell"]), str(sag["fell"])],
+        [
+            "passive-acceleration error of the template model (median), pinned / rolling",
+            "",
+            f"{np.median(err['pinned']):.3f} / {np.median(err['rolling']):.3f}",
+        ],
         ["whole pipeline wall, s", f"{wall:.1f}", ""],
     ]
     phases = [
@@ -177,7 +224,7 @@ def rear_up_section(seed: int, overrides: dict[str, object] | None = None) -> st
         for name, p in dog["phases"].items()
     ]
     return (
-        settings_text(overrides or {})
+        settings_text(applied)
         + f"Seed {seed}; the 3-D robot (discrete plant, SAP contact, actuator PD + the plan's "
         "feedforward) against the sagittal template's open-loop re-simulation.\n\n"
         + results.table(["", "3-D robot", "sagittal template"], rows)
@@ -199,18 +246,21 @@ def step_section(
     for (height, x_edge), seed in ((hx, s) for hx in steps for s in seeds):
         # One seed: the next ones are tried if it finds no plan; several: each on its own.
         config = step_config(height, x_edge, seed, tall, None if one_seed else 0)
-        config = apply_overrides(config, overrides or {})
+        config, _ = apply_overrides(config, overrides or {})
         t0 = time.perf_counter()
         try:
             result = run_step_up(config)
         except (NoPathFoundError, TspflError) as e:
             rows.append(
-                [f"{height:.2f}", f"{x_edge:.2f}", f"no step-up: {str(e)[:160]}"] + [""] * 6
+                [f"{height:.2f}", f"{x_edge:.2f}", f"no step-up: {str(e)[:160]}"] + [""] * 7
             )
             continue
         wall = time.perf_counter() - t0
         dog, plan = result.report["littledog"], result.report["plan"]
         front = [dog["feet"][leg] for leg in ("front_left", "front_right")]
+        t_end = result.motion.phases["rear_up"][1]
+        k = int(np.argmin(np.abs(result.t - t_end)))
+        gap = sagittal_state_of_littledog(result.plant, result.x[k])[0] - result.plan.x[-1, 0]
         rows.append(
             [
                 f"{height:.2f}",
@@ -219,6 +269,7 @@ def step_section(
                 f"{min(f['past_edge'] for f in front):.3f}",
                 f"{max(abs(f['height_above_top']) for f in front):.4f}",
                 "yes" if dog["front_feet_on_step"] else "no",
+                f"{gap:+.3f}",
                 f"{dog['min_body_step_clearance']:.3f}",
                 str(dog["fell"]),
                 f"{wall:.1f}",
@@ -242,8 +293,9 @@ def step_section(
     return (
         settings_text(overrides or {}) + settings + f"{which}; the step's near face x_edge m "
         "ahead of the back feet. Front feet: their spheres' least distance past the edge and "
-        "largest distance from the top at the end; body: the least signed distance (Drake) of "
-        "the body mesh's hull to the step over the run.\n\n"
+        "largest distance from the top at the end; passive gap: the 3-D robot's passive angle "
+        "(back-foot joint, seen as the template's) at the plan's end minus the plan's; body: the "
+        "least signed distance (Drake) of the body mesh's hull to the step over the run.\n\n"
         + results.table(
             [
                 "height, m",
@@ -252,6 +304,7 @@ def step_section(
                 "front feet past edge, m",
                 "front feet off the top, m",
                 "front feet on step",
+                "passive gap at plan end, rad",
                 "body to step, m",
                 "fell",
                 "wall, s",

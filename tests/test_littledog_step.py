@@ -373,3 +373,12 @@ def test_step_scenario_reads_rolling_feet_into_the_plan_config(tmp_path):
     assert sc.experiment.rolling_feet is True
     report, _ = build(sc, path).run(0.05)
     assert report["config"]["goal"]["rolling_feet"] is True
+    from tspfl_drake.rear_up import StepUpConfig
+    from tspfl_drake.rear_up.step import StepUpProblem
+    from tspfl_drake.rear_up.template import make_sagittal_plant
+
+    config = StepUpConfig()
+    config.goal.rolling_feet = True
+    problem = StepUpProblem(make_sagittal_plant(), config)
+    assert problem.kernel.params.rolling_radius > 0 and problem.kernel.general
+    assert problem.pinned_view().kernel.params.rolling_radius == 0

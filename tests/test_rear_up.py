@@ -275,8 +275,9 @@ def test_servos_stay_within_their_limits_in_every_phase(result):
     assert np.diff(servo.t) == pytest.approx(CONFIG.execution.time_step)
     t_shift = result.plan.weight_shift.end_time
     t_end = t_shift + result.plan.duration
-    shift = servo.t < t_shift - 1e-9
-    rear = (servo.t >= t_shift - 1e-9) & (servo.t <= t_end + 1e-9)
+    # A plant step belongs to the phase its end falls in.
+    shift = servo.t <= t_shift + 1e-9
+    rear = (servo.t > t_shift + 1e-9) & (servo.t <= t_end + 1e-9)
     landing = servo.t > t_end + 1e-9
     assert ratio[shift].max() < 1.0, ratio[shift].max()
     assert ratio[rear].max() <= 1.0, ratio[rear].max()
@@ -291,32 +292,13 @@ def test_the_3d_robots_back_feet_roll_as_the_rolling_template_says(result):
     """The 3-D robot's passive acceleration during the rear-up, finite-differenced from its
     state seen as the template's (joint angles, body pitch), against the template's forward
     dynamics under the torque Drake applied (left and right summed): the template whose back
-    feet roll predicts it within 4 % (median), the pinned template, which turns them about
-    their centre, is several times farther off (its passive joint lacks the rolling's inertia,
-    about 2 r m |c|)."""
-    from tspfl_drake.rear_up.rolling import RollingTemplate, sagittal_state_of_littledog
-    from tspfl_drake.robots.littledog_sagittal import SAGITTAL_CHAIN
+    feet roll predicts it within 4 % (median, relative to the measured 17-57 rad/s²), the
+    pinned template, which turns them about their centre, is several times farther off (its
+    passive joint lacks the rolling's inertia, about 2 r m |c|)."""
+    from tspfl_drake.rear_up.rolling import passive_acceleration_errors
 
     plant = build_littledog_execution(result.plan, CONFIG).plant
-    servo, names = result.log.servo, result.log.actuator_joint_names
-    to_sagittal = np.zeros((4, len(names)))  # τ_i = Σ sign τ_j over the joints lumped
-    for i, entry in enumerate(SAGITTAL_CHAIN[1:]):
-        for j in entry.littledog_joints:
-            to_sagittal[i, names.index(j)] = entry.sign
-    rolling = RollingTemplate()
-    pinned = RollingTemplate(radius=0.0)
-    t1 = result.plan.weight_shift.end_time
-    err_rolling, err_pinned = [], []
-    for tt in t1 + np.linspace(0.02, result.plan.duration - 0.02, 8):
-        k = int(np.argmin(np.abs(result.t - tt)))
-        before, now, after = (
-            sagittal_state_of_littledog(plant, result.x[i]) for i in (k - 2, k, k + 2)
-        )
-        measured = (after[5] - before[5]) / (result.t[k + 2] - result.t[k - 2])
-        i = int(np.argmin(np.abs(servo.t - result.t[k])))
-        tau = to_sagittal @ servo.net_actuation[i + 1]  # over the step from t_k
-        for model, errs in ((rolling, err_rolling), (pinned, err_pinned)):
-            predicted = model.forward_dynamics(now[:5], now[5:], tau)[0]
-            errs.append(abs(predicted - measured) / max(abs(measured), 1.0))
-    assert np.median(err_rolling) < 0.04, err_rolling
-    assert np.median(err_pinned) > 3 * np.median(err_rolling), (err_pinned, err_rolling)
+    err = passive_acceleration_errors(plant, result.log, result.plan)
+    assert len(err["rolling"]) == 8
+    assert np.median(err["rolling"]) < 0.04, err
+    assert np.median(err["pinned"]) > 3 * np.median(err["rolling"]), err

@@ -71,12 +71,12 @@ def test_rolling_kernel_terms_equal_drakes_slider_plant(template, kernels, state
 
 
 def test_rolling_changes_the_dynamics_and_radius_zero_does_not(template, kernels, states):
-    """The rolling adds to the passive joint's inertia (about 2 r m |c|: percent-level, not
-    rounding), and a kernel with radius 0 is the pinned kernel."""
+    """The rolling adds to the passive joint's inertia (about 2 r m |c|: more than 2 % at every
+    state drawn here, not rounding), and a kernel with radius 0 is the pinned kernel."""
     rolling, pinned = kernels
     q, v = states
     dM = rolling.mass_matrix(q)[:, 0, 0] - pinned.mass_matrix(q)[:, 0, 0]
-    assert np.all(np.abs(dM) / pinned.mass_matrix(q)[:, 0, 0] > 1e-3)
+    assert np.all(np.abs(dM) / pinned.mass_matrix(q)[:, 0, 0] > 0.02)
     zero = PlanarChainKernel.from_plant(template.pinned, rolling_radius=0.0)
     assert not zero.general
     np.testing.assert_array_equal(zero.mass_matrix(q), pinned.mass_matrix(q))

@@ -59,7 +59,8 @@ def set_down_pose(problem: StepUpProblem, q_stop: np.ndarray) -> np.ndarray:
       ModelParameterError: the surface is out of the front leg's reach from there.
     """
     q = np.asarray(q_stop, dtype=float).copy()
-    foot = chain_points(problem.stance_kernel, q[None], [problem.points[0]])[0, 0]
+    # The landing's geometry: the template's (its back feet rolled, if they roll).
+    foot = chain_points(problem.kernel, q[None], [problem.points[0]])[0, 0]
     target = np.array([foot[0], problem.terrain.surface_z(foot[:1])[0] + problem._radius])
     p_HF = problem.world_to_hip(q[None], target[None])
     p_HK, p_KF = littledog_leg_geometry()["front"]
@@ -110,6 +111,8 @@ def body_shift_trajectory(
     Raises:
       ModelParameterError: no such target, or none reachable by a straight path.
     """
+    # The four-foot phase's geometry throughout: IK, COM and clearances on the pinned pivot.
+    problem = problem.pinned_view()
     c = config.body_shift
     foot = chain_points(problem.stance_kernel, q_land[None], [problem.points[0]])[0, 0]
     kin = StanceKinematics(problem.stance_kernel, front_foot=foot)

@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from dataclasses import dataclass
@@ -101,6 +102,16 @@ class RearUpProblem(PlanningProblem):
         self._actuated = self.kernel.actuated_indices
         self._front = np.array([FRONT_THIGH, FRONT_SHANK])
         self._front_cols = np.searchsorted(self._actuated, self._front)
+
+    def pinned_view(self) -> RearUpProblem:
+        """This problem on the pinned kernel (``stance_kernel``): the quasi-static four-foot
+        phases' geometry, whose leg IK keeps the back foot at the pivot; itself if the
+        problem's kernel is the pinned one."""
+        if self.kernel is self.stance_kernel:
+            return self
+        view = copy.copy(self)
+        view.kernel = self.stance_kernel
+        return view
 
     def rollout(self, plant: MultibodyPlant, search) -> KernelRollout:
         """The search's rollout model on this problem's kernel (rolling feet or pinned)."""

@@ -54,7 +54,8 @@ def littledog_report(
     nose-up pitch (-RollPitchYaw pitch about +y); slip is the largest horizontal displacement of
     a back foot centre from its start (rolling included), sliding the part of the x
     displacement that rolling does not explain; the demanded torque is the actuator PD law plus the
-    feedforward at each log sample, before MultibodyPlant clamps it at the effort limit.
+    feedforward at every plant step (:class:`~tspfl_drake.rear_up.execution.ServoLog`), before
+    MultibodyPlant clamps it at the effort limit.
     """
     parts = make_littledog_plant(config.execution.time_step, finalize=False)
     plant, scene_graph = parts.plant, parts.scene_graph
@@ -104,14 +105,15 @@ def littledog_report(
     t_servo, demanded, limits = demanded_torque(log)
     i_peak = int(np.argmax(front_h))
     phases = {}
-    s_plan = (t_servo >= plan_start - 1e-9) & (t_servo <= plan_duration + 1e-9)
-    s_shift = t_servo < plan_start - 1e-9
+    # A plant step belongs to the phase its end falls in: (start, end].
+    s_plan = (t_servo > plan_start + 1e-9) & (t_servo <= plan_duration + 1e-9)
+    s_shift = t_servo <= plan_start + 1e-9
     for name, mask, s_mask in (
         ("weight_shift", in_shift, s_shift),
         ("rear_up", in_plan, s_plan),
         ("after", ~in_plan & ~in_shift, ~s_plan & ~s_shift),
     ):
-        if mask.any():
+        if mask.any() and s_mask.any():
             tr = torque_report(demanded[s_mask], limits)
             phases[name] = dict(
                 max_back_foot_slip=float(slip[mask].max()),
@@ -150,8 +152,9 @@ def littledog_report(
 def sagittal_report(rear_up_plan: RearUpPlan, config: RearUpConfig, resim: dict) -> dict:
     """The metrics of :func:`littledog_report` for the sagittal re-simulation (plan window).
 
-    The back foot is the pinned pivot, so its slip is 0 by construction; the ground reaction it
-    would need is reported instead (min F_z, max |F_x| / F_z against the friction μ).
+    The back foot is the pivot, pinned (its slip is 0 by construction) or rolling
+    (``goal.rolling_feet``: its centre moves r per radian); the ground reaction it needs is
+    reported too (min F_z, max |F_x| / F_z against the friction μ).
     """
     plant = make_sagittal_plant()
     problem = RearUpProblem(plant, config)
@@ -177,8 +180,11 @@ def sagittal_report(rear_up_plan: RearUpPlan, config: RearUpConfig, resim: dict)
         max_body_pitch=float(pitch.max()),
         min_body_pitch=float(pitch.min()),
         body_pitch_at_plan_end=float(pitch[-1]),
-        max_back_foot_slip=0.0,
-        back_foot_pinned=True,
+        # A rolling pivot's centre moves r per radian of the passive joint.
+        max_back_foot_slip=float(
+            problem.kernel.params.rolling_radius * np.max(np.abs(q[:, 0] - q[0, 0]))
+        ),
+        back_foot_pinned=problem.kernel.params.rolling_radius == 0.0,
         min_pivot_normal_force=float(F[:, 1].min()),
         max_pivot_friction_ratio=float(np.max(np.abs(F[:, 0]) / np.maximum(F[:, 1], 1e-12))),
         friction=float(config.goal.friction),

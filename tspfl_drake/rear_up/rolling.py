@@ -8,8 +8,9 @@ coordinate is r q0: with T the constant map from the chain's q to the slider pla
 [r q0; q], M = Tᵀ M_s T and h = Tᵀ h_s, from Drake's terms of the slider plant
 (:class:`RollingTemplate`). The rolling adds about 2 r m |c| to the passive joint's inertia
 (|c| the COM's distance from the pivot, 0.1-0.2 m): 10-20 % more, which is what the 3-D robot
-shows (the pinned template over-predicts its passive acceleration by 15-20 %, the rolling one
-matches it within 1-2 %; see ``tests/test_rolling.py``).
+shows: on the flat rear-up's 3-D run the pinned template mispredicts its passive acceleration by
+12-18 %, the rolling one by 0-3 % (``tests/test_rear_up.py``; the kernel's rolling chain is
+held to this template in ``tests/test_rolling.py``).
 
 The planner's kernel rolls the same way (``PlanarChainKernel.from_plant(...,
 rolling_radius=...)``, ``RearUpGoal.rolling_feet``); :class:`RollingTemplate` is the reference
@@ -112,14 +113,14 @@ class _OpenLoop(LeafSystem):
         super().__init__()
         self._template, self._plan = template, plan
         self._n = template.pinned.num_positions()
+        self.interval = 0  # the torque held: set by the caller before each interval
         self.DeclareContinuousState(self._n, self._n, 0)
 
     def DoCalcTimeDerivatives(self, context, derivatives):
         x = context.get_continuous_state_vector().CopyToVector()
-        t = self._plan.t
-        k = int(np.clip(np.searchsorted(t, context.get_time(), side="right") - 1, 0, len(t) - 2))
         n = self._n
-        vdot = self._template.forward_dynamics(x[:n], x[n:], self._plan.u[k])
+        u = self._plan.u[self.interval]
+        vdot = self._template.forward_dynamics(x[:n], x[n:], u)
         derivatives.get_mutable_vector().SetFromVector(np.concatenate([x[n:], vdot]))
 
 
@@ -131,7 +132,8 @@ def simulate_rolling(
     the limits). Returns ``t``, ``x`` (positions then velocities) and ``u`` as
     :func:`~tspfl_drake.rear_up.execution.simulate_sagittal` does."""
     template = template or RollingTemplate()
-    sim = Simulator(_OpenLoop(template, plan))
+    system = _OpenLoop(template, plan)
+    sim = Simulator(system)
     ResetIntegratorFromFlags(sim, "runge_kutta5", 1e-3)
     sim.get_mutable_integrator().set_target_accuracy(1e-10)
     ctx = sim.get_mutable_context()
@@ -139,6 +141,7 @@ def simulate_rolling(
     sim.Initialize()
     ts, xs, us = [0.0], [plan.x[0].copy()], [plan.u[0]]
     for k, u in enumerate(plan.u):
+        system.interval = k  # held to the interval's end, as FixValue holds it
         for tt in np.linspace(plan.t[k], plan.t[k + 1], samples_per_interval + 1)[1:]:
             sim.AdvanceTo(float(tt))
             ts.append(float(tt))
@@ -171,3 +174,39 @@ def sagittal_state_of_littledog(plant: MultibodyPlant, x: np.ndarray) -> np.ndar
     q[0] = RollPitchYaw(X.rotation()).pitch_angle() - q[1 : BODY_INDEX + 1].sum()
     v[0] = w[1] - v[1 : BODY_INDEX + 1].sum()
     return np.concatenate([q, v])
+
+
+def passive_acceleration_errors(
+    plant: MultibodyPlant, log, plan: RearUpPlan, *, samples: int = 8
+) -> dict[str, np.ndarray]:
+    """How well each template predicts the 3-D robot's passive acceleration in the rear-up.
+
+    At ``samples`` instants of the plan (the weight shift's end + 0.02 s to the plan's end -
+    0.02 s), the passive acceleration is finite-differenced (±2 log samples) from the 3-D
+    state seen as the template's (:func:`sagittal_state_of_littledog`) and predicted by each
+    template's forward dynamics under the torque Drake applied over the next plant step
+    (``log.servo.net_actuation``, left and right summed with the joint map's signs).
+
+    Returns ``{"rolling": ..., "pinned": ...}``: per instant, |predicted - measured| over
+    max(|measured|, 1 rad/s²).
+    """
+    servo, names = log.servo, log.actuator_joint_names
+    to_sagittal = np.zeros((len(SAGITTAL_CHAIN) - 1, len(names)))
+    for i, entry in enumerate(SAGITTAL_CHAIN[1:]):
+        for j in entry.littledog_joints:
+            to_sagittal[i, names.index(j)] = entry.sign
+    models = {"rolling": RollingTemplate(), "pinned": RollingTemplate(radius=0.0)}
+    t1 = plan.weight_shift.end_time if plan.weight_shift is not None else 0.0
+    errors = {name: [] for name in models}
+    for tt in t1 + np.linspace(0.02, plan.duration - 0.02, samples):
+        k = int(np.argmin(np.abs(log.t - tt)))
+        before, now, after = (
+            sagittal_state_of_littledog(plant, log.x[i]) for i in (k - 2, k, k + 2)
+        )
+        measured = (after[5] - before[5]) / (log.t[k + 2] - log.t[k - 2])
+        i = int(np.argmin(np.abs(servo.t - log.t[k])))
+        tau = to_sagittal @ servo.net_actuation[i + 1]  # the step from log.t[k]
+        for name, model in models.items():
+            predicted = model.forward_dynamics(now[:5], now[5:], tau)[0]
+            errors[name].append(abs(predicted - measured) / max(abs(measured), 1.0))
+    return {name: np.array(e) for name, e in errors.items()}
