@@ -111,11 +111,6 @@ def _feet(scene, x):
     return {leg: np.array(p) for leg, p in out.items()}
 
 
-def _phase(result, name):
-    t0, t1 = result.motion.phases[name]
-    return (result.t >= t0 - 1e-9) & (result.t <= t1 + 1e-9)
-
-
 def test_add_step_is_a_box_with_collision_and_visual_geometry():
     """The step's collision box spans [x_edge, x_edge + depth] x ±width/2 x [0, height]; bad
     sizes are refused by name."""
@@ -278,7 +273,7 @@ def test_robot_does_not_fall_and_back_feet_hold(result, scene):
         assert np.linalg.norm(feet[leg][:, :2] - feet[leg][0, :2], axis=1).max() < 0.01
 
 
-def test_servo_demand_within_effort_limits_in_every_phase(result, scene):
+def test_servo_demand_within_effort_limits_in_every_phase(result):
     """u_ff + kp (q_d - q) + kd (v_d - v), recomputed at every plant step with the gains the
     run's actuators were built with (the command of the step's start against the state at its
     end), is the torque Drake's plant applied (its net actuation output) and stays within every

@@ -78,7 +78,7 @@ class RearUpGoal:
     max_joint_speed: float = 25.0
     # The template's back feet roll (spheres of the 3-D feet's radius on the ground) instead of
     # pivoting about their centre (tspfl_drake.rear_up.rolling): the 3-D robot's feet roll, and
-    # the pinned template mispredicts its passive acceleration by 12-18 % (the rolling 0-3 %).
+    # the pinned template mispredicts its passive acceleration by 15-17 % (median; rolling 0.2-0.5).
     rolling_feet: bool = False
 
 

@@ -328,9 +328,7 @@ def build_execution(
     )
     builder.Connect(plant.get_net_actuation_output_port(instance), actuation_log.get_input_port())
     builder.Connect(feedforward, plant.get_actuation_input_port(instance))
-    feedforward_log = builder.AddNamedSystem(
-        "feedforward_log", VectorLogSink(len(joint_names), config.execution.time_step)
-    )
+    feedforward_log = builder.AddNamedSystem("feedforward_log", VectorLogSink(len(joint_names), h))
     builder.Connect(feedforward, feedforward_log.get_input_port())
     logger = builder.AddNamedSystem(
         "state_log", VectorLogSink(plant.num_multibody_states(), config.execution.log_period)

@@ -8,9 +8,10 @@ coordinate is r q0: with T the constant map from the chain's q to the slider pla
 [r q0; q], M = Tᵀ M_s T and h = Tᵀ h_s, from Drake's terms of the slider plant
 (:class:`RollingTemplate`). The rolling adds about 2 r m |c| to the passive joint's inertia
 (|c| the COM's distance from the pivot, 0.1-0.2 m): 10-20 % more, which is what the 3-D robot
-shows: on the flat rear-up's 3-D run the pinned template mispredicts its passive acceleration by
-12-18 %, the rolling one by 0-3 % (``tests/test_rear_up.py``; the kernel's rolling chain is
-held to this template in ``tests/test_rolling.py``).
+shows: on the flat rear-up's 3-D runs the pinned template mispredicts its passive acceleration
+by 15-17 %, the rolling one by 0.2-0.5 % (medians, :func:`passive_acceleration_errors`;
+checked in ``tests/test_rear_up.py``; the kernel's rolling chain is held to this template in
+``tests/test_rolling.py``).
 
 The planner's kernel rolls the same way (``PlanarChainKernel.from_plant(...,
 rolling_radius=...)``, ``RearUpGoal.rolling_feet``); :class:`RollingTemplate` is the reference

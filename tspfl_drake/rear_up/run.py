@@ -28,7 +28,8 @@ class RearUpResult:
       t, x, position_names: the 3-D log (``x[i]``: the plant's full state at ``t[i]``,
         positions then velocities in the plant's order; ``position_names`` its position names).
       report: ``{"plan": ..., "littledog": ..., "sagittal": ..., "gap": ...}`` (JSON-ready).
-      log: the full :class:`LittleDogLog` (desired joint states and feedforward too).
+      log: the full :class:`LittleDogLog` (the servos' command, state and Drake's actuation at
+        every plant step in ``log.servo``).
       sagittal: the sagittal re-simulation (``t``, ``x``, ``u``).
     """
 
