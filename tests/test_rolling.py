@@ -115,6 +115,24 @@ def test_bad_rolling_settings_are_refused(template):
         PlanarChainKernel.from_plant(cart_pendulum(), rolling_radius=0.01)
 
 
+def test_a_rollout_refuses_another_plants_kernel_and_the_config_a_non_bool(template):
+    from tspfl_drake.errors import ModelParameterError
+    from tspfl_drake.planning.rollout import KernelRollout
+    from tspfl_drake.rear_up import RearUpConfig
+
+    with pytest.raises(ValueError, match="not the plant's"):
+        KernelRollout(
+            template.pinned,
+            dt=0.04,
+            substeps=1,
+            kernel=PlanarChainKernel.from_plant(cart_pendulum()),
+        )
+    config = RearUpConfig()
+    config.goal.rolling_feet = "yes"
+    with pytest.raises(ModelParameterError, match="rolling_feet"):
+        config.validate()
+
+
 def test_the_compiled_controller_law_refuses_a_rolling_kernel(kernels):
     from tspfl_drake.dynamics.law import COM_ANGLE_LENGTH, TspflLaw
 

@@ -62,6 +62,13 @@ class KernelRollout(RolloutModel):
         kernel: PlanarChainKernel | None = None,
     ):
         # A caller's kernel of the same plant (e.g. one whose first joint rolls).
+        if kernel is not None and (
+            kernel.n != plant.num_positions() or kernel.num_actuators != plant.num_actuators()
+        ):
+            raise ValueError(
+                f"the kernel ({kernel.n} joints, {kernel.num_actuators} actuators) is not the "
+                f"plant's ({plant.num_positions()} positions, {plant.num_actuators()} actuators)"
+            )
         self.kernel = kernel if kernel is not None else PlanarChainKernel.from_plant(plant)
         self.task = None if task is None else self.kernel._task_matrix(task)
         #: Task dimension p: the width of the commands V.

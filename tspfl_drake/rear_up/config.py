@@ -168,5 +168,9 @@ class RearUpConfig:
                 part, attr = name.split(".")
                 value = getattr(getattr(self, part), attr)
                 raise ModelParameterError(f"RearUpConfig.{name} is out of range: {value!r}")
+        if not isinstance(g.rolling_feet, bool):
+            raise ModelParameterError(
+                f"RearUpConfig.goal.rolling_feet must be True or False: {g.rolling_feet!r}"
+            )
         self.planner.validate()
         return self
