@@ -6,7 +6,8 @@ height. Writes the ``bench_littledog/rear_up`` and ``bench_littledog/rear_up/ste
     python benchmarks/bench_littledog.py [--seed 0] [--section rear_up|step|all]
         [--steps 0.06:0.24,0.08:0.24,0.10:0.24,0.12:0.26]
     python benchmarks/bench_littledog.py --section step --steps 0.12:0.26 --seeds 0,1,2,3,4 \
-        --tall --tag tall    # the settings tried at 0.12 m (TALL below), one row per seed
+        --set step_goal.goal_com_rate=3 --set step_goal.land_offset=0.08 --set drop.reach=0.1 \
+        --set body_shift.shin_clearance=-0.005 --tag tall   # the settings tried at 0.12 m
     python benchmarks/bench_littledog.py --seeds 0,1,2 --set goal.rolling_feet=true \
         --set execution.pd_kd=1.5 --set drop.reach=0.1 --tag rolling   # any config field
 """
@@ -33,11 +34,6 @@ from tspfl_drake.rear_up.rolling import passive_acceleration_errors, sagittal_st
 SECTION = "bench_littledog/rear_up"
 STEP_SECTION = "bench_littledog/rear_up/step"
 PHASES = ("weight_shift", "rear_up", "landing", "body_shift", "hold")
-
-#: Settings tried for a 0.12 m step, where the defaults find no plan: the goal's COM rate cap
-#: at 3 rad/s, the landing point 0.08 m past the edge, the set-down in 0.1 s, and the body
-#: shift's target allowing the front shins to rest 5 mm into the top's contact beside the feet.
-TALL = dict(goal_com_rate=3.0, land_offset=0.08, reach=0.1, shin_clearance=-0.005)
 
 
 def _value(text: str):
@@ -90,7 +86,7 @@ def settings_text(overrides: dict[str, object]) -> str:
     )
 
 
-def step_config(height: float, x_edge: float, seed: int, tall: bool, restarts: int | None):
+def step_config(height: float, x_edge: float, seed: int, restarts: int | None):
     base = StepUpConfig()
     config = dataclasses.replace(
         base,
@@ -99,14 +95,6 @@ def step_config(height: float, x_edge: float, seed: int, tall: bool, restarts: i
     )
     if restarts is not None:
         config.restarts = restarts
-    if tall:
-        config.step_goal = dataclasses.replace(
-            base.step_goal, goal_com_rate=TALL["goal_com_rate"], land_offset=TALL["land_offset"]
-        )
-        config.drop = dataclasses.replace(base.drop, reach=TALL["reach"])
-        config.body_shift = dataclasses.replace(
-            base.body_shift, shin_clearance=TALL["shin_clearance"]
-        )
     return config
 
 
@@ -238,14 +226,13 @@ def rear_up_section(seed: int, overrides: dict[str, object] | None = None) -> st
 def step_section(
     seeds: list[int],
     steps: list[tuple[float, float]],
-    tall: bool = False,
     overrides: dict[str, object] | None = None,
 ) -> str:
     rows, demand = [], []
     one_seed = len(seeds) == 1
     for (height, x_edge), seed in ((hx, s) for hx in steps for s in seeds):
         # One seed: the next ones are tried if it finds no plan; several: each on its own.
-        config = step_config(height, x_edge, seed, tall, None if one_seed else 0)
+        config = step_config(height, x_edge, seed, None if one_seed else 0)
         config, _ = apply_overrides(config, overrides or {})
         t0 = time.perf_counter()
         try:
@@ -284,14 +271,8 @@ def step_section(
         if one_seed
         else f"Seeds {', '.join(map(str, seeds))}, each on its own (no restarts)"
     )
-    settings = (
-        f"Settings for a tall step: {TALL} (goal_com_rate, land_offset of the goal; the drop's "
-        "reach; the body shift's shin_clearance). "
-        if tall
-        else ""
-    )
     return (
-        settings_text(overrides or {}) + settings + f"{which}; the step's near face x_edge m "
+        settings_text(overrides or {}) + f"{which}; the step's near face x_edge m "
         "ahead of the back feet. Front feet: their spheres' least distance past the edge and "
         "largest distance from the top at the end; passive gap: the 3-D robot's passive angle "
         "(back-foot joint, seen as the template's) at the plan's end minus the plan's; body: the "
@@ -328,7 +309,6 @@ def main(argv=None) -> None:
         help="step height:x_edge pairs, m",
     )
     ap.add_argument("--seeds", help="comma-separated seeds, each run on its own")
-    ap.add_argument("--tall", action="store_true", help="the TALL settings (step section)")
     ap.add_argument(
         "--set", action="append", default=[], metavar="PART.FIELD=VALUE", help="config override"
     )
@@ -349,7 +329,7 @@ def main(argv=None) -> None:
         results.write_section(page, SECTION + suffix, title, body)
     if args.section in ("step", "all"):
         steps = [tuple(float(v) for v in s.split(":")) for s in args.steps.split(",")]
-        body = step_section(seeds, steps, tall=args.tall, overrides=overrides)
+        body = step_section(seeds, steps, overrides=overrides)
         print(body)
         name = STEP_SECTION + suffix
         title = "LittleDog climbs a step" + (f" ({args.tag})" if args.tag else "")

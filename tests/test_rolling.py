@@ -145,3 +145,33 @@ def test_the_compiled_controller_law_refuses_a_rolling_kernel(kernels):
             sigma_threshold=1e-2,
             raise_on_rank_loss=False,
         )
+
+
+def test_rolling_replay_with_radius_zero_is_the_pinned_plants_and_rolling_differs():
+    """The rolling template's open-loop replay (a Drake system of Drake's slider-plant terms)
+    with radius 0 is the pinned MultibodyPlant's replay (simulate_sagittal) to integration
+    accuracy; with the feet's radius the same torques turn the passive joint less far (the
+    rolling's extra inertia)."""
+    from tspfl_drake.rear_up.execution import simulate_sagittal
+    from tspfl_drake.rear_up.problem import RearUpPlan
+    from tspfl_drake.rear_up.rolling import simulate_rolling
+    from tspfl_drake.robots.littledog_poses import sagittal_standing_pose
+
+    q0 = sagittal_standing_pose()
+    plan = RearUpPlan(
+        t=np.array([0.0, 0.05, 0.1]),
+        x=np.concatenate([q0, np.zeros(5)])[None],
+        u=np.array([[-1.0, -2.5, 0.1, 0.0], [-0.5, -2.0, 0.0, 0.05]]),
+        v=np.zeros((2, 2)),
+        stats={},
+        wall_s=0.0,
+    )
+    pinned = simulate_sagittal(plan, samples_per_interval=5)
+    zero = simulate_rolling(plan, samples_per_interval=5, template=RollingTemplate(radius=0.0))
+    rolling = simulate_rolling(plan, samples_per_interval=5)
+    np.testing.assert_array_equal(zero["t"], pinned["t"])
+    np.testing.assert_allclose(zero["x"], pinned["x"], rtol=1e-7, atol=1e-8)
+    turned_pinned = abs(pinned["x"][-1, 0] - q0[0])
+    turned_rolling = abs(rolling["x"][-1, 0] - q0[0])
+    assert turned_pinned > 1e-3
+    assert 0.5 * turned_pinned < turned_rolling < 0.98 * turned_pinned

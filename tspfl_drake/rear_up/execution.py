@@ -469,12 +469,23 @@ def simulate_sagittal(rear_up_plan: RearUpPlan, *, samples_per_interval: int = 1
     Returns the sampled times ``t`` and states ``x`` (positions then velocities).
     """
     plant = make_sagittal_plant()
-    sim = Simulator(plant)
+    return replay_torques(
+        plant,
+        plant.get_actuation_input_port(),
+        rear_up_plan,
+        samples_per_interval=samples_per_interval,
+    )
+
+
+def replay_torques(system, port, rear_up_plan: RearUpPlan, *, samples_per_interval: int) -> dict:
+    """Drake's Simulator on ``system`` (a continuous plant or leaf system whose continuous
+    state is [q; q̇]) from the plan's start, each torque fixed on ``port`` over its interval:
+    RK5 at accuracy 1e-10. Returns the sampled times ``t``, states ``x`` and torques ``u``."""
+    sim = Simulator(system)
     ctx = sim.get_mutable_context()
-    plant.SetPositionsAndVelocities(ctx, rear_up_plan.x[0])
+    ctx.SetContinuousState(rear_up_plan.x[0])
     ResetIntegratorFromFlags(sim, "runge_kutta5", 1e-3)
     sim.get_mutable_integrator().set_target_accuracy(1e-10)
-    port = plant.get_actuation_input_port()
     port.FixValue(ctx, rear_up_plan.u[0])
     sim.Initialize()
     ts, xs, us = [0.0], [rear_up_plan.x[0].copy()], [rear_up_plan.u[0]]
@@ -484,6 +495,6 @@ def simulate_sagittal(rear_up_plan: RearUpPlan, *, samples_per_interval: int = 1
         for tt in np.linspace(t_a, t_b, samples_per_interval + 1)[1:]:
             sim.AdvanceTo(float(tt))
             ts.append(float(tt))
-            xs.append(plant.GetPositionsAndVelocities(ctx).copy())
+            xs.append(ctx.get_continuous_state_vector().CopyToVector())
             us.append(u)
     return dict(t=np.array(ts), x=np.array(xs), u=np.array(us))

@@ -32,19 +32,6 @@ def torque_report(demanded: np.ndarray, limits: np.ndarray) -> dict:
     )
 
 
-def demanded_torque(log: LittleDogLog) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The servos' demanded torque at every plant step: the steps' end times (T,), the torque
-    (T, actuators) in N m and the effort limits.
-
-    Demanded = u_ff + kp (q_d - q) + kd (v_d - v) with each actuator's own gains, the command
-    of the step's start against the state at its end (as SAP integrates the PD;
-    :class:`~tspfl_drake.rear_up.execution.ServoLog`), before MultibodyPlant clamps it at the
-    effort limit: what the servo asks of its motor.
-    """
-    servo = log.servo
-    return servo.t, servo.demanded(), servo.effort_limit
-
-
 def littledog_report(
     log: LittleDogLog, config: RearUpConfig, plan_duration: float, plan_start: float = 0.0
 ) -> dict:
@@ -102,7 +89,8 @@ def littledog_report(
     # plan_duration is the log time at which the plan (phase 2) ends; it starts at plan_start.
     in_plan = (log.t >= plan_start - 1e-9) & (log.t <= plan_duration + 1e-9)
     in_shift = log.t < plan_start - 1e-9
-    t_servo, demanded, limits = demanded_torque(log)
+    servo = log.servo
+    t_servo, demanded, limits = servo.t, servo.demanded(), servo.effort_limit
     i_peak = int(np.argmax(front_h))
     phases = {}
     # A plant step belongs to the phase its end falls in: (start, end].

@@ -25,10 +25,10 @@ import numpy as np
 from pydrake.math import RollPitchYaw
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import LeafSystem
 
 from tspfl_drake.errors import ModelParameterError
+from tspfl_drake.rear_up.execution import replay_torques
 from tspfl_drake.rear_up.problem import RearUpPlan
 from tspfl_drake.rear_up.template import make_sagittal_plant
 from tspfl_drake.robots.littledog import LITTLEDOG_MODEL_NAME
@@ -107,48 +107,42 @@ class RollingTemplate:
         return np.linalg.solve(M, self.B @ np.asarray(u, float) - h)
 
 
-class _OpenLoop(LeafSystem):
-    """ẋ = [v; v̇(x, u(t))] of the rolling template under a piecewise-constant torque."""
+class RollingPlant(LeafSystem):
+    """The rolling template as a Drake system: continuous state [q; q̇] (the pinned template's
+    coordinates), ``actuation`` in, ẋ = [q̇; v̇] from :meth:`RollingTemplate.forward_dynamics`
+    (unclamped).
 
-    def __init__(self, template: RollingTemplate, plan: RearUpPlan):
+    .. pydrake_system::
+
+        name: RollingPlant
+        input_ports:
+        - actuation
+    """
+
+    def __init__(self, template: RollingTemplate | None = None):
         super().__init__()
-        self._template, self._plan = template, plan
-        self._n = template.pinned.num_positions()
-        self.interval = 0  # the torque held: set by the caller before each interval
+        self.template = template or RollingTemplate()
+        self._n = self.template.pinned.num_positions()
+        self._u = self.DeclareVectorInputPort("actuation", self.template.B.shape[1])
         self.DeclareContinuousState(self._n, self._n, 0)
 
     def DoCalcTimeDerivatives(self, context, derivatives):
         x = context.get_continuous_state_vector().CopyToVector()
         n = self._n
-        u = self._plan.u[self.interval]
-        vdot = self._template.forward_dynamics(x[:n], x[n:], u)
+        vdot = self.template.forward_dynamics(x[:n], x[n:], self._u.Eval(context))
         derivatives.get_mutable_vector().SetFromVector(np.concatenate([x[n:], vdot]))
 
 
 def simulate_rolling(
     plan: RearUpPlan, *, samples_per_interval: int = 10, template: RollingTemplate | None = None
 ) -> dict:
-    """Replays the plan's torques open loop on the rolling template (Drake Simulator, RK5 at
-    accuracy 1e-10, each torque held on its interval, no clamp: the plan's torques are within
-    the limits). Returns ``t``, ``x`` (positions then velocities) and ``u`` as
-    :func:`~tspfl_drake.rear_up.execution.simulate_sagittal` does."""
-    template = template or RollingTemplate()
-    system = _OpenLoop(template, plan)
-    sim = Simulator(system)
-    ResetIntegratorFromFlags(sim, "runge_kutta5", 1e-3)
-    sim.get_mutable_integrator().set_target_accuracy(1e-10)
-    ctx = sim.get_mutable_context()
-    ctx.SetContinuousState(plan.x[0].astype(float))
-    sim.Initialize()
-    ts, xs, us = [0.0], [plan.x[0].copy()], [plan.u[0]]
-    for k, u in enumerate(plan.u):
-        system.interval = k  # held to the interval's end, as FixValue holds it
-        for tt in np.linspace(plan.t[k], plan.t[k + 1], samples_per_interval + 1)[1:]:
-            sim.AdvanceTo(float(tt))
-            ts.append(float(tt))
-            xs.append(ctx.get_continuous_state_vector().CopyToVector())
-            us.append(u)
-    return dict(t=np.array(ts), x=np.array(xs), u=np.array(us))
+    """Replays the plan's torques open loop on the rolling template (:class:`RollingPlant`,
+    no clamp: the plan's torques are within the limits), as
+    :func:`~tspfl_drake.rear_up.execution.simulate_sagittal` does on the pinned one."""
+    system = RollingPlant(template)
+    return replay_torques(
+        system, system.get_input_port(), plan, samples_per_interval=samples_per_interval
+    )
 
 
 def sagittal_state_of_littledog(plant: MultibodyPlant, x: np.ndarray) -> np.ndarray:

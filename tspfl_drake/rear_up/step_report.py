@@ -10,7 +10,7 @@ from pydrake.math import RollPitchYaw
 from pydrake.multibody.plant import CoulombFriction
 
 from tspfl_drake.rear_up.execution import LittleDogLog
-from tspfl_drake.rear_up.report import demanded_torque, torque_report
+from tspfl_drake.rear_up.report import torque_report
 from tspfl_drake.rear_up.step_config import StepUpConfig
 from tspfl_drake.robots.littledog import (
     LEGS,
@@ -133,7 +133,8 @@ def step_report(log: LittleDogLog, config: StepUpConfig, phases: dict[str, tuple
         )
     back = P[:, [LEGS.index("back_left"), LEGS.index("back_right")], :2]
     slip = np.linalg.norm(back - back[0], axis=2).max(axis=1)
-    t_servo, demanded, limits = demanded_torque(log)
+    servo = log.servo
+    t_servo, demanded, limits = servo.t, servo.demanded(), servo.effort_limit
     per_phase = {}
     for name, (t0, t1) in phases.items():
         mask = (log.t >= t0 - 1e-9) & (log.t <= t1 + 1e-9)
