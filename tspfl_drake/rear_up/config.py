@@ -112,13 +112,20 @@ class ExecutionConfig:
     touch down, and a stiff servo meets a touchdown with a demand far beyond its effort limit
     (at kp = 300 N m/rad a 0.01 rad error already asks for the 3 N m limit), so they are
     compliant; in the air they follow the plan with its feedforward.
+
+    ``front_pd_kd`` is sized for the touchdown. The foot strikes at up to about 1.4 m/s (the
+    0.12 m step), and in the plant step of the strike the knee's rate jumps to 20-30 rad/s
+    while the command still says what it said before the contact, so the servo is asked for
+    kp e + kd ω. Within the 3 N m limit that leaves kd below about 0.1 N m s/rad; 0.05 keeps
+    the impact term near 1.5 N m. kp = 40 holds the front's share of the weight without
+    folding (at kp = 20 the front legs collapse onto the step and the back hips saturate).
     """
 
     time_step: float = 1e-3
     pd_kp: float = 300.0
     pd_kd: float = 3.0
     front_pd_kp: float = 40.0
-    front_pd_kd: float = 0.2
+    front_pd_kd: float = 0.05
     feedforward: bool = True
     stop_time: float = 0.1
     land_time: float = 0.12
