@@ -6,8 +6,10 @@ height. Writes the ``bench_littledog/rear_up`` and ``bench_littledog/rear_up/ste
     python benchmarks/bench_littledog.py [--seed 0] [--section rear_up|step|all]
         [--steps 0.06:0.24,0.08:0.24,0.10:0.24,0.12:0.26]
     python benchmarks/bench_littledog.py --section step --steps 0.12:0.26 --seeds 0,1,2,3,4 \
-        --set step_goal.goal_com_rate=3 --set step_goal.land_offset=0.08 --set drop.reach=0.1 \
-        --set body_shift.shin_clearance=-0.005 --tag tall   # the settings tried at 0.12 m
+        --set step_goal.goal_com_rate=3 --set step_goal.land_offset=0.08 \
+        --set body_shift.shin_clearance=-0.005 --tag tall   # littledog_step_tall.yaml's settings
+    python benchmarks/bench_littledog.py --section step --steps 0.08:0.24 --seeds 0,1,2 \
+        --vary execution.front_pd_kd=0.03,0.05,0.1,0.2   # one plan, run with each value
     python benchmarks/bench_littledog.py --seeds 0,1,2 --set goal.rolling_feet=true \
         --set execution.pd_kd=1.5 --set drop.reach=0.1 --tag rolling   # any config field
 """
@@ -15,17 +17,20 @@ height. Writes the ``bench_littledog/rear_up`` and ``bench_littledog/rear_up/ste
 from __future__ import annotations
 
 import argparse
+import copy
 import dataclasses
 import time
 
 import numpy as np
 import results
 
-from tspfl_drake.errors import NoPathFoundError, TspflError
+from tspfl_drake.errors import ModelParameterError, NoPathFoundError, TspflError
 from tspfl_drake.rear_up import (
     RearUpConfig,
     StepUpConfig,
+    apply_settings,
     build_littledog_execution,
+    plan_step_up,
     run_rear_up,
     run_step_up,
 )
@@ -49,31 +54,27 @@ def _value(text: str):
 
 
 def parse_overrides(pairs: list[str]) -> dict[str, object]:
-    """``part.field=value`` pairs (value: true/false, an integer, a number or a word), each a
-    field of :class:`StepUpConfig` (the rear-up's config has the parts it shares)."""
+    """``part.field=value`` pairs (value: true/false, an integer, a number or a word), each
+    checked against :class:`StepUpConfig` (the rear-up's config has the parts it shares) by
+    ``rear_up.apply_settings``."""
     out = {}
-    probe = StepUpConfig()
     for pair in pairs:
         key, _, text = pair.partition("=")
-        if key.count(".") != 1 or not text:
+        if not text:
             raise SystemExit(f"--set wants part.field=value, got {pair!r}")
-        part, attr = key.split(".")
-        if not hasattr(getattr(probe, part, None), attr):
-            raise SystemExit(f"--set: the step-up's config has no field {key!r}")
         out[key] = _value(text)
+    try:
+        apply_settings(StepUpConfig(), out)
+    except ModelParameterError as e:
+        raise SystemExit(f"--set: {e}") from None
     return out
 
 
 def apply_overrides(config, overrides: dict[str, object]):
     """Sets each ``part.field`` the config has, and returns it validated with the overrides it
     took (a step-only part, e.g. ``drop``, is not the rear-up's)."""
-    applied = {}
-    for key, value in overrides.items():
-        part, attr = key.split(".")
-        if hasattr(config, part):
-            setattr(getattr(config, part), attr, value)
-            applied[key] = value
-    return config.validate(), applied
+    applied = apply_settings(config, overrides, strict=False)
+    return config, applied
 
 
 def settings_text(overrides: dict[str, object]) -> str:
@@ -299,6 +300,83 @@ def step_section(
     )
 
 
+#: Parts of the step-up's config that only the 3-D run reads (the plan does not depend on them),
+#: so ``--vary`` can run one plan with each value.
+RUN_ONLY_PARTS = ("execution", "drop")
+
+
+def parse_vary(text: str) -> tuple[str, list[float]]:
+    """``part.field=v1,v2,...`` of a run-only part (:data:`RUN_ONLY_PARTS`)."""
+    key, _, values = text.partition("=")
+    if key.split(".")[0] not in RUN_ONLY_PARTS or not values:
+        raise SystemExit(f"--vary wants part.field=v1,v2,... of {RUN_ONLY_PARTS}, got {text!r}")
+    out = [float(v) for v in values.split(",")]
+    for v in out:
+        parse_overrides([f"{key}={v}"])  # refuses a field the config lacks or a bad value
+    return key, out
+
+
+def vary_section(
+    seeds: list[int],
+    steps: list[tuple[float, float]],
+    key: str,
+    values: list[float],
+    overrides: dict[str, object] | None = None,
+) -> str:
+    """One plan per step and seed, run on the 3-D robot once per value of ``key``."""
+    rows = []
+    for (height, x_edge), seed in ((hx, s) for hx in steps for s in seeds):
+        config = step_config(height, x_edge, seed, 0)
+        config, _ = apply_overrides(config, overrides or {})
+        try:
+            plan = plan_step_up(config)
+        except (NoPathFoundError, TspflError) as e:
+            rows.append([f"{height:.2f}", str(seed), f"no step-up: {str(e)[:120]}"] + [""] * 5)
+            continue
+        for value in values:
+            run_config = copy.deepcopy(config)
+            apply_settings(run_config, {key: value})
+            try:
+                result = run_step_up(run_config, step_plan=plan)
+            except TspflError as e:
+                rows.append([f"{height:.2f}", str(seed), f"{value:g}", f"no run: {e}"] + [""] * 4)
+                continue
+            dog = result.report["littledog"]
+            ph = dog["phases"]
+            worst = max(ph, key=lambda p: ph[p]["max_demand_ratio"])
+            rows.append(
+                [
+                    f"{height:.2f}",
+                    str(seed),
+                    f"{value:g}",
+                    f"{ph['landing']['max_demand_ratio']:.2f}",
+                    f"{ph[worst]['max_demand_ratio']:.2f} ({worst.replace('_', ' ')})",
+                    "yes" if dog["front_feet_on_step"] else "no",
+                    f"{dog['min_body_step_clearance']:.3f}",
+                    str(dog["fell"]),
+                ]
+            )
+    return (
+        settings_text(overrides or {})
+        + f"One plan per step and seed (no restarts), run on the 3-D robot with each value of "
+        f"`{key}` (a setting the plan does not read). Demand: the servos' largest demanded "
+        "torque against the effort limit (every plant step, as SAP applies the PD).\n\n"
+        + results.table(
+            [
+                "height, m",
+                "seed",
+                key,
+                "landing demand",
+                "largest demand (phase)",
+                "front feet on step",
+                "body to step, m",
+                "fell",
+            ],
+            rows,
+        )
+    )
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seed", type=int, default=0, help="planner seed")
@@ -313,6 +391,11 @@ def main(argv=None) -> None:
         "--set", action="append", default=[], metavar="PART.FIELD=VALUE", help="config override"
     )
     ap.add_argument("--tag", help="appended to the sections' names")
+    ap.add_argument(
+        "--vary",
+        metavar="PART.FIELD=V1,V2",
+        help="step section: one plan per step and seed, run with each value of a run-only field",
+    )
     results.add_arguments(ap)
     args = ap.parse_args(argv)
     page = results.page_from_args(ap, args)
@@ -327,6 +410,18 @@ def main(argv=None) -> None:
         print(body)
         title = "LittleDog rears up" + (f" ({args.tag})" if args.tag else "")
         results.write_section(page, SECTION + suffix, title, body)
+    if args.vary:
+        if args.section != "step":
+            raise SystemExit("--vary is for --section step")
+        key, values = parse_vary(args.vary)
+        steps = [tuple(float(v) for v in s.split(":")) for s in args.steps.split(",")]
+        body = vary_section(seeds, steps, key, values, overrides)
+        print(body)
+        title = f"LittleDog climbs a step: one plan, several {key}" + (
+            f" ({args.tag})" if args.tag else ""
+        )
+        results.write_section(page, SECTION + "/step/vary" + suffix, title, body)
+        return
     if args.section in ("step", "all"):
         steps = [tuple(float(v) for v in s.split(":")) for s in args.steps.split(",")]
         body = step_section(seeds, steps, overrides=overrides)

@@ -203,3 +203,23 @@ def test_script_loads_and_has_a_help(path, capsys):
     usage = capsys.readouterr().out
     if path.parent == BENCHMARKS:
         assert "--results" in usage and "--no-results" in usage
+
+
+def test_bench_littledog_options_are_checked_against_the_config():
+    """``--set`` and ``--vary`` name fields of the step-up's config (``rear_up.apply_settings``
+    checks them); ``--vary`` only takes a field the plan does not read, so one plan serves every
+    value."""
+    bench = _load(BENCHMARKS / "bench_littledog.py")
+    assert bench.parse_overrides(["execution.front_pd_kd=0.1", "goal.rolling_feet=true"]) == {
+        "execution.front_pd_kd": 0.1,
+        "goal.rolling_feet": True,
+    }
+    assert bench.parse_vary("execution.front_pd_kd=0.05,0.2") == (
+        "execution.front_pd_kd",
+        [0.05, 0.2],
+    )
+    for bad in ("step_goal.land_offset=0.1,0.2", "execution.front_pd_kdd=0.1", "drop.reach="):
+        with pytest.raises(SystemExit):
+            bench.parse_vary(bad)
+    with pytest.raises(SystemExit, match="no field"):
+        bench.parse_overrides(["drop.reech=0.1"])

@@ -377,3 +377,77 @@ def test_step_scenario_reads_rolling_feet_into_the_plan_config(tmp_path):
     problem = StepUpProblem(make_sagittal_plant(), config)
     assert problem.kernel.params.rolling_radius > 0 and problem.kernel.general
     assert problem.pinned_view().kernel.params.rolling_radius == 0
+
+
+def test_step_scenario_settings_reach_the_config_and_bad_ones_are_refused(tmp_path):
+    """``settings:`` of the tall scenario set their ``part.field`` of the step-up's config (the
+    report carries it; a run shorter than the weight shift needs no plan), and a misspelt field,
+    a wrong kind of value or an out-of-range one is refused by name before anything runs."""
+    from tspfl_drake.scenarios.builders import build
+
+    path = ROOT / "diagrams" / "littledog_step_tall.yaml"
+    sc = scenarios.load(path)
+    assert sc.experiment.height == 0.12
+    report, _ = build(sc, path).run(0.05)
+    assert report["config"]["step_goal"]["goal_com_rate"] == 3.0
+    assert report["config"]["step_goal"]["land_offset"] == 0.08
+    assert report["config"]["body_shift"]["shin_clearance"] == -0.005
+    assert report["config"]["drop"]["reach"] == StepUpConfig().drop.reach  # not set: default
+    text = path.read_text()
+    for bad, match in (
+        ("step_goal.land_ofset: 0.08", "StepGoal has no field 'land_ofset'"),
+        ("step_goal.land_offset: far", "must be float"),
+        ("step_goal.land_offset: -0.08", "land_offset is out of range"),
+        ("stepgoal.land_offset: 0.08", "has no part 'stepgoal'"),
+    ):
+        bad_path = tmp_path / "bad.yaml"
+        bad_path.write_text(text.replace("step_goal.land_offset: 0.08", bad))
+        with pytest.raises(ScenarioError, match=match) as e:
+            scenarios.load(bad_path)
+        assert "experiment.settings" in str(e.value)
+
+
+def test_apply_settings_converts_to_the_fields_types_and_refuses_by_name():
+    from tspfl_drake.rear_up import RearUpConfig, apply_settings
+
+    config = StepUpConfig()
+    took = apply_settings(
+        config, {"planner.seed": 3.0, "execution.pd_kd": 2, "goal.rolling_feet": True}
+    )
+    assert took == {"planner.seed": 3, "execution.pd_kd": 2.0, "goal.rolling_feet": True}
+    assert isinstance(config.planner.seed, int) and isinstance(config.execution.pd_kd, float)
+    for settings, match in (
+        ({"planner.seed": 1.5}, "whole number"),
+        ({"goal.rolling_feet": 1.0}, "true or false"),
+        ({"execution.pd_kd": float("nan")}, "finite"),
+        ({"execution": 1.0}, "part.field"),
+        ({"drop.reach": 0.1}, "has no part 'drop'"),
+    ):
+        with pytest.raises(ModelParameterError, match=match):
+            apply_settings(RearUpConfig(), settings)
+    assert apply_settings(RearUpConfig(), {"drop.reach": 0.1}, strict=False) == {}
+
+
+@pytest.mark.slow
+def test_tall_step_climbs_within_the_limits_after_retrying_a_seed_without_body_shift():
+    """The 0.12 m scenario's settings, from seed 1: its plan leaves no straight body shift, so
+    the next seed's is taken; on the 3-D robot the front feet end on the top, nothing falls, and
+    the servo demand (recomputed from the servo log) stays within every limit in every phase."""
+    from tspfl_drake.rear_up import apply_settings
+
+    sc = scenarios.load(ROOT / "diagrams" / "littledog_step_tall.yaml")
+    config = StepUpConfig()
+    config.step.height, config.step.x_edge = sc.experiment.height, sc.experiment.x_edge
+    config.planner.seed = 1
+    apply_settings(config, sc.experiment.settings)
+    res = run_step_up(config)
+    plan = res.report["plan"]
+    assert plan["seed"] == 2 and plan["failed_seeds"] == 1
+    dog = res.report["littledog"]
+    assert dog["fell"] is False and dog["front_feet_on_step"] is True
+    servo = res.log.servo
+    ratio = np.abs(servo.demanded()) / servo.effort_limit
+    np.testing.assert_allclose(servo.net_actuation, servo.demanded(), rtol=0, atol=1e-9)
+    for name, phase in dog["phases"].items():
+        mask = (servo.t > phase["start"] + 1e-9) & (servo.t <= phase["end"] + 1e-9)
+        assert mask.any() and ratio[mask].max() <= 1.0, (name, ratio[mask].max())

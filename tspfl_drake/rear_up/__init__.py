@@ -77,6 +77,7 @@ from tspfl_drake.rear_up.config import (
     RearUpConfig,
     RearUpGoal,
     WeightShiftConfig,
+    apply_settings,
     rear_up_search_config,
 )
 from tspfl_drake.rear_up.execution import (
@@ -90,7 +91,7 @@ from tspfl_drake.rear_up.null_space import null_space_comparison
 from tspfl_drake.rear_up.problem import RearUpPlan, RearUpProblem, plan_rear_up
 from tspfl_drake.rear_up.report import littledog_report, sagittal_report
 from tspfl_drake.rear_up.run import RearUpResult, run_rear_up
-from tspfl_drake.rear_up.step import StepUpProblem, plan_step_up
+from tspfl_drake.rear_up.step import StepUpProblem
 from tspfl_drake.rear_up.step_config import (
     STEP_HEIGHT_RANGE,
     BodyShiftConfig,
@@ -99,6 +100,7 @@ from tspfl_drake.rear_up.step_config import (
     StepGoal,
     StepUpConfig,
 )
+from tspfl_drake.rear_up.step_plan import plan_step_up
 from tspfl_drake.rear_up.step_run import (
     StepUpResult,
     build_step_up_execution,
@@ -120,6 +122,7 @@ from tspfl_drake.rear_up.weight_shift import (
 
 __all__ = [
     "REAR_UP_SEARCH",
+    "apply_settings",
     "STEP_HEIGHT_RANGE",
     "BodyShiftConfig",
     "DropConfig",

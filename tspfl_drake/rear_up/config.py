@@ -4,6 +4,7 @@ and the fall criteria of the report. Lengths in m, angles in rad, times in s."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from tspfl_drake.errors import ModelParameterError
@@ -181,3 +182,61 @@ class RearUpConfig:
             )
         self.planner.validate()
         return self
+
+
+def apply_settings(config: RearUpConfig, settings, *, strict: bool = True) -> dict:
+    """Sets ``part.field`` of ``config`` to each value of ``settings`` (a mapping such as
+    ``{"execution.front_pd_kd": 0.05}``; the ``--set`` of ``bench_littledog`` and the
+    ``settings:`` of a LittleDog scenario), validates the config and returns the settings it
+    took. A value is converted to the field's type: a number for a float field, a whole number
+    for an int field; a bool field takes only True or False.
+
+    With ``strict=False`` a part the config does not have (a step-only part such as ``drop`` on
+    the rear-up's config) is skipped instead of refused.
+
+    Raises:
+      ModelParameterError: a key that is not ``part.field``, a part or field the config does
+        not have, a value of the wrong kind, or a value the config's validation refuses.
+    """
+    applied = {}
+    for key, value in dict(settings).items():
+        part_name, _, attr = str(key).partition(".")
+        if not part_name or not attr or "." in attr:
+            raise ModelParameterError(f"a setting is named part.field, got {key!r}")
+        part = getattr(config, part_name, None)
+        if part is None or not hasattr(part, "__dataclass_fields__"):
+            if strict:
+                raise ModelParameterError(
+                    f"setting {key!r}: {type(config).__name__} has no part {part_name!r}"
+                )
+            continue
+        if attr not in part.__dataclass_fields__:
+            raise ModelParameterError(
+                f"setting {key!r}: {type(part).__name__} has no field {attr!r} (it has "
+                f"{', '.join(part.__dataclass_fields__)})"
+            )
+        setattr(part, attr, _converted(key, getattr(part, attr), value))
+        applied[key] = getattr(part, attr)
+    config.validate()
+    return applied
+
+
+def _converted(key: str, current, value):
+    """``value`` as the type of the field's ``current`` value (see :func:`apply_settings`)."""
+    if isinstance(current, bool):
+        if not isinstance(value, bool):
+            raise ModelParameterError(f"setting {key!r} takes true or false, got {value!r}")
+        return value
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ModelParameterError(f"setting {key!r} takes a number, got {value!r}")
+    if isinstance(current, int):
+        if float(value) != int(value):
+            raise ModelParameterError(f"setting {key!r} takes a whole number, got {value!r}")
+        return int(value)
+    if isinstance(current, float):
+        if not math.isfinite(value):
+            raise ModelParameterError(f"setting {key!r} takes a finite number, got {value!r}")
+        return float(value)
+    raise ModelParameterError(
+        f"setting {key!r}: the field holds {type(current).__name__}, which settings do not set"
+    )

@@ -13,20 +13,14 @@ held, which a stiff-backed, compliant-fronted LittleDog absorbs within its servo
 
 from __future__ import annotations
 
-import dataclasses
-import time
-
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 
-from tspfl_drake.errors import ModelParameterError, NoPathFoundError
-from tspfl_drake.planning.problem import SearchResult
-from tspfl_drake.planning.search import plan
-from tspfl_drake.rear_up.problem import RearUpPlan, RearUpProblem
+from tspfl_drake.errors import ModelParameterError
+from tspfl_drake.rear_up.problem import RearUpProblem
 from tspfl_drake.rear_up.step_config import StepUpConfig
-from tspfl_drake.rear_up.template import chain_points, make_sagittal_plant
+from tspfl_drake.rear_up.template import chain_points
 from tspfl_drake.rear_up.terrain import Terrain
-from tspfl_drake.rear_up.weight_shift import weight_shift_trajectory
 
 
 def step_terrain(config: StepUpConfig) -> Terrain:
@@ -182,47 +176,3 @@ def check_step_clearance(problem: StepUpProblem, q: np.ndarray, where: str) -> N
                 f"the step (height {s.height} m, x_edge {s.x_edge} m) overlaps LittleDog's "
                 f"{name} {where} by {-m[key].min():.3f} m: move step.x_edge away"
             )
-
-
-def plan_step_up(config: StepUpConfig | None = None, *, plant=None) -> RearUpPlan:
-    """Plans the step-up's phases 1 and 2 (weight shift, then the template plan to the hover
-    over the step); the plan's ``weight_shift`` holds phase 1. The search runs from
-    ``planner.seed``, and on failure with the next ``restarts`` seeds; ``stats["seed"]`` is the
-    one that found the plan.
-
-    Raises:
-      ModelParameterError: the step overlaps the robot's stance or weight shift.
-      NoPathFoundError: no seed found a plan within the planner's limits (the message says
-        how far the foot got with the last one).
-    """
-    config = (config or StepUpConfig()).validate()
-    plant = plant or make_sagittal_plant()
-    shift = weight_shift_trajectory(config)
-    problem = StepUpProblem(plant, config, shift.q[-1])
-    check_step_clearance(problem, shift.q, "in its stance or weight shift")
-    t0 = time.perf_counter()
-    seeds = range(config.planner.seed, config.planner.seed + config.restarts + 1)
-    failures = []
-    for seed in seeds:
-        try:
-            search = dataclasses.replace(config.planner, seed=seed)
-            result: SearchResult = plan(
-                plant, problem, search, rollout=problem.rollout(plant, search)
-            )
-        except NoPathFoundError as e:
-            failures.append(e)
-            continue
-        t = np.concatenate([[0.0], np.cumsum(result.durations)])
-        return RearUpPlan(
-            t=t,
-            x=result.x,
-            u=result.u,
-            v=result.v,
-            stats={**result.stats, "seed": seed, "failed_seeds": len(failures)},
-            wall_s=time.perf_counter() - t0,
-            weight_shift=shift,
-        )
-    raise NoPathFoundError(
-        f"no step-up found with seeds {seeds.start}..{seeds.stop - 1}: {failures[-1]}",
-        stats=failures[-1].stats,
-    )

@@ -27,7 +27,6 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.trajectories import PiecewisePolynomial
 
 from tspfl_drake.files import atomic_write, save_npz
-from tspfl_drake.rear_up.body_shift import body_shift_trajectory, landed_pose, set_down_pose
 from tspfl_drake.rear_up.execution import (
     DesiredMotion,
     LittleDogExecution,
@@ -37,55 +36,15 @@ from tspfl_drake.rear_up.execution import (
     plan_feedforward,
     plan_knots,
     run_execution,
-    stop_pose,
 )
 from tspfl_drake.rear_up.problem import RearUpPlan
 from tspfl_drake.rear_up.run import jsonable
 from tspfl_drake.rear_up.set_down import SetDownSettings
-from tspfl_drake.rear_up.step import StepUpProblem, landing_x, plan_step_up
+from tspfl_drake.rear_up.step import landing_x
 from tspfl_drake.rear_up.step_config import StepUpConfig
+from tspfl_drake.rear_up.step_plan import StepUpMotion, plan_step_up, step_up_motion
 from tspfl_drake.rear_up.step_report import step_report
-from tspfl_drake.rear_up.template import make_sagittal_plant
 from tspfl_drake.rear_up.weight_shift import WeightShift, weight_shift_trajectory
-
-
-@dataclass
-class StepUpMotion:
-    """The step-up's template poses after the plan and the phase times (s, from the start).
-
-    Attributes:
-      q_stop: where the joints come to rest after the plan (the passive angle as planned).
-      q_land: ``q_stop`` tipped onto the front feet (the same joints).
-      shift: phase 4's stance path from ``q_land`` (None if disabled).
-      phases: name -> (start, end) in s.
-    """
-
-    q_stop: np.ndarray
-    q_land: np.ndarray
-    shift: WeightShift | None
-    phases: dict[str, tuple[float, float]]
-
-    @property
-    def t_final(self) -> float:
-        return max(end for _, end in self.phases.values())
-
-
-def step_up_motion(step_plan: RearUpPlan, config: StepUpConfig) -> StepUpMotion:
-    """Phases 3 and 4 of the step-up in the template, and the phase times."""
-    plant = make_sagittal_plant()
-    problem = StepUpProblem(plant, config, step_plan.x[0, :5])
-    q_stop = set_down_pose(problem, stop_pose(step_plan.x[-1], config.execution.stop_time))
-    q_land = landed_pose(problem, q_stop)
-    t1 = step_plan.weight_shift.end_time
-    t2 = t1 + step_plan.duration
-    t3 = t2 + config.execution.stop_time + config.drop.settle
-    phases = {"weight_shift": (0.0, t1), "rear_up": (t1, t2), "landing": (t2, t3)}
-    shift = None
-    if config.body_shift.enabled:
-        shift = body_shift_trajectory(problem, q_land, config, plant)
-        phases["body_shift"] = (t3, t3 + shift.duration)
-        phases["hold"] = (t3 + shift.duration, t3 + shift.end_time)
-    return StepUpMotion(q_stop, q_land, shift, phases)
 
 
 def _desired(step_plan: RearUpPlan, motion: StepUpMotion, config: StepUpConfig):
@@ -233,6 +192,7 @@ def run_step_up(
         duration=step_plan.duration,
         landing_x=landing_x(config),
         seed=stats.get("seed", config.planner.seed),
+        failed_seeds=int(stats.get("failed_seeds", 0)),
         max_torque=float(np.max(np.abs(step_plan.u), initial=0.0)),
         weight_shift_only=bool(stats.get("weight_shift_only", False)),
     )

@@ -302,7 +302,8 @@ def _build_littledog(sc, e: LittleDogRearUpExperiment, meshcat) -> Built:
         ),
         execution=dataclasses.replace(base.execution, hold=e.hold),
         planner=dataclasses.replace(base.planner, seed=e.seed),
-    ).validate()
+    )
+    rear_up.apply_settings(config, e.settings)
 
     def diagram():
         """Plans, then assembles the 3-D execution diagram (for ``tspfl diagram``)."""
@@ -333,7 +334,8 @@ def _build_littledog_step(sc, e: LittleDogStepExperiment, meshcat) -> Built:
         goal=dataclasses.replace(base.goal, rolling_feet=e.rolling_feet),
         body_shift=dataclasses.replace(base.body_shift, enabled=e.body_shift, hold=e.hold),
         planner=dataclasses.replace(base.planner, seed=e.seed),
-    ).validate()
+    )
+    rear_up.apply_settings(config, e.settings)
 
     def diagram():
         """Plans, then assembles the 3-D execution diagram (for ``tspfl diagram``)."""

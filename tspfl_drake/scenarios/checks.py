@@ -16,17 +16,19 @@ from pathlib import Path
 import yaml
 from pydrake.common.yaml import yaml_load, yaml_load_typed
 
-from tspfl_drake.errors import ScenarioError, TspflError
+from tspfl_drake.errors import ModelParameterError, ScenarioError, TspflError
 from tspfl_drake.execution.plan_tracking import MODES, check_pushes
 from tspfl_drake.planning.config import PRESETS
 from tspfl_drake.planning.polish import check_polish_options
 from tspfl_drake.planning.swingup import check_start
-from tspfl_drake.rear_up.step_config import STEP_HEIGHT_RANGE
+from tspfl_drake.rear_up.config import RearUpConfig, apply_settings
+from tspfl_drake.rear_up.step_config import STEP_HEIGHT_RANGE, StepUpConfig
 from tspfl_drake.robots.actuation import joint_pattern
 from tspfl_drake.robots.loading import make_pendulum_plant
 from tspfl_drake.robots.model_file import ModelFile, load_model
 from tspfl_drake.robots.pendulum import validate_pattern
 from tspfl_drake.scenarios.schema import (
+    LittleDogRearUpExperiment,
     LittleDogStepExperiment,
     Scenario,
     SwingupExperiment,
@@ -79,6 +81,16 @@ def _check_value(value, typ, where: str) -> str | None:
             return f"field '{where}' must be a list, got {_describe(value)}"
         for i, item in enumerate(value):
             msg = _check_value(item, args[0], f"{where}[{i}]")
+            if msg:
+                return msg
+        return None
+    if origin is dict:
+        if not isinstance(value, dict):
+            return f"field '{where}' must be a mapping, got {_describe(value)}"
+        for key, item in value.items():
+            if not isinstance(key, str):
+                return f"field '{where}' has a key {key!r} that is not a name"
+            msg = _check_value(item, args[1], f"{where}.{key}")
             if msg:
                 return msg
         return None
@@ -208,6 +220,8 @@ def _validate(sc: Scenario, path: Path) -> None:
         bad("record.publish_period", f"must be positive, got {sc.record.publish_period}")
     if isinstance(e, LittleDogStepExperiment):
         _validate_step(e, bad)
+    if isinstance(e, LittleDogStepExperiment | LittleDogRearUpExperiment):
+        _validate_settings(e, bad)
     if isinstance(e, TaskTrackingExperiment):
         if e.model != "acrobot":
             try:
@@ -324,6 +338,18 @@ def _validate_step(e: LittleDogStepExperiment, bad) -> None:
         bad("experiment.x_edge", f"must be in (0.2, 0.4] m ahead of the back feet, got {e.x_edge}")
     if e.hold < 0 or e.seed < 0:
         bad("experiment.hold/seed", "must not be negative")
+
+
+def _validate_settings(e, bad) -> None:
+    """A LittleDog scenario's ``settings``: each a field of its config, of the right kind, in
+    range (tried on a default config; ``rear_up.apply_settings`` says what is wrong)."""
+    if not e.settings:
+        return
+    probe = StepUpConfig() if isinstance(e, LittleDogStepExperiment) else RearUpConfig()
+    try:
+        apply_settings(probe, e.settings)
+    except ModelParameterError as err:
+        bad("experiment.settings", str(err))
 
 
 def model_source(e: SwingupExperiment, path: Path) -> ModelFile | None:

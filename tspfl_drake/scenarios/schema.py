@@ -210,12 +210,16 @@ class LittleDogRearUpExperiment:
       foot_clearance: required front-foot height above the ground, m.
       hold: simulated time after the motion, s.
       rolling_feet: plan with the back feet rolling (``RearUpGoal.rolling_feet``).
+      settings: any other number of :class:`~tspfl_drake.rear_up.RearUpConfig` by
+        ``part.field`` (``{execution.front_pd_kd: 0.05}``; ``rear_up.apply_settings``),
+        applied after the fields above.
     """
 
     seed: int = 0
     foot_clearance: float = 0.10
     hold: float = 0.5
     rolling_feet: bool = False
+    settings: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass
@@ -231,6 +235,9 @@ class LittleDogStepExperiment:
       body_shift: shift the body forward over the step after the landing.
       hold: simulated time the final pose is held, s.
       rolling_feet: plan with the back feet rolling (``RearUpGoal.rolling_feet``).
+      settings: any other number of :class:`~tspfl_drake.rear_up.StepUpConfig` by
+        ``part.field`` (``{step_goal.land_offset: 0.08}``; ``rear_up.apply_settings``),
+        applied after the fields above.
     """
 
     seed: int = 0
@@ -239,6 +246,7 @@ class LittleDogStepExperiment:
     body_shift: bool = True
     hold: float = 0.5
     rolling_feet: bool = False
+    settings: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass
