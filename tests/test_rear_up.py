@@ -302,3 +302,39 @@ def test_the_3d_robots_back_feet_roll_as_the_rolling_template_says(result):
     assert len(err["rolling"]) == 8
     assert np.median(err["rolling"]) < 0.04, err
     assert np.median(err["pinned"]) > 3 * np.median(err["rolling"]), err
+
+
+def test_front_stance_damping_starts_the_plan_from_its_own_state(result, dog_plant):
+    """The front legs' stance damping (joint damping during the weight shift, cleared at the
+    plan's start) holds the body while the load moves onto the back legs: the 3-D robot's
+    passive angle at the plan's start (its state seen as the template's) is within 3 mrad of
+    the plan's first knot, and several times closer than the same weight shift without it.
+    The damping torque is -d v on the front hips and knees before the plan and 0 from then on,
+    and the report's peak is its largest."""
+    from tspfl_drake.rear_up.execution import simulate_littledog
+    from tspfl_drake.rear_up.rolling import sagittal_state_of_littledog
+
+    t1 = result.plan.weight_shift.end_time
+    planned = result.plan.x[0][0]
+    k = int(np.argmin(np.abs(result.t - t1)))
+    damped = sagittal_state_of_littledog(dog_plant, result.x[k])[0] - planned
+    undamped_config = RearUpConfig()
+    undamped_config.execution.front_stance_damping = 0.0
+    log = simulate_littledog(result.plan, undamped_config, until=t1)
+    undamped = sagittal_state_of_littledog(dog_plant, log.x[-1])[0] - planned
+    assert log.t[-1] == pytest.approx(t1)
+    assert abs(damped) < 0.003, (damped, undamped)
+    assert abs(undamped) > 3 * abs(damped), (damped, undamped)
+
+    servo = result.log.servo
+    torque = servo.stance_damping_torque()
+    d = CONFIG.execution.front_stance_damping
+    names = result.log.actuator_joint_names
+    front = np.array([j.startswith("front_") and not j.endswith("_roll") for j in names])
+    before = servo.t <= t1 + 1e-9  # steps that start before the plan
+    np.testing.assert_allclose(torque[before][:, front], -d * servo.v[before][:, front])
+    assert not np.any(torque[before][:, ~front])
+    assert not np.any(torque[~before])
+    assert np.abs(torque).max() > 0.05
+    peak = result.report["littledog"]["stance_damping_peak_torque"]
+    assert peak == pytest.approx(np.abs(torque).max())

@@ -120,6 +120,16 @@ class ExecutionConfig:
     kp e + kd ω. Within the 3 N m limit that leaves kd below about 0.1 N m s/rad; 0.05 keeps
     the impact term near 1.5 N m. kp = 40 holds the front's share of the weight without
     folding (at kp = 20 the front legs collapse onto the step and the back hips saturate).
+
+    ``front_stance_damping`` (N m s/rad) is viscous damping on the front hips and knees during
+    the weight shift, removed at the plan's start. The damping the touchdown needs is too
+    little for the settle: as the load moves onto the back legs the unloading front legs let
+    the body tip, and the plan starts from a passive angle 0.037 rad off its own (rolling
+    feet: the body then ends 0.17 rad off the template's pitch; with 0.15 here, 0.01).
+    Drake 1.51's Python API cannot change a PD gain during a run, so the damping is the
+    joints' own (a context parameter that SAP integrates implicitly, as it does the PD); a
+    servo would add it to its kd. Its torque is not in the servo's demand; the report gives
+    its peak (``stance_damping_peak_torque``).
     """
 
     time_step: float = 1e-3
@@ -127,6 +137,7 @@ class ExecutionConfig:
     pd_kd: float = 3.0
     front_pd_kp: float = 40.0
     front_pd_kd: float = 0.05
+    front_stance_damping: float = 0.15
     feedforward: bool = True
     stop_time: float = 0.1
     land_time: float = 0.12
@@ -168,6 +179,7 @@ class RearUpConfig:
             ("execution.pd_kd", e.pd_kd >= 0),
             ("execution.front_pd_kp", e.front_pd_kp > 0),
             ("execution.front_pd_kd", e.front_pd_kd >= 0),
+            ("execution.front_stance_damping", e.front_stance_damping >= 0),
             ("weight_shift.duration", self.weight_shift.duration > 0),
             ("weight_shift.sample", self.weight_shift.sample > 0),
         ]

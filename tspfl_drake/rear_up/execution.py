@@ -52,6 +52,19 @@ class ServoLog:
     kp: np.ndarray
     kd: np.ndarray
     effort_limit: np.ndarray
+    # Per actuator, the joint's viscous damping (N m s/rad) in the steps that start before
+    # ``t_stance_end`` (ExecutionConfig.front_stance_damping), 0 after.
+    stance_damping: np.ndarray | None = None
+    t_stance_end: float = 0.0
+
+    def stance_damping_torque(self) -> np.ndarray:
+        """The joints' damping torque -d v per step (N m; the state at the step's end, as SAP
+        integrates it), 0 in the steps from ``t_stance_end`` on."""
+        if self.stance_damping is None:
+            return np.zeros_like(self.v)
+        h = self.t[1] - self.t[0] if len(self.t) > 1 else 0.0
+        active = (self.t - h < self.t_stance_end - 1e-9)[:, None]
+        return np.where(active, -self.stance_damping * self.v, 0.0)
 
     def demanded(self) -> np.ndarray:
         """The torque each servo asks of its motor over each step, before the plant clamps it
@@ -80,12 +93,14 @@ class LittleDogLog:
 class DesiredMotion:
     """What the 3-D servos are driven by, in plant actuator order: the desired joint path
     ``q_traj`` (its derivative is v_d) until ``t_motion``, then its last pose held; the
-    feedforward ``u_traj``; the run ends at ``t_final`` (s)."""
+    feedforward ``u_traj``; the run ends at ``t_final`` (s). Until ``t_stance_end`` (the
+    weight shift's end) the front legs' joints are damped (``front_stance_damping``)."""
 
     q_traj: PiecewisePolynomial
     t_motion: float
     u_traj: PiecewisePolynomial
     t_final: float
+    t_stance_end: float = 0.0
 
 
 def actuator_gains(joint_names: list[str], config: RearUpConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -93,8 +108,18 @@ def actuator_gains(joint_names: list[str], config: RearUpConfig) -> tuple[np.nda
     ``execution.front_pd_*``, the others ``execution.pd_*`` (the hip rolls stay stiff: they
     keep the legs under the body; see :class:`~tspfl_drake.rear_up.config.ExecutionConfig`)."""
     e = config.execution
-    front = np.array([j.startswith("front_") and not j.endswith("_roll") for j in joint_names])
+    front = _front_mask(joint_names)
     return np.where(front, e.front_pd_kp, e.pd_kp), np.where(front, e.front_pd_kd, e.pd_kd)
+
+
+def stance_damping(joint_names: list[str], config: RearUpConfig) -> np.ndarray:
+    """Per actuator, its joint's damping during the weight shift (N m s/rad):
+    ``execution.front_stance_damping`` on the front legs' hip pitch and knee, 0 elsewhere."""
+    return np.where(_front_mask(joint_names), config.execution.front_stance_damping, 0.0)
+
+
+def _front_mask(joint_names: list[str]) -> np.ndarray:
+    return np.array([j.startswith("front_") and not j.endswith("_roll") for j in joint_names])
 
 
 def joint_map(joint_names: list[str]) -> Callable[[np.ndarray], list[float]]:
@@ -254,6 +279,8 @@ class LittleDogExecution:
     servo_state_log: VectorLogSink  # the plant state, every plant step
     actuation_log: VectorLogSink  # Drake's net actuation of the robot, every plant step
     feedforward_log: VectorLogSink  # the feedforward the servos were given, every plant step
+    stance_damping: np.ndarray | None = None  # per actuator, its joint's damping (N m s/rad)
+    t_stance_end: float = 0.0  # ... until this time (s), then 0
 
 
 def build_execution(
@@ -352,6 +379,8 @@ def build_execution(
         servo_state_log,
         actuation_log,
         feedforward_log,
+        stance_damping(joint_names, config),
+        motion.t_stance_end,
     )
 
 
@@ -369,10 +398,17 @@ def run_execution(
     sim = Simulator(diagram)
     ctx = plant.GetMyMutableContextFromRoot(sim.get_mutable_context())
     set_littledog_from_sagittal(plant, ctx, q0, v0)
+    damped = _set_stance_damping(ex, ctx, on=True)
     sim.Initialize()
     if on_simulator is not None:
         on_simulator(sim)
-    sim.AdvanceTo(ex.t_final if until is None else min(until, ex.t_final))
+    t_end = ex.t_final if until is None else min(until, ex.t_final)
+    if damped and ex.t_stance_end < t_end:
+        # The joints' damping is a context parameter: the run stops at the stance's end,
+        # clears it and goes on (the steps from t_stance_end on are undamped).
+        sim.AdvanceTo(ex.t_stance_end)
+        _set_stance_damping(ex, ctx, on=False)
+    sim.AdvanceTo(t_end)
     log = logger.FindLog(sim.get_context())
     return LittleDogLog(
         t=np.array(log.sample_times()),
@@ -381,6 +417,19 @@ def run_execution(
         actuator_joint_names=ex.joint_names,
         servo=_servo_log(ex, sim.get_context()),
     )
+
+
+def _set_stance_damping(ex: LittleDogExecution, plant_context, *, on: bool) -> bool:
+    """Sets (``on``) or clears the joints' stance damping in the plant's context; returns
+    whether any joint is damped."""
+    if ex.stance_damping is None or not np.any(ex.stance_damping > 0):
+        return False
+    inst = ex.plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
+    for name, d in zip(ex.joint_names, ex.stance_damping, strict=True):
+        if d > 0:
+            joint = ex.plant.GetJointByName(name, inst)
+            joint.SetDampingVector(plant_context, [float(d) if on else 0.0])
+    return True
 
 
 def _servo_log(ex: LittleDogExecution, root_context) -> ServoLog:
@@ -413,13 +462,17 @@ def _servo_log(ex: LittleDogExecution, root_context) -> ServoLog:
         kp=ex.kp,
         kd=ex.kd,
         effort_limit=limits,
+        stance_damping=ex.stance_damping,
+        t_stance_end=ex.t_stance_end,
     )
 
 
 def _rear_up_motion(rear_up_plan: RearUpPlan, config: RearUpConfig):
     def desired(joint_names):
         q_traj, t_motion, u_traj, _, t_final = _desired_littledog(rear_up_plan, joint_names, config)
-        return DesiredMotion(q_traj, t_motion, u_traj, t_final)
+        ws = rear_up_plan.weight_shift
+        t1 = ws.end_time if ws is not None else 0.0  # the plan's start
+        return DesiredMotion(q_traj, t_motion, u_traj, t_final, t_stance_end=t1)
 
     return desired
 

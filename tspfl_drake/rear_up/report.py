@@ -123,6 +123,7 @@ def littledog_report(
         body_pitch_at_plan_end=float(np.interp(plan_duration, log.t, pitch_up)),
         max_abs_roll=float(np.abs(rpy[:, 0]).max()),
         max_back_foot_slip=float(slip.max()),
+        stance_damping_peak_torque=float(np.abs(servo.stance_damping_torque()).max(initial=0.0)),
         max_back_foot_slip_during_plan=float(slip[in_plan].max()) if in_plan.any() else None,
         max_back_foot_sliding=float(sliding.max()),
         min_body_height=float(height.min()),

@@ -157,6 +157,7 @@ def step_report(log: LittleDogLog, config: StepUpConfig, phases: dict[str, tuple
         all_feet_on_step=all(f["on_step"] for f in final.values()),
         phases=per_phase,
         max_demand_ratio=total["max_torque_ratio"],
+        stance_damping_peak_torque=float(np.abs(servo.stance_damping_torque()).max(initial=0.0)),
         min_body_step_clearance=float(min(d_step)),
         min_body_ground_clearance=float(min(d_ground)),
         fell=fell,

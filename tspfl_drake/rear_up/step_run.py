@@ -56,7 +56,7 @@ def _desired(step_plan: RearUpPlan, motion: StepUpMotion, config: StepUpConfig):
             q_traj = PiecewisePolynomial.CubicHermite(np.array(t), np.array(Q).T, np.array(V).T)
             t_final = float(t[-1]) + max(config.execution.hold, config.execution.time_step)
             u_traj = plan_feedforward(step_plan, joint_names, config, t_final)
-            return DesiredMotion(q_traj, float(t[-1]), u_traj, t_final)
+            return DesiredMotion(q_traj, float(t[-1]), u_traj, t_final, t_stance_end=t_final)
         t2 = motion.phases["rear_up"][1]
         t.append(t2 + config.execution.stop_time)
         Q.append(mapped(motion.q_stop))
@@ -72,7 +72,8 @@ def _desired(step_plan: RearUpPlan, motion: StepUpMotion, config: StepUpConfig):
         t_final = max(motion.t_final, t[-1])
         q_traj = PiecewisePolynomial.CubicHermite(np.array(t), np.array(Q).T, np.array(V).T)
         u_traj = plan_feedforward(step_plan, joint_names, config, t_final)
-        return DesiredMotion(q_traj, float(t[-1]), u_traj, t_final)
+        t1 = motion.phases["weight_shift"][1]  # the rear-up's start
+        return DesiredMotion(q_traj, float(t[-1]), u_traj, t_final, t_stance_end=t1)
 
     return desired
 
