@@ -246,9 +246,7 @@ def step_section(
         wall = time.perf_counter() - t0
         dog, plan = result.report["littledog"], result.report["plan"]
         front = [dog["feet"][leg] for leg in ("front_left", "front_right")]
-        t_end = result.motion.phases["rear_up"][1]
-        k = int(np.argmin(np.abs(result.t - t_end)))
-        gap = sagittal_state_of_littledog(result.plant, result.x[k])[0] - result.plan.x[-1, 0]
+        gap = passive_gap(result)
         rows.append(
             [
                 f"{height:.2f}",
@@ -300,8 +298,10 @@ def step_section(
     )
 
 
-#: Parts of the step-up's config that only the 3-D run reads (the plan does not depend on them),
-#: so ``--vary`` can run one plan with each value.
+#: Parts of the step-up's config that only the 3-D run reads (the search does not depend on
+#: them), so ``--vary`` can run one plan with each value. plan_step_up's acceptance of a plan
+#: (its landing and body shift exist) reads ``execution.stop_time`` and ``drop.settle``, so a
+#: varied value of those can leave a row without a run.
 RUN_ONLY_PARTS = ("execution", "drop")
 
 
@@ -310,10 +310,21 @@ def parse_vary(text: str) -> tuple[str, list[float]]:
     key, _, values = text.partition("=")
     if key.split(".")[0] not in RUN_ONLY_PARTS or not values:
         raise SystemExit(f"--vary wants part.field=v1,v2,... of {RUN_ONLY_PARTS}, got {text!r}")
-    out = [float(v) for v in values.split(",")]
+    try:
+        out = [float(v) for v in values.split(",")]
+    except ValueError:
+        raise SystemExit(f"--vary wants numbers after '=', got {text!r}") from None
     for v in out:
         parse_overrides([f"{key}={v}"])  # refuses a field the config lacks or a bad value
     return key, out
+
+
+def passive_gap(result) -> float:
+    """A step-up run's passive angle (the 3-D state seen as the template's) at the plan's end,
+    minus the plan's own, rad."""
+    t_end = result.motion.phases["rear_up"][1]
+    k = int(np.argmin(np.abs(result.t - t_end)))
+    return sagittal_state_of_littledog(result.plant, result.x[k])[0] - result.plan.x[-1, 0]
 
 
 def vary_section(
@@ -331,7 +342,7 @@ def vary_section(
         try:
             plan = plan_step_up(config)
         except (NoPathFoundError, TspflError) as e:
-            rows.append([f"{height:.2f}", str(seed), f"no step-up: {str(e)[:120]}"] + [""] * 5)
+            rows.append([f"{height:.2f}", str(seed), f"no step-up: {str(e)[:120]}"] + [""] * 6)
             continue
         for value in values:
             run_config = copy.deepcopy(config)
@@ -339,7 +350,7 @@ def vary_section(
             try:
                 result = run_step_up(run_config, step_plan=plan)
             except TspflError as e:
-                rows.append([f"{height:.2f}", str(seed), f"{value:g}", f"no run: {e}"] + [""] * 4)
+                rows.append([f"{height:.2f}", str(seed), f"{value:g}", f"no run: {e}"] + [""] * 5)
                 continue
             dog = result.report["littledog"]
             ph = dog["phases"]
@@ -351,6 +362,7 @@ def vary_section(
                     f"{value:g}",
                     f"{ph['landing']['max_demand_ratio']:.2f}",
                     f"{ph[worst]['max_demand_ratio']:.2f} ({worst.replace('_', ' ')})",
+                    f"{passive_gap(result):+.3f}",
                     "yes" if dog["front_feet_on_step"] else "no",
                     f"{dog['min_body_step_clearance']:.3f}",
                     str(dog["fell"]),
@@ -360,7 +372,8 @@ def vary_section(
         settings_text(overrides or {})
         + f"One plan per step and seed (no restarts), run on the 3-D robot with each value of "
         f"`{key}` (a setting the plan does not read). Demand: the servos' largest demanded "
-        "torque against the effort limit (every plant step, as SAP applies the PD).\n\n"
+        "torque against the effort limit (every plant step, as SAP applies the PD); passive gap: "
+        "the 3-D robot's passive angle at the plan's end minus the plan's.\n\n"
         + results.table(
             [
                 "height, m",
@@ -368,6 +381,7 @@ def vary_section(
                 key,
                 "landing demand",
                 "largest demand (phase)",
+                "passive gap at plan end, rad",
                 "front feet on step",
                 "body to step, m",
                 "fell",
@@ -400,6 +414,9 @@ def main(argv=None) -> None:
     args = ap.parse_args(argv)
     page = results.page_from_args(ap, args)
     overrides = parse_overrides(args.set)
+    if args.vary and args.section != "step":
+        raise SystemExit("--vary is for --section step")
+    vary = parse_vary(args.vary) if args.vary else None
     seeds = [int(v) for v in args.seeds.split(",")] if args.seeds else [args.seed]
     suffix = f"/{args.tag}" if args.tag else ""
     if args.section in ("rear_up", "all"):
@@ -410,10 +427,8 @@ def main(argv=None) -> None:
         print(body)
         title = "LittleDog rears up" + (f" ({args.tag})" if args.tag else "")
         results.write_section(page, SECTION + suffix, title, body)
-    if args.vary:
-        if args.section != "step":
-            raise SystemExit("--vary is for --section step")
-        key, values = parse_vary(args.vary)
+    if vary:
+        key, values = vary
         steps = [tuple(float(v) for v in s.split(":")) for s in args.steps.split(",")]
         body = vary_section(seeds, steps, key, values, overrides)
         print(body)

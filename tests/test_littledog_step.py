@@ -19,7 +19,7 @@ from pydrake.math import RollPitchYaw
 from pydrake.multibody.plant import CoulombFriction
 
 from tspfl_drake import scenarios
-from tspfl_drake.errors import ModelParameterError, ScenarioError
+from tspfl_drake.errors import ModelParameterError, NoPathFoundError, ScenarioError
 from tspfl_drake.rear_up import (
     StepConfig,
     StepUpConfig,
@@ -420,6 +420,8 @@ def test_apply_settings_converts_to_the_fields_types_and_refuses_by_name():
         ({"planner.seed": 1.5}, "whole number"),
         ({"goal.rolling_feet": 1.0}, "true or false"),
         ({"execution.pd_kd": float("nan")}, "finite"),
+        ({"planner.seed": float("inf")}, "finite"),
+        ({"planner.seed": -1}, "SearchConfig.seed is out of range"),
         ({"execution": 1.0}, "part.field"),
         ({"drop.reach": 0.1}, "has no part 'drop'"),
     ):
@@ -451,3 +453,37 @@ def test_tall_step_climbs_within_the_limits_after_retrying_a_seed_without_body_s
     for name, phase in dog["phases"].items():
         mask = (servo.t > phase["start"] + 1e-9) & (servo.t <= phase["end"] + 1e-9)
         assert mask.any() and ratio[mask].max() <= 1.0, (name, ratio[mask].max())
+
+
+def test_plan_step_up_skips_a_seed_whose_plan_has_no_landing(monkeypatch):
+    """The retry logic alone (the search and the template's phases 3-4 stand in): a seed whose
+    plan has no landing and body shift is skipped and counted, the next seed's plan is
+    returned; when every seed fails, the error says why the last one did."""
+    from types import SimpleNamespace
+
+    from tspfl_drake.rear_up import step_plan
+
+    searched = []
+
+    def fake_search(plant, problem, search, rollout):
+        searched.append(search.seed)
+        x = np.zeros((2, 10))
+        return SimpleNamespace(
+            durations=np.array([0.05]), x=x, u=np.zeros((1, 4)), v=np.zeros((1, 2)), stats={}
+        )
+
+    def fake_motion(candidate, config):
+        if candidate.stats["seed"] < 7:
+            raise ModelParameterError("no body-shift target is reachable by a straight path")
+        return None
+
+    monkeypatch.setattr(step_plan, "plan", fake_search)
+    monkeypatch.setattr(step_plan, "step_up_motion", fake_motion)
+    config = StepUpConfig()
+    config.planner.seed, config.restarts = 5, 3
+    result = step_plan.plan_step_up(config)
+    assert searched == [5, 6, 7]
+    assert result.stats["seed"] == 7 and result.stats["failed_seeds"] == 2
+    config.restarts = 1
+    with pytest.raises(NoPathFoundError, match="seed 6's plan has no landing and body shift"):
+        step_plan.plan_step_up(config)

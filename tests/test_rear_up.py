@@ -326,6 +326,17 @@ def test_front_stance_damping_starts_the_plan_from_its_own_state(result, dog_pla
     assert abs(damped) < 0.003, (damped, undamped)
     assert abs(undamped) > 3 * abs(damped), (damped, undamped)
 
+    # The damping is the plant's during the weight shift and cleared at the plan's start.
+    seen = {}
+
+    def capture(sim):
+        seen["sim"] = sim
+        seen["at_start"] = _front_damping(sim)
+
+    simulate_littledog(result.plan, CONFIG, until=t1 + 0.01, on_simulator=capture)
+    assert seen["at_start"] == [CONFIG.execution.front_stance_damping] * 4
+    assert _front_damping(seen["sim"]) == [0.0] * 4
+
     servo = result.log.servo
     torque = servo.stance_damping_torque()
     d = CONFIG.execution.front_stance_damping
@@ -338,3 +349,22 @@ def test_front_stance_damping_starts_the_plan_from_its_own_state(result, dog_pla
     assert np.abs(torque).max() > 0.05
     peak = result.report["littledog"]["stance_damping_peak_torque"]
     assert peak == pytest.approx(np.abs(torque).max())
+    # A servo that supplied the damper's torque too would still be within its limits.
+    total = np.abs(servo.demanded() + torque)[before] / servo.effort_limit
+    assert total.max() < 1.0, total.max()
+
+
+def _front_damping(sim) -> list[float]:
+    """The front hips' and knees' joint damping in a LittleDog run's plant context."""
+    plant = sim.get_system().GetSubsystemByName("plant")
+    ctx = plant.GetMyContextFromRoot(sim.get_context())
+    inst = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
+    names = [
+        plant.get_joint_actuator(a).joint().name() for a in plant.GetJointActuatorIndices(inst)
+    ]
+    joints = [
+        plant.GetJointByName(j, inst)
+        for j in names
+        if j.startswith("front_") and not j.endswith("_roll")
+    ]
+    return [float(j.GetDampingVector(ctx)[0]) for j in joints]

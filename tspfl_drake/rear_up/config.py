@@ -124,8 +124,9 @@ class ExecutionConfig:
     ``front_stance_damping`` (N m s/rad) is viscous damping on the front hips and knees during
     the weight shift, removed at the plan's start. The damping the touchdown needs is too
     little for the settle: as the load moves onto the back legs the unloading front legs let
-    the body tip, and the plan starts from a passive angle 0.037 rad off its own (rolling
-    feet: the body then ends 0.17 rad off the template's pitch; with 0.15 here, 0.01).
+    the body tip, and the plan starts off its first knot (docs/littledog.md, "The settle":
+    rolling step-ups then end 0.22-0.24 rad off the plan's passive angle, with 0.15 here
+    0.011-0.017).
     Drake 1.51's Python API cannot change a PD gain during a run, so the damping is the
     joints' own (a context parameter that SAP integrates implicitly, as it does the PD); a
     servo would add it to its kd. Its torque is not in the servo's demand; the report gives
@@ -229,7 +230,12 @@ def apply_settings(config: RearUpConfig, settings, *, strict: bool = True) -> di
             )
         setattr(part, attr, _converted(key, getattr(part, attr), value))
         applied[key] = getattr(part, attr)
-    config.validate()
+    try:
+        config.validate()
+    except ModelParameterError:
+        raise
+    except ValueError as exc:  # the planner's own validation (SearchConfig) raises ValueError
+        raise ModelParameterError(f"settings {applied}: {exc}") from exc
     return applied
 
 
@@ -241,13 +247,13 @@ def _converted(key: str, current, value):
         return value
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ModelParameterError(f"setting {key!r} takes a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ModelParameterError(f"setting {key!r} takes a finite number, got {value!r}")
     if isinstance(current, int):
         if float(value) != int(value):
             raise ModelParameterError(f"setting {key!r} takes a whole number, got {value!r}")
         return int(value)
     if isinstance(current, float):
-        if not math.isfinite(value):
-            raise ModelParameterError(f"setting {key!r} takes a finite number, got {value!r}")
         return float(value)
     raise ModelParameterError(
         f"setting {key!r}: the field holds {type(current).__name__}, which settings do not set"

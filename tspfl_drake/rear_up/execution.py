@@ -422,7 +422,7 @@ def run_execution(
 def _set_stance_damping(ex: LittleDogExecution, plant_context, *, on: bool) -> bool:
     """Sets (``on``) or clears the joints' stance damping in the plant's context; returns
     whether any joint is damped."""
-    if ex.stance_damping is None or not np.any(ex.stance_damping > 0):
+    if ex.stance_damping is None or not np.any(ex.stance_damping > 0) or ex.t_stance_end <= 0:
         return False
     inst = ex.plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
     for name, d in zip(ex.joint_names, ex.stance_damping, strict=True):
