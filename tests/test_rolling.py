@@ -70,6 +70,43 @@ def test_rolling_kernel_terms_equal_drakes_slider_plant(template, kernels, state
         np.testing.assert_allclose(cb[i], a_s[[0, 2]], rtol=0, atol=1e-12)
 
 
+def test_rolling_forward_dynamics_and_rollouts_equal_drakes_and_the_general_paths(
+    template, kernels, states
+):
+    """The rolling chain's O(n) recursions (blocks._vdot, blocked._vdot_block, with the rolling
+    joint's motion subspace (1, r, 0)) against Drake's slider plant: v̇ to 1e-9 relative (the
+    effort limits do not clamp these inputs); and against the general path's M⁻¹ (B u - h),
+    which the kernel ran before: forward dynamics, energy and RK4 rollouts to 1e-11."""
+    rolling, _ = kernels
+    q, v = states
+    rng = np.random.default_rng(3)
+    u = rng.uniform(-1.0, 1.0, (len(q), rolling.num_actuators))
+    assert not rolling.general_dynamics
+    vdot = rolling.forward_dynamics(q, v, u)
+    for i in range(len(q)):
+        ref = template.forward_dynamics(q[i], v[i], u[i])
+        np.testing.assert_allclose(vdot[i], ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
+    general = PlanarChainKernel.from_plant(
+        template.pinned, rolling_radius=template.radius, rolling_reference=REFERENCE
+    )
+    general.general_dynamics = True  # the general path (M and its Cholesky factor)
+    np.testing.assert_allclose(vdot, general.forward_dynamics(q, v, u), rtol=1e-11, atol=1e-11)
+    for a, b in zip(rolling.energy_and_com(q, v), general.energy_and_com(q, v), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+    # Many rows, so that the rollout runs whole blocks of BLOCK_ROWS rows.
+    lo = np.maximum(template.pinned.GetPositionLowerLimits(), -2.0)
+    hi = np.minimum(template.pinned.GetPositionUpperLimits(), 2.0)
+    qb = lo + (hi - lo) * rng.uniform(0.2, 0.8, (150, 5))
+    vb = rng.uniform(-1.0, 1.0, (150, 5))
+    ub = rng.uniform(-1.0, 1.0, (150, rolling.num_actuators))
+    q1, v1, ok1 = rolling.integrate(qb, vb, ub, 0.02, 5)
+    q2, v2, ok2 = general.integrate(qb, vb, ub, 0.02, 5)
+    np.testing.assert_array_equal(ok1, ok2)
+    assert ok1.sum() > 80  # most rows stay within the joint limits
+    np.testing.assert_allclose(q1[ok1], q2[ok1], rtol=0, atol=1e-11)
+    np.testing.assert_allclose(v1[ok1], v2[ok1], rtol=0, atol=1e-11)
+
+
 def test_rolling_changes_the_dynamics_and_radius_zero_does_not(template, kernels, states):
     """The rolling adds to the passive joint's inertia (about 2 r m |c|: more than 2 % at every
     state drawn here, not rounding), and a kernel with radius 0 is the pinned kernel."""

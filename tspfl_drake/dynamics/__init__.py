@@ -6,7 +6,8 @@ forward: one short rollout per node and action in every expansion. A MultibodyPl
 evaluates the dynamics one state per call, each call paid from Python; this package does the
 same mathematics for the one kind of robot the planner rolls out -- a planar serial chain of
 revolute joints about +y in the x-z plane (the pendula of :mod:`tspfl_drake.robots.pendulum`,
-1..20 links, and the sagittal LittleDog; prismatic joints run :mod:`~tspfl_drake.dynamics.general`)
+1..20 links, and the sagittal LittleDog, whose first joint may roll; prismatic joints run
+:mod:`~tspfl_drake.dynamics.general`)
 -- in compiled, batched loops (docs/results.md has its speed against the plant's). The same
 terms give :class:`~tspfl_drake.control.pfl.TaskSpacePFL` its fast path for one state
 (:mod:`~tspfl_drake.dynamics.law`). Nothing is retyped: :meth:`PlanarChainKernel.from_plant` reads

@@ -30,6 +30,7 @@ from tspfl_drake.dynamics.blocks import (
     _LZ,
     _MASS,
     _REFL,
+    _ROLL,
     _S,
     _sincos_reduced,
     jit,
@@ -55,6 +56,7 @@ def _vdot_block(m, qs, vs, tau, prm, sc, out, W):
     generalized forces tau (n x BLOCK_ROWS): :func:`~tspfl_drake.dynamics.blocks._vdot` row by
     row. ``W`` is the block workspace (see :data:`_NWB`)."""
     n = qs.shape[0]
+    roll = sc[_ROLL]  # a rolling first joint (blocks._vdot)
     acc = W[_ACC]
     th = acc[_TH]
     oms = acc[_OMS]
@@ -137,6 +139,7 @@ def _vdot_block(m, qs, vs, tau, prm, sc, out, W):
         omp_ = W[_OM, k]
         rlxp = W[_RLX, k]
         rlzp = W[_RLZ, k]
+        rolls = i == 0 and roll != 0.0
         for b in range(m):
             rdx = rdx_[b]
             rdz = rdz_[b]
@@ -155,6 +158,12 @@ def _vdot_block(m, qs, vs, tau, prm, sc, out, W):
             u0[b] = si * A00
             u1[b] = si * A01
             u2[b] = si * A02
+            if rolls:
+                u0[b] += roll * A01
+                u1[b] += roll * A11
+                u2[b] += roll * A12
+                d += roll * (2.0 * si * A01 + roll * A11)
+                ui -= roll * P1
             inv = 1.0 / d
             di[b] = inv
             ui_[b] = ui
@@ -209,6 +218,7 @@ def _vdot_block(m, qs, vs, tau, prm, sc, out, W):
         omp_ = W[_OM, k]
         rlxp = W[_RLX, k]
         rlzp = W[_RLZ, k]
+        rolls = i == 0 and roll != 0.0
         for b in range(m):
             AL = al[b]
             AX = ax[b]
@@ -222,5 +232,5 @@ def _vdot_block(m, qs, vs, tau, prm, sc, out, W):
             qdd = (ui_[b] - (u0[b] * AL + u1[b] * AX + u2[b] * AZ)) * di[b]
             oi[b] = qdd
             al[b] = AL + si * qdd
-            ax[b] = AX
+            ax[b] = AX + roll * qdd if rolls else AX
             az[b] = AZ

@@ -65,7 +65,7 @@ _S, _GAM, _LX, _LZ, _DX, _DZ, _MASS, _MSUF, _ICM, _REFL, _DAMP = range(11)
 _NPRM = 11
 # Entries of the scalar parameter vector `sc`.
 # _E0: the potential energy of the bodies welded to the world (a constant of the plant's energy).
-# _ROLL, _Q0REF: a rolling first joint's radius and reference angle (general path only).
+# _ROLL, _Q0REF: a rolling first joint's radius and reference angle (0 = pinned; see _vdot).
 _J0X, _J0Z, _GX, _GZ, _MTOT, _REPS, _E0, _ROLL, _Q0REF = range(9)
 _NSC = 9
 # Rows of the per-link workspace `w` (shape (_NW, n)).
@@ -256,6 +256,31 @@ def _com_terms(v, prm, sc, w, pc, Jc):
 
 
 @jit_inline
+def _rolling_terms(q, prm, sc, w, M, cv, tg, pc, Jc):
+    """A rolling first joint's additions (radius r = ``sc[_ROLL]``) to the pinned chain's M,
+    C v, τ_g and COM terms: every point also moves by (r, 0) per unit v_0, so M_00 gains
+    2 r s_0 h_0,z + r² m_tot and M_0k (k >= 1) gains r s_k h_k,z; C v and τ_g gain r times the
+    total force in x (Σ m_i c̈_i,x and m_tot g_x); the COM moves by r (q_0 - q0_ref) in x and
+    its Jacobian's column 0 by (r, 0). J_1 has no velocity-product acceleration, so the COM
+    bias is the pinned chain's."""
+    n = w.shape[1]
+    r = sc[_ROLL]
+    mt = sc[_MTOT]
+    M[0, 0] += r * (2.0 * prm[_S, 0] * w[_HZ, 0] + r * mt)
+    for k in range(1, n):
+        val = r * prm[_S, k] * w[_HZ, k]
+        M[0, k] += val
+        M[k, 0] += val
+    fx = 0.0
+    for i in range(n):
+        fx += prm[_MASS, i] * w[_AX, i]
+    cv[0] += r * fx
+    tg[0] += r * mt * sc[_GX]
+    pc[0] += r * (q[0] - sc[_Q0REF])
+    Jc[0, 0] += r
+
+
+@jit_inline
 def _vdot(q, v, tau_u, prm, sc, w, out):
     """Forward dynamics v̇ = M⁻¹ (B u - h) by the articulated-body algorithm, O(n).
 
@@ -264,8 +289,14 @@ def _vdot(q, v, tau_u, prm, sc, w, out):
     m I₂]] with e(r) = ŷ × r = (r_z, -r_x); joint i's motion subspace is (s_i, 0, 0); moving
     the reference point from J_i to J_{i+1} = J_i + R ℓ_i maps a motion (α, a) to
     (α, a + α e(R ℓ_i)); gravity enters as the base acceleration -g.
+
+    A rolling first joint (radius r = ``sc[_ROLL]`` > 0, s_0 = +1) moves its point J_1 along x
+    by r per radian: its motion subspace is (1, r, 0), with no velocity-product term (J_1's
+    acceleration is (r q̈_0, 0)), so only joint 0's U = IA S, D = Sᵀ IA S and u = τ - Sᵀ p
+    change, and the forward sweep adds r q̈_0 to J_1's acceleration.
     """
     n = q.shape[0]
+    roll = sc[_ROLL]
     _kinematics_inline(q, v, prm, sc, w)
     # Backward sweep: articulated inertia (a00, a01, a02, a11, a12, a22) and bias force.
     a00 = a01 = a02 = a11 = a12 = a22 = 0.0
@@ -289,6 +320,12 @@ def _vdot(q, v, tau_u, prm, sc, w, out):
         w[_U0, i] = si * a00
         w[_U1, i] = si * a01
         w[_U2, i] = si * a02
+        if i == 0 and roll != 0.0:  # S = (1, r, 0)
+            w[_U0, i] += roll * a01
+            w[_U1, i] += roll * a11
+            w[_U2, i] += roll * a12
+            d += roll * (2.0 * si * a01 + roll * a11)
+            ui -= roll * p1
         inv = 1.0 / d
         w[_DI, i] = inv
         w[_UI, i] = ui
@@ -338,6 +375,8 @@ def _vdot(q, v, tau_u, prm, sc, w, out):
         qdd = (w[_UI, i] - (w[_U0, i] * al + w[_U1, i] * ax + w[_U2, i] * az)) * w[_DI, i]
         out[i] = qdd
         al += prm[_S, i] * qdd
+        if i == 0 and roll != 0.0:
+            ax += roll * qdd
 
 
 @jit_inline

@@ -22,11 +22,13 @@ from tspfl_drake.dynamics.blocks import (
     _MTOT,
     _NW,
     _OM,
+    _Q0REF,
     _RDX,
     _RDZ,
     _REFL,
     _RLX,
     _RLZ,
+    _ROLL,
     _actuation,
     _com_terms,
     _composite,
@@ -35,6 +37,7 @@ from tspfl_drake.dynamics.blocks import (
     _mass_matrix,
     _pfl_solve,
     _pfl_terms,
+    _rolling_terms,
     _state_ok,
     _vdot,
     jit,
@@ -53,6 +56,8 @@ def _terms_rows(lo, hi, q, v, prm, sc, M, cv, tg, pc, Jc):
         _gen_forces(v[b], prm, sc, w, 1.0, 0.0, 0.0, cv[b])
         _gen_forces(v[b], prm, sc, w, 0.0, 1.0, 0.0, tg[b])
         _com_terms(v[b], prm, sc, w, pc[b], Jc[b])
+        if sc[_ROLL] != 0.0:
+            _rolling_terms(q[b], prm, sc, w, M[b], cv[b], tg[b], pc[b], Jc[b])
 
 
 @jit_entry
@@ -67,6 +72,9 @@ def _com_state_rows(lo, hi, q, v, prm, sc, out):
         jz = sc[_J0Z]
         jvx = 0.0
         jvz = 0.0
+        if sc[_ROLL] != 0.0:  # a rolling first joint's point moves along x
+            jx += sc[_ROLL] * (q[b, 0] - sc[_Q0REF])
+            jvx = sc[_ROLL] * v[b, 0]
         ke = 0.0
         px = pz = vx = vz = 0.0
         for i in range(n):
