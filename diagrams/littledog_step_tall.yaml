@@ -1,6 +1,6 @@
 # LittleDog climbs the tallest step it is made for (0.12 m, the height its front feet clear when
 # it rears up), as littledog_step.yaml does at 0.08 m. At this height the front feet must be
-# carried farther over the edge and the robot may fall onto them faster, so four settings of the
+# carried farther over the edge and the robot may fall onto them faster, so three settings of the
 # step-up's config differ from the defaults (`settings:`, any `part.field` of StepUpConfig):
 # the plan may end with the COM turning at up to 3 rad/s instead of 2, the landing point is 8 cm
 # past the edge instead of 4, and the body shift accepts targets where the template's front shin

@@ -399,6 +399,8 @@ def test_step_scenario_settings_reach_the_config_and_bad_ones_are_refused(tmp_pa
         ("step_goal.land_offset: far", "must be float"),
         ("step_goal.land_offset: -0.08", "land_offset is out of range"),
         ("stepgoal.land_offset: 0.08", "has no part 'stepgoal'"),
+        ("planner.seed: 3", "the experiment's own 'seed'"),
+        ("step.height: 0.1", "the experiment's own 'height'"),
     ):
         bad_path = tmp_path / "bad.yaml"
         bad_path.write_text(text.replace("step_goal.land_offset: 0.08", bad))
@@ -487,3 +489,34 @@ def test_plan_step_up_skips_a_seed_whose_plan_has_no_landing(monkeypatch):
     config.restarts = 1
     with pytest.raises(NoPathFoundError, match="seed 6's plan has no landing and body shift"):
         step_plan.plan_step_up(config)
+
+
+def test_rolling_scenario_tracks_the_plan_and_climbs_within_the_limits():
+    """littledog_step_rolling.yaml: the plan made with rolling back feet is the 3-D robot's
+    motion to 0.03 rad of the passive angle at the plan's end (pinned plans: 0.07-0.08, see
+    docs/littledog.md), the front feet end on the top, nothing falls, and the servo demand
+    (recomputed from the servo log) stays within every limit in every phase."""
+    from tspfl_drake.rear_up import apply_settings
+    from tspfl_drake.rear_up.rolling import sagittal_state_of_littledog
+
+    sc = scenarios.load(ROOT / "diagrams" / "littledog_step_rolling.yaml")
+    e = sc.experiment
+    config = StepUpConfig()
+    config.step.height, config.step.x_edge = e.height, e.x_edge
+    config.goal.rolling_feet = e.rolling_feet
+    config.planner.seed = e.seed
+    apply_settings(config, e.settings)
+    res = run_step_up(config)
+    assert res.report["config"]["goal"]["rolling_feet"] is True
+    t_end = res.motion.phases["rear_up"][1]
+    k = int(np.argmin(np.abs(res.t - t_end)))
+    gap = sagittal_state_of_littledog(res.plant, res.x[k])[0] - res.plan.x[-1, 0]
+    assert abs(gap) < 0.03, gap
+    dog = res.report["littledog"]
+    assert dog["fell"] is False and dog["front_feet_on_step"] is True
+    servo = res.log.servo
+    np.testing.assert_allclose(servo.net_actuation, servo.demanded(), rtol=0, atol=1e-9)
+    ratio = np.abs(servo.demanded()) / servo.effort_limit
+    for name, phase in dog["phases"].items():
+        mask = (servo.t > phase["start"] + 1e-9) & (servo.t <= phase["end"] + 1e-9)
+        assert mask.any() and ratio[mask].max() <= 1.0, (name, ratio[mask].max())

@@ -340,12 +340,38 @@ def _validate_step(e: LittleDogStepExperiment, bad) -> None:
         bad("experiment.hold/seed", "must not be negative")
 
 
+#: Config fields a LittleDog experiment sets by its own keys: ``settings`` may not set them too
+#: (one of the two would be silently ignored).
+_EXPERIMENT_FIELDS = {
+    "planner.seed": "seed",
+    "goal.rolling_feet": "rolling_feet",
+    "goal.foot_clearance": "foot_clearance",
+    "execution.hold": "hold",
+}
+_STEP_FIELDS = {
+    "planner.seed": "seed",
+    "goal.rolling_feet": "rolling_feet",
+    "step.height": "height",
+    "step.x_edge": "x_edge",
+    "body_shift.enabled": "body_shift",
+    "body_shift.hold": "hold",
+}
+
+
 def _validate_settings(e, bad) -> None:
     """A LittleDog scenario's ``settings``: each a field of its config, of the right kind, in
-    range (tried on a default config; ``rear_up.apply_settings`` says what is wrong)."""
+    range (tried on a default config; ``rear_up.apply_settings`` says what is wrong), and none
+    that the experiment sets by its own key."""
     if not e.settings:
         return
-    probe = StepUpConfig() if isinstance(e, LittleDogStepExperiment) else RearUpConfig()
+    step = isinstance(e, LittleDogStepExperiment)
+    own = _STEP_FIELDS if step else _EXPERIMENT_FIELDS
+    for key in e.settings:
+        if str(key) in own:
+            field = own[str(key)]
+            bad("experiment.settings", f"{key!r} is the experiment's own {field!r}: set that")
+            return
+    probe = StepUpConfig() if step else RearUpConfig()
     try:
         apply_settings(probe, e.settings)
     except ModelParameterError as err:

@@ -212,7 +212,7 @@ class LittleDogRearUpExperiment:
       rolling_feet: plan with the back feet rolling (``RearUpGoal.rolling_feet``).
       settings: any other number of :class:`~tspfl_drake.rear_up.RearUpConfig` by
         ``part.field`` (``{execution.front_pd_kd: 0.05}``; ``rear_up.apply_settings``),
-        applied after the fields above.
+        applied after the fields above (a field above cannot be set here).
     """
 
     seed: int = 0
@@ -237,7 +237,7 @@ class LittleDogStepExperiment:
       rolling_feet: plan with the back feet rolling (``RearUpGoal.rolling_feet``).
       settings: any other number of :class:`~tspfl_drake.rear_up.StepUpConfig` by
         ``part.field`` (``{step_goal.land_offset: 0.08}``; ``rear_up.apply_settings``),
-        applied after the fields above.
+        applied after the fields above (a field above cannot be set here).
     """
 
     seed: int = 0
