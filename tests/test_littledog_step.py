@@ -520,3 +520,22 @@ def test_rolling_scenario_tracks_the_plan_and_climbs_within_the_limits():
     for name, phase in dog["phases"].items():
         mask = (servo.t > phase["start"] + 1e-9) & (servo.t <= phase["end"] + 1e-9)
         assert mask.any() and ratio[mask].max() <= 1.0, (name, ratio[mask].max())
+
+
+def test_the_runs_summary_line_gives_a_step_ups_own_figures():
+    """`tspfl run`'s one-line summary of a step-up says whether the front feet are on the top,
+    the largest servo demand and the body's clearance, not the rear-up's foot height."""
+    from tspfl_drake.scenarios.runner import _one_line
+
+    dog = dict(
+        front_feet_on_step=True,
+        max_demand_ratio=0.61,
+        min_body_step_clearance=0.028,
+        fell=False,
+        max_back_foot_slip=0.017,
+    )
+    line = _one_line(dict(scenario="littledog_step", littledog=dog))
+    assert line == (
+        "littledog_step: 3-D front_feet_on_step=True, 3-D max_demand_ratio=0.61, "
+        "3-D min_body_step_clearance=0.028, 3-D fell=False"
+    )

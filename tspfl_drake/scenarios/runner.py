@@ -167,7 +167,10 @@ def _one_line(r: dict) -> str:
     parts = [f"{k}={r[k]:.4g}" for k in keys if isinstance(r.get(k), (int, float))]
     dog = r.get("littledog")
     if isinstance(dog, dict):
-        for k in ("max_front_foot_height", "max_back_foot_slip", "max_body_pitch", "fell"):
+        keys = ("max_front_foot_height", "max_back_foot_slip", "max_body_pitch", "fell")
+        if "front_feet_on_step" in dog:  # a step-up
+            keys = ("front_feet_on_step", "max_demand_ratio", "min_body_step_clearance", "fell")
+        for k in keys:
             if k in dog:
                 v = dog[k]
                 parts.append(f"3-D {k}={v:.4g}" if isinstance(v, float) else f"3-D {k}={v}")
