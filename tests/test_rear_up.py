@@ -368,3 +368,26 @@ def _front_damping(sim) -> list[float]:
         if j.startswith("front_") and not j.endswith("_roll")
     ]
     return [float(j.GetDampingVector(ctx)[0]) for j in joints]
+
+
+def test_lowest_z_is_the_lowest_vertex_of_the_rotated_outline():
+    """template.lowest_z (the support function: one vertex per configuration, looked up from the
+    link's angle) gives the same numbers as the least z over every vertex of the outline in the
+    world, to the bit: the body outline, its coarse subset, a shifted copy and a triangle, on
+    configurations that turn the body through every angle several times."""
+    from tspfl_drake.dynamics import PlanarChainKernel
+    from tspfl_drake.rear_up.template import (
+        BODY,
+        body_outline,
+        coarse_body_outline,
+        link_points,
+        lowest_z,
+    )
+
+    kernel = PlanarChainKernel.from_plant(make_sagittal_plant())
+    q = np.random.default_rng(5).uniform(-7.0, 7.0, (4000, 5))
+    triangle = np.array([[0.0, 0.0], [0.1, 0.0], [0.02, 0.05]])  # counter-clockwise
+    for polygon in (body_outline(), coarse_body_outline()[0], body_outline() + 0.03, triangle):
+        fast = lowest_z(kernel, q, BODY, polygon)
+        every = link_points(kernel, q, BODY, polygon)[:, :, 1].min(axis=1)
+        np.testing.assert_array_equal(fast, every)

@@ -22,6 +22,7 @@ from tspfl_drake.rear_up.template import (
     BODY,
     FRONT_SHANK,
     FRONT_THIGH,
+    body_low,
     body_outline_points,
     chain_points,
     coarse_body_outline,
@@ -212,13 +213,12 @@ class RearUpProblem(PlanningProblem):
         (:func:`~tspfl_drake.rear_up.template.coarse_body_outline`).
         """
         pts, _ = self.features(q)
-        outline = body_outline_points(self.kernel, q, self._p_BodyLo_Bo)
         out = dict(
             force=pivot_force(self.kernel, q, v, u),
             foot_z=pts[:, 0, 1],
             knee_z=pts[:, 1, 1],
             hips_z=pts[:, 2:, 1].min(axis=1),
-            body_low=outline[:, :, 1].min(axis=1) + self._radius,
+            body_low=body_low(self.kernel, q, self._p_BodyLo_Bo),
         )
         if self.terrain.has_step:
             tr = self.terrain
@@ -229,7 +229,8 @@ class RearUpProblem(PlanningProblem):
             body = tr.polygon_clearance(link_points(self.kernel, q, BODY, offsets)) - tol
             near = body < self.config.goal.body_clearance
             if near.any():
-                body[near] = tr.polygon_clearance(outline[near])
+                outline = body_outline_points(self.kernel, q[near], self._p_BodyLo_Bo)
+                body[near] = tr.polygon_clearance(outline)
             out.update(
                 step_foot=tr.point_clearance(pts[:, 0], self._radius),
                 step_shank=tr.segment_clearance(cap[:, 0], cap[:, 1], self._capsule_radius),

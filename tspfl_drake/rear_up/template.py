@@ -82,6 +82,38 @@ def link_points(kernel: PlanarChainKernel, q: np.ndarray, link: int, offsets) ->
     return origin[:, None, :] + np.stack([x, z], axis=-1)
 
 
+def lowest_z(kernel: PlanarChainKernel, q: np.ndarray, link: int, polygon) -> np.ndarray:
+    """Least world z (m) of a convex polygon fixed in one link, per configuration (B,): the
+    same numbers as ``link_points(kernel, q, link, polygon)[:, :, 1].min(axis=1)``.
+
+    ``polygon`` (N, 2) lists the vertices counter-clockwise in the link's (x, z) axes. A vertex
+    p sits at height z_0 + p · w(θ), w = (-sin θ, cos θ), so the lowest one is where the
+    polygon's support in the direction -w touches: vertex j + 1 while the angle of -w lies
+    between the outward normals of edges j and j + 1. That vertex is looked up from the link's
+    angle and evaluated alone, instead of all N.
+    """
+    q = np.atleast_2d(q)
+    P = np.ascontiguousarray(polygon, dtype=float)
+    breaks, vertex = _support_table(P.tobytes(), len(P))
+    theta = link_angles(kernel, q)[:, link]
+    z0 = chain_points(kernel, q, [(link, (0.0, 0.0))])[:, 0, 1]
+    a = np.mod(theta - 0.5 * np.pi, 2.0 * np.pi)  # the angle of -w = (sin θ, -cos θ)
+    k = vertex[(np.searchsorted(breaks, a, side="right") - 1) % len(breaks)]
+    return z0 + (-np.sin(theta) * P[k, 0] + np.cos(theta) * P[k, 1])
+
+
+@functools.lru_cache(maxsize=8)
+def _support_table(data: bytes, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """For a counter-clockwise convex polygon: its edges' outward-normal angles in [0, 2π),
+    sorted, and per angle the vertex that maximizes p · d for directions d from that angle to
+    the next (the edge's end vertex)."""
+    P = np.frombuffer(data).reshape(n, 2)
+    e = np.roll(P, -1, axis=0) - P
+    beta = np.mod(np.arctan2(-e[:, 0], e[:, 1]), 2.0 * np.pi)  # normal (e_z, -e_x)
+    order = np.argsort(beta, kind="stable")
+    return beta[order], (order + 1) % n
+
+
 def pivot_force(kernel: PlanarChainKernel, q, v, u) -> np.ndarray:
     """Ground force on the chain at its pivot, F = m (a_COM - g), shape (B, 2) [x, z], in N."""
     vdot = kernel.forward_dynamics(q, v, u)
@@ -174,7 +206,7 @@ def coarse_body_outline() -> tuple[np.ndarray, float]:
 def body_low(kernel, q, p_BodyLo_Bo) -> np.ndarray:
     """Lowest point of the body outline above the ground (z = -foot_radius), m, per q."""
     radius = sagittal_parameters().foot_radius
-    return body_outline_points(kernel, q, p_BodyLo_Bo)[:, :, 1].min(axis=1) + radius
+    return lowest_z(kernel, q, BODY, np.asarray(p_BodyLo_Bo) + body_outline()) + radius
 
 
 def body_outline_points(kernel, q, p_BodyLo_Bo) -> np.ndarray:
