@@ -91,8 +91,11 @@ class Terrain:
             corner = np.array([self.x_edge, self.top_z])
             # The corner is no nearer to a polygon than to its bounding box: only polygons whose
             # box is nearer than their vertices' clearance need the exact test.
-            lo, hi = poly.min(axis=-2), poly.max(axis=-2)
-            near = np.linalg.norm(np.maximum(np.maximum(lo - corner, corner - hi), 0.0), axis=-1)
+            # (Per coordinate: numpy reduces over the vertices' axis several times faster so.)
+            x, z = poly[..., 0], poly[..., 1]
+            gx = np.maximum(np.maximum(x.min(axis=-1) - corner[0], corner[0] - x.max(axis=-1)), 0.0)
+            gz = np.maximum(np.maximum(z.min(axis=-1) - corner[1], corner[1] - z.max(axis=-1)), 0.0)
+            near = np.sqrt(gx * gx + gz * gz)
             rows = near < d
             if rows.any():
                 d = d.copy()
