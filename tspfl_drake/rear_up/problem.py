@@ -22,9 +22,11 @@ from tspfl_drake.rear_up.template import (
     BODY,
     FRONT_SHANK,
     FRONT_THIGH,
+    ChainPose,
     body_low,
     body_outline_points,
     chain_points,
+    chain_pose,
     coarse_body_outline,
     link_angles,
     link_points,
@@ -136,11 +138,12 @@ class RearUpProblem(PlanningProblem):
             best_goal_cost=math.inf,
         )
 
-    def features(self, q) -> tuple[np.ndarray, np.ndarray]:
-        """Key points (B, 6, 2) and body pitch nose-up (B,) of configurations q."""
+    def features(self, q, pose: ChainPose | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Key points (B, 6, 2) and body pitch nose-up (B,) of configurations q (``pose``: their
+        :func:`~tspfl_drake.rear_up.template.chain_pose`, if already computed)."""
         q = np.atleast_2d(q)
-        pitch = -link_angles(self.kernel, q)[:, BODY]
-        return chain_points(self.kernel, q, self.points), pitch
+        pose = pose or chain_pose(self.kernel, q)
+        return chain_points(self.kernel, q, self.points, pose), -pose.theta[:, BODY]
 
     def goal_parts(self, q, v=None) -> dict[str, np.ndarray]:
         """Goal quantities: front-foot clearance and lead over the front hip (m), nose-up body
@@ -212,21 +215,23 @@ class RearUpProblem(PlanningProblem):
         bound above it, from the coarse outline
         (:func:`~tspfl_drake.rear_up.template.coarse_body_outline`).
         """
-        pts, _ = self.features(q)
+        q = np.atleast_2d(q)
+        pose = chain_pose(self.kernel, q)  # shared by every point below
+        pts, _ = self.features(q, pose)
         out = dict(
             force=pivot_force(self.kernel, q, v, u),
             foot_z=pts[:, 0, 1],
             knee_z=pts[:, 1, 1],
             hips_z=pts[:, 2:, 1].min(axis=1),
-            body_low=body_low(self.kernel, q, self._p_BodyLo_Bo),
+            body_low=body_low(self.kernel, q, self._p_BodyLo_Bo, pose),
         )
         if self.terrain.has_step:
             tr = self.terrain
-            cap = chain_points(self.kernel, q, self._capsule)
+            cap = chain_points(self.kernel, q, self._capsule, pose)
             # A lower bound from the coarse outline; the exact outline where that is too low.
             coarse, tol = coarse_body_outline()
             offsets = self._p_BodyLo_Bo + coarse
-            body = tr.polygon_clearance(link_points(self.kernel, q, BODY, offsets)) - tol
+            body = tr.polygon_clearance(link_points(self.kernel, q, BODY, offsets, pose)) - tol
             near = body < self.config.goal.body_clearance
             if near.any():
                 outline = body_outline_points(self.kernel, q[near], self._p_BodyLo_Bo)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import functools
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from pydrake.geometry import Capsule, Mesh, Role
@@ -50,7 +51,39 @@ def pivot_point(kernel: PlanarChainKernel, q: np.ndarray) -> np.ndarray:
     return o
 
 
-def chain_points(kernel: PlanarChainKernel, q: np.ndarray, points) -> np.ndarray:
+@dataclass(frozen=True)
+class ChainPose:
+    """A batch of configurations' link angles ``theta`` (B, n), their cosines ``c`` and sines
+    ``s``, and the joint points ``joints`` (B, n + 1, 2) in the world (the last one the chain's
+    end): computed once and shared by the point functions below (``pose=``)."""
+
+    theta: np.ndarray
+    c: np.ndarray
+    s: np.ndarray
+    joints: np.ndarray
+
+
+def chain_pose(kernel: PlanarChainKernel, q: np.ndarray) -> ChainPose:
+    """The :class:`ChainPose` of configurations q (B, n)."""
+    p = kernel.params
+    q = np.atleast_2d(q)
+    theta = link_angles(kernel, q)
+    c, s = np.cos(theta), np.sin(theta)
+    joints = np.empty((len(q), kernel.n + 1, 2))
+    joints[:, 0] = pivot_point(kernel, q)
+    for i in range(kernel.n):
+        joints[:, i + 1] = joints[:, i] + _rot_cs(c[:, i], s[:, i], p.link_vector[i])
+    return ChainPose(theta, c, s, joints)
+
+
+def _rot_cs(c, s, p) -> np.ndarray:
+    """:func:`rot` with the angles' cosines and sines given."""
+    return np.stack([c * p[0] + s * p[1], -s * p[0] + c * p[1]], axis=-1)
+
+
+def chain_points(
+    kernel: PlanarChainKernel, q: np.ndarray, points, pose: ChainPose | None = None
+) -> np.ndarray:
     """World (x, z) of points fixed in the chain's links, shape (B, len(points), 2), in m.
 
     Args:
@@ -58,31 +91,32 @@ def chain_points(kernel: PlanarChainKernel, q: np.ndarray, points) -> np.ndarray
       q: configurations (B, n).
       points: ``(link index, (x, z))`` pairs: a point at (x, z) from the link's joint, in the
         link's axes (for the sagittal LittleDog, the link frame sits at its joint).
+      pose: q's :func:`chain_pose`, if already computed.
     """
-    p = kernel.params
-    q = np.atleast_2d(q)
-    theta = link_angles(kernel, q)
-    joints = [pivot_point(kernel, q)]
-    for i in range(kernel.n):
-        joints.append(joints[-1] + rot(theta[:, i], p.link_vector[i]))
-    return np.stack([joints[i] + rot(theta[:, i], off) for i, off in points], axis=1)
+    pose = pose or chain_pose(kernel, q)
+    return np.stack(
+        [pose.joints[:, i] + _rot_cs(pose.c[:, i], pose.s[:, i], off) for i, off in points], axis=1
+    )
 
 
-def link_points(kernel: PlanarChainKernel, q: np.ndarray, link: int, offsets) -> np.ndarray:
+def link_points(
+    kernel: PlanarChainKernel, q: np.ndarray, link: int, offsets, pose: ChainPose | None = None
+) -> np.ndarray:
     """World (x, z) of many points fixed in one link, shape (B, N, 2), in m: the same numbers
     as :func:`chain_points` with ``[(link, o) for o in offsets]``, with the link's pose computed
     once per configuration."""
-    q = np.atleast_2d(q)
-    theta = link_angles(kernel, q)[:, link]
-    origin = chain_points(kernel, q, [(link, (0.0, 0.0))])[:, 0]
+    pose = pose or chain_pose(kernel, q)
+    origin = pose.joints[:, link]
     P = np.asarray(offsets, dtype=float)
-    c, s = np.cos(theta)[:, None], np.sin(theta)[:, None]
+    c, s = pose.c[:, link][:, None], pose.s[:, link][:, None]
     x = c * P[:, 0] + s * P[:, 1]
     z = -s * P[:, 0] + c * P[:, 1]
     return origin[:, None, :] + np.stack([x, z], axis=-1)
 
 
-def lowest_z(kernel: PlanarChainKernel, q: np.ndarray, link: int, polygon) -> np.ndarray:
+def lowest_z(
+    kernel: PlanarChainKernel, q: np.ndarray, link: int, polygon, pose: ChainPose | None = None
+) -> np.ndarray:
     """Least world z (m) of a convex polygon fixed in one link, per configuration (B,): the
     same numbers as ``link_points(kernel, q, link, polygon)[:, :, 1].min(axis=1)``.
 
@@ -92,14 +126,14 @@ def lowest_z(kernel: PlanarChainKernel, q: np.ndarray, link: int, polygon) -> np
     between the outward normals of edges j and j + 1. That vertex is looked up from the link's
     angle and evaluated alone, instead of all N.
     """
-    q = np.atleast_2d(q)
+    pose = pose or chain_pose(kernel, q)
     P = np.ascontiguousarray(polygon, dtype=float)
     breaks, vertex = _support_table(P.tobytes(), len(P))
-    theta = link_angles(kernel, q)[:, link]
-    z0 = chain_points(kernel, q, [(link, (0.0, 0.0))])[:, 0, 1]
+    theta = pose.theta[:, link]
+    z0 = pose.joints[:, link, 1]
     a = np.mod(theta - 0.5 * np.pi, 2.0 * np.pi)  # the angle of -w = (sin θ, -cos θ)
     k = vertex[(np.searchsorted(breaks, a, side="right") - 1) % len(breaks)]
-    return z0 + (-np.sin(theta) * P[k, 0] + np.cos(theta) * P[k, 1])
+    return z0 + (-pose.s[:, link] * P[k, 0] + pose.c[:, link] * P[k, 1])
 
 
 @functools.lru_cache(maxsize=8)
@@ -203,10 +237,10 @@ def coarse_body_outline() -> tuple[np.ndarray, float]:
     return full[keep], error(keep)
 
 
-def body_low(kernel, q, p_BodyLo_Bo) -> np.ndarray:
+def body_low(kernel, q, p_BodyLo_Bo, pose: ChainPose | None = None) -> np.ndarray:
     """Lowest point of the body outline above the ground (z = -foot_radius), m, per q."""
     radius = sagittal_parameters().foot_radius
-    return lowest_z(kernel, q, BODY, np.asarray(p_BodyLo_Bo) + body_outline()) + radius
+    return lowest_z(kernel, q, BODY, np.asarray(p_BodyLo_Bo) + body_outline(), pose) + radius
 
 
 def body_outline_points(kernel, q, p_BodyLo_Bo) -> np.ndarray:
