@@ -539,3 +539,19 @@ def test_the_runs_summary_line_gives_a_step_ups_own_figures():
         "littledog_step: 3-D front_feet_on_step=True, 3-D max_demand_ratio=0.61, "
         "3-D min_body_step_clearance=0.028, 3-D fell=False"
     )
+
+
+def test_rear_up_scenario_refuses_settings_of_its_own_fields(tmp_path):
+    """A rear-up scenario's ``settings:`` may not set what its own keys set (the seed, the
+    hold, the foot clearance, rolling feet): one of the two would be ignored."""
+    text = (ROOT / "diagrams" / "littledog_rear.yaml").read_text()
+    for key, own in (
+        ("execution.hold", "hold"),
+        ("goal.foot_clearance", "foot_clearance"),
+        ("planner.seed", "seed"),
+    ):
+        path = tmp_path / "rear.yaml"
+        assert "  hold: 0.5\n" in text
+        path.write_text(text.replace("  hold: 0.5\n", f"  hold: 0.5\n  settings:\n    {key}: 1\n"))
+        with pytest.raises(ScenarioError, match=f"the experiment's own '{own}'"):
+            scenarios.load(path)

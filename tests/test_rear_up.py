@@ -391,3 +391,12 @@ def test_lowest_z_is_the_lowest_vertex_of_the_rotated_outline():
         fast = lowest_z(kernel, q, BODY, polygon)
         every = link_points(kernel, q, BODY, polygon)[:, :, 1].min(axis=1)
         np.testing.assert_array_equal(fast, every)
+    # A clockwise or non-convex outline, and a pose of other configurations, are refused.
+    from tspfl_drake.errors import ModelParameterError
+    from tspfl_drake.rear_up.template import chain_pose
+
+    for bad in (triangle[::-1], np.array([[0.0, 0.0], [0.1, 0.0], [0.05, 0.01], [0.05, 0.05]])):
+        with pytest.raises(ModelParameterError, match="counter-clockwise"):
+            lowest_z(kernel, q, BODY, bad)
+    with pytest.raises(ValueError, match="a pose of 4000 configurations for 10"):
+        lowest_z(kernel, q[:10], BODY, triangle, chain_pose(kernel, q))

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from pydrake.multibody.tree import JacobianWrtVariable
-from test_kernel import cart_pendulum  # noqa: E402  (tests/ is on the path)
+from test_kernel import _rk4_row_by_row, cart_pendulum  # noqa: E402  (tests/ is on the path)
 
 from tspfl_drake.control.task_space import ComAngleLength
 from tspfl_drake.dynamics import PlanarChainKernel
@@ -93,7 +93,7 @@ def test_rolling_forward_dynamics_and_rollouts_equal_drakes_and_the_general_path
     np.testing.assert_allclose(vdot, general.forward_dynamics(q, v, u), rtol=1e-11, atol=1e-11)
     for a, b in zip(rolling.energy_and_com(q, v), general.energy_and_com(q, v), strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
-    # Many rows, so that the rollout runs whole blocks of BLOCK_ROWS rows.
+    # A batch split over the threads (the bit-for-bit block test is below).
     lo = np.maximum(template.pinned.GetPositionLowerLimits(), -2.0)
     hi = np.minimum(template.pinned.GetPositionUpperLimits(), 2.0)
     qb = lo + (hi - lo) * rng.uniform(0.2, 0.8, (150, 5))
@@ -105,6 +105,33 @@ def test_rolling_forward_dynamics_and_rollouts_equal_drakes_and_the_general_path
     assert ok1.sum() > 80  # most rows stay within the joint limits
     np.testing.assert_allclose(q1[ok1], q2[ok1], rtol=0, atol=1e-11)
     np.testing.assert_allclose(v1[ok1], v2[ok1], rtol=0, atol=1e-11)
+
+
+def test_rolling_blocked_rollout_equals_the_row_by_row_dynamics_to_the_bit(template, kernels):
+    """The rolling chain's rollout (blocked._vdot_block, whole blocks of 64 rows and a part
+    block, on one thread and on all) gets exactly the arithmetic of RK4 on the row-by-row
+    blocks._vdot, to the bit, rows that leave a joint limit included."""
+    import numba
+
+    rolling, _ = kernels
+    rng = np.random.default_rng(11)
+    nb = 3 * 64 + 37
+    lo = np.maximum(template.pinned.GetPositionLowerLimits(), -2.0)
+    hi = np.minimum(template.pinned.GetPositionUpperLimits(), 2.0)
+    q = lo + (hi - lo) * rng.uniform(0.1, 0.9, (nb, 5))
+    v = rng.normal(scale=1.0, size=(nb, 5))
+    u = rng.uniform(-2.0, 2.0, (nb, rolling.num_actuators))
+    qr, vr, okr = _rk4_row_by_row(rolling, q, v, u, 0.004, 5)
+    threads = numba.get_num_threads()
+    try:
+        for n in sorted({1, threads}):
+            numba.set_num_threads(n)
+            qn, vn, ok = rolling.integrate(q, v, u, 0.02, 5)
+            assert 0 < ok.sum() < nb and np.array_equal(ok, okr)
+            np.testing.assert_array_equal(qn, qr)
+            np.testing.assert_array_equal(vn, vr)
+    finally:
+        numba.set_num_threads(threads)
 
 
 def test_rolling_changes_the_dynamics_and_radius_zero_does_not(template, kernels, states):

@@ -102,7 +102,8 @@ class PlanarChainKernel:
         self.joint_names = tuple(joint_names) or tuple(p.joint_names)
         self.n = n
         #: True when some joint is prismatic or the first joint rolls: the TS-PFL calls run the
-        #: general path.
+        #: general path (the O(n) ``blocks._pfl_terms`` knows no rolling: it would take the
+        #: task about a pinned pivot).
         self.general = bool(np.any(p.joint_type == PRISMATIC)) or p.rolling_radius != 0.0
         #: True when some joint is prismatic: the dynamics (terms, energy, forward dynamics,
         #: rollouts) run the general path too. A rolling first joint alone runs the O(n)

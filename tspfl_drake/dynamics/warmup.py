@@ -60,7 +60,7 @@ def _rows(*arrays):
 
 def _chain():
     """prm, sc of a two-joint chain (the values do not matter, the types do)."""
-    return np.zeros((11, 2)), np.zeros(7)
+    return np.zeros((11, 2)), np.zeros(9)
 
 
 def _example_args(name: str) -> tuple:

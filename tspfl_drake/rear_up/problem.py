@@ -142,8 +142,9 @@ class RearUpProblem(PlanningProblem):
         """Key points (B, 6, 2) and body pitch nose-up (B,) of configurations q (``pose``: their
         :func:`~tspfl_drake.rear_up.template.chain_pose`, if already computed)."""
         q = np.atleast_2d(q)
+        pts = chain_points(self.kernel, q, self.points, pose)
         pose = pose or chain_pose(self.kernel, q)
-        return chain_points(self.kernel, q, self.points, pose), -pose.theta[:, BODY]
+        return pts, -pose.theta[:, BODY]
 
     def goal_parts(self, q, v=None) -> dict[str, np.ndarray]:
         """Goal quantities: front-foot clearance and lead over the front hip (m), nose-up body

@@ -76,6 +76,17 @@ def chain_pose(kernel: PlanarChainKernel, q: np.ndarray) -> ChainPose:
     return ChainPose(theta, c, s, joints)
 
 
+def _pose_of(kernel: PlanarChainKernel, q, pose: ChainPose | None) -> ChainPose:
+    """``pose`` if given (it must be of as many configurations as q), else q's."""
+    if pose is None:
+        return chain_pose(kernel, q)
+    if len(pose.theta) != len(np.atleast_2d(q)):
+        raise ValueError(
+            f"a pose of {len(pose.theta)} configurations for {len(np.atleast_2d(q))} of q"
+        )
+    return pose
+
+
 def _rot_cs(c, s, p) -> np.ndarray:
     """:func:`rot` with the angles' cosines and sines given."""
     return np.stack([c * p[0] + s * p[1], -s * p[0] + c * p[1]], axis=-1)
@@ -93,7 +104,7 @@ def chain_points(
         link's axes (for the sagittal LittleDog, the link frame sits at its joint).
       pose: q's :func:`chain_pose`, if already computed.
     """
-    pose = pose or chain_pose(kernel, q)
+    pose = _pose_of(kernel, q, pose)
     return np.stack(
         [pose.joints[:, i] + _rot_cs(pose.c[:, i], pose.s[:, i], off) for i, off in points], axis=1
     )
@@ -105,7 +116,7 @@ def link_points(
     """World (x, z) of many points fixed in one link, shape (B, N, 2), in m: the same numbers
     as :func:`chain_points` with ``[(link, o) for o in offsets]``, with the link's pose computed
     once per configuration."""
-    pose = pose or chain_pose(kernel, q)
+    pose = _pose_of(kernel, q, pose)
     origin = pose.joints[:, link]
     P = np.asarray(offsets, dtype=float)
     c, s = pose.c[:, link][:, None], pose.s[:, link][:, None]
@@ -126,7 +137,7 @@ def lowest_z(
     between the outward normals of edges j and j + 1. That vertex is looked up from the link's
     angle and evaluated alone, instead of all N.
     """
-    pose = pose or chain_pose(kernel, q)
+    pose = _pose_of(kernel, q, pose)
     P = np.ascontiguousarray(polygon, dtype=float)
     breaks, vertex = _support_table(P.tobytes(), len(P))
     theta = pose.theta[:, link]
@@ -143,7 +154,15 @@ def _support_table(data: bytes, n: int) -> tuple[np.ndarray, np.ndarray]:
     the next (the edge's end vertex)."""
     P = np.frombuffer(data).reshape(n, 2)
     e = np.roll(P, -1, axis=0) - P
+    e_next = np.roll(e, -1, axis=0)
+    left = e[:, 0] * e_next[:, 1] - e[:, 1] * e_next[:, 0] >= 0.0  # every corner turns left
     beta = np.mod(np.arctan2(-e[:, 0], e[:, 1]), 2.0 * np.pi)  # normal (e_z, -e_x)
+    # ... and the normals go round once: their angles fall back only once, cyclically.
+    once = np.count_nonzero(np.roll(beta, -1) < beta) == 1
+    if n < 3 or not (left.all() and once):
+        raise ModelParameterError(
+            "lowest_z needs a convex polygon with its vertices counter-clockwise in (x, z)"
+        )
     order = np.argsort(beta, kind="stable")
     return beta[order], (order + 1) % n
 
