@@ -171,6 +171,37 @@ def test_cli_run_perturbation_options_are_checked_before_anything_runs(tmp_path,
     assert not out.exists()
 
 
+def test_cli_run_set_overrides_a_littledog_setting_and_refuses_bad_ones(tmp_path, capsys):
+    """``tspfl run FILE --set part.field=value``: the value reaches the run's config (a run
+    shorter than the weight shift needs no plan); a field the experiment sets itself, an
+    unknown one, a value out of range, a malformed option or a swing-up scenario are refused
+    before anything runs (exit 2, nothing written)."""
+    step = str(ROOT / "diagrams" / "littledog_step.yaml")
+    out = tmp_path / "out"
+    args = ["run", step, "--duration", "0.05", "--no-progress", "--out", str(out)]
+    assert cli.main(args + ["--set", "step_goal.lift=0.04", "--set", "drop.servo=false"]) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["config"]["step_goal"]["lift"] == 0.04
+    assert report["config"]["drop"]["servo"] is False
+    capsys.readouterr()
+    bad_out = tmp_path / "bad"
+    bad = ["run", step, "--out", str(bad_out), "--set"]
+    for setting, message in (
+        ("step.height=0.1", "the experiment's own 'height'"),
+        ("step_goal.lfit=0.04", "has no field 'lfit'"),
+        ("step_goal.lift=-1", "lift is out of range"),
+    ):
+        assert cli.main(bad + [setting]) == 2
+        assert message in capsys.readouterr().err
+    with pytest.raises(SystemExit):  # argparse: not PART.FIELD=VALUE
+        cli.main(bad + ["step_goal.lift"])
+    assert "expected PART.FIELD=VALUE" in capsys.readouterr().err
+    swingup = str(ROOT / "diagrams" / "replan_PAAAA.yaml")
+    assert cli.main(["run", swingup, "--out", str(bad_out), "--set", "planner.seed=1"]) == 2
+    assert "--set applies to LittleDog scenarios" in capsys.readouterr().err
+    assert not bad_out.exists()
+
+
 def test_wrong_initial_state_length_is_named(tmp_path):
     p = _broken(
         tmp_path,

@@ -84,6 +84,22 @@ def _push(text: str) -> tuple[float, float]:
     return t, dv
 
 
+def _setting(text: str) -> tuple[str, object]:
+    """``PART.FIELD=VALUE`` -> (key, value): argparse's type for ``--set`` (true/false, or a
+    number; the field's own type and range are checked with the scenario)."""
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"expected PART.FIELD=VALUE, got {text!r}")
+    if value.lower() in ("true", "false"):
+        return key, value.lower() == "true"
+    try:
+        return key, float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{key}: expected a number or true/false, got {value!r}"
+        ) from None
+
+
 def run_scenario(args) -> int:
     """``tspfl run``: runs a scenario; with ``--meshcat`` live at real time, then waits."""
     meshcat = None
@@ -101,6 +117,7 @@ def run_scenario(args) -> int:
         progress=not args.no_progress,
         mass_scale=args.mass_scale,
         pushes=args.push,
+        settings=dict(args.set) if args.set else None,
     )
     if args.meshcat and sys.stdin.isatty():
         input("The run is published to Meshcat as an animation; press Enter to quit. ")
@@ -246,6 +263,15 @@ def main(argv=None) -> int:
         type=_push,
         metavar="T:DV",
         help="at simulated time T add DV rad/s to every joint velocity (repeatable)",
+    )
+    rn.add_argument(
+        "--set",
+        action="append",
+        default=None,
+        type=_setting,
+        metavar="PART.FIELD=VALUE",
+        help="a LittleDog scenario's setting over the file's (repeatable), e.g. "
+        "step_goal.lift=0.04",
     )
     dg = sub.add_parser("diagram", help="render a scenario's Drake diagram (GraphViz SVG)")
     dg.add_argument("scenario", help="scenario YAML file")

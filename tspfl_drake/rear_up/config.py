@@ -172,7 +172,17 @@ class RearUpConfig:
         g, e = self.goal, self.execution
         checks = [
             ("goal.foot_clearance", g.foot_clearance > 0),
+            ("goal.goal_joint_speed", g.goal_joint_speed > 0),
+            ("goal.goal_com_rate", g.goal_com_rate > 0),
             ("goal.friction", g.friction > 0),
+            ("goal.friction_margin", 0 < g.friction_margin <= 1),
+            ("goal.foot_tolerance", g.foot_tolerance >= 0),
+            ("goal.max_joint_speed", g.max_joint_speed > 0),
+            ("foot_placement.kp", self.foot_placement.kp >= 0),
+            ("foot_placement.kd", self.foot_placement.kd >= 0),
+            ("foot_placement.posture_kp", self.foot_placement.posture_kp >= 0),
+            ("foot_placement.posture_kd", self.foot_placement.posture_kd >= 0),
+            ("foot_placement.accel_max", self.foot_placement.accel_max > 0),
             ("execution.time_step", e.time_step > 0),
             ("execution.hold", e.hold >= 0),
             ("execution.log_period", e.log_period > 0),
@@ -182,7 +192,9 @@ class RearUpConfig:
             ("execution.front_pd_kd", e.front_pd_kd >= 0),
             ("execution.front_stance_damping", e.front_stance_damping >= 0),
             ("weight_shift.duration", self.weight_shift.duration > 0),
+            ("weight_shift.settle", self.weight_shift.settle >= 0),
             ("weight_shift.sample", self.weight_shift.sample > 0),
+            ("weight_shift.joint_margin", self.weight_shift.joint_margin >= 0),
         ]
         for name, ok in checks:
             if not ok:

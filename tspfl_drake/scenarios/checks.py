@@ -221,7 +221,7 @@ def _validate(sc: Scenario, path: Path) -> None:
     if isinstance(e, LittleDogStepExperiment):
         _validate_step(e, bad)
     if isinstance(e, LittleDogStepExperiment | LittleDogRearUpExperiment):
-        _validate_settings(e, bad)
+        validate_settings(e, bad)
     if isinstance(e, TaskTrackingExperiment):
         if e.model != "acrobot":
             try:
@@ -358,7 +358,7 @@ _STEP_FIELDS = {
 }
 
 
-def _validate_settings(e, bad) -> None:
+def validate_settings(e, bad) -> None:
     """A LittleDog scenario's ``settings``: each a field of its config, of the right kind, in
     range (tried on a default config; ``rear_up.apply_settings`` says what is wrong), and none
     that the experiment sets by its own key."""

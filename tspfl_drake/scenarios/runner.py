@@ -23,9 +23,19 @@ from tspfl_drake.files import (
     write_json,
 )
 from tspfl_drake.scenarios.builders import build
-from tspfl_drake.scenarios.checks import check_log_fits, check_perturbation, load
+from tspfl_drake.scenarios.checks import (
+    check_log_fits,
+    check_perturbation,
+    load,
+    validate_settings,
+)
 from tspfl_drake.scenarios.plots import plot
-from tspfl_drake.scenarios.schema import LittleDogRearUpExperiment, Push, SwingupExperiment
+from tspfl_drake.scenarios.schema import (
+    LittleDogRearUpExperiment,
+    LittleDogStepExperiment,
+    Push,
+    SwingupExperiment,
+)
 from tspfl_drake.values import is_real_number
 
 
@@ -41,6 +51,7 @@ def run(
     stream=None,
     mass_scale=None,
     pushes=None,
+    settings=None,
 ) -> dict:
     """Runs the scenario file ``path``; writes DIR/report.json, DIR/log.npz (+ figure, HTML).
 
@@ -54,6 +65,8 @@ def run(
       progress: show the simulated time against the duration while it runs (stderr).
       mass_scale, pushes: override a swing-up's ``perturbation`` (the simulated plant's link
         masses; ``(t, dv)`` velocity jumps), e.g. from ``tspfl run --mass-scale --push``.
+      settings: a LittleDog scenario's ``settings`` over the file's (``{"part.field": value}``,
+        e.g. from ``tspfl run --set``), checked as the file's are.
     Returns the report dict.
     Raises:
       ScenarioError: a bad scenario file or override, or a duration whose log cannot fit in
@@ -64,6 +77,8 @@ def run(
     sc = load(path)
     if mass_scale is not None or pushes is not None:
         sc = _perturbed(sc, path, mass_scale, pushes)
+    if settings:
+        sc = _with_settings(sc, path, settings)
     if duration is not None and not (
         is_real_number(duration) and math.isfinite(duration) and duration > 0
     ):
@@ -228,4 +243,19 @@ def _perturbed(sc, path: Path, mass_scale, pushes):
         text = "; ".join(problems)
         text = text.replace("experiment.perturbation.mass_scale", "--mass-scale")
         raise ScenarioError(f"{path}: " + text.replace("experiment.perturbation.pushes", "--push"))
+    return dataclasses.replace(sc, experiment=e)
+
+
+def _with_settings(sc, path: Path, settings: dict):
+    """``sc`` with ``settings`` over its LittleDog experiment's (checked as the file's are)."""
+    e = sc.experiment
+    if not isinstance(e, LittleDogRearUpExperiment | LittleDogStepExperiment):
+        raise ScenarioError(
+            f"{path}: --set applies to LittleDog scenarios, not to {type(e).__name__}"
+        )
+    e = dataclasses.replace(e, settings={**e.settings, **dict(settings)})
+    problems = []
+    validate_settings(e, lambda field, msg: problems.append(msg))
+    if problems:
+        raise ScenarioError(f"{path}: --set: " + "; ".join(problems))
     return dataclasses.replace(sc, experiment=e)
