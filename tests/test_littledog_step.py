@@ -520,6 +520,9 @@ def test_rolling_scenario_tracks_the_plan_and_climbs_within_the_limits():
     for name, phase in dog["phases"].items():
         mask = (servo.t > phase["start"] + 1e-9) & (servo.t <= phase["end"] + 1e-9)
         assert mask.any() and ratio[mask].max() <= 1.0, (name, ratio[mask].max())
+    # The back feet roll as the template says and do not slide while it rears up (0.2 mm
+    # measured; the landing then slides them about 15 mm, see docs/known_limits.md).
+    assert dog["phases"]["rear_up"]["max_back_foot_sliding"] < 1e-3
 
 
 def test_the_runs_summary_line_gives_a_step_ups_own_figures():

@@ -32,6 +32,26 @@ def torque_report(demanded: np.ndarray, limits: np.ndarray) -> dict:
     )
 
 
+def back_foot_tilt(feet: dict, ctx) -> list[float]:
+    """The back lower legs' rotation about +y (rad) at the plant context's positions: what a
+    back foot sphere has rolled by (:func:`back_foot_sliding`)."""
+    tilt = []
+    for leg in ("back_left", "back_right"):
+        R = feet[leg].body().EvalPoseInWorld(ctx).rotation().matrix()
+        tilt.append(math.atan2(R[0, 2], R[2, 2]))
+    return tilt
+
+
+def back_foot_sliding(back_x: np.ndarray, back_tilt, radius: float) -> np.ndarray:
+    """Per sample, the back feet's largest sliding (m): a spherical foot that rolls without
+    slipping moves its centre by r Δφ (φ its lower leg's rotation about +y), so the centre's x
+    displacement less that is true sliding. ``back_x`` (T, 2): the feet centres' x;
+    ``back_tilt`` (T, 2): :func:`back_foot_tilt` per sample."""
+    tilt = np.unwrap(np.array(back_tilt), axis=0)
+    rolled = radius * (tilt - tilt[0])
+    return np.abs(back_x - back_x[0] - rolled).max(axis=1)
+
+
 def littledog_report(
     log: LittleDogLog, config: RearUpConfig, plan_duration: float, plan_start: float = 0.0
 ) -> dict:
@@ -58,11 +78,7 @@ def littledog_report(
     for x in log.x:
         plant.SetPositions(ctx, x[:nq])
         p = {leg: f.CalcPoseInWorld(ctx).translation() for leg, f in feet.items()}
-        tilt = []
-        for leg in ("back_left", "back_right"):
-            R = feet[leg].body().EvalPoseInWorld(ctx).rotation().matrix()
-            tilt.append(math.atan2(R[0, 2], R[2, 2]))  # the lower leg's rotation about +y
-        back_tilt.append(tilt)
+        back_tilt.append(back_foot_tilt(feet, ctx))
         front_h.append(min(p["front_left"][2], p["front_right"][2]) - radius)
         back_xy.append([p["back_left"][:2], p["back_right"][:2]])
         X_WB = plant.EvalBodyPoseInWorld(ctx, body)
@@ -74,11 +90,7 @@ def littledog_report(
     front_h, rpy = np.array(front_h), np.array(rpy)
     back_xy = np.array(back_xy)
     slip = np.linalg.norm(back_xy - back_xy[0], axis=2).max(axis=1)
-    # Sliding: a spherical foot that rolls without slipping moves its centre by r Δφ (φ its
-    # lower leg's rotation about +y), so the centre's displacement minus that is true sliding.
-    tilt = np.unwrap(np.array(back_tilt), axis=0)
-    rolled = radius * (tilt - tilt[0])
-    sliding = np.abs(back_xy[:, :, 0] - back_xy[0, :, 0] - rolled).max(axis=1)
+    sliding = back_foot_sliding(back_xy[:, :, 0], back_tilt, radius)
     pitch_up = -rpy[:, 1]
     height = np.array(height)
     fell = bool(

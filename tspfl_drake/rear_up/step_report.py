@@ -10,7 +10,7 @@ from pydrake.math import RollPitchYaw
 from pydrake.multibody.plant import CoulombFriction
 
 from tspfl_drake.rear_up.execution import LittleDogLog
-from tspfl_drake.rear_up.report import torque_report
+from tspfl_drake.rear_up.report import back_foot_sliding, back_foot_tilt, torque_report
 from tspfl_drake.rear_up.step_config import StepUpConfig
 from tspfl_drake.robots.littledog import (
     LEGS,
@@ -93,7 +93,8 @@ def step_report(log: LittleDogLog, config: StepUpConfig, phases: dict[str, tuple
     ``all_feet_on_step``; ``phases``: per phase the servos' largest demanded torque against
     its limit (``max_demand_ratio``) and the share of samples over it; the body mesh's least
     clearance to the step and to the ground; fell; the back feet's largest horizontal
-    displacement; the body's final height and pitch.
+    displacement (rolling included) and sliding (what rolling does not explain); the body's
+    final height and pitch.
     """
     clearance = BodyClearance(config)
     plant = clearance.plant
@@ -104,10 +105,11 @@ def step_report(log: LittleDogLog, config: StepUpConfig, phases: dict[str, tuple
     body = plant.GetBodyByName("body", inst)
     nq = plant.num_positions()
     s = config.step
-    P, rpy, height, d_step, d_ground = [], [], [], [], []
+    P, rpy, height, d_step, d_ground, back_tilt = [], [], [], [], [], []
     for x in log.x:
         plant.SetPositions(ctx, x[:nq])
         P.append([feet[leg].CalcPoseInWorld(ctx).translation() for leg in LEGS])
+        back_tilt.append(back_foot_tilt(feet, ctx))
         X_WB = plant.EvalBodyPoseInWorld(ctx, body)
         rpy.append(RollPitchYaw(X_WB.rotation()).vector())
         height.append(X_WB.translation()[2])
@@ -133,6 +135,7 @@ def step_report(log: LittleDogLog, config: StepUpConfig, phases: dict[str, tuple
         )
     back = P[:, [LEGS.index("back_left"), LEGS.index("back_right")], :2]
     slip = np.linalg.norm(back - back[0], axis=2).max(axis=1)
+    sliding = back_foot_sliding(back[:, :, 0], back_tilt, radius)
     servo = log.servo
     t_servo, demanded, limits = servo.t, servo.demanded(), servo.effort_limit
     per_phase = {}
@@ -148,6 +151,7 @@ def step_report(log: LittleDogLog, config: StepUpConfig, phases: dict[str, tuple
                 max_joint_torque=tr["max_joint_torque"],
                 time_fraction_saturated=tr["time_fraction_saturated"],
                 min_body_step_clearance=float(np.min(np.array(d_step)[mask])),
+                max_back_foot_sliding=float(sliding[mask].max()),
             )
     total = torque_report(demanded, limits)
     return dict(
@@ -162,6 +166,7 @@ def step_report(log: LittleDogLog, config: StepUpConfig, phases: dict[str, tuple
         min_body_ground_clearance=float(min(d_ground)),
         fell=fell,
         max_back_foot_slip=float(slip.max()),
+        max_back_foot_sliding=float(sliding.max()),
         final_body_height=float(height[-1]),
         final_body_pitch=float(-rpy[-1, 1]),
         max_abs_roll=float(np.abs(rpy[:, 0]).max()),
