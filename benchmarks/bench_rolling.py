@@ -2,14 +2,14 @@
 
 A rolling first joint used to send every kernel call of the sagittal LittleDog to the general
 path (the mass matrix and its Cholesky factor); its dynamics now run the O(n) recursions with
-the rolling joint's terms (``blocks._rolling_terms``, the motion subspace (1, r, 0) in
-``blocks._vdot``), while the TS-PFL calls stay on the general path. In one process, each
-measured against the other:
+the rolling joint's terms (``blocks._rolling_mass``, ``_rolling_force``, the motion subspace
+(1, r, 0) in ``blocks._vdot``), TS-PFL included. In one process, each measured against the
+other:
 
   (a) RK4 rollouts of a planner-sized batch (``--batch`` states, 5 substeps of a 0.05 s step):
       best-of-5 wall time on each path and the largest difference of their end states;
   (b) the rolling plans themselves, rear-up and step-up, seeds ``--seeds``: the search's wall
-      time with the dynamics forced onto the general path and on the recursions, in
+      time with the kernel forced onto the general path and on the recursions, in
       alternating order, and whether both searches return the same plan.
 
 The tables go to ``bench_littledog/rear_up/rolling_kernel`` in ``docs/results.md``.
@@ -35,14 +35,14 @@ SECTION = "bench_littledog/rear_up/rolling_kernel"
 
 
 @contextlib.contextmanager
-def general_dynamics(on: bool):
-    """Every rolling kernel built inside runs its dynamics on the general path (``on``)."""
+def general_path(on: bool):
+    """Every rolling kernel built inside runs the general path (``on``)."""
     original = PlanarChainKernel.from_plant
 
     def from_plant(*args, **kwargs):
         kernel = original(*args, **kwargs)
         if kernel.params.rolling_radius != 0.0:
-            kernel.general_dynamics = True
+            kernel.general = True
         return kernel
 
     if on:
@@ -71,7 +71,7 @@ def rollout_rows(batch: int) -> list[list[str]]:
     slow = PlanarChainKernel.from_plant(
         template.pinned, rolling_radius=template.radius, rolling_reference=0.3
     )
-    slow.general_dynamics = True
+    slow.general = True
     rng = np.random.default_rng(0)
     lo = np.maximum(template.pinned.GetPositionLowerLimits(), -2.0)
     hi = np.minimum(template.pinned.GetPositionUpperLimits(), 2.0)
@@ -124,7 +124,7 @@ def plan_rows(seeds: list[int]) -> list[list[str]]:
             walls, plans = {}, {}
             order = (True, False) if seed % 2 == 0 else (False, True)
             for forced in order:
-                with general_dynamics(forced):
+                with general_path(forced):
                     plan = planner(make(seed))
                 walls[forced], plans[forced] = plan.wall_s, plan
             a, b = plans[True], plans[False]
@@ -170,7 +170,7 @@ def main(argv=None) -> None:
             rollout_rows(args.batch),
         )
         + "\n\n(b) Rolling plans (`goal.rolling_feet`, no restarts), each searched twice in one "
-        "process, alternating which goes first: the search's wall time with the dynamics on "
+        "process, alternating which goes first: the search's wall time with the kernel on "
         "the general path and on the recursions, whether both return the same plan (the same "
         "task commands, step by step) and then the largest difference of their states.\n\n"
         + results.table(

@@ -375,7 +375,7 @@ def test_step_scenario_reads_rolling_feet_into_the_plan_config(tmp_path):
     config = StepUpConfig()
     config.goal.rolling_feet = True
     problem = StepUpProblem(make_sagittal_plant(), config)
-    assert problem.kernel.params.rolling_radius > 0 and problem.kernel.general
+    assert problem.kernel.params.rolling_radius > 0
     assert problem.pinned_view().kernel.params.rolling_radius == 0
 
 

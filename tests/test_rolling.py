@@ -76,12 +76,13 @@ def test_rolling_forward_dynamics_and_rollouts_equal_drakes_and_the_general_path
     """The rolling chain's O(n) recursions (blocks._vdot, blocked._vdot_block, with the rolling
     joint's motion subspace (1, r, 0)) against Drake's slider plant: v̇ to 1e-9 relative (the
     effort limits do not clamp these inputs); and against the general path's M⁻¹ (B u - h),
-    which the kernel ran before: forward dynamics, energy and RK4 rollouts to 1e-11."""
+    which the kernel ran before: forward dynamics, energy and RK4 rollouts to 1e-11, TS-PFL
+    torques and rollouts to 1e-9."""
     rolling, _ = kernels
     q, v = states
     rng = np.random.default_rng(3)
     u = rng.uniform(-1.0, 1.0, (len(q), rolling.num_actuators))
-    assert not rolling.general_dynamics
+    assert not rolling.general
     vdot = rolling.forward_dynamics(q, v, u)
     for i in range(len(q)):
         ref = template.forward_dynamics(q[i], v[i], u[i])
@@ -89,7 +90,7 @@ def test_rolling_forward_dynamics_and_rollouts_equal_drakes_and_the_general_path
     general = PlanarChainKernel.from_plant(
         template.pinned, rolling_radius=template.radius, rolling_reference=REFERENCE
     )
-    general.general_dynamics = True  # the general path (M and its Cholesky factor)
+    general.general = True  # the general path (M and its Cholesky factor)
     np.testing.assert_allclose(vdot, general.forward_dynamics(q, v, u), rtol=1e-11, atol=1e-11)
     for a, b in zip(rolling.energy_and_com(q, v), general.energy_and_com(q, v), strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
@@ -105,6 +106,22 @@ def test_rolling_forward_dynamics_and_rollouts_equal_drakes_and_the_general_path
     assert ok1.sum() > 80  # most rows stay within the joint limits
     np.testing.assert_allclose(q1[ok1], q2[ok1], rtol=0, atol=1e-11)
     np.testing.assert_allclose(v1[ok1], v2[ok1], rtol=0, atol=1e-11)
+    # TS-PFL: the recursions' torques and rollouts under the held command are the general
+    # path's (ÿ = v itself is checked against Drake's rolling dynamics below).
+    V = np.array([[3.0, -1.0], [0.5, 0.2], [-6.0, 1.5]])
+    ref = rng.uniform(-2.0, 2.0, (len(q), len(rolling.actuated_indices)))
+    for q2dd_ref in (None, ref):
+        tau1, sig1 = rolling.pfl_com_task(q, v, V, 1e-3, q2dd_ref)
+        tau2, sig2 = general.pfl_com_task(q, v, V, 1e-3, q2dd_ref)
+        np.testing.assert_allclose(sig1, sig2, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(tau1, tau2, rtol=1e-9, atol=1e-9)
+    Vsel = rng.uniform(-2.0, 2.0, (len(qb), 2))
+    out1 = rolling.pfl_com_task_integrate(qb, vb, Vsel, 0.02, 5, 1e-3)
+    out2 = general.pfl_com_task_integrate(qb, vb, Vsel, 0.02, 5, 1e-3)
+    np.testing.assert_array_equal(out1[2], out2[2])
+    for a, b in zip(out1[:2], out2[:2], strict=True):
+        np.testing.assert_allclose(a[out1[2]], b[out1[2]], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(out1[3], out2[3], rtol=1e-8, atol=1e-9)
 
 
 def test_rolling_blocked_rollout_equals_the_row_by_row_dynamics_to_the_bit(template, kernels):
@@ -142,7 +159,6 @@ def test_rolling_changes_the_dynamics_and_radius_zero_does_not(template, kernels
     dM = rolling.mass_matrix(q)[:, 0, 0] - pinned.mass_matrix(q)[:, 0, 0]
     assert np.all(np.abs(dM) / pinned.mass_matrix(q)[:, 0, 0] > 0.02)
     zero = PlanarChainKernel.from_plant(template.pinned, rolling_radius=0.0)
-    assert not zero.general
     np.testing.assert_array_equal(zero.mass_matrix(q), pinned.mass_matrix(q))
 
 

@@ -256,28 +256,40 @@ def _com_terms(v, prm, sc, w, pc, Jc):
 
 
 @jit_inline
-def _rolling_terms(q, prm, sc, w, M, cv, tg, pc, Jc):
-    """A rolling first joint's additions (radius r = ``sc[_ROLL]``) to the pinned chain's M,
-    C v, τ_g and COM terms: every point also moves by (r, 0) per unit v_0, so M_00 gains
-    2 r s_0 h_0,z + r² m_tot and M_0k (k >= 1) gains r s_k h_k,z; C v and τ_g gain r times the
-    total force in x (Σ m_i c̈_i,x and m_tot g_x); the COM moves by r (q_0 - q0_ref) in x and
-    its Jacobian's column 0 by (r, 0). J_1 has no velocity-product acceleration, so the COM
-    bias is the pinned chain's."""
+def _rolling_mass(prm, sc, w, M):
+    """A rolling first joint's additions (radius r = ``sc[_ROLL]``) to the pinned chain's mass
+    matrix: every point also moves by (r, 0) per unit v_0, so M_00 gains
+    2 r s_0 h_0,z + r² m_tot and M_0k (k >= 1) gains r s_k h_k,z."""
     n = w.shape[1]
     r = sc[_ROLL]
-    mt = sc[_MTOT]
-    M[0, 0] += r * (2.0 * prm[_S, 0] * w[_HZ, 0] + r * mt)
+    M[0, 0] += r * (2.0 * prm[_S, 0] * w[_HZ, 0] + r * sc[_MTOT])
     for k in range(1, n):
         val = r * prm[_S, k] * w[_HZ, k]
         M[0, k] += val
         M[k, 0] += val
+
+
+@jit_inline
+def _rolling_force(prm, sc, w, kv, kg):
+    """A rolling first joint's addition to generalized force 0 of :func:`_gen_forces` with the
+    same (kv, kg): r times the bodies' total force in x, Σ m_i (kv c̈_i,x + kg g_x). J_1 has no
+    velocity-product acceleration, so the other forces are the pinned chain's."""
     fx = 0.0
-    for i in range(n):
-        fx += prm[_MASS, i] * w[_AX, i]
-    cv[0] += r * fx
-    tg[0] += r * mt * sc[_GX]
-    pc[0] += r * (q[0] - sc[_Q0REF])
-    Jc[0, 0] += r
+    for i in range(w.shape[1]):
+        fx += prm[_MASS, i] * (kv * w[_AX, i] + kg * sc[_GX])
+    return sc[_ROLL] * fx
+
+
+@jit_inline
+def _rolling_terms(q, prm, sc, w, M, cv, tg, pc, Jc):
+    """A rolling first joint's additions to the pinned chain's M, C v, τ_g and COM terms
+    (:func:`_rolling_mass`, :func:`_rolling_force`): the COM moves by r (q_0 - q0_ref) in x and
+    its Jacobian's column 0 by (r, 0); its bias is the pinned chain's."""
+    _rolling_mass(prm, sc, w, M)
+    cv[0] += _rolling_force(prm, sc, w, 1.0, 0.0)
+    tg[0] += _rolling_force(prm, sc, w, 0.0, 1.0)
+    pc[0] += sc[_ROLL] * (q[0] - sc[_Q0REF])
+    Jc[0, 0] += sc[_ROLL]
 
 
 @jit_inline
@@ -454,12 +466,19 @@ def _pfl_terms(q, v, prm, sc, w, M, h, pc, Jc, jt):
     apart, the two can compile at the same time in two processes on the first run).
 
     ``w``, ``pc``, ``Jc`` are scratch (see :func:`~tspfl_drake.dynamics.rows._pfl_rows`).
+
+    A rolling first joint (``sc[_ROLL]`` > 0) adds its terms to M and h; the task is the COM
+    from the rolling foot centre, which moves with the chain, so its Jacobian and bias are the
+    pinned chain's (``pc``, ``Jc`` stay the pinned chain's COM terms).
     """
     n = q.shape[0]
     _kinematics(q, v, prm, sc, w)
     _composite(prm, w)
     _mass_matrix(prm, w, M)
     _gen_forces(v, prm, sc, w, 1.0, -1.0, 1.0, h)
+    if sc[_ROLL] != 0.0:
+        _rolling_mass(prm, sc, w, M)
+        h[0] += _rolling_force(prm, sc, w, 1.0, -1.0)
     _com_terms(v, prm, sc, w, pc, Jc)
     # Task Jacobian jt (2 x n) and bias (c0, c1) = J̇v by the chain rule through atan2 / norm.
     x = pc[0] - sc[_J0X]  # the COM from the chain's pivot

@@ -89,10 +89,10 @@ class PlanarChainKernel:
     Build with :meth:`from_plant`. Every method takes batches (B rows) of float64 states in the
     plant's velocity order and returns float64 arrays; see :mod:`tspfl_drake.dynamics` for the
     mathematics. Chains of revolute joints run the O(n) recursions of
-    :mod:`~tspfl_drake.dynamics.blocks`, a rolling first joint included (its terms added:
-    ``blocks._rolling_terms``, ``blocks._vdot``); a chain with a prismatic joint, every linear
-    task and a rolling chain's TS-PFL run :mod:`~tspfl_drake.dynamics.general`. Results are
-    deterministic (independent of the thread count).
+    :mod:`~tspfl_drake.dynamics.blocks`, a rolling first joint included (its terms added); a
+    chain with a prismatic joint, and every linear task, run
+    :mod:`~tspfl_drake.dynamics.general`. Results are deterministic (independent of the thread
+    count).
     """
 
     def __init__(self, params: ChainParameters, joint_names: tuple[str, ...] = ()):
@@ -101,14 +101,10 @@ class PlanarChainKernel:
         self.params = p
         self.joint_names = tuple(joint_names) or tuple(p.joint_names)
         self.n = n
-        #: True when some joint is prismatic or the first joint rolls: the TS-PFL calls run the
-        #: general path (the O(n) ``blocks._pfl_terms`` knows no rolling: it would take the
-        #: task about a pinned pivot).
-        self.general = bool(np.any(p.joint_type == PRISMATIC)) or p.rolling_radius != 0.0
-        #: True when some joint is prismatic: the dynamics (terms, energy, forward dynamics,
-        #: rollouts) run the general path too. A rolling first joint alone runs the O(n)
-        #: recursions with its terms added (blocks._rolling_terms, blocks._vdot).
-        self.general_dynamics = bool(np.any(p.joint_type == PRISMATIC))
+        #: True when some joint is prismatic: every call runs the general path. A rolling first
+        #: joint runs the O(n) recursions with its terms added (``blocks._rolling_mass``,
+        #: ``_rolling_force``, ``_vdot``).
+        self.general = bool(np.any(p.joint_type == PRISMATIC))
         if p.rolling_radius != 0.0 and (p.joint_type[0] != REVOLUTE or p.axis_sign[0] != 1):
             raise ValueError("a rolling first joint must be revolute about +y")
         self._typ = np.ascontiguousarray(p.joint_type, dtype=np.int64).copy()
@@ -203,7 +199,7 @@ class PlanarChainKernel:
         tg = np.empty((nb, self.n))
         pc = np.empty((nb, 4))
         Jc = np.empty((nb, 2, self.n))
-        if self.general_dynamics:
+        if self.general:
             run_rows(_gterms_rows, nb, q, v, self._prm, self._typ, self._sl, self._sc, M, cv, tg,
                      pc, Jc)  # fmt: skip
         else:
@@ -246,7 +242,7 @@ class PlanarChainKernel:
         """
         q, v = self._qv(q, v)
         out = np.empty((q.shape[0], 5))
-        if self.general_dynamics:
+        if self.general:
             run_rows(
                 _gcom_state_rows, q.shape[0], q, v, self._prm, self._typ, self._sl, self._sc, out
             )
@@ -274,7 +270,7 @@ class PlanarChainKernel:
         q, v, u = self._qvu(q, v, u)
         out = np.empty_like(q)
         nb, lim = q.shape[0], (self._bmat, self._elim, out)
-        if self.general_dynamics:
+        if self.general:
             run_rows(_gforward_rows, nb, q, v, u, self._prm, self._typ, self._sl, self._sc, *lim)
         else:
             run_rows(_forward_dynamics_rows, nb, q, v, u, self._prm, self._sc, *lim)
@@ -305,7 +301,7 @@ class PlanarChainKernel:
         ok = np.empty(q.shape[0], dtype=np.bool_)
         limits = (self._bmat, self._elim, self._qlo, self._qhi, qo, vo, ok)
         nb, hh = q.shape[0], dt / substeps
-        if self.general_dynamics:
+        if self.general:
             run_rows(_gintegrate_rows, nb, q, v, u, hh, substeps, self._prm, self._typ, self._sl,
                      self._sc, *limits)  # fmt: skip
         else:
