@@ -255,3 +255,14 @@ def test_rolling_replay_with_radius_zero_is_the_pinned_plants_and_rolling_differ
     turned_rolling = abs(rolling["x"][-1, 0] - q0[0])
     assert turned_pinned > 1e-3
     assert 0.5 * turned_pinned < turned_rolling < 0.98 * turned_pinned
+
+
+def test_com_terms_are_the_com_its_jacobian_and_bias_at_once(kernels, states):
+    """kernel.com_terms (one evaluation, as the rear-up's constraints use it) gives exactly
+    what com, com_jacobian and com_bias give one by one, on the rolling and the pinned chain."""
+    q, v = states
+    for kernel in kernels:
+        com, Jc, bias = kernel.com_terms(q, v)
+        np.testing.assert_array_equal(com, kernel.com(q))
+        np.testing.assert_array_equal(Jc, kernel.com_jacobian(q))
+        np.testing.assert_array_equal(bias, kernel.com_bias(q, v))

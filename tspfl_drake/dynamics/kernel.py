@@ -230,6 +230,12 @@ class PlanarChainKernel:
         """(x, z) of the COM bias acceleration J̇_c v, shape (B, 2), in m/s²."""
         return self._terms(q, v)[3][:, 2:]
 
+    def com_terms(self, q, v) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`com`, :meth:`com_jacobian` and :meth:`com_bias` from one evaluation: the COM
+        (B, 2), its Jacobian (B, 2, n) and bias acceleration (B, 2)."""
+        _, _, _, pc, Jc = self._terms(q, v)
+        return pc[:, :2], Jc, pc[:, 2:]
+
     def energy_and_com(self, q, v) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Total energy, COM position and COM velocity of a batch in one O(n) sweep.
 

@@ -142,9 +142,8 @@ class RearUpProblem(PlanningProblem):
         """Key points (B, 6, 2) and body pitch nose-up (B,) of configurations q (``pose``: their
         :func:`~tspfl_drake.rear_up.template.chain_pose`, if already computed)."""
         q = np.atleast_2d(q)
-        pts = chain_points(self.kernel, q, self.points, pose)
         pose = pose or chain_pose(self.kernel, q)
-        return pts, -pose.theta[:, BODY]
+        return chain_points(self.kernel, q, self.points, pose), -pose.theta[:, BODY]
 
     def goal_parts(self, q, v=None) -> dict[str, np.ndarray]:
         """Goal quantities: front-foot clearance and lead over the front hip (m), nose-up body
@@ -152,7 +151,8 @@ class RearUpProblem(PlanningProblem):
         joint speed (rad/s) and the COM angle's rate θ̇ = (z ẋ - x ż) / r² (rad/s)."""
         q = np.atleast_2d(q)
         pts, pitch = self.features(q)
-        com = self.kernel.com(q) - pivot_point(self.kernel, q)  # from the back feet's centre
+        com, Jc, _ = self.kernel.com_terms(q, np.zeros_like(q) if v is None else np.atleast_2d(v))
+        com = com - pivot_point(self.kernel, q)  # from the back feet's centre
         out = dict(
             foot_clearance=pts[:, 0, 1],
             foot_ahead=pts[:, 0, 0] - pts[:, 2, 0],
@@ -161,7 +161,7 @@ class RearUpProblem(PlanningProblem):
         )
         if v is not None:
             v = np.atleast_2d(v)
-            cdot = np.einsum("bij,bj->bi", self.kernel.com_jacobian(q), v)
+            cdot = np.einsum("bij,bj->bi", Jc, v)
             cdot[:, 0] -= self.kernel.params.rolling_radius * v[:, 0]
             r2 = np.sum(com**2, axis=1)
             out["joint_speed"] = np.abs(v[:, self._actuated]).max(axis=1)

@@ -77,6 +77,14 @@ def plan_step_up(config: StepUpConfig | None = None, *, plant=None) -> RearUpPla
       NoPathFoundError: no seed found a plan within the planner's limits (the message says
         how far the foot got with the last one).
     """
+    return planned_step_up(config, plant=plant)[0]
+
+
+def planned_step_up(
+    config: StepUpConfig | None = None, *, plant=None
+) -> tuple[RearUpPlan, StepUpMotion]:
+    """:func:`plan_step_up`, with the :func:`step_up_motion` that accepted the plan (so that a
+    run with the same config need not derive it again)."""
     config = (config or StepUpConfig()).validate()
     plant = plant or make_sagittal_plant()
     shift = weight_shift_trajectory(config)
@@ -105,14 +113,14 @@ def plan_step_up(config: StepUpConfig | None = None, *, plant=None) -> RearUpPla
             weight_shift=shift,
         )
         try:
-            step_up_motion(candidate, config)
+            motion = step_up_motion(candidate, config)
         except ModelParameterError as e:
             failures.append(
                 NoPathFoundError(f"seed {seed}'s plan has no landing and body shift: {e}")
             )
             continue
         candidate.wall_s = time.perf_counter() - t0
-        return candidate
+        return candidate, motion
     raise NoPathFoundError(
         f"no step-up found with seeds {seeds.start}..{seeds.stop - 1}: {failures[-1]}",
         stats=getattr(failures[-1], "stats", {}),

@@ -42,7 +42,7 @@ from tspfl_drake.rear_up.run import jsonable
 from tspfl_drake.rear_up.set_down import SetDownSettings
 from tspfl_drake.rear_up.step import landing_x
 from tspfl_drake.rear_up.step_config import StepUpConfig
-from tspfl_drake.rear_up.step_plan import StepUpMotion, plan_step_up, step_up_motion
+from tspfl_drake.rear_up.step_plan import StepUpMotion, planned_step_up, step_up_motion
 from tspfl_drake.rear_up.step_report import step_report
 from tspfl_drake.rear_up.weight_shift import WeightShift, weight_shift_trajectory
 
@@ -123,16 +123,18 @@ class StepUpResult:
 
 
 def build_step_up_execution(
-    step_plan: RearUpPlan, config: StepUpConfig, *, meshcat=None
+    step_plan: RearUpPlan, config: StepUpConfig, *, meshcat=None, motion: StepUpMotion | None = None
 ) -> tuple[LittleDogExecution, StepUpMotion]:
     """The 3-D execution diagram of a planned step-up (the step in the scene, the set-down
-    servo if ``drop.servo``) and the template motion it follows."""
+    servo if ``drop.servo``) and the template motion it follows (``motion``: the plan's
+    :func:`~tspfl_drake.rear_up.step_plan.step_up_motion` under ``config``, if already
+    derived)."""
     config.validate()
-    if step_plan.stats.get("weight_shift_only"):
+    if motion is None and step_plan.stats.get("weight_shift_only"):
         ws = step_plan.weight_shift
         q = ws.q[-1]
         motion = StepUpMotion(q, q, None, {"weight_shift": (0.0, ws.end_time)})
-    else:
+    elif motion is None:
         motion = step_up_motion(step_plan, config)
     s = config.step
     t_set_down = motion.phases["rear_up"][1] if "rear_up" in motion.phases else math.inf
@@ -180,8 +182,12 @@ def run_step_up(
         shift = weight_shift_trajectory(config)
         # A run that ends before the rear-up starts needs no plan (a smoke run).
         ends_early = until is not None and until < shift.end_time
-        step_plan = weight_shift_only(shift) if ends_early else plan_step_up(config)
-    ex, motion = build_step_up_execution(step_plan, config, meshcat=meshcat)
+        step_plan, motion = (
+            (weight_shift_only(shift), None) if ends_early else planned_step_up(config)
+        )
+    else:
+        motion = None
+    ex, motion = build_step_up_execution(step_plan, config, meshcat=meshcat, motion=motion)
     ws = step_plan.weight_shift
     log = run_execution(ex, ws.q[0], ws.v[0], on_simulator=on_simulator, until=until)
     dog = step_report(log, config, motion.phases)

@@ -170,7 +170,8 @@ def _support_table(data: bytes, n: int) -> tuple[np.ndarray, np.ndarray]:
 def pivot_force(kernel: PlanarChainKernel, q, v, u) -> np.ndarray:
     """Ground force on the chain at its pivot, F = m (a_COM - g), shape (B, 2) [x, z], in N."""
     vdot = kernel.forward_dynamics(q, v, u)
-    a = np.einsum("bij,bj->bi", kernel.com_jacobian(q), vdot) + kernel.com_bias(q, v)
+    _, Jc, bias = kernel.com_terms(q, v)
+    a = np.einsum("bij,bj->bi", Jc, vdot) + bias
     return float(kernel.params.mass.sum()) * (a - kernel.params.gravity)
 
 
