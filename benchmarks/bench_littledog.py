@@ -30,6 +30,7 @@ from tspfl_drake.rear_up import (
     StepUpConfig,
     apply_settings,
     build_littledog_execution,
+    parse_setting,
     plan_step_up,
     run_rear_up,
     run_step_up,
@@ -41,40 +42,16 @@ STEP_SECTION = "bench_littledog/rear_up/step"
 PHASES = ("weight_shift", "rear_up", "landing", "body_shift", "hold")
 
 
-def _value(text: str):
-    low = text.lower()
-    if low in ("true", "false"):
-        return low == "true"
-    for kind in (int, float):
-        try:
-            return kind(text)
-        except ValueError:
-            pass
-    return text
-
-
 def parse_overrides(pairs: list[str]) -> dict[str, object]:
-    """``part.field=value`` pairs (value: true/false, an integer, a number or a word), each
-    checked against :class:`StepUpConfig` (the rear-up's config has the parts it shares) by
+    """``part.field=value`` pairs (``rear_up.parse_setting``), each checked against
+    :class:`StepUpConfig` (the rear-up's config has the parts it shares) by
     ``rear_up.apply_settings``."""
-    out = {}
-    for pair in pairs:
-        key, _, text = pair.partition("=")
-        if not text:
-            raise SystemExit(f"--set wants part.field=value, got {pair!r}")
-        out[key] = _value(text)
     try:
+        out = dict(parse_setting(pair) for pair in pairs)
         apply_settings(StepUpConfig(), out)
     except ModelParameterError as e:
         raise SystemExit(f"--set: {e}") from None
     return out
-
-
-def apply_overrides(config, overrides: dict[str, object]):
-    """Sets each ``part.field`` the config has, and returns it validated with the overrides it
-    took (a step-only part, e.g. ``drop``, is not the rear-up's)."""
-    applied = apply_settings(config, overrides, strict=False)
-    return config, applied
 
 
 def settings_text(overrides: dict[str, object]) -> str:
@@ -111,7 +88,7 @@ def rear_up_seeds_section(seeds: list[int], overrides: dict[str, object]) -> str
     for seed in seeds:
         base = RearUpConfig()
         config = dataclasses.replace(base, planner=dataclasses.replace(base.planner, seed=seed))
-        config, applied = apply_overrides(config, overrides)
+        apply_settings(config, overrides, strict=False)
         t0 = time.perf_counter()
         try:
             result = run_rear_up(config)
@@ -136,7 +113,7 @@ def rear_up_seeds_section(seeds: list[int], overrides: dict[str, object]) -> str
                 f"{dog['fell']} ({wall:.0f} s)",
             ]
         )
-    applied = apply_overrides(RearUpConfig(), overrides)[1]
+    applied = apply_settings(RearUpConfig(), overrides, strict=False)
     return (
         settings_text(applied)
         + "Per seed: the plan (search wall, motion), the 3-D run's highest front foot, its gap to "
@@ -167,7 +144,7 @@ def rear_up_seeds_section(seeds: list[int], overrides: dict[str, object]) -> str
 def rear_up_section(seed: int, overrides: dict[str, object] | None = None) -> str:
     base = RearUpConfig()
     config = dataclasses.replace(base, planner=dataclasses.replace(base.planner, seed=seed))
-    config, applied = apply_overrides(config, overrides or {})
+    applied = apply_settings(config, overrides or {}, strict=False)
     t0 = time.perf_counter()
     result = run_rear_up(config)
     wall = time.perf_counter() - t0
@@ -234,7 +211,7 @@ def step_section(
     for (height, x_edge), seed in ((hx, s) for hx in steps for s in seeds):
         # One seed: the next ones are tried if it finds no plan; several: each on its own.
         config = step_config(height, x_edge, seed, None if one_seed else 0)
-        config, _ = apply_overrides(config, overrides or {})
+        apply_settings(config, overrides or {}, strict=False)
         t0 = time.perf_counter()
         try:
             result = run_step_up(config)
@@ -338,7 +315,7 @@ def vary_section(
     rows = []
     for (height, x_edge), seed in ((hx, s) for hx in steps for s in seeds):
         config = step_config(height, x_edge, seed, 0)
-        config, _ = apply_overrides(config, overrides or {})
+        apply_settings(config, overrides or {}, strict=False)
         try:
             plan = plan_step_up(config)
         except (NoPathFoundError, TspflError) as e:

@@ -430,6 +430,15 @@ def test_apply_settings_converts_to_the_fields_types_and_refuses_by_name():
         with pytest.raises(ModelParameterError, match=match):
             apply_settings(RearUpConfig(), settings)
     assert apply_settings(RearUpConfig(), {"drop.reach": 0.1}, strict=False) == {}
+    from tspfl_drake.rear_up import parse_setting
+
+    assert parse_setting("goal.rolling_feet=True") == ("goal.rolling_feet", True)
+    assert parse_setting("planner.seed=3") == ("planner.seed", 3.0)
+    for bad, match in (("planner.seed", "part.field=value"), ("=1", "part.field=value")):
+        with pytest.raises(ModelParameterError, match=match):
+            parse_setting(bad)
+    with pytest.raises(ModelParameterError, match="takes a number or true/false"):
+        parse_setting("step_goal.lift=high")
 
 
 @pytest.mark.slow

@@ -195,7 +195,7 @@ def test_cli_run_set_overrides_a_littledog_setting_and_refuses_bad_ones(tmp_path
         assert message in capsys.readouterr().err
     with pytest.raises(SystemExit):  # argparse: not PART.FIELD=VALUE
         cli.main(bad + ["step_goal.lift"])
-    assert "expected PART.FIELD=VALUE" in capsys.readouterr().err
+    assert "a setting is part.field=value" in capsys.readouterr().err
     swingup = str(ROOT / "diagrams" / "replan_PAAAA.yaml")
     assert cli.main(["run", swingup, "--out", str(bad_out), "--set", "planner.seed=1"]) == 2
     assert "--set applies to LittleDog scenarios" in capsys.readouterr().err

@@ -21,8 +21,9 @@ from pydrake.geometry import Meshcat
 from pydrake.multibody.plant import MultibodyPlant
 
 from tspfl_drake import scenarios
-from tspfl_drake.errors import SweepError, TspflError
+from tspfl_drake.errors import ModelParameterError, SweepError, TspflError
 from tspfl_drake.planning.config import PRESETS
+from tspfl_drake.rear_up.config import parse_setting
 from tspfl_drake.robots import littledog_sagittal
 from tspfl_drake.robots.actuation import joint_pattern
 from tspfl_drake.robots.littledog import add_littledog
@@ -85,19 +86,12 @@ def _push(text: str) -> tuple[float, float]:
 
 
 def _setting(text: str) -> tuple[str, object]:
-    """``PART.FIELD=VALUE`` -> (key, value): argparse's type for ``--set`` (true/false, or a
-    number; the field's own type and range are checked with the scenario)."""
-    key, sep, value = text.partition("=")
-    if not sep or not key:
-        raise argparse.ArgumentTypeError(f"expected PART.FIELD=VALUE, got {text!r}")
-    if value.lower() in ("true", "false"):
-        return key, value.lower() == "true"
+    """``PART.FIELD=VALUE`` -> (key, value): argparse's type for ``--set``
+    (:func:`~tspfl_drake.rear_up.config.parse_setting`)."""
     try:
-        return key, float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"{key}: expected a number or true/false, got {value!r}"
-        ) from None
+        return parse_setting(text)
+    except ModelParameterError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def run_scenario(args) -> int:

@@ -78,6 +78,7 @@ from tspfl_drake.rear_up.config import (
     RearUpGoal,
     WeightShiftConfig,
     apply_settings,
+    parse_setting,
     rear_up_search_config,
 )
 from tspfl_drake.rear_up.execution import (
@@ -123,6 +124,7 @@ from tspfl_drake.rear_up.weight_shift import (
 __all__ = [
     "REAR_UP_SEARCH",
     "apply_settings",
+    "parse_setting",
     "STEP_HEIGHT_RANGE",
     "BodyShiftConfig",
     "DropConfig",

@@ -251,6 +251,26 @@ def apply_settings(config: RearUpConfig, settings, *, strict: bool = True) -> di
     return applied
 
 
+def parse_setting(text: str) -> tuple[str, object]:
+    """``"part.field=value"`` -> ``("part.field", value)``, the value true/false or a number (the
+    command lines' ``--set``; :func:`apply_settings` then checks the field, its type and range).
+
+    Raises:
+      ModelParameterError: no ``=``, no name, or a value that is neither.
+    """
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise ModelParameterError(f"a setting is part.field=value, got {text!r}")
+    if value.lower() in ("true", "false"):
+        return key, value.lower() == "true"
+    try:
+        return key, float(value)
+    except ValueError:
+        raise ModelParameterError(
+            f"setting {key!r} takes a number or true/false, got {value!r}"
+        ) from None
+
+
 def _converted(key: str, current, value):
     """``value`` as the type of the field's ``current`` value (see :func:`apply_settings`)."""
     if isinstance(current, bool):
