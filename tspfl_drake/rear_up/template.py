@@ -29,8 +29,7 @@ FRONT_SHANK = SAGITTAL_LINK_NAMES.index("front_shank")
 
 def rot(theta: np.ndarray, p) -> np.ndarray:
     """R(θ) p for a batch of angles: (x, z) -> (x cos θ + z sin θ, -x sin θ + z cos θ)."""
-    c, s = np.cos(theta), np.sin(theta)
-    return np.stack([c * p[0] + s * p[1], -s * p[0] + c * p[1]], axis=-1)
+    return _rot_cs(np.cos(theta), np.sin(theta), p)
 
 
 def link_angles(kernel: PlanarChainKernel, q: np.ndarray) -> np.ndarray:
