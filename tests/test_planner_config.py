@@ -60,6 +60,7 @@ def test_paper_preset_is_the_published_algorithm():
         posture_kd=0.0,
         diversity_resolution=[],
         max_nodes=0,
+        growth_max=0.0,
         torque_mode="hold",  # Algorithm 1, lines 6-8
     )
     assert {k: getattr(cfg, k) for k in off} == off

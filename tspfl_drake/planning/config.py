@@ -57,9 +57,12 @@ def _finite(x) -> bool:
 
 
 def _raise_failed(label: str, checks, obj) -> None:
-    for name, ok in checks:
+    """The first failed check as ValueError: ``(name, ok)``, or ``(name, ok, why)`` where the
+    value is fine alone but needs another setting."""
+    for name, ok, *why in checks:
         if not ok:
-            raise ValueError(f"{label}.{name} is out of range: {getattr(obj, name)!r}")
+            extra = f" ({why[0]})" if why else ""
+            raise ValueError(f"{label}.{name} is out of range: {getattr(obj, name)!r}{extra}")
 
 
 @dataclass
@@ -123,6 +126,13 @@ class SearchConfig:
     # integrator only screens children. On chaotic chains the search integrator's error
     # otherwise grows over the depths until goal leaves are integration artefacts.
     leaf_substeps: int = 0
+    # Improvement beyond the paper (0 = off; torque_mode "hold" only): the most a plan may
+    # amplify a state error, G = |δx(T)| / |δx(0)| (tspfl_drake.planning.growth), measured on
+    # the path as re-integrated (refine_substeps, else substeps). Drake's re-simulation differs
+    # from the planner's rollout by about its integrator's accuracy, and a plan with G ~1e7
+    # reaches the goal or misses it by that rounding. A goal path with a larger G is not
+    # returned; the search goes on.
+    growth_max: float = 0.0
     # Stop (NoPathFoundError) once this many children were simulated; 0 = no budget.
     max_nodes: int = 0
     # The search algorithm: "tree" (Algorithms 1 + 2, exactly as above) or "rrt" (a kinodynamic
@@ -198,6 +208,11 @@ class SearchConfig:
             (
                 "diversity_resolution",
                 all(_finite(r) and r > 0 for r in self.diversity_resolution),
+            ),
+            (
+                "growth_max",
+                _finite(self.growth_max) and (self.growth_max == 0 or self.growth_max > 1),
+                "0 (off) or a factor above 1",
             ),
             ("max_nodes", self.max_nodes >= 0),
             ("algorithm", self.algorithm in ALGORITHMS),
@@ -388,6 +403,7 @@ PRESETS: dict[str, dict] = {
         angle_accel_max=12.5,
         refine_substeps=200,
         goal_substeps=10,
+        growth_max=3e6,
     ),
 }
 PRESETS["catch"] = dict(PRESETS["tuned"], goal_lqr_cost_max=12.0)

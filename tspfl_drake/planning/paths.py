@@ -1,11 +1,13 @@
 """Path helpers shared by the tree search and the RRT: diverged rows zeroed, goal tests between
 nodes (SearchConfig.goal_substeps) and the accurate re-integration of a found path
-(SearchConfig.refine_substeps)."""
+(SearchConfig.refine_substeps), checked for its growth of a state error
+(SearchConfig.growth_max)."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from tspfl_drake.planning.growth import path_growth
 from tspfl_drake.planning.problem import SearchResult
 
 
@@ -89,3 +91,23 @@ def refine(kernel, problem, found: SearchResult, config) -> SearchResult | None:
     return SearchResult(
         success=True, x=x, u=found.u, v=found.v, dt=found.dt, stats=stats, durations=found.durations
     )
+
+
+def robust(kernel, problem, found: SearchResult, config, stats) -> SearchResult | None:
+    """A goal path as the search returns it (torque_mode "hold"): re-integrated accurately with
+    ``refine_substeps`` (:func:`refine`), and with ``growth_max`` only if it amplifies a state
+    error at most that much (:func:`~tspfl_drake.planning.growth.path_growth`, integrated like
+    the path). None if either test fails, counted in ``stats`` (``refine_rejected``,
+    ``growth_rejected``); the path's growth is in its stats as ``path_growth``."""
+    if config.refine_substeps > 0:
+        found = refine(kernel, problem, found, config)
+        stats["refine_rejected"] = stats.get("refine_rejected", 0) + (found is None)
+    if found is None or config.growth_max <= 0:
+        return found
+    substeps = config.refine_substeps if config.refine_substeps > 0 else config.substeps
+    g = path_growth(kernel, found.x, found.u, found.durations, config.dt, substeps)
+    if not g <= config.growth_max:
+        stats["growth_rejected"] = stats.get("growth_rejected", 0) + 1
+        return None
+    found.stats = {**found.stats, "path_growth": g}
+    return found

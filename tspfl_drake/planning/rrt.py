@@ -35,7 +35,7 @@ import numpy as np
 
 from tspfl_drake.errors import NoPathFoundError
 from tspfl_drake.planning.config import SearchConfig
-from tspfl_drake.planning.paths import goal_between_nodes, refine, without_diverged
+from tspfl_drake.planning.paths import goal_between_nodes, robust, without_diverged
 from tspfl_drake.planning.problem import PlanningProblem, SearchResult
 from tspfl_drake.planning.rollout import KernelRollout, RolloutModel
 from tspfl_drake.planning.rrt_space import TaskBox, k_nearest, select_extensions, task_box
@@ -378,12 +378,11 @@ class _Grower:
                 hits.append((int(par[i]), (int(new[i]), one), last))
         for at, crossing, last in hits:
             found = self._path(at, crossing, last)
-            if cfg.refine_substeps <= 0:
+            if cfg.refine_substeps <= 0 and cfg.growth_max <= 0:
                 return found
-            refined = refine(self.kern, problem, found, cfg)
-            self.stats["refine_rejected"] = self.stats.get("refine_rejected", 0) + (refined is None)
-            if refined is not None:
-                return refined
+            checked = robust(self.kern, problem, found, cfg, self.stats)
+            if checked is not None:
+                return checked
         return None
 
     def _path(self, at, crossing, last) -> SearchResult:

@@ -26,7 +26,7 @@ from tspfl_drake.errors import NoPathFoundError
 from tspfl_drake.planning import rrt  # SearchConfig.algorithm "rrt"
 from tspfl_drake.planning.cells import first_of_each, labels
 from tspfl_drake.planning.config import SearchConfig
-from tspfl_drake.planning.paths import goal_between_nodes, refine, without_diverged
+from tspfl_drake.planning.paths import goal_between_nodes, robust, without_diverged
 from tspfl_drake.planning.problem import PlanningProblem, SearchResult
 from tspfl_drake.planning.rollout import KernelRollout, RolloutModel
 
@@ -189,20 +189,26 @@ def plan(
                 found = _extract(lv, hit, V, config.dt, stats)
                 if last is not None:
                     found.durations[-1] = last
-                if config.refine_substeps <= 0 or config.torque_mode != "hold":
+                if config.torque_mode != "hold" or (
+                    config.refine_substeps <= 0 and config.growth_max <= 0
+                ):
                     break
-                refined = refine(kern, problem, found, config)
-                stats["refine_rejected"] = stats.get("refine_rejected", 0) + (refined is None)
-                if refined is not None:
-                    found = refined
-                    found.stats["refine_rejected"] = stats["refine_rejected"]
+                checked = robust(kern, problem, found, config, stats)
+                if checked is not None:
+                    found = checked
+                    if "refine_rejected" in stats:
+                        found.stats["refine_rejected"] = stats["refine_rejected"]
                     break
                 found = None
             if found is not None:
                 levels.append(level)
                 stats["wall_s"] = time.perf_counter() - t0
                 stats["leaves_per_depth"].append(int(len(qc)))
-                extra = {k: v for k, v in found.stats.items() if k.startswith("refine")}
+                extra = {
+                    k: v
+                    for k, v in found.stats.items()
+                    if k.startswith("refine") or k == "path_growth"
+                }
                 found.stats = {**stats, **extra}
                 if progress:
                     progress(depth, stats)
