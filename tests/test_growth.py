@@ -25,9 +25,7 @@ def paaaa():
 
 def _growth(plant, res, cfg, directions=DIRECTIONS):
     kernel = PlanarChainKernel.from_plant(plant)
-    return path_growth(
-        kernel, res.x, res.u, res.durations, cfg.dt, cfg.refine_substeps, directions
-    )
+    return path_growth(kernel, res.x, res.u, res.durations, cfg.dt, cfg.refine_substeps, directions)
 
 
 def test_growth_is_drakes_own_sensitivity_of_the_plan(paaaa):
