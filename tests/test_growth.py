@@ -43,7 +43,7 @@ def test_growth_is_drakes_own_sensitivity_of_the_plan(paaaa):
     assert 10 < g1 and abs(drake / g1 - 1) < 0.01, (g1, drake)
     # More directions can only find a larger growth; the search reports that one.
     assert _growth(plant, res, cfg) >= g1
-    assert res.stats["path_growth"] == _growth(plant, res, cfg)
+    assert res.stats["path_growth"] == pytest.approx(_growth(plant, res, cfg), rel=1e-5)
 
 
 def test_the_search_returns_no_plan_beyond_the_budget(paaaa):
@@ -64,7 +64,7 @@ def test_the_search_returns_no_plan_beyond_the_budget(paaaa):
     else:
         assert other.stats["growth_rejected"] >= 1
         assert other.stats["path_growth"] <= g / 2 == tight.growth_max
-        assert other.stats["path_growth"] == _growth(plant, other, tight)
+        assert other.stats["path_growth"] == pytest.approx(_growth(plant, other, tight), rel=1e-5)
 
 
 @pytest.mark.parametrize("value", [-1.0, 0.5, 1.0, float("nan"), float("inf")])

@@ -12,7 +12,6 @@ from tspfl_drake.planning import (
     ChainProblem,
     KernelRollout,
     PlannerConfig,
-    growth,
     plan,
     plan_from_search,
     plan_swingup,
@@ -170,9 +169,9 @@ def test_a_diverging_child_is_rejected_not_fatal(plants):
 
     def diverging(q, v, u, dt, substeps):
         qc, vc, ok = integrate(q, v, u, dt, substeps)
-        # Every 7th row of a batch blows up; the found path's checks are spared (its 1-row
-        # re-integration and its growth, growth.DIRECTIONS rows).
-        if len(qc) > growth.DIRECTIONS:
+        # Every 7th row of the search's batches (hundreds of children) blows up; the found
+        # path's checks are spared (its 1-row re-integration and its growth's few rows).
+        if len(qc) > 64:
             qc[3::7], vc[3::7], ok[3::7] = np.nan, np.inf, False
             blown[0] += len(qc[3::7])
         return qc, vc, ok

@@ -128,8 +128,9 @@ class SearchConfig:
     leaf_substeps: int = 0
     # Improvement beyond the paper (0 = off; torque_mode "hold" only): the most a plan may
     # amplify a state error, G = |δx(T)| / |δx(0)| (tspfl_drake.planning.growth), measured on
-    # the path as re-integrated (refine_substeps, else substeps). Drake's re-simulation differs
-    # from the planner's rollout by about its integrator's accuracy, and a plan with G ~1e7
+    # the path as the search returns it (re-integrated if refine_substeps). Drake's
+    # re-simulation differs from the planner's rollout by about its integrator's accuracy,
+    # and a plan with G ~1e7
     # reaches the goal or misses it by that rounding. A goal path with a larger G is not
     # returned; the search goes on.
     growth_max: float = 0.0

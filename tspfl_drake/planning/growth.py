@@ -20,8 +20,11 @@ import numpy as np
 
 #: Length of the shadow offset (state units: rad, rad/s).
 EPS = 1e-7
-#: Initial offsets :func:`path_growth` follows (the rows of one kernel call).
+#: Initial offsets :func:`path_growth` follows.
 DIRECTIONS = 8
+#: RK4 steps per Δt of the shadows and their states (the offset's stretch, not the path,
+#: needs the accuracy; tests/test_growth.py compares it with Drake's).
+SUBSTEPS = 20
 
 
 def unit_offsets(count: int, n: int) -> np.ndarray:
@@ -35,31 +38,32 @@ def unit_offsets(count: int, n: int) -> np.ndarray:
     return np.vstack([first, rest])
 
 
-def step_offsets(kernel, q0, v0, offsets, u, q1, v1, dt: float, substeps: int):
-    """One interval of the shadows: states ``(q0, v0)`` moved by ``EPS * offsets`` (B, 2n)
-    integrated under ``u`` for ``dt`` like the nominal states, which ended at ``(q1, v1)``.
+def step_offsets(kernel, q0, v0, offsets, u, dt: float, substeps: int):
+    """One interval of the shadows of states ``(q0, v0)`` (B, n): each state and its shadow
+    ``EPS * offsets`` (B, 2n) away integrated under ``u`` for ``dt`` in one kernel call, so the
+    offset is measured with the integrator's error common to both.
 
-    Returns the new unit offsets (B, 2n) and log of each offset's stretch (B,); a shadow that
-    leaves the joint limits or diverges has stretch inf (its path is on a knife edge).
+    Returns the new unit offsets (B, 2n) and log of each offset's stretch (B,); a shadow or
+    state that leaves the joint limits or diverges has stretch inf (a knife edge).
     """
-    n = q0.shape[1]
-    qs, vs, ok = kernel.integrate(
-        q0 + EPS * offsets[:, :n], v0 + EPS * offsets[:, n:], u, dt, substeps
-    )
-    d = np.hstack([qs - q1, vs - v1]) / EPS
+    n, b = q0.shape[1], q0.shape[0]
+    q = np.vstack([q0, q0 + EPS * offsets[:, :n]])
+    v = np.vstack([v0, v0 + EPS * offsets[:, n:]])
+    q1, v1, ok = kernel.integrate(q, v, np.vstack([u, u]), dt, substeps)
+    d = np.hstack([q1[b:] - q1[:b], v1[b:] - v1[:b]]) / EPS
     stretch = np.linalg.norm(d, axis=1)
-    good = ok & np.isfinite(stretch) & (stretch > 0)
+    good = ok[:b] & ok[b:] & np.isfinite(stretch) & (stretch > 0)
     unit = np.where(good[:, None], d / np.where(good, stretch, 1.0)[:, None], offsets)
     return unit, np.where(good, np.log(np.where(good, stretch, 1.0)), np.inf)
 
 
 def path_growth(
-    kernel, x, u, durations, dt: float, substeps: int, directions: int = DIRECTIONS
+    kernel, x, u, durations, dt: float, substeps: int = SUBSTEPS, directions: int = DIRECTIONS
 ) -> float:
     """G of a path: knot states ``x`` (K+1, 2n), held torques ``u`` (K, nu) over ``durations``
-    (K,), integrated with ``substeps`` RK4 steps per ``dt`` (fewer for a shorter interval); the
-    largest over ``directions`` fixed initial offsets (:func:`unit_offsets`). inf if a shadow
-    leaves the limits."""
+    (K,); each interval starts from its knot, integrated with ``substeps`` RK4 steps per ``dt``
+    (fewer for a shorter interval); the largest over ``directions`` fixed initial offsets
+    (:func:`unit_offsets`). inf if a shadow leaves the limits."""
     x = np.asarray(x, dtype=float)
     n = x.shape[1] // 2
     offsets = unit_offsets(directions, n)
@@ -68,9 +72,7 @@ def path_growth(
         steps = max(1, int(np.ceil(substeps * d / dt - 1e-9)))
         q0 = np.repeat(x[k : k + 1, :n], len(offsets), axis=0)
         v0 = np.repeat(x[k : k + 1, n:], len(offsets), axis=0)
-        q1 = np.repeat(x[k + 1 : k + 2, :n], len(offsets), axis=0)
-        v1 = np.repeat(x[k + 1 : k + 2, n:], len(offsets), axis=0)
         uu = np.repeat(uk[None, :], len(offsets), axis=0)
-        offsets, lg = step_offsets(kernel, q0, v0, offsets, uu, q1, v1, float(d), steps)
+        offsets, lg = step_offsets(kernel, q0, v0, offsets, uu, float(d), steps)
         log_g += lg
     return float(np.exp(np.max(log_g)))

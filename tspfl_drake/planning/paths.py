@@ -94,18 +94,17 @@ def refine(kernel, problem, found: SearchResult, config) -> SearchResult | None:
 
 
 def robust(kernel, problem, found: SearchResult, config, stats) -> SearchResult | None:
-    """A goal path as the search returns it (torque_mode "hold"): re-integrated accurately with
-    ``refine_substeps`` (:func:`refine`), and with ``growth_max`` only if it amplifies a state
-    error at most that much (:func:`~tspfl_drake.planning.growth.path_growth`, integrated like
-    the path). None if either test fails, counted in ``stats`` (``refine_rejected``,
-    ``growth_rejected``); the path's growth is in its stats as ``path_growth``."""
+    """A goal path as the search returns it (torque_mode "hold"): re-integrated accurately
+    with ``refine_substeps`` (:func:`refine`), and with ``growth_max`` only if it amplifies a
+    state error at most that much (:func:`~tspfl_drake.planning.growth.path_growth`). None if
+    either test fails, counted in ``stats`` (``refine_rejected``, ``growth_rejected``); the
+    path's growth is in its stats as ``path_growth``."""
     if config.refine_substeps > 0:
         found = refine(kernel, problem, found, config)
         stats["refine_rejected"] = stats.get("refine_rejected", 0) + (found is None)
     if found is None or config.growth_max <= 0:
         return found
-    substeps = config.refine_substeps if config.refine_substeps > 0 else config.substeps
-    g = path_growth(kernel, found.x, found.u, found.durations, config.dt, substeps)
+    g = path_growth(kernel, found.x, found.u, found.durations, config.dt)
     if not g <= config.growth_max:
         stats["growth_rejected"] = stats.get("growth_rejected", 0) + 1
         return None
