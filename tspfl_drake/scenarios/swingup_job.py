@@ -246,6 +246,8 @@ def swingup(
         ),
         planner_wall_s=float(result.stats["wall_s"]),
         depth=len(plan.u),
+        # How much the plan amplifies a state error (planning/growth.py; None: budget off).
+        path_growth=result.stats.get("path_growth"),
         duration_s=plan.duration,
         max_abs_torque=float(np.max(np.abs(plan.u))),
         final_com_angle_error=float(abs(yw[-1])),
