@@ -60,7 +60,8 @@ def test_the_search_returns_no_plan_beyond_the_budget(paaaa):
     try:
         other = plan_swingup(plant, tight)
     except NoPathFoundError as e:
-        assert e.stats["growth_rejected"] >= 1
+        assert e.stats["growth_rejected"] >= 1 and e.stats["growth_rejected_min"] > g / 2
+        assert "amplify a state error more than growth_max" in str(e)
     else:
         assert other.stats["growth_rejected"] >= 1
         assert other.stats["path_growth"] <= g / 2 == tight.growth_max
@@ -87,6 +88,7 @@ def test_papap_growth_tells_the_plans_drake_rejects():
     try:
         budgeted = plan_swingup(plant, replace(cfg, depth_limit=len(res.u) + 2))
     except NoPathFoundError as e:
-        assert e.stats["growth_rejected"] >= 1
+        assert e.stats["growth_rejected"] >= 1 and e.stats["growth_rejected_min"] > 1e8
+        assert f"more than growth_max = {cfg.growth_max:g}-fold" in str(e)
     else:
         assert budgeted.stats["path_growth"] <= cfg.growth_max

@@ -5,6 +5,8 @@ nodes (SearchConfig.goal_substeps) and the accurate re-integration of a found pa
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from tspfl_drake.planning.growth import path_growth
@@ -97,8 +99,9 @@ def robust(kernel, problem, found: SearchResult, config, stats) -> SearchResult 
     """A goal path as the search returns it (torque_mode "hold"): re-integrated accurately
     with ``refine_substeps`` (:func:`refine`), and with ``growth_max`` only if it amplifies a
     state error at most that much (:func:`~tspfl_drake.planning.growth.path_growth`). None if
-    either test fails, counted in ``stats`` (``refine_rejected``, ``growth_rejected``); the
-    path's growth is in its stats as ``path_growth``."""
+    either test fails, counted in ``stats`` (``refine_rejected``, ``growth_rejected`` and the
+    least rejected growth, ``growth_rejected_min``); the path's growth is in its stats as
+    ``path_growth``."""
     if config.refine_substeps > 0:
         found = refine(kernel, problem, found, config)
         stats["refine_rejected"] = stats.get("refine_rejected", 0) + (found is None)
@@ -107,6 +110,7 @@ def robust(kernel, problem, found: SearchResult, config, stats) -> SearchResult 
     g = path_growth(kernel, found.x, found.u, found.durations, config.dt)
     if not g <= config.growth_max:
         stats["growth_rejected"] = stats.get("growth_rejected", 0) + 1
+        stats["growth_rejected_min"] = min(stats.get("growth_rejected_min", math.inf), g)
         return None
     found.stats = {**found.stats, "path_growth": g}
     return found

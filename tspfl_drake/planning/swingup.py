@@ -254,6 +254,13 @@ class ChainProblem(PlanningProblem):
                 f"when re-integrated with {self.config.refine_substeps} substeps per step (the "
                 "search integrates too coarsely for this chain: raise substeps)"
             )
+        grown = stats.get("growth_rejected", 0)
+        if grown:
+            text += (
+                f"; {grown} goal path(s) amplify a state error more than growth_max = "
+                f"{self.config.growth_max:g}-fold (the least {stats['growth_rejected_min']:.1e}), "
+                "so Drake's re-simulation would reach or miss the goal by rounding"
+            )
         fraction = stats["upright_distance_fraction"]
         if 0 < fraction < self.config.goal_distance_fraction:
             text += (
