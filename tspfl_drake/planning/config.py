@@ -126,13 +126,13 @@ class SearchConfig:
     # integrator only screens children. On chaotic chains the search integrator's error
     # otherwise grows over the depths until goal leaves are integration artefacts.
     leaf_substeps: int = 0
-    # Improvement beyond the paper (0 = off; torque_mode "hold" only): the most a plan may
-    # amplify a state error, G = |δx(T)| / |δx(0)| (tspfl_drake.planning.growth), measured on
+    # Improvement beyond the paper (0 = off; torque_mode "hold" only; on in the default
+    # strategy, planning/strategy.py): the most a plan may amplify an error in its start
+    # state, G = the largest singular value of ∂x(T)/∂x(0) (tspfl_drake.planning.growth), on
     # the path as the search returns it (re-integrated if refine_substeps). Drake's
-    # re-simulation differs from the planner's rollout by about its integrator's accuracy,
-    # and a plan with G ~1e7
-    # reaches the goal or misses it by that rounding. A goal path with a larger G is not
-    # returned; the search goes on.
+    # re-simulation differs from the planner's rollout by about its integrator's accuracy, and
+    # a plan with G ~1e7 reaches the goal or misses it by that rounding. A goal path with a
+    # larger G is not returned; the search goes on.
     growth_max: float = 0.0
     # Stop (NoPathFoundError) once this many children were simulated; 0 = no budget.
     max_nodes: int = 0
@@ -212,8 +212,9 @@ class SearchConfig:
             ),
             (
                 "growth_max",
-                _finite(self.growth_max) and (self.growth_max == 0 or self.growth_max > 1),
-                "0 (off) or a factor above 1",
+                _finite(self.growth_max)
+                and (self.growth_max == 0 or (self.growth_max > 1 and self.torque_mode == "hold")),
+                "must be 0 (off) or above 1, with torque_mode 'hold'",
             ),
             ("max_nodes", self.max_nodes >= 0),
             ("algorithm", self.algorithm in ALGORITHMS),
@@ -404,7 +405,6 @@ PRESETS: dict[str, dict] = {
         angle_accel_max=12.5,
         refine_substeps=200,
         goal_substeps=10,
-        growth_max=3e6,
     ),
 }
 PRESETS["catch"] = dict(PRESETS["tuned"], goal_lqr_cost_max=12.0)

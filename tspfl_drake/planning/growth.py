@@ -1,78 +1,69 @@
-"""How much a path amplifies a state error: the search's guard against plans that integration
-error decides (SearchConfig.growth_max).
+"""How much a path amplifies a state error: the default strategy's guard against plans that
+integration error decides (SearchConfig.growth_max).
 
 A plan is an open-loop torque sequence. Drake's re-simulation replays it with its own integrator,
-whose error differs from the planner's by about its accuracy (1e-8 .. 1e-12); along the path
-that difference grows by the path's *growth factor* G = |δx(T)| / |δx(0)| for the worst initial
-error δx(0). On PAPAP the plans Drake verifies at 1e-8, 1e-10 and 1e-12 have G ~1e4-2e5, those it
-rejects G ~8e6-1e9 (docs/planner.md): G decides the verdict before Drake is asked.
+whose error differs from the planner's by about its accuracy (1e-8 .. 1e-12); along the path an
+error in the start state grows by up to the path's *growth factor* G, the largest singular value
+of the state transition matrix Φ = ∂x(T)/∂x(0). On PAPAP, Drake confirms the plans with small G
+at 1e-8, 1e-10 and 1e-12 and rejects those with large G (docs/planner.md, results.md
+``bench_growth``), so G tells the verdict before Drake is asked.
 
-G is estimated by finite differences of the planner's own integrator: a shadow state ε away
-(ε = :data:`EPS`) is integrated under the same held torques, and after every interval its
-offset is measured and scaled back to length ε (Benettin's renormalization, so the offset stays
-in the linear range however large G gets). The product of the stretch factors is G along the
-offset's direction, which turns toward the most-amplified one within a few intervals.
+Φ comes from finite differences of the planner's own kernel: on every interval the knot state
+and 2n shadow states, ε = :data:`EPS` away along an orthonormal basis, are integrated under the
+interval's held torque in one kernel call. Their offsets, divided by ε, give the interval's
+Jacobian times the basis, J Q = Q' R (QR); the next interval's shadows go along Q', and
+Φ = Q_K R_K ... R_1, so G = σ_max(R_K ... R_1). The basis is re-orthonormalized every interval,
+so every offset stays in the linear range however large G gets. G is the growth from the start;
+an error that enters later, e.g. from the integrator mid-path, grows by the rest of the path's.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-#: Length of the shadow offset (state units: rad, rad/s).
+#: Length of the shadow offsets (state units: rad, rad/s).
 EPS = 1e-7
-#: Initial offsets :func:`path_growth` follows.
-DIRECTIONS = 8
-#: RK4 steps per Δt of the shadows and their states (the offset's stretch, not the path,
-#: needs the accuracy; tests/test_growth.py compares it with Drake's).
+#: RK4 steps per Δt of the shadows and their knot state (the offsets' stretch, not the path,
+#: needs the accuracy; tests/test_growth.py compares 20 with 200 and with Drake's replay).
 SUBSTEPS = 20
 
 
-def unit_offsets(count: int, n: int) -> np.ndarray:
-    """``count`` fixed unit offsets in the 2n-dimensional state space: the first along every
-    coordinate equally, the others deterministic pseudo-random (the same on every run)."""
-    first = np.full((1, 2 * n), 1.0 / np.sqrt(2 * n))
-    if count <= 1:
-        return first
-    rest = np.random.default_rng(20261224).standard_normal((count - 1, 2 * n))
-    rest /= np.linalg.norm(rest, axis=1, keepdims=True)
-    return np.vstack([first, rest])
-
-
-def step_offsets(kernel, q0, v0, offsets, u, dt: float, substeps: int):
-    """One interval of the shadows of states ``(q0, v0)`` (B, n): each state and its shadow
-    ``EPS * offsets`` (B, 2n) away integrated under ``u`` for ``dt`` in one kernel call, so the
-    offset is measured with the integrator's error common to both.
-
-    Returns the new unit offsets (B, 2n) and log of each offset's stretch (B,); a shadow or
-    state that leaves the joint limits or diverges has stretch inf (a knife edge).
-    """
-    n, b = q0.shape[1], q0.shape[0]
-    q = np.vstack([q0, q0 + EPS * offsets[:, :n]])
-    v = np.vstack([v0, v0 + EPS * offsets[:, n:]])
-    q1, v1, ok = kernel.integrate(q, v, np.vstack([u, u]), dt, substeps)
-    d = np.hstack([q1[b:] - q1[:b], v1[b:] - v1[:b]]) / EPS
-    stretch = np.linalg.norm(d, axis=1)
-    good = ok[:b] & ok[b:] & np.isfinite(stretch) & (stretch > 0)
-    unit = np.where(good[:, None], d / np.where(good, stretch, 1.0)[:, None], offsets)
-    return unit, np.where(good, np.log(np.where(good, stretch, 1.0)), np.inf)
-
-
-def path_growth(
-    kernel, x, u, durations, dt: float, substeps: int = SUBSTEPS, directions: int = DIRECTIONS
-) -> float:
+def path_growth(kernel, x, u, durations, dt: float, substeps: int = SUBSTEPS) -> float:
     """G of a path: knot states ``x`` (K+1, 2n), held torques ``u`` (K, nu) over ``durations``
-    (K,); each interval starts from its knot, integrated with ``substeps`` RK4 steps per ``dt``
-    (fewer for a shorter interval); the largest over ``directions`` fixed initial offsets
-    (:func:`unit_offsets`). inf if a shadow leaves the limits."""
-    x = np.asarray(x, dtype=float)
-    n = x.shape[1] // 2
-    offsets = unit_offsets(directions, n)
-    log_g = np.zeros(len(offsets))
-    for k, (uk, d) in enumerate(zip(np.asarray(u, float), np.asarray(durations, float))):
-        steps = max(1, int(np.ceil(substeps * d / dt - 1e-9)))
-        q0 = np.repeat(x[k : k + 1, :n], len(offsets), axis=0)
-        v0 = np.repeat(x[k : k + 1, n:], len(offsets), axis=0)
-        uu = np.repeat(uk[None, :], len(offsets), axis=0)
-        offsets, lg = step_offsets(kernel, q0, v0, offsets, uu, float(d), steps)
-        log_g += lg
-    return float(np.exp(np.max(log_g)))
+    (K,), each interval integrated from its knot with ``substeps`` RK4 steps per ``dt`` (fewer
+    for a shorter interval). inf if the knot's or a shadow's integration leaves the joint
+    limits or diverges (the path runs along a limit).
+
+    Raises:
+      ValueError: shapes that do not describe one path.
+    """
+    x, u, durations = (np.asarray(a, dtype=float) for a in (x, u, durations))
+    if x.ndim != 2 or x.shape[1] % 2 or u.ndim != 2 or durations.ndim != 1:
+        raise ValueError(
+            f"path_growth needs x (K+1, 2n), u (K, nu), durations (K,); got {x.shape}, "
+            f"{u.shape}, {durations.shape}"
+        )
+    if not (len(x) == len(u) + 1 == len(durations) + 1):
+        raise ValueError(
+            f"path_growth: {len(x)} knots, {len(u)} torques and {len(durations)} durations do "
+            "not make one path (K+1, K, K)"
+        )
+    n2 = x.shape[1]
+    n = n2 // 2
+    basis = np.eye(n2)
+    product = np.eye(n2)  # R_k ... R_1
+    for k in range(len(u)):
+        steps = max(1, int(np.ceil(substeps * durations[k] / dt - 1e-9)))
+        start = np.vstack([x[k], x[k] + EPS * basis.T])  # the knot, then one shadow per column
+        q1, v1, ok = kernel.integrate(
+            start[:, :n], start[:, n:], np.repeat(u[k][None, :], n2 + 1, axis=0),
+            float(durations[k]), steps,
+        )  # fmt: skip
+        end = np.hstack([q1, v1])
+        if not ok.all() or not np.isfinite(end).all():
+            return math.inf
+        basis, r = np.linalg.qr(((end[1:] - end[0]) / EPS).T)
+        product = r @ product
+    return float(np.linalg.norm(product, 2))

@@ -29,6 +29,7 @@ FAILURE_KEYS = (
     "rejected_joint_limit",
     "min_angle_error",
     "upright_distance_fraction",
+    "growth_rejected",
 )
 
 

@@ -20,10 +20,10 @@ several steps. Every extension of a batch of samples goes to the rollout in one 
 A child that passes ``problem.assess`` (or a goal test between nodes,
 ``SearchConfig.goal_substeps``) ends the search; with ``refine_substeps`` its path is
 re-integrated accurately first (:func:`~tspfl_drake.planning.paths.refine`) and a path that
-then misses the goal is
-dropped and the search goes on. Every random choice comes from ``default_rng(config.seed)``
-and every array operation is row-wise, so a seed gives the same plan on any machine load and
-any thread count.
+then misses the goal, or with ``growth_max`` amplifies a start-state error more than that
+(:func:`~tspfl_drake.planning.paths.robust`), is dropped and the search goes on. Every random
+choice comes from ``default_rng(config.seed)`` and every array operation is row-wise, so a
+seed gives the same plan on any machine load and any thread count.
 """
 
 from __future__ import annotations

@@ -18,6 +18,10 @@ from tspfl_drake.robots.pendulum import validate_pattern
 
 #: Configs in the default portfolio (seeds ``seed`` .. ``seed + DEFAULT_ATTEMPTS - 1``).
 DEFAULT_ATTEMPTS = 8
+#: The default strategy's budget on a plan's growth of a start-state error (SearchConfig.
+#: growth_max): the strategy accepts a plan only when Drake's open-loop re-simulation confirms
+#: it, and Drake rejects PAPAP plans whose G is above about 1e7 (results.md ``bench_growth``).
+DEFAULT_GROWTH_MAX = 5e6
 
 
 def default_preset(pattern: str, *, model_file: bool = False) -> str:
@@ -51,13 +55,15 @@ def default_portfolio(
       seed: the first seed; the portfolio tries ``seed`` .. ``seed + attempts - 1``.
       attempts: how many configs (at least 1).
       model_file: the chain comes from a user's model file (the ``model`` preset).
-      overrides: PlannerConfig fields over the chosen preset (e.g. from a config file).
+      overrides: PlannerConfig fields over the chosen preset (e.g. from a config file);
+        ``growth_max`` defaults to :data:`DEFAULT_GROWTH_MAX` (0 turns the budget off).
     Raises:
       ValueError: ``attempts`` below 1; PatternError: a bad pattern.
     """
     if not isinstance(attempts, int) or attempts < 1:
         raise ValueError(f"attempts must be a positive integer, got {attempts!r}")
     preset = default_preset(pattern, model_file=model_file)
-    base = PlannerConfig.preset(preset, **{**overrides, "pattern": pattern, "seed": seed})
+    overrides = {"growth_max": DEFAULT_GROWTH_MAX, **overrides, "pattern": pattern, "seed": seed}
+    base = PlannerConfig.preset(preset, **overrides)
     base.validate()
     return [replace(base, seed=seed + k) for k in range(attempts)]

@@ -256,10 +256,16 @@ class ChainProblem(PlanningProblem):
             )
         grown = stats.get("growth_rejected", 0)
         if grown:
+            least = stats["growth_rejected_min"]
             text += (
-                f"; {grown} goal path(s) amplify a state error more than growth_max = "
-                f"{self.config.growth_max:g}-fold (the least {stats['growth_rejected_min']:.1e}), "
-                "so Drake's re-simulation would reach or miss the goal by rounding"
+                f"; {grown} goal path(s) amplify an error in the start state more than "
+                f"growth_max = {self.config.growth_max:g}-fold, so Drake's re-simulation would "
+                "reach or miss the goal by rounding ("
+                + (
+                    f"the least {least:.1e})"
+                    if math.isfinite(least)
+                    else "each runs along a joint limit: a state 1e-7 away leaves it)"
+                )
             )
         fraction = stats["upright_distance_fraction"]
         if 0 < fraction < self.config.goal_distance_fraction:

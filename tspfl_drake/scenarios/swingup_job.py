@@ -38,7 +38,7 @@ from tspfl_drake.planning.plan import plan_from_search
 from tspfl_drake.planning.polish import check_polish_options, polish_plan
 from tspfl_drake.planning.resim import pendulum_polar, verify
 from tspfl_drake.planning.restarts import check_restarts, plan_swingup_with_restarts
-from tspfl_drake.planning.strategy import DEFAULT_ATTEMPTS, default_preset
+from tspfl_drake.planning.strategy import DEFAULT_ATTEMPTS, DEFAULT_GROWTH_MAX, default_preset
 from tspfl_drake.planning.swingup import check_start, swingup_meta
 from tspfl_drake.robots.actuation import joint_pattern, require_actuators
 from tspfl_drake.robots.chain import read_planar_chain
@@ -141,7 +141,9 @@ def swingup(
         chain = pattern
         if chain is None:  # the config file's pattern, else PAAAA
             chain = load_planner_config(config, PlannerConfig()).pattern if config else "PAAAA"
-        cfg = PlannerConfig.preset(default_preset(chain, model_file=source is not None))
+        cfg = PlannerConfig.preset(
+            default_preset(chain, model_file=source is not None), growth_max=DEFAULT_GROWTH_MAX
+        )
         restarts = DEFAULT_ATTEMPTS - 1 if restarts is None else restarts
     else:
         cfg = PlannerConfig.preset(preset)
@@ -246,7 +248,8 @@ def swingup(
         ),
         planner_wall_s=float(result.stats["wall_s"]),
         depth=len(plan.u),
-        # How much the plan amplifies a state error (planning/growth.py; None: budget off).
+        # How much the plan amplifies a start-state error (planning/growth.py); None when the
+        # search had no budget (growth_max 0, e.g. a preset's).
         path_growth=result.stats.get("path_growth"),
         duration_s=plan.duration,
         max_abs_torque=float(np.max(np.abs(plan.u))),
