@@ -145,8 +145,10 @@ def main(argv=None) -> None:
             ],
             papap,
         )
-        + "\n\nThe other patterns' default presets, the same seeds, budget off: the range of G."
-        "\n\n" + table(["pattern", "preset", "plans", "min G", "max G"], other) + "\n"
+        + "\n\nThe other patterns' default presets, budget off, the same seeds (10 links at "
+        f"equal authority: seeds {args.long_seeds}): the range of G.\n\n"
+        + table(["pattern", "torque limit N m", "preset", "plans", "min G", "max G"], other)
+        + "\n"
     )
     results.write_section(
         page, SECTION, "A plan's growth of a state error and Drake's verdict", body
