@@ -98,10 +98,10 @@ def refine(kernel, problem, found: SearchResult, config) -> SearchResult | None:
 def robust(kernel, problem, found: SearchResult, config, stats) -> SearchResult | None:
     """A goal path as the search returns it (torque_mode "hold"): re-integrated accurately
     with ``refine_substeps`` (:func:`refine`), and with ``growth_max`` only if it amplifies a
-    state error at most that much (:func:`~tspfl_drake.planning.growth.path_growth`). None if
-    either test fails, counted in ``stats`` (``refine_rejected``, ``growth_rejected`` and the
-    least rejected growth, ``growth_rejected_min``); the path's growth is in its stats as
-    ``path_growth``."""
+    state error at most that much (:func:`~tspfl_drake.planning.growth.path_growth`); with
+    both off, ``found`` itself. None if either test fails, counted in ``stats``
+    (``refine_rejected``, ``growth_rejected`` and the least rejected growth,
+    ``growth_rejected_min``); the path's growth is in its stats as ``path_growth``."""
     if config.refine_substeps > 0:
         found = refine(kernel, problem, found, config)
         stats["refine_rejected"] = stats.get("refine_rejected", 0) + (found is None)

@@ -377,12 +377,9 @@ class _Grower:
                 i = int(one["parent"][0])
                 hits.append((int(par[i]), (int(new[i]), one), last))
         for at, crossing, last in hits:
-            found = self._path(at, crossing, last)
-            if cfg.refine_substeps <= 0 and cfg.growth_max <= 0:
+            found = robust(self.kern, problem, self._path(at, crossing, last), cfg, self.stats)
+            if found is not None:
                 return found
-            checked = robust(self.kern, problem, found, cfg, self.stats)
-            if checked is not None:
-                return checked
         return None
 
     def _path(self, at, crossing, last) -> SearchResult:

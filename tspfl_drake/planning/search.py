@@ -189,25 +189,19 @@ def plan(
                 found = _extract(lv, hit, V, config.dt, stats)
                 if last is not None:
                     found.durations[-1] = last
-                if config.torque_mode != "hold" or (
-                    config.refine_substeps <= 0 and config.growth_max <= 0
-                ):
+                if config.torque_mode == "hold":  # refine and growth_max judge held torques
+                    found = robust(kern, problem, found, config, stats)
+                if found is not None:
                     break
-                checked = robust(kern, problem, found, config, stats)
-                if checked is not None:
-                    found = checked
-                    if "refine_rejected" in stats:
-                        found.stats["refine_rejected"] = stats["refine_rejected"]
-                    break
-                found = None
             if found is not None:
                 levels.append(level)
                 stats["wall_s"] = time.perf_counter() - t0
                 stats["leaves_per_depth"].append(int(len(qc)))
+                # What the checks found about this path; their counters are the search's.
                 extra = {
-                    k: v
-                    for k, v in found.stats.items()
-                    if k.startswith("refine") or k == "path_growth"
+                    k: found.stats[k]
+                    for k in ("refine_max_deviation", "path_growth")
+                    if k in found.stats
                 }
                 found.stats = {**stats, **extra}
                 if progress:

@@ -38,7 +38,7 @@ from tspfl_drake.planning.plan import plan_from_search
 from tspfl_drake.planning.polish import check_polish_options, polish_plan
 from tspfl_drake.planning.resim import pendulum_polar, verify
 from tspfl_drake.planning.restarts import check_restarts, plan_swingup_with_restarts
-from tspfl_drake.planning.strategy import DEFAULT_ATTEMPTS, DEFAULT_GROWTH_MAX, default_preset
+from tspfl_drake.planning.strategy import DEFAULT_ATTEMPTS, default_portfolio
 from tspfl_drake.planning.swingup import check_start, swingup_meta
 from tspfl_drake.robots.actuation import joint_pattern, require_actuators
 from tspfl_drake.robots.chain import read_planar_chain
@@ -141,9 +141,7 @@ def swingup(
         chain = pattern
         if chain is None:  # the config file's pattern, else PAAAA
             chain = load_planner_config(config, PlannerConfig()).pattern if config else "PAAAA"
-        cfg = PlannerConfig.preset(
-            default_preset(chain, model_file=source is not None), growth_max=DEFAULT_GROWTH_MAX
-        )
+        cfg = default_portfolio(chain, attempts=1, model_file=source is not None)[0]
         restarts = DEFAULT_ATTEMPTS - 1 if restarts is None else restarts
     else:
         cfg = PlannerConfig.preset(preset)
