@@ -11,11 +11,14 @@ import numpy as np
 import pytest
 
 from tspfl_drake.cli import main
+from tspfl_drake import scenarios
 from tspfl_drake.errors import (
     ModelFileError,
+    ModelParameterError,
     NoActuatorsError,
     NotPlanarChainError,
     PlanModelMismatchError,
+    StartStateError,
 )
 from tspfl_drake.planning import (
     Plan,
@@ -126,6 +129,35 @@ def test_bad_model_files_name_the_culprit(tmp_path):
         load_model(ModelFile(_urdf(tmp_path, floating, "floating")))
 
 
+def test_a_model_that_does_not_hang_at_rest_inside_its_limits_is_refused(tmp_path):
+    """The swing-up starts hanging straight down at rest at the zero configuration: a chain
+    whose links point up there, or whose limits exclude 0, is refused before the search (the
+    upright one used to "swing up" at depth 1)."""
+    upright = (
+        _link("world")
+        + _link("a")
+        + _link("b")
+        + _joint("j1", "world", "a")
+        + _joint("j2", "a", "b", z="0.5")
+        + _actuator("j2")
+    )
+    plant = load_model(ModelFile(_urdf(tmp_path, upright, "upright")))
+    cfg = PlannerConfig.preset("model", pattern=joint_pattern(plant))
+    with pytest.raises(ModelParameterError, match="must hang straight down.* 0 rad from upright"):
+        plan_swingup(plant, cfg)
+    narrow = _two_link().replace('lower="-3" upper="3"', 'lower="0.5" upper="1"', 1)  # j1's
+    plant = load_model(ModelFile(_urdf(tmp_path, narrow, "narrow")))
+    cfg = PlannerConfig.preset("model", pattern=joint_pattern(plant))
+    with pytest.raises(StartStateError, match=r"joint 'j1'\) has joint limits \[0.5, 1\]"):
+        plan_swingup(plant, cfg)
+    # From a start inside the limits it plans (or fails to) without that complaint.
+    start = np.array([0.7, 0.0, 0.0, 0.0])
+    try:
+        plan_swingup(plant, cfg, start=start)
+    except Exception as e:  # noqa: BLE001
+        assert "exclude 0" not in str(e)
+
+
 def test_cli_refuses_a_model_without_limits_before_planning(tmp_path, capsys):
     code = main(["swingup", "--model", CART_POLE, "--out", str(tmp_path / "o")])
     assert code == 2
@@ -227,6 +259,40 @@ def test_plan_records_its_model_and_is_refused_on_another(tmp_path, acrobot_plan
     copy.write_text(copy.read_text().replace('value="1"', 'value="1.5"', 1))
     with pytest.raises(PlanModelMismatchError, match="changed since"):
         loaded.make_plant()
+
+
+def test_a_scenario_runs_a_saved_plan_on_its_model_however_the_path_is_spelled(tmp_path):
+    """A model-file plan replayed from a scenario: ``model.file`` spelled through ``..`` is the
+    file the plan records, and a scenario naming no model runs the plan on its own."""
+    shutil.copy(resolve(CART_POLE), tmp_path / "cart_pole.sdf")
+    plant, _, plan = _plan(str(tmp_path / "cart_pole.sdf"), 30.0)
+    plan.save(tmp_path / "plan.npz")
+    (tmp_path / "scen").mkdir()
+    tail = "  mode: open_loop\n  balance: false\n  hold: 0.0\nrecord: {plots: false}\n"
+    texts = {
+        "dotdot": "  model: {file: ../cart_pole.sdf, torque_limit: 30.0}\n",
+        "none": "",
+    }
+    want = resimulate(plant, plan).final_com_angle_error
+    for name, model in texts.items():
+        path = tmp_path / "scen" / f"{name}.yaml"
+        path.write_text(
+            f"name: {name}\nexperiment: !SwingupExperiment\n{model}  plan_file: ../plan.npz\n"
+            + tail
+        )
+        rep = scenarios.run(path, out=tmp_path / name, duration=plan.duration + 0.01)
+        assert rep["com_angle_error_at_plan_end"] == pytest.approx(want, abs=1e-4), name
+    # Another file with the same name is still another model.
+    (tmp_path / "other").mkdir()
+    shutil.copy(resolve(CART_POLE), tmp_path / "other" / "cart_pole.sdf")
+    path = tmp_path / "scen" / "other.yaml"
+    path.write_text(
+        "name: other\nexperiment: !SwingupExperiment\n"
+        "  model: {file: ../other/cart_pole.sdf, torque_limit: 30.0}\n  plan_file: ../plan.npz\n"
+        + tail
+    )
+    with pytest.raises(Exception, match="holds a plan for"):
+        scenarios.run(path, out=tmp_path / "o", duration=0.1)
 
 
 def test_upright_target_of_a_cart_pole_leaves_the_cart_in_its_box():

@@ -82,8 +82,8 @@ def test_corrupt_or_mismatched_plan_files_raise(tmp_path):
     (tmp_path / "trunc.npz").write_bytes(data[: len(data) // 2])
     with pytest.raises(PlanFileError, match="not a readable plan file"):
         Plan.load(tmp_path / "trunc.npz")
-    (tmp_path / "junk.npz").write_text("hello")
-    with pytest.raises(PlanFileError):
+    (tmp_path / "junk.npz").write_text("hello")  # numpy would take it for a pickle
+    with pytest.raises(PlanFileError, match="not a plan archive.*starts with b'hell'"):
         Plan.load(tmp_path / "junk.npz")
     with pytest.raises(PlanFileError, match="no such plan file"):
         Plan.load(tmp_path / "missing.npz")

@@ -237,6 +237,15 @@ def test_plan_file_scenario_loads_the_plan(tmp_path):
     )
     with pytest.raises(ScenarioError, match="AAAAA plan"):
         scenarios.run(wrong, out=tmp_path / "o2", duration=0.1)
+    # Neither a pattern nor a model: the plan's own pendulum (it used to be taken for PAAAA).
+    own = _broken(
+        tmp_path,
+        "name: own\nexperiment: !SwingupExperiment\n  plan_file: plan.npz\n  mode: open_loop\n"
+        "  balance: false\n  hold: 0.0\nrecord: {plots: false}\n",
+        "own.yaml",
+    )
+    rep = scenarios.run(own, out=tmp_path / "o4", duration=plan.duration + 0.01)
+    assert rep["com_angle_error_at_plan_end"] == pytest.approx(rs.final_com_angle_error, abs=1e-4)
     # The plan carries no problem, so it is for the paper's 2 N m pendulum.
     wrong_limit = _broken(
         tmp_path,

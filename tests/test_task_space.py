@@ -246,3 +246,44 @@ def test_polar_tasks_refuse_what_is_not_one_planar_chain():
     plant.Finalize()
     with pytest.raises(NotPlanarChainError, match="no branches, no second chain"):
         task_space.ComAngleLength(plant)
+
+
+def test_angle_outputs_are_listed_and_their_jumps_never_reach_the_controller():
+    """The COM angle is a function of q only up to 2π: a tip link turning full circles makes
+    ComAngleLength's y jump. A plan's task outputs are unwrapped along the motion, tasks list
+    their angle outputs, and TaskSpacePD with them sees y and y + 2π as the same."""
+    from tspfl_drake.control.pd import TaskSpacePD
+    from tspfl_drake.planning.plan import task_outputs
+
+    plant = robots.make_pendulum_plant("PAA")
+    com = task_space.ComAngleLength(plant)
+    assert com.angles == (0,) and task_space.ComAngle(plant).angles == (0,)
+    assert task_space.TipAngle(plant).angles == (0,)
+    assert task_space.ActuatedJoints(plant).angles == ()
+    stacked = task_space.StackedTaskSpace(
+        [task_space.ActuatedJoints(plant), task_space.ComAngleLength(plant)]
+    )
+    assert stacked.angles == (2,)
+    s = np.linspace(0.0, 6 * math.pi, 601)  # the tip turns three times
+    X = np.zeros((len(s), 6))
+    X[:, 2] = s
+    ctx = plant.CreateDefaultContext()
+    raw = []
+    for x in X:
+        plant.SetPositionsAndVelocities(ctx, x)
+        raw.append(com.EvalY(plant, ctx)[0])
+    assert np.max(np.abs(np.diff(raw))) > 6.0  # the jump
+    y = task_outputs(plant, X, {})
+    assert np.max(np.abs(np.diff(y[:, 0]))) < 0.1
+    assert abs(y[0, 0] + math.pi) < 1e-12  # hanging at rest: -π
+    pd = TaskSpacePD(2, kp=25.0, kd=10.0, wrap_angles=com.angles)
+    context = pd.CreateDefaultContext()
+    desired = np.array([-2.8, 0.5, 1.0, 0.0, 0.0, 0.0])
+    pd.get_input_port(1).FixValue(context, np.zeros(2))
+    pd.get_input_port(2).FixValue(context, desired)
+    out = []
+    for shift in (0.0, -2 * math.pi, 2 * math.pi):
+        pd.get_input_port(0).FixValue(context, np.array([-2.79 + shift, 0.49]))
+        out.append(pd.get_output_port(0).Eval(context))
+    np.testing.assert_allclose(out[1], out[0], atol=1e-9)
+    np.testing.assert_allclose(out[2], out[0], atol=1e-9)

@@ -172,7 +172,11 @@ def main(argv=None) -> int:
         default=None,
         help="joint pattern (default: the config file's, else PAAAA; with --model, the file's)",
     )
-    sw.add_argument("--out", default=None, help="output folder (default out/swingup_PATTERN)")
+    sw.add_argument(
+        "--out",
+        default=None,
+        help="output folder (default out/swingup_PATTERN; with --model, out/swingup_STEM)",
+    )
     sw.add_argument("--seed", type=int, default=None, help="(default: the config's, else 0)")
     sw.add_argument(
         "--restarts",

@@ -11,8 +11,11 @@ the joints' sense (a point at angle φ and distance r from the pivot sits at
 ``(-r sin φ, -r cos φ)``). An angle "from up" is the same minus π, so the upright pose is 0
 (mod 2π) and a chain hanging at rest is at -π. atan2 alone would wrap at ±π; we unwrap it
 against a reference that is itself continuous in q (the mass-weighted mean of the links'
-absolute angles, i.e. sums of joint angles), so ``y`` stays continuous along a swing-up and a
-tracking error never jumps by 2π. J and J̇v do not depend on the wrapping.
+absolute angles, i.e. sums of joint angles), so ``y`` stays continuous along a swing-up. It
+still jumps by 2π where the COM direction is π from that reference, which a chain folded far
+enough can reach (the COM angle is not a continuous function of q around the configurations
+with the COM on the pivot), so a tracking error on an angle is wrapped (:attr:`TaskSpace.
+angles`). J and J̇v do not depend on the wrapping.
 
 Scalar types. A task evaluates on a plant of any of Drake's scalar types: ``float``,
 ``AutoDiffXd`` and ``Expression`` (the arrays are then numpy object arrays).
@@ -82,6 +85,10 @@ class TaskSpace:
     p: int
     #: One name per output, for logs and plots.
     names: tuple[str, ...]
+    #: Indices of the outputs that are angles (defined modulo 2π): a tracking error on them is
+    #: wrapped to [-π, π) (``TaskSpacePD(wrap_angles=task.angles)``), since an unwrapped angle of
+    #: a folded chain can jump by 2π (see the module docstring).
+    angles: tuple[int, ...] = ()
     #: The plant the task was built on (its frames and bodies); None for a task that works on
     #: any plant (:class:`UserTaskSpace`). :func:`check_task_plant` refuses any other plant.
     plant = None
@@ -259,6 +266,10 @@ def _polar_generic(x, z, J_d, b_d, v, *, up: bool, reference, rows):
 
 class _PolarTask(TaskSpace):
     """Shared machinery of the angle/distance tasks about the base pivot."""
+
+    @property
+    def angles(self) -> tuple[int, ...]:
+        return tuple(i for i, row in enumerate(self._rows) if row == 0)
 
     def __init__(self, plant, *, zero: str, rows: Sequence[int]):
         if zero not in ("up", "down"):
@@ -503,6 +514,8 @@ class StackedTaskSpace(TaskSpace):
         self._tasks = list(tasks)
         self.p = sum(t.p for t in self._tasks)
         self.names = tuple(n for t in self._tasks for n in t.names)
+        offsets = np.cumsum([0] + [t.p for t in self._tasks])
+        self.angles = tuple(int(o + i) for t, o in zip(self._tasks, offsets) for i in t.angles)
 
     def ForPlant(self, plant):
         return StackedTaskSpace([t.ForPlant(plant) for t in self._tasks])

@@ -71,13 +71,25 @@ def snapshot_strip(
     return path
 
 
+def _continuous(y) -> np.ndarray:
+    """y with its angle unwrapped along time and starting in [-π, π) (hanging at rest is -π):
+    a measured angle can jump by 2π where the chain folds far (control.task_space)."""
+    y = np.array(y, dtype=float)
+    if len(y):
+        y[:, 0] = np.unwrap(y[:, 0])
+        y[:, 0] -= 2 * np.pi * np.floor((y[0, 0] + np.pi) / (2 * np.pi))
+    return y
+
+
 def plot_com(curves, path, *, title: str = "COM trajectories") -> Path:
     """COM angle (from upright) and distance over time for one or more runs (Fig. 4 analog).
 
     Args:
-      curves: list of ``(label, t, y)`` with y of shape (K, 2) = [angle, distance].
+      curves: list of ``(label, t, y)`` with y of shape (K, 2) = [angle, distance]; each
+        angle is drawn unwrapped along its samples, starting in [-π, π).
     """
     fig, (a0, a1) = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    curves = [(label, t, _continuous(y)) for label, t, y in curves]
     for label, t, y in curves:
         a0.plot(t, y[:, 0], label=label)
         a1.plot(t, y[:, 1], label=label)

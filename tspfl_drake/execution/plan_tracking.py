@@ -273,7 +273,12 @@ def build_plan_tracking(
         )
         pd = builder.AddNamedSystem(
             "task_pd",
-            TaskSpacePD(task.p, kp=25.0 if kp is None else kp, kd=10.0 if kd is None else kd),
+            TaskSpacePD(
+                task.p,
+                kp=25.0 if kp is None else kp,
+                kd=10.0 if kd is None else kd,
+                wrap_angles=task.angles,
+            ),
         )
         if replanner is None:
             y_desired = builder.AddNamedSystem(

@@ -212,6 +212,13 @@ class Plan:
         path = Path(path)
         if not path.is_file():
             raise PlanFileError(f"{path}: no such plan file")
+        with open(path, "rb") as f:
+            head = f.read(4)
+        if head[:2] != b"PK":  # np.load would take it for a pickle and say so
+            raise PlanFileError(
+                f"{path}: not a plan archive (a plan.npz is a zip archive written by Plan.save; "
+                f"this file starts with {head!r})"
+            )
         try:
             z = np.load(path, allow_pickle=False)
             if not isinstance(z, np.lib.npyio.NpzFile):
@@ -263,7 +270,9 @@ def plan_from_search(plant, result, *, meta: dict) -> Plan:
 
 def task_outputs(plant, X, meta: dict) -> np.ndarray:
     """y (T, p) at the states ``X`` of the task a plan's search commanded
-    (``meta["problem"]["task"]``): y = C q for a linear task, else ComAngleLength's."""
+    (``meta["problem"]["task"]``): y = C q for a linear task, else ComAngleLength's, its
+    angle unwrapped along the states (``np.unwrap``: X must be a motion sampled finely enough
+    that the COM turns less than π between samples)."""
     C = _task_matrix(meta.get("problem"), plant.num_positions())
     X = np.asarray(X, dtype=float)
     if C is not None:
@@ -274,7 +283,10 @@ def task_outputs(plant, X, meta: dict) -> np.ndarray:
     for xk in X:
         plant.SetPositionsAndVelocities(ctx, xk)
         ys.append(task.EvalY(plant, ctx))
-    return np.array(ys)
+    ys = np.array(ys)
+    # Continuous along the knots: the task's angle jumps by 2π where the chain folds far.
+    ys[:, 0] = np.unwrap(ys[:, 0])
+    return ys
 
 
 def _task_matrix(problem, n: int) -> np.ndarray | None:

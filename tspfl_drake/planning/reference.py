@@ -67,7 +67,8 @@ class PlanReference:
 
 def plan_reference(plant, plan: Plan, *, samples_per_step: int = 10) -> PlanReference:
     """Samples ``plan`` by re-simulating it open loop in Drake (:func:`resimulate`); ``y`` is
-    the plan's task (:meth:`Plan.task_matrix`, else ComAngleLength)."""
+    the plan's task (:meth:`Plan.task_matrix`, else ComAngleLength, its angle unwrapped along
+    the samples)."""
     rs = resimulate(plant, plan, samples_per_step=samples_per_step)
     n = plant.num_positions()
     C = plan.task_matrix()
@@ -80,4 +81,8 @@ def plan_reference(plant, plan: Plan, *, samples_per_step: int = 10) -> PlanRefe
         y, J, _ = task.Eval(plant, ctx)
         ys.append(y)
         yds.append(J @ x[n:])
-    return PlanReference(t=rs.t, x=rs.x, y=np.array(ys), ydot=np.array(yds), plan=plan)
+    ys = np.array(ys)
+    # Continuous in time: the task's angle can jump by 2π where the chain folds far
+    # (control.task_space), and a spline through a jump would command a huge acceleration.
+    ys[:, 0] = np.unwrap(ys[:, 0])
+    return PlanReference(t=rs.t, x=rs.x, y=ys, ydot=np.array(yds), plan=plan)

@@ -52,7 +52,7 @@ class ChainProblem(PlanningProblem):
     def __init__(self, plant, config: PlannerConfig, start=None):
         ctx = plant.CreateDefaultContext()  # all angles zero: hanging straight down at rest
         self.n = plant.num_positions()
-        self._start = None if start is None else check_start(plant, start)
+        self._start = check_default_start(plant) if start is None else check_start(plant, start)
         self._plant, self._lqr = plant, None
         self._actuated = np.flatnonzero(actuated_velocity_mask(plant))
         self.chain = read_planar_chain(plant)
@@ -72,8 +72,10 @@ class ChainProblem(PlanningProblem):
             self._init_general(config)
             return
         pivot = chain_pivot(plant)
+        d = plant.CalcCenterOfMassPositionInWorld(ctx) - pivot
+        check_hangs_down(math.atan2(d[0], d[2]))
         # The straight chain's COM distance from the pivot is the same hanging and upright.
-        self.r_max = float(np.linalg.norm(plant.CalcCenterOfMassPositionInWorld(ctx) - pivot))
+        self.r_max = float(np.linalg.norm(d))
         # Upright at rest lifts the COM by 2 r_max above its hanging height.
         lift = plant.CalcTotalMass(ctx) * np.linalg.norm(plant.gravity_field().gravity_vector())
         self.energy_goal = plant.CalcPotentialEnergy(ctx) + lift * 2.0 * self.r_max
@@ -89,12 +91,7 @@ class ChainProblem(PlanningProblem):
         self._kernel = PlanarChainKernel.from_plant(self._plant)
         zero = np.zeros((1, self.n))
         angle, r, _, _ = self.pendulum_state(zero, zero)
-        if not abs(abs(angle[0]) - math.pi) < 1e-6:
-            raise ModelParameterError(
-                "the swing-up starts hanging straight down at rest, so the model's zero "
-                f"configuration must hang straight down; its pendulum's COM is {angle[0]:.3g} "
-                "rad from upright there, not π"
-            )
+        check_hangs_down(float(angle[0]))
         self.r_max = float(r[0])
         up = zero.copy()
         up[0, self.hinge] = math.pi
@@ -252,7 +249,9 @@ class ChainProblem(PlanningProblem):
             text += (
                 f"; {refined_out} goal hit(s) of the search's rollout missed the goal or a limit "
                 f"when re-integrated with {self.config.refine_substeps} substeps per step (the "
-                "search integrates too coarsely for this chain: raise substeps)"
+                f"search integrates too coarsely for this chain: raise substeps from "
+                f"{self.config.substeps}, e.g. 'substeps: {2 * self.config.substeps}' in a "
+                "PlannerConfig YAML file given to tspfl swingup --config)"
             )
         grown = stats.get("growth_rejected", 0)
         if grown:
@@ -305,6 +304,40 @@ class ChainProblem(PlanningProblem):
         if hi - lo < 1e-15:
             return np.ones_like(cost)
         return 1.0 - (cost - lo) / (hi - lo)
+
+
+def check_hangs_down(angle: float) -> None:
+    """Refuses a model whose zero configuration does not hang straight down: ``angle`` is its
+    pendulum's COM angle from upright there (rad)."""
+    if not abs(abs(angle) - math.pi) < 1e-6:
+        raise ModelParameterError(
+            "the swing-up starts hanging straight down at rest, so the model's zero "
+            f"configuration must hang straight down; its pendulum's COM is {angle:.3g} "
+            "rad from upright there, not π (the links must point along -z at zero)"
+        )
+
+
+def check_default_start(plant) -> None:
+    """Refuses a model whose hanging rest (every position zero) is outside its joint limits:
+    the swing-up's default start, so no child of it could keep the limits. None when it is
+    inside."""
+    lo, hi = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
+    out = np.flatnonzero((lo > 0) | (hi < 0))
+    if out.size:
+        k = int(out[0])
+        joint = next(
+            plant.get_joint(j).name()
+            for j in plant.GetJointIndices()
+            if plant.get_joint(j).position_start()
+            <= k
+            < plant.get_joint(j).position_start() + plant.get_joint(j).num_positions()
+        )
+        raise StartStateError(
+            f"the swing-up starts hanging at rest with every position zero, but position {k} "
+            f"(joint {joint!r}) has joint limits [{lo[k]:.6g}, {hi[k]:.6g}], which exclude 0 "
+            "(widen the limits, or plan from a state inside them: start=..., --start)"
+        )
+    return None
 
 
 def check_start(plant, start) -> np.ndarray:

@@ -50,6 +50,18 @@ class ModelFile:
                 )
             object.__setattr__(self, "torque_limit", float(t))
 
+    def same_as(self, other) -> bool:
+        """True if ``other`` is a ModelFile of the same file and torque limit, however each
+        spells the file (``a/../b.urdf``, a relative path, or a ``package://`` URL of it)."""
+        if not isinstance(other, ModelFile) or other.torque_limit != self.torque_limit:
+            return False
+        if other.file == self.file:
+            return True
+        try:
+            return resolve(self.file).resolve() == resolve(other.file).resolve()
+        except ModelFileError:
+            return False
+
     @property
     def name(self) -> str:
         """The file's stem (``Acrobot`` for ``.../Acrobot.urdf``)."""

@@ -146,7 +146,7 @@ def plan_for(e: SwingupExperiment, path: Path, stream):
             )
         recorded = plan.model_source()
         if source is not None or isinstance(recorded, ModelFile):
-            if recorded != source:
+            if not (isinstance(recorded, ModelFile) and recorded.same_as(source)):
                 raise ScenarioError(
                     f"{path}: field 'experiment.plan_file' holds a plan for {recorded}, but "
                     f"the experiment's model is {source or 'a pendulum'}"

@@ -19,6 +19,7 @@ from pydrake.common.yaml import yaml_load, yaml_load_typed
 from tspfl_drake.errors import ModelParameterError, ScenarioError, TspflError
 from tspfl_drake.execution.plan_tracking import MODES, check_pushes
 from tspfl_drake.planning.config import PRESETS
+from tspfl_drake.planning.plan import Plan
 from tspfl_drake.planning.polish import check_polish_options
 from tspfl_drake.planning.swingup import check_start
 from tspfl_drake.rear_up.config import RearUpConfig, apply_settings
@@ -244,6 +245,8 @@ def _validate(sc: Scenario, path: Path) -> None:
                 validate_pattern(e.pattern)
             except Exception as err:  # noqa: BLE001
                 bad("experiment.pattern", str(err))
+        if e.plan_file and not (e.model.file or e.pattern):
+            adopt_plan_model(e, path, bad)
         if e.model.file:
             if e.torque_limit:
                 bad("experiment.torque_limit", "is the pendulum's; give model.torque_limit")
@@ -376,6 +379,24 @@ def validate_settings(e, bad) -> None:
         apply_settings(probe, e.settings)
     except ModelParameterError as err:
         bad("experiment.settings", str(err))
+
+
+def adopt_plan_model(e: SwingupExperiment, path: Path, bad) -> None:
+    """A swing-up that loads a plan and names neither a model nor a pattern runs the plan on
+    the model it records: its model file (``experiment.model``) or its pendulum's pattern."""
+    file = resolve(path, e.plan_file)
+    if not file.is_file():
+        return  # reported with the other missing files
+    try:
+        recorded = Plan.load(file).model_source()
+    except TspflError as err:
+        bad("experiment.plan_file", str(err))
+        return
+    if isinstance(recorded, ModelFile):
+        e.model.file = recorded.file
+        e.model.torque_limit = recorded.torque_limit or 0.0
+    else:
+        e.pattern = recorded.pattern
 
 
 def model_source(e: SwingupExperiment, path: Path) -> ModelFile | None:

@@ -372,8 +372,7 @@ def com_polar(plant, X) -> np.ndarray:
         plant.SetPositionsAndVelocities(ctx, x)
         ys.append(task.EvalY(plant, ctx) if task else pendulum_polar(plant, ctx, chain))
     y = np.array(ys, dtype=float)
-    if task is None:
-        y[:, 0] = np.unwrap(y[:, 0])
+    y[:, 0] = np.unwrap(y[:, 0])  # ComAngleLength's angle too can jump by 2π (folded far)
     return y
 
 
