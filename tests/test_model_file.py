@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tspfl_drake.cli import main
 from tspfl_drake import scenarios
+from tspfl_drake.cli import main
 from tspfl_drake.errors import (
     ModelFileError,
     ModelParameterError,
