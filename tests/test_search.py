@@ -182,3 +182,53 @@ def test_a_diverging_child_is_rejected_not_fatal(plants):
     res = plan_swingup(plant, used, rollout=rollout)
     assert blown[0] > 1000 and np.all(np.isfinite(res.x))
     assert resimulate(plant, plan_from_search(plant, res, meta={})).passed
+
+
+def test_goal_paths_refined_together_are_refined_as_alone(plants):
+    """The tree refines a depth's goal hits in chunks (paths.first_robust): each path gets the
+    states, verdict and deviation it gets alone, and the first kept path and the rejection
+    counts are those of judging the paths one by one."""
+    from dataclasses import replace
+
+    from tspfl_drake.dynamics import PlanarChainKernel
+    from tspfl_drake.planning.paths import first_robust, refine, refine_all
+    from tspfl_drake.planning.problem import SearchResult
+
+    plant = plants["PAAAA"]
+    cfg = PlannerConfig.preset("tuned", pattern="PAAAA", seed=0)
+    found = plan_swingup(plant, cfg)
+    kernel = PlanarChainKernel.from_plant(plant)
+    problem = ChainProblem(plant, cfg)
+    rng = np.random.default_rng(0)
+    paths = []
+    for k in range(9):  # the plan and torque-perturbed copies: some miss the goal
+        u = np.clip(found.u + (k > 0) * 0.05 * k * rng.standard_normal(found.u.shape), -2, 2)
+        durations = found.durations.copy()
+        durations[-1] *= 1.0 - 0.05 * (k % 3)  # shortened last intervals, as between nodes
+        paths.append(
+            SearchResult(
+                success=True, x=found.x, u=u, v=found.v, dt=cfg.dt, stats={}, durations=durations
+            )
+        )
+    together = refine_all(kernel, problem, paths, cfg)
+    alone = [refine(kernel, problem, p, cfg) for p in paths]
+    assert [a is None for a in alone] == [t is None for t in together]
+    assert 0 < sum(a is None for a in alone) < len(paths)
+    for a, t in zip(alone, together):
+        if a is not None:
+            np.testing.assert_array_equal(a.x, t.x)
+            assert a.stats["refine_max_deviation"] == t.stats["refine_max_deviation"]
+    for growth_max in (0.0, 1e3, 1e9):
+        c = replace(cfg, growth_max=growth_max)
+        stats_together, stats_alone = {}, {}
+        kept = first_robust(kernel, problem, paths[1:] + paths[:1], c, stats_together)
+        serial = None
+        for p in paths[1:] + paths[:1]:
+            serial = first_robust(kernel, problem, [p], c, stats_alone)
+            if serial is not None:
+                break
+        assert stats_together == stats_alone
+        assert (kept is None) == (serial is None)
+        if kept is not None:
+            np.testing.assert_array_equal(kept.u, serial.u)
+            np.testing.assert_array_equal(kept.x, serial.x)

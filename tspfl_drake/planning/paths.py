@@ -71,28 +71,64 @@ def goal_between_nodes(kernel, problem, config, parents, level, near_mask):
 
 def refine(kernel, problem, found: SearchResult, config) -> SearchResult | None:
     """Re-integrates a found path's torques accurately (see SearchConfig.refine_substeps)."""
-    n = found.x.shape[1] // 2
-    q, v = found.x[:1, :n].copy(), found.x[:1, n:].copy()
-    xs = [found.x[0]]
-    for u, d in zip(found.u, found.durations):
-        steps = max(1, int(np.ceil(config.refine_substeps * d / config.dt - 1e-9)))
-        q_prev, v_prev = q, v
-        q, v, ok = kernel.integrate(q, v, u[None, :], float(d), steps)
-        if not ok[0]:
-            return None
-        extra = problem.admissible(kernel, q_prev, v_prev, u[None, :], q, v)
-        if extra is not None and not extra[0]:
-            return None
-        xs.append(np.concatenate([q[0], v[0]]))
+    return refine_all(kernel, problem, [found], config)[0]
+
+
+def refine_all(kernel, problem, founds: list, config) -> list:
+    """:func:`refine` of every path of ``founds`` (paths of one depth: the same number of
+    intervals), integrated together, one kernel call per interval (and duration): each path
+    gets the numbers it gets alone, since the kernel integrates its rows independently."""
+    if not founds:
+        return []
+    m = len(founds[0].u)
+    if any(len(f.u) != m for f in founds):
+        return [refine_all(kernel, problem, [f], config)[0] for f in founds]
+    n = founds[0].x.shape[1] // 2
+    x0 = np.array([f.x[0] for f in founds])
+    q, v = x0[:, :n].copy(), x0[:, n:].copy()
+    U = np.array([f.u for f in founds])
+    D = np.array([f.durations for f in founds], dtype=float)
+    alive = np.ones(len(founds), dtype=bool)
+    xs = [x0]
+    for i in range(m):
+        q_next, v_next = np.empty_like(q), np.empty_like(v)
+        ok = np.empty(len(founds), dtype=bool)
+        for d in np.unique(D[:, i]):
+            rows = np.flatnonzero(D[:, i] == d)
+            steps = max(1, int(np.ceil(config.refine_substeps * d / config.dt - 1e-9)))
+            q_next[rows], v_next[rows], ok[rows] = kernel.integrate(
+                q[rows], v[rows], U[rows, i], float(d), steps
+            )
+        alive &= ok
+        # A row that left its limits is out; zeroed, it keeps the batch's checks finite.
+        q_next, v_next, alive = without_diverged(q_next, v_next, alive)
+        extra = problem.admissible(kernel, q, v, U[:, i], q_next, v_next)
+        if extra is not None:
+            alive &= extra
+        q, v = q_next, v_next
+        xs.append(np.hstack([q, v]))
     goal, _ = problem.assess(kernel, q, v)
-    if not goal[0]:
-        return None
-    x = np.array(xs)
-    stats = dict(found.stats)
-    stats["refine_max_deviation"] = float(np.max(np.abs(x[:, :n] - found.x[:, :n])))
-    return SearchResult(
-        success=True, x=x, u=found.u, v=found.v, dt=found.dt, stats=stats, durations=found.durations
-    )
+    alive &= goal
+    X = np.stack(xs, axis=1)
+    out = []
+    for b, found in enumerate(founds):
+        if not alive[b]:
+            out.append(None)
+            continue
+        stats = dict(found.stats)
+        stats["refine_max_deviation"] = float(np.max(np.abs(X[b, :, :n] - found.x[:, :n])))
+        out.append(
+            SearchResult(
+                success=True,
+                x=X[b].copy(),
+                u=found.u,
+                v=found.v,
+                dt=found.dt,
+                stats=stats,
+                durations=found.durations,
+            )
+        )
+    return out
 
 
 def robust(kernel, problem, found: SearchResult, config, stats) -> SearchResult | None:
@@ -102,15 +138,37 @@ def robust(kernel, problem, found: SearchResult, config, stats) -> SearchResult 
     both off, ``found`` itself. None if either test fails, counted in ``stats``
     (``refine_rejected``, ``growth_rejected`` and the least rejected growth,
     ``growth_rejected_min``); the path's growth is in its stats as ``path_growth``."""
-    if config.refine_substeps > 0:
-        found = refine(kernel, problem, found, config)
-        stats["refine_rejected"] = stats.get("refine_rejected", 0) + (found is None)
-    if found is None or config.growth_max <= 0:
-        return found
-    g = path_growth(kernel, found.x, found.u, found.durations, config.dt)
-    if not g <= config.growth_max:
-        stats["growth_rejected"] = stats.get("growth_rejected", 0) + 1
-        stats["growth_rejected_min"] = min(stats.get("growth_rejected_min", math.inf), g)
-        return None
-    found.stats = {**found.stats, "path_growth": g}
-    return found
+    return first_robust(kernel, problem, [found], config, stats)
+
+
+def first_robust(kernel, problem, founds: list, config, stats) -> SearchResult | None:
+    """The first path of ``founds`` that :func:`robust` keeps, with the counts in ``stats``
+    that judging them one by one up to it gives. The paths are refined in chunks of 1, 2,
+    4, ... (:func:`refine_all`), so the first path costs what it costs alone and a depth whose
+    hundreds of goal hits all fail costs a few batched integrations, not hundreds of serial
+    ones."""
+    start, size = 0, 1
+    while start < len(founds):
+        chunk = founds[start : start + size]
+        start, size = start + len(chunk), min(2 * size, _MAX_CHUNK)
+        refined = (
+            refine_all(kernel, problem, chunk, config) if config.refine_substeps > 0 else chunk
+        )
+        for found in refined:
+            if config.refine_substeps > 0:
+                stats["refine_rejected"] = stats.get("refine_rejected", 0) + (found is None)
+            if found is None:
+                continue
+            if config.growth_max <= 0:
+                return found
+            g = path_growth(kernel, found.x, found.u, found.durations, config.dt)
+            if g <= config.growth_max:
+                found.stats = {**found.stats, "path_growth": g}
+                return found
+            stats["growth_rejected"] = stats.get("growth_rejected", 0) + 1
+            stats["growth_rejected_min"] = min(stats.get("growth_rejected_min", math.inf), g)
+    return None
+
+
+#: The largest chunk :func:`first_robust` refines at once.
+_MAX_CHUNK = 256

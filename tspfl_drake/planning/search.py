@@ -26,7 +26,7 @@ from tspfl_drake.errors import NoPathFoundError
 from tspfl_drake.planning import rrt  # SearchConfig.algorithm "rrt"
 from tspfl_drake.planning.cells import first_of_each, labels
 from tspfl_drake.planning.config import SearchConfig
-from tspfl_drake.planning.paths import goal_between_nodes, robust, without_diverged
+from tspfl_drake.planning.paths import first_robust, goal_between_nodes, without_diverged
 from tspfl_drake.planning.problem import PlanningProblem, SearchResult
 from tspfl_drake.planning.rollout import KernelRollout, RolloutModel
 
@@ -184,15 +184,14 @@ def plan(
                 )
             ]
         if candidates:  # line 16: the first node that reaches the goal
-            found = None
+            paths = []
             for lv, hit, last in candidates:
-                found = _extract(lv, hit, V, config.dt, stats)
+                paths.append(_extract(lv, hit, V, config.dt, stats))
                 if last is not None:
-                    found.durations[-1] = last
-                if config.torque_mode == "hold":  # refine and growth_max judge held torques
-                    found = robust(kern, problem, found, config, stats)
-                if found is not None:
-                    break
+                    paths[-1].durations[-1] = last
+            found = paths[0]
+            if config.torque_mode == "hold":  # refine and growth_max judge held torques
+                found = first_robust(kern, problem, paths, config, stats)
             if found is not None:
                 levels.append(level)
                 stats["wall_s"] = time.perf_counter() - t0
