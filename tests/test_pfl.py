@@ -329,6 +329,55 @@ def test_bad_gains_and_overflow_raise_instead_of_nan_torques():
         ctrl.GetOutputPort("actuation").Eval(ctx)
 
 
+def test_no_port_carries_a_task_that_returns_nan():
+    """A user task returning NaN in y or J past q0 = 0.5: TaskSpacePFL's y, ydot and actuation
+    and TaskOutput's y and ydot raise NonFiniteTaskError naming what is not finite (they used
+    to put NaN on y or ydot, and a PD law fed by them blamed its own output); below it, the
+    ports are finite."""
+    from tspfl_drake.control.task_space import TaskOutput
+    from tspfl_drake.errors import NonFiniteTaskError
+
+    plant = robots.make_pendulum_plant("PAAAA")
+
+    def past(p, c):
+        return p.GetPositions(c)[0] > 0.5
+
+    tasks = {
+        "y": task_space.UserTaskSpace(
+            1,
+            lambda p, c: [np.nan if past(p, c) else p.GetPositions(c)[1]],
+            lambda p, c: np.eye(5)[1:2],
+            lambda p, c: [0.0],
+        ),
+        "J": task_space.UserTaskSpace(
+            1,
+            lambda p, c: [p.GetPositions(c)[1]],
+            lambda p, c: np.eye(5)[1:2] * (np.nan if past(p, c) else 1.0),
+            lambda p, c: [0.0],
+        ),
+    }
+    for bad, task in tasks.items():
+        ctrl, out = TaskSpacePFL(plant, task), TaskOutput(plant, task)
+        ctx, octx = ctrl.CreateDefaultContext(), out.CreateDefaultContext()
+        ctrl.GetInputPort("v_desired").FixValue(ctx, [0.0])
+        for q0, fine in ((0.4, True), (0.6, False)):
+            x = np.r_[q0, 0.2, 0, 0, 0, 0.1, 0.3, 0, 0, 0]
+            ctrl.GetInputPort("state").FixValue(ctx, x)
+            out.get_input_port(0).FixValue(octx, x)
+            for system, context, port in (
+                (ctrl, ctx, "y"),
+                (ctrl, ctx, "ydot"),
+                (ctrl, ctx, "actuation"),
+                (out, octx, "y"),
+                (out, octx, "ydot"),
+            ):
+                if fine:
+                    assert np.all(np.isfinite(system.GetOutputPort(port).Eval(context)))
+                else:
+                    with pytest.raises(NonFiniteTaskError, match=bad if system is ctrl else "y"):
+                        system.GetOutputPort(port).Eval(context)
+
+
 # ---------------------------------------------------------------------------------------------
 # The solver's paths (the unrolled double ones and the general one) against the formula in
 # numpy, for every split, task dimension and rank state.

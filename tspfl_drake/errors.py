@@ -59,6 +59,12 @@ class NonFiniteTorqueError(TspflError, ArithmeticError):
     user task returning NaN): raised instead of putting a non-finite torque on a port."""
 
 
+class NonFiniteTaskError(NonFiniteTorqueError):
+    """The task space returned NaN or inf (y, J or J̇v) at a finite state: raised before the
+    ``y`` or ``ydot`` port, or the torque solved from it, carries it (a user task's bug, or a
+    point where its formula is undefined)."""
+
+
 class RankLossError(TspflError, ArithmeticError):
     """J̄ lost rank (σ_min below the threshold) and the rank policy is ``"raise"``."""
 

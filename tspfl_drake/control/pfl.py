@@ -33,7 +33,7 @@ from tspfl_drake.control.pfl_solver import (
 from tspfl_drake.control.scalars import default_instantiation, scalar_type, value_of, values_of
 from tspfl_drake.control.task_space import TaskSpace, check_task_plant
 from tspfl_drake.dynamics.law import OK
-from tspfl_drake.errors import NonFiniteStateError
+from tspfl_drake.errors import NonFiniteStateError, NonFiniteTaskError
 from tspfl_drake.robots.actuation import actuated_velocity_mask, require_actuators
 
 #: This module, for TemplateSystem.define: without it pydrake looks the module up through
@@ -309,6 +309,8 @@ def TaskSpacePFL_(T):
                 t.state = x
                 v = xl[self._nq :]
                 y, J, Jdotv = self._task.EvalLists(t.plant, t.context, xl[: self._nq], v)
+                if not math.isfinite(sum(y) + sum(map(sum, J)) + sum(Jdotv)):
+                    self._non_finite_task(y, J, Jdotv, x)
                 return y, J, Jdotv, x, v
             t.Set(x)
             x = t.state
@@ -316,6 +318,14 @@ def TaskSpacePFL_(T):
             lists = (np.asarray(a).tolist() for a in (y, J, Jdotv, x[self._nq :]))
             y, J, Jdotv, v = lists
             return y, J, Jdotv, x, v
+
+        def _non_finite_task(self, y, J, Jdotv, x):
+            parts = dict(y=y, J=J, Jdotv=Jdotv)
+            bad = [k for k, a in parts.items() if not np.all(np.isfinite(np.asarray(a, float)))]
+            raise NonFiniteTaskError(
+                f"the task {type(self._task).__name__} returned non-finite {', '.join(bad)} at "
+                f"the finite state {np.asarray(x).tolist()}: {parts}"
+            )
 
         def _calc_task_terms(self, context, abstract_value):
             abstract_value.set_value(self._eval_task(context))

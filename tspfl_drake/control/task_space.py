@@ -48,6 +48,7 @@ from pydrake.systems.framework import LeafSystem_, ValueProducer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from tspfl_drake.control.scalars import default_instantiation, scalar_type, value_of, values_of
+from tspfl_drake.errors import NonFiniteStateError, NonFiniteTaskError
 from tspfl_drake.robots.actuation import actuated_velocity_mask
 from tspfl_drake.robots.chain import read_planar_chain
 
@@ -641,6 +642,14 @@ def TaskOutput_(T):
             y, J, _ = self._task.EvalAt(self._plant, self._ctx, q, v)
             if T is float:
                 ydot = J @ v
+                if not (np.all(np.isfinite(y)) and np.all(np.isfinite(ydot))):
+                    if not np.all(np.isfinite(x)):
+                        raise NonFiniteStateError(f"TaskOutput: the state has NaN or inf: {x}")
+                    raise NonFiniteTaskError(
+                        f"the task {type(self._task).__name__} gives non-finite y = "
+                        f"{np.asarray(y).tolist()} or ydot = {ydot.tolist()} at the finite "
+                        f"state {x.tolist()}"
+                    )
             else:  # in Python: numpy's object loops report stale floating-point flags
                 vl = v.tolist()
                 ydot = [sum(map(mul, row, vl)) for row in np.asarray(J).tolist()]
@@ -667,7 +676,12 @@ def check_task_plant(task: TaskSpace, plant, what: str = "the controller") -> No
     if task.plant is not None and task.plant is not plant:
         raise ValueError(
             f"the task space {name} was built on another MultibodyPlant than the one {what} "
-            f"uses; build it on that plant, e.g. {name}(plant)"
+            f"uses; build it on that plant, e.g. "
+            + (
+                "StackedTaskSpace([...]) of tasks built on it"
+                if isinstance(task, StackedTaskSpace)
+                else f"{name}(plant)"
+            )
         )
     nv = plant.num_velocities()
     try:

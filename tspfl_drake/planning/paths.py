@@ -76,8 +76,9 @@ def refine(kernel, problem, found: SearchResult, config) -> SearchResult | None:
 
 def refine_all(kernel, problem, founds: list, config) -> list:
     """:func:`refine` of every path of ``founds`` (paths of one depth: the same number of
-    intervals), integrated together, one kernel call per interval (and duration): each path
-    gets the numbers it gets alone, since the kernel integrates its rows independently."""
+    intervals), integrated together, one kernel call per interval (and duration) for the paths
+    still within their limits: each path gets the numbers it gets alone, since the kernel
+    integrates its rows independently."""
     if not founds:
         return []
     m = len(founds[0].u)
@@ -91,10 +92,10 @@ def refine_all(kernel, problem, founds: list, config) -> list:
     alive = np.ones(len(founds), dtype=bool)
     xs = [x0]
     for i in range(m):
-        q_next, v_next = np.empty_like(q), np.empty_like(v)
-        ok = np.empty(len(founds), dtype=bool)
-        for d in np.unique(D[:, i]):
-            rows = np.flatnonzero(D[:, i] == d)
+        q_next, v_next = q.copy(), v.copy()  # a row already out stays where it left
+        ok = alive.copy()
+        for d in np.unique(D[alive, i]):
+            rows = np.flatnonzero(alive & (D[:, i] == d))
             steps = max(1, int(np.ceil(config.refine_substeps * d / config.dt - 1e-9)))
             q_next[rows], v_next[rows], ok[rows] = kernel.integrate(
                 q[rows], v[rows], U[rows, i], float(d), steps

@@ -58,14 +58,15 @@ def _plot_littledog(sc: Scenario, out: Path, arrays: dict) -> Path:
         plant.SetPositions(ctx, x[: plant.num_positions()])
         for leg, f in feet.items():
             z[leg].append(f.CalcPoseInWorld(ctx).translation()[2])
-        pitch.append(RollPitchYaw(body.EvalPoseInWorld(ctx).rotation()).pitch_angle())
+        # Nose-up positive, as report.json's max_body_pitch (Drake's pitch about +y is nose-down).
+        pitch.append(-RollPitchYaw(body.EvalPoseInWorld(ctx).rotation()).pitch_angle())
     fig, ax = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
     for leg in LEGS:
         ax[0].plot(arrays["t"], z[leg], label=leg)
     ax[0].set_ylabel("foot centre height (m)")
     ax[0].legend(fontsize=8)
     ax[1].plot(arrays["t"], pitch)
-    ax[1].set_ylabel("body pitch (rad)")
+    ax[1].set_ylabel("body pitch, nose up (rad)")
     ax[1].set_xlabel("t (s)")
     fig.suptitle(sc.name)
     fig.tight_layout()
