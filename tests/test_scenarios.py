@@ -80,6 +80,9 @@ def test_every_scenario_smoke_runs(path, tmp_path):
         assert rep["plan"]["source"] == str(DATA / f"{path.stem}.plan.npz")
     data = json.loads((tmp_path / "out" / "report.json").read_text())
     assert data["scenario"] == sc.name and rep["duration_s"] == pytest.approx(duration)
+    if planned and sc.experiment.perturbation.pushes:  # a push after the run's end is named
+        late = [[p.t, p.dv] for p in sc.experiment.perturbation.pushes if p.t >= duration]
+        assert data["perturbation"]["pushes_not_applied"] == late
     log = np.load(tmp_path / "out" / "log.npz")
     # The log samples every publish_period, so its last sample is within one of the end.
     assert log["t"][-1] == pytest.approx(duration, abs=sc.record.publish_period)
@@ -98,6 +101,10 @@ def _broken(tmp_path, text, name="broken.yaml"):
     [
         ("name: x\nexperiment: !SwingupExperiment\n  patern: PAAAA\n", "experiment.patern"),
         ("name: x\nexperiment: !SwingupExperiment\n  hold: lots\n", "experiment.hold"),
+        (  # PyYAML would keep the second silently
+            "name: x\nexperiment: !SwingupExperiment\n  seed: 0\n  hold: 1.0\n  seed: 3\n",
+            "experiment.seed",
+        ),
         ("name: x\nexperiment: !SwingupExperiment\n  start: [0.0, 1.0]\n", "experiment.start"),
         ("name: x\nexperiment: !SwingupExperiment\n  kp: [1.0, fast]\n", "experiment.kp[1]"),
         ("name: x\nexperiment: !SwingupExperiment\n  mode: telepathy\n", "experiment.mode"),
@@ -159,7 +166,7 @@ def test_cli_run_perturbation_options_are_checked_before_anything_runs(tmp_path,
     out = tmp_path / "out"
     scenario = str(ROOT / "diagrams" / "replan_PAAAA.yaml")
     assert cli.main(["run", scenario, "--mass-scale", "-1", "--out", str(out)]) == 2
-    assert "--mass-scale must be a positive number" in capsys.readouterr().err
+    assert "--mass-scale: must be a positive number" in capsys.readouterr().err
     assert cli.main(["run", scenario, "--push=-2:0.5", "--out", str(out)]) == 2
     assert "--push" in capsys.readouterr().err
     with pytest.raises(SystemExit):  # argparse: not T:DV

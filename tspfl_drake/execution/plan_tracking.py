@@ -501,7 +501,8 @@ def simulate_plan_tracking(
     called with the Simulator before it advances (e.g. to start a Meshcat recording).
     ``pushes``: ``(t, dv)`` pairs; at simulated time t every joint velocity of the simulated
     plant jumps by dv (rad/s, m/s for a slider), a push the controllers only see through the
-    measured state.
+    measured state. A push at or after ``duration`` is not applied (the scenario runner reports
+    it as ``pushes_not_applied``).
     """
     pushes = check_pushes(pushes)
     sim = Simulator(systems.diagram)

@@ -274,6 +274,14 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
     def run(duration, on_simulator=None):
         r = simulate_plan_tracking(systems, duration, on_simulator=on_simulator, pushes=pushes)
         out = dict(report)
+        late = [list(p) for p in pushes if p[0] >= duration]
+        if late:  # e.g. --push beyond the plan and hold, or a shortened --duration
+            print(
+                f"tspfl: note: the push(es) {late} come at or after the run's end "
+                f"({duration:.3g} s) and are not applied",
+                file=stream,
+            )
+        out["perturbation"] = dict(report["perturbation"], pushes_not_applied=late)
         out.update(duration_s=float(duration), plan_completed=bool(duration >= plan.duration))
         out.update(r.summary(limits, plan.duration))
         arrays = dict(

@@ -126,12 +126,51 @@ def _check_fields(raw: dict, schema, where: str) -> str | None:
     return None
 
 
+def duplicate_key(path: Path) -> str | None:
+    """The first key that a mapping of the YAML file ``path`` repeats, as a message; None if
+    there is none (or the file does not parse, which the parser reports). PyYAML, and so
+    Drake's ``yaml_load``, keep the last of two equal keys without a word."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            root = yaml.compose(f, Loader=yaml.SafeLoader)  # nodes only: any tag is fine
+    except (yaml.YAMLError, UnicodeDecodeError):
+        return None
+
+    def walk(node, where: str) -> str | None:
+        if isinstance(node, yaml.MappingNode):
+            seen = {}
+            for key, value in node.value:
+                name = key.value if isinstance(key, yaml.ScalarNode) else None
+                field = f"{where}.{name}" if where else str(name)
+                if name is not None and name in seen:
+                    return (
+                        f"field {field!r} appears twice (lines {seen[name]} and "
+                        f"{key.start_mark.line + 1}): give it once"
+                    )
+                seen[name] = key.start_mark.line + 1
+                found = walk(value, field)
+                if found:
+                    return found
+        elif isinstance(node, yaml.SequenceNode):
+            for i, item in enumerate(node.value):
+                found = walk(item, f"{where}[{i}]")
+                if found:
+                    return found
+        return None
+
+    return walk(root, "")
+
+
 def check_yaml_fields(path: Path, schema) -> str | None:
-    """The first unknown or mistyped field of the YAML file ``path`` against ``schema``."""
+    """The first repeated, unknown or mistyped field of the YAML file ``path`` against
+    ``schema``."""
     try:
         raw = yaml_load(filename=str(path))
     except Exception as e:  # noqa: BLE001 - report the parser's own message
         return f"not valid YAML: {e}"
+    repeated = duplicate_key(path)
+    if repeated:
+        return repeated
     if not isinstance(raw, dict):
         return f"expected a mapping of {schema.__name__} fields, got {type(raw).__name__}"
     return _check_fields(raw, schema, "")
@@ -284,8 +323,9 @@ def _validate(sc: Scenario, path: Path) -> None:
             value = getattr(e, name)
             if value and not resolve(path, value).is_file():
                 bad(f"experiment.{name}", f"names a missing file: {resolve(path, value)}")
-        if e.hold < 0 or e.restarts < 0 or e.seed < 0:
-            bad("experiment.hold/restarts/seed", "must not be negative")
+        for name in ("hold", "restarts", "seed"):
+            if getattr(e, name) < 0:
+                bad(f"experiment.{name}", f"must not be negative, got {getattr(e, name)}")
         check_log_fits(
             e.hold, sc.record.publish_period, len(e.pattern), f"{path}: field 'experiment.hold'"
         )
@@ -339,8 +379,9 @@ def _validate_step(e: LittleDogStepExperiment, bad) -> None:
         bad("experiment.height", f"must be within [{lo}, {hi}] m, got {e.height}")
     if not 0.2 < e.x_edge <= 0.4:
         bad("experiment.x_edge", f"must be in (0.2, 0.4] m ahead of the back feet, got {e.x_edge}")
-    if e.hold < 0 or e.seed < 0:
-        bad("experiment.hold/seed", "must not be negative")
+    for name in ("hold", "seed"):
+        if getattr(e, name) < 0:
+            bad(f"experiment.{name}", f"must not be negative, got {getattr(e, name)}")
 
 
 #: Config fields a LittleDog experiment sets by its own keys: ``settings`` may not set them too

@@ -11,7 +11,7 @@ from pathlib import Path
 from pydrake.systems.framework import EventStatus
 from tqdm import tqdm
 
-from tspfl_drake.errors import MissingDependencyError, ScenarioError
+from tspfl_drake.errors import MissingDependencyError, OutputPathError, ScenarioError
 from tspfl_drake.execution import recording
 from tspfl_drake.files import (
     atomic_write,
@@ -91,7 +91,10 @@ def run(
     # and a file in the way is reported before minutes of planning, not after.
     out = check_output_dir(out if out is not None else Path("out") / (sc.name or path.stem))
     if html is not None:  # before the run, so a long simulation is not lost at the end
-        output_dir(Path(html).parent)
+        try:
+            output_dir(Path(html).parent)
+        except OutputPathError as e:
+            raise OutputPathError(f"--html {html}: {e}") from None
     if duration is not None and not isinstance(sc.experiment, LittleDogRearUpExperiment):
         check_log_fits(duration, sc.record.publish_period, _positions(sc), "--duration")
     b = build(sc, path, meshcat=meshcat, stream=stream)
@@ -238,7 +241,7 @@ def _perturbed(sc, path: Path, mass_scale, pushes):
         pt = dataclasses.replace(pt, pushes=[Push(t=t, dv=dv) for t, dv in pushes])
     e = dataclasses.replace(e, perturbation=pt)
     problems = []
-    check_perturbation(e, lambda field, msg: problems.append(f"{field} {msg}"))
+    check_perturbation(e, lambda field, msg: problems.append(f"{field}: {msg}"))
     if problems:
         text = "; ".join(problems)
         text = text.replace("experiment.perturbation.mass_scale", "--mass-scale")
