@@ -10,7 +10,7 @@ both ways in turn:
 
 - a user's chain where the search's rollout is too coarse (a 3-link PAA of 1 kg, 0.5 m links
   and 5 N m, written here as a URDF; the ``model`` preset): whole depths of goal hits fail the
-  refinement, 1279 at seed 0;
+  refinement;
 - the default strategy's first attempt on the paper's four 5-link patterns (the path a plan takes
   when the first hit passes: the chunks must cost nothing there).
 
@@ -108,7 +108,12 @@ def main(argv=None) -> None:
         cases += [(p, robots.make_pendulum_plant(p), False) for p in ("AAAAA", "PAAAA", "PAPAA")]
         for name, plant, model_file in cases:
             pattern = joint_pattern(plant)
-            plan_swingup(plant, default_portfolio(pattern, 0, attempts=1, model_file=model_file)[0])
+            # Warm (the kernel's compiled code, Drake's caches), not timed.
+            timed(
+                plant,
+                default_portfolio(pattern, 0, attempts=1, model_file=model_file)[0],
+                paths.first_robust,
+            )
             for seed in range(args.seeds):
                 cfg = default_portfolio(pattern, seed, attempts=1, model_file=model_file)[0]
                 old = timed(plant, cfg, one_by_one)
