@@ -9,13 +9,10 @@ Angle conventions (planar models in the x-z plane, joints about +y, see ``models
 an angle "from down" is measured like the joint angles: 0 hanging straight down, positive in
 the joints' sense (a point at angle φ and distance r from the pivot sits at
 ``(-r sin φ, -r cos φ)``). An angle "from up" is the same minus π, so the upright pose is 0
-(mod 2π) and a chain hanging at rest is at -π. atan2 alone would wrap at ±π; we unwrap it
-against a reference that is itself continuous in q (the mass-weighted mean of the links'
-absolute angles, i.e. sums of joint angles), so ``y`` stays continuous along a swing-up. It
-still jumps by 2π where the COM direction is π from that reference, which a chain folded far
-enough can reach (the COM angle is not a continuous function of q around the configurations
-with the COM on the pivot), so a tracking error on an angle is wrapped (:attr:`TaskSpace.
-angles`). J and J̇v do not depend on the wrapping.
+(mod 2π) and a chain hanging at rest is at -π. atan2 is unwrapped against a reference
+continuous in q (the links' mass-weighted mean absolute angle), so ``y`` stays continuous
+along a swing-up, but a chain folded far (the COM near the pivot) can still make it jump by
+2π; so errors on :attr:`TaskSpace.angles` get wrapped. J and J̇v do not depend on it.
 
 Scalar types. A task evaluates on a plant of any of Drake's scalar types: ``float``,
 ``AutoDiffXd`` and ``Expression`` (the arrays are then numpy object arrays).
