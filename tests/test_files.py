@@ -68,6 +68,20 @@ def test_publish_moves_every_output_in_order(tmp_path):
     assert list(stage.iterdir()) == []
 
 
+def test_publish_removes_an_earlier_runs_output_this_run_does_not_write(tmp_path):
+    """``tspfl swingup --polish`` then a run without it into the same folder: the first run's
+    polished plan goes, so it is not left beside the second run's plan and report; a stale
+    name this run writes is kept (it is the new file)."""
+    out = tmp_path / "out"
+    out.mkdir()
+    for name in ("plan.npz", "polished_plan.npz", "report.json"):
+        (out / name).write_text(f"old {name}")
+    stage = _stage(tmp_path, **{"plan.npz": "new plan", "report.json": "new report"})
+    publish(stage, out, ["plan.npz", "report.json"], stale=["polished_plan.npz", "plan.npz"])
+    assert sorted(p.name for p in out.iterdir()) == ["plan.npz", "report.json"]
+    assert (out / "plan.npz").read_text() == "new plan"
+
+
 def test_publish_refuses_before_it_moves_anything(tmp_path):
     """A target that cannot be replaced (here a folder named like the report) is found before
     the first move: the old plan stays beside the old report, not the new one."""

@@ -62,6 +62,9 @@ def test_plan_carries_its_pendulum(tmp_path):
     # Judging it on another plant is refused, not reported as saturation.
     with pytest.raises(PlanModelMismatchError, match="made for a 3.5 N m pendulum"):
         resimulate(robots.make_pendulum_plant("PAAAA"), plan)
+    # Another pattern of as many joints and limits: refused by name, not by Drake's port check.
+    with pytest.raises(PlanModelMismatchError, match="PAAAA chain .4 actuators., the plant is"):
+        resimulate(robots.make_pendulum_plant("AAAAA"), _small_plan())
     assert _small_plan().pendulum_spec() == robots.paper_pendulum("PAAAA")
     with pytest.raises(ValueError, match="spec is for PAPAA"):
         swingup_meta(cfg, result, robots.paper_pendulum("PAPAA"))

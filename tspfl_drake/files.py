@@ -128,9 +128,13 @@ def _umask() -> int:
     return mask
 
 
-def publish(stage: str | os.PathLike, out: str | os.PathLike, names: list[str]) -> list[Path]:
+def publish(
+    stage: str | os.PathLike, out: str | os.PathLike, names: list[str], stale=()
+) -> list[Path]:
     """Moves the files ``names`` from the folder ``stage`` into ``out`` (same file system), in
-    that order; returns their new paths.
+    that order; returns their new paths. The files ``stale`` (outputs an earlier run may have
+    written and this one does not) are removed from ``out`` before the last file moves in, so
+    the folder never holds one run's files beside another's.
 
     Every target is checked first, so a target that cannot be replaced (a folder, a device)
     raises :class:`OutputPathError` before any file has moved: a run's outputs are prepared
@@ -140,11 +144,15 @@ def publish(stage: str | os.PathLike, out: str | os.PathLike, names: list[str]) 
     thread), so an interrupt cannot split them either.
     """
     stage, out = Path(stage), output_dir(out)
-    for name in names:
+    stale = [name for name in stale if name not in names]
+    for name in [*names, *stale]:
         require_replaceable(out / name)
     moved = []
     with _sigint_deferred():
-        for name in names:
+        for k, name in enumerate(names):
+            if k == len(names) - 1:
+                for old in stale:
+                    (out / old).unlink(missing_ok=True)
             os.replace(stage / name, out / name)
             moved.append(out / name)
     return moved

@@ -27,9 +27,14 @@ from tspfl_drake.planning.resim import (
     resimulate,
     verify,
 )
-from tspfl_drake.planning.restarts import check_restarts, plan_swingup_with_restarts
+from tspfl_drake.planning.restarts import (
+    check_restarts,
+    plan_swingup_portfolio,
+    plan_swingup_with_restarts,
+)
 from tspfl_drake.planning.rollout import KernelRollout, PlantRollout, RolloutModel
 from tspfl_drake.planning.search import plan
+from tspfl_drake.planning.strategy import default_portfolio, default_preset
 from tspfl_drake.planning.swingup import ChainProblem, plan_swingup, swingup_meta, swingup_task
 
 __all__ = [
@@ -56,10 +61,13 @@ __all__ = [
     "bridge_to_upright",
     "check_plant_matches",
     "check_restarts",
+    "default_portfolio",
+    "default_preset",
     "plan",
     "plan_from_search",
     "plan_reference",
     "plan_swingup",
+    "plan_swingup_portfolio",
     "plan_swingup_with_restarts",
     "polish_plan",
     "polish_reference",

@@ -18,6 +18,7 @@ from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from tspfl_drake.control.task_space import ComAngleLength
 from tspfl_drake.errors import PlanModelMismatchError
 from tspfl_drake.planning.plan import Plan
+from tspfl_drake.robots.actuation import joint_pattern
 from tspfl_drake.robots.chain import chain_pivot, read_planar_chain
 
 
@@ -50,16 +51,17 @@ def check_plant_matches(plant, plan: Plan) -> None:
     """Raises :class:`PlanModelMismatchError` if ``plant`` is not the model ``plan`` records:
     other effort limits than its pendulum's torque limit or its model file's recorded limits
     (judging or tracking an 8 N m plan on a 2 N m plant would only report saturation), or
-    another number of positions."""
+    another joint pattern (which joints are actuated)."""
+    pattern = joint_pattern(plant)
+    if pattern != plan.pattern or plan.u.shape[1] != plant.num_actuators():
+        raise PlanModelMismatchError(
+            f"the plan is for a {plan.pattern} chain ({plan.u.shape[1]} actuators), the plant "
+            f"is {pattern} ({plant.num_actuators()} actuators): build it with plan.make_plant()"
+        )
     problem = plan.meta.get("problem")
     if not isinstance(problem, dict):
         return
     have = np.asarray(plant.GetEffortUpperLimits(), dtype=float)
-    if plant.num_positions() != len(plan.pattern):
-        raise PlanModelMismatchError(
-            f"the {plan.pattern} plan has {len(plan.pattern)} joints, the plant "
-            f"{plant.num_positions()} positions"
-        )
     if "model" in problem:
         want = np.asarray(problem.get("effort_limits", []), dtype=float)
         if want.shape != have.shape or not np.allclose(have, want, rtol=1e-12, atol=0.0):

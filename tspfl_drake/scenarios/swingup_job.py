@@ -38,7 +38,7 @@ from tspfl_drake.planning.plan import plan_from_search
 from tspfl_drake.planning.polish import check_polish_options, polish_plan
 from tspfl_drake.planning.resim import pendulum_polar, verify
 from tspfl_drake.planning.restarts import check_restarts, plan_swingup_with_restarts
-from tspfl_drake.planning.strategy import DEFAULT_ATTEMPTS, default_portfolio
+from tspfl_drake.planning.strategy import DEFAULT_ATTEMPTS, default_portfolio, default_preset
 from tspfl_drake.planning.swingup import check_start, swingup_meta
 from tspfl_drake.robots.actuation import joint_pattern, require_actuators
 from tspfl_drake.robots.chain import read_planar_chain
@@ -143,9 +143,11 @@ def swingup(
             chain = load_planner_config(config, PlannerConfig()).pattern if config else "PAAAA"
         cfg = default_portfolio(chain, attempts=1, model_file=source is not None)[0]
         restarts = DEFAULT_ATTEMPTS - 1 if restarts is None else restarts
+        preset_used = f"{default_preset(chain, model_file=source is not None)} (default strategy)"
     else:
         cfg = PlannerConfig.preset(preset)
         restarts = 0 if restarts is None else restarts
+        preset_used = preset
     if config:
         cfg = load_planner_config(config, cfg)
     if seed is not None:
@@ -220,6 +222,8 @@ def swingup(
         search_s=time.perf_counter() - t_search,
         kernels_compiled=list(compiled.compiled),
         failures=failures,
+        preset=preset_used + (f" + {config}" if config else ""),
+        start=None if start is None else start.tolist(),
         planner=asdict(cfg),
     )
     if result is None:
@@ -262,7 +266,7 @@ def swingup(
         report["polish"] = dict(
             polished.report(), plan_file=POLISHED if polished.polished else None
         )
-        report["wall_s"] = time.perf_counter() - t0
+        report["wall_s"] = time.perf_counter() - t0  # now with the polish (polish.wall_s)
     names = [*OUTPUTS[:-1], POLISHED, OUTPUTS[-1]] if polished and polished.polished else OUTPUTS
     output_dir(out)
     with tempfile.TemporaryDirectory(dir=out, prefix=".staging-") as tmp:
@@ -274,7 +278,7 @@ def swingup(
             extra = [(f"{cfg.pattern} polished", *_sampled_com(plant, polished))]
         _plot(plant, plan, rs, cfg, stage / "com.png", y_plan, extra)
         write_json(stage / "report.json", report)
-        written = publish(stage, out, list(names))
+        written = publish(stage, out, list(names), stale=[POLISHED])
     print(
         f"{stem}: plan found (seed {cfg.seed}, depth {len(plan.u)}, "
         f"{plan.duration:.2f} s of motion, {report['nodes_simulated']} nodes, "
