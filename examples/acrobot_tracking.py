@@ -13,7 +13,9 @@ RMS over the last half, largest torque, the actuated joint's travel) to ``--out`
 With θ_d = 1 the first link oscillates, as in the paper's Fig. 2; with the sinusoid the links
 spin while the tip angle is still tracked, so the sine run's integrator takes many small steps
 and is the slow one. The COM-angle task spins the actuated joint up with huge torques: the
-paper's "excessive torques and the actuated joint spins".
+paper's "excessive torques and the actuated joint spins". The task itself is lost there: the
+COM angle leaves its target within a second and winds away (summary.json's ``rms_last_half``
+is tens of radians), which is the paper's point about this output.
 """
 
 from __future__ import annotations

@@ -25,6 +25,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from pydrake.geometry import Meshcat  # noqa: E402
 
+from tspfl_drake.errors import TspflError  # noqa: E402
 from tspfl_drake.execution import recording  # noqa: E402
 from tspfl_drake.files import save_figure  # noqa: E402
 from tspfl_drake.rear_up import StepUpConfig, StepUpResult, body_outline, run_step_up  # noqa: E402
@@ -167,7 +168,10 @@ def main(argv=None):
     ap.add_argument("--x-edge", type=float, default=StepUpConfig().step.x_edge, help="m")
     ap.add_argument("--html", type=Path, default=None, help="save a Meshcat HTML recording")
     args = ap.parse_args(argv)
-    result, png = step_example(args.out, height=args.height, x_edge=args.x_edge, html=args.html)
+    try:
+        result, png = step_example(args.out, height=args.height, x_edge=args.x_edge, html=args.html)
+    except TspflError as e:  # a bad height or edge, or no step-up found: a message, exit 2
+        ap.exit(2, f"{ap.prog}: error: {e}\n")
     dog = result.report["littledog"]
     summary = {k: dog[k] for k in ("front_feet_on_step", "min_body_step_clearance", "fell")}
     summary["max_demand_ratio"] = {k: v["max_demand_ratio"] for k, v in dog["phases"].items()}

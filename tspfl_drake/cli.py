@@ -190,7 +190,8 @@ def main(argv=None) -> int:
         type=int,
         default=1,
         metavar="N",
-        help="search the seeds in N processes at once; the lowest verified seed wins, as serially",
+        help="search the seeds in N processes at once (default 1); the lowest verified seed "
+        "wins, as serially",
     )
     sw.add_argument("--config", default=None, help="PlannerConfig YAML (yaml_load_typed)")
     sw.add_argument(
@@ -238,7 +239,7 @@ def main(argv=None) -> int:
         help="with --polish: the cost is the effort (integral of u^2) + W x the duration "
         "(default 1)",
     )
-    sw.add_argument("--no-progress", action="store_true")
+    sw.add_argument("--no-progress", action="store_true", help="no progress bars on stderr")
     rn = sub.add_parser("run", help="run a scenario file (diagrams/*.yaml)")
     rn.add_argument("scenario", help="scenario YAML file")
     rn.add_argument("--out", default=None, help="output folder (default out/<scenario name>)")

@@ -18,6 +18,7 @@ from tspfl_drake.robots.littledog import (  # noqa: E402
     LITTLEDOG_MODEL_NAME,
     make_littledog_plant,
 )
+from tspfl_drake.robots.littledog_sagittal import sagittal_parameters  # noqa: E402
 from tspfl_drake.scenarios.schema import LittleDogStepExperiment, Scenario  # noqa: E402
 
 
@@ -100,16 +101,18 @@ def _plot_littledog_step(sc: Scenario, out: Path, arrays: dict) -> Path:
         d_step.append(a)
         d_ground.append(b)
     t = arrays["t"]
+    radius = sagittal_parameters().foot_radius
     fig, ax = plt.subplots(4, 1, figsize=(7, 9), sharex=True)
     for leg in LEGS:
         xyz = np.array(p[leg])
-        ax[0].plot(t, 100 * xyz[:, 2], label=leg)
+        ax[0].plot(t, 100 * (xyz[:, 2] - radius), label=leg)  # the sphere's bottom: 0 on ground
         ax[1].plot(t, 100 * xyz[:, 0], label=leg)
     ax[0].axhline(100 * e.height, color="k", ls=":", lw=0.8, label="step top")
-    ax[0].set_ylabel("foot centre z (cm)")
+    ax[0].set_ylabel("foot bottom z (cm)")
     ax[0].legend(fontsize=7, ncol=2)
     ax[1].axhline(100 * e.x_edge, color="k", ls=":", lw=0.8, label="step edge")
     ax[1].set_ylabel("foot centre x (cm)")
+    ax[1].legend(handles=ax[1].get_lines()[-1:], fontsize=7)
     ax[2].plot(t, 100 * np.array(d_step), label="to the step")
     ax[2].plot(t, 100 * np.array(d_ground), label="to the ground")
     ax[2].axhline(0.0, color="k", lw=0.8)
@@ -118,7 +121,9 @@ def _plot_littledog_step(sc: Scenario, out: Path, arrays: dict) -> Path:
     ax[3].plot(t, np.degrees(pitch))
     ax[3].set_ylabel("body pitch, nose up (deg)")
     ax[3].set_xlabel("t (s)")
-    fig.suptitle(f"{sc.name}: a {100 * e.height:.0f} cm step, edge {100 * e.x_edge:.0f} cm ahead")
+    fig.suptitle(
+        f"{sc.name}: step {100 * e.height:.0f} cm high, edge {100 * e.x_edge:.0f} cm ahead"
+    )
     fig.tight_layout()
     path = out / "step_up.png"
     save_figure(fig, path, dpi=100)
