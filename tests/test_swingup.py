@@ -228,3 +228,22 @@ def test_verification_at_three_accuracies_rejects_a_knife_edge_plan(saved_plan):
     assert v.passed and max(ends) - min(ends) < 1e-4
     with pytest.raises(ValueError, match="accuracies"):
         verify(paaaa.make_plant(), paaaa, accuracies=(0.0,))
+
+
+def test_a_start_no_child_can_leave_is_tried_with_one_seed_only():
+    """From a start where every child breaks a joint limit (the tip joint at 40 rad/s) the
+    search fails at depth 1 whatever the seed (pruning never comes), so the portfolio stops
+    after the first seed and says why; another config after it would still be tried."""
+    from dataclasses import replace
+
+    from tspfl_drake.planning import default_portfolio, plan_swingup_portfolio
+
+    plant = robots.make_pendulum_plant("PAAAA")
+    start = np.r_[np.zeros(5), 0, 0, 0, 0, 40.0]
+    configs = default_portfolio("PAAAA", 0)
+    result, _, failures = plan_swingup_portfolio(plant, configs, start=start)
+    assert result is None and len(failures) == 1
+    assert "does not depend on the seed, so seeds 1..7 were not tried" in failures[0]["message"]
+    other = [configs[0], replace(configs[1], dt=0.1)]  # not the same config: tried too
+    _, _, failures = plan_swingup_portfolio(plant, other, start=start)
+    assert [f["seed"] for f in failures] == [0, 1]

@@ -112,7 +112,7 @@ def plan_swingup_portfolio(
         )
     failures, fallback = [], None
     try:
-        for c, (result, message, stats) in zip(configs, outcomes):
+        for k, (c, (result, message, stats)) in enumerate(zip(configs, outcomes)):
             if result is not None and (accept is None or accept(c, result)):
                 return result, c, failures
             if result is not None:
@@ -126,6 +126,21 @@ def plan_swingup_portfolio(
                     **{k: stats.get(k) for k in FAILURE_KEYS},
                 )
             )
+            if _stuck_at_the_start(message, stats) and all(
+                replace(d, seed=c.seed) == c for d in configs[k + 1 :]
+            ):
+                # Every child of the start broke a limit: the seed only orders pruning, which
+                # never came, so the other seeds of this config fail the same way.
+                message += (
+                    f"; that does not depend on the seed, so seeds {configs[k + 1].seed}.."
+                    f"{configs[-1].seed} were not tried"
+                    if k + 1 < len(configs)
+                    else ""
+                )
+                failures[-1]["message"] = message
+                if on_failure:
+                    on_failure(c, NoPathFoundError(message, stats))
+                break
             if on_failure:
                 on_failure(c, NoPathFoundError(message, stats))
     finally:
@@ -135,6 +150,11 @@ def plan_swingup_portfolio(
         result, c, i = fallback
         return result, c, failures[:i] + failures[i + 1 :]
     return None, configs[0], failures
+
+
+def _stuck_at_the_start(message, stats) -> bool:
+    """The tree failed at depth 1 because every child of the start broke a limit."""
+    return stats.get("depth_reached") == 1 and "every child at depth 1" in str(message)
 
 
 def _search_seed(plant, config, progress=None, start=None):
