@@ -5,26 +5,36 @@ Control" (IROS 2008): a TS-PFL controller (Theorems 1 and 2) as a Drake LeafSyst
 planners (Algorithms 1 and 2) and the robot models of the paper.
 
 Layers, each importing only those below it (an import-linter contract in ``pyproject.toml``
-keeps it so): ``robots`` < ``control`` < ``planning`` < ``execution`` | ``rear_up`` <
-``scenarios`` < ``cli``; ``errors``, ``files`` and ``values`` are shared by all.
+keeps it so): ``robots`` < ``dynamics`` < ``control`` < ``planning`` < ``execution`` |
+``rear_up`` < ``scenarios`` < ``sweeps`` < ``cli`` < ``launch``; ``errors``, ``files`` and
+``values`` are shared by all. Every exception of :mod:`tspfl_drake.errors` is exported here.
 """
 
 import importlib
 
 from tspfl_drake.errors import (
+    BrowserNotFoundError,
     MissingDependencyError,
+    ModelFileError,
     ModelParameterError,
     NoActuatorsError,
     NonFiniteStateError,
     NonFiniteTaskError,
     NonFiniteTorqueError,
     NoPathFoundError,
+    NotPlanarChainError,
+    OutputPathError,
     PatternError,
     PlanFileError,
     PlanModelMismatchError,
     RankLossError,
+    RecordingError,
     ScenarioError,
+    ScreenshotError,
+    StartStateError,
+    SweepError,
     TspflError,
+    TvlqrDesignError,
 )
 
 __version__ = "0.1.0"
@@ -45,20 +55,29 @@ def __getattr__(name: str):
 
 
 __all__ = [
+    "BrowserNotFoundError",
     "MissingDependencyError",
+    "ModelFileError",
     "ModelParameterError",
     "NoActuatorsError",
+    "NoPathFoundError",
     "NonFiniteStateError",
     "NonFiniteTaskError",
     "NonFiniteTorqueError",
-    "NoPathFoundError",
+    "NotPlanarChainError",
+    "OutputPathError",
     "PatternError",
     "PlanFileError",
     "PlanModelMismatchError",
     "RankLossError",
+    "RecordingError",
     "ScenarioError",
+    "ScreenshotError",
+    "StartStateError",
+    "SweepError",
     "TaskSpacePFL",
     "TspflError",
+    "TvlqrDesignError",
     "__version__",
     "task_space",
 ]

@@ -6,8 +6,8 @@ LLVM). :func:`main` starts that compilation in helper processes
 which loads pydrake and builds the plant: the two overlap instead of adding up. On later runs the
 cache holds the kernel and no helper starts (the check costs about 0.1 s).
 
-This is the one module that imports inside a function, on purpose: importing the CLI at module
-level would load Drake before the compilation could start.
+It imports the CLI inside a function, on purpose: importing it at module level would load Drake
+before the compilation could start.
 """
 
 from __future__ import annotations
