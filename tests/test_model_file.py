@@ -150,12 +150,9 @@ def test_a_model_that_does_not_hang_at_rest_inside_its_limits_is_refused(tmp_pat
     cfg = PlannerConfig.preset("model", pattern=joint_pattern(plant))
     with pytest.raises(StartStateError, match=r"joint 'j1'\) has joint limits \[0.5, 1\]"):
         plan_swingup(plant, cfg)
-    # From a start inside the limits it plans (or fails to) without that complaint.
+    # A start inside the limits is accepted: the problem is set up from it.
     start = np.array([0.7, 0.0, 0.0, 0.0])
-    try:
-        plan_swingup(plant, cfg, start=start)
-    except Exception as e:  # noqa: BLE001
-        assert "exclude 0" not in str(e)
+    np.testing.assert_array_equal(np.r_[ChainProblem(plant, cfg, start=start).start()], start)
 
 
 def test_cli_refuses_a_model_without_limits_before_planning(tmp_path, capsys):

@@ -112,7 +112,7 @@ def plan_swingup_portfolio(
         )
     failures, fallback = [], None
     try:
-        for k, (c, (result, message, stats)) in enumerate(zip(configs, outcomes)):
+        for i, (c, (result, message, stats)) in enumerate(zip(configs, outcomes)):
             if result is not None and (accept is None or accept(c, result)):
                 return result, c, failures
             if result is not None:
@@ -126,23 +126,21 @@ def plan_swingup_portfolio(
                     **{k: stats.get(k) for k in FAILURE_KEYS},
                 )
             )
-            if _stuck_at_the_start(message, stats) and all(
-                replace(d, seed=c.seed) == c for d in configs[k + 1 :]
-            ):
-                # Every child of the start broke a limit: the seed only orders pruning, which
-                # never came, so the other seeds of this config fail the same way.
+            rest = configs[i + 1 :]
+            # Every child of the start broke a limit: the seed only orders pruning, which never
+            # came, so the other seeds of this config fail the same way.
+            stuck = bool(rest) and _stuck_at_the_start(message, stats)
+            stuck = stuck and all(replace(d, seed=c.seed) == c for d in rest)
+            if stuck:
                 message += (
-                    f"; that does not depend on the seed, so seeds {configs[k + 1].seed}.."
-                    f"{configs[-1].seed} were not tried"
-                    if k + 1 < len(configs)
-                    else ""
+                    f"; that does not depend on the seed, so seeds {rest[0].seed}.."
+                    f"{rest[-1].seed} were not tried"
                 )
                 failures[-1]["message"] = message
-                if on_failure:
-                    on_failure(c, NoPathFoundError(message, stats))
-                break
             if on_failure:
                 on_failure(c, NoPathFoundError(message, stats))
+            if stuck:
+                break
     finally:
         if pool is not None:
             _stop(pool, futures)

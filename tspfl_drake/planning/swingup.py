@@ -52,10 +52,12 @@ class ChainProblem(PlanningProblem):
     def __init__(self, plant, config: PlannerConfig, start=None):
         ctx = plant.CreateDefaultContext()  # all angles zero: hanging straight down at rest
         self.n = plant.num_positions()
-        self._start = check_default_start(plant) if start is None else check_start(plant, start)
         self._plant, self._lqr = plant, None
         self._actuated = np.flatnonzero(actuated_velocity_mask(plant))
         self.chain = read_planar_chain(plant)
+        self._start = None if start is None else check_start(plant, start)
+        if start is None:
+            check_default_start(plant, self.chain)
         self.cart = np.flatnonzero(self.chain.joint_type == PRISMATIC)
         revolute = np.flatnonzero(self.chain.joint_type == REVOLUTE)
         if revolute.size == 0:
@@ -317,27 +319,20 @@ def check_hangs_down(angle: float) -> None:
         )
 
 
-def check_default_start(plant) -> None:
-    """Refuses a model whose hanging rest (every position zero) is outside its joint limits:
-    the swing-up's default start, so no child of it could keep the limits. None when it is
-    inside."""
+def check_default_start(plant, chain) -> None:
+    """Refuses a model whose hanging rest (every position zero; ``chain`` is its
+    :func:`~tspfl_drake.robots.chain.read_planar_chain`, one position per joint) is outside
+    its joint limits: the swing-up's default start, so no child of it could keep the limits."""
     lo, hi = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
     out = np.flatnonzero((lo > 0) | (hi < 0))
     if out.size:
         k = int(out[0])
-        joint = next(
-            plant.get_joint(j).name()
-            for j in plant.GetJointIndices()
-            if plant.get_joint(j).position_start()
-            <= k
-            < plant.get_joint(j).position_start() + plant.get_joint(j).num_positions()
-        )
         raise StartStateError(
             f"the swing-up starts hanging at rest with every position zero, but position {k} "
-            f"(joint {joint!r}) has joint limits [{lo[k]:.6g}, {hi[k]:.6g}], which exclude 0 "
-            "(widen the limits, or plan from a state inside them: start=..., --start)"
+            f"(joint {chain.joint_names[k]!r}) has joint limits [{lo[k]:.6g}, {hi[k]:.6g}], "
+            "which exclude 0 (widen the limits, or plan from a state inside them: start=..., "
+            "--start)"
         )
-    return None
 
 
 def check_start(plant, start) -> np.ndarray:

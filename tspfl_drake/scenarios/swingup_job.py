@@ -385,9 +385,7 @@ def _sampled_com(plant, polished, per_knot: int = 10):
     ``per_knot`` times per knot interval."""
     h = polished.plan.t
     t = np.unique(np.concatenate([np.linspace(a, b, per_knot + 1) for a, b in zip(h, h[1:])]))
-    y = com_polar(plant, np.array([polished.x.value(float(tk)).ravel() for tk in t]))
-    y[:, 0] = np.unwrap(y[:, 0])  # continuous through a pass of the COM near the pivot
-    return t, y
+    return t, com_polar(plant, np.array([polished.x.value(float(tk)).ravel() for tk in t]))
 
 
 def _plot(plant, plan, rs, cfg, path: Path, y_plan, extra=()) -> Path:
