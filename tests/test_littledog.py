@@ -14,7 +14,7 @@ from pydrake.multibody.tree import JacobianWrtVariable, PdControllerGains
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from tspfl_drake.errors import MissingDependencyError
+from tspfl_drake.errors import MissingDependencyError, ModelParameterError
 from tspfl_drake.robots import joint_pattern
 from tspfl_drake.robots.littledog import (
     JOINT_TYPES,
@@ -35,6 +35,8 @@ from tspfl_drake.robots.littledog_poses import (
     set_littledog_standing_pose,
 )
 from tspfl_drake.robots.littledog_sagittal import (
+    FRONT_PIVOT_JOINT_NAMES,
+    FRONT_PIVOT_LINK_NAMES,
     SAGITTAL_JOINT_NAMES,
     SAGITTAL_LINK_NAMES,
     add_littledog_sagittal,
@@ -388,3 +390,128 @@ def test_sagittal_links_have_visuals():
         frame_id = plant.GetBodyFrameIdOrThrow(plant.GetBodyByName(name).index())
         n_visual = len(inspector.GetGeometries(frame_id, Role.kIllustration))
         assert n_visual >= (3 if name.endswith("shank") else 2), name
+
+
+# --- the chain pinned at the front feet (a bound's front stance) ---------------------------------
+
+
+@pytest.fixture(scope="module")
+def front():
+    return make_littledog_sagittal_plant(pivot="front")
+
+
+def test_shipped_front_pivot_urdf_is_generated():
+    text = sagittal_urdf(sagittal_parameters("front"))
+    assert sagittal_urdf_path("front").read_text() == text
+    assert text != sagittal_urdf()
+
+
+def test_front_pivot_structure_mass_and_limits(front, dog):
+    plant, instance = dog
+    assert joint_pattern(front) == "PAAAA"
+    for i, name in enumerate(FRONT_PIVOT_JOINT_NAMES):
+        assert front.GetJointByName(name).position_start() == i
+    for name in FRONT_PIVOT_LINK_NAMES:
+        front.GetBodyByName(name)
+    m3 = plant.CalcTotalMass(plant.CreateDefaultContext())
+    assert abs(front.CalcTotalMass(front.CreateDefaultContext()) - m3) < 1e-9
+    # Now the chain runs up the front leg (those limits negated and swapped), down the back one.
+    expected = {
+        "front_knee": ("front_left_knee", -1),
+        "front_hip": ("front_left_hip_pitch", -1),
+        "back_hip": ("back_left_hip_pitch", 1),
+        "back_knee": ("back_left_knee", 1),
+    }
+    for name, (ld_name, sign) in expected.items():
+        j = front.GetJointByName(name)
+        ld = plant.GetJointByName(ld_name, instance)
+        ld_lo, ld_hi = ld.position_lower_limits()[0], ld.position_upper_limits()[0]
+        lo, hi = j.position_lower_limits()[0], j.position_upper_limits()[0]
+        assert (lo, hi) == ((ld_lo, ld_hi) if sign > 0 else (-ld_hi, -ld_lo))
+        limit = 2 * LITTLEDOG_EFFORT_LIMITS[littledog_joint_type(ld_name)]
+        assert front.GetJointActuatorByName(name).effort_limit() == limit
+
+
+def test_front_pivot_kinematics_energies_and_com_match_littledog(dog, front):
+    """Placed by the front-pivot chain, the 3-D robot's joints, body and feet are where the
+    chain says (x-z, 1e-9 m), with the same COM, kinetic and potential energy, and its front
+    feet at rest: the lumping is exact for this chain too."""
+    plant, instance = dog
+    context = plant.CreateDefaultContext()
+    fctx = front.CreateDefaultContext()
+    pairs = [  # (chain frame, LittleDog frames at the same point)
+        ("front_foot_center", ("front_left_foot_center", "front_right_foot_center")),
+        ("front_thigh", ("front_left_lower_leg", "front_right_lower_leg")),  # front knees
+        ("body", ("front_left_upper_leg", "front_right_upper_leg")),  # front hips
+        ("body_center", ("body",)),
+        ("back_thigh", ("back_left_upper_leg", "back_right_upper_leg")),  # back hips
+        ("back_shank", ("back_left_lower_leg", "back_right_lower_leg")),  # back knees
+        ("back_foot_center", ("back_left_foot_center", "back_right_foot_center")),
+    ]
+    rng = np.random.default_rng(11)
+    poses = [sagittal_standing_pose(pivot="front")] + [
+        _random_sagittal_q(rng, front) for _ in range(5)
+    ]
+    for q in poses:
+        v = rng.normal(scale=2.0, size=5)
+        front.SetPositions(fctx, q)
+        front.SetVelocities(fctx, v)
+        set_littledog_from_sagittal(plant, context, q, v, p_W_pivot=(0.0, 0.0, 0.0), pivot="front")
+        for name, names in pairs:
+            p_s = _xz(front.GetFrameByName(name).CalcPoseInWorld(fctx).translation())
+            for ld in names:
+                p_3 = plant.GetFrameByName(ld, instance).CalcPoseInWorld(context).translation()
+                np.testing.assert_allclose(_xz(p_3), p_s, rtol=0, atol=1e-9, err_msg=ld)
+        ke_s, ke_3 = front.CalcKineticEnergy(fctx), plant.CalcKineticEnergy(context)
+        assert ke_s > 1e-3 and abs(ke_s - ke_3) < 1e-9 * ke_s, (ke_s, ke_3)
+        assert abs(front.CalcPotentialEnergy(fctx) - plant.CalcPotentialEnergy(context)) < 1e-9
+        np.testing.assert_allclose(
+            _xz(front.CalcCenterOfMassPositionInWorld(fctx)),
+            _xz(plant.CalcCenterOfMassPositionInWorld(context)),
+            rtol=0,
+            atol=1e-12,
+        )
+        V_feet = [
+            plant.GetFrameByName(f, instance).CalcSpatialVelocityInWorld(context).translational()
+            for f in ("front_left_foot_center", "front_right_foot_center")
+        ]
+        np.testing.assert_allclose(V_feet, np.zeros((2, 3)), atol=1e-12)
+
+
+def test_both_chains_describe_the_same_pose(dog, sag):
+    """A pose of the back-pivot chain, re-expressed in the front-pivot chain from the 3-D joint
+    angles and body pitch and pinned where the 3-D front feet are, puts every body where it was;
+    the stance is level and on the ground in both."""
+    plant, instance = dog
+    c_back, c_front = plant.CreateDefaultContext(), plant.CreateDefaultContext()
+    rng = np.random.default_rng(5)
+    for q in [sagittal_standing_pose()] + [_random_sagittal_q(rng, sag) for _ in range(4)]:
+        set_littledog_from_sagittal(plant, c_back, q, p_W_pivot=(0.1, 0.0, 0.2))
+        angles = sagittal_to_littledog_joints(q)
+        pitch = float(q[:3].sum())
+        q_front = sagittal_from_littledog_joints(angles, pitch, pivot="front")
+        assert sagittal_to_littledog_joints(q_front, pivot="front") == pytest.approx(angles)
+        foot = plant.GetFrameByName("front_left_foot_center", instance)
+        p_foot = foot.CalcPoseInWorld(c_back).translation()
+        set_littledog_from_sagittal(
+            plant, c_front, q_front, p_W_pivot=(p_foot[0], 0.0, p_foot[2]), pivot="front"
+        )
+        for body in plant.GetBodyIndices(instance):
+            b = plant.get_body(body)
+            X1, X2 = b.EvalPoseInWorld(c_back), b.EvalPoseInWorld(c_front)
+            np.testing.assert_allclose(X2.GetAsMatrix34(), X1.GetAsMatrix34(), atol=1e-12)
+    # The stance in the front chain: body level, the back feet on the pivot's ground.
+    fplant = make_littledog_sagittal_plant(pivot="front")
+    ctx = fplant.CreateDefaultContext()
+    fplant.SetPositions(ctx, sagittal_standing_pose(pivot="front"))
+    R = fplant.GetBodyByName("body").body_frame().CalcPoseInWorld(ctx).rotation()
+    assert R.IsNearlyIdentity(1e-14)
+    p_back = fplant.GetFrameByName("back_foot_center").CalcPoseInWorld(ctx).translation()
+    assert abs(p_back[2]) < 1e-12 and p_back[0] < -0.15
+
+
+def test_unknown_pivot_is_refused():
+    with pytest.raises(ModelParameterError, match="pivot must be one of back, front"):
+        sagittal_parameters("middle")
+    with pytest.raises(ModelParameterError, match="pivot must be one of"):
+        sagittal_to_littledog_joints(np.zeros(5), pivot="Front")

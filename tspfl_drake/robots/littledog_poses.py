@@ -22,9 +22,9 @@ from tspfl_drake.errors import ModelParameterError
 from tspfl_drake.robots.littledog import LEGS, LITTLEDOG_MODEL_NAME
 from tspfl_drake.robots.littledog_sagittal import (
     BODY_INDEX,
-    SAGITTAL_CHAIN,
     SAGITTAL_JOINT_NAMES,
     SagittalParameters,
+    sagittal_chain,
     sagittal_parameters,
 )
 
@@ -146,42 +146,51 @@ def _as_sagittal_vector(q: Sequence[float], what: str = "q_sagittal") -> np.ndar
     return q
 
 
-def sagittal_to_littledog_joints(q_sagittal: Sequence[float]) -> dict[str, float]:
+def sagittal_to_littledog_joints(
+    q_sagittal: Sequence[float], *, pivot: str = "back"
+) -> dict[str, float]:
     """LittleDog's 12 joint angles (rad) for a sagittal configuration; also maps velocities.
 
     Left and right legs both copy the sagittal leg of their end (front/back) and every hip roll
     is 0; see the module docstring for the signs. The passive ``back_foot`` angle is not a joint
-    of LittleDog: it sets the body pitch (see :func:`sagittal_body_pose`).
+    of LittleDog: it sets the body pitch (see :func:`sagittal_body_pose`). ``pivot`` names the
+    chain q belongs to (``"front"``: the chain pinned at the front feet).
     """
     q = _as_sagittal_vector(q_sagittal)
     angles = {f"{leg}_hip_roll": 0.0 for leg in LEGS}
-    for qi, entry in zip(q, SAGITTAL_CHAIN, strict=True):
+    for qi, entry in zip(q, sagittal_chain(pivot), strict=True):
         for name in entry.littledog_joints:
             angles[name] = entry.sign * float(qi)
     return angles
 
 
 def sagittal_from_littledog_joints(
-    joint_angles: Mapping[str, float], body_pitch: float = 0.0
+    joint_angles: Mapping[str, float], body_pitch: float = 0.0, *, pivot: str = "back"
 ) -> np.ndarray:
     """The sagittal configuration of a LittleDog pose (the inverse of the joint map).
 
     Args:
       joint_angles: LittleDog joint angles in rad, keyed by joint name (the left legs are used).
       body_pitch: the body's pitch about world +y in rad.
+      pivot: the chain to express it in (``"back"`` or ``"front"``).
     """
-    q = np.zeros(len(SAGITTAL_CHAIN))
-    for i, entry in enumerate(SAGITTAL_CHAIN):
+    chain = sagittal_chain(pivot)
+    q = np.zeros(len(chain))
+    for i, entry in enumerate(chain):
         if entry.littledog_joints:
             q[i] = entry.sign * float(joint_angles[entry.littledog_joints[0]])
-    # The chain's absolute link angles add up: body pitch = q1 + q2 + q3.
+    # The chain's absolute link angles add up: body pitch = q1 + q2 + q3 (both chains).
     q[0] = body_pitch - q[1 : BODY_INDEX + 1].sum()
     return q
 
 
-def sagittal_standing_pose(knee_bend: float = NOMINAL_KNEE_BEND) -> np.ndarray:
-    """Sagittal q (rad, ``SAGITTAL_JOINT_NAMES`` order) of the 3-D nominal stance (body level)."""
-    return sagittal_from_littledog_joints(littledog_standing_joint_angles(knee_bend), 0.0)
+def sagittal_standing_pose(
+    knee_bend: float = NOMINAL_KNEE_BEND, *, pivot: str = "back"
+) -> np.ndarray:
+    """Sagittal q (rad, in the ``pivot`` chain's joint order) of the 3-D nominal stance (body
+    level)."""
+    angles = littledog_standing_joint_angles(knee_bend)
+    return sagittal_from_littledog_joints(angles, 0.0, pivot=pivot)
 
 
 def _sagittal_points(q: np.ndarray, params: SagittalParameters):
@@ -199,17 +208,21 @@ def _sagittal_points(q: np.ndarray, params: SagittalParameters):
 
 
 def sagittal_body_pose(
-    q_sagittal: Sequence[float], *, p_W_pivot: Sequence[float] | None = None
+    q_sagittal: Sequence[float],
+    *,
+    p_W_pivot: Sequence[float] | None = None,
+    pivot: str = "back",
 ) -> RigidTransform:
     """Pose X_WB of LittleDog's ``body`` frame for a sagittal configuration.
 
     Args:
       q_sagittal: sagittal configuration in rad.
-      p_W_pivot: where the sagittal pivot (the back foot centres' x-z) goes in world, in m; its
+      p_W_pivot: where the sagittal pivot (the pivot feet centres' x-z) goes in world, in m; its
         y is the body's lateral position. Defaults to (0, 0, foot_radius): feet on z = 0.
+      pivot: the chain q belongs to (``"back"`` or ``"front"``).
     """
     q = _as_sagittal_vector(q_sagittal)
-    params = sagittal_parameters()
+    params = sagittal_parameters(pivot)
     if p_W_pivot is None:
         p_W_pivot = (0.0, 0.0, params.foot_radius)
     _, angles, p_body = _sagittal_points(q, params)
@@ -225,6 +238,7 @@ def set_littledog_from_sagittal(
     *,
     model_instance: ModelInstanceIndex | None = None,
     p_W_pivot: Sequence[float] | None = None,
+    pivot: str = "back",
 ) -> None:
     """Sets LittleDog's state to the sagittal state (legs mirrored, hip roll 0).
 
@@ -234,23 +248,24 @@ def set_littledog_from_sagittal(
       v_sagittal: sagittal joint rates in rad/s; zero if None.
       model_instance: LittleDog's instance; defaults to the one named ``LittleDog``.
       p_W_pivot: world point of the sagittal pivot, in m (see :func:`sagittal_body_pose`).
+      pivot: the chain the state belongs to (``"back"`` or ``"front"``).
     """
     if model_instance is None:
         model_instance = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
     q = _as_sagittal_vector(q_sagittal)
     v = np.zeros_like(q) if v_sagittal is None else _as_sagittal_vector(v_sagittal, "v_sagittal")
-    rates = sagittal_to_littledog_joints(v)
-    for name, angle in sagittal_to_littledog_joints(q).items():
+    rates = sagittal_to_littledog_joints(v, pivot=pivot)
+    for name, angle in sagittal_to_littledog_joints(q, pivot=pivot).items():
         joint = plant.GetJointByName(name, model_instance)
         joint.set_angle(context, angle)
         joint.set_angular_rate(context, rates[name])
     body = plant.GetBodyByName("body", model_instance)
-    X_WB = sagittal_body_pose(q, p_W_pivot=p_W_pivot)
+    X_WB = sagittal_body_pose(q, p_W_pivot=p_W_pivot, pivot=pivot)
     plant.SetFreeBodyPose(context, body, X_WB)
     # Body velocity: joint i (at world point o_i) turning at v_i about +y moves a point p at
     # v_i * (y x (p - o_i)) = v_i * ((p - o_i)_z, 0, -(p - o_i)_x); the body sees the joints
-    # from the back foot up to the back hip.
-    origins, _, p_body = _sagittal_points(q, sagittal_parameters())
+    # from the pivot foot up to the pivot leg's hip.
+    origins, _, p_body = _sagittal_points(q, sagittal_parameters(pivot))
     v_WB = np.zeros(3)
     for v_i, o_i in zip(v[: BODY_INDEX + 1], origins[: BODY_INDEX + 1], strict=True):
         r = p_body - o_i

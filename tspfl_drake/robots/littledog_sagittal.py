@@ -26,6 +26,16 @@ sagittal joint        LittleDog joints (left and right alike)
 
 The map is linear without offsets, so it maps velocities the same way; a sagittal torque splits
 equally onto the two joints it lumps (with the same sign flip).
+
+A second chain, ``models/littledog/littledog_sagittal_front.urdf`` (``pivot="front"`` in the
+functions below, :data:`FRONT_PIVOT_CHAIN`), is pinned at the front foot centre instead, for
+the phases on the front feet (a bound's second stance)::
+
+    world --front_foot (P)--> front_shank --front_knee (A)--> front_thigh --front_hip (A)--> body
+          --back_hip (A)--> back_thigh --back_knee (A)--> back_shank
+
+Its front joints are the LittleDog angles negated, its back joints as they are; it is derived
+the same way and is the same PAAAA pattern.
 """
 
 from __future__ import annotations
@@ -51,11 +61,17 @@ from tspfl_drake.robots.loading import PACKAGE_NAME, ConfigureParser, model_dir
 #: URL and model name of the shipped sagittal model (part of tspfl_drake; no extra dependency).
 SAGITTAL_URL = f"package://{PACKAGE_NAME}/littledog/littledog_sagittal.urdf"
 SAGITTAL_MODEL_NAME = "littledog_sagittal"
+#: The same for the chain pivoting on the front feet (see :data:`PIVOTS`).
+FRONT_PIVOT_URL = f"package://{PACKAGE_NAME}/littledog/littledog_sagittal_front.urdf"
+FRONT_PIVOT_MODEL_NAME = "littledog_sagittal_front"
 
 #: Sagittal joint names in chain (= position) order.
 SAGITTAL_JOINT_NAMES = ("back_foot", "back_knee", "back_hip", "front_hip", "front_knee")
 #: Sagittal link names in chain order.
 SAGITTAL_LINK_NAMES = ("back_shank", "back_thigh", "body", "front_thigh", "front_shank")
+#: The front-pivot chain's joint and link names, in its chain order.
+FRONT_PIVOT_JOINT_NAMES = ("front_foot", "front_knee", "front_hip", "back_hip", "back_knee")
+FRONT_PIVOT_LINK_NAMES = ("front_shank", "front_thigh", "body", "back_thigh", "back_shank")
 
 
 class SagittalChainEntry(NamedTuple):
@@ -110,8 +126,74 @@ SAGITTAL_CHAIN = (
     ),
 )
 _FRONT_FOOT_FRAMES = ("front_left_foot_center", "front_right_foot_center")
-#: Index of the body in the chain: joints 0..BODY_INDEX carry it (its pitch is their sum).
+_BACK_FOOT_FRAMES = ("back_left_foot_center", "back_right_foot_center")
+#: Index of the body in the chain: joints 0..BODY_INDEX carry it (its pitch is their sum). The
+#: same in both chains.
 BODY_INDEX = SAGITTAL_LINK_NAMES.index("body")
+
+#: The mirrored chain, for the phases on the front feet (a bound's second stance): the front
+#: foot centre is the passive pivot and the chain climbs the front leg upside down, crosses the
+#: body from the front hip and descends the back leg. Its link frames sit at the joint nearer
+#: the pivot, so each leg joint's angle is the LittleDog angle with the sign flipped where the
+#: chain runs against the leg (from the foot up), as for the back leg of SAGITTAL_CHAIN.
+FRONT_PIVOT_CHAIN = (
+    SagittalChainEntry(
+        joint="front_foot",
+        link="front_shank",
+        joint_frames=_FRONT_FOOT_FRAMES,
+        littledog_joints=(),
+        sign=0,
+        bodies=("front_left_lower_leg", "front_right_lower_leg"),
+    ),
+    SagittalChainEntry(
+        joint="front_knee",
+        link="front_thigh",
+        joint_frames=("front_left_lower_leg", "front_right_lower_leg"),
+        littledog_joints=("front_left_knee", "front_right_knee"),
+        sign=-1,
+        bodies=("front_left_upper_leg", "front_right_upper_leg"),
+    ),
+    SagittalChainEntry(
+        joint="front_hip",
+        link="body",
+        joint_frames=("front_left_upper_leg", "front_right_upper_leg"),
+        littledog_joints=("front_left_hip_pitch", "front_right_hip_pitch"),
+        sign=-1,
+        bodies=("body", "front_left_hip", "front_right_hip", "back_left_hip", "back_right_hip"),
+    ),
+    SagittalChainEntry(
+        joint="back_hip",
+        link="back_thigh",
+        joint_frames=("back_left_upper_leg", "back_right_upper_leg"),
+        littledog_joints=("back_left_hip_pitch", "back_right_hip_pitch"),
+        sign=1,
+        bodies=("back_left_upper_leg", "back_right_upper_leg"),
+    ),
+    SagittalChainEntry(
+        joint="back_knee",
+        link="back_shank",
+        joint_frames=("back_left_lower_leg", "back_right_lower_leg"),
+        littledog_joints=("back_left_knee", "back_right_knee"),
+        sign=1,
+        bodies=("back_left_lower_leg", "back_right_lower_leg"),
+    ),
+)
+
+#: The two sagittal chains by the feet they pivot on: ``"back"`` (the rear-up's, shipped as
+#: ``littledog_sagittal.urdf``) and ``"front"`` (``littledog_sagittal_front.urdf``).
+PIVOTS = ("back", "front")
+
+
+def sagittal_chain(pivot: str = "back") -> tuple[SagittalChainEntry, ...]:
+    """The chain entries of the sagittal model pivoting on the ``pivot`` feet."""
+    return {"back": SAGITTAL_CHAIN, "front": FRONT_PIVOT_CHAIN}[check_pivot(pivot)]
+
+
+def check_pivot(pivot) -> str:
+    """``pivot`` if it is one of :data:`PIVOTS`; else a ModelParameterError naming them."""
+    if pivot not in PIVOTS:
+        raise ModelParameterError(f"pivot must be one of {', '.join(PIVOTS)}; got {pivot!r}")
+    return pivot
 
 
 @dataclass(frozen=True)
@@ -162,10 +244,11 @@ class SagittalParameters:
     """Parameters of the sagittal LittleDog, derived by :func:`sagittal_parameters`.
 
     Attributes:
-      links, joints: in chain order (``SAGITTAL_LINK_NAMES``, ``SAGITTAL_JOINT_NAMES``).
+      links, joints: in chain order (``SAGITTAL_LINK_NAMES``, ``SAGITTAL_JOINT_NAMES``; for
+        the front-pivot chain ``FRONT_PIVOT_LINK_NAMES``, ``FRONT_PIVOT_JOINT_NAMES``).
       p_BodyLo_Bo: LittleDog's ``body`` frame origin (x, z) in the sagittal ``body`` link frame
-        (which sits at the back hip), in m.
-      foot_radius: radius of LittleDog's spherical feet in m; the sagittal pivot is the back foot
+        (which sits at the hip of the pivot's leg: the back hip for the back-pivot chain), in m.
+      foot_radius: radius of LittleDog's spherical feet in m; the sagittal pivot is a foot
         centre, so with the feet on the ground the ground is at z = -foot_radius.
     """
 
@@ -178,6 +261,15 @@ class SagittalParameters:
     def total_mass(self) -> float:
         return sum(lk.mass for lk in self.links)
 
+    @property
+    def pivot(self) -> str:
+        """The feet the chain pivots on: ``"back"`` or ``"front"``."""
+        return self.links[0].name.removesuffix("_shank")
+
+    @property
+    def model_name(self) -> str:
+        return SAGITTAL_MODEL_NAME if self.pivot == "back" else FRONT_PIVOT_MODEL_NAME
+
 
 def _round(x: float) -> float:
     # 12 significant digits: the derived numbers and the generated URDF text are reproducible
@@ -185,9 +277,12 @@ def _round(x: float) -> float:
     return float(f"{x:.12g}") + 0.0  # + 0.0 turns -0.0 into 0.0
 
 
-@functools.lru_cache(maxsize=1)
-def sagittal_parameters() -> SagittalParameters:
+@functools.lru_cache(maxsize=2)
+def sagittal_parameters(pivot: str = "back") -> SagittalParameters:
     """Derives the sagittal model from the parsed 3-D LittleDog at its zero configuration.
+
+    ``pivot`` chooses the chain: ``"back"`` (:data:`SAGITTAL_CHAIN`, pinned at the back feet)
+    or ``"front"`` (:data:`FRONT_PIVOT_CHAIN`, pinned at the front feet).
 
     For each sagittal link, the lumped LittleDog bodies (see the module docstring) are welded at
     the zero pose and ``MultibodyPlant.CalcSpatialInertia`` gives their mass, COM and rotational
@@ -199,6 +294,8 @@ def sagittal_parameters() -> SagittalParameters:
     Raises:
       MissingDependencyError: if ``underactuated`` is not installed.
     """
+    chain = sagittal_chain(pivot)
+    end_frames = _FRONT_FOOT_FRAMES if chain is SAGITTAL_CHAIN else _BACK_FOOT_FRAMES
     plant = MultibodyPlant(0.0)
     scene_graph = SceneGraph()
     plant.RegisterAsSourceForSceneGraph(scene_graph)
@@ -223,10 +320,10 @@ def sagittal_parameters() -> SagittalParameters:
         return p if origin is None else p - origin
 
     links, joints = [], []
-    for k, entry in enumerate(SAGITTAL_CHAIN):
+    for k, entry in enumerate(chain):
         p_BLo = p_xz(entry.joint_frames)
-        last = k + 1 == len(SAGITTAL_CHAIN)
-        next_frames = _FRONT_FOOT_FRAMES if last else SAGITTAL_CHAIN[k + 1].joint_frames
+        last = k + 1 == len(chain)
+        next_frames = end_frames if last else chain[k + 1].joint_frames
         F_L = plant.GetFrameByName(entry.joint_frames[0], instance)
         bodies = [plant.GetBodyByName(b, instance).index() for b in entry.bodies]
         M_LLo_L = plant.CalcSpatialInertia(context, F_L, bodies)
@@ -285,11 +382,11 @@ def sagittal_parameters() -> SagittalParameters:
     if len(radii) != 1:
         raise ModelParameterError(f"LittleDog's feet are not equal spheres: radii {radii}")
 
-    p_back_hip = p_xz(SAGITTAL_CHAIN[BODY_INDEX].joint_frames)
+    p_hip = p_xz(chain[BODY_INDEX].joint_frames)  # the body link's frame: the pivot side's hip
     return SagittalParameters(
         links=tuple(links),
         joints=tuple(joints),
-        p_BodyLo_Bo=tuple(_round(-x) for x in p_back_hip),
+        p_BodyLo_Bo=tuple(_round(-x) for x in p_hip),
         foot_radius=_round(radii.pop()),
     )
 
@@ -303,7 +400,8 @@ def _xyz(p_xz: Sequence[float]) -> str:
 
 
 def sagittal_urdf(params: SagittalParameters | None = None) -> str:
-    """The URDF text of the sagittal LittleDog (``models/littledog/littledog_sagittal.urdf``).
+    """The URDF text of the sagittal LittleDog (``models/littledog/littledog_sagittal.urdf``;
+    for the front-pivot chain's parameters, ``littledog_sagittal_front.urdf``).
 
     Visuals (for Meshcat): a rod per leg link, a box for the body (its size is a stand-in; the
     3-D body is a mesh), a sphere per joint (white passive, red actuated) and the two feet.
@@ -311,6 +409,7 @@ def sagittal_urdf(params: SagittalParameters | None = None) -> str:
     ``front_foot_center`` mark the points the 3-D robot is compared at.
     """
     params = params or sagittal_parameters()
+    first, last = params.links[0].name, params.links[-1].name
     r_foot = params.foot_radius
     rod, joint_ball = 0.006, 0.012  # m, visual only
     lines = [
@@ -318,7 +417,7 @@ def sagittal_urdf(params: SagittalParameters | None = None) -> str:
         "<!-- Generated by tspfl_drake.robots.littledog_sagittal.sagittal_urdf from the",
         "     underactuated package's models/littledog/LittleDog.urdf; do not edit by hand",
         "     (see README.md). -->",
-        f'<robot name="{SAGITTAL_MODEL_NAME}">',
+        f'<robot name="{params.model_name}">',
         '  <material name="passive"><color rgba="0.95 0.95 0.95 1"/></material>',
         '  <material name="actuated"><color rgba="0.8 0.2 0.1 1"/></material>',
         '  <material name="link"><color rgba="0.15 0.15 0.15 1"/></material>',
@@ -359,9 +458,9 @@ def sagittal_urdf(params: SagittalParameters | None = None) -> str:
                 "    </visual>",
             ]
         feet = []
-        if link.name == "back_shank":
+        if link.name == first:
             feet.append((0.0, 0.0))
-        if link.name == "front_shank":
+        if link.name == last:
             feet.append(link.p_LoNext)
         for p in feet:
             lines += [
@@ -401,36 +500,45 @@ def sagittal_urdf(params: SagittalParameters | None = None) -> str:
             ]
         parent, p_parent_next = link.name, link.p_LoNext
     lines += [
-        '  <frame name="back_foot_center" link="back_shank" xyz="0 0 0"/>',
+        f'  <frame name="{_foot_frame(first)}" link="{first}" xyz="0 0 0"/>',
         f'  <frame name="body_center" link="body" xyz="{_xyz(params.p_BodyLo_Bo)}"/>',
-        f'  <frame name="front_foot_center" link="front_shank"'
+        f'  <frame name="{_foot_frame(last)}" link="{last}"'
         f' xyz="{_xyz(params.links[-1].p_LoNext)}"/>',
         "</robot>",
     ]
     return "\n".join(lines) + "\n"
 
 
-def sagittal_urdf_path() -> Path:
-    """Path of the shipped sagittal URDF inside the installed ``models/`` folder."""
-    return model_dir() / "littledog" / "littledog_sagittal.urdf"
+def _foot_frame(shank: str) -> str:
+    return shank.replace("_shank", "_foot_center")
 
 
-def write_shipped_sagittal(path: Path | None = None) -> Path:
-    """(Re)writes the shipped sagittal URDF; ``python -m tspfl_drake.robots``
-    calls this."""
-    path = Path(path) if path is not None else sagittal_urdf_path()
-    return atomic_write(path, sagittal_urdf())
+def sagittal_urdf_path(pivot: str = "back") -> Path:
+    """Path of the shipped sagittal URDF (of the chain on the ``pivot`` feet) inside the
+    installed ``models/`` folder."""
+    name = "littledog_sagittal" if check_pivot(pivot) == "back" else "littledog_sagittal_front"
+    return model_dir() / "littledog" / f"{name}.urdf"
 
 
-def add_littledog_sagittal(plant: MultibodyPlant) -> ModelInstanceIndex:
-    """Adds the shipped sagittal LittleDog (PAAAA, 5 positions) to an unfinalized plant."""
-    (instance,) = ConfigureParser(Parser(plant)).AddModels(url=SAGITTAL_URL)
+def write_shipped_sagittal(path: Path | None = None, *, pivot: str = "back") -> Path:
+    """(Re)writes the shipped sagittal URDF of the chain on the ``pivot`` feet;
+    ``python -m tspfl_drake.robots`` calls this."""
+    path = Path(path) if path is not None else sagittal_urdf_path(pivot)
+    return atomic_write(path, sagittal_urdf(sagittal_parameters(pivot)))
+
+
+def add_littledog_sagittal(plant: MultibodyPlant, *, pivot: str = "back") -> ModelInstanceIndex:
+    """Adds the shipped sagittal LittleDog (PAAAA, 5 positions) pinned at the ``pivot`` feet
+    to an unfinalized plant."""
+    url = SAGITTAL_URL if check_pivot(pivot) == "back" else FRONT_PIVOT_URL
+    (instance,) = ConfigureParser(Parser(plant)).AddModels(url=url)
     return instance
 
 
-def make_littledog_sagittal_plant(*, time_step: float = 0.0) -> MultibodyPlant:
-    """A finalized continuous (by default) MultibodyPlant holding the sagittal LittleDog."""
+def make_littledog_sagittal_plant(*, time_step: float = 0.0, pivot: str = "back") -> MultibodyPlant:
+    """A finalized continuous (by default) MultibodyPlant holding the sagittal LittleDog pinned
+    at the ``pivot`` feet."""
     plant = MultibodyPlant(time_step)
-    add_littledog_sagittal(plant)
+    add_littledog_sagittal(plant, pivot=pivot)
     plant.Finalize()
     return plant
