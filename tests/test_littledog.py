@@ -515,3 +515,27 @@ def test_unknown_pivot_is_refused():
         sagittal_parameters("middle")
     with pytest.raises(ModelParameterError, match="pivot must be one of"):
         sagittal_to_littledog_joints(np.zeros(5), pivot="Front")
+
+
+def test_front_pivot_chain_is_the_back_pivot_chain_mirrored(sag, front):
+    """LittleDog is symmetric front to back in the plane: the front-pivot chain at (-q, -v, -u)
+    accelerates exactly as the back-pivot chain at (q, v, u), mirrored, its stance is the
+    mirrored stance and its limits the mirrored limits. So a plan on the back feet, negated, is
+    a plan on the front feet (a bound's second stance is the first one mirrored)."""
+    np.testing.assert_array_equal(sagittal_standing_pose(pivot="front"), -sagittal_standing_pose())
+    np.testing.assert_array_equal(front.GetPositionLowerLimits(), -sag.GetPositionUpperLimits())
+    np.testing.assert_array_equal(front.GetEffortUpperLimits(), sag.GetEffortUpperLimits())
+    cb, cf = sag.CreateDefaultContext(), front.CreateDefaultContext()
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        q, v, u = _random_sagittal_q(rng, sag), rng.normal(size=5), rng.normal(size=4)
+        sag.SetPositions(cb, q)
+        sag.SetVelocities(cb, v)
+        sag.get_actuation_input_port().FixValue(cb, u)
+        front.SetPositions(cf, -q)
+        front.SetVelocities(cf, -v)
+        front.get_actuation_input_port().FixValue(cf, -u)
+        a_back = sag.EvalTimeDerivatives(cb).CopyToVector()[5:]
+        a_front = front.EvalTimeDerivatives(cf).CopyToVector()[5:]
+        np.testing.assert_allclose(a_front, -a_back, rtol=1e-12, atol=1e-9)
+        assert abs(front.CalcPotentialEnergy(cf) - sag.CalcPotentialEnergy(cb)) < 1e-12
