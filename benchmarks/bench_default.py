@@ -84,7 +84,7 @@ def run_case(pattern: str, torque_limit: float, seeds: range) -> dict:
         )
         wall = time.perf_counter() - t0
         nodes = sum(f["nodes_simulated"] or 0 for f in failures)
-        if result is not None:
+        if result is not None and cfg.seed in accepted:  # else it is among the failures
             nodes += result.stats["nodes_simulated"]
         first_nodes = first.get("nodes")
         if first_nodes is None:  # the first attempt found nothing: its failure record

@@ -3,9 +3,10 @@
 The alternative a Drake user would pick for the swing-up is trajectory optimization:
 ``pydrake.planning.DirectCollocation`` on the same MultibodyPlant, solved with SNOPT. Both
 methods are judged by the same Drake re-simulation
-(:func:`tspfl_drake.planning.resim.resimulate`: the plan's piecewise-constant torques replayed
-open loop in Drake's Simulator; torque limits, joint limits and the goal: wrapped COM angle
-from upright within 0.1 rad and COM distance at least 0.9 of the straight chain's). The figure
+(:func:`tspfl_drake.planning.resim.verify`: the plan's piecewise-constant torques replayed
+open loop in Drake's Simulator at accuracies 1e-8, 1e-10 and 1e-12; torque limits, joint
+limits and the goal: wrapped COM angle from upright within 0.1 rad and COM distance at least
+0.9 of the straight chain's). The figure
 of merit is the wall time to a *verified* plan.
 
 1. Task-space planner (tuned preset), one run per start seed; a seed that fails (no path, or
@@ -57,7 +58,7 @@ from pydrake.solvers import SnoptSolver, SolverOptions
 from pydrake.trajectories import PiecewisePolynomial
 
 from tspfl_drake.errors import NoPathFoundError
-from tspfl_drake.planning import PlannerConfig, plan_from_search, plan_swingup, resimulate
+from tspfl_drake.planning import PlannerConfig, plan_from_search, plan_swingup, verify
 from tspfl_drake.planning.bridge import collocation, collocation_plan
 from tspfl_drake.robots import make_pendulum_plant
 
@@ -78,12 +79,12 @@ def _planner_seed(plant, pattern: str, seed: int) -> dict:
         return dict(seed=seed, wall_s=time.perf_counter() - t0, found=False, passed=False)
     plan_s = time.perf_counter() - t0
     plan = plan_from_search(plant, result, meta=dict(seed=seed))
-    rs = resimulate(
+    rs = verify(  # as `tspfl swingup` verifies: at every accuracy of VERIFY_ACCURACIES
         plant,
         plan,
         goal_angle_tol=cfg.goal_angle_tol,
         goal_distance_fraction=cfg.goal_distance_fraction,
-    )
+    ).deciding
     return dict(
         seed=seed,
         wall_s=time.perf_counter() - t0,
@@ -213,7 +214,7 @@ def solve_dc(setting: dict) -> dict:
         plan = collocation_plan(
             plant, h, X, utraj, zoh, dict(method="DirectCollocation", samples=N, zoh=zoh)
         )
-        rs = resimulate(plant, plan, samples_per_step=max(1, 10 // zoh))
+        rs = verify(plant, plan, samples_per_step=max(1, 10 // zoh)).deciding
         attempts.append(
             dict(
                 zoh=zoh,

@@ -58,12 +58,23 @@ from tspfl_drake.planning import (
     PlannerConfig,
     plan_from_search,
     plan_swingup,
-    resimulate,
+    verify,
 )
 from tspfl_drake.robots import PendulumSpec, make_pendulum_plant
 from tspfl_drake.sweeps import Sweep, SweepPlanner, read_rows, run_sweep
 
 PATTERNS = ("AAAAA", "PAAAA", "PAPAA", "PAPAP")
+
+
+def _verified(plant, plan, cfg) -> bool:
+    """Drake's verdict as ``tspfl swingup`` gives it: the replay passes at every accuracy of
+    VERIFY_ACCURACIES, with the config's goal."""
+    return verify(
+        plant,
+        plan,
+        goal_angle_tol=cfg.goal_angle_tol,
+        goal_distance_fraction=cfg.goal_distance_fraction,
+    ).passed
 
 
 def _med(a):
@@ -102,8 +113,9 @@ def run_seeds(patterns, seeds, preset, verify=True, first=0, workers=None):
             nodes.append(res.stats["nodes_simulated"])
             dur.append(len(res.u) * cfg.dt)
             if verify:
-                rs = resimulate(plant, plan_from_search(plant, res, meta={}))
-                verified += int(rs.passed)
+                # Verified as `tspfl swingup` verifies: at every accuracy of VERIFY_ACCURACIES.
+                plan = plan_from_search(plant, res, meta={})
+                verified += int(_verified(plant, plan, cfg))
         print(
             f"{pattern:8} {ok:>5}/{seeds:<2} {verified:>6}/{seeds:<2} {_med(nodes):>10.0f} "
             f"{_med(wall):>10.2f} {_med(dur):>9.2f}  {' '.join(fails)}"
@@ -187,7 +199,8 @@ def seeds_markdown(rows: dict, seeds: int, verify: bool = True) -> str:
     return "\n".join(
         [
             "Wall s and nodes are medians over the plans found; verified = the plan passes "
-            "Drake's open-loop re-simulation (torque and joint limits, goal). A failure lists "
+            "Drake's open-loop re-simulation (torque and joint limits, goal) at accuracies "
+            "1e-8, 1e-10 and 1e-12, as `tspfl swingup` checks it. A failure lists "
             "seed:closest wrapped COM angle (rad)/best COM distance fraction.",
             "",
             results.table(
@@ -453,7 +466,7 @@ def run_invariance(ns=(3, 5, 7, 10), seeds=3, cases=None) -> dict:
                     res, st, d = None, e.stats, e.stats["depth_reached"]
                 wall = time.perf_counter() - t0
                 if res is not None:
-                    ok += int(resimulate(plant, plan_from_search(plant, res, meta={})).passed)
+                    ok += int(_verified(plant, plan_from_search(plant, res, meta={}), cfg))
                 times.append(wall / max(1, d))
                 search.append((wall - rollout.dynamics_s) / max(1, d))
                 per_depth.append(st["nodes_simulated"] / max(1, d))

@@ -57,6 +57,7 @@ def test_plan_carries_its_pendulum(tmp_path):
     result = SearchResult(True, np.zeros((2, 10)), np.zeros((1, 4)), np.zeros((1, 2)), 0.15)
     plan = _small_plan()
     plan.meta.update(swingup_meta(cfg, result, spec))
+    plan.x[0] = 0.0  # it starts hanging at rest, as it records
     back = Plan.load(plan.save(tmp_path / "p.npz")).pendulum_spec()
     assert back == spec  # every per-link tuple, both limits and the name
     # Judging it on another plant is refused, not reported as saturation.
@@ -159,3 +160,21 @@ def test_inconsistent_or_mistyped_plans_are_refused(tmp_path):
     np.savez(tmp_path / "complex.npz", **data)
     with pytest.raises(PlanFileError, match="'u' must be a real numeric array"):
         Plan.load(tmp_path / "complex.npz")
+
+
+def test_a_plan_whose_first_state_is_not_its_recorded_start_is_refused(tmp_path):
+    """A hand-edited first state (or a start record that does not match it) is refused on
+    load, naming the entry."""
+    cfg = PlannerConfig.preset("tuned")
+    result = SearchResult(True, np.zeros((2, 10)), np.zeros((1, 4)), np.zeros((1, 2)), 0.15)
+    plan = _small_plan()
+    plan.meta.update(swingup_meta(cfg, result))
+    plan.x[0] = 0.0
+    plan.x[0, 0] = 0.3
+    with pytest.raises(PlanFileError, match="entry 0 is 0.3, not 0"):
+        Plan.load(plan.save(tmp_path / "edited.npz"))
+    plan.meta["problem"]["start"] = plan.x[0].tolist()  # a plan from that state loads
+    assert Plan.load(plan.save(tmp_path / "from_there.npz")).x[0, 0] == 0.3
+    plan.meta["problem"]["start"] = [0.0, 1.0]
+    with pytest.raises(PlanFileError, match="start has 2 entries, the states 10"):
+        Plan.load(plan.save(tmp_path / "short.npz"))

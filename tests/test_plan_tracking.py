@@ -150,3 +150,19 @@ def test_measurement_noise_is_seeded(paaaa):
     # 1e-3 rad of measurement noise moves the tracked joints by about that much, not more.
     dev = np.max(np.abs(a.x[:, :5] - clean.x[:, :5]))
     assert 1e-5 < dev < 0.05
+
+
+def test_the_logs_end_at_the_runs_end_off_the_sample_grid(paaaa):
+    """A plan's duration is a float sum, off the logs' sample grid: the logs still end with
+    the state at the end of the run (not up to a period early), and it is the open-loop
+    replay's end state (open loop on the nominal model)."""
+    plant, plan, ref = paaaa
+    systems = build_plan_tracking(plan=plan, mode="open_loop", reference=ref)
+    duration = plan.duration - 0.0037  # between two samples
+    run = simulate_plan_tracking(systems, duration)
+    assert run.t[-1] == pytest.approx(duration, abs=1e-12)
+    assert run.t[-2] < run.t[-1] and len(run.y) == len(run.t) == len(run.u)
+    end = simulate_plan_tracking(systems, plan.duration)
+    assert end.t[-1] == pytest.approx(plan.duration, abs=1e-12)
+    rs = resimulate(plant, plan)
+    assert np.max(np.abs(end.x[-1] - rs.x[-1])) < 1e-4

@@ -78,6 +78,13 @@ def test_every_scenario_smoke_runs(path, tmp_path):
         rep = scenarios.run(path, out=tmp_path / "out", duration=duration)
     if planned:
         assert rep["plan"]["source"] == str(DATA / f"{path.stem}.plan.npz")
+        # The plan block is the plan loaded (what plan.npz keeps); a polished one executed
+        # instead is named apart.
+        saved = Plan.load(DATA / f"{path.stem}.plan.npz")
+        assert rep["plan"]["depth"] == len(saved.u)
+        if (rep.get("polish") or {}).get("status") == "polished":
+            assert rep["executed_plan"]["kind"] == "polished"
+            assert rep["executed_plan"]["depth"] != len(saved.u)
     data = json.loads((tmp_path / "out" / "report.json").read_text())
     assert data["scenario"] == sc.name and rep["duration_s"] == pytest.approx(duration)
     if planned and sc.experiment.perturbation.pushes:  # a push after the run's end is named
@@ -276,6 +283,9 @@ def test_scenario_plans_with_its_torque_limit(tmp_path):
     )
     rep = scenarios.run(p, out=tmp_path / "o")
     assert rep["plan"]["source"] == "planned" and rep["plan_completed"]
+    # Chosen as `tspfl swingup` chooses: Drake's re-simulation passed it at every accuracy.
+    assert rep["plan"]["verified"] is True and rep["plan"]["resim"]["passed"] is True
+    assert len(rep["plan"]["resim"]["by_accuracy"]) == 3 and rep["executed_plan"] is None
     assert 0.5 < rep["max_abs_torque"] <= 0.72
     assert rep["max_demand_ratio"] <= 1.0 + 1e-9 and rep["saturated_fraction"] == 0.0
     assert rep["com_angle_error_at_plan_end"] <= 0.1
@@ -450,3 +460,21 @@ def test_a_model_file_scenario_takes_a_mass_scale(tmp_path):
     sc = scenarios.load(p)
     assert sc.experiment.perturbation.mass_scale == 1.05
     assert sc.experiment.model.file.endswith("cart_pole.sdf")
+
+
+def test_a_polished_plan_file_tracked_by_tvlqr_is_told_what_it_tracks(tmp_path, saved_plan):
+    """A polished plan read from its file holds knots and held torques only, so its TVLQR is
+    designed along the open-loop replay, not the collocation: the report and the console say
+    so, and how to track the collocation instead."""
+    plan = saved_plan("swingup_PAAAA")
+    plan.meta["polish"] = dict(status="polished")
+    plan.save(tmp_path / "polished_plan.npz")
+    p = _broken(
+        tmp_path,
+        "name: p\nexperiment: !SwingupExperiment\n  pattern: PAAAA\n"
+        "  plan_file: polished_plan.npz\n  mode: tvlqr\n  hold: 0.0\nrecord: {plots: false}\n",
+        "p.yaml",
+    )
+    rep = scenarios.run(p, out=tmp_path / "o", duration=0.05)
+    assert "tracked along its open-loop replay" in rep["plan"]["note"]
+    assert "polish: {enabled: true}" in rep["plan"]["note"]

@@ -554,3 +554,27 @@ def test_a_task_that_raises_is_a_row_naming_the_exception():
     assert row["status"] == "error" and row["success"] is False
     assert row["error"].startswith("ValueError: PlannerConfig.n_values is out of range: 1 (at ")
     assert task_key(row) == task_key(task)
+
+
+def test_a_task_verifies_as_the_cli_does_at_three_accuracies(monkeypatch):
+    """A sweep task's "verified" is Drake's verdict at every accuracy of VERIFY_ACCURACIES, as
+    `tspfl swingup` gives it, and its note names the accuracy a plan failed at."""
+    from tspfl_drake.planning import VERIFY_ACCURACIES, resim
+    from tspfl_drake.sweeps import task as task_module
+
+    seen = []
+
+    def spy(plant, plan, **kw):
+        v = resim.verify(plant, plan, **kw)
+        seen.append(v)
+        return v
+
+    monkeypatch.setattr(task_module, "verify", spy)
+    (task,) = sweeps.expand(_cheap_sweep(seeds=[1]))
+    row = run_task(task)
+    assert row["verified"] is True and sorted(seen[0].runs) == sorted(VERIFY_ACCURACIES)
+    strict = lambda plant, plan, **kw: resim.verify(plant, plan, goal_angle_tol=1e-9)  # noqa: E731
+    monkeypatch.setattr(task_module, "verify", strict)
+    row = run_task(task)
+    assert row["verified"] is False and row["success"] is False
+    assert row["note"].startswith("not verified: at accuracy 1e-12: goal missed")

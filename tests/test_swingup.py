@@ -247,3 +247,59 @@ def test_a_start_no_child_can_leave_is_tried_with_one_seed_only():
     other = [configs[0], replace(configs[1], dt=0.1)]  # not the same config: tried too
     _, _, failures = plan_swingup_portfolio(plant, other, start=start)
     assert [f["seed"] for f in failures] == [0, 1]
+
+
+def test_a_plan_drake_rejects_is_a_failure_not_a_success(tmp_path, monkeypatch):
+    """When no plan passes Drake's re-simulation, the CLI still writes the first one found,
+    but report.json says success false, lists every seed tried in order among the failures
+    with Drake's reason, and shows the failing run's numbers."""
+    import io
+
+    from tspfl_drake.planning import resim
+    from tspfl_drake.scenarios import swingup_job
+
+    strict = lambda plant, plan, **kw: resim.verify(plant, plan, goal_angle_tol=1e-9)  # noqa: E731
+    monkeypatch.setattr(swingup_job, "verify", strict)
+    stream = io.StringIO()
+    report = swingup_job.swingup(
+        "AAAAA", preset="tuned", seed=0, restarts=1, out=tmp_path, progress=False, stream=stream
+    )
+    assert report["success"] is False and report["resim"]["passed"] is False
+    assert report["seeds_tried"] == [0, 1] == [f["seed"] for f in report["failures"]]
+    assert report["seed"] == 0  # the plan written is the first found
+    assert report["nodes_simulated"] == sum(f["nodes_simulated"] for f in report["failures"])
+    for f in report["failures"]:
+        assert f["message"].startswith("the plan found was not accepted: Drake's re-simulation")
+        assert "goal missed" in f["message"]
+    assert report["resim"]["goal_reached"] is False
+    text = stream.getvalue()
+    assert "seed 0: seed 0" not in text and "FAILED at accuracy 1e-12: goal missed" in text
+    assert (tmp_path / "plan.npz").exists()
+
+
+def test_rejected_plans_are_among_the_failures_and_the_first_is_returned(plants):
+    from tspfl_drake.planning import plan_swingup_with_restarts
+
+    cfg = PlannerConfig.preset("tuned", pattern="AAAAA", seed=0)
+    result, used, failures = plan_swingup_with_restarts(
+        plants["AAAAA"], cfg, 1, accept=lambda c, r: "too slow" if c.seed == 1 else False
+    )
+    assert result is not None and used.seed == 0
+    assert [f["seed"] for f in failures] == [0, 1]
+    assert failures[0]["message"] == "the plan found was not accepted"
+    assert failures[1]["message"] == "the plan found was not accepted: too slow"
+
+
+def test_a_saved_plan_is_judged_against_the_goal_it_records(saved_plan):
+    """verify and resimulate read the goal from the plan's meta: a plan recorded with a looser
+    angle tolerance is judged by it, unless the caller asks for another."""
+    from tspfl_drake.planning import resimulate
+
+    plan = saved_plan("swingup_PAAAA")
+    plant = plan.make_plant()
+    error = resimulate(plant, plan).final_com_angle_error
+    assert 0.0 < error < 0.1
+    tight = dict(plan.meta, problem=dict(plan.meta["problem"], goal=dict(angle_tol=error / 2)))
+    plan.meta = tight
+    assert not resimulate(plant, plan).goal_reached
+    assert resimulate(plant, plan, goal_angle_tol=0.1).goal_reached

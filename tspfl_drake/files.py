@@ -12,9 +12,13 @@ where a file should go is refused (:class:`~tspfl_drake.errors.OutputPathError`)
 from __future__ import annotations
 
 import contextlib
+import functools
+import importlib.metadata
 import json
 import os
+import platform
 import signal
+import subprocess
 import tempfile
 import threading
 from collections.abc import Callable
@@ -190,3 +194,47 @@ def write_json(path: str | os.PathLike, data) -> Path:
 def save_npz(path: str | os.PathLike, **arrays) -> Path:
     """``numpy.savez`` of ``arrays``, atomically."""
     return atomic_write(path, lambda f: np.savez(f, **arrays))
+
+
+@functools.lru_cache(maxsize=1)
+def software() -> dict:
+    """What made a file (JSON-ready), for saved plans and reports: the versions of tspfl_drake,
+    Drake, numpy, numba and Python, and, in a git checkout, the commit (``+dirty`` with
+    uncommitted changes to tracked files; None outside a checkout). A seed and the parameters
+    give the same plan only with the same code: searches change between commits."""
+
+    def version(dist: str) -> str | None:
+        try:
+            return importlib.metadata.version(dist)
+        except importlib.metadata.PackageNotFoundError:
+            return None
+
+    return dict(
+        tspfl_drake=version("tspfl_drake"),
+        commit=_commit(),
+        drake=version("drake"),
+        numpy=np.__version__,
+        numba=version("numba"),
+        python=platform.python_version(),
+    )
+
+
+def _commit() -> str | None:
+    root = Path(__file__).resolve().parents[1]
+    if not (root / ".git").exists():
+        return None
+    try:
+
+        def git(*args):
+            done = subprocess.run(
+                ["git", "-C", str(root), *args], capture_output=True, text=True, timeout=10
+            )
+            return done.stdout.strip() if done.returncode == 0 else None
+
+        sha = git("rev-parse", "HEAD")
+        dirty = git("status", "--porcelain", "--untracked-files=no")
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if not sha:
+        return None
+    return sha + ("+dirty" if dirty else "")

@@ -31,6 +31,7 @@ from tspfl_drake.planning.plan import Plan
 from tspfl_drake.planning.polish import PolishResult, polish_plan, polish_reference, polish_tvlqr
 from tspfl_drake.planning.polish_check import verify_pieces
 from tspfl_drake.planning.reference import PlanReference, plan_reference
+from tspfl_drake.planning.resim import plan_goal
 from tspfl_drake.robots.loading import add_pendulum
 
 
@@ -204,12 +205,8 @@ def catch_plan(
 
 def _goal_of(plan: Plan) -> dict:
     """The goal test of the plan's problem (its meta), as verify_pieces' keywords."""
-    problem = plan.meta.get("problem") if isinstance(plan.meta.get("problem"), dict) else {}
-    goal = problem.get("goal") or {}
-    return dict(
-        goal_angle_tol=float(goal.get("angle_tol", 0.1)),
-        goal_distance_fraction=float(goal.get("distance_fraction", 0.9)),
-    )
+    angle_tol, fraction = plan_goal(plan)
+    return dict(goal_angle_tol=angle_tol, goal_distance_fraction=fraction)
 
 
 def simulate_balance(spec, x0, duration: float, *, lqr: UprightLqr | None = None, **weights):

@@ -529,6 +529,14 @@ def simulate_plan_tracking(
         systems.plant.SetVelocities(plant_ctx, v + dv)
     sim.AdvanceTo(float(duration))
     wall = time.perf_counter() - t0
+    # The logs sample periodically; a duration off the period's grid (a plan's duration is a
+    # float sum, 3.5999999999999988 for 3.6) would leave the last sample up to a period early,
+    # so each log gets the final state too.
+    for sink in (systems.state_log, systems.y_log, systems.actuation_log, systems.demanded_log):
+        sink_ctx = sink.GetMyContextFromRoot(ctx)
+        times = sink.FindLog(ctx).sample_times()
+        if len(times) == 0 or times[-1] < ctx.get_time() - 1e-12:
+            sink.ForcedPublish(sink_ctx)
     sl = systems.state_log.FindLog(ctx)
     X = sl.data().T
     y = systems.y_log.FindLog(ctx).data().T.copy()

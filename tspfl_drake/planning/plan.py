@@ -111,6 +111,38 @@ class Plan:
             )
         return self
 
+    def _check_start(self, source: str) -> Plan:
+        """Returns self if the first knot is the start the problem records
+        (``meta["problem"]["start"]``: "hanging at rest", the zero state, or the state itself),
+        to 1e-6 (an optimizer's feasibility tolerance); a saved plan is whole, while a piece of
+        one in memory (a bridge's tail) keeps its parent's problem."""
+        problem = self.meta.get("problem")
+        start = problem.get("start") if isinstance(problem, dict) else None
+        if start is None:
+            return self
+        if start == "hanging at rest":
+            want = np.zeros(self.x.shape[1])
+        else:
+            try:
+                want = np.asarray(start, dtype=float).reshape(-1)
+            except (TypeError, ValueError):
+                raise PlanFileError(
+                    f"{source}: meta problem.start is not a state: {start!r}"
+                ) from None
+        if want.shape != self.x[0].shape:
+            raise PlanFileError(
+                f"{source}: meta problem.start has {want.size} entries, the states "
+                f"{self.x.shape[1]}"
+            )
+        off = np.abs(self.x[0] - want)
+        if not np.all(off <= 1e-6):
+            i = int(np.argmax(off))
+            raise PlanFileError(
+                f"{source}: the first state is not the start the plan records ({start!r}): "
+                f"entry {i} is {self.x[0, i]:.6g}, not {want[i]:.6g}"
+            )
+        return self
+
     @property
     def duration(self) -> float:
         return float(self.t_u[-1] - self.t_u[0])
@@ -245,7 +277,8 @@ class Plan:
                     f"{path}: '{k}' must be a real numeric array, got {data[k].dtype}"
                 )
             arrays[k] = np.asarray(data[k], dtype=float)
-        return cls(pattern=str(data["pattern"]), meta=meta, **arrays).validate(str(path))
+        plan = cls(pattern=str(data["pattern"]), meta=meta, **arrays).validate(str(path))
+        return plan._check_start(str(path))
 
 
 def plan_from_search(plant, result, *, meta: dict) -> Plan:

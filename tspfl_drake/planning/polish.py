@@ -49,7 +49,7 @@ from tspfl_drake.planning.bridge import collocation, collocation_plan, upright_b
 from tspfl_drake.planning.plan import FORMAT_VERSION, Plan
 from tspfl_drake.planning.polish_check import PieceCheck, verify_pieces
 from tspfl_drake.planning.reference import PlanReference
-from tspfl_drake.planning.resim import check_plant_matches
+from tspfl_drake.planning.resim import check_plant_matches, plan_goal
 from tspfl_drake.values import is_int_like, is_real_number
 
 #: The values of :attr:`PolishResult.status`.
@@ -215,6 +215,7 @@ def polish_plan(
     lo_T, hi_T = (0.5 * T, 2.0 * T) if duration is None else (float(d) for d in duration)
     problem = plan.meta.get("problem") if isinstance(plan.meta.get("problem"), dict) else {}
     goal = problem.get("goal") or {}
+    goal_tol = plan_goal(plan)
     up_lo, up_hi = upright_bounds(model, plan.x[-1], float(goal.get("cart_box", math.inf)))
     search = PlanCost.of(plan, time_weight)
 
@@ -307,8 +308,8 @@ def polish_plan(
         model,
         candidate_plan,
         defect_tol=defect_tol,
-        goal_angle_tol=float(goal.get("angle_tol", 0.1)),
-        goal_distance_fraction=float(goal.get("distance_fraction", 0.9)),
+        goal_angle_tol=goal_tol[0],
+        goal_distance_fraction=goal_tol[1],
         open_loop=open_loop,
     )
     candidate_plan.meta["polish"]["verification"] = check.summary()

@@ -46,6 +46,29 @@ class Resimulation:
             if k not in ("t", "x")
         }
 
+    def failure_reason(self) -> str:
+        """What failed, in words ("" if it passed)."""
+        why = []
+        if not self.torque_within_limits:
+            why.append(f"torque {self.max_abs_torque:.3g} N m beyond the limit")
+        if not self.joint_limits_ok:
+            why.append(f"joint excursion {self.max_joint_excursion:.3g} rad beyond the limit")
+        if not self.goal_reached:
+            why.append(
+                f"goal missed (COM angle error {self.final_com_angle_error:.3g} rad, distance "
+                f"{self.final_com_distance:.3g} m)"
+            )
+        return "; ".join(why) or ("" if self.passed else "Drake's re-simulation failed")
+
+
+def plan_goal(plan: Plan) -> tuple[float, float]:
+    """The goal a plan records (``meta["problem"]["goal"]``: ``angle_tol``,
+    ``distance_fraction``), else the reference problem's (0.1 rad, 0.9)."""
+    problem = plan.meta.get("problem") if isinstance(plan.meta, dict) else None
+    goal = problem.get("goal", {}) if isinstance(problem, dict) else {}
+    goal = goal if isinstance(goal, dict) else {}
+    return float(goal.get("angle_tol", 0.1)), float(goal.get("distance_fraction", 0.9))
+
 
 def check_plant_matches(plant, plan: Plan) -> None:
     """Raises :class:`PlanModelMismatchError` if ``plant`` is not the model ``plan`` records:
@@ -144,8 +167,8 @@ def resimulate(
     *,
     accuracy: float = 1e-12,
     samples_per_step: int = 10,
-    goal_angle_tol: float = 0.1,
-    goal_distance_fraction: float = 0.9,
+    goal_angle_tol: float | None = None,
+    goal_distance_fraction: float | None = None,
 ) -> Resimulation:
     """Replays the plan's torques open loop in Drake's Simulator and judges it.
 
@@ -153,13 +176,18 @@ def resimulate(
     the Simulator (error-controlled, ``accuracy``) advances to the next break, so the
     piecewise-constant input is exact. Joint limits are checked at ``samples_per_step`` points
     per interval (a continuous MultibodyPlant does not enforce them), torques against the
-    actuators' effort limits, the goal on the final state.
+    actuators' effort limits, the goal on the final state: the goal the plan records
+    (:func:`plan_goal`) unless ``goal_angle_tol`` / ``goal_distance_fraction`` say otherwise.
 
     Raises:
       PlanModelMismatchError: the plan records its pendulum (``meta["problem"]``) and the
         plant's effort limits are not that pendulum's.
     """
     check_plant_matches(plant, plan)
+    recorded = plan_goal(plan)
+    goal_angle_tol = recorded[0] if goal_angle_tol is None else float(goal_angle_tol)
+    if goal_distance_fraction is None:
+        goal_distance_fraction = recorded[1]
     ts, X, joint_ok, dev, ctx = replay(plant, plan, accuracy, samples_per_step)
     nq, hi = plant.num_positions(), plant.GetPositionUpperLimits()
     c0 = plant.CreateDefaultContext()
@@ -226,11 +254,32 @@ class Verification:
         """The run at the tightest accuracy."""
         return self.runs[min(self.runs)]
 
+    @property
+    def deciding_accuracy(self) -> float:
+        """The accuracy whose run decided the verdict: the tightest if every run passed, else
+        the tightest of those that failed."""
+        failed = [a for a, r in self.runs.items() if not r.passed]
+        return min(failed) if failed else min(self.runs)
+
+    @property
+    def deciding(self) -> Resimulation:
+        """The run at :attr:`deciding_accuracy` (for a failed plan, a run that failed)."""
+        return self.runs[self.deciding_accuracy]
+
+    def failure_reason(self) -> str:
+        """Why the plan failed, with the accuracies it failed at ("" if it passed)."""
+        failed = sorted(a for a, r in self.runs.items() if not r.passed)
+        if not failed:
+            return ""
+        return "; ".join(f"at accuracy {a:g}: {self.runs[a].failure_reason()}" for a in failed)
+
     def summary(self) -> dict:
-        """The strictest run's summary with ``passed`` over all accuracies, and every run's
-        summary under ``by_accuracy`` (keys like ``"1e-08"``)."""
-        out = self.strictest.summary()
+        """The deciding run's summary (:attr:`deciding`, its ``accuracy``) with ``passed`` over
+        all accuracies, and every run's summary under ``by_accuracy`` (keys like
+        ``"1e-08"``)."""
+        out = self.deciding.summary()
         out["passed"] = bool(self.passed)
+        out["accuracy"] = self.deciding_accuracy
         out["by_accuracy"] = {f"{a:.0e}": r.summary() for a, r in sorted(self.runs.items())}
         return out
 

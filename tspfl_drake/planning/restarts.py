@@ -76,9 +76,11 @@ def plan_swingup_portfolio(
       progress_for: called with each attempt's config; returns its ``progress`` callback
         (serial runs only: a search in another process reports nothing until it ends).
       on_failure: called with the config and the error of each failed attempt.
-      accept: judges a plan found (e.g. Drake's re-simulation passes it); a rejected plan is a
-        failure and the next config is tried. If none is accepted, the first plan found is
-        returned all the same (None only if no config found one).
+      accept: judges a plan found (e.g. Drake's re-simulation passes it): True accepts it;
+        False, or a string saying why, rejects it. A rejected plan is a failure (listed in
+        ``failures``) and the next config is tried. If none is accepted, the first plan found
+        is returned all the same (None only if no config found one), its rejection still
+        among the failures.
       start: the state every attempt plans from (:func:`plan_swingup`'s ``start``).
       jobs: processes to search in. With more than one, the configs are searched at once in a
         ``concurrent.futures.ProcessPoolExecutor`` (spawned, one thread each, in list order),
@@ -113,17 +115,22 @@ def plan_swingup_portfolio(
     failures, fallback = [], None
     try:
         for i, (c, (result, message, stats)) in enumerate(zip(configs, outcomes)):
-            if result is not None and (accept is None or accept(c, result)):
+            verdict = True if result is None or accept is None else accept(c, result)
+            if result is not None and not isinstance(verdict, str) and bool(verdict):
                 return result, c, failures
             if result is not None:
-                message = f"seed {c.seed}: the plan found was not accepted"
-                fallback = fallback or (result, c, len(failures))
+                message = "the plan found was not accepted"
+                if isinstance(verdict, str) and verdict:
+                    message += f": {verdict}"
+                fallback = fallback or (result, c)
             failures.append(
                 dict(
                     seed=c.seed,
                     algorithm=getattr(c, "algorithm", "tree"),
                     message=message,
-                    **{k: stats.get(k) for k in FAILURE_KEYS},
+                    **{
+                        k: stats.get(k, 0 if k == "growth_rejected" else None) for k in FAILURE_KEYS
+                    },
                 )
             )
             rest = configs[i + 1 :]
@@ -145,8 +152,7 @@ def plan_swingup_portfolio(
         if pool is not None:
             _stop(pool, futures)
     if fallback is not None:
-        result, c, i = fallback
-        return result, c, failures[:i] + failures[i + 1 :]
+        return (*fallback, failures)
     return None, configs[0], failures
 
 

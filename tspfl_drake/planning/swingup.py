@@ -20,6 +20,7 @@ import numpy as np
 from tspfl_drake.control.balance import upright_lqr
 from tspfl_drake.dynamics import PlanarChainKernel
 from tspfl_drake.errors import ModelParameterError, StartStateError
+from tspfl_drake.files import software
 from tspfl_drake.planning.config import PlannerConfig
 from tspfl_drake.planning.problem import PlanningProblem, SearchResult
 from tspfl_drake.planning.rollout import KernelRollout, RolloutModel
@@ -525,5 +526,6 @@ def swingup_meta(config, result, spec=None, *, model=None, plant=None, start=Non
         planner=asdict(config),
         seed=config.seed,
         stats={k: v for k, v in result.stats.items() if k != "leaves_per_depth"},
+        software=software(),
     )
     return json.loads(json.dumps(meta))

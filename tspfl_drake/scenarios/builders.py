@@ -25,6 +25,7 @@ from tspfl_drake.execution.task_tracking import SinusoidSetpoint, build_task_tra
 from tspfl_drake.planning.config import PlannerConfig
 from tspfl_drake.planning.plan import Plan, check_model_file, plan_from_search
 from tspfl_drake.planning.polish import polish_plan, polish_reference, polish_tvlqr
+from tspfl_drake.planning.resim import verify
 from tspfl_drake.planning.restarts import plan_swingup_with_restarts
 from tspfl_drake.planning.swingup import check_start, swingup_meta
 from tspfl_drake.robots.chain import read_planar_chain
@@ -152,14 +153,14 @@ def plan_for(e: SwingupExperiment, path: Path, stream):
                     f"the experiment's model is {source or 'a pendulum'}"
                 )
             check_model_file(plan)
-            return plan, dict(source=str(resolve(path, e.plan_file)))
+            return plan, _loaded(plan, resolve(path, e.plan_file))
         limit = recorded.torque_limit
         if e.torque_limit > 0 and e.torque_limit != limit:
             raise ScenarioError(
                 f"{path}: field 'experiment.plan_file' holds a plan for {limit} N m, but "
                 f"experiment.torque_limit is {e.torque_limit}"
             )
-        return plan, dict(source=str(resolve(path, e.plan_file)))
+        return plan, _loaded(plan, resolve(path, e.plan_file))
     cfg = PlannerConfig.preset(e.preset or ("tuned" if source is None else "model"))
     if e.planner_config:
         cfg = load_planner_config(resolve(path, e.planner_config), cfg)
@@ -175,11 +176,26 @@ def plan_for(e: SwingupExperiment, path: Path, stream):
             start = check_start(plant, e.start)
         except StartStateError as err:
             raise ScenarioError(f"{path}: field 'experiment.start' {err}") from None
+    judged = {}  # seed -> (plan, Drake's verdict)
+
+    def verified(c, result):
+        # As `tspfl swingup` chooses: the first plan Drake's re-simulation passes at every
+        # accuracy of VERIFY_ACCURACIES.
+        if source is None:
+            meta = swingup_meta(c, result, spec, start=start)
+        else:
+            meta = swingup_meta(c, result, model=source, plant=plant, start=start)
+        plan = plan_from_search(plant, result, meta=meta)
+        verdict = verify(plant, plan)
+        judged[c.seed] = plan, verdict
+        return True if verdict.passed else f"Drake's re-simulation {verdict.failure_reason()}"
+
     result, used, failures = plan_swingup_with_restarts(
         plant,
         cfg,
         e.restarts,
         start=start,
+        accept=verified,
         on_failure=lambda c, err: print(f"{e.pattern} seed {c.seed}: {err}", file=stream),
     )
     if result is None:
@@ -187,12 +203,23 @@ def plan_for(e: SwingupExperiment, path: Path, stream):
             f"no {e.pattern} swing-up found with seeds {e.seed}..{e.seed + e.restarts}",
             stats=dict(failures=failures),
         )
-    if source is None:
-        meta = swingup_meta(used, result, spec, start=start)
-    else:
-        meta = swingup_meta(used, result, model=source, plant=plant, start=start)
-    plan = plan_from_search(plant, result, meta=meta)
-    return plan, dict(source="planned", seed=used.seed, failures=failures, **meta["stats"])
+    plan, verdict = judged[used.seed]
+    if not verdict.passed and stream:
+        print(
+            f"{e.pattern}: no plan passed Drake's re-simulation; running seed {used.seed}'s, "
+            "which did not",
+            file=stream,
+        )
+    info = dict(source="planned", seed=used.seed, failures=failures, **plan.meta["stats"])
+    return plan, dict(info, verified=bool(verdict.passed), resim=verdict.summary())
+
+
+def _loaded(plan: Plan, file: Path) -> dict:
+    """The report's ``plan`` block of a plan read from ``file``: what its meta records of how it
+    was made (seed, search statistics, preset, software)."""
+    meta = plan.meta if isinstance(plan.meta, dict) else {}
+    keys = ("seed", "preset", "stats", "software")
+    return dict(source=str(file), **{k: meta.get(k) for k in keys})
 
 
 def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Built:
@@ -200,13 +227,25 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
     model = plan.make_plant()  # the bridge keeps the plan's meta, so also the bridged plan's
     planned = plan  # what plan.npz keeps: replayable by this scenario with plan_file
     design, bridge_info, polish_info, reference = None, None, None, None
+    polished_used = False
+    if e.plan_file and "polish" in plan.meta and e.mode in ("tvlqr", "replan"):
+        # A polished_plan.npz: only its knots and held torques are in the file, so the
+        # tracking linearizes along its open-loop replay, which drifts from the collocation.
+        note = (
+            "a polished plan read from its file is tracked along its open-loop replay, which "
+            "drifts from the collocation (docs/planner.md); to track the collocation itself, "
+            "replay the search plan (plan.npz) with polish: {enabled: true}"
+        )
+        plan_info = dict(plan_info, note=note)
+        if stream:
+            print(f"tspfl: note: {note}", file=stream)
     if e.polish.enabled:
         if stream:
             print("polishing the plan (DirectCollocation + SNOPT from the plan) ...", file=stream)
         polished = polish_plan(model, plan, **e.polish.options())
         polish_info = polished.report()
         if polished.polished:
-            plan = polished.plan
+            plan, polished_used = polished.plan, True
             design = polish_tvlqr(model, polished)
             reference = polish_reference(model, polished)
             polish_info["tvlqr_design_s"] = design.wall_s
@@ -258,10 +297,26 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
         model=source.file if isinstance(source, ModelFile) else None,
         torque_limit=max(limits),
         mode=e.mode,
-        plan=dict(duration_s=plan.duration, depth=len(plan.u), **plan_info),
+        # The plan planned or loaded (what plan.npz keeps), and, if the scenario polished or
+        # bridged it, the one executed.
+        plan=dict(duration_s=planned.duration, depth=len(planned.u), **plan_info),
+        executed_plan=None
+        if plan is planned
+        else dict(
+            kind=" + ".join(
+                k for k, done in (("polished", polished_used), ("bridged", bridge_info)) if done
+            ),
+            duration_s=plan.duration,
+            depth=len(plan.u),
+        ),
         bridge=bridge_info,
         polish=polish_info,
-        perturbation=dict(mass_scale=pt.mass_scale, noise=pt.noise, pushes=pushes),
+        perturbation=dict(
+            mass_scale=pt.mass_scale,
+            noise=pt.noise,
+            noise_seed=int(pt.noise_seed) if pt.noise else None,
+            pushes=pushes,
+        ),
         balance=None
         if lqr is None
         else dict(
@@ -272,7 +327,9 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
     )
 
     def run(duration, on_simulator=None):
-        r = simulate_plan_tracking(systems, duration, on_simulator=on_simulator, pushes=pushes)
+        r = simulate_plan_tracking(
+            systems, duration, on_simulator=on_simulator, pushes=pushes, seed=pt.noise_seed
+        )
         out = dict(report)
         late = [list(p) for p in pushes if p[0] >= duration]
         if late:  # e.g. --push beyond the plan and hold, or a shortened --duration

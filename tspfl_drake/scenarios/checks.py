@@ -35,6 +35,7 @@ from tspfl_drake.scenarios.schema import (
     SwingupExperiment,
     TaskTrackingExperiment,
 )
+from tspfl_drake.values import is_int_like
 
 #: Exponent-notation numbers that YAML 1.1 leaves as strings (1e3, 5e-1, -2E+2).
 _FLOAT_TEXT = re.compile(r"[-+]?(\d+(\.\d*)?|\.\d+)[eE][-+]?\d+")
@@ -480,6 +481,9 @@ def check_perturbation(e, bad) -> None:
     scale = pt.mass_scale
     if not (isinstance(scale, int | float) and math.isfinite(scale) and scale > 0):
         bad("experiment.perturbation.mass_scale", f"must be a positive number, got {scale!r}")
+    seed = pt.noise_seed  # Drake's RandomGenerator takes a 32-bit seed
+    if not is_int_like(seed) or not 0 <= seed < 2**32:
+        bad("experiment.perturbation.noise_seed", f"must be a whole number 0..2^32-1, got {seed!r}")
     try:
         check_pushes([(p.t, p.dv) for p in pt.pushes])
     except ValueError as err:

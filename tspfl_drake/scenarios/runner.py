@@ -20,6 +20,7 @@ from tspfl_drake.files import (
     publish,
     require_replaceable,
     save_npz,
+    software,
     write_json,
 )
 from tspfl_drake.scenarios.builders import build
@@ -149,7 +150,7 @@ def run(
             report, arrays = b.run(T, on_simulator)
     plan = arrays.pop("_plan", None)
     planned = arrays.pop("_planned", None)
-    report = dict(scenario=sc.name or path.stem, file=str(path), **report)
+    report = dict(scenario=sc.name or path.stem, file=str(path), **report, software=software())
     if html is not None:
         report["html"] = str(html)
     # Every output is prepared in a staging folder inside ``out`` and then moved in together,

@@ -116,11 +116,13 @@ class Perturbation:
       mass_scale: every body's mass and rotational inertia times this, in the simulated
         plant only (a pendulum's links or a model file's bodies alike).
       noise: Gaussian noise on the measured state (σ_q 1e-3 rad, σ_v 1e-2 rad/s at 200 Hz).
+      noise_seed: the noise's seed (the same seed, the same noise).
       pushes: velocity jumps (:class:`Push`).
     """
 
     mass_scale: float = 1.0
     noise: bool = False
+    noise_seed: int = 0
     pushes: list[Push] = field(default_factory=list)
 
 

@@ -31,6 +31,7 @@ from tspfl_drake.files import (
     output_dir,
     publish,
     require_replaceable,
+    software,
     write_json,
 )
 from tspfl_drake.planning.config import MAX_SEED, PlannerConfig
@@ -183,6 +184,7 @@ def swingup(
             meta = swingup_meta(c, result, spec, start=start)
         else:
             meta = swingup_meta(c, result, model=source, plant=plant, start=start)
+        meta["preset"] = preset_used + (f" + {config}" if config else "")
         plan = plan_from_search(plant, result, meta=meta)
         verdict = verify(
             plant,
@@ -191,7 +193,8 @@ def swingup(
             goal_distance_fraction=c.goal_distance_fraction,
         )
         judged[c.seed] = plan, verdict
-        return verdict.passed
+        # A rejection says why (the portfolio lists it among the failures).
+        return True if verdict.passed else f"Drake's re-simulation {verdict.failure_reason()}"
 
     # What a process of --jobs builds its own plant from (nothing from pydrake is pickled).
     make_plant = partial(load_model, source) if source else partial(make_pendulum_plant, spec)
@@ -206,7 +209,9 @@ def swingup(
         make_plant=make_plant,
         start=start,
     )
-    tried = [f["seed"] for f in failures] + ([cfg.seed] if result is not None else [])
+    # A plan none accepted is returned all the same (written, FAILED); its seed is a failure.
+    passed = result is not None and judged[cfg.seed][1].passed
+    tried = [f["seed"] for f in failures] + ([cfg.seed] if passed else [])
     limits = sorted({float(x) for x in plant.GetEffortUpperLimits()})
     report = dict(
         pattern=cfg.pattern,
@@ -214,7 +219,7 @@ def swingup(
         torque_limit=spec.torque_limit if source is None else limits[-1],
         seed=cfg.seed,
         seeds_tried=tried,
-        success=result is not None,
+        success=passed,
         wall_s=time.perf_counter() - t0,
         # wall_s = compile_s (waiting for the kernel's first compilation; 0 once numba's cache
         # holds it) + search_s (the searches and Drake's verifications).
@@ -225,6 +230,7 @@ def swingup(
         preset=preset_used + (f" + {config}" if config else ""),
         start=None if start is None else start.tolist(),
         planner=asdict(cfg),
+        software=software(),
     )
     if result is None:
         report.update(
@@ -241,12 +247,14 @@ def swingup(
         )
         return report
     plan, verdict = judged[cfg.seed]
-    rs = verdict.strictest
+    rs = verdict.deciding  # for a plan that failed, a run that failed
     y_plan = com_polar(plant, plan.x)
     yw = (y_plan[:, 0] + np.pi) % (2 * np.pi) - np.pi
     report.update(
+        # A plan none accepted is among the failures already.
         nodes_simulated=int(
-            result.stats["nodes_simulated"] + sum(f["nodes_simulated"] for f in failures)
+            (result.stats["nodes_simulated"] if passed else 0)
+            + sum(f["nodes_simulated"] or 0 for f in failures)
         ),
         planner_wall_s=float(result.stats["wall_s"]),
         depth=len(plan.u),
@@ -284,8 +292,12 @@ def swingup(
         f"{plan.duration:.2f} s of motion, {report['nodes_simulated']} nodes, "
         f"{report['wall_s']:.2f} s wall); Drake re-simulation at accuracies "
         f"{', '.join(f'{a:g}' for a in sorted(verdict.runs, reverse=True))} "
-        f"{'PASSED' if verdict.passed else 'FAILED'} (final COM angle error "
-        f"{rs.final_com_angle_error:.3f} rad, max |tau| {rs.max_abs_torque:.3f} N m)",
+        + (
+            f"PASSED (final COM angle error {rs.final_com_angle_error:.3f} rad, max |tau| "
+            f"{rs.max_abs_torque:.3f} N m)"
+            if verdict.passed
+            else f"FAILED {verdict.failure_reason()}"
+        ),
         file=stream,
     )
     if polished is not None:

@@ -44,7 +44,13 @@ from distributed.comm import connect
 from tqdm import tqdm
 
 from tspfl_drake.errors import SweepError
-from tspfl_drake.files import check_output_dir, output_dir, require_replaceable, write_json
+from tspfl_drake.files import (
+    check_output_dir,
+    output_dir,
+    require_replaceable,
+    software,
+    write_json,
+)
 from tspfl_drake.sweeps import report as sweep_report
 from tspfl_drake.sweeps import schema
 from tspfl_drake.sweeps.results_file import open_rows, read_rows
@@ -411,7 +417,7 @@ def _execute(sweep, pending, run, *, client, task, warm, resume, progress, start
         run.workers = 0 if client is None else len(client.scheduler_info()["workers"])
         run.startup_s = time.perf_counter() - started
         output_dir(run.out)
-        write_json(run.out / "sweep.json", schema.definition(sweep))
+        write_json(run.out / "sweep.json", dict(schema.definition(sweep), software=software()))
         _, writer = open_rows(run.results, resume=resume)
         stack.enter_context(writer)
         bar = stack.enter_context(

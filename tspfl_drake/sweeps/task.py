@@ -8,8 +8,9 @@ it was raised, so one bad task never stops a sweep. A search that finds nothing 
 an error: status ``done``, ``found`` false, the search's closest approach in the row.
 
 The row's verdicts nest: ``found`` (the planner returned a plan), ``verified`` (Drake's
-open-loop re-simulation passed: torque and joint limits, goal; :func:`~tspfl_drake.planning.
-resim.resimulate`), ``success`` (verified and, with an execution block, caught: the COM stays
+open-loop re-simulation passed at every accuracy of ``VERIFY_ACCURACIES``, as ``tspfl swingup``
+requires: torque and joint limits, the plan's goal; :func:`~tspfl_drake.planning.resim.verify`),
+``success`` (verified and, with an execution block, caught: the COM stays
 within 0.1 rad of upright for the whole hold, or, with ``catch: none``, is within the goal's
 angle tolerance at the plan's end).
 """
@@ -35,8 +36,8 @@ from tspfl_drake.planning import (
     plan_from_search,
     plan_reference,
     plan_swingup,
-    resimulate,
     swingup_meta,
+    verify,
 )
 from tspfl_drake.robots.loading import make_pendulum_plant
 from tspfl_drake.robots.pendulum import paper_pendulum
@@ -153,41 +154,24 @@ def _run(task: dict) -> dict:
         )
     plan_wall = time.perf_counter() - t0
     plan = plan_from_search(plant, result, meta=swingup_meta(cfg, result, spec))
-    rs = resimulate(
-        plant,
-        plan,
-        goal_angle_tol=cfg.goal_angle_tol,
-        goal_distance_fraction=cfg.goal_distance_fraction,
-    )
+    # Drake's verdict as `tspfl swingup` gives it: the replay at every accuracy of
+    # VERIFY_ACCURACIES, with the goal the plan records.
+    verdict = verify(plant, plan, workers=1)
     row = dict(
         found=True,
-        verified=bool(rs.passed),
-        success=bool(rs.passed),
+        verified=bool(verdict.passed),
+        success=bool(verdict.passed),
         nodes_simulated=int(result.stats["nodes_simulated"]),
         depth=len(plan.u),
         plan_wall_s=plan_wall,
         duration_s=plan.duration,
         max_abs_torque=float(np.max(np.abs(plan.u))),
-        com_angle_error=float(rs.final_com_angle_error),
-        note="verified" if rs.passed else f"not verified: {_resim_failure(rs)}",
+        com_angle_error=float(verdict.deciding.final_com_angle_error),
+        note="verified" if verdict.passed else f"not verified: {verdict.failure_reason()}",
     )
-    if rs.passed and task.get("execution"):
+    if verdict.passed and task.get("execution"):
         row.update(_execute(plant, plan, cfg, task["execution"], task["seed"]))
     return row
-
-
-def _resim_failure(rs) -> str:
-    why = []
-    if not rs.torque_within_limits:
-        why.append(f"torque {rs.max_abs_torque:.3g} N m beyond the limit")
-    if not rs.joint_limits_ok:
-        why.append(f"joint excursion {rs.max_joint_excursion:.3g} rad beyond the limit")
-    if not rs.goal_reached:
-        why.append(
-            f"goal missed (COM angle error {rs.final_com_angle_error:.3g} rad, distance "
-            f"{rs.final_com_distance:.3g} m)"
-        )
-    return "; ".join(why) or "Drake's re-simulation failed"
 
 
 def _execute(plant, plan, cfg, ex: dict, seed: int) -> dict:
