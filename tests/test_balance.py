@@ -8,6 +8,7 @@ import pytest
 
 from tspfl_drake import robots
 from tspfl_drake.control import balance
+from tspfl_drake.errors import NonFiniteStateError
 from tspfl_drake.execution import build_plan_tracking, simulate_balance, simulate_plan_tracking
 from tspfl_drake.planning import resimulate
 
@@ -69,6 +70,13 @@ def test_balance_controller_clamps_and_wraps():
         x[0] = q1
         ctrl.get_input_port().FixValue(ctx, x)
         np.testing.assert_allclose(ctrl.get_output_port().Eval(ctx), 0.0, atol=1e-9)
+    # A NaN or inf in the state is an error naming the entry, not a NaN or saturated torque.
+    for bad in (math.nan, math.inf):
+        x = lqr.x_star.copy()
+        x[3] = bad
+        ctrl.get_input_port().FixValue(ctx, x)
+        with pytest.raises(NonFiniteStateError, match=r"non-finite entries at indices \[3\]"):
+            ctrl.get_output_port().Eval(ctx)
 
 
 def test_lqr_catches_the_aaaaa_plan_and_holds_it_up(saved_plan):

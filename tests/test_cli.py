@@ -236,6 +236,48 @@ def test_ctrl_c_prints_one_line_exits_130_and_leaves_the_outputs(tmp_path):
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
 
 
+def _processes_with(marker: str) -> list[int]:
+    """Pids of the processes whose environment holds ``marker`` (Linux /proc)."""
+    pids = []
+    for env in Path("/proc").glob("[0-9]*/environ"):
+        try:
+            if marker.encode() in env.read_bytes():
+                pids.append(int(env.parent.name))
+        except OSError:
+            continue
+    return pids
+
+
+def test_sigterm_ends_the_search_processes_exits_143_and_leaves_the_outputs(tmp_path):
+    """SIGTERM during a search in two processes (--jobs 2): one line, exit status 143, the
+    output folder as it was, and no search process left behind."""
+    out = tmp_path / "o"
+    marker = f"TSPFL_TEST_MARKER={os.getpid()}_{time.monotonic_ns()}"
+    env = dict(os.environ, **dict([marker.split("=")]))
+    proc = subprocess.Popen(
+        [str(TSPFL), "swingup", "PAPAP", "--jobs", "2", "--out", str(out), "--no-progress"],
+        stderr=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    deadline = time.monotonic() + 120
+    while len(_processes_with(marker)) < 3 and time.monotonic() < deadline:  # tspfl + 2 workers
+        time.sleep(0.2)
+    assert len(_processes_with(marker)) >= 3
+    time.sleep(2.0)  # the workers are searching
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    assert "tspfl: terminated; the output folder is as it was before this run" in err
+    assert "Traceback" not in err
+    assert not out.exists()
+    deadline = time.monotonic() + 10  # the resource tracker exits on its own
+    while _processes_with(marker) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert _processes_with(marker) == []
+
+
 @pytest.mark.slow
 def test_ten_link_swingup_with_scaled_torque_verified_by_drake(tmp_path):
     """P + 9A: the paper's search is claimed invariant to the number of links. With the torque

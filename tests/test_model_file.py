@@ -362,3 +362,33 @@ def test_task_space_tracking_follows_a_model_file_plan(name):
     assert run.com_angle_error[-1] <= 0.1
     limits = systems.plant.GetEffortUpperLimits()
     assert np.all(np.abs(run.u_demanded) <= limits * (1 + 1e-9))
+
+
+def test_unphysical_mass_properties_are_refused_not_replaced(tmp_path):
+    """Drake's parser replaces a negative mass, or an inertia breaking the triangle
+    inequality, with defaults and only logs a warning; the toolkit refuses such a file, naming
+    the link, so the robot planned for is the file's. A massless link is allowed."""
+    body = _link("world") + _link("a", mass="-1") + _link("b") + _joint("j1", "world", "a")
+    body += _joint("j2", "a", "b") + _actuator("j2")
+    with pytest.raises(ModelFileError, match="link 'a' has mass -1: it must not be negative"):
+        load_model(ModelFile(_urdf(tmp_path, body, "negative")))
+    bad_inertia = _two_link().replace(
+        '<link name="b"><inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01"',
+        '<link name="b"><inertial><mass value="1"/><inertia ixx="0.01" iyy="5"',
+    )
+    assert bad_inertia != _two_link()
+    with pytest.raises(ModelFileError, match="link 'b' has a rotational inertia .* sum of"):
+        load_model(ModelFile(_urdf(tmp_path, bad_inertia, "triangle")))
+    sdf = tmp_path / "bad.sdf"
+    sdf.write_text(
+        '<?xml version="1.0"?><sdf version="1.7"><model name="m"><link name="a"><inertial>'
+        "<mass>2</mass><inertia><ixx>-1</ixx><iyy>1</iyy><izz>1</izz></inertia></inertial>"
+        "</link></model></sdf>"
+    )
+    with pytest.raises(ModelFileError, match="link 'a' has a rotational inertia"):
+        load_model(ModelFile(str(sdf)))
+    massless = _two_link().replace(
+        '<link name="a"><inertial><mass value="1"/>', '<link name="a"><inertial><mass value="0"/>'
+    )
+    assert massless != _two_link()
+    load_model(ModelFile(_urdf(tmp_path, massless, "massless")))

@@ -253,3 +253,22 @@ def test_pendulum_spec_refuses_strings_and_unsafe_names_and_takes_numpy_numbers(
     assert type(spec.torque_limit) is float and spec.torque_limit == 3.0
     plant = robots.make_pendulum_plant(spec)
     assert np.allclose(plant.GetEffortUpperLimits(), 3.0)
+
+
+def test_the_wrong_kind_of_argument_is_a_type_error_naming_it():
+    """A Python user's slip (a number for a pendulum, a dict for a config, a string for a
+    plant or a task) is a TypeError saying what was expected, not an AttributeError from deep
+    inside."""
+    from tspfl_drake.control import TaskSpacePFL
+    from tspfl_drake.planning import plan_swingup, verify
+
+    plant = robots.make_pendulum_plant("PAAAA")
+    cases = [
+        (lambda: robots.make_pendulum_plant(5), "a pendulum is a PendulumSpec or a pattern"),
+        (lambda: plan_swingup(plant, {"seed": 0}), "config must be a PlannerConfig"),
+        (lambda: verify("plant", None), "judging a plan needs a MultibodyPlant, got str"),
+        (lambda: TaskSpacePFL(plant, "com"), "TS-PFL needs a TaskSpace"),
+    ]
+    for call, message in cases:
+        with pytest.raises(TypeError, match=message):
+            call()

@@ -166,3 +166,11 @@ def test_the_logs_end_at_the_runs_end_off_the_sample_grid(paaaa):
     assert end.t[-1] == pytest.approx(plan.duration, abs=1e-12)
     rs = resimulate(plant, plan)
     assert np.max(np.abs(end.x[-1] - rs.x[-1])) < 1e-4
+
+
+@pytest.mark.parametrize("duration", [-1.0, 0.0, float("nan"), float("inf"), "1"])
+def test_a_bad_duration_is_a_value_error_not_a_system_exit(paaaa, duration):
+    plant, plan, ref = paaaa
+    systems = build_plan_tracking(plan=plan, mode="open_loop", reference=ref)
+    with pytest.raises(ValueError, match="duration must be a positive number of seconds"):
+        simulate_plan_tracking(systems, duration)

@@ -37,6 +37,12 @@ def test_config_validation_and_yaml(tmp_path):
         ("leaf_limit", -1),
         ("dedup_resolution", math.nan),
         ("seed", -1),
+        # A typo, not a search: memory or time no run could have.
+        ("n_values", 100_000),
+        ("dt", 1e308),
+        ("depth_limit", 10**9),
+        ("substeps", 10**7),
+        ("leaf_limit", 10**6),  # 10^6 leaves x 121 actions per depth
     ],
 )
 def test_config_rejects_meaningless_values(field, value):

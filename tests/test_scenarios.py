@@ -114,6 +114,20 @@ def _broken(tmp_path, text, name="broken.yaml"):
         ),
         ("name: x\nexperiment: !SwingupExperiment\n  start: [0.0, 1.0]\n", "experiment.start"),
         ("name: x\nexperiment: !SwingupExperiment\n  kp: [1.0, fast]\n", "experiment.kp[1]"),
+        (  # task mode: one gain or one per COM output (2)
+            "name: x\nexperiment: !SwingupExperiment\n  kp: [1.0, 2.0, 3.0]\n",
+            "experiment.kp",
+        ),
+        (  # joint mode on PAAAA: one gain or one per actuated joint (4)
+            "name: x\nexperiment: !SwingupExperiment\n  mode: joint\n  kd: [1.0, 2.0]\n",
+            "experiment.kd",
+        ),
+        (
+            "name: x\nexperiment: !SwingupExperiment\n  pattern: PAAAA\n"
+            f"  plan_file: {DATA / 'swingup_PAAAA.plan.npz'}\n"
+            "  start: [0.1, 0, 0, 0, 0, 0, 0, 0, 0, 0]\n",
+            "experiment.start",
+        ),
         ("name: x\nexperiment: !SwingupExperiment\n  mode: telepathy\n", "experiment.mode"),
         ("name: x\nexperiment: !SwingupExperiment\n  pattern: PAXAA\n", "experiment.pattern"),
         (
@@ -478,3 +492,30 @@ def test_a_polished_plan_file_tracked_by_tvlqr_is_told_what_it_tracks(tmp_path, 
     rep = scenarios.run(p, out=tmp_path / "o", duration=0.05)
     assert "tracked along its open-loop replay" in rep["plan"]["note"]
     assert "polish: {enabled: true}" in rep["plan"]["note"]
+
+
+def test_output_paths_are_refused_before_the_run_and_stale_files_go(tmp_path, capsys):
+    """A folder where report.json goes, an --html that is a folder, an --out where nothing can
+    be made: refused before anything is planned or simulated, nothing written. A second
+    scenario run into a folder removes what the first wrote and it does not (its plan.npz and
+    figure), so the folder holds one run's files."""
+    scenario = str(ROOT / "diagrams" / "acrobot_tip.yaml")
+    blocked = tmp_path / "blocked"
+    (blocked / "report.json").mkdir(parents=True)
+    assert cli.main(["run", scenario, "--out", str(blocked), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "report.json" in err and "is not a regular file" in err
+    html_dir = tmp_path / "html_dir"
+    html_dir.mkdir()
+    args = ["run", scenario, "--out", str(tmp_path / "h"), "--html", str(html_dir)]
+    assert cli.main(args + ["--no-progress"]) == 2
+    assert "--html" in capsys.readouterr().err and not (tmp_path / "h").exists()
+    assert cli.main(["run", scenario, "--out", "/proc/tspfl_x", "--no-progress"]) == 2
+    assert "cannot write in '/proc'" in capsys.readouterr().err
+    # Stale outputs: a plan replay (plan.npz, com.png), then the Acrobot (tracking.png).
+    mixed = tmp_path / "mixed"
+    replay = _with_saved_plan(ROOT / "diagrams" / "swingup_AAAAA.yaml", tmp_path)
+    scenarios.run(replay, out=mixed, duration=0.1, progress=False)
+    assert {"plan.npz", "com.png"} <= {p.name for p in mixed.iterdir()}
+    scenarios.run(scenario, out=mixed, duration=0.1, progress=False)
+    assert sorted(p.name for p in mixed.iterdir()) == ["log.npz", "report.json", "tracking.png"]

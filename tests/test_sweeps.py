@@ -552,7 +552,7 @@ def test_a_task_that_raises_is_a_row_naming_the_exception():
     task["config"]["n_values"] = 1  # out of range: PlannerConfig.validate raises in the worker
     row = run_task(task)
     assert row["status"] == "error" and row["success"] is False
-    assert row["error"].startswith("ValueError: PlannerConfig.n_values is out of range: 1 (at ")
+    assert row["error"].startswith("ValueError: PlannerConfig.n_values is out of range: 1 (must")
     assert task_key(row) == task_key(task)
 
 

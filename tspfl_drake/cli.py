@@ -22,6 +22,7 @@ from pydrake.multibody.plant import MultibodyPlant
 
 from tspfl_drake import scenarios
 from tspfl_drake.errors import ModelParameterError, SweepError, TspflError
+from tspfl_drake.files import Terminated, terminate_as_interrupt
 from tspfl_drake.planning.config import PRESETS
 from tspfl_drake.rear_up.config import parse_setting
 from tspfl_drake.robots import littledog_sagittal
@@ -146,13 +147,14 @@ def run_sweep_command(args) -> int:
             resume=args.resume,
             progress=not args.no_progress,
         )
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
+        what = "terminated" if isinstance(e, Terminated) else "interrupted"
         print(
-            f"tspfl: interrupted; {out / 'results.csv'} holds every task that finished: "
+            f"tspfl: {what}; {out / 'results.csv'} holds every task that finished: "
             "--resume runs the others",
             file=sys.stderr,
         )
-        return 130
+        return 143 if isinstance(e, Terminated) else 130
     print(sweeps.summary_markdown(sweeps.summarize(sweeps.read_rows(run.results))))
     return 1 if run.lost else 0
 
@@ -296,6 +298,7 @@ def main(argv=None) -> int:
     sp.add_argument("--report", default=None, metavar="DIR", help="only (re)write DIR's report")
     sp.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     args = ap.parse_args(argv)
+    terminate_as_interrupt()  # SIGTERM cleans up as Ctrl-C does
     try:
         if args.command == "models":
             models_table()
@@ -336,10 +339,11 @@ def main(argv=None) -> int:
         # OSError where they mean that); a message, not a traceback, and exit status 2.
         print(f"tspfl: error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
         # Outputs are staged and moved in together, so an interrupt leaves them as they were.
-        print("tspfl: interrupted; the output folder is as it was before this run", file=sys.stderr)
-        return 130
+        what = "terminated" if isinstance(e, Terminated) else "interrupted"
+        print(f"tspfl: {what}; the output folder is as it was before this run", file=sys.stderr)
+        return 143 if isinstance(e, Terminated) else 130
     return 2
 
 

@@ -45,6 +45,15 @@ def check_output_dir(path: str | os.PathLike) -> Path:
         raise OutputPathError(
             f"output folder {str(path)!r}: {str(probe)!r} exists and is not a folder"
         )
+    if probe != path or not os.access(path, os.W_OK):
+        # The folder would be made in (or written into) probe: try it (and undo it), since
+        # permissions alone do not tell (root, or a file system such as /proc).
+        try:
+            os.rmdir(tempfile.mkdtemp(dir=probe, prefix=".tspfl-probe-"))
+        except OSError as e:
+            raise OutputPathError(
+                f"output folder {str(path)!r}: cannot write in {str(probe)!r} ({e.strerror})"
+            ) from None
     return path
 
 
@@ -60,6 +69,10 @@ def output_dir(path: str | os.PathLike) -> Path:
     except (FileExistsError, NotADirectoryError):
         raise OutputPathError(
             f"output folder {str(path)!r}: it (or a parent) exists and is not a folder"
+        ) from None
+    except OSError as e:
+        raise OutputPathError(
+            f"output folder {str(path)!r}: cannot create it ({e.strerror})"
         ) from None
     return path
 
@@ -162,21 +175,43 @@ def publish(
     return moved
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread as an interrupt (:func:`terminate_as_interrupt`),
+    so that the clean-up of a Ctrl-C (staging folders removed, search processes ended) runs
+    for it too."""
+
+
+def terminate_as_interrupt() -> None:
+    """From now on SIGTERM raises :class:`Terminated` in the main thread (the command line
+    installs it; a no-op outside the main thread)."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _raise_terminated)
+
+
+def _raise_terminated(signum, frame):
+    raise Terminated
+
+
 @contextlib.contextmanager
 def _sigint_deferred():
-    """Holds SIGINT (Ctrl-C) inside the block and raises KeyboardInterrupt after it, if one
-    came; a no-op outside the main thread, where Python cannot install signal handlers."""
+    """Holds SIGINT (Ctrl-C) and SIGTERM inside the block and raises KeyboardInterrupt (or
+    :class:`Terminated`) after it, if one came; a no-op outside the main thread, where Python
+    cannot install signal handlers."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     received = []
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: received.append(signum))
+    previous = {
+        sig: signal.signal(sig, lambda signum, frame: received.append(signum))
+        for sig in (signal.SIGINT, signal.SIGTERM)
+    }
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     if received:
-        raise KeyboardInterrupt
+        raise Terminated if signal.SIGTERM in received else KeyboardInterrupt
 
 
 def save_figure(fig, path: str | os.PathLike, *, dpi: int = 100) -> Path:

@@ -30,8 +30,9 @@ from pydrake.systems.framework import LeafSystem_
 from pydrake.systems.primitives import Linearize
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from tspfl_drake.control.scalars import default_instantiation, value_of
+from tspfl_drake.control.scalars import default_instantiation, value_of, values_of
 from tspfl_drake.control.task_space import ComAngleLength
+from tspfl_drake.errors import NonFiniteStateError
 from tspfl_drake.robots.actuation import require_actuators
 from tspfl_drake.robots.chain import REVOLUTE, read_planar_chain
 
@@ -202,7 +203,9 @@ def _clamp(u: np.ndarray, limit: np.ndarray) -> np.ndarray:
 @TemplateSystem.define("BalanceController_", T_list=(float, AutoDiffXd), scope=_MODULE)
 def BalanceController_(T):
     class Impl(LeafSystem_[T]):
-        """u = clamp(−K wrap(x − x*), ±effort limit): LQR balance at the upright pose.
+        """u = clamp(−K wrap(x − x*), ±effort limit): LQR balance at the upright pose. Raises
+        :class:`~tspfl_drake.errors.NonFiniteStateError` on a non-finite state instead of
+        producing a NaN (or silently saturated) torque.
 
         ``BalanceController_[T]`` for double and AutoDiffXd; the wrap and the clamp are taken
         on the values (a clamped torque is constant). No Expression form: the clamp needs a
@@ -229,7 +232,12 @@ def BalanceController_(T):
             Impl._construct(self, other._lqr, converter=converter)
 
         def _calc(self, context, output):
-            e = wrapped_error(self._state.Eval(context), self._lqr.x_star, self._n)
+            x = self._state.Eval(context)
+            xv = values_of(x)
+            if not np.all(np.isfinite(xv)):  # a NaN would pass the clamp, an inf saturate
+                bad = np.flatnonzero(~np.isfinite(xv)).tolist()
+                raise NonFiniteStateError(f"state has non-finite entries at indices {bad}: {xv}")
+            e = wrapped_error(x, self._lqr.x_star, self._n)
             output.SetFromVector(_clamp(-self._lqr.K @ e, self._lqr.effort_limits))
 
     return Impl

@@ -74,6 +74,8 @@ class PlantTerms:
 
     def __init__(self, plant, task: TaskSpace):
         require_actuators(plant, "TS-PFL")
+        if not isinstance(task, TaskSpace):
+            raise TypeError(f"TS-PFL needs a TaskSpace (e.g. ComAngleLength(plant)), got {task!r}")
         check_task_plant(task, plant, "TS-PFL")
         self.plant, self.task = plant, task
         self.scalar = scalar_type(plant)

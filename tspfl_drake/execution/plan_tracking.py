@@ -27,6 +27,7 @@ Library code never starts Meshcat: pass one in (``meshcat=Meshcat()``) to visual
 
 from __future__ import annotations
 
+import math
 import numbers
 import time
 from dataclasses import dataclass
@@ -504,6 +505,9 @@ def simulate_plan_tracking(
     measured state. A push at or after ``duration`` is not applied (the scenario runner reports
     it as ``pushes_not_applied``).
     """
+    if not (isinstance(duration, numbers.Real) and math.isfinite(duration) and duration > 0):
+        # Drake's Simulator would end the process's Python (SystemExit) on a negative one.
+        raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
     pushes = check_pushes(pushes)
     sim = Simulator(systems.diagram)
     ctx = sim.get_mutable_context()

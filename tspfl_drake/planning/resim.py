@@ -18,7 +18,7 @@ from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from tspfl_drake.control.task_space import ComAngleLength
 from tspfl_drake.errors import PlanModelMismatchError
 from tspfl_drake.planning.plan import Plan
-from tspfl_drake.robots.actuation import joint_pattern
+from tspfl_drake.robots.actuation import joint_pattern, require_plant
 from tspfl_drake.robots.chain import chain_pivot, read_planar_chain
 
 
@@ -75,6 +75,9 @@ def check_plant_matches(plant, plan: Plan) -> None:
     other effort limits than its pendulum's torque limit or its model file's recorded limits
     (judging or tracking an 8 N m plan on a 2 N m plant would only report saturation), or
     another joint pattern (which joints are actuated)."""
+    require_plant(plant, "judging a plan")
+    if not isinstance(plan, Plan):
+        raise TypeError(f"a Plan is needed (Plan.load(path)), got {type(plan).__name__}")
     pattern = joint_pattern(plant)
     if pattern != plan.pattern or plan.u.shape[1] != plant.num_actuators():
         raise PlanModelMismatchError(

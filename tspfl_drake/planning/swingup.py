@@ -422,6 +422,11 @@ def plan_swingup(
         child is rejected.
       StartStateError: a bad ``start``.
     """
+    if not isinstance(config, PlannerConfig):
+        raise TypeError(
+            f"config must be a PlannerConfig (PlannerConfig.preset(...)), got "
+            f"{type(config).__name__}"
+        )
     config.validate()
     require_actuators(plant, "the swing-up planner")
     if joint_pattern(plant) != config.pattern:

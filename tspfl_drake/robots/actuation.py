@@ -4,18 +4,28 @@ actuated q2, read from the actuation matrix."""
 from __future__ import annotations
 
 import numpy as np
-from pydrake.multibody.plant import MultibodyPlant
+from pydrake.autodiffutils import AutoDiffXd
+from pydrake.multibody.plant import MultibodyPlant, MultibodyPlant_
+from pydrake.symbolic import Expression
 
 from tspfl_drake.errors import NoActuatorsError
 
 
 def require_actuators(plant: MultibodyPlant, what: str = "this controller") -> None:
-    """Raises :class:`NoActuatorsError` if ``plant`` has no actuators."""
+    """Raises :class:`NoActuatorsError` if ``plant`` has no actuators (TypeError if it is not
+    a MultibodyPlant)."""
+    require_plant(plant, what)
     if plant.num_actuators() == 0:
         raise NoActuatorsError(
             f"{what} needs at least one actuator, but the plant has 0 actuators "
             f"({plant.num_positions()} positions): a pattern of only 'P' cannot be controlled"
         )
+
+
+def require_plant(plant, what: str = "this function") -> None:
+    """TypeError unless ``plant`` is a (finalized) MultibodyPlant of any scalar type."""
+    if not isinstance(plant, tuple(MultibodyPlant_[T] for T in (float, AutoDiffXd, Expression))):
+        raise TypeError(f"{what} needs a MultibodyPlant, got {type(plant).__name__}: {plant!r}")
 
 
 def actuated_velocity_mask(plant: MultibodyPlant):

@@ -59,6 +59,10 @@ def add_pendulum(plant: MultibodyPlant, spec: PendulumSpec | str = "PAAAA"):
     A pattern string gets the paper's parameters (``"PA"`` is the Acrobot of Fig. 2). Shipped
     models load from their package URL; any other spec is generated and parsed from a string.
     """
+    if not isinstance(spec, PendulumSpec | str):
+        raise TypeError(
+            f"a pendulum is a PendulumSpec or a pattern string such as 'PAAAA', got {spec!r}"
+        )
     parser = ConfigureParser(Parser(plant))
     shipped = shipped_specs()
     if isinstance(spec, str):

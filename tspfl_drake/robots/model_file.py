@@ -13,7 +13,9 @@ import hashlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from xml.etree import ElementTree
 
+import numpy as np
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 
@@ -102,18 +104,75 @@ def add_model_file(plant: MultibodyPlant, model: ModelFile):
       ModelFileError: the file does not exist or does not parse.
     """
     path = resolve(model.file)
+    _check_mass_properties(model, path)
     parser = ConfigureParser(Parser(plant))
     try:
-        if model.file.startswith("package://"):
-            instances = parser.AddModels(url=model.file)
-        else:
-            instances = parser.AddModels(str(path))
+        instances = _add(parser, model, path)
     except RuntimeError as e:
         raise ModelFileError(f"{model.file} does not parse: {str(e).strip()}") from None
     if model.torque_limit is not None:
         for a in plant.GetJointActuatorIndices():
             plant.get_joint_actuator(a).set_effort_limit(model.torque_limit)
     return instances
+
+
+def _add(parser: Parser, model: ModelFile, path):
+    if model.file.startswith("package://"):
+        return parser.AddModels(url=model.file)
+    return parser.AddModels(str(path))
+
+
+def _check_mass_properties(model: ModelFile, path) -> None:
+    """Raises ModelFileError if a link's mass properties in the file are not physical: a
+    negative mass, or a rotational inertia with a negative principal moment or moments
+    breaking the triangle inequality. Drake's parser replaces those with defaults and only
+    logs a warning, so the robot planned for would not be the file's. (A strict Drake parse
+    would refuse them too, but it also refuses benign warnings of users' files.)"""
+    try:
+        root = ElementTree.parse(path).getroot()
+    except (ElementTree.ParseError, OSError):
+        return  # Drake's parser reports it
+    for link in root.iter("link"):
+        inertial = link.find("inertial")
+        if inertial is None or link.get("name") == "world":
+            continue
+        where = f"{model.file}: link {link.get('name')!r}"
+        m = inertial.find("mass")
+        if m is not None:
+            text = m.get("value", m.text)
+            try:
+                mass = float(text)
+            except (TypeError, ValueError):
+                continue  # Drake's parser reports it
+            if not (math.isfinite(mass) and mass >= 0):
+                raise ModelFileError(f"{where} has mass {text}: it must not be negative")
+        inertia = inertial.find("inertia")
+        if inertia is None:
+            continue
+        names = ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")
+        try:  # URDF: attributes; SDF: child elements
+            values = {
+                k: float(inertia.get(k) if inertia.get(k) is not None else inertia.findtext(k, "0"))
+                for k in names
+            }
+        except ValueError:
+            continue
+        I = np.array(
+            [
+                [values["ixx"], values["ixy"], values["ixz"]],
+                [values["ixy"], values["iyy"], values["iyz"]],
+                [values["ixz"], values["iyz"], values["izz"]],
+            ]
+        )
+        moments = np.linalg.eigvalsh(I)
+        scale = max(1e-12, float(np.abs(moments).max()))
+        tol = 1e-9 * scale
+        if moments.min() < -tol or 2 * moments.max() > moments.sum() + tol:
+            raise ModelFileError(
+                f"{where} has a rotational inertia with principal moments "
+                f"{np.round(moments, 9).tolist()}: they must be non-negative and each at most "
+                "the sum of the other two (Drake would replace it)"
+            )
 
 
 def load_model(model: ModelFile, *, time_step: float = 0.0, planar: bool = True):

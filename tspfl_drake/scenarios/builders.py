@@ -214,6 +214,21 @@ def plan_for(e: SwingupExperiment, path: Path, stream):
     return plan, dict(info, verified=bool(verdict.passed), resim=verdict.summary())
 
 
+def _gains_fit(e: SwingupExperiment, plan: Plan) -> None:
+    """ValueError if the kp/kd lists do not fit the tracking mode's PD (the plan's task
+    outputs in task and replan modes, its actuated joints in joint mode)."""
+    if e.mode in ("task", "replan"):
+        size = plan.y.shape[1]
+    elif e.mode == "joint":
+        size = plan.u.shape[1]
+    else:
+        return
+    for name in ("kp", "kd"):
+        gains = getattr(e, name)
+        if gains and len(gains) not in (1, size):
+            raise ValueError(f"has {len(gains)} {name} entries; {e.mode} mode takes 1 or {size}")
+
+
 def _loaded(plan: Plan, file: Path) -> dict:
     """The report's ``plan`` block of a plan read from ``file``: what its meta records of how it
     was made (seed, search statistics, preset, software)."""
@@ -275,6 +290,10 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
         )
     pt = e.perturbation
     source = plan.model_source()
+    try:
+        _gains_fit(e, plan)
+    except ValueError as err:  # a planner_config's task of another size (checked here)
+        raise ScenarioError(f"{path}: field 'experiment.kp/kd' {err}") from None
     systems = build_plan_tracking(
         plan=plan,
         mode=e.mode,

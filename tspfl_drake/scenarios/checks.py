@@ -332,6 +332,25 @@ def _validate(sc: Scenario, path: Path) -> None:
         )
         if any(k < 0 for k in e.kp) or any(k < 0 for k in e.kd):
             bad("experiment.kp/kd", f"must not be negative, got {e.kp}, {e.kd}")
+        # Gains: one per actuated joint (joint mode) or per task output (task and replan
+        # modes; the COM task has two); a single value is broadcast.
+        sizes = {"joint": e.pattern.count("A")}
+        if not e.planner_config:  # a config file may command another task: checked later
+            sizes.update(task=2, replan=2)
+        for name in ("kp", "kd"):
+            gains, size = getattr(e, name), sizes.get(e.mode)
+            if gains and size is not None and len(gains) not in (1, size):
+                what = "actuated joint" if e.mode == "joint" else "task output"
+                bad(
+                    f"experiment.{name}",
+                    f"has {len(gains)} entries; {e.mode} mode takes 1 or one per {what} ({size})",
+                )
+        if e.start and e.plan_file:
+            bad(
+                "experiment.start",
+                "is where the planner starts; a plan_file is replayed from its own start "
+                "(leave one of them out)",
+            )
         bs = e.bridge
         if not bs.lead_steps or min(bs.lead_steps) < 1:
             bad("experiment.bridge.lead_steps", f"must be positive steps, got {bs.lead_steps}")

@@ -91,9 +91,12 @@ def run(
     # Checked now, created once the run has succeeded: a refused or failed run makes no folder,
     # and a file in the way is reported before minutes of planning, not after.
     out = check_output_dir(out if out is not None else Path("out") / (sc.name or path.stem))
+    for name in OUTPUTS:  # a folder or device in the way is refused before the run
+        require_replaceable(out / name)
     if html is not None:  # before the run, so a long simulation is not lost at the end
         try:
-            output_dir(Path(html).parent)
+            check_output_dir(Path(html).parent)
+            require_replaceable(Path(html))
         except OutputPathError as e:
             raise OutputPathError(f"--html {html}: {e}") from None
     if duration is not None and not isinstance(sc.experiment, LittleDogRearUpExperiment):
@@ -143,7 +146,9 @@ def run(
                 None,
             )
         )
-        with bar, recording.record_html(meshcat, vis, html):
+        # The recording is published to Meshcat here and saved as HTML only once the run's
+        # other outputs are in place (below): a run that fails leaves no new HTML beside them.
+        with bar, recording.record_html(meshcat, vis, None):
             report, arrays = b.run(T, on_simulator)
     else:
         with bar:
@@ -169,10 +174,32 @@ def run(
             names.append(figure.name)
             report["figure"] = str(out / figure.name)
         write_json(stage / "report.json", report)
-        written = publish(stage, out, names + ["report.json"])
+        # Outputs of an earlier run that this one does not write go (another scenario's figure,
+        # a plan.npz), so the folder holds one run's files only.
+        written = publish(stage, out, names + ["report.json"], stale=OUTPUTS)
+    if html is not None:
+        try:
+            output_dir(Path(html).parent)
+            recording.save_html(meshcat, html)
+        except OSError as e:
+            raise OutputPathError(
+                f"--html {html}: {e}; the run's other outputs are in {out}"
+            ) from None
     print(_one_line(report), file=stream)
     print("wrote " + ", ".join(str(w) for w in written + ([html] if html else [])), file=stream)
     return report
+
+
+#: Every file a scenario run may write into its output folder.
+OUTPUTS = (
+    "log.npz",
+    "plan.npz",
+    "com.png",
+    "tracking.png",
+    "rear_up.png",
+    "step_up.png",
+    "report.json",
+)
 
 
 def _one_line(r: dict) -> str:
