@@ -272,3 +272,8 @@ def test_the_wrong_kind_of_argument_is_a_type_error_naming_it():
     for call, message in cases:
         with pytest.raises(TypeError, match=message):
             call()
+    from tspfl_drake.control import TaskSpacePD
+
+    for p in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="task dimension p must be a positive integer"):
+            TaskSpacePD(p, kp=1.0, kd=1.0)

@@ -178,3 +178,6 @@ def test_a_plan_whose_first_state_is_not_its_recorded_start_is_refused(tmp_path)
     plan.meta["problem"]["start"] = [0.0, 1.0]
     with pytest.raises(PlanFileError, match="start has 2 entries, the states 10"):
         Plan.load(plan.save(tmp_path / "short.npz"))
+    plan.meta["problem"] = "PAAAA"  # not silently the paper's pendulum
+    with pytest.raises(PlanFileError, match="meta 'problem' must be a JSON object, got str"):
+        plan.save(tmp_path / "string.npz")

@@ -209,6 +209,8 @@ def test_bad_start_states_are_refused_by_name(plants):
         plan_swingup(plant, cfg, start=[0, 0, 3.0, 0, 0, 0, 0, 0, 0, 0])
     with pytest.raises(StartStateError, match="must be numbers"):
         plan_swingup(plant, cfg, start=["up"] * 10)
+    with pytest.raises(StartStateError, match=r"must be a flat \[q, v\], got shape \(2, 5\)"):
+        plan_swingup(plant, cfg, start=np.zeros((2, 5)))
 
 
 def test_verification_at_three_accuracies_rejects_a_knife_edge_plan(saved_plan):

@@ -91,6 +91,8 @@ def TaskSpacePD_(T):
 
         def _construct(self, p: int, *, kp, kd, wrap_angles=(), converter=None):
             LeafSystem_[T].__init__(self, converter=converter)
+            if isinstance(p, bool) or int(p) != p or p < 1:
+                raise ValueError(f"the task dimension p must be a positive integer, got {p!r}")
             self._p = int(p)
             self._Kp = _gain(kp, self._p, "kp")
             self._Kd = _gain(kd, self._p, "kd")

@@ -104,6 +104,11 @@ class Plan:
                 f"{source}: the knots 't' span [{self.t[0]:.6g}, {self.t[-1]:.6g}] s but the "
                 f"torques 't_u' [{self.t_u[0]:.6g}, {self.t_u[-1]:.6g}] s"
             )
+        problem = self.meta.get("problem")
+        if problem is not None and not isinstance(problem, dict):
+            raise PlanFileError(
+                f"{source}: meta 'problem' must be a JSON object, got {type(problem).__name__}"
+            )
         version = self.meta.get("format_version")
         if type(version) is not int or version != FORMAT_VERSION:
             raise PlanFileError(

@@ -345,11 +345,13 @@ def check_start(plant, start) -> np.ndarray:
     """
     n = plant.num_positions()
     try:
-        x = np.asarray(start, dtype=float).reshape(-1)
+        x = np.asarray(start, dtype=float)
     except (TypeError, ValueError) as e:
         raise StartStateError(
             f"the start state must be numbers [q, v], got {start!r}: {e}"
         ) from None
+    if x.ndim != 1:  # a (2, n) array is not [q, v] flattened by chance
+        raise StartStateError(f"the start state must be a flat [q, v], got shape {x.shape}")
     if x.size != 2 * n:
         raise StartStateError(
             f"the start state has {x.size} entries; the {joint_pattern(plant)} chain needs "
