@@ -34,8 +34,8 @@ from tspfl_drake.planning import (
     PlannerConfig,
     plan_from_search,
     plan_swingup,
-    resimulate,
     swingup_meta,
+    verify,
 )
 from tspfl_drake.robots import make_pendulum_plant, paper_pendulum
 
@@ -63,10 +63,10 @@ def plan_verified(
             print(f"{pattern} seed {s}: {e}")
             continue
         plan = plan_from_search(plant, res, meta=swingup_meta(cfg, res, spec))
-        rs = resimulate(plant, plan)
-        print(f"{pattern} seed {s}: depth {len(plan.u)}, resim passed={rs.passed}")
-        if rs.passed:
-            return plant, plan, rs, s
+        verdict = verify(plant, plan)  # as tspfl swingup: at accuracies 1e-8, 1e-10, 1e-12
+        print(f"{pattern} seed {s}: depth {len(plan.u)}, verified={verdict.passed}")
+        if verdict.passed:
+            return plant, plan, verdict.strictest, s
     return plant, None, None, None
 
 

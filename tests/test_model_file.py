@@ -387,8 +387,17 @@ def test_unphysical_mass_properties_are_refused_not_replaced(tmp_path):
     )
     with pytest.raises(ModelFileError, match="link 'a' has a rotational inertia"):
         load_model(ModelFile(str(sdf)))
-    massless = _two_link().replace(
+    zero = _two_link().replace(
         '<link name="a"><inertial><mass value="1"/>', '<link name="a"><inertial><mass value="0"/>'
     )
-    assert massless != _two_link()
-    load_model(ModelFile(_urdf(tmp_path, massless, "massless")))
+    assert zero != _two_link()  # mass 0 with an inertia: Drake would make the mass 1
+    with pytest.raises(ModelFileError, match="link 'a' has mass 0 but a rotational inertia"):
+        load_model(ModelFile(_urdf(tmp_path, zero, "zero_mass")))
+    massless = zero.replace(
+        '<mass value="0"/><inertia ixx="0.01" iyy="0.01" izz="0.01"',
+        '<mass value="0"/><inertia ixx="0" iyy="0" izz="0"',
+        1,
+    )
+    assert massless != zero
+    plant = load_model(ModelFile(_urdf(tmp_path, massless, "massless")))
+    assert plant.GetBodyByName("a").default_mass() == 0.0

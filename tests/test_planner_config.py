@@ -42,7 +42,7 @@ def test_config_validation_and_yaml(tmp_path):
         ("dt", 1e308),
         ("depth_limit", 10**9),
         ("substeps", 10**7),
-        ("leaf_limit", 10**6),  # 10^6 leaves x 121 actions per depth
+        ("leaf_limit", 10**7),
     ],
 )
 def test_config_rejects_meaningless_values(field, value):

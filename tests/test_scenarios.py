@@ -517,5 +517,9 @@ def test_output_paths_are_refused_before_the_run_and_stale_files_go(tmp_path, ca
     replay = _with_saved_plan(ROOT / "diagrams" / "swingup_AAAAA.yaml", tmp_path)
     scenarios.run(replay, out=mixed, duration=0.1, progress=False)
     assert {"plan.npz", "com.png"} <= {p.name for p in mixed.iterdir()}
+    (mixed / "polished_plan.npz").write_text("a tspfl swingup --polish output")
     scenarios.run(scenario, out=mixed, duration=0.1, progress=False)
     assert sorted(p.name for p in mixed.iterdir()) == ["log.npz", "report.json", "tracking.png"]
+    # ... and tspfl swingup into that folder removes the scenario's log and figure.
+    assert cli.main(["swingup", "AAAAA", "--out", str(mixed), "--no-progress"]) == 0
+    assert sorted(p.name for p in mixed.iterdir()) == ["com.png", "plan.npz", "report.json"]

@@ -27,7 +27,6 @@ from tspfl_drake.values import is_real_number
 MAX_SEED = 2**63 - 1
 #: Upper bounds of the action grid and the step (a larger value is a typo, not a search).
 MAX_VALUES = 201
-MAX_CHILDREN_PER_DEPTH = 5_000_000
 MAX_DT = 2.0
 
 
@@ -183,19 +182,12 @@ class SearchConfig:
     def _search_checks(self) -> list[tuple[str, bool]]:
         # Every number finite (NaN fails every comparison, inf makes the action grid
         # meaningless), then its range.
-        # Upper bounds keep a typo from asking for memory or time no run could have: a depth
-        # expands up to leaves x n_values² children, each a state and its arrays.
-        children = self.leaves * self.n_values**2 if self.n_values >= 2 else 0
+        # Upper bounds keep a typo from asking for memory or time no run could have (the
+        # action grid holds n_values^p commands; children are evaluated in chunks).
         return [
             ("n_values", 2 <= self.n_values <= MAX_VALUES, f"must be 2..{MAX_VALUES}"),
             ("branching", self.branching >= 1),
-            ("leaf_limit", self.leaf_limit >= 0),
-            (
-                "leaf_limit",
-                children <= MAX_CHILDREN_PER_DEPTH,
-                f"with n_values {self.n_values} gives {children:.3g} children per depth, more "
-                f"than {MAX_CHILDREN_PER_DEPTH:.0e}: lower leaf_limit, branching or n_values",
-            ),
+            ("leaf_limit", 0 <= self.leaf_limit <= 1_000_000, "must be 0 (automatic)..1e6"),
             ("depth_limit", 1 <= self.depth_limit <= 100_000, "must be 1..100000"),
             ("dt", _finite(self.dt) and 0 < self.dt <= MAX_DT, f"must be in (0, {MAX_DT}] s"),
             ("substeps", 1 <= self.substeps <= 10_000, "must be 1..10000"),

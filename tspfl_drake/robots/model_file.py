@@ -124,10 +124,11 @@ def _add(parser: Parser, model: ModelFile, path):
 
 def _check_mass_properties(model: ModelFile, path) -> None:
     """Raises ModelFileError if a link's mass properties in the file are not physical: a
-    negative mass, or a rotational inertia with a negative principal moment or moments
-    breaking the triangle inequality. Drake's parser replaces those with defaults and only
-    logs a warning, so the robot planned for would not be the file's. (A strict Drake parse
-    would refuse them too, but it also refuses benign warnings of users' files.)"""
+    negative mass, a zero mass with a rotational inertia, or a rotational inertia with a
+    negative principal moment or moments breaking the triangle inequality. Drake's parser
+    replaces those with defaults and only logs a warning, so the robot planned for would not
+    be the file's. (A strict Drake parse would refuse them too, but it also refuses benign
+    warnings of users' files.)"""
     try:
         root = ElementTree.parse(path).getroot()
     except (ElementTree.ParseError, OSError):
@@ -138,6 +139,7 @@ def _check_mass_properties(model: ModelFile, path) -> None:
             continue
         where = f"{model.file}: link {link.get('name')!r}"
         m = inertial.find("mass")
+        mass = None
         if m is not None:
             text = m.get("value", m.text)
             try:
@@ -164,6 +166,11 @@ def _check_mass_properties(model: ModelFile, path) -> None:
                 [values["ixz"], values["iyz"], values["izz"]],
             ]
         )
+        if mass == 0 and np.any(I != 0):
+            raise ModelFileError(
+                f"{where} has mass 0 but a rotational inertia: a massless link has none (Drake "
+                "would replace the mass with 1)"
+            )
         moments = np.linalg.eigvalsh(I)
         scale = max(1e-12, float(np.abs(moments).max()))
         tol = 1e-9 * scale

@@ -194,6 +194,7 @@ def run(
 OUTPUTS = (
     "log.npz",
     "plan.npz",
+    "polished_plan.npz",  # tspfl swingup --polish's, removed as stale
     "com.png",
     "tracking.png",
     "rear_up.png",

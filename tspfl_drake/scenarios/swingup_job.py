@@ -286,7 +286,9 @@ def swingup(
             extra = [(f"{cfg.pattern} polished", *_sampled_com(plant, polished))]
         _plot(plant, plan, rs, cfg, stage / "com.png", y_plan, extra)
         write_json(stage / "report.json", report)
-        written = publish(stage, out, list(names), stale=[POLISHED])
+        # A scenario run's outputs (tspfl run into the same folder) go too: one run's files.
+        stale = [POLISHED, "log.npz", "tracking.png", "rear_up.png", "step_up.png"]
+        written = publish(stage, out, list(names), stale=stale)
     print(
         f"{stem}: plan found (seed {cfg.seed}, depth {len(plan.u)}, "
         f"{plan.duration:.2f} s of motion, {report['nodes_simulated']} nodes, "
