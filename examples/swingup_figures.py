@@ -2,7 +2,8 @@
 
 Plans each pattern with the task-space planner (the preset recommended for it: ``tuned`` for
 AAAAA and PAAAA, ``diverse`` for PAPAA, ``papap`` for PAPAP; restarting with the next seed on
-failure), verifies every plan in Drake's Simulator, and draws
+failure), verifies every plan in Drake's Simulator at accuracies 1e-8, 1e-10 and 1e-12 (as
+``tspfl swingup`` does), and draws
 
 * ``com_trajectories.png``: COM angle (wrapped to the upright) and distance over time for
   AAAAA, PAAAA, PAPAA, PAPAP (Fig. 4);
@@ -13,10 +14,12 @@ failure), verifies every plan in Drake's Simulator, and draws
 
 and writes ``summary.json`` (seed, duration and Drake's verdict per pattern).
 
-    python examples/swingup_figures.py --out out/figures [--restarts 9] [--preset tuned]
+    python examples/swingup_figures.py --out out/figures [--restarts 11] [--preset tuned]
     python examples/swingup_figures.py --out /tmp/figures --quick    # PAAAA only, no 10 links
 
 ``--quick`` plans PAAAA alone (at most 2 restarts) and skips the 10-link chain: a smoke run.
+The default 11 restarts reach PAPAP's first verified plan (``papap`` preset): seeds 0-10 find
+none that passes at all three accuracies, seed 11 does (a 7.05 s plan).
 """
 
 from __future__ import annotations
@@ -74,7 +77,7 @@ def swingup_figures(
     out: Path,
     *,
     patterns=PATTERNS,
-    restarts: int = 9,
+    restarts: int = 11,
     preset: str | None = None,
     ten_links: bool = True,
 ) -> dict:
@@ -130,7 +133,7 @@ def swingup_figures(
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("out/figures"))
-    ap.add_argument("--restarts", type=int, default=9)
+    ap.add_argument("--restarts", type=int, default=11)
     ap.add_argument("--preset", default=None, help="one preset for every pattern")
     ap.add_argument(
         "--quick", action="store_true", help="PAAAA only, at most 2 restarts, no 10-link chain"
