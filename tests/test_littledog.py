@@ -287,9 +287,9 @@ def test_joint_map_mirrors_legs_and_inverts(sag):
         )
 
 
-def _compare_fk(plant, instance, context, sag, sag_context, tol):
-    """x-z of LittleDog's hips, knees and feet equal the sagittal model's joints and feet."""
-    pairs = [  # (sagittal frame, LittleDog frames at the same point)
+#: (sagittal frame, LittleDog frames at the same point), per chain.
+FK_PAIRS = {
+    "back": [
         ("back_foot_center", ("back_left_foot_center", "back_right_foot_center")),
         ("back_thigh", ("back_left_lower_leg", "back_right_lower_leg")),  # back knees
         ("body", ("back_left_upper_leg", "back_right_upper_leg")),  # back hips
@@ -297,8 +297,22 @@ def _compare_fk(plant, instance, context, sag, sag_context, tol):
         ("front_thigh", ("front_left_upper_leg", "front_right_upper_leg")),  # front hips
         ("front_shank", ("front_left_lower_leg", "front_right_lower_leg")),  # front knees
         ("front_foot_center", ("front_left_foot_center", "front_right_foot_center")),
-    ]
-    for sag_name, names in pairs:
+    ],
+    "front": [
+        ("front_foot_center", ("front_left_foot_center", "front_right_foot_center")),
+        ("front_thigh", ("front_left_lower_leg", "front_right_lower_leg")),  # front knees
+        ("body", ("front_left_upper_leg", "front_right_upper_leg")),  # front hips
+        ("body_center", ("body",)),
+        ("back_thigh", ("back_left_upper_leg", "back_right_upper_leg")),  # back hips
+        ("back_shank", ("back_left_lower_leg", "back_right_lower_leg")),  # back knees
+        ("back_foot_center", ("back_left_foot_center", "back_right_foot_center")),
+    ],
+}
+
+
+def _compare_fk(plant, instance, context, sag, sag_context, tol, pivot="back"):
+    """x-z of LittleDog's hips, knees and feet equal the sagittal model's joints and feet."""
+    for sag_name, names in FK_PAIRS[pivot]:
         p_s = _xz(sag.GetFrameByName(sag_name).CalcPoseInWorld(sag_context).translation())
         for name in names:
             p_3 = _xz(plant.GetFrameByName(name, instance).CalcPoseInWorld(context).translation())
@@ -345,23 +359,28 @@ def test_sagittal_dynamics_match_littledog_energies_and_com(dog, sag):
         sag.SetPositions(sag_context, q)
         sag.SetVelocities(sag_context, v)
         set_littledog_from_sagittal(plant, context, q, v, p_W_pivot=(0.0, 0.0, 0.0))
-        ke_s, ke_3 = sag.CalcKineticEnergy(sag_context), plant.CalcKineticEnergy(context)
-        pe_s, pe_3 = sag.CalcPotentialEnergy(sag_context), plant.CalcPotentialEnergy(context)
-        assert ke_s > 1e-3  # moving
-        assert abs(ke_s - ke_3) < 1e-9 * ke_s, (ke_s, ke_3)
-        assert abs(pe_s - pe_3) < 1e-9, (pe_s, pe_3)
-        np.testing.assert_allclose(
-            _xz(sag.CalcCenterOfMassPositionInWorld(sag_context)),
-            _xz(plant.CalcCenterOfMassPositionInWorld(context)),
-            rtol=0,
-            atol=1e-12,
-        )
-        # The 3-D body pose/velocity follow the sagittal body: the feet stay on the pivot.
-        V_feet = [
-            plant.GetFrameByName(f, instance).CalcSpatialVelocityInWorld(context).translational()
-            for f in ("back_left_foot_center", "back_right_foot_center")
-        ]
-        np.testing.assert_allclose(V_feet, np.zeros((2, 3)), atol=1e-12)
+        _compare_dynamics(plant, instance, context, sag, sag_context, "back")
+
+
+def _compare_dynamics(plant, instance, context, sag, sag_context, pivot):
+    """The same kinetic and potential energy and COM (x-z) in both models, and the 3-D robot's
+    ``pivot`` feet at rest (its body pose and velocity follow the sagittal body)."""
+    ke_s, ke_3 = sag.CalcKineticEnergy(sag_context), plant.CalcKineticEnergy(context)
+    pe_s, pe_3 = sag.CalcPotentialEnergy(sag_context), plant.CalcPotentialEnergy(context)
+    assert ke_s > 1e-3  # moving
+    assert abs(ke_s - ke_3) < 1e-9 * ke_s, (ke_s, ke_3)
+    assert abs(pe_s - pe_3) < 1e-9, (pe_s, pe_3)
+    np.testing.assert_allclose(
+        _xz(sag.CalcCenterOfMassPositionInWorld(sag_context)),
+        _xz(plant.CalcCenterOfMassPositionInWorld(context)),
+        rtol=0,
+        atol=1e-12,
+    )
+    V_feet = [
+        plant.GetFrameByName(f, instance).CalcSpatialVelocityInWorld(context).translational()
+        for f in (f"{pivot}_left_foot_center", f"{pivot}_right_foot_center")
+    ]
+    np.testing.assert_allclose(V_feet, np.zeros((2, 3)), atol=1e-12)
 
 
 def test_sagittal_standing_pose_matches_3d_stance(sag):
@@ -439,15 +458,6 @@ def test_front_pivot_kinematics_energies_and_com_match_littledog(dog, front):
     plant, instance = dog
     context = plant.CreateDefaultContext()
     fctx = front.CreateDefaultContext()
-    pairs = [  # (chain frame, LittleDog frames at the same point)
-        ("front_foot_center", ("front_left_foot_center", "front_right_foot_center")),
-        ("front_thigh", ("front_left_lower_leg", "front_right_lower_leg")),  # front knees
-        ("body", ("front_left_upper_leg", "front_right_upper_leg")),  # front hips
-        ("body_center", ("body",)),
-        ("back_thigh", ("back_left_upper_leg", "back_right_upper_leg")),  # back hips
-        ("back_shank", ("back_left_lower_leg", "back_right_lower_leg")),  # back knees
-        ("back_foot_center", ("back_left_foot_center", "back_right_foot_center")),
-    ]
     rng = np.random.default_rng(11)
     poses = [sagittal_standing_pose(pivot="front")] + [
         _random_sagittal_q(rng, front) for _ in range(5)
@@ -457,25 +467,8 @@ def test_front_pivot_kinematics_energies_and_com_match_littledog(dog, front):
         front.SetPositions(fctx, q)
         front.SetVelocities(fctx, v)
         set_littledog_from_sagittal(plant, context, q, v, p_W_pivot=(0.0, 0.0, 0.0), pivot="front")
-        for name, names in pairs:
-            p_s = _xz(front.GetFrameByName(name).CalcPoseInWorld(fctx).translation())
-            for ld in names:
-                p_3 = plant.GetFrameByName(ld, instance).CalcPoseInWorld(context).translation()
-                np.testing.assert_allclose(_xz(p_3), p_s, rtol=0, atol=1e-9, err_msg=ld)
-        ke_s, ke_3 = front.CalcKineticEnergy(fctx), plant.CalcKineticEnergy(context)
-        assert ke_s > 1e-3 and abs(ke_s - ke_3) < 1e-9 * ke_s, (ke_s, ke_3)
-        assert abs(front.CalcPotentialEnergy(fctx) - plant.CalcPotentialEnergy(context)) < 1e-9
-        np.testing.assert_allclose(
-            _xz(front.CalcCenterOfMassPositionInWorld(fctx)),
-            _xz(plant.CalcCenterOfMassPositionInWorld(context)),
-            rtol=0,
-            atol=1e-12,
-        )
-        V_feet = [
-            plant.GetFrameByName(f, instance).CalcSpatialVelocityInWorld(context).translational()
-            for f in ("front_left_foot_center", "front_right_foot_center")
-        ]
-        np.testing.assert_allclose(V_feet, np.zeros((2, 3)), atol=1e-12)
+        _compare_fk(plant, instance, context, front, fctx, 1e-9, pivot="front")
+        _compare_dynamics(plant, instance, context, front, fctx, "front")
 
 
 def test_both_chains_describe_the_same_pose(dog, sag):

@@ -58,12 +58,11 @@ from tspfl_drake.files import atomic_write
 from tspfl_drake.robots.littledog import LEGS, add_littledog
 from tspfl_drake.robots.loading import PACKAGE_NAME, ConfigureParser, model_dir
 
-#: URL and model name of the shipped sagittal model (part of tspfl_drake; no extra dependency).
-SAGITTAL_URL = f"package://{PACKAGE_NAME}/littledog/littledog_sagittal.urdf"
-SAGITTAL_MODEL_NAME = "littledog_sagittal"
-#: The same for the chain pivoting on the front feet (see :data:`PIVOTS`).
-FRONT_PIVOT_URL = f"package://{PACKAGE_NAME}/littledog/littledog_sagittal_front.urdf"
-FRONT_PIVOT_MODEL_NAME = "littledog_sagittal_front"
+#: Model names of the shipped sagittal models by the feet they pivot on (:data:`PIVOTS`); each
+#: is ``models/littledog/<name>.urdf`` (part of tspfl_drake; no extra dependency).
+MODEL_NAMES = {"back": "littledog_sagittal", "front": "littledog_sagittal_front"}
+SAGITTAL_MODEL_NAME = MODEL_NAMES["back"]
+SAGITTAL_URL = f"package://{PACKAGE_NAME}/littledog/{SAGITTAL_MODEL_NAME}.urdf"
 
 #: Sagittal joint names in chain (= position) order.
 SAGITTAL_JOINT_NAMES = ("back_foot", "back_knee", "back_hip", "front_hip", "front_knee")
@@ -126,58 +125,37 @@ SAGITTAL_CHAIN = (
     ),
 )
 _FRONT_FOOT_FRAMES = ("front_left_foot_center", "front_right_foot_center")
-_BACK_FOOT_FRAMES = ("back_left_foot_center", "back_right_foot_center")
 #: Index of the body in the chain: joints 0..BODY_INDEX carry it (its pitch is their sum). The
 #: same in both chains.
 BODY_INDEX = SAGITTAL_LINK_NAMES.index("body")
+
+
+def _mirrored(chain, end_frames) -> tuple[SagittalChainEntry, ...]:
+    """``chain`` walked from its other end, pinned at ``end_frames`` (its last link's foot):
+    the links in reverse order, each with its frame at the joint nearer the new pivot (the
+    joint that followed it), that joint's LittleDog joints with the sign flipped (the chain
+    now runs through it the other way)."""
+    n = len(chain)
+    links = list(reversed(chain))
+    return tuple(
+        SagittalChainEntry(
+            joint=links[0].link.replace("_shank", "_foot") if k == 0 else chain[n - k].joint,
+            link=entry.link,
+            joint_frames=end_frames if k == 0 else chain[n - k].joint_frames,
+            littledog_joints=() if k == 0 else chain[n - k].littledog_joints,
+            sign=0 if k == 0 else -chain[n - k].sign,
+            bodies=entry.bodies,
+        )
+        for k, entry in enumerate(links)
+    )
+
 
 #: The mirrored chain, for the phases on the front feet (a bound's second stance): the front
 #: foot centre is the passive pivot and the chain climbs the front leg upside down, crosses the
 #: body from the front hip and descends the back leg. Its link frames sit at the joint nearer
 #: the pivot, so each leg joint's angle is the LittleDog angle with the sign flipped where the
 #: chain runs against the leg (from the foot up), as for the back leg of SAGITTAL_CHAIN.
-FRONT_PIVOT_CHAIN = (
-    SagittalChainEntry(
-        joint="front_foot",
-        link="front_shank",
-        joint_frames=_FRONT_FOOT_FRAMES,
-        littledog_joints=(),
-        sign=0,
-        bodies=("front_left_lower_leg", "front_right_lower_leg"),
-    ),
-    SagittalChainEntry(
-        joint="front_knee",
-        link="front_thigh",
-        joint_frames=("front_left_lower_leg", "front_right_lower_leg"),
-        littledog_joints=("front_left_knee", "front_right_knee"),
-        sign=-1,
-        bodies=("front_left_upper_leg", "front_right_upper_leg"),
-    ),
-    SagittalChainEntry(
-        joint="front_hip",
-        link="body",
-        joint_frames=("front_left_upper_leg", "front_right_upper_leg"),
-        littledog_joints=("front_left_hip_pitch", "front_right_hip_pitch"),
-        sign=-1,
-        bodies=("body", "front_left_hip", "front_right_hip", "back_left_hip", "back_right_hip"),
-    ),
-    SagittalChainEntry(
-        joint="back_hip",
-        link="back_thigh",
-        joint_frames=("back_left_upper_leg", "back_right_upper_leg"),
-        littledog_joints=("back_left_hip_pitch", "back_right_hip_pitch"),
-        sign=1,
-        bodies=("back_left_upper_leg", "back_right_upper_leg"),
-    ),
-    SagittalChainEntry(
-        joint="back_knee",
-        link="back_shank",
-        joint_frames=("back_left_lower_leg", "back_right_lower_leg"),
-        littledog_joints=("back_left_knee", "back_right_knee"),
-        sign=1,
-        bodies=("back_left_lower_leg", "back_right_lower_leg"),
-    ),
-)
+FRONT_PIVOT_CHAIN = _mirrored(SAGITTAL_CHAIN, _FRONT_FOOT_FRAMES)
 
 #: The two sagittal chains by the feet they pivot on: ``"back"`` (the rear-up's, shipped as
 #: ``littledog_sagittal.urdf``) and ``"front"`` (``littledog_sagittal_front.urdf``).
@@ -268,7 +246,7 @@ class SagittalParameters:
 
     @property
     def model_name(self) -> str:
-        return SAGITTAL_MODEL_NAME if self.pivot == "back" else FRONT_PIVOT_MODEL_NAME
+        return MODEL_NAMES[self.pivot]
 
 
 def _round(x: float) -> float:
@@ -295,7 +273,8 @@ def sagittal_parameters(pivot: str = "back") -> SagittalParameters:
       MissingDependencyError: if ``underactuated`` is not installed.
     """
     chain = sagittal_chain(pivot)
-    end_frames = _FRONT_FOOT_FRAMES if chain is SAGITTAL_CHAIN else _BACK_FOOT_FRAMES
+    end = chain[-1].link.removesuffix("_shank")  # the last link's leg ends in its foot
+    end_frames = (f"{end}_left_foot_center", f"{end}_right_foot_center")
     plant = MultibodyPlant(0.0)
     scene_graph = SceneGraph()
     plant.RegisterAsSourceForSceneGraph(scene_graph)
@@ -516,8 +495,7 @@ def _foot_frame(shank: str) -> str:
 def sagittal_urdf_path(pivot: str = "back") -> Path:
     """Path of the shipped sagittal URDF (of the chain on the ``pivot`` feet) inside the
     installed ``models/`` folder."""
-    name = "littledog_sagittal" if check_pivot(pivot) == "back" else "littledog_sagittal_front"
-    return model_dir() / "littledog" / f"{name}.urdf"
+    return model_dir() / "littledog" / f"{MODEL_NAMES[check_pivot(pivot)]}.urdf"
 
 
 def write_shipped_sagittal(path: Path | None = None, *, pivot: str = "back") -> Path:
@@ -530,7 +508,7 @@ def write_shipped_sagittal(path: Path | None = None, *, pivot: str = "back") -> 
 def add_littledog_sagittal(plant: MultibodyPlant, *, pivot: str = "back") -> ModelInstanceIndex:
     """Adds the shipped sagittal LittleDog (PAAAA, 5 positions) pinned at the ``pivot`` feet
     to an unfinalized plant."""
-    url = SAGITTAL_URL if check_pivot(pivot) == "back" else FRONT_PIVOT_URL
+    url = f"package://{PACKAGE_NAME}/littledog/{MODEL_NAMES[check_pivot(pivot)]}.urdf"
     (instance,) = ConfigureParser(Parser(plant)).AddModels(url=url)
     return instance
 
