@@ -246,6 +246,7 @@ def test_a_start_no_child_can_leave_is_tried_with_one_seed_only():
     result, _, failures = plan_swingup_portfolio(plant, configs, start=start)
     assert result is None and len(failures) == 1
     assert "does not depend on the seed, so seeds 1..7 were not tried" in failures[0]["message"]
+    assert failures[0]["growth_rejected"] == 0  # a count from the search, never missing
     other = [configs[0], replace(configs[1], dt=0.1)]  # not the same config: tried too
     _, _, failures = plan_swingup_portfolio(plant, other, start=start)
     assert [f["seed"] for f in failures] == [0, 1]
@@ -288,6 +289,7 @@ def test_rejected_plans_are_among_the_failures_and_the_first_is_returned(plants)
     )
     assert result is not None and used.seed == 0
     assert [f["seed"] for f in failures] == [0, 1]
+    assert [f["growth_rejected"] for f in failures] == [0, 0]
     assert failures[0]["message"] == "the plan found was not accepted"
     assert failures[1]["message"] == "the plan found was not accepted: too slow"
 

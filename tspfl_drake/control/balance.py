@@ -30,9 +30,8 @@ from pydrake.systems.framework import LeafSystem_
 from pydrake.systems.primitives import Linearize
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from tspfl_drake.control.scalars import default_instantiation, value_of, values_of
+from tspfl_drake.control.scalars import check_finite, default_instantiation, value_of
 from tspfl_drake.control.task_space import ComAngleLength
-from tspfl_drake.errors import NonFiniteStateError
 from tspfl_drake.robots.actuation import require_actuators
 from tspfl_drake.robots.chain import REVOLUTE, read_planar_chain
 
@@ -233,10 +232,7 @@ def BalanceController_(T):
 
         def _calc(self, context, output):
             x = self._state.Eval(context)
-            xv = values_of(x)
-            if not np.all(np.isfinite(xv)):  # a NaN would pass the clamp, an inf saturate
-                bad = np.flatnonzero(~np.isfinite(xv)).tolist()
-                raise NonFiniteStateError(f"state has non-finite entries at indices {bad}: {xv}")
+            check_finite(x)  # a NaN would pass the clamp, an inf saturate
             e = wrapped_error(x, self._lqr.x_star, self._n)
             output.SetFromVector(_clamp(-self._lqr.K @ e, self._lqr.effort_limits))
 

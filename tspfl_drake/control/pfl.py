@@ -30,10 +30,16 @@ from tspfl_drake.control.pfl_solver import (
     damping_for,
     solve_tspfl,
 )
-from tspfl_drake.control.scalars import default_instantiation, scalar_type, value_of, values_of
+from tspfl_drake.control.scalars import (
+    check_finite,
+    default_instantiation,
+    scalar_type,
+    value_of,
+    values_of,
+)
 from tspfl_drake.control.task_space import TaskSpace, check_task_plant
 from tspfl_drake.dynamics.law import OK
-from tspfl_drake.errors import NonFiniteStateError, NonFiniteTaskError
+from tspfl_drake.errors import NonFiniteTaskError
 from tspfl_drake.robots.actuation import actuated_velocity_mask, require_actuators
 
 #: This module, for TemplateSystem.define: without it pydrake looks the module up through
@@ -49,19 +55,6 @@ __all__ = [
     "damping_for",
     "solve_tspfl",
 ]
-
-
-def _check_finite_input(x, what: str) -> None:
-    """NonFiniteStateError naming the bad entries of x (floats or AutoDiffXd)."""
-    if x.dtype == object:
-        ok = [math.isfinite(value_of(s)) for s in x]
-    elif math.isfinite(sum(x.tolist())):  # a NaN or inf makes the sum non-finite
-        return
-    else:  # or a huge sum of finite entries
-        ok = np.isfinite(x).tolist()
-    if not all(ok):
-        bad = [i for i, good in enumerate(ok) if not good]
-        raise NonFiniteStateError(f"{what} has non-finite entries at indices {bad}: {x}")
 
 
 class PlantTerms:
@@ -97,7 +90,7 @@ class PlantTerms:
 
     def Set(self, x: np.ndarray) -> None:
         x = np.asarray(x, dtype=self._dtype)
-        _check_finite_input(x, "state")
+        check_finite(x, "state")
         self.plant.SetPositionsAndVelocities(self.context, x)
         self.state = x
 
@@ -306,7 +299,7 @@ def TaskSpacePFL_(T):
             if T is float:
                 xl = x.tolist()
                 if not math.isfinite(sum(xl)):  # a NaN or inf makes the sum non-finite
-                    _check_finite_input(x, "state")
+                    check_finite(x, "state")
                 t.plant.SetPositionsAndVelocities(t.context, x)
                 t.state = x
                 v = xl[self._nq :]
@@ -347,12 +340,12 @@ def TaskSpacePFL_(T):
             v_des = self._v_desired.Eval(context)  # first: it may fill the task cache entry
             vl = v_des.tolist()
             if T is not float or not math.isfinite(sum(vl)):
-                _check_finite_input(v_des, "v_desired")
+                check_finite(v_des, "v_desired")
             _, J, Jdotv, x, _ = self._task_at(context)
             ref = None
             if self._q2dd_ref.HasValue(context):
                 ref = self._q2dd_ref.Eval(context)
-                _check_finite_input(ref, "q2dd_ref")
+                check_finite(ref, "q2dd_ref")
                 ref = ref.tolist()
             t = self._terms
             plant, ctx = t.plant, t.context

@@ -5,6 +5,7 @@ template system's default instantiation without pydrake's stack inspection."""
 from __future__ import annotations
 
 import inspect
+import math
 import sys
 
 import numpy as np
@@ -12,6 +13,8 @@ import pydrake.common.cpp_template as _cpp_template
 from pydrake.autodiffutils import AutoDiffXd
 from pydrake.multibody.plant import MultibodyPlant_
 from pydrake.symbolic import Expression
+
+from tspfl_drake.errors import NonFiniteStateError
 
 
 def scalar_type(plant) -> type:
@@ -37,6 +40,19 @@ def values_of(a) -> np.ndarray:
     if a.dtype != object:
         return a.astype(float)
     return np.array([value_of(s) for s in a.flat], dtype=float).reshape(a.shape)
+
+
+def check_finite(x, what: str = "state") -> None:
+    """NonFiniteStateError naming the bad entries of x (floats or AutoDiffXd)."""
+    if x.dtype == object:
+        ok = [math.isfinite(value_of(s)) for s in x]
+    elif math.isfinite(sum(x.tolist())):  # a NaN or inf makes the sum non-finite
+        return
+    else:  # or a huge sum of finite entries
+        ok = np.isfinite(x).tolist()
+    if not all(ok):
+        bad = [i for i, good in enumerate(ok) if not good]
+        raise NonFiniteStateError(f"{what} has non-finite entries at indices {bad}: {x}")
 
 
 def _module_of_frame(frame=2):

@@ -50,8 +50,8 @@ from pydrake.systems.scalar_conversion import TemplateSystem
 from pydrake.trajectories import PiecewisePolynomial
 
 from tspfl_drake.control.balance import revolute_positions, upright_lqr, wrapped_error
-from tspfl_drake.control.scalars import default_instantiation, value_of, values_of
-from tspfl_drake.errors import NonFiniteStateError, TvlqrDesignError
+from tspfl_drake.control.scalars import check_finite, default_instantiation, value_of
+from tspfl_drake.errors import TvlqrDesignError
 from tspfl_drake.robots.actuation import require_actuators
 
 #: This module, for TemplateSystem.define: without it pydrake looks the module up through
@@ -422,10 +422,7 @@ def TvlqrController_(T):
 
         def _calc(self, context, output):
             x = self.get_input_port().Eval(context)
-            xv = values_of(x)
-            if not np.all(np.isfinite(xv)):
-                bad = np.flatnonzero(~np.isfinite(xv)).tolist()
-                raise NonFiniteStateError(f"state has non-finite entries at indices {bad}: {xv}")
+            check_finite(x)
             d, r = self._d, self._d.result
             t = min(max(value_of(context.get_time()), d.t0), d.tf)
             e = wrapped_error(x, r.x0.value(t).ravel(), self._angles)

@@ -36,8 +36,9 @@ from pydrake.systems.framework import BasicVector
 from pydrake.trajectories import PiecewisePolynomial
 
 from tspfl_drake.control.balance import UprightLqr, revolute_positions, wrapped_error
+from tspfl_drake.control.scalars import check_finite
 from tspfl_drake.control.tvlqr import PlanTvlqr, design_tvlqr
-from tspfl_drake.errors import NonFiniteStateError, TvlqrDesignError
+from tspfl_drake.errors import TvlqrDesignError
 from tspfl_drake.execution.replan import ReplanRecord, ReplanSettings, _ReplanningBase
 from tspfl_drake.planning.bridge import upright_bounds
 from tspfl_drake.planning.polish import solve_collocation
@@ -141,9 +142,7 @@ class TvlqrReplanner(_ReplanningBase):
 
     def _calc_u(self, context, output: BasicVector):
         x = np.asarray(self._state.Eval(context), dtype=float)
-        if not np.all(np.isfinite(x)):
-            bad = np.flatnonzero(~np.isfinite(x)).tolist()
-            raise NonFiniteStateError(f"state has non-finite entries at indices {bad}: {x}")
+        check_finite(x)
         nom = self._get(context).nominal
         r, tau = nom.design.result, nom.tau(context.get_time())
         e = wrapped_error(x, r.x0.value(tau).ravel(), self._angles)

@@ -128,9 +128,7 @@ def plan_swingup_portfolio(
                     seed=c.seed,
                     algorithm=getattr(c, "algorithm", "tree"),
                     message=message,
-                    **{
-                        k: stats.get(k, 0 if k == "growth_rejected" else None) for k in FAILURE_KEYS
-                    },
+                    **{k: stats.get(k) for k in FAILURE_KEYS},
                 )
             )
             rest = configs[i + 1 :]

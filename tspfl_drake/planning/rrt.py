@@ -136,6 +136,7 @@ def rrt_plan(
         tree_nodes=0,
         samples_dropped=0,
         dedup_dropped=0,
+        growth_rejected=0,  # goal paths over growth_max (planning.paths)
         **problem.initial_stats(),
     )
     grow = _Grower(rollout, kern, problem, config, V, spans, limits, box, stats)

@@ -151,6 +151,7 @@ def plan(
         depth_reached=0,
         leaves_per_depth=[],
         dedup_dropped=0,
+        growth_rejected=0,  # goal paths over growth_max (planning.paths)
         **problem.initial_stats(),
     )
     for depth in range(1, config.depth_limit + 1):
