@@ -523,3 +523,18 @@ def test_output_paths_are_refused_before_the_run_and_stale_files_go(tmp_path, ca
     # ... and tspfl swingup into that folder removes the scenario's log and figure.
     assert cli.main(["swingup", "AAAAA", "--out", str(mixed), "--no-progress"]) == 0
     assert sorted(p.name for p in mixed.iterdir()) == ["com.png", "plan.npz", "report.json"]
+
+
+def test_gains_of_the_wrong_size_with_a_planner_config_are_refused_once_planned(tmp_path):
+    """With a planner_config the task (and so the gains' size) is known only once the plan
+    exists: the same refusal, naming the field and the file, before anything is simulated."""
+    (tmp_path / "pc.yaml").write_text("seed: 0\n")
+    p = _broken(
+        tmp_path,
+        "name: late\nexperiment: !SwingupExperiment\n  pattern: AAAAA\n"
+        "  planner_config: pc.yaml\n  kp: [1.0, 2.0, 3.0]\nrecord: {plots: false}\n",
+        "late.yaml",
+    )
+    with pytest.raises(ScenarioError, match=r"late.yaml: field 'experiment.kp' has 3 entries"):
+        scenarios.run(p, out=tmp_path / "o", duration=0.05)
+    assert not (tmp_path / "o").exists()

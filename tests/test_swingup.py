@@ -258,11 +258,11 @@ def test_a_plan_drake_rejects_is_a_failure_not_a_success(tmp_path, monkeypatch):
     with Drake's reason, and shows the failing run's numbers."""
     import io
 
-    from tspfl_drake.planning import resim
+    from tspfl_drake.planning import resim, restarts
     from tspfl_drake.scenarios import swingup_job
 
     strict = lambda plant, plan, **kw: resim.verify(plant, plan, goal_angle_tol=1e-9)  # noqa: E731
-    monkeypatch.setattr(swingup_job, "verify", strict)
+    monkeypatch.setattr(restarts, "verify", strict)  # Drake's verdict in drake_accept
     stream = io.StringIO()
     report = swingup_job.swingup(
         "AAAAA", preset="tuned", seed=0, restarts=1, out=tmp_path, progress=False, stream=stream

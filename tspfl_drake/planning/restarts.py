@@ -17,8 +17,10 @@ import numba
 
 from tspfl_drake.errors import NoPathFoundError
 from tspfl_drake.planning.config import PlannerConfig
+from tspfl_drake.planning.plan import plan_from_search
 from tspfl_drake.planning.problem import SearchResult
-from tspfl_drake.planning.swingup import plan_swingup
+from tspfl_drake.planning.resim import verify
+from tspfl_drake.planning.swingup import plan_swingup, swingup_meta
 from tspfl_drake.values import is_int_like
 
 #: Diagnostics kept per failed attempt of :func:`plan_swingup_with_restarts`.
@@ -38,6 +40,34 @@ def check_restarts(restarts) -> int:
     if not is_int_like(restarts) or restarts < 0:
         raise ValueError(f"restarts must be a non-negative integer, got {restarts!r}")
     return int(restarts)
+
+
+def drake_accept(plant, *, spec=None, model=None, start=None, meta=None):
+    """An ``accept`` for :func:`plan_swingup_portfolio` that takes a plan only if Drake's
+    re-simulation passes it at every accuracy of ``VERIFY_ACCURACIES``, with the goal the plan
+    records (:func:`~tspfl_drake.planning.resim.verify`), and says why it rejects one.
+
+    Args:
+      plant: the plant searched on.
+      spec, model, start: what :func:`~tspfl_drake.planning.swingup.swingup_meta` records:
+        the pendulum ``spec``, or the model file ``model``; the start if not hanging at rest.
+      meta: more entries for each plan's meta (e.g. the preset).
+    Returns:
+      ``(accept, judged)``: ``judged[seed]`` is ``(plan, verification)`` of every plan found.
+    """
+    judged = {}
+
+    def accept(c, result):
+        if model is None:
+            plan_meta = swingup_meta(c, result, spec, start=start)
+        else:
+            plan_meta = swingup_meta(c, result, model=model, plant=plant, start=start)
+        plan = plan_from_search(plant, result, meta={**plan_meta, **(meta or {})})
+        verdict = verify(plant, plan)
+        judged[c.seed] = plan, verdict
+        return True if verdict.passed else f"Drake's re-simulation {verdict.failure_reason()}"
+
+    return accept, judged
 
 
 def plan_swingup_with_restarts(

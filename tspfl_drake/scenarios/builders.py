@@ -23,16 +23,20 @@ from tspfl_drake.execution.plan_tracking import (
 )
 from tspfl_drake.execution.task_tracking import SinusoidSetpoint, build_task_tracking
 from tspfl_drake.planning.config import PlannerConfig
-from tspfl_drake.planning.plan import Plan, check_model_file, plan_from_search
+from tspfl_drake.planning.plan import Plan, check_model_file
 from tspfl_drake.planning.polish import polish_plan, polish_reference, polish_tvlqr
-from tspfl_drake.planning.resim import verify
-from tspfl_drake.planning.restarts import plan_swingup_with_restarts
-from tspfl_drake.planning.swingup import check_start, swingup_meta
+from tspfl_drake.planning.restarts import drake_accept, plan_swingup_with_restarts
+from tspfl_drake.planning.swingup import check_start
 from tspfl_drake.robots.chain import read_planar_chain
 from tspfl_drake.robots.loading import make_pendulum_plant
 from tspfl_drake.robots.model_file import ModelFile, load_model
 from tspfl_drake.robots.pendulum import acrobot_spec, paper_pendulum
-from tspfl_drake.scenarios.checks import load_planner_config, model_source, resolve
+from tspfl_drake.scenarios.checks import (
+    gains_misfit,
+    load_planner_config,
+    model_source,
+    resolve,
+)
 from tspfl_drake.scenarios.schema import (
     LittleDogRearUpExperiment,
     LittleDogStepExperiment,
@@ -176,19 +180,11 @@ def plan_for(e: SwingupExperiment, path: Path, stream):
             start = check_start(plant, e.start)
         except StartStateError as err:
             raise ScenarioError(f"{path}: field 'experiment.start' {err}") from None
-    judged = {}  # seed -> (plan, Drake's verdict)
-
-    def verified(c, result):
-        # As `tspfl swingup` chooses: the first plan Drake's re-simulation passes at every
-        # accuracy of VERIFY_ACCURACIES.
-        if source is None:
-            meta = swingup_meta(c, result, spec, start=start)
-        else:
-            meta = swingup_meta(c, result, model=source, plant=plant, start=start)
-        plan = plan_from_search(plant, result, meta=meta)
-        verdict = verify(plant, plan)
-        judged[c.seed] = plan, verdict
-        return True if verdict.passed else f"Drake's re-simulation {verdict.failure_reason()}"
+    # As `tspfl swingup` chooses: the first plan Drake's re-simulation passes.
+    if source is None:
+        verified, judged = drake_accept(plant, spec=spec, start=start)
+    else:
+        verified, judged = drake_accept(plant, model=source, start=start)
 
     result, used, failures = plan_swingup_with_restarts(
         plant,
@@ -212,21 +208,6 @@ def plan_for(e: SwingupExperiment, path: Path, stream):
         )
     info = dict(source="planned", seed=used.seed, failures=failures, **plan.meta["stats"])
     return plan, dict(info, verified=bool(verdict.passed), resim=verdict.summary())
-
-
-def _gains_fit(e: SwingupExperiment, plan: Plan) -> None:
-    """ValueError if the kp/kd lists do not fit the tracking mode's PD (the plan's task
-    outputs in task and replan modes, its actuated joints in joint mode)."""
-    if e.mode in ("task", "replan"):
-        size = plan.y.shape[1]
-    elif e.mode == "joint":
-        size = plan.u.shape[1]
-    else:
-        return
-    for name in ("kp", "kd"):
-        gains = getattr(e, name)
-        if gains and len(gains) not in (1, size):
-            raise ValueError(f"has {len(gains)} {name} entries; {e.mode} mode takes 1 or {size}")
 
 
 def _loaded(plan: Plan, file: Path) -> dict:
@@ -290,10 +271,10 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
         )
     pt = e.perturbation
     source = plan.model_source()
-    try:
-        _gains_fit(e, plan)
-    except ValueError as err:  # a planner_config's task of another size (checked here)
-        raise ScenarioError(f"{path}: field 'experiment.kp/kd' {err}") from None
+    # A planner_config's task may have another size than the COM task's two: checked here.
+    misfit = gains_misfit(e, plan.u.shape[1] if e.mode == "joint" else plan.y.shape[1])
+    if misfit:
+        raise ScenarioError(f"{path}: field '{misfit[0]}' {misfit[1]}")
     systems = build_plan_tracking(
         plan=plan,
         mode=e.mode,

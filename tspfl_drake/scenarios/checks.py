@@ -37,6 +37,19 @@ from tspfl_drake.scenarios.schema import (
 )
 from tspfl_drake.values import is_int_like
 
+#: Every file a run (``tspfl run``, ``tspfl swingup``) may write into its output folder: what
+#: one run does not write is removed as stale when its outputs move in.
+RUN_OUTPUTS = (
+    "log.npz",
+    "plan.npz",
+    "polished_plan.npz",
+    "com.png",
+    "tracking.png",
+    "rear_up.png",
+    "step_up.png",
+    "report.json",
+)
+
 #: Exponent-notation numbers that YAML 1.1 leaves as strings (1e3, 5e-1, -2E+2).
 _FLOAT_TEXT = re.compile(r"[-+]?(\d+(\.\d*)?|\.\d+)[eE][-+]?\d+")
 
@@ -332,19 +345,11 @@ def _validate(sc: Scenario, path: Path) -> None:
         )
         if any(k < 0 for k in e.kp) or any(k < 0 for k in e.kd):
             bad("experiment.kp/kd", f"must not be negative, got {e.kp}, {e.kd}")
-        # Gains: one per actuated joint (joint mode) or per task output (task and replan
-        # modes; the COM task has two); a single value is broadcast.
-        sizes = {"joint": e.pattern.count("A")}
-        if not e.planner_config:  # a config file may command another task: checked later
-            sizes.update(task=2, replan=2)
-        for name in ("kp", "kd"):
-            gains, size = getattr(e, name), sizes.get(e.mode)
-            if gains and size is not None and len(gains) not in (1, size):
-                what = "actuated joint" if e.mode == "joint" else "task output"
-                bad(
-                    f"experiment.{name}",
-                    f"has {len(gains)} entries; {e.mode} mode takes 1 or one per {what} ({size})",
-                )
+        # A config file may command a task of another size: checked once the plan exists.
+        size = e.pattern.count("A") if e.mode == "joint" else None if e.planner_config else 2
+        misfit = gains_misfit(e, size)
+        if misfit:
+            bad(*misfit)
         if e.start and e.plan_file:
             bad(
                 "experiment.start",
@@ -440,6 +445,24 @@ def validate_settings(e, bad) -> None:
         apply_settings(probe, e.settings)
     except ModelParameterError as err:
         bad("experiment.settings", str(err))
+
+
+def gains_misfit(e: SwingupExperiment, size: int | None) -> tuple[str, str] | None:
+    """``(field, message)`` if ``kp`` or ``kd`` does not fit the tracking PD of ``size``
+    entries: one per actuated joint in joint mode, per task output in task and replan modes
+    (the COM task has two); a single value is broadcast. None if they fit, if the mode has
+    no such PD, or if ``size`` is None (not known yet)."""
+    if size is None or e.mode not in ("joint", "task", "replan"):
+        return None
+    for name in ("kp", "kd"):
+        gains = getattr(e, name)
+        if gains and len(gains) not in (1, size):
+            what = "actuated joint" if e.mode == "joint" else "task output"
+            return (
+                f"experiment.{name}",
+                f"has {len(gains)} entries; {e.mode} mode takes 1 or one per {what} ({size})",
+            )
+    return None
 
 
 def adopt_plan_model(e: SwingupExperiment, path: Path, bad) -> None:

@@ -25,6 +25,7 @@ from tspfl_drake.files import (
 )
 from tspfl_drake.scenarios.builders import build
 from tspfl_drake.scenarios.checks import (
+    RUN_OUTPUTS,
     check_log_fits,
     check_perturbation,
     load,
@@ -91,7 +92,7 @@ def run(
     # Checked now, created once the run has succeeded: a refused or failed run makes no folder,
     # and a file in the way is reported before minutes of planning, not after.
     out = check_output_dir(out if out is not None else Path("out") / (sc.name or path.stem))
-    for name in OUTPUTS:  # a folder or device in the way is refused before the run
+    for name in RUN_OUTPUTS:  # a folder or device in the way is refused before the run
         require_replaceable(out / name)
     if html is not None:  # before the run, so a long simulation is not lost at the end
         try:
@@ -176,7 +177,7 @@ def run(
         write_json(stage / "report.json", report)
         # Outputs of an earlier run that this one does not write go (another scenario's figure,
         # a plan.npz), so the folder holds one run's files only.
-        written = publish(stage, out, names + ["report.json"], stale=OUTPUTS)
+        written = publish(stage, out, names + ["report.json"], stale=RUN_OUTPUTS)
     if html is not None:
         try:
             output_dir(Path(html).parent)
@@ -188,19 +189,6 @@ def run(
     print(_one_line(report), file=stream)
     print("wrote " + ", ".join(str(w) for w in written + ([html] if html else [])), file=stream)
     return report
-
-
-#: Every file a scenario run may write into its output folder.
-OUTPUTS = (
-    "log.npz",
-    "plan.npz",
-    "polished_plan.npz",  # tspfl swingup --polish's, removed as stale
-    "com.png",
-    "tracking.png",
-    "rear_up.png",
-    "step_up.png",
-    "report.json",
-)
 
 
 def _one_line(r: dict) -> str:

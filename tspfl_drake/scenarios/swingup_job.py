@@ -35,18 +35,21 @@ from tspfl_drake.files import (
     write_json,
 )
 from tspfl_drake.planning.config import MAX_SEED, PlannerConfig
-from tspfl_drake.planning.plan import plan_from_search
 from tspfl_drake.planning.polish import check_polish_options, polish_plan
-from tspfl_drake.planning.resim import pendulum_polar, verify
-from tspfl_drake.planning.restarts import check_restarts, plan_swingup_with_restarts
+from tspfl_drake.planning.resim import pendulum_polar
+from tspfl_drake.planning.restarts import (
+    check_restarts,
+    drake_accept,
+    plan_swingup_with_restarts,
+)
 from tspfl_drake.planning.strategy import DEFAULT_ATTEMPTS, default_portfolio, default_preset
-from tspfl_drake.planning.swingup import check_start, swingup_meta
+from tspfl_drake.planning.swingup import check_start
 from tspfl_drake.robots.actuation import joint_pattern, require_actuators
 from tspfl_drake.robots.chain import read_planar_chain
 from tspfl_drake.robots.loading import make_pendulum_plant
 from tspfl_drake.robots.model_file import ModelFile, load_model
 from tspfl_drake.robots.pendulum import paper_pendulum, validate_pattern
-from tspfl_drake.scenarios.checks import load_planner_config
+from tspfl_drake.scenarios.checks import RUN_OUTPUTS, load_planner_config
 from tspfl_drake.values import is_int_like, is_real_number
 
 #: What a successful run writes, in the order it is moved into the output folder.
@@ -170,31 +173,18 @@ def swingup(
     polish_options = check_polish_options(polish_options) if polish else None
     stem = cfg.pattern if source is None else source.name
     out = check_output_dir(out if out is not None else f"out/swingup_{stem}")
-    for name in (
-        (*OUTPUTS, POLISHED) if polish else OUTPUTS
-    ):  # a folder or device in the way is refused before minutes of search
+    for name in RUN_OUTPUTS:  # a folder or device in the way is refused before minutes of search
         require_replaceable(out / name)
     t0 = time.perf_counter()
     compiled = _compile(stream)
     t_search = time.perf_counter()
-    judged = {}  # seed -> (plan, Drake's verdict) of every plan found
-
-    def verified(c, result):
-        if source is None:
-            meta = swingup_meta(c, result, spec, start=start)
-        else:
-            meta = swingup_meta(c, result, model=source, plant=plant, start=start)
-        meta["preset"] = preset_used + (f" + {config}" if config else "")
-        plan = plan_from_search(plant, result, meta=meta)
-        verdict = verify(
-            plant,
-            plan,
-            goal_angle_tol=c.goal_angle_tol,
-            goal_distance_fraction=c.goal_distance_fraction,
-        )
-        judged[c.seed] = plan, verdict
-        # A rejection says why (the portfolio lists it among the failures).
-        return True if verdict.passed else f"Drake's re-simulation {verdict.failure_reason()}"
+    preset_label = preset_used + (f" + {config}" if config else "")
+    # The first plan Drake passes wins; judged[seed] = (plan, verdict) of every plan found.
+    recorded = {"preset": preset_label}
+    if source is None:
+        verified, judged = drake_accept(plant, spec=spec, start=start, meta=recorded)
+    else:
+        verified, judged = drake_accept(plant, model=source, start=start, meta=recorded)
 
     # What a process of --jobs builds its own plant from (nothing from pydrake is pickled).
     make_plant = partial(load_model, source) if source else partial(make_pendulum_plant, spec)
@@ -227,7 +217,7 @@ def swingup(
         search_s=time.perf_counter() - t_search,
         kernels_compiled=list(compiled.compiled),
         failures=failures,
-        preset=preset_used + (f" + {config}" if config else ""),
+        preset=preset_label,
         start=None if start is None else start.tolist(),
         planner=asdict(cfg),
         software=software(),
@@ -286,9 +276,7 @@ def swingup(
             extra = [(f"{cfg.pattern} polished", *_sampled_com(plant, polished))]
         _plot(plant, plan, rs, cfg, stage / "com.png", y_plan, extra)
         write_json(stage / "report.json", report)
-        # A scenario run's outputs (tspfl run into the same folder) go too: one run's files.
-        stale = [POLISHED, "log.npz", "tracking.png", "rear_up.png", "step_up.png"]
-        written = publish(stage, out, list(names), stale=stale)
+        written = publish(stage, out, list(names), stale=RUN_OUTPUTS)
     print(
         f"{stem}: plan found (seed {cfg.seed}, depth {len(plan.u)}, "
         f"{plan.duration:.2f} s of motion, {report['nodes_simulated']} nodes, "
