@@ -786,7 +786,7 @@ def _rod(plant, name):
                     for i in range(2)
                 ],
             ],
-            "'base' carry the moving joints",
+            "'base' carries the moving joints",
         ),
     ],
 )

@@ -16,6 +16,7 @@ from tspfl_drake.errors import (
     ModelFileError,
     ModelParameterError,
     NoActuatorsError,
+    NoPathFoundError,
     NotPlanarChainError,
     PlanModelMismatchError,
     StartStateError,
@@ -401,3 +402,45 @@ def test_unphysical_mass_properties_are_refused_not_replaced(tmp_path):
     assert massless != zero
     plant = load_model(ModelFile(_urdf(tmp_path, massless, "massless")))
     assert plant.GetBodyByName("a").default_mass() == 0.0
+
+
+def test_links_that_would_silently_change_the_robot_are_refused(tmp_path):
+    """An SDF link without <inertial> gets SDFormat's 1 kg and 1 kg m², a massless last link
+    makes the mass matrix singular, and transmissions on joints with effort 0 leave no
+    actuator: each is refused with the link or joints named, not planned on."""
+    sdf = tmp_path / "tip.sdf"
+    sdf.write_text(
+        '<?xml version="1.0"?><sdf version="1.7"><model name="m"><link name="a"><inertial>'
+        "<mass>1</mass><inertia><ixx>0.01</ixx><iyy>0.01</iyy><izz>0.01</izz></inertia>"
+        '</inertial></link><link name="tip"/><joint name="j1" type="revolute"><parent>world'
+        "</parent><child>a</child><axis><xyz>0 1 0</xyz><limit><effort>2</effort></limit></axis>"
+        '</joint><joint name="w" type="fixed"><parent>a</parent><child>tip</child></joint>'
+        "</model></sdf>"
+    )
+    with pytest.raises(ModelFileError, match="link 'tip' has no <inertial>: SDFormat .* 1 kg"):
+        load_model(ModelFile(str(sdf)))
+    massless_end = _two_link().replace(
+        '<link name="b"><inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01"',
+        '<link name="b"><inertial><mass value="0"/><inertia ixx="0" iyy="0" izz="0"',
+    )
+    assert massless_end != _two_link()
+    with pytest.raises(ModelFileError, match="mass matrix is singular .* joint 'j2' moves nothing"):
+        load_model(ModelFile(_urdf(tmp_path, massless_end, "massless_end")))
+    unpowered = _two_link().replace('effort="2"', 'effort="0"')
+    with pytest.raises(NoActuatorsError, match=r"an effort limit of 0 makes \['j2'\] passive"):
+        load_model(ModelFile(_urdf(tmp_path, unpowered, "unpowered")))
+
+
+def test_a_user_chain_too_weak_for_the_command_grid_is_told_why(tmp_path):
+    """A user's chain whose limits cannot produce the COM task's smallest command at rest
+    never leaves the hanging rest; the error says so and names the settings to change (the
+    pendula's equal-authority hint does not apply to a user's file)."""
+    body = _link("world") + _link("a") + _link("b") + _link("c") + _joint("j1", "world", "a")
+    body += _joint("j2", "a", "b") + _joint("j3", "b", "c") + _actuator("j2") + _actuator("j3")
+    model = ModelFile(_urdf(tmp_path, body, "weak"), 0.2)
+    plant = load_model(model)
+    with pytest.raises(NoPathFoundError, match="never left the hanging rest") as e:
+        plan_swingup(plant, PlannerConfig.preset("model", pattern=joint_pattern(plant)))
+    assert "angle_accel_max and distance_accel_max" in str(e.value)
+    assert "equal" not in str(e.value) and "2·(" not in str(e.value)
+    assert e.value.stats["rejected_torque"] > 5 * e.value.stats["nodes_simulated"]

@@ -16,6 +16,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
+from pydrake.multibody.tree import ModelInstanceIndex
 
 from tspfl_drake.control.balance import upright_lqr
 from tspfl_drake.dynamics import PlanarChainKernel
@@ -239,8 +240,23 @@ class ChainProblem(PlanningProblem):
         rejected, simulated = stats.get("rejected_torque", 0), stats.get("nodes_simulated", 0)
         n = self.n
         weak = float(np.min(self._plant.GetEffortUpperLimits(), initial=np.inf)) < 2 * (n / 5) ** 2
-        weak = weak and not self.general  # the equal-authority rule is the pendula's
-        if stats["min_angle_error"] > math.pi - 0.05 and rejected > 5 * simulated and weak:
+        plant = self._plant  # the equal-authority rule is for the paper's pendula only
+        weak = weak and any(
+            plant.GetModelInstanceName(ModelInstanceIndex(i)).startswith("pendulum_")
+            for i in range(plant.num_model_instances())
+        )
+        stuck = stats["min_angle_error"] > math.pi - 0.05 and rejected > 5 * simulated
+        if stuck and (self.general or not weak):  # the grid asks more than the limits give
+            c = self.config
+            text += (
+                f"; the chain never left the hanging rest: {rejected} of "
+                f"{rejected + simulated} children exceeded the torque limits, so the COM task's "
+                f"commands (up to {c.angle_accel_max:g} rad/s² and {c.distance_accel_max:g} "
+                "m/s²) ask more than the limits give at rest: raise the limits (tspfl swingup "
+                "--torque-limit) or lower angle_accel_max and distance_accel_max (a "
+                "PlannerConfig YAML file given to --config)"
+            )
+        elif stuck:  # a pendulum below the paper's authority (the equal-authority rule)
             text += (
                 f"; the chain never left the hanging rest: {rejected} of "
                 f"{rejected + simulated} children exceeded the torque limits (a chain of {n} "

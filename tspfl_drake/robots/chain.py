@@ -174,7 +174,8 @@ def _walk(plant):
             names = [j.name() for j in moving]
             parents = sorted({j.parent_body().name() for j in moving})
             raise NotPlanarChainError(
-                f"{' and '.join(repr(p) for p in parents)} carry the moving joints {names}: a "
+                f"{' and '.join(repr(p) for p in parents)} "
+                f"{'carry' if len(parents) > 1 else 'carries'} the moving joints {names}: a "
                 "planar chain is one serial chain (no branches, no second chain)"
             )
         (j,) = moving

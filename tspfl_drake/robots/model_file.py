@@ -135,9 +135,15 @@ def _check_mass_properties(model: ModelFile, path) -> None:
         return  # Drake's parser reports it
     for link in root.iter("link"):
         inertial = link.find("inertial")
+        where = f"{model.file}: link {link.get('name')!r}"
+        if inertial is None and root.tag == "sdf" and link.get("name") != "world":
+            raise ModelFileError(
+                f"{where} has no <inertial>: SDFormat then gives it a mass of 1 kg and a "
+                "rotational inertia of 1 kg m², which is rarely what a frame-only link means; "
+                "give it an <inertial> (<mass>0</mass> for a massless link) or make it a <frame>"
+            )
         if inertial is None or link.get("name") == "world":
             continue
-        where = f"{model.file}: link {link.get('name')!r}"
         m = inertial.find("mass")
         mass = None
         if m is not None:
@@ -200,7 +206,13 @@ def load_model(model: ModelFile, *, time_step: float = 0.0, planar: bool = True)
     add_model_file(plant, model)
     plant.Finalize()
     if plant.num_actuators() == 0:
-        raise NoActuatorsError(f"{model.file} has no actuators: there is nothing to control")
+        unpowered = [
+            j.name()
+            for j in map(plant.get_joint, plant.GetJointIndices())
+            if j.num_velocities() == 1 and _has_zero_effort_transmission(model, j.name())
+        ]
+        hint = f" (an effort limit of 0 makes {unpowered} passive)" if unpowered else ""
+        raise NoActuatorsError(f"{model.file} has no actuators: there is nothing to control{hint}")
     limits = [plant.get_joint_actuator(a).effort_limit() for a in plant.GetJointActuatorIndices()]
     if not all(math.isfinite(x) for x in limits):
         names = [
@@ -212,9 +224,69 @@ def load_model(model: ModelFile, *, time_step: float = 0.0, planar: bool = True)
             f"{model.file} gives the actuators {names} no effort limit: give a torque limit "
             "(tspfl swingup --torque-limit NM, or model: {torque_limit: ...} in a scenario)"
         )
+    _check_mass_matrix(plant, model)
     if planar:
         read_planar_chain(plant)
     return plant
+
+
+def _check_mass_matrix(plant: MultibodyPlant, model: ModelFile) -> None:
+    """Raises ModelFileError if the mass matrix at the zero configuration is singular (a joint
+    that moves no mass or rotational inertia, e.g. a massless last link): Drake's Simulator
+    would stop at its first step, and the planner would see only non-finite states."""
+    M = plant.CalcMassMatrix(plant.CreateDefaultContext())
+    if M.size == 0:
+        return
+    scale = max(float(np.abs(np.diag(M)).max()), 1e-300)
+    if np.linalg.eigvalsh(M).min() > 1e-12 * scale:
+        return
+    moving = [
+        j
+        for j in map(plant.get_joint, plant.GetJointIndices())
+        if j.num_velocities() == 1 and M[j.velocity_start(), j.velocity_start()] <= 1e-12 * scale
+    ]
+    which = (
+        "; ".join(
+            f"joint {j.name()!r} moves nothing (body {j.child_body().name()!r} and the "
+            "bodies beyond it)"
+            for j in moving
+        )
+        or "its joints move the same masses"
+    )
+    raise ModelFileError(
+        f"{model.file}: the mass matrix is singular at the zero configuration: {which}; give "
+        "the link a mass and rotational inertia, or weld it to its parent"
+    )
+
+
+def _has_zero_effort_transmission(model: ModelFile, joint: str) -> bool:
+    """Whether the file gives ``joint`` an effort limit of 0 and would otherwise drive it (a
+    URDF ``<transmission>`` on it with ``<limit effort="0">``; SDF ``<effort>0</effort>``):
+    Drake then adds no actuator."""
+    try:
+        root = ElementTree.parse(resolve(model.file)).getroot()
+    except (ElementTree.ParseError, OSError, ModelFileError):
+        return False
+    if root.tag == "robot":
+        driven = {
+            t.find("joint").get("name")
+            for t in root.iter("transmission")
+            if t.find("joint") is not None
+        }
+        if joint not in driven:
+            return False
+    for element in root.iter("joint"):
+        if element.get("name") != joint:
+            continue
+        limit = element.find("limit")
+        text = limit.get("effort") if limit is not None else None
+        if text is None:
+            text = element.findtext("axis/limit/effort")
+        try:
+            return text is not None and float(text) == 0.0
+        except ValueError:
+            return False
+    return False
 
 
 def add_source(plant: MultibodyPlant, source) -> list:
