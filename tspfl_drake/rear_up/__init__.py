@@ -67,8 +67,14 @@ the rear-up over the edge (:mod:`~tspfl_drake.rear_up.step`), the front feet set
 from the measured state (:mod:`~tspfl_drake.rear_up.set_down`), the body shifted forward on four
 feet (:mod:`~tspfl_drake.rear_up.body_shift`) and its report
 (:mod:`~tspfl_drake.rear_up.step_report`); settings in :mod:`~tspfl_drake.rear_up.step_config`.
+
+**The bound** (:mod:`~tspfl_drake.rear_up.bound`, as far as it goes: a rocking gait with no
+flight phase) alternates such lifts on flat ground on the back feet and, planned in the mirrored
+template, on the front feet, each from a weight shift that starts where the 3-D robot stands
+(:mod:`~tspfl_drake.rear_up.stride_shift`).
 """
 
+from tspfl_drake.rear_up.bound import BoundConfig, BoundResult, FlatStrideProblem, run_bound
 from tspfl_drake.rear_up.config import (
     REAR_UP_SEARCH,
     ExecutionConfig,
@@ -122,6 +128,10 @@ from tspfl_drake.rear_up.weight_shift import (
 )
 
 __all__ = [
+    "BoundConfig",
+    "BoundResult",
+    "FlatStrideProblem",
+    "run_bound",
     "REAR_UP_SEARCH",
     "apply_settings",
     "parse_setting",

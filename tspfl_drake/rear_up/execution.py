@@ -26,6 +26,7 @@ from tspfl_drake.robots.littledog_poses import (
     sagittal_to_littledog_joints,
     set_littledog_from_sagittal,
 )
+from tspfl_drake.robots.littledog_sagittal import check_pivot
 
 
 @dataclass
@@ -103,41 +104,52 @@ class DesiredMotion:
     t_stance_end: float = 0.0
 
 
-def actuator_gains(joint_names: list[str], config: RearUpConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Per actuator, its PD gains (kp, kd): the front legs' hip pitch and knee get
+def actuator_gains(
+    joint_names: list[str], config: RearUpConfig, pivot: str = "back"
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per actuator, its PD gains (kp, kd): the lifting legs' hip pitch and knee (the front
+    legs' on the back feet, ``pivot="back"``; the back legs' on the front feet) get
     ``execution.front_pd_*``, the others ``execution.pd_*`` (the hip rolls stay stiff: they
     keep the legs under the body; see :class:`~tspfl_drake.rear_up.config.ExecutionConfig`)."""
     e = config.execution
-    front = _front_mask(joint_names)
-    return np.where(front, e.front_pd_kp, e.pd_kp), np.where(front, e.front_pd_kd, e.pd_kd)
+    free = free_leg_mask(joint_names, pivot)
+    return np.where(free, e.front_pd_kp, e.pd_kp), np.where(free, e.front_pd_kd, e.pd_kd)
 
 
-def stance_damping(joint_names: list[str], config: RearUpConfig) -> np.ndarray:
+def stance_damping(joint_names: list[str], config: RearUpConfig, pivot: str = "back") -> np.ndarray:
     """Per actuator, its joint's damping during the weight shift (N m s/rad):
-    ``execution.front_stance_damping`` on the front legs' hip pitch and knee, 0 elsewhere."""
-    return np.where(_front_mask(joint_names), config.execution.front_stance_damping, 0.0)
+    ``execution.front_stance_damping`` on the lifting legs' hip pitch and knee, 0 elsewhere."""
+    return np.where(free_leg_mask(joint_names, pivot), config.execution.front_stance_damping, 0.0)
 
 
-def _front_mask(joint_names: list[str]) -> np.ndarray:
-    return np.array([j.startswith("front_") and not j.endswith("_roll") for j in joint_names])
+def free_leg_mask(joint_names: list[str], pivot: str = "back") -> np.ndarray:
+    """Per joint name, whether it is a hip pitch or knee of the legs that lift: the front
+    legs when the back feet are the pivot, the back legs when the front feet are."""
+    free = {"back": "front_", "front": "back_"}[check_pivot(pivot)]
+    return np.array([j.startswith(free) and not j.endswith("_roll") for j in joint_names])
 
 
-def joint_map(joint_names: list[str]) -> Callable[[np.ndarray], list[float]]:
-    """Sagittal vector (positions or rates) -> the 3-D actuated joints' values in the order of
-    ``joint_names`` (:func:`sagittal_to_littledog_joints`: legs mirrored, hip roll 0)."""
+def joint_map(joint_names: list[str], pivot: str = "back") -> Callable[[np.ndarray], list[float]]:
+    """Template vector (positions or rates) -> the 3-D actuated joints' values in the order of
+    ``joint_names`` (:func:`sagittal_to_littledog_joints`: legs mirrored, hip roll 0).
+
+    The template is the back-pivot chain. With ``pivot="front"`` it holds a motion on the front
+    feet planned in the mirrored frame (LittleDog is symmetric front to back in the plane): the
+    front-pivot chain's vector is its negative."""
+    sign = 1.0 if check_pivot(pivot) == "back" else -1.0
 
     def mapped(vec):
-        m = sagittal_to_littledog_joints(vec)
+        m = sagittal_to_littledog_joints(sign * np.asarray(vec, dtype=float), pivot=pivot)
         return [m[j] for j in joint_names]
 
     return mapped
 
 
-def plan_knots(rear_up_plan: RearUpPlan, joint_names: list[str]):
+def plan_knots(rear_up_plan: RearUpPlan, joint_names: list[str], pivot: str = "back"):
     """The weight shift's samples (if any) and the plan's knots as Hermite knots of the 3-D
     actuated joints: lists ``(t, Q, V)`` (phase 2 starts at the weight shift's end)."""
     n = len(sagittal_standing_pose())
-    mapped = joint_map(joint_names)
+    mapped = joint_map(joint_names, pivot)
     ws = rear_up_plan.weight_shift
     t1 = ws.end_time if ws is not None else 0.0  # phase 2 starts here
     t = list(rear_up_plan.t + t1)
@@ -161,14 +173,18 @@ def stop_pose(x_end: np.ndarray, stop_time: float) -> np.ndarray:
 
 
 def plan_feedforward(
-    rear_up_plan: RearUpPlan, joint_names: list[str], config: RearUpConfig, t_final: float
+    rear_up_plan: RearUpPlan,
+    joint_names: list[str],
+    config: RearUpConfig,
+    t_final: float,
+    pivot: str = "back",
 ) -> PiecewisePolynomial:
     """The feedforward of the 3-D actuators until ``t_final``: on [t_k, t_k+1) the plan's
     torque u_k, each sagittal actuator's torque split equally over the two joints it lumps;
     zero during the weight shift's motion, ramped in over its settle, zero after the plan."""
     n = len(sagittal_standing_pose())
     K = len(rear_up_plan.t)
-    mapped = joint_map(joint_names)
+    mapped = joint_map(joint_names, pivot)
     ws = rear_up_plan.weight_shift
     t1 = ws.end_time if ws is not None else 0.0
     # Feedforward: equal power, τ_i q̇_i = Σ_{left, right} τ_j φ̇_j with φ_j = s q_i, gives
@@ -291,6 +307,7 @@ def build_execution(
     step=None,
     set_down: SetDownSettings | None = None,
     name: str = "littledog_rear_up",
+    pivot: str = "back",
 ) -> LittleDogExecution:
     """The discrete 3-D LittleDog (ground, and ``step`` if given) with its actuator PD driven by
     ``desired(actuator joint names)``: desired state and feedforward sources, a state logger,
@@ -304,7 +321,9 @@ def build_execution(
         (:class:`~tspfl_drake.rear_up.step_config.StepConfig`), added by
         :func:`~tspfl_drake.robots.littledog.add_step`; None for flat ground.
       set_down: if given, a :class:`~tspfl_drake.rear_up.set_down.FrontFootSetDown` between
-        the desired path and the servos sets the front feet down from its ``t_start``.
+        the desired path and the servos sets the lifting feet down from its ``t_start``.
+      pivot: the feet the motion pivots on (``"front"``: a motion on the front feet, planned in
+        the mirrored template; :func:`joint_map`); the other legs get the compliant gains.
     """
     config.validate()
     builder, plant, scene_graph = make_littledog_plant(config.execution.time_step, finalize=False)
@@ -320,13 +339,13 @@ def build_execution(
     instance = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
     indices = list(plant.GetJointActuatorIndices())
     names = [plant.get_joint_actuator(a).joint().name() for a in indices]
-    kp_all, kd_all = actuator_gains(names, config)
+    kp_all, kd_all = actuator_gains(names, config, pivot)
     for a, kp, kd in zip(indices, kp_all, kd_all, strict=True):
         plant.get_joint_actuator(a).set_controller_gains(PdControllerGains(p=kp, d=kd))
     plant.Finalize()
     actuators = [plant.get_joint_actuator(a) for a in plant.GetJointActuatorIndices(instance)]
     joint_names = [a.joint().name() for a in actuators]
-    kp, kd = actuator_gains(joint_names, config)
+    kp, kd = actuator_gains(joint_names, config, pivot)
     motion = desired(joint_names)
     source = builder.AddNamedSystem(
         "desired_joint_state", _DesiredState(motion.q_traj, motion.t_motion)
@@ -337,7 +356,13 @@ def build_execution(
     if set_down is not None:
         servo = builder.AddNamedSystem(
             "front_foot_set_down",
-            FrontFootSetDown(plant, joint_names, set_down, config.execution.time_step),
+            FrontFootSetDown(
+                plant,
+                joint_names,
+                set_down,
+                config.execution.time_step,
+                end="back" if check_pivot(pivot) == "front" else "front",
+            ),
         )
         builder.Connect(command, servo.GetInputPort("base_desired"))
         builder.Connect(plant.get_state_output_port(), servo.GetInputPort("state"))
@@ -379,7 +404,7 @@ def build_execution(
         servo_state_log,
         actuation_log,
         feedforward_log,
-        stance_damping(joint_names, config),
+        stance_damping(joint_names, config, pivot),
         motion.t_stance_end,
     )
 

@@ -30,8 +30,6 @@ from tspfl_drake.robots.littledog import LITTLEDOG_MODEL_NAME
 from tspfl_drake.robots.littledog_poses import littledog_leg_geometry
 from tspfl_drake.robots.littledog_sagittal import sagittal_parameters
 
-FRONT_LEGS = ("front_left", "front_right")
-
 
 @dataclass(frozen=True)
 class SetDownSettings:
@@ -57,7 +55,8 @@ def _smoothstep(tau: float) -> tuple[float, float]:
 
 class FrontFootSetDown(LeafSystem):
     """``base_desired`` (the open-loop desired state of the actuators) -> ``desired_state``,
-    with the front legs' hip pitch and knee set down as the module docstring says.
+    with the front legs' hip pitch and knee set down as the module docstring says (the back
+    legs' with ``end="back"``: a motion on the front feet).
 
     Discrete state: whether the correction is latched, the base's front-leg angles at
     ``t_start`` and the corrected ones (per front leg, hip and knee).
@@ -78,6 +77,8 @@ class FrontFootSetDown(LeafSystem):
         joint_names: list[str],
         settings: SetDownSettings,
         time_step: float,
+        *,
+        end: str = "front",
     ):
         super().__init__()
         self._plant = plant
@@ -86,9 +87,11 @@ class FrontFootSetDown(LeafSystem):
         self._n = len(joint_names)
         inst = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
         self._radius = sagittal_parameters().foot_radius
-        self._p_HK, self._p_KF = littledog_leg_geometry()["front"]
+        if end not in ("front", "back"):
+            raise ValueError(f"end must be 'front' or 'back', got {end!r}")
+        self._p_HK, self._p_KF = littledog_leg_geometry()[end]
         self._legs = []
-        for leg in FRONT_LEGS:
+        for leg in (f"{end}_left", f"{end}_right"):
             hip = plant.GetJointByName(f"{leg}_hip_pitch", inst)
             self._legs.append(
                 dict(
@@ -103,7 +106,7 @@ class FrontFootSetDown(LeafSystem):
         self._base = self.DeclareVectorInputPort("base_desired", 2 * self._n)
         self._state = self.DeclareVectorInputPort("state", plant.num_multibody_states())
         # [latched, then per leg: base hip, base knee, corrected hip, corrected knee].
-        self.DeclareDiscreteState(np.zeros(1 + 4 * len(FRONT_LEGS)))
+        self.DeclareDiscreteState(np.zeros(1 + 4 * len(self._legs)))
         self.DeclarePeriodicDiscreteUpdateEvent(time_step, 0.0, self._update)
         self.DeclareVectorOutputPort("desired_state", BasicVector(2 * self._n), self._calc)
 

@@ -47,15 +47,15 @@ from tspfl_drake.rear_up.step_report import step_report
 from tspfl_drake.rear_up.weight_shift import WeightShift, weight_shift_trajectory
 
 
-def _desired(step_plan: RearUpPlan, motion: StepUpMotion, config: StepUpConfig):
+def _desired(step_plan: RearUpPlan, motion: StepUpMotion, config: StepUpConfig, pivot="back"):
     def desired(joint_names):
-        mapped = joint_map(joint_names)
-        t, Q, V = plan_knots(step_plan, joint_names)
+        mapped = joint_map(joint_names, pivot)
+        t, Q, V = plan_knots(step_plan, joint_names, pivot)
         rest = [0.0] * len(joint_names)
         if "rear_up" not in motion.phases:  # a run that ends during the weight shift
             q_traj = PiecewisePolynomial.CubicHermite(np.array(t), np.array(Q).T, np.array(V).T)
             t_final = float(t[-1]) + max(config.execution.hold, config.execution.time_step)
-            u_traj = plan_feedforward(step_plan, joint_names, config, t_final)
+            u_traj = plan_feedforward(step_plan, joint_names, config, t_final, pivot)
             return DesiredMotion(q_traj, float(t[-1]), u_traj, t_final, t_stance_end=t_final)
         t2 = motion.phases["rear_up"][1]
         t.append(t2 + config.execution.stop_time)
@@ -71,7 +71,7 @@ def _desired(step_plan: RearUpPlan, motion: StepUpMotion, config: StepUpConfig):
             V += [mapped(v) for v in motion.shift.v[1:]]
         t_final = max(motion.t_final, t[-1])
         q_traj = PiecewisePolynomial.CubicHermite(np.array(t), np.array(Q).T, np.array(V).T)
-        u_traj = plan_feedforward(step_plan, joint_names, config, t_final)
+        u_traj = plan_feedforward(step_plan, joint_names, config, t_final, pivot)
         t1 = motion.phases["weight_shift"][1]  # the rear-up's start
         return DesiredMotion(q_traj, float(t[-1]), u_traj, t_final, t_stance_end=t1)
 
