@@ -12,6 +12,8 @@ height. Writes the ``bench_littledog/rear_up`` and ``bench_littledog/rear_up/ste
         --vary execution.front_pd_kd=0.03,0.05,0.1,0.2   # one plan, run with each value
     python benchmarks/bench_littledog.py --seeds 0,1,2 --set goal.rolling_feet=true \
         --set execution.pd_kd=1.5 --set drop.reach=0.1 --tag rolling   # any config field
+    python benchmarks/bench_littledog.py --section bound --seeds 0,1,2,3,4 [--strides 3] \
+        [--reach 0.02]   # the rocking bound (bench_littledog/bound)
 """
 
 from __future__ import annotations
@@ -26,12 +28,14 @@ import results
 
 from tspfl_drake.errors import ModelParameterError, NoPathFoundError, TspflError
 from tspfl_drake.rear_up import (
+    BoundConfig,
     RearUpConfig,
     StepUpConfig,
     apply_settings,
     build_littledog_execution,
     parse_setting,
     plan_step_up,
+    run_bound,
     run_rear_up,
     run_step_up,
 )
@@ -39,6 +43,7 @@ from tspfl_drake.rear_up.rolling import passive_acceleration_errors, sagittal_st
 
 SECTION = "bench_littledog/rear_up"
 STEP_SECTION = "bench_littledog/rear_up/step"
+BOUND_SECTION = "bench_littledog/bound"
 PHASES = ("weight_shift", "rear_up", "landing", "body_shift", "hold")
 
 
@@ -368,10 +373,51 @@ def vary_section(
     )
 
 
+def bound_section(seeds, strides: int, reach: float, overrides) -> str:
+    """The rocking bound per seed: strides done, fell, distance and speed, the servos' largest
+    demand per phase over all halves, the lowest lift, planning and run wall time."""
+    rows = [
+        "| seed | strides | fell | distance, cm | simulated, s | speed, mm/s | body lengths/s "
+        "| demand: shift, lift, landing | lowest lift, mm | plan wall, s | run wall, s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for seed in seeds:
+        config = BoundConfig(strides=strides, reach=reach)
+        config.planner = dataclasses.replace(config.planner, seed=seed)
+        apply_settings(config, overrides)
+        start = time.perf_counter()
+        try:
+            r = run_bound(config).report
+        except TspflError as e:
+            rows.append(f"| {seed} | failed: {str(e)[:120]} | | | | | | | | | |")
+            continue
+        wall = time.perf_counter() - start
+        demand = [
+            max(h["max_demand_ratio"][p] for h in r["halves"])
+            for p in ("weight_shift", "lift", "landing")
+        ]
+        lift = min(h["lifted_feet_max_height"] for h in r["halves"])
+        rows.append(
+            f"| {seed} | {r['strides']} | {r['fell']} | {100 * r['distance_m']:.1f} | "
+            f"{r['duration_s']:.1f} | {1000 * r['speed_m_per_s']:.2f} | "
+            f"{r['speed_body_lengths_per_s']:.4f} | "
+            + ", ".join(f"{d:.2f}" for d in demand)
+            + f" | {1000 * lift:.1f} | {r['planning_wall_s']:.2f} | {wall:.1f} |"
+        )
+    head = (
+        f"{strides} strides of the rocking bound (no flight phase), reach {reach} m. "
+        f"{settings_text(overrides)}Distance: the four feet's mean advance; body lengths from "
+        "the body mesh's outline; demand: the servos' largest over all halves.\n\n"
+    )
+    return head + "\n".join(rows)
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seed", type=int, default=0, help="planner seed")
-    ap.add_argument("--section", choices=("rear_up", "step", "all"), default="all")
+    ap.add_argument("--section", choices=("rear_up", "step", "bound", "all"), default="all")
+    ap.add_argument("--strides", type=int, default=3, help="bound section: strides")
+    ap.add_argument("--reach", type=float, default=0.02, help="bound section: reach, m")
     ap.add_argument(
         "--steps",
         default="0.06:0.24,0.08:0.24,0.10:0.24,0.12:0.26",
@@ -396,6 +442,12 @@ def main(argv=None) -> None:
     vary = parse_vary(args.vary) if args.vary else None
     seeds = [int(v) for v in args.seeds.split(",")] if args.seeds else [args.seed]
     suffix = f"/{args.tag}" if args.tag else ""
+    if args.section == "bound":
+        body = bound_section(seeds, args.strides, args.reach, overrides)
+        print(body)
+        title = "LittleDog's rocking bound" + (f" ({args.tag})" if args.tag else "")
+        results.write_section(page, BOUND_SECTION + suffix, title, body)
+        return
     if args.section in ("rear_up", "all"):
         if len(seeds) == 1:
             body = rear_up_section(seeds[0], overrides)

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -185,36 +186,60 @@ def _simulate(ex, x0, t0: float, t_end: float, on_simulator=None):
     return np.array(log.sample_times()), np.array(log.data()).T, servo.t, ratio
 
 
-def run_half(half: HalfStride, config: BoundConfig, x0, t0: float, *, meshcat=None, sim_hook=None):
-    """Executes ``half`` on the 3-D robot from the full state ``x0`` at time ``t0``: the weight
-    shift with every leg stiff, then the lift and landing with the free legs compliant. Returns
-    ``(t, x, t_servo, demand_ratio, plant)`` (demand per plant step and actuator)."""
+def _stiff(config: BoundConfig) -> BoundConfig:
+    """``config`` with every leg's servo stiff and no stance damping (the weight shift)."""
     e = config.execution
-    stiff = dataclasses.replace(
+    return dataclasses.replace(
         config,
         execution=dataclasses.replace(
             e, front_pd_kp=e.pd_kp, front_pd_kd=e.pd_kd, front_stance_damping=0.0
         ),
     )
-    desired = _shifted(_desired(half.plan, half.motion, config, half.pivot), t0)
-    t1 = t0 + half.motion.phases["weight_shift"][1]
-    shift = build_execution(desired, stiff, meshcat=meshcat, pivot=half.pivot, name="bound_shift")
-    a = _simulate(shift, x0, t0, t1, sim_hook)
+
+
+def bound_lift_execution(half: HalfStride, config: BoundConfig, t0: float = 0.0, *, meshcat=None):
+    """The 3-D execution diagram of ``half``'s lift and landing starting at time ``t0`` (the
+    free legs compliant, the set-down servo on the free feet from the lift's end)."""
     set_down = SetDownSettings(
         t_start=t0 + half.motion.phases["lift"][1],
         surface_z=lambda x: 0.0,
         reach=config.drop.reach,
         clearance=config.drop.clearance,
     )
-    lift = build_execution(
-        desired,
+    return build_execution(
+        _shifted(_desired(half.plan, half.motion, config, half.pivot), t0),
         config,
         meshcat=meshcat,
         set_down=set_down if config.drop.servo else None,
         pivot=half.pivot,
         name="bound_lift",
     )
-    b = _simulate(lift, a[1][-1], t1, t0 + half.t_final, sim_hook)
+
+
+def run_half(
+    half: HalfStride,
+    config: BoundConfig,
+    x0,
+    t0: float,
+    *,
+    meshcat=None,
+    sim_hook=None,
+    until: float = math.inf,
+):
+    """Executes ``half`` on the 3-D robot from the full state ``x0`` at time ``t0`` (until
+    ``until`` at the latest): the weight shift with every leg stiff, then the lift and landing
+    with the free legs compliant. Returns ``(t, x, t_servo, demand_ratio, plant)`` (demand per
+    plant step and actuator)."""
+    desired = _shifted(_desired(half.plan, half.motion, config, half.pivot), t0)
+    t1 = t0 + half.motion.phases["weight_shift"][1]
+    shift = build_execution(
+        desired, _stiff(config), meshcat=meshcat, pivot=half.pivot, name="bound_shift"
+    )
+    a = _simulate(shift, x0, t0, min(t1, until), sim_hook)
+    if until <= t1:
+        return a[0], a[1], a[2], a[3], shift.plant
+    lift = bound_lift_execution(half, config, t0, meshcat=meshcat)
+    b = _simulate(lift, a[1][-1], t1, min(t0 + half.t_final, until), sim_hook)
     t = np.concatenate([a[0], b[0][1:]])
     x = np.vstack([a[1], b[1][1:]])
     return t, x, np.concatenate([a[2], b[2]]), np.vstack([a[3], b[3]]), lift.plant
@@ -243,9 +268,16 @@ class BoundResult:
         return log, atomic_write(out / "report.json", text)
 
 
-def run_bound(config: BoundConfig | None = None, *, meshcat=None, on_simulator=None) -> BoundResult:
+def run_bound(
+    config: BoundConfig | None = None,
+    *,
+    meshcat=None,
+    on_simulator=None,
+    until: float | None = None,
+) -> BoundResult:
     """Plans and executes ``config.strides`` strides of the rocking bound (module docstring),
-    each half planned from where the 3-D robot is, and reports them (:func:`bound_report`).
+    each half planned from where the 3-D robot is, and reports them (:func:`bound_report`);
+    ``until``: stop the 3-D run at this time (s) instead (a smoke run).
 
     Raises:
       NoPathFoundError: a half found no lift (nothing is returned; the message names it).
@@ -254,7 +286,10 @@ def run_bound(config: BoundConfig | None = None, *, meshcat=None, on_simulator=N
     config = (config or BoundConfig()).validate()
     halves, logs, demand = [], [], []
     x, plant, t0 = None, None, 0.0
+    stop = math.inf if until is None else float(until)
     for k in range(2 * config.strides):
+        if t0 >= stop:
+            break
         pivot = "back" if k % 2 == 0 else "front"
         q = None if x is None else chain_state(plant, x, pivot)[0]
         try:
@@ -264,7 +299,7 @@ def run_bound(config: BoundConfig | None = None, *, meshcat=None, on_simulator=N
         if x is None:  # the nominal stance, back feet at the origin
             x = _initial_state(config, half)
         t, xs, ts, ratio, plant = run_half(
-            half, config, x, t0, meshcat=meshcat, sim_hook=on_simulator
+            half, config, x, t0, meshcat=meshcat, sim_hook=on_simulator, until=stop
         )
         halves.append(half)
         logs.append((t, xs) if not logs else (t[1:], xs[1:]))
@@ -348,8 +383,9 @@ def bound_report(plant, config: BoundConfig, halves, t, X, demand) -> dict:
     length = body_length()
     distance = float(moved.mean())
     all_ratios = np.concatenate([d[2].max(axis=1) for d in demand])
+    done = sum(1 for row in rows if row["end_s"] <= t[-1] + config.execution.log_period + 1e-9)
     return dict(
-        strides=len(halves) // 2,
+        strides=done // 2,
         halves=rows,
         flight_phase=False,
         fell=fell,

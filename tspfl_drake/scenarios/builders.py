@@ -27,6 +27,7 @@ from tspfl_drake.planning.plan import Plan, check_model_file
 from tspfl_drake.planning.polish import polish_plan, polish_reference, polish_tvlqr
 from tspfl_drake.planning.restarts import drake_accept, plan_swingup_with_restarts
 from tspfl_drake.planning.swingup import check_start
+from tspfl_drake.rear_up.bound import bound_lift_execution, plan_half
 from tspfl_drake.robots.chain import read_planar_chain
 from tspfl_drake.robots.loading import make_pendulum_plant
 from tspfl_drake.robots.model_file import ModelFile, load_model
@@ -38,6 +39,7 @@ from tspfl_drake.scenarios.checks import (
     resolve,
 )
 from tspfl_drake.scenarios.schema import (
+    LittleDogBoundExperiment,
     LittleDogRearUpExperiment,
     LittleDogStepExperiment,
     Scenario,
@@ -68,6 +70,8 @@ def build(sc: Scenario, path: Path, *, meshcat=None, stream=None) -> Built:
         return _build_swingup(sc, e, path, meshcat, stream)
     if isinstance(e, LittleDogStepExperiment):
         return _build_littledog_step(sc, e, meshcat)
+    if isinstance(e, LittleDogBoundExperiment):
+        return _build_littledog_bound(sc, e, meshcat)
     return _build_littledog(sc, e, meshcat)
 
 
@@ -417,5 +421,32 @@ def _build_littledog_step(sc, e: LittleDogStepExperiment, meshcat) -> Built:
             t=result.t, x=result.x, position_names=np.array(result.position_names, dtype=str)
         )
         return report, arrays
+
+    return Built(diagram, None, math.inf, run, extent=0.5)
+
+
+def _build_littledog_bound(sc, e: LittleDogBoundExperiment, meshcat) -> Built:
+    base = rear_up.BoundConfig()
+    config = dataclasses.replace(
+        base,
+        strides=e.strides,
+        reach=e.reach,
+        planner=dataclasses.replace(base.planner, seed=e.seed),
+    )
+    rear_up.apply_settings(config, e.settings)
+
+    def diagram():
+        """Plans the first half-stride, then assembles its lift's 3-D diagram."""
+        half = plan_half(config, None, "back", e.seed, first=True)
+        return bound_lift_execution(half, config).diagram
+
+    def run(duration, on_simulator=None):
+        result = rear_up.run_bound(
+            config, meshcat=meshcat, on_simulator=on_simulator, until=duration
+        )
+        arrays = dict(
+            t=result.t, x=result.x, position_names=np.array(result.position_names, dtype=str)
+        )
+        return dict(littledog=result.report, duration_s=float(result.t[-1])), arrays
 
     return Built(diagram, None, math.inf, run, extent=0.5)

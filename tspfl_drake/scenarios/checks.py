@@ -22,6 +22,7 @@ from tspfl_drake.planning.config import PRESETS
 from tspfl_drake.planning.plan import Plan
 from tspfl_drake.planning.polish import check_polish_options
 from tspfl_drake.planning.swingup import check_start
+from tspfl_drake.rear_up.bound import BoundConfig
 from tspfl_drake.rear_up.config import RearUpConfig, apply_settings
 from tspfl_drake.rear_up.step_config import STEP_HEIGHT_RANGE, StepUpConfig
 from tspfl_drake.robots.actuation import joint_pattern
@@ -29,6 +30,7 @@ from tspfl_drake.robots.loading import make_pendulum_plant
 from tspfl_drake.robots.model_file import ModelFile, load_model
 from tspfl_drake.robots.pendulum import validate_pattern
 from tspfl_drake.scenarios.schema import (
+    LittleDogBoundExperiment,
     LittleDogRearUpExperiment,
     LittleDogStepExperiment,
     Scenario,
@@ -47,6 +49,7 @@ RUN_OUTPUTS = (
     "tracking.png",
     "rear_up.png",
     "step_up.png",
+    "bound.png",
     "report.json",
 )
 
@@ -274,7 +277,9 @@ def _validate(sc: Scenario, path: Path) -> None:
         bad("record.publish_period", f"must be positive, got {sc.record.publish_period}")
     if isinstance(e, LittleDogStepExperiment):
         _validate_step(e, bad)
-    if isinstance(e, LittleDogStepExperiment | LittleDogRearUpExperiment):
+    if isinstance(e, LittleDogBoundExperiment):
+        _validate_bound(e, bad)
+    if isinstance(e, LITTLEDOG_EXPERIMENTS):
         validate_settings(e, bad)
     if isinstance(e, TaskTrackingExperiment):
         if e.model != "acrobot":
@@ -409,6 +414,23 @@ def _validate_step(e: LittleDogStepExperiment, bad) -> None:
             bad(f"experiment.{name}", f"must not be negative, got {getattr(e, name)}")
 
 
+def _validate_bound(e: LittleDogBoundExperiment, bad) -> None:
+    """The bound's fields: whole strides, a reach the stance shifts can follow."""
+    if not (isinstance(e.strides, int) and 1 <= e.strides <= 50):
+        bad("experiment.strides", f"must be a whole number from 1 to 50, got {e.strides}")
+    if not 0.0 < e.reach <= 0.06:
+        bad("experiment.reach", f"must be in (0, 0.06] m, got {e.reach}")
+    if e.seed < 0:
+        bad("experiment.seed", f"must not be negative, got {e.seed}")
+
+
+#: The LittleDog experiments (their ``settings`` are config fields by ``part.field``).
+LITTLEDOG_EXPERIMENTS = (
+    LittleDogRearUpExperiment,
+    LittleDogStepExperiment,
+    LittleDogBoundExperiment,
+)
+
 #: Config fields a LittleDog experiment sets by its own keys: ``settings`` may not set them too
 #: (one of the two would be silently ignored).
 _EXPERIMENT_FIELDS = {
@@ -434,13 +456,14 @@ def validate_settings(e, bad) -> None:
     if not e.settings:
         return
     step = isinstance(e, LittleDogStepExperiment)
-    own = _STEP_FIELDS if step else _EXPERIMENT_FIELDS
+    bound = isinstance(e, LittleDogBoundExperiment)
+    own = _STEP_FIELDS if step else {"planner.seed": "seed"} if bound else _EXPERIMENT_FIELDS
     for key in e.settings:
         if str(key) in own:
             field = own[str(key)]
             bad("experiment.settings", f"{key!r} is the experiment's own {field!r}: set that")
             return
-    probe = StepUpConfig() if step else RearUpConfig()
+    probe = StepUpConfig() if step else BoundConfig() if bound else RearUpConfig()
     try:
         apply_settings(probe, e.settings)
     except ModelParameterError as err:

@@ -19,12 +19,18 @@ from tspfl_drake.robots.littledog import (  # noqa: E402
     make_littledog_plant,
 )
 from tspfl_drake.robots.littledog_sagittal import sagittal_parameters  # noqa: E402
-from tspfl_drake.scenarios.schema import LittleDogStepExperiment, Scenario  # noqa: E402
+from tspfl_drake.scenarios.schema import (  # noqa: E402
+    LittleDogBoundExperiment,
+    LittleDogStepExperiment,
+    Scenario,
+)
 
 
 def plot(sc: Scenario, out: Path, arrays: dict, plan) -> Path:
     if isinstance(sc.experiment, LittleDogStepExperiment):
         return _plot_littledog_step(sc, out, arrays)
+    if isinstance(sc.experiment, LittleDogBoundExperiment):
+        return _plot_littledog_bound(sc, out, arrays)
     if "position_names" in arrays:
         return _plot_littledog(sc, out, arrays)
     if plan is not None:
@@ -126,6 +132,47 @@ def _plot_littledog_step(sc: Scenario, out: Path, arrays: dict) -> Path:
     )
     fig.tight_layout()
     path = out / "step_up.png"
+    save_figure(fig, path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def _plot_littledog_bound(sc: Scenario, out: Path, arrays: dict) -> Path:
+    """The gait's physical facts from the logged states: each foot's height (the pairs lift in
+    turn) and x (they advance in turn), and the body's x and pitch."""
+    plant = make_littledog_plant().plant
+    inst = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
+    ctx = plant.CreateDefaultContext()
+    feet = {leg: plant.GetFrameByName(f"{leg}_foot_center", inst) for leg in LEGS}
+    body = plant.GetBodyByName("body", inst)
+    p = {leg: [] for leg in LEGS}
+    body_x, pitch = [], []
+    for x in arrays["x"]:
+        plant.SetPositions(ctx, x[: plant.num_positions()])
+        for leg, f in feet.items():
+            p[leg].append(f.CalcPoseInWorld(ctx).translation())
+        X_WB = body.EvalPoseInWorld(ctx)
+        body_x.append(X_WB.translation()[0])
+        pitch.append(-RollPitchYaw(X_WB.rotation()).pitch_angle())
+    t = arrays["t"]
+    radius = sagittal_parameters().foot_radius
+    fig, ax = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
+    for leg in LEGS:
+        xyz = np.array(p[leg])
+        ax[0].plot(t, 100 * (xyz[:, 2] - radius), label=leg)
+        ax[1].plot(t, 100 * (xyz[:, 0] - xyz[0, 0]), label=leg)
+    ax[1].plot(t, 100 * (np.array(body_x) - body_x[0]), "k--", lw=0.8, label="body")
+    ax[0].set_ylabel("foot bottom z (cm)")
+    ax[0].legend(fontsize=7, ncol=2)
+    ax[1].set_ylabel("x from the start (cm)")
+    ax[1].legend(fontsize=7, ncol=3)
+    ax[2].plot(t, np.degrees(pitch))
+    ax[2].set_ylabel("body pitch, nose up (deg)")
+    ax[2].set_xlabel("t (s)")
+    e = sc.experiment
+    fig.suptitle(f"{sc.name}: {e.strides} strides (back feet, then front feet), reach {e.reach} m")
+    fig.tight_layout()
+    path = out / "bound.png"
     save_figure(fig, path, dpi=100)
     plt.close(fig)
     return path

@@ -25,6 +25,7 @@ from tspfl_drake.files import (
 )
 from tspfl_drake.scenarios.builders import build
 from tspfl_drake.scenarios.checks import (
+    LITTLEDOG_EXPERIMENTS,
     RUN_OUTPUTS,
     check_log_fits,
     check_perturbation,
@@ -34,7 +35,6 @@ from tspfl_drake.scenarios.checks import (
 from tspfl_drake.scenarios.plots import plot
 from tspfl_drake.scenarios.schema import (
     LittleDogRearUpExperiment,
-    LittleDogStepExperiment,
     Push,
     SwingupExperiment,
 )
@@ -205,6 +205,8 @@ def _one_line(r: dict) -> str:
         keys = ("max_front_foot_height", "max_back_foot_slip", "max_body_pitch", "fell")
         if "front_feet_on_step" in dog:  # a step-up
             keys = ("front_feet_on_step", "max_demand_ratio", "min_body_step_clearance", "fell")
+        if "strides" in dog:  # the bound
+            keys = ("strides", "distance_m", "speed_body_lengths_per_s", "max_demand_ratio", "fell")
         for k in keys:
             if k in dog:
                 v = dog[k]
@@ -269,7 +271,7 @@ def _perturbed(sc, path: Path, mass_scale, pushes):
 def _with_settings(sc, path: Path, settings: dict):
     """``sc`` with ``settings`` over its LittleDog experiment's (checked as the file's are)."""
     e = sc.experiment
-    if not isinstance(e, LittleDogRearUpExperiment | LittleDogStepExperiment):
+    if not isinstance(e, LITTLEDOG_EXPERIMENTS):
         raise ScenarioError(
             f"{path}: --set applies to LittleDog scenarios, not to {type(e).__name__}"
         )

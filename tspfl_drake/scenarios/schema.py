@@ -3,7 +3,7 @@
 A scenario file (``diagrams/*.yaml``) is a :class:`Scenario`; its ``experiment`` is one of the
 tagged variants (YAML tag ``!ClassName``): :class:`TaskTrackingExperiment`,
 :class:`SwingupExperiment`, :class:`LittleDogRearUpExperiment`,
-:class:`LittleDogStepExperiment`.
+:class:`LittleDogStepExperiment`, :class:`LittleDogBoundExperiment`.
 """
 
 from dataclasses import dataclass, field
@@ -252,6 +252,26 @@ class LittleDogStepExperiment:
 
 
 @dataclass
+class LittleDogBoundExperiment:
+    """LittleDog's bound, as far as the template takes it: a rocking gait on flat ground, a
+    lift on the back feet, then one on the front feet (the mirrored template), with no flight
+    phase (:mod:`tspfl_drake.rear_up.bound`); the 3-D robot with contact.
+
+    Attributes:
+      seed: planner seed of the first half-stride (half k starts at seed + 10 k).
+      strides: how many strides (a half on the back feet and one on the front feet each).
+      reach: how far (m) each lift carries the free feet ahead of where they stood.
+      settings: any other number of :class:`~tspfl_drake.rear_up.BoundConfig` by
+        ``part.field`` (``rear_up.apply_settings``), applied after the fields above.
+    """
+
+    seed: int = 0
+    strides: int = 3
+    reach: float = 0.02
+    settings: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
 class Record:
     """What to record: log period (s) and whether to draw figures."""
 
@@ -270,6 +290,7 @@ class Scenario:
         | SwingupExperiment
         | LittleDogRearUpExperiment
         | LittleDogStepExperiment
+        | LittleDogBoundExperiment
     ) = field(default_factory=SwingupExperiment)
     record: Record = field(default_factory=Record)
 
@@ -279,4 +300,5 @@ _VARIANTS = (
     SwingupExperiment,
     LittleDogRearUpExperiment,
     LittleDogStepExperiment,
+    LittleDogBoundExperiment,
 )

@@ -1,0 +1,187 @@
+"""LittleDog's bound as far as it goes: a rocking gait on flat ground that lifts on the back
+feet, then on the front feet (planned in the mirrored template), each half from where the 3-D
+robot stands, with contact and the servos' limits.
+
+One 3-stride run serves the module (fixture, about 13 s); the physical checks recompute their
+quantities from the logged states rather than trusting the report.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydrake.math import RollPitchYaw
+
+from tspfl_drake import scenarios
+from tspfl_drake.dynamics import PlanarChainKernel
+from tspfl_drake.errors import ModelParameterError, ScenarioError
+from tspfl_drake.rear_up import BoundConfig, make_sagittal_plant, run_bound
+from tspfl_drake.rear_up.execution import free_leg_mask, joint_map
+from tspfl_drake.rear_up.stride_shift import COM_INSET, chain_state, stance_shift
+from tspfl_drake.rear_up.weight_shift import StanceKinematics
+from tspfl_drake.robots.littledog import LEGS, LITTLEDOG_MODEL_NAME, make_littledog_plant
+from tspfl_drake.robots.littledog_poses import (
+    sagittal_standing_pose,
+    sagittal_to_littledog_joints,
+    set_littledog_from_sagittal,
+)
+from tspfl_drake.robots.littledog_sagittal import sagittal_parameters
+
+ROOT = Path(__file__).resolve().parents[1]
+RADIUS = sagittal_parameters().foot_radius
+
+
+@pytest.fixture(scope="module")
+def result():
+    return run_bound(BoundConfig(strides=3))
+
+
+@pytest.fixture(scope="module")
+def feet(result):
+    """Per logged sample: the feet centres (T, 4, 3), body position (T, 3) and roll-pitch-yaw."""
+    plant = make_littledog_plant().plant
+    inst = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
+    ctx = plant.CreateDefaultContext()
+    frames = [plant.GetFrameByName(f"{leg}_foot_center", inst) for leg in LEGS]
+    body = plant.GetBodyByName("body", inst)
+    P, B, rpy = [], [], []
+    rows = np.unique(np.r_[np.arange(0, len(result.t), 5), len(result.t) - 1])
+    for x in result.x[rows]:
+        plant.SetPositions(ctx, x[: plant.num_positions()])
+        P.append([f.CalcPoseInWorld(ctx).translation() for f in frames])
+        X = body.EvalPoseInWorld(ctx)
+        B.append(X.translation())
+        rpy.append(RollPitchYaw(X.rotation()).vector())
+    return dict(t=result.t[rows], P=np.array(P), B=np.array(B), rpy=np.array(rpy))
+
+
+def _pair(end):
+    return [LEGS.index(f"{end}_left"), LEGS.index(f"{end}_right")]
+
+
+def test_three_strides_without_falling_within_the_servo_limits(result, feet):
+    """Six halves, alternating pivots; the body never drops, rolls, pitches or turns beyond the
+    fall criteria; every phase of every half asks the servos for at most their limit."""
+    rep = result.report
+    assert rep["strides"] == 3 and [h["pivot"] for h in rep["halves"]] == ["back", "front"] * 3
+    fall = BoundConfig().fall
+    assert feet["B"][:, 2].min() > fall.height
+    assert np.abs(feet["rpy"][:, 0]).max() < fall.roll
+    assert np.abs(feet["rpy"][:, 1]).max() < fall.pitch
+    assert np.abs(feet["rpy"][:, 2]).max() < 0.01  # it goes straight
+    assert not rep["fell"]
+    for half in rep["halves"]:
+        for phase, ratio in half["max_demand_ratio"].items():
+            assert ratio <= 1.0, (half["pivot"], phase, ratio)
+    assert rep["max_demand_ratio"] <= 1.0
+
+
+def test_the_pairs_of_feet_lift_in_turn_and_the_pivot_stays_down(result, feet):
+    """In a half on the back feet the front feet leave the ground and the back feet stay on it
+    (within 3 mm), and the other way round on the front feet."""
+    t, P = feet["t"], feet["P"]
+    for half in result.report["halves"]:
+        span = (t >= half["start_s"]) & (t <= half["end_s"])
+        free = "front" if half["pivot"] == "back" else "back"
+        lifted = P[span][:, _pair(free), 2].max() - RADIUS
+        pivot = P[span][:, _pair(half["pivot"]), 2].max() - RADIUS
+        assert lifted > 0.005, (half["pivot"], lifted)
+        assert pivot < 0.003, (half["pivot"], pivot)
+
+
+def test_every_foot_and_the_body_move_forward(result, feet):
+    """Over the three strides each foot ends at least 3 cm ahead of where it started, and the
+    report's distance and speed are the logged ones."""
+    P, t = feet["P"], feet["t"]
+    moved = P[-1, :, 0] - P[0, :, 0]
+    assert moved.min() > 0.03, moved
+    rep = result.report
+    assert rep["distance_m"] == pytest.approx(moved.mean(), abs=1e-9)
+    assert rep["speed_m_per_s"] == pytest.approx(moved.mean() / (t[-1] - t[0]), rel=1e-9)
+    assert rep["speed_body_lengths_per_s"] == pytest.approx(
+        rep["speed_m_per_s"] / rep["body_length_m"]
+    )
+    assert 0.2 < rep["body_length_m"] < 0.5 and rep["flight_phase"] is False
+
+
+def test_the_front_pivot_template_maps_the_mirrored_chain():
+    """The template's vector on the front feet is the front-pivot chain's negated: its joint
+    map is the chain's map of -q, and chain_state of a 3-D state set from the front chain gives
+    -q back; on the back feet both are the chain's own."""
+    rng = np.random.default_rng(0)
+    q = sagittal_standing_pose() + 0.1 * rng.standard_normal(5)
+    v = rng.standard_normal(5)
+    names = ["front_left_knee", "back_right_hip_pitch", "back_left_hip_roll"]
+    mapped = sagittal_to_littledog_joints(-q, pivot="front")
+    assert joint_map(names, "front")(q) == [mapped[n] for n in names]
+    plant = make_littledog_plant().plant
+    ctx = plant.CreateDefaultContext()
+    for pivot, sign in (("back", 1.0), ("front", -1.0)):
+        set_littledog_from_sagittal(plant, ctx, q, v, pivot=pivot)
+        qt, vt = chain_state(plant, plant.GetPositionsAndVelocities(ctx), pivot)
+        np.testing.assert_allclose(qt, sign * q, atol=1e-9)
+        np.testing.assert_allclose(vt, sign * v, atol=1e-9)
+    free = free_leg_mask(["front_left_knee", "back_left_knee", "back_left_hip_roll"], "front")
+    assert free.tolist() == [False, True, False]
+
+
+def test_stance_shift_starts_where_the_robot_is_and_ends_over_the_pivot():
+    """The shift's first sample is the measured pose, it ends at rest with the COM just inside
+    the pivot feet, and a stance too wide for that is refused with what to change."""
+    q0 = sagittal_standing_pose() + np.array([0.0, 0.02, -0.03, 0.01, 0.02])
+    config = BoundConfig()
+    shift = stance_shift(q0, config)
+    np.testing.assert_allclose(shift.q[0], q0, atol=1e-12)
+    assert np.all(shift.v[-1] == 0.0)
+    assert COM_INSET <= shift.com[-1, 0] <= COM_INSET + config.weight_shift.com_x + 1e-9
+    kernel = PlanarChainKernel.from_plant(make_sagittal_plant())
+    wide = StanceKinematics(kernel, front_foot=(0.28, 0.0)).q(np.array([[0.14, 0.10, 0.0]]))[0]
+    with pytest.raises(ModelParameterError, match="free foot 0.280 m away.*shorter reach"):
+        stance_shift(wide, config)
+
+
+def test_bad_bound_settings_are_refused_by_name(tmp_path):
+    with pytest.raises(ModelParameterError, match="BoundConfig.reach"):
+        BoundConfig(reach=0.2).validate()
+    with pytest.raises(ModelParameterError, match="BoundConfig.strides"):
+        BoundConfig(strides=0).validate()
+    base = (ROOT / "diagrams" / "littledog_bound.yaml").read_text()
+    for old, new, field in (
+        ("strides: 3", "strides: 0", "experiment.strides"),
+        ("reach: 0.02", "reach: 0.5", "experiment.reach"),
+        ("reach: 0.02", "reach: 0.02\n  settings: {planner.seed: 3}", "experiment.settings"),
+    ):
+        path = tmp_path / "b.yaml"
+        path.write_text(base.replace(old, new))
+        with pytest.raises(ScenarioError, match=field):
+            scenarios.load(path)
+
+
+@pytest.mark.slow
+def test_the_scenario_writes_its_log_report_figure_and_recording(tmp_path):
+    """`tspfl run diagrams/littledog_bound.yaml`: log.npz (t, x, position_names), report.json
+    with the strides, speed and fell, the figure and a Meshcat HTML recording; the same seed
+    gives the same log."""
+    from pydrake.geometry import Meshcat
+
+    out = tmp_path / "out"
+    scenarios.run(
+        ROOT / "diagrams" / "littledog_bound.yaml",
+        out=out,
+        meshcat=Meshcat(),
+        html=tmp_path / "bound.html",
+        progress=False,
+    )
+    report = json.loads((out / "report.json").read_text())
+    dog = report["littledog"]
+    assert dog["strides"] == 3 and not dog["fell"] and dog["speed_body_lengths_per_s"] > 0
+    log = np.load(out / "log.npz")
+    assert {"t", "x", "position_names"} <= set(log.files)
+    again = run_bound(dataclasses.replace(BoundConfig(), strides=3))
+    np.testing.assert_array_equal(again.x, log["x"])
+    assert (out / "bound.png").stat().st_size > 10_000
+    assert (tmp_path / "bound.html").stat().st_size > 100_000
