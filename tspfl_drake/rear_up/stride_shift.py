@@ -71,7 +71,8 @@ def chain_state(plant, x: np.ndarray, pivot: str) -> tuple[np.ndarray, np.ndarra
 
 class RollingStance(StanceKinematics):
     """Four-foot leg IK from the template pose ``q_start``: the pivot foot's centre at the
-    origin and the free foot's on the ground where ``q_start`` has it, each rolling without slip
+    origin and the free foot's where ``q_start`` has it (not below the ground), each rolling
+    without slip
     (foot_radius per radian its shank turns from ``q_start``)."""
 
     def __init__(self, kernel: PlanarChainKernel, q_start: np.ndarray):
@@ -79,7 +80,10 @@ class RollingStance(StanceKinematics):
         params = sagittal_parameters()
         foot = (FRONT_SHANK, tuple(params.links[FRONT_SHANK].p_LoNext))
         p = chain_points(kernel, self.q_start[None], [foot])[0, 0]
-        self.free0 = np.array([p[0], 0.0])  # on the ground (the pivot foot centre's height)
+        # Where it stands, lifted to the ground if it is in it (a foot pressed in, or the
+        # averaged legs); a foot a little above the ground stays there, as the leg may not
+        # reach lower from the measured pose.
+        self.free0 = np.array([p[0], max(float(p[1]), 0.0)])
         super().__init__(kernel, front_foot=self.free0)
         body = (BODY, tuple(params.p_BodyLo_Bo))
         centre = chain_points(kernel, self.q_start[None], [body])[0, 0]
@@ -105,18 +109,20 @@ class RollingStance(StanceKinematics):
 
 def stance_shift(q_start: np.ndarray, config) -> WeightShift:
     """A weight shift from the template pose ``q_start`` at rest (the measured pose, in the
-    pivot's template) to the pose that puts the COM within ``weight_shift.com_x`` just inside
-    the pivot feet (from ``COM_INSET``) with the body as level as possible (ties: the highest).
-    The path is a straight line in (x, z, pitch) timed by the quintic smoothstep over
-    ``weight_shift.duration`` s, or longer at ``shift_speed`` m/s and ``SHIFT_PITCH_RATE``; the
-    IK's start is blended onto ``q_start``, so the command starts where the robot is.
+    pivot's template) to a pose that puts the COM within ``weight_shift.com_x`` just inside the
+    pivot feet (from ``COM_INSET``), its pitch nearest ``PITCH_AIM`` (ties: the highest). The
+    path is a straight line in (x, z, pitch) timed by the quintic smoothstep over
+    ``weight_shift.duration`` s, or longer at ``shift_speed`` m/s and ``SHIFT_PITCH_RATE``. If
+    the straight paths to the ``MAX_GOALS`` best poses all break a margin, the height and pitch
+    are set first, in place, and the body moved after. The IK's start is blended onto
+    ``q_start``, so the command starts where the robot is.
 
     The margins (:func:`~tspfl_drake.rear_up.weight_shift._weight_shift_margins`) must hold
     along the path from its first sample that keeps them on: the measured pose may break one.
 
     Raises:
       ModelParameterError: no pose within the margins reaches the COM window (the feet are
-        too far apart), or the straight path to each of the ``MAX_GOALS`` best breaks one.
+        too far apart), or every path tried breaks a margin.
     """
     c = config
     kernel = PlanarChainKernel.from_plant(make_sagittal_plant())
@@ -139,40 +145,32 @@ def stance_shift(q_start: np.ndarray, config) -> WeightShift:
         )
     start = kin.stance_body
     idx = np.flatnonzero(inside)
-    order = idx[np.lexsort((-body[idx, 1], np.abs(body[idx, 2] - PITCH_AIM)))]
-    period = c.weight_shift.sample
-    for i in order[:MAX_GOALS]:  # the most level first; the next if its path is blocked
-        goal = body[i]
-        T = max(
-            c.weight_shift.duration,
-            float(np.abs(goal[:2] - start[:2]).max()) / c.shift_speed,
-            abs(goal[2] - start[2]) / SHIFT_PITCH_RATE,
-        )
-        K = max(2, int(math.ceil(T / period)) + 1)
-        tau = np.linspace(0.0, 1.0, K)
-        s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
-        sdot = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / T
-        q, ok = _weight_shift_margins(kin, plant, _pose(start, goal, s), c)
-        # Where the robot stands may already break a margin (a knee low after a landing): the
-        # path must leave it and then keep every margin.
-        if np.all(np.isfinite(q)) and ok[-1] and ok[np.argmax(ok) :].all():
+    order = idx[np.lexsort((-body[idx, 1], np.abs(body[idx, 2] - PITCH_AIM)))][:MAX_GOALS]
+    path = None
+    # The most level end pose first, on a straight path; the next if that is blocked; then each
+    # with its height and pitch set first, in place, and the body moved after.
+    for via in (False, True):
+        for i in order:
+            goal = body[i]
+            points = [start, np.array([start[0], goal[1], goal[2]]), goal] if via else [start, goal]
+            path = _path(kin, plant, c, points)
+            if path is not None:
+                break
+        if path is not None:
             break
-    else:
+    if path is None:
         raise ModelParameterError(
-            f"every straight weight-shift path of the {min(len(order), MAX_GOALS)} best end "
-            "poses breaks a margin (joint limits, bent knees, knee and body clearance)"
+            f"every weight-shift path to the {len(order)} best end poses breaks a margin "
+            "(joint limits, bent knees, knee and body clearance)"
         )
-
-    def pose(ss):
-        return _pose(start, goal, ss)
-
-    h = 1e-6
-    v = (kin.q(pose(s + h)) - kin.q(pose(s - h))) / (2 * h) * sdot[:, None]
-    error = kin.q_start - q[0]  # the IK's start against the measured joints: faded out along s
-    q = q + (1.0 - s)[:, None] * error[None]
-    v = v - sdot[:, None] * error[None]
+    t, q, v, poses, sigma, sigma_dot = path
+    error = kin.q_start - q[0]  # the IK's start against the measured joints: faded out
+    q = q + (1.0 - sigma)[:, None] * error[None]
+    v = v - sigma_dot[:, None] * error[None]
+    period = c.weight_shift.sample
+    T = float(t[-1])
     n_hold = max(1, int(math.ceil(c.weight_shift.settle / period)))
-    t = np.concatenate([tau * T, T + np.linspace(0, c.weight_shift.settle, n_hold + 1)[1:]])
+    t = np.concatenate([t, T + np.linspace(0, c.weight_shift.settle, n_hold + 1)[1:]])
     q = np.vstack([q, np.repeat(q[-1:], n_hold, axis=0)])
     v = np.vstack([v, np.zeros((n_hold, q.shape[1]))])
     v[-1] = 0.0
@@ -180,11 +178,45 @@ def stance_shift(q_start: np.ndarray, config) -> WeightShift:
         t=t,
         q=q,
         v=v,
-        body=pose(np.concatenate([s, np.ones(n_hold)])),
+        body=np.vstack([poses, np.repeat(poses[-1:], n_hold, axis=0)]),
         com=kernel.com(q),
-        duration=float(T),
+        duration=T,
         settle=float(c.weight_shift.settle),
     )
+
+
+def _path(kin, plant, c, points):
+    """Body poses through ``points`` (straight segments, each timed by the quintic smoothstep
+    over max(``weight_shift.duration``, its travel at ``shift_speed`` and
+    ``SHIFT_PITCH_RATE``), at rest at every point) and their joints; None if the path breaks
+    a margin after its first sample that keeps them (the measured pose may break one). Returns
+    ``(t, q, v, poses, sigma, sigma_dot)``: σ is the first segment's progress (0 to 1, then 1)."""
+    period = c.weight_shift.sample
+    ts, P, D, S, Sd = [], [], [], [], []
+    t0 = 0.0
+    for k, (a, b) in enumerate(zip(points[:-1], points[1:], strict=True)):
+        T = max(
+            c.weight_shift.duration,
+            float(np.abs(b[:2] - a[:2]).max()) / c.shift_speed,
+            abs(b[2] - a[2]) / SHIFT_PITCH_RATE,
+        )
+        K = max(2, int(math.ceil(T / period)) + 1)
+        tau = np.linspace(0.0, 1.0, K)[(1 if k else 0) :]
+        s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+        sdot = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / T
+        ts.append(t0 + tau * T)
+        P.append(_pose(a, b, s))
+        D.append(sdot[:, None] * (b - a)[None])
+        S.append(s if k == 0 else np.ones_like(s))
+        Sd.append(sdot if k == 0 else np.zeros_like(s))
+        t0 += T
+    t, poses, rates = np.concatenate(ts), np.vstack(P), np.vstack(D)
+    q, ok = _weight_shift_margins(kin, plant, poses, c)
+    if not (np.all(np.isfinite(q)) and ok[-1] and ok[np.argmax(ok) :].all()):
+        return None
+    h = 1e-6
+    v = (kin.q(poses + h * rates) - kin.q(poses - h * rates)) / (2 * h)
+    return t, q, v, poses, np.concatenate(S), np.concatenate(Sd)
 
 
 def _pose(start: np.ndarray, goal: np.ndarray, s) -> np.ndarray:
