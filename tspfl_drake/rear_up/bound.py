@@ -57,7 +57,7 @@ from tspfl_drake.rear_up.stride_shift import chain_state, stance_shift
 from tspfl_drake.rear_up.template import body_outline, make_sagittal_plant
 from tspfl_drake.rear_up.terrain import Terrain
 from tspfl_drake.rear_up.weight_shift import weight_shift_trajectory
-from tspfl_drake.robots.littledog import LEGS, LITTLEDOG_MODEL_NAME
+from tspfl_drake.robots.littledog import LEGS, LITTLEDOG_MODEL_NAME, make_littledog_plant
 from tspfl_drake.robots.littledog_poses import set_littledog_from_sagittal
 from tspfl_drake.robots.littledog_sagittal import sagittal_parameters
 
@@ -312,8 +312,6 @@ def run_bound(
 
 
 def _initial_state(config: BoundConfig, half: HalfStride) -> np.ndarray:
-    from tspfl_drake.robots.littledog import make_littledog_plant
-
     plant = make_littledog_plant(config.execution.time_step).plant
     ctx = plant.CreateDefaultContext()
     set_littledog_from_sagittal(plant, ctx, half.plan.weight_shift.q[0])
@@ -329,9 +327,9 @@ def body_length() -> float:
 def bound_report(plant, config: BoundConfig, halves, t, X, demand) -> dict:
     """Metrics of the gait: per half its pivot, plan and servo demand per phase, the lifting
     and the pivot feet's highest point (sphere bottom above the ground) and the feet's x after
-    it; strides, the distance the feet and the body travelled, the speed in m/s and body
-    lengths per second; fell (``config.fall``), and ``flight_phase`` (false: a pair of feet is
-    always down)."""
+    it; strides (the pairs of halves completed before the run ended or fell), the distance the
+    feet and the body travelled, the speed in m/s and body lengths per second; fell
+    (``config.fall``), and ``flight_phase`` (false: a pair of feet is always down)."""
     inst = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
     ctx = plant.CreateDefaultContext()
     feet = {leg: plant.GetFrameByName(f"{leg}_foot_center", inst) for leg in LEGS}
@@ -347,11 +345,11 @@ def bound_report(plant, config: BoundConfig, halves, t, X, demand) -> dict:
         B.append(X_WB.translation())
     P, rpy, B = np.array(P), np.array(rpy), np.array(B)
     fall = config.fall
-    fell = bool(
-        np.any(B[:, 2] < fall.height)
-        or np.any(np.abs(rpy[:, 0]) > fall.roll)
-        or np.any(np.abs(rpy[:, 1]) > fall.pitch)
+    down = (
+        (B[:, 2] < fall.height) | (np.abs(rpy[:, 0]) > fall.roll) | (np.abs(rpy[:, 1]) > fall.pitch)
     )
+    fell = bool(down.any())
+    t_fall = float(t[np.argmax(down)]) if fell else math.inf
     ends = {"back": [LEGS.index(f"back_{s}") for s in ("left", "right")]}
     ends["front"] = [LEGS.index(f"front_{s}") for s in ("left", "right")]
     rows = []
@@ -383,7 +381,9 @@ def bound_report(plant, config: BoundConfig, halves, t, X, demand) -> dict:
     length = body_length()
     distance = float(moved.mean())
     all_ratios = np.concatenate([d[2].max(axis=1) for d in demand])
-    done = sum(1 for row in rows if row["end_s"] <= t[-1] + config.execution.log_period + 1e-9)
+    # Strides done: whole pairs of halves that ended before the run did and before any fall.
+    end = min(float(t[-1]) + config.execution.log_period, t_fall)
+    done = sum(1 for row in rows if row["end_s"] <= end + 1e-9)
     return dict(
         strides=done // 2,
         halves=rows,
