@@ -538,3 +538,20 @@ def test_gains_of_the_wrong_size_with_a_planner_config_are_refused_once_planned(
     with pytest.raises(ScenarioError, match=r"late.yaml: field 'experiment.kp' has 3 entries"):
         scenarios.run(p, out=tmp_path / "o", duration=0.05)
     assert not (tmp_path / "o").exists()
+
+
+def test_a_run_that_does_not_hold_upright_says_so(tmp_path, capsys):
+    """A swing-up replayed open loop on a plant 20 % heavier leaves upright in its hold: the
+    run still writes its outputs (exit status 0) and its summary and report.json warn, naming
+    how long it held; the nominal run with feedback does not warn."""
+    path = _with_saved_plan(ROOT / "diagrams" / "swingup_PAAAA.yaml", tmp_path)
+    path.write_text(path.read_text().replace("mode: task", "mode: open_loop"))
+    assert cli.main(["run", str(path), "--out", str(tmp_path / "o"), "--mass-scale", "1.2"]) == 0
+    data = json.loads((tmp_path / "o" / "report.json").read_text())
+    assert data["plan_completed"] and data["upright_hold_s"] < 2.97
+    assert len(data["warnings"]) == 1 and "left upright" in data["warnings"][0]
+    assert f"{data['upright_hold_s']:.2f} s into the 3 s hold" in capsys.readouterr().err
+    (tmp_path / "h").mkdir()
+    held = _with_saved_plan(ROOT / "diagrams" / "swingup_PAAAA.yaml", tmp_path / "h")
+    assert cli.main(["run", str(held), "--out", str(tmp_path / "h" / "o")]) == 0
+    assert json.loads((tmp_path / "h" / "o" / "report.json").read_text())["warnings"] == []

@@ -159,6 +159,7 @@ def run(
     report = dict(scenario=sc.name or path.stem, file=str(path), **report, software=software())
     if html is not None:
         report["html"] = str(html)
+    report["warnings"] = run_warnings(sc, report)
     # Every output is prepared in a staging folder inside ``out`` and then moved in together,
     # report.json last: a failure while writing leaves the previous run's files as they were.
     output_dir(out)
@@ -187,8 +188,29 @@ def run(
                 f"--html {html}: {e}; the run's other outputs are in {out}"
             ) from None
     print(_one_line(report), file=stream)
+    for text in report["warnings"]:
+        print(f"warning: {text}", file=sys.stderr)
     print("wrote " + ", ".join(str(w) for w in written + ([html] if html else [])), file=stream)
     return report
+
+
+def run_warnings(sc, report: dict) -> list[str]:
+    """What a run that went to its end did not do that the scenario asked for: a swing-up
+    whose chain left upright during the hold, a LittleDog that fell. A run is still a result
+    (the exit status stays 0); the summary prints these and report.json keeps them."""
+    e, out = sc.experiment, []
+    if isinstance(e, SwingupExperiment) and e.balance and report.get("plan_completed"):
+        held = report.get("upright_hold_s")
+        if isinstance(held, (int, float)) and held < 0.99 * e.hold:
+            ratio = report.get("max_demand_ratio", math.nan)
+            out.append(
+                f"the chain left upright (COM more than 0.1 rad off) {held:.2f} s into the "
+                f"{e.hold:g} s hold; max_demand_ratio {ratio:.3g}"
+            )
+    dog = report.get("littledog")
+    if isinstance(dog, dict) and dog.get("fell"):
+        out.append("LittleDog fell (report littledog.fell)")
+    return out
 
 
 def _one_line(r: dict) -> str:
