@@ -444,3 +444,13 @@ def test_a_user_chain_too_weak_for_the_command_grid_is_told_why(tmp_path):
     assert "angle_accel_max and distance_accel_max" in str(e.value)
     assert "equal" not in str(e.value) and "2·(" not in str(e.value)
     assert e.value.stats["rejected_torque"] > 5 * e.value.stats["nodes_simulated"]
+
+
+def test_model_files_are_recorded_absolute_or_as_their_url(tmp_path, monkeypatch):
+    """Plans and both commands' reports record a model path made absolute (so a report read
+    elsewhere names the same file) and a package:// URL as given."""
+    from tspfl_drake.robots.model_file import recorded_file
+
+    monkeypatch.chdir(tmp_path)
+    assert recorded_file("robot.urdf") == str(tmp_path / "robot.urdf")
+    assert recorded_file(ACROBOT) == ACROBOT

@@ -13,7 +13,6 @@ import json
 import math
 from collections.abc import Callable
 from dataclasses import asdict
-from pathlib import Path
 
 import numpy as np
 from pydrake.multibody.tree import ModelInstanceIndex
@@ -35,6 +34,7 @@ from tspfl_drake.robots.chain import (
     read_planar_chain,
 )
 from tspfl_drake.robots.loading import make_pendulum_plant
+from tspfl_drake.robots.model_file import recorded_file
 from tspfl_drake.robots.model_file import sha256 as model_sha256
 from tspfl_drake.robots.pendulum import paper_pendulum
 
@@ -513,7 +513,7 @@ def swingup_meta(config, result, spec=None, *, model=None, plant=None, start=Non
         problem = dict(
             pattern=config.pattern,
             model=dict(
-                file=model.file if "://" in model.file else str(Path(model.file).resolve()),
+                file=recorded_file(model.file),
                 sha256=model_sha256(model.file),
                 torque_limit=model.torque_limit,
             ),

@@ -91,6 +91,12 @@ def resolve(file: str) -> Path:
     return path
 
 
+def recorded_file(file: str) -> str:
+    """How plans and reports record a model file: a ``package://`` URL as given, a path made
+    absolute."""
+    return file if "://" in file else str(Path(file).resolve())
+
+
 def sha256(file: str) -> str:
     """SHA-256 (hex) of the model file's bytes."""
     return hashlib.sha256(resolve(file).read_bytes()).hexdigest()

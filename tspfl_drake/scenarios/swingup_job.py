@@ -47,7 +47,7 @@ from tspfl_drake.planning.swingup import check_start
 from tspfl_drake.robots.actuation import joint_pattern, require_actuators
 from tspfl_drake.robots.chain import read_planar_chain
 from tspfl_drake.robots.loading import make_pendulum_plant
-from tspfl_drake.robots.model_file import ModelFile, load_model
+from tspfl_drake.robots.model_file import ModelFile, load_model, recorded_file
 from tspfl_drake.robots.pendulum import paper_pendulum, validate_pattern
 from tspfl_drake.scenarios.checks import RUN_OUTPUTS, load_planner_config
 from tspfl_drake.values import is_int_like, is_real_number
@@ -205,7 +205,7 @@ def swingup(
     limits = sorted({float(x) for x in plant.GetEffortUpperLimits()})
     report = dict(
         pattern=cfg.pattern,
-        model=source.file if source is not None else None,
+        model=recorded_file(source.file) if source is not None else None,  # as plan.npz has it
         torque_limit=spec.torque_limit if source is None else limits[-1],
         seed=cfg.seed,
         seeds_tried=tried,
