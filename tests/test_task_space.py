@@ -287,3 +287,20 @@ def test_angle_outputs_are_listed_and_their_jumps_never_reach_the_controller():
         out.append(pd.get_output_port(0).Eval(context))
     np.testing.assert_allclose(out[1], out[0], atol=1e-9)
     np.testing.assert_allclose(out[2], out[0], atol=1e-9)
+
+
+def test_a_task_frame_that_is_not_the_plants_is_refused_by_name():
+    """TipAngle and FramePoint take a frame name or a Frame: an unknown name is refused with
+    the plant's frames listed, anything else with a TypeError."""
+    from tspfl_drake.errors import ModelParameterError
+
+    plant = robots.make_pendulum_plant("PAAAA")
+    for make in (
+        lambda f: task_space.TipAngle(plant, frame=f),
+        lambda f: task_space.FramePoint(plant, f),
+    ):
+        with pytest.raises(ModelParameterError, match=r"no frame 'nope'; its frames: .*'tip'"):
+            make("nope")
+        with pytest.raises(TypeError, match="a frame must be a name or a Frame, got int"):
+            make(3)
+    assert task_space.FramePoint(plant, plant.GetFrameByName("tip")) is not None

@@ -46,7 +46,7 @@ from pydrake.systems.scalar_conversion import TemplateSystem
 
 from tspfl_drake.control.scalars import default_instantiation, scalar_type, value_of, values_of
 from tspfl_drake.errors import NonFiniteStateError, NonFiniteTaskError
-from tspfl_drake.robots.actuation import actuated_velocity_mask
+from tspfl_drake.robots.actuation import actuated_velocity_mask, find_frame
 from tspfl_drake.robots.chain import read_planar_chain
 
 #: This module, for TemplateSystem.define: without it pydrake looks the module up through
@@ -409,7 +409,7 @@ class TipAngle(_PolarTask):
 
     def __init__(self, plant, *, frame: Frame | str = "tip", zero: str = "down"):
         super().__init__(plant, zero=zero, rows=(0,))
-        self._F = plant.GetFrameByName(frame) if isinstance(frame, str) else frame
+        self._F = find_frame(plant, frame)
         body = self._F.body()
         found = [i for i, b in enumerate(self._bodies) if b.index() == body.index()]
         if not found:
@@ -482,7 +482,7 @@ class FramePoint(TaskSpace):
 
     def __init__(self, plant, frame: Frame | str, p_FP=(0.0, 0.0, 0.0)):
         self.plant = plant
-        self._F = plant.GetFrameByName(frame) if isinstance(frame, str) else frame
+        self._F = find_frame(plant, frame)
         self._p_FP = np.asarray(p_FP, dtype=float).reshape(3)
         self._W = plant.world_frame()
         self.p = 2
