@@ -377,9 +377,10 @@ def bound_section(seeds, strides: int, reach: float, overrides) -> str:
     """The rocking bound per seed: strides done, fell, distance and speed, the servos' largest
     demand per phase over all halves, the lowest lift, planning and run wall time."""
     rows = [
-        "| seed | strides | fell | distance, cm | simulated, s | speed, mm/s | body lengths/s "
-        "| demand: shift, lift, landing | lowest lift, mm | plan wall, s | run wall, s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| seed | strides | fell | distance, cm | stepped, cm | strides' time, s | speed, mm/s "
+        "| body lengths/s | demand: shift, lift, landing | lowest lift, mm | plan wall, s "
+        "| run wall, s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for seed in seeds:
         config = BoundConfig(strides=strides, reach=reach)
@@ -389,7 +390,7 @@ def bound_section(seeds, strides: int, reach: float, overrides) -> str:
         try:
             r = run_bound(config).report
         except TspflError as e:
-            rows.append(f"| {seed} | failed: {str(e)[:120]} | | | | | | | | | |")
+            rows.append(f"| {seed} | failed: {str(e)[:120]} | | | | | | | | | | |")
             continue
         wall = time.perf_counter() - start
         demand = [
@@ -397,17 +398,25 @@ def bound_section(seeds, strides: int, reach: float, overrides) -> str:
             for p in ("weight_shift", "lift", "landing")
         ]
         lift = min(h["lifted_feet_max_height"] for h in r["halves"])
+        if r["strides"]:
+            walked = (
+                f"{100 * r['distance_m']:.1f} | {100 * r['stepped_m']:.1f} | "
+                f"{r['strides_duration_s']:.1f} | {1000 * r['speed_m_per_s']:.2f} | "
+                f"{r['speed_body_lengths_per_s']:.4f}"
+            )
+        else:
+            walked = "- | - | - | - | -"
         rows.append(
-            f"| {seed} | {r['strides']} | {r['fell']} | {100 * r['distance_m']:.1f} | "
-            f"{r['duration_s']:.1f} | {1000 * r['speed_m_per_s']:.2f} | "
-            f"{r['speed_body_lengths_per_s']:.4f} | "
+            f"| {seed} | {r['strides']} | {r['fell']} | {walked} | "
             + ", ".join(f"{d:.2f}" for d in demand)
             + f" | {1000 * lift:.1f} | {r['planning_wall_s']:.2f} | {wall:.1f} |"
         )
     head = (
         f"{strides} strides of the rocking bound (no flight phase), reach {reach} m. "
-        f"{settings_text(overrides)}Distance: the four feet's mean advance; body lengths from "
-        "the body mesh's outline; demand: the servos' largest over all halves.\n\n"
+        f"{settings_text(overrides)}Distance: the four feet's mean advance over the strides "
+        "completed before any fall, of it stepped: while off the ground (the rest rolled or "
+        "slid); body lengths from the body mesh's outline; demand: the servos' largest over "
+        "all halves, a fall included.\n\n"
     )
     return head + "\n".join(rows)
 

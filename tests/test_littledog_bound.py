@@ -108,6 +108,41 @@ def test_every_foot_and_the_body_move_forward(result, feet):
     assert 0.2 < rep["body_length_m"] < 0.5 and rep["flight_phase"] is False
 
 
+def test_the_report_splits_stepping_from_rolling_and_sliding(result, feet):
+    """``stepped_m`` is the feet's advance while off the ground (recomputed from the log at a
+    coarser sampling, to 2 mm); the rest of the distance the feet made on the ground. On the
+    back feet the front feet step forward; on the front feet the back feet barely leave the
+    ground (the report says how far they slid or rolled)."""
+    P = feet["P"]
+    up = P[:, :, 2] - RADIUS > 0.002
+    dx = np.diff(P[:, :, 0], axis=0)
+    stepped = np.where(up[1:] & up[:-1], dx, 0.0).sum(axis=0).mean()
+    rep = result.report
+    assert rep["stepped_m"] == pytest.approx(stepped, abs=0.002)
+    assert 0.0 < rep["stepped_m"] < rep["distance_m"]
+    for half in rep["halves"]:
+        if half["pivot"] == "back":
+            assert half["lifted_feet_airborne_advance_m"] > 0.005
+        else:
+            assert half["lifted_feet_airborne_advance_m"] < 0.5 * half["lifted_feet_advance_m"]
+
+
+def test_a_run_stops_at_a_fall_and_counts_only_the_strides_before_it():
+    """With the set-down aimed 3 mm up instead of 8, seed 0 tips over in its second stride:
+    the run stops after that half, reports when, counts one stride and measures the distance
+    and speed over it only."""
+    config = BoundConfig(strides=3)
+    config.drop = dataclasses.replace(config.drop, clearance=0.003)
+    result = run_bound(config)
+    rep = result.report
+    assert rep["fell"] and rep["fell_at_s"] is not None
+    assert rep["strides"] == 1 and len(rep["halves"]) < 6
+    assert rep["fell_at_s"] > rep["halves"][1]["end_s"]
+    i = int(np.searchsorted(result.t, rep["halves"][1]["end_s"] - 1e-9))
+    assert rep["strides_duration_s"] == pytest.approx(result.t[i] - result.t[0])
+    assert 0.0 < rep["distance_m"] < 0.04
+
+
 def test_the_front_pivot_template_maps_the_mirrored_chain():
     """The template's vector on the front feet is the front-pivot chain's negated: its joint
     map is the chain's map of -q, and chain_state of a 3-D state set from the front chain gives
@@ -145,15 +180,27 @@ def test_stance_shift_starts_where_the_robot_is_and_ends_over_the_pivot():
 
 
 def test_bad_bound_settings_are_refused_by_name(tmp_path):
-    with pytest.raises(ModelParameterError, match="BoundConfig.reach"):
-        BoundConfig(reach=0.2).validate()
-    with pytest.raises(ModelParameterError, match="BoundConfig.strides"):
-        BoundConfig(strides=0).validate()
+    for bad, field in (
+        (dict(reach=0.2), "BoundConfig.reach"),
+        (dict(reach=float("nan")), "BoundConfig.reach"),
+        (dict(strides=0), "BoundConfig.strides"),
+        (dict(strides=True), "BoundConfig.strides must be a whole number"),
+        (dict(shift_speed=-1.0), "BoundConfig.shift_speed"),
+        (dict(restarts=10), "BoundConfig.restarts must be at most 9"),
+    ):
+        with pytest.raises(ModelParameterError, match=field):
+            BoundConfig(**bad).validate()
+    BoundConfig(strides=np.int64(2), reach=np.float32(0.02)).validate()
+    for until in (0.0, -1.0, float("nan"), "1"):
+        with pytest.raises(ValueError, match="until must be a positive number"):
+            run_bound(BoundConfig(strides=1), until=until)
     base = (ROOT / "diagrams" / "littledog_bound.yaml").read_text()
     for old, new, field in (
         ("strides: 3", "strides: 0", "experiment.strides"),
         ("reach: 0.02", "reach: 0.5", "experiment.reach"),
         ("reach: 0.02", "reach: 0.02\n  settings: {planner.seed: 3}", "experiment.settings"),
+        ("reach: 0.02", "reach: 0.02\n  settings: {step.height: 0.1}", "does not use"),
+        ("reach: 0.02", "reach: 0.02\n  shift_speed: 0", "experiment.shift_speed"),
     ):
         path = tmp_path / "b.yaml"
         path.write_text(base.replace(old, new))

@@ -28,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import numbers
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,8 +43,8 @@ from tspfl_drake.planning.search import plan
 from tspfl_drake.rear_up.body_shift import landed_pose, set_down_pose
 from tspfl_drake.rear_up.execution import (
     DesiredMotion,
-    _servo_log,
     build_execution,
+    servo_log,
     stop_pose,
 )
 from tspfl_drake.rear_up.problem import RearUpPlan, RearUpProblem
@@ -52,7 +53,7 @@ from tspfl_drake.rear_up.set_down import SetDownSettings
 from tspfl_drake.rear_up.step import StepUpProblem
 from tspfl_drake.rear_up.step_config import StepGoal, StepUpConfig
 from tspfl_drake.rear_up.step_plan import StepUpMotion
-from tspfl_drake.rear_up.step_run import _desired
+from tspfl_drake.rear_up.step_run import step_up_desired
 from tspfl_drake.rear_up.stride_shift import chain_state, stance_shift
 from tspfl_drake.rear_up.template import body_outline, make_sagittal_plant
 from tspfl_drake.rear_up.terrain import Terrain
@@ -81,12 +82,24 @@ class BoundConfig(StepUpConfig):
 
     def validate(self) -> BoundConfig:
         super().validate()
-        if not (isinstance(self.strides, int) and 1 <= self.strides <= 50):
-            raise ModelParameterError(f"BoundConfig.strides must be 1..50: {self.strides!r}")
+        strides = self.strides
+        if isinstance(strides, bool) or not isinstance(strides, numbers.Integral):
+            raise ModelParameterError(f"BoundConfig.strides must be a whole number: {strides!r}")
+        if not 1 <= strides <= 50:
+            raise ModelParameterError(f"BoundConfig.strides must be 1..50: {int(strides)}")
         for name, lo, hi in (("reach", 0.0, 0.06), ("shift_speed", 0.0, 1.0)):
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and lo < value <= hi):
-                raise ModelParameterError(f"BoundConfig.{name} must be in ({lo}, {hi}]: {value!r}")
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
+                raise ModelParameterError(f"BoundConfig.{name} must be a number: {value!r}")
+            if not (math.isfinite(value) and lo < value <= hi):
+                raise ModelParameterError(
+                    f"BoundConfig.{name} must be in ({lo}, {hi}]: {float(value)}"
+                )
+        if self.restarts > 9:  # half k's seeds start at planner.seed + 10 k
+            raise ModelParameterError(
+                f"BoundConfig.restarts must be at most 9 (half k starts at seed + 10 k): "
+                f"{self.restarts}"
+            )
         return self
 
 
@@ -95,6 +108,8 @@ class FlatStrideProblem(StepUpProblem):
     ``reach`` (m, template x; negative: towards the pivot) from where it stood."""
 
     def __init__(self, plant, config: BoundConfig, q_start: np.ndarray, reach: float):
+        # The step-up's goal and foot task without its step: the rear-up's problem on flat
+        # ground (StepUpProblem's own __init__ would add the step's terrain).
         RearUpProblem.__init__(self, plant, config, q_start, terrain=Terrain.flat())
         p, _ = self.foot_state(self.q0[None], np.zeros((1, len(self.q0))))
         self.target_x = float(p[0, 0] + reach)
@@ -149,7 +164,7 @@ def plan_half(config: BoundConfig, q_start, pivot: str, seed: int, *, first: boo
         t2 = t1 + p.duration
         t3 = t2 + config.execution.stop_time + config.drop.settle
         phases = {"weight_shift": (0.0, t1), "lift": (t1, t2), "landing": (t2, t3)}
-        # step_run's desired path names the lift "rear_up".
+        # step_up_desired reads the lift as "rear_up" (the step-up's name for it).
         motion = StepUpMotion(q_stop, q_land, None, {**phases, "rear_up": (t1, t2)})
         return HalfStride(pivot, p, motion, problem.target_x)
     raise NoPathFoundError(
@@ -181,7 +196,7 @@ def _simulate(ex, x0, t0: float, t_end: float, on_simulator=None):
         on_simulator(sim)
     sim.AdvanceTo(t_end)
     log = ex.logger.FindLog(sim.get_context())
-    servo = _servo_log(ex, sim.get_context())
+    servo = servo_log(ex, sim.get_context())
     ratio = np.abs(servo.demanded()) / servo.effort_limit
     return np.array(log.sample_times()), np.array(log.data()).T, servo.t, ratio
 
@@ -207,7 +222,7 @@ def bound_lift_execution(half: HalfStride, config: BoundConfig, t0: float = 0.0,
         clearance=config.drop.clearance,
     )
     return build_execution(
-        _shifted(_desired(half.plan, half.motion, config, half.pivot), t0),
+        _shifted(step_up_desired(half.plan, half.motion, config, half.pivot), t0),
         config,
         meshcat=meshcat,
         set_down=set_down if config.drop.servo else None,
@@ -230,7 +245,7 @@ def run_half(
     ``until`` at the latest): the weight shift with every leg stiff, then the lift and landing
     with the free legs compliant. Returns ``(t, x, t_servo, demand_ratio, plant)`` (demand per
     plant step and actuator)."""
-    desired = _shifted(_desired(half.plan, half.motion, config, half.pivot), t0)
+    desired = _shifted(step_up_desired(half.plan, half.motion, config, half.pivot), t0)
     t1 = t0 + half.motion.phases["weight_shift"][1]
     shift = build_execution(
         desired, _stiff(config), meshcat=meshcat, pivot=half.pivot, name="bound_shift"
@@ -284,6 +299,10 @@ def run_bound(
       ModelParameterError: a weight shift from where the robot stood keeps no margin.
     """
     config = (config or BoundConfig()).validate()
+    if until is not None and not (
+        isinstance(until, numbers.Real) and math.isfinite(until) and until > 0
+    ):
+        raise ValueError(f"until must be a positive number of seconds or None, got {until!r}")
     halves, logs, demand = [], [], []
     x, plant, t0 = None, None, 0.0
     stop = math.inf if until is None else float(until)
@@ -305,6 +324,8 @@ def run_bound(
         logs.append((t, xs) if not logs else (t[1:], xs[1:]))
         demand.append((t0, ts, ratio))
         x, t0 = xs[-1], float(t[-1])
+        if _fallen(config, *_kinematics(plant, xs[::10])[1:]).any():
+            break  # the report says when; nothing is planned on a robot lying down
     t = np.concatenate([a for a, _ in logs])
     X = np.vstack([b for _, b in logs])
     report = bound_report(plant, config, halves, t, X, demand)
@@ -324,34 +345,62 @@ def body_length() -> float:
     return float(outline[:, 0].max() - outline[:, 0].min())
 
 
-def bound_report(plant, config: BoundConfig, halves, t, X, demand) -> dict:
-    """Metrics of the gait: per half its pivot, plan and servo demand per phase, the lifting
-    and the pivot feet's highest point (sphere bottom above the ground) and the feet's x after
-    it; strides (the pairs of halves completed before the run ended or fell), the distance the
-    feet and the body travelled, the speed in m/s and body lengths per second; fell
-    (``config.fall``), and ``flight_phase`` (false: a pair of feet is always down)."""
+#: A foot counts as off the ground when its sphere's bottom is this high (m): a standing foot
+#: rests about 0.5 mm up in Drake's compliant contact.
+AIRBORNE = 0.002
+
+
+def _kinematics(plant, X):
+    """Per sample of ``X``: the feet centres (T, 4, 3), body position (T, 3) and roll-pitch-yaw."""
     inst = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
     ctx = plant.CreateDefaultContext()
-    feet = {leg: plant.GetFrameByName(f"{leg}_foot_center", inst) for leg in LEGS}
+    feet = [plant.GetFrameByName(f"{leg}_foot_center", inst) for leg in LEGS]
     body = plant.GetBodyByName("body", inst)
-    r = sagittal_parameters().foot_radius
     nq = plant.num_positions()
     P, rpy, B = [], [], []
     for x in X:
         plant.SetPositions(ctx, x[:nq])
-        P.append([feet[leg].CalcPoseInWorld(ctx).translation() for leg in LEGS])
+        P.append([f.CalcPoseInWorld(ctx).translation() for f in feet])
         X_WB = body.EvalPoseInWorld(ctx)
         rpy.append(RollPitchYaw(X_WB.rotation()).vector())
         B.append(X_WB.translation())
-    P, rpy, B = np.array(P), np.array(rpy), np.array(B)
-    fall = config.fall
-    down = (
-        (B[:, 2] < fall.height) | (np.abs(rpy[:, 0]) > fall.roll) | (np.abs(rpy[:, 1]) > fall.pitch)
-    )
+    return np.array(P), np.array(B), np.array(rpy)
+
+
+def _fallen(config: BoundConfig, B, rpy) -> np.ndarray:
+    """Per sample, whether the fall criteria (``config.fall``) hold."""
+    f = config.fall
+    return (B[:, 2] < f.height) | (np.abs(rpy[:, 0]) > f.roll) | (np.abs(rpy[:, 1]) > f.pitch)
+
+
+def _advance(P, feet, airborne):
+    """The feet's mean forward advance (m) in all, and in the steps they were off the ground."""
+    dx = np.diff(P[:, feet, 0], axis=0)
+    up = airborne[1:, feet] & airborne[:-1, feet]
+    return float(dx.sum(axis=0).mean()), float(np.where(up, dx, 0.0).sum(axis=0).mean())
+
+
+def bound_report(plant, config: BoundConfig, halves, t, X, demand) -> dict:
+    """Metrics of the gait.
+
+    Per half: its pivot, plan, the servos' largest demand per phase, how high the lifting and
+    the pivot feet rose (sphere bottom above the ground), how far the lifting feet advanced in
+    all and while off the ground (the rest they slid or rolled), how far the pivot feet moved
+    (rolling and sliding), each foot's x after it, and whether it ran to its end.
+
+    In all: ``strides`` (pairs of halves completed before the run ended or fell);
+    ``distance_m`` (the four feet's mean advance over those strides), of which
+    ``stepped_m`` off the ground, and the speed over their duration, in m/s and body lengths
+    per second (None if no stride was completed); ``fell`` and ``fell_at_s``
+    (``config.fall``); the largest demand; ``flight_phase`` (false: a pair of feet is always
+    down)."""
+    P, B, rpy = _kinematics(plant, X)
+    r = sagittal_parameters().foot_radius
+    airborne = P[:, :, 2] - r > AIRBORNE
+    down = _fallen(config, B, rpy)
     fell = bool(down.any())
     t_fall = float(t[np.argmax(down)]) if fell else math.inf
-    ends = {"back": [LEGS.index(f"back_{s}") for s in ("left", "right")]}
-    ends["front"] = [LEGS.index(f"front_{s}") for s in ("left", "right")]
+    ends = {e: [LEGS.index(f"{e}_{s}") for s in ("left", "right")] for e in ("back", "front")}
     rows = []
     for half, (t0, ts, ratio) in zip(halves, demand, strict=True):
         span = (t >= t0 - 1e-9) & (t <= t0 + half.t_final + 1e-9)
@@ -361,11 +410,14 @@ def bound_report(plant, config: BoundConfig, halves, t, X, demand) -> dict:
             a, b = half.motion.phases[name]
             m = (ts > t0 + a + 1e-9) & (ts <= t0 + b + 1e-9)
             phases[name] = float(ratio[m].max()) if m.any() else None
+        end = float(t[span][-1])
+        moved, stepped = _advance(P[span], ends[free], airborne[span])
         rows.append(
             dict(
                 pivot=half.pivot,
                 start_s=float(t0),
-                end_s=float(t0 + half.t_final),
+                end_s=end,
+                completed=bool(end >= t0 + half.t_final - config.execution.log_period - 1e-9),
                 seed=int(half.plan.stats["seed"]),
                 failed_seeds=int(half.plan.stats["failed_seeds"]),
                 plan_wall_s=float(half.plan.wall_s),
@@ -373,29 +425,43 @@ def bound_report(plant, config: BoundConfig, halves, t, X, demand) -> dict:
                 max_demand_ratio=phases,
                 lifted_feet_max_height=float(P[span][:, ends[free], 2].max() - r),
                 pivot_feet_max_height=float(P[span][:, ends[half.pivot], 2].max() - r),
+                lifted_feet_advance_m=moved,
+                lifted_feet_airborne_advance_m=stepped,
+                pivot_feet_advance_m=_advance(P[span], ends[half.pivot], airborne[span])[0],
                 feet_x_after={leg: float(P[span][-1, i, 0]) for i, leg in enumerate(LEGS)},
             )
         )
-    moved = P[-1, :, 0] - P[0, :, 0]
-    duration = float(t[-1] - t[0])
+    # Strides done: whole pairs of halves completed before any fall.
+    done = 0
+    while done < len(rows) and rows[done]["completed"] and rows[done]["end_s"] < t_fall:
+        done += 1
+    strides = done // 2
     length = body_length()
-    distance = float(moved.mean())
+    distance = stepped = duration = speed = None
+    if strides:
+        last = int(np.searchsorted(t, rows[2 * strides - 1]["end_s"] - 1e-9))
+        moved = P[last, :, 0] - P[0, :, 0]
+        distance = float(moved.mean())
+        stepped = _advance(P[: last + 1], list(range(len(LEGS))), airborne[: last + 1])[1]
+        duration = float(t[last] - t[0])
+        speed = distance / duration
     all_ratios = np.concatenate([d[2].max(axis=1) for d in demand])
-    # Strides done: whole pairs of halves that ended before the run did and before any fall.
-    end = min(float(t[-1]) + config.execution.log_period, t_fall)
-    done = sum(1 for row in rows if row["end_s"] <= end + 1e-9)
     return dict(
-        strides=done // 2,
+        strides=strides,
         halves=rows,
         flight_phase=False,
         fell=fell,
-        duration_s=duration,
-        feet_distance_m={leg: float(d) for leg, d in zip(LEGS, moved, strict=True)},
+        fell_at_s=t_fall if fell else None,
+        duration_s=float(t[-1] - t[0]),
+        strides_duration_s=duration,
+        feet_distance_m=(
+            {leg: float(d) for leg, d in zip(LEGS, moved, strict=True)} if strides else None
+        ),
         distance_m=distance,
-        body_distance_m=float(B[-1, 0] - B[0, 0]),
-        speed_m_per_s=distance / duration,
+        stepped_m=stepped,
+        speed_m_per_s=speed,
         body_length_m=length,
-        speed_body_lengths_per_s=distance / duration / length,
+        speed_body_lengths_per_s=None if speed is None else speed / length,
         max_demand_ratio=float(all_ratios.max()),
         min_body_height=float(B[:, 2].min()),
         max_abs_yaw=float(np.abs(rpy[:, 2]).max()),

@@ -112,7 +112,9 @@ class ExecutionConfig:
     its joints follow the plan. ``front_pd_kp``, ``front_pd_kd`` are the front legs': they
     touch down, and a stiff servo meets a touchdown with a demand far beyond its effort limit
     (at kp = 300 N m/rad a 0.01 rad error already asks for the 3 N m limit), so they are
-    compliant; in the air they follow the plan with its feedforward.
+    compliant; in the air they follow the plan with its feedforward. (``front_*`` name the
+    lifting legs: in a motion on the front feet, ``build_execution(..., pivot="front")``, they
+    are the back legs' settings.)
 
     ``front_pd_kd`` is sized for the touchdown. The foot strikes at up to about 1.4 m/s (the
     0.12 m step), and in the plant step of the strike the knee's rate jumps to 20-30 rad/s
@@ -200,10 +202,12 @@ class RearUpConfig:
             if not ok:
                 part, attr = name.split(".")
                 value = getattr(getattr(self, part), attr)
-                raise ModelParameterError(f"RearUpConfig.{name} is out of range: {value!r}")
+                raise ModelParameterError(
+                    f"{type(self).__name__}.{name} is out of range: {value!r}"
+                )
         if not isinstance(g.rolling_feet, bool):
             raise ModelParameterError(
-                f"RearUpConfig.goal.rolling_feet must be True or False: {g.rolling_feet!r}"
+                f"{type(self).__name__}.goal.rolling_feet must be True or False: {g.rolling_feet!r}"
             )
         self.planner.validate()
         return self

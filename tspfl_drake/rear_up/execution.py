@@ -355,7 +355,7 @@ def build_execution(
     feedforward = ff.get_output_port()
     if set_down is not None:
         servo = builder.AddNamedSystem(
-            "front_foot_set_down",
+            "back_foot_set_down" if check_pivot(pivot) == "front" else "front_foot_set_down",
             FrontFootSetDown(
                 plant,
                 joint_names,
@@ -440,7 +440,7 @@ def run_execution(
         x=np.array(log.data()).T,
         position_names=list(plant.GetPositionNames()),
         actuator_joint_names=ex.joint_names,
-        servo=_servo_log(ex, sim.get_context()),
+        servo=servo_log(ex, sim.get_context()),
     )
 
 
@@ -457,7 +457,7 @@ def _set_stance_damping(ex: LittleDogExecution, plant_context, *, on: bool) -> b
     return True
 
 
-def _servo_log(ex: LittleDogExecution, root_context) -> ServoLog:
+def servo_log(ex: LittleDogExecution, root_context) -> ServoLog:
     """The per-step servo record of a finished run (see :class:`ServoLog`)."""
     plant = ex.plant
     inst = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)

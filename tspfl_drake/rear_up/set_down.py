@@ -25,6 +25,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from tspfl_drake.errors import ModelParameterError
 from tspfl_drake.rear_up.weight_shift import leg_ik
 from tspfl_drake.robots.littledog import LITTLEDOG_MODEL_NAME
 from tspfl_drake.robots.littledog_poses import littledog_leg_geometry
@@ -88,7 +89,7 @@ class FrontFootSetDown(LeafSystem):
         inst = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
         self._radius = sagittal_parameters().foot_radius
         if end not in ("front", "back"):
-            raise ValueError(f"end must be 'front' or 'back', got {end!r}")
+            raise ModelParameterError(f"end must be 'front' or 'back', got {end!r}")
         self._p_HK, self._p_KF = littledog_leg_geometry()[end]
         self._legs = []
         for leg in (f"{end}_left", f"{end}_right"):

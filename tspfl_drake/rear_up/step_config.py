@@ -142,10 +142,14 @@ class StepUpConfig(RearUpConfig):
             ("body_shift.hold", b.hold >= 0),
         ]
         if not (isinstance(self.restarts, int) and self.restarts >= 0):
-            raise ModelParameterError(f"StepUpConfig.restarts must be >= 0: {self.restarts!r}")
+            raise ModelParameterError(
+                f"{type(self).__name__}.restarts must be >= 0: {self.restarts!r}"
+            )
         for name, ok in checks:
             part, attr = name.split(".")
             value = getattr(getattr(self, part), attr)
             if not ok or (isinstance(value, float) and not math.isfinite(value)):
-                raise ModelParameterError(f"StepUpConfig.{name} is out of range: {value!r}")
+                raise ModelParameterError(
+                    f"{type(self).__name__}.{name} is out of range: {value!r}"
+                )
         return self

@@ -47,7 +47,15 @@ from tspfl_drake.rear_up.step_report import step_report
 from tspfl_drake.rear_up.weight_shift import WeightShift, weight_shift_trajectory
 
 
-def _desired(step_plan: RearUpPlan, motion: StepUpMotion, config: StepUpConfig, pivot="back"):
+def step_up_desired(
+    step_plan: RearUpPlan, motion: StepUpMotion, config: StepUpConfig, pivot="back"
+):
+    """The servos' desired motion of a planned lift and its landing (``desired(joint names)``
+    for :func:`~tspfl_drake.rear_up.execution.build_execution`): the weight shift and the plan's
+    knots, the stop at ``motion.q_stop``, and, with a body shift, the landed pose and the
+    shift; ``pivot``: the feet the lift pivots on (``"front"``: planned in the mirrored
+    template). ``motion.phases`` needs ``"rear_up"`` (the lift) and ``"landing"``."""
+
     def desired(joint_names):
         mapped = joint_map(joint_names, pivot)
         t, Q, V = plan_knots(step_plan, joint_names, pivot)
@@ -145,7 +153,7 @@ def build_step_up_execution(
         clearance=config.drop.clearance,
     )
     ex = build_execution(
-        _desired(step_plan, motion, config),
+        step_up_desired(step_plan, motion, config),
         config,
         meshcat=meshcat,
         step=config.step,

@@ -25,7 +25,7 @@ from tspfl_drake.rear_up.template import (
     link_angles,
     make_sagittal_plant,
 )
-from tspfl_drake.rear_up.weight_shift import StanceKinematics, WeightShift, _weight_shift_margins
+from tspfl_drake.rear_up.weight_shift import StanceKinematics, WeightShift, stance_margins
 from tspfl_drake.robots.littledog import LITTLEDOG_MODEL_NAME
 from tspfl_drake.robots.littledog_poses import sagittal_from_littledog_joints
 from tspfl_drake.robots.littledog_sagittal import check_pivot, sagittal_parameters
@@ -117,7 +117,7 @@ def stance_shift(q_start: np.ndarray, config) -> WeightShift:
     are set first, in place, and the body moved after. The IK's start is blended onto
     ``q_start``, so the command starts where the robot is.
 
-    The margins (:func:`~tspfl_drake.rear_up.weight_shift._weight_shift_margins`) must hold
+    The margins (:func:`~tspfl_drake.rear_up.weight_shift.stance_margins`) must hold
     along the path from its first sample that keeps them on: the measured pose may break one.
 
     Raises:
@@ -125,15 +125,15 @@ def stance_shift(q_start: np.ndarray, config) -> WeightShift:
         too far apart), or every path tried breaks a margin.
     """
     c = config
-    kernel = PlanarChainKernel.from_plant(make_sagittal_plant())
     plant = make_sagittal_plant()
+    kernel = PlanarChainKernel.from_plant(plant)
     kin = RollingStance(kernel, q_start)
     dx = np.arange(-0.10, 0.32 + 1e-9, 0.005)
     dz = np.arange(-0.05, 0.10 + 1e-9, 0.005)
     pitch = np.arange(-0.4, c.weight_shift.max_pitch + 1e-9, 0.025)
     D, Z, P = (a.ravel() for a in np.meshgrid(dx, dz, pitch, indexing="ij"))
     body = np.column_stack([kin.stance_body[0] - D, kin.stance_body[1] + Z, P])
-    q, ok = _weight_shift_margins(kin, plant, body, c)
+    q, ok = stance_margins(kin, plant, body, c)
     com = kernel.com(np.where(np.isfinite(q), q, 0.0))
     inside = ok & (com[:, 0] >= COM_INSET) & (com[:, 0] <= COM_INSET + c.weight_shift.com_x)
     if not inside.any():
@@ -211,7 +211,7 @@ def _path(kin, plant, c, points):
         Sd.append(sdot if k == 0 else np.zeros_like(s))
         t0 += T
     t, poses, rates = np.concatenate(ts), np.vstack(P), np.vstack(D)
-    q, ok = _weight_shift_margins(kin, plant, poses, c)
+    q, ok = stance_margins(kin, plant, poses, c)
     if not (np.all(np.isfinite(q)) and ok[-1] and ok[np.argmax(ok) :].all()):
         return None
     h = 1e-6

@@ -136,7 +136,7 @@ class StanceKinematics:
         return q
 
 
-def _weight_shift_margins(
+def stance_margins(
     kin: StanceKinematics, plant: MultibodyPlant, body: np.ndarray, config
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per body pose: sagittal q and whether it keeps the phase-1 margins (WeightShiftConfig)."""
@@ -161,7 +161,7 @@ def weight_shift_target(config: RearUpConfig | None = None) -> np.ndarray:
     """Phase 1's end pose of the body frame [x, z, pitch nose-up] (m, m, rad), feet fixed.
 
     A deterministic grid search over the body's backward shift, height change and pitch: among
-    the poses that keep the margins of :func:`_weight_shift_margins` (joint limits, bent knees,
+    the poses that keep the margins of :func:`stance_margins` (joint limits, bent knees,
     knees and body outline above the ground) and whose whole-robot COM lies within
     ``weight_shift.com_x`` ahead of the back-foot centres, the one with the largest nose-up
     pitch (ties: the highest body). Gravity's moment about the back feet is then at most
@@ -175,7 +175,7 @@ def weight_shift_target(config: RearUpConfig | None = None) -> np.ndarray:
     pitch = np.arange(0.0, c.weight_shift.max_pitch + 1e-9, 0.025)
     D, Z, P = (a.ravel() for a in np.meshgrid(dx, dz, pitch, indexing="ij"))
     body = np.column_stack([kin.stance_body[0] - D, kin.stance_body[1] + Z, P])
-    q, ok = _weight_shift_margins(kin, plant, body, c)
+    q, ok = stance_margins(kin, plant, body, c)
     com = kin.kernel.com(np.where(np.isfinite(q), q, 0.0))
     ok &= (com[:, 0] <= c.weight_shift.com_x) & (com[:, 0] >= 0.0)
     if not ok.any():
@@ -210,7 +210,7 @@ def weight_shift_trajectory(config: RearUpConfig | None = None) -> WeightShift:
     s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
     sdot = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / T
     pose = lambda ss: kin.stance_body + np.asarray(ss)[:, None] * (goal - kin.stance_body)  # noqa: E731
-    q, ok = _weight_shift_margins(kin, plant, pose(s), c)
+    q, ok = stance_margins(kin, plant, pose(s), c)
     if not ok.all():
         raise ModelParameterError(
             f"the weight-shift path breaks a margin at s = {s[np.flatnonzero(~ok)[0]]:.3f}"

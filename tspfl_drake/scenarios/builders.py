@@ -431,6 +431,7 @@ def _build_littledog_bound(sc, e: LittleDogBoundExperiment, meshcat) -> Built:
         base,
         strides=e.strides,
         reach=e.reach,
+        shift_speed=e.shift_speed,
         planner=dataclasses.replace(base.planner, seed=e.seed),
     )
     rear_up.apply_settings(config, e.settings)

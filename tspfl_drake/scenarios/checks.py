@@ -420,6 +420,8 @@ def _validate_bound(e: LittleDogBoundExperiment, bad) -> None:
         bad("experiment.strides", f"must be a whole number from 1 to 50, got {e.strides}")
     if not 0.0 < e.reach <= 0.06:
         bad("experiment.reach", f"must be in (0, 0.06] m, got {e.reach}")
+    if not 0.0 < e.shift_speed <= 1.0:
+        bad("experiment.shift_speed", f"must be in (0, 1] m/s, got {e.shift_speed}")
     if e.seed < 0:
         bad("experiment.seed", f"must not be negative, got {e.seed}")
 
@@ -449,6 +451,10 @@ _STEP_FIELDS = {
 }
 
 
+#: The step-up's parts the bound's config carries but does not read.
+_BOUND_UNUSED = ("step", "body_shift")
+
+
 def validate_settings(e, bad) -> None:
     """A LittleDog scenario's ``settings``: each a field of its config, of the right kind, in
     range (tried on a default config; ``rear_up.apply_settings`` says what is wrong), and none
@@ -462,6 +468,9 @@ def validate_settings(e, bad) -> None:
         if str(key) in own:
             field = own[str(key)]
             bad("experiment.settings", f"{key!r} is the experiment's own {field!r}: set that")
+            return
+        if bound and str(key).split(".")[0] in _BOUND_UNUSED:
+            bad("experiment.settings", f"{key!r}: the bound does not use the step-up's {key!r}")
             return
     probe = StepUpConfig() if step else BoundConfig() if bound else RearUpConfig()
     try:

@@ -261,13 +261,16 @@ class LittleDogBoundExperiment:
       seed: planner seed of the first half-stride (half k starts at seed + 10 k).
       strides: how many strides (a half on the back feet and one on the front feet each).
       reach: how far (m) each lift carries the free feet ahead of where they stood.
+      shift_speed: the weight shifts' pace after the first (m/s).
       settings: any other number of :class:`~tspfl_drake.rear_up.BoundConfig` by
-        ``part.field`` (``rear_up.apply_settings``), applied after the fields above.
+        ``part.field`` (``rear_up.apply_settings``; not ``step`` or ``body_shift``, which the
+        bound does not use), applied after the fields above.
     """
 
     seed: int = 0
     strides: int = 3
     reach: float = 0.02
+    shift_speed: float = 0.066
     settings: dict[str, float] = field(default_factory=dict)
 
 
