@@ -324,7 +324,7 @@ def run_bound(
         logs.append((t, xs) if not logs else (t[1:], xs[1:]))
         demand.append((t0, ts, ratio))
         x, t0 = xs[-1], float(t[-1])
-        if _fallen(config, *_kinematics(plant, xs[::10])[1:]).any():
+        if _fallen(config, *_pose_log(plant, xs[::10])[1:]).any():
             break  # the report says when; nothing is planned on a robot lying down
     t = np.concatenate([a for a, _ in logs])
     X = np.vstack([b for _, b in logs])
@@ -350,7 +350,7 @@ def body_length() -> float:
 AIRBORNE = 0.002
 
 
-def _kinematics(plant, X):
+def _pose_log(plant, X):
     """Per sample of ``X``: the feet centres (T, 4, 3), body position (T, 3) and roll-pitch-yaw."""
     inst = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
     ctx = plant.CreateDefaultContext()
@@ -394,7 +394,7 @@ def bound_report(plant, config: BoundConfig, halves, t, X, demand) -> dict:
     per second (None if no stride was completed); ``fell`` and ``fell_at_s``
     (``config.fall``); the largest demand; ``flight_phase`` (false: a pair of feet is always
     down)."""
-    P, B, rpy = _kinematics(plant, X)
+    P, B, rpy = _pose_log(plant, X)
     r = sagittal_parameters().foot_radius
     airborne = P[:, :, 2] - r > AIRBORNE
     down = _fallen(config, B, rpy)
