@@ -34,6 +34,7 @@ from tspfl_drake.scenarios.checks import (
 )
 from tspfl_drake.scenarios.plots import plot
 from tspfl_drake.scenarios.schema import (
+    LittleDogBoundExperiment,
     LittleDogRearUpExperiment,
     Push,
     SwingupExperiment,
@@ -135,7 +136,9 @@ def run(
 
     if meshcat is not None:
         ext = b.extent
-        if b.plant is None:  # LittleDog: side view of the robot around the back feet
+        if isinstance(sc.experiment, LittleDogBoundExperiment):  # it walks ahead, along +x
+            recording.set_planar_camera(meshcat, xlim=(-0.25, 0.6), zlim=(-0.02, 0.42))
+        elif b.plant is None:  # LittleDog: side view of the robot around the back feet
             recording.set_planar_camera(meshcat, xlim=(-0.38, 0.38), zlim=(-0.02, 0.42))
         else:
             recording.set_planar_camera(meshcat, xlim=(-ext, ext), zlim=(-ext, ext))
