@@ -19,14 +19,14 @@ from pydrake.math import RollPitchYaw
 from tspfl_drake import scenarios
 from tspfl_drake.dynamics import PlanarChainKernel
 from tspfl_drake.errors import ModelParameterError, ScenarioError
-from tspfl_drake.rear_up import BoundConfig, make_sagittal_plant, run_bound
+from tspfl_drake.rear_up import BoundConfig, chain_points, make_sagittal_plant, run_bound
 from tspfl_drake.rear_up.execution import free_leg_mask, joint_map
 from tspfl_drake.rear_up.stride_shift import COM_INSET, chain_state, stance_shift
+from tspfl_drake.rear_up.template import FRONT_SHANK
 from tspfl_drake.rear_up.weight_shift import StanceKinematics
 from tspfl_drake.robots.littledog import LEGS, LITTLEDOG_MODEL_NAME, make_littledog_plant
 from tspfl_drake.robots.littledog_poses import (
     sagittal_standing_pose,
-    sagittal_to_littledog_joints,
     set_littledog_from_sagittal,
 )
 from tspfl_drake.robots.littledog_sagittal import sagittal_parameters
@@ -144,22 +144,38 @@ def test_a_run_stops_at_a_fall_and_counts_only_the_strides_before_it():
 
 
 def test_the_front_pivot_template_maps_the_mirrored_chain():
-    """The template's vector on the front feet is the front-pivot chain's negated: its joint
-    map is the chain's map of -q, and chain_state of a 3-D state set from the front chain gives
-    -q back; on the back feet both are the chain's own."""
+    """A template pose on the front feet is the back-pivot template mirrored: commanded through
+    joint_map(..., "front"), the 3-D robot's back feet sit where the template's free foot is,
+    mirrored (behind the front feet by the template's x, at its height), and chain_state reads
+    the template pose back; on the back feet the map is the chain's own."""
     rng = np.random.default_rng(0)
     q = sagittal_standing_pose() + 0.1 * rng.standard_normal(5)
     v = rng.standard_normal(5)
-    names = ["front_left_knee", "back_right_hip_pitch", "back_left_hip_roll"]
-    mapped = sagittal_to_littledog_joints(-q, pivot="front")
-    assert joint_map(names, "front")(q) == [mapped[n] for n in names]
     plant = make_littledog_plant().plant
+    inst = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
     ctx = plant.CreateDefaultContext()
+    kernel = PlanarChainKernel.from_plant(make_sagittal_plant())
+    foot = (FRONT_SHANK, tuple(sagittal_parameters().links[FRONT_SHANK].p_LoNext))
+    free_x, free_z = chain_points(kernel, q[None], [foot])[0, 0]
     for pivot, sign in (("back", 1.0), ("front", -1.0)):
-        set_littledog_from_sagittal(plant, ctx, q, v, pivot=pivot)
+        set_littledog_from_sagittal(plant, ctx, sign * q, sign * v, pivot=pivot)
+        names = [
+            plant.get_joint_actuator(a).joint().name() for a in plant.GetJointActuatorIndices()
+        ]
+        angles = [plant.GetJointByName(n, inst).get_angle(ctx) for n in names]
+        np.testing.assert_allclose(joint_map(names, pivot)(q), angles, atol=1e-12)
+        feet = {
+            end: plant.GetFrameByName(f"{end}_left_foot_center", inst).CalcPoseInWorld(ctx)
+            for end in ("front", "back")
+        }
+        held, lifted = (
+            (feet["back"], feet["front"]) if pivot == "back" else (feet["front"], feet["back"])
+        )
+        d = lifted.translation() - held.translation()
+        np.testing.assert_allclose([sign * d[0], d[2]], [free_x, free_z], atol=1e-9)
         qt, vt = chain_state(plant, plant.GetPositionsAndVelocities(ctx), pivot)
-        np.testing.assert_allclose(qt, sign * q, atol=1e-9)
-        np.testing.assert_allclose(vt, sign * v, atol=1e-9)
+        np.testing.assert_allclose(qt, q, atol=1e-9)
+        np.testing.assert_allclose(vt, v, atol=1e-9)
     free = free_leg_mask(["front_left_knee", "back_left_knee", "back_left_hip_roll"], "front")
     assert free.tolist() == [False, True, False]
 
@@ -232,3 +248,12 @@ def test_the_scenario_writes_its_log_report_figure_and_recording(tmp_path):
     np.testing.assert_array_equal(again.x, log["x"])
     assert (out / "bound.png").stat().st_size > 10_000
     assert (tmp_path / "bound.html").stat().st_size > 100_000
+
+
+def test_the_result_saves_its_log_and_report(result, tmp_path):
+    """BoundResult.save writes log.npz (t, x, position_names) and report.json as run."""
+    log_path, report_path = result.save(tmp_path)
+    log = np.load(log_path)
+    np.testing.assert_array_equal(log["x"], result.x)
+    assert list(log["position_names"]) == result.position_names
+    assert json.loads(report_path.read_text())["strides"] == result.report["strides"]

@@ -15,7 +15,6 @@ from collections.abc import Callable
 from dataclasses import asdict
 
 import numpy as np
-from pydrake.multibody.tree import ModelInstanceIndex
 
 from tspfl_drake.control.balance import upright_lqr
 from tspfl_drake.dynamics import PlanarChainKernel
@@ -36,7 +35,7 @@ from tspfl_drake.robots.chain import (
 from tspfl_drake.robots.loading import make_pendulum_plant
 from tspfl_drake.robots.model_file import recorded_file
 from tspfl_drake.robots.model_file import sha256 as model_sha256
-from tspfl_drake.robots.pendulum import paper_pendulum
+from tspfl_drake.robots.pendulum import PendulumSpec, paper_pendulum
 
 
 class ChainProblem(PlanningProblem):
@@ -232,6 +231,16 @@ class ChainProblem(PlanningProblem):
         stats["best_metric_cost"] = min(stats["best_metric_cost"], float(cost_raw.min()))
         return self.energy_metric(energy, q, com=info[1:])
 
+    def _paper_links(self) -> bool:
+        """Whether the chain's links have the paper pendulum's masses and joint-to-joint
+        lengths (the last link has no next joint)."""
+        spec = PendulumSpec(pattern="P" * self.n)
+        lengths = np.linalg.norm(self.chain.link_vector[:-1], axis=-1)
+        return bool(
+            np.allclose(self.chain.mass, spec.link("masses"))
+            and np.allclose(lengths, spec.link("lengths")[:-1])
+        )
+
     def failure_summary(self, stats):
         text = (
             f"closest wrapped COM angle {stats['min_angle_error']:.3f} rad, best energy cost "
@@ -240,11 +249,7 @@ class ChainProblem(PlanningProblem):
         rejected, simulated = stats.get("rejected_torque", 0), stats.get("nodes_simulated", 0)
         n = self.n
         weak = float(np.min(self._plant.GetEffortUpperLimits(), initial=np.inf)) < 2 * (n / 5) ** 2
-        plant = self._plant  # the equal-authority rule is for the paper's pendula only
-        weak = weak and any(
-            plant.GetModelInstanceName(ModelInstanceIndex(i)).startswith("pendulum_")
-            for i in range(plant.num_model_instances())
-        )
+        weak = weak and self._paper_links()  # the equal-authority rule is the paper pendulum's
         stuck = stats["min_angle_error"] > math.pi - 0.05 and rejected > 5 * simulated
         if stuck and (self.general or not weak):  # the grid asks more than the limits give
             c = self.config

@@ -26,7 +26,6 @@ so this gait keeps a pair of feet on the ground at every instant (report ``fligh
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import numbers
 import time
@@ -38,17 +37,17 @@ from pydrake.math import RollPitchYaw
 from pydrake.systems.analysis import Simulator
 
 from tspfl_drake.errors import ModelParameterError, NoPathFoundError
-from tspfl_drake.files import atomic_write, save_npz
 from tspfl_drake.planning.search import plan
 from tspfl_drake.rear_up.body_shift import landed_pose, set_down_pose
 from tspfl_drake.rear_up.execution import (
     DesiredMotion,
     build_execution,
+    lifting_end,
     servo_log,
     stop_pose,
 )
 from tspfl_drake.rear_up.problem import RearUpPlan, RearUpProblem
-from tspfl_drake.rear_up.run import jsonable
+from tspfl_drake.rear_up.run import jsonable, save_run
 from tspfl_drake.rear_up.set_down import SetDownSettings
 from tspfl_drake.rear_up.step import StepUpProblem
 from tspfl_drake.rear_up.step_config import StepGoal, StepUpConfig
@@ -163,9 +162,9 @@ def plan_half(config: BoundConfig, q_start, pivot: str, seed: int, *, first: boo
         t1 = shift.end_time
         t2 = t1 + p.duration
         t3 = t2 + config.execution.stop_time + config.drop.settle
-        phases = {"weight_shift": (0.0, t1), "lift": (t1, t2), "landing": (t2, t3)}
-        # step_up_desired reads the lift as "rear_up" (the step-up's name for it).
-        motion = StepUpMotion(q_stop, q_land, None, {**phases, "rear_up": (t1, t2)})
+        # The lift is the step-up's "rear_up" phase (step_up_desired reads it by that name).
+        phases = {"weight_shift": (0.0, t1), "rear_up": (t1, t2), "landing": (t2, t3)}
+        motion = StepUpMotion(q_stop, q_land, None, phases)
         return HalfStride(pivot, p, motion, problem.target_x)
     raise NoPathFoundError(
         f"no {pivot}-pivot lift found with seeds {seed}..{seed + config.restarts}: {failures[-1]}"
@@ -216,7 +215,7 @@ def bound_lift_execution(half: HalfStride, config: BoundConfig, t0: float = 0.0,
     """The 3-D execution diagram of ``half``'s lift and landing starting at time ``t0`` (the
     free legs compliant, the set-down servo on the free feet from the lift's end)."""
     set_down = SetDownSettings(
-        t_start=t0 + half.motion.phases["lift"][1],
+        t_start=t0 + half.motion.phases["rear_up"][1],
         surface_z=lambda x: 0.0,
         reach=config.drop.reach,
         clearance=config.drop.clearance,
@@ -271,16 +270,9 @@ class BoundResult:
     report: dict
 
     def save(self, out_dir) -> tuple[Path, Path]:
-        """Writes ``out_dir/log.npz`` and ``out_dir/report.json``, each atomically."""
-        out = Path(out_dir)
-        log = save_npz(
-            out / "log.npz",
-            t=self.t,
-            x=self.x,
-            position_names=np.array(self.position_names, dtype=str),
-        )
-        text = json.dumps(self.report, indent=2, sort_keys=True) + "\n"
-        return log, atomic_write(out / "report.json", text)
+        """Writes ``out_dir/log.npz`` (t, x, position_names) and ``out_dir/report.json``,
+        each atomically."""
+        return save_run(out_dir, self.t, self.x, self.position_names, self.report)
 
 
 def run_bound(
@@ -404,10 +396,10 @@ def bound_report(plant, config: BoundConfig, halves, t, X, demand) -> dict:
     rows = []
     for half, (t0, ts, ratio) in zip(halves, demand, strict=True):
         span = (t >= t0 - 1e-9) & (t <= t0 + half.t_final + 1e-9)
-        free = "front" if half.pivot == "back" else "back"
+        free = lifting_end(half.pivot)
         phases = {}
-        for name in ("weight_shift", "lift", "landing"):
-            a, b = half.motion.phases[name]
+        for name, (a, b) in half.motion.phases.items():
+            name = "lift" if name == "rear_up" else name
             m = (ts > t0 + a + 1e-9) & (ts <= t0 + b + 1e-9)
             phases[name] = float(ratio[m].max()) if m.any() else None
         end = float(t[span][-1])

@@ -122,10 +122,15 @@ def stance_damping(joint_names: list[str], config: RearUpConfig, pivot: str = "b
     return np.where(free_leg_mask(joint_names, pivot), config.execution.front_stance_damping, 0.0)
 
 
+def lifting_end(pivot: str) -> str:
+    """The legs that lift (``"front"`` or ``"back"``) when ``pivot``'s feet are the pivot."""
+    return {"back": "front", "front": "back"}[check_pivot(pivot)]
+
+
 def free_leg_mask(joint_names: list[str], pivot: str = "back") -> np.ndarray:
-    """Per joint name, whether it is a hip pitch or knee of the legs that lift: the front
-    legs when the back feet are the pivot, the back legs when the front feet are."""
-    free = {"back": "front_", "front": "back_"}[check_pivot(pivot)]
+    """Per joint name, whether it is a hip pitch or knee of the legs that lift
+    (:func:`lifting_end`)."""
+    free = lifting_end(pivot) + "_"
     return np.array([j.startswith(free) and not j.endswith("_roll") for j in joint_names])
 
 
@@ -354,15 +359,10 @@ def build_execution(
     ff = builder.AddNamedSystem("feedforward", TrajectorySource(motion.u_traj))
     feedforward = ff.get_output_port()
     if set_down is not None:
+        end = lifting_end(pivot)
         servo = builder.AddNamedSystem(
-            "back_foot_set_down" if check_pivot(pivot) == "front" else "front_foot_set_down",
-            FrontFootSetDown(
-                plant,
-                joint_names,
-                set_down,
-                config.execution.time_step,
-                end="back" if check_pivot(pivot) == "front" else "front",
-            ),
+            f"{end}_foot_set_down",
+            FrontFootSetDown(plant, joint_names, set_down, config.execution.time_step, end=end),
         )
         builder.Connect(command, servo.GetInputPort("base_desired"))
         builder.Connect(plant.get_state_output_port(), servo.GetInputPort("state"))

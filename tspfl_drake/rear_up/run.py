@@ -44,16 +44,18 @@ class RearUpResult:
     def save(self, out_dir: str | Path) -> tuple[Path, Path]:
         """Writes ``out_dir/log.npz`` (t, x, position_names) and ``out_dir/report.json``, each
         atomically (a temporary file in ``out_dir``, then ``os.replace``)."""
-        out = Path(out_dir)
-        log_path = save_npz(
-            out / "log.npz",
-            t=self.t,
-            x=self.x,
-            position_names=np.array(self.position_names, dtype=str),
-        )
-        text = json.dumps(self.report, indent=2, sort_keys=True) + "\n"
-        report_path = atomic_write(out / "report.json", text)
-        return log_path, report_path
+        return save_run(out_dir, self.t, self.x, self.position_names, self.report)
+
+
+def save_run(out_dir, t, x, position_names, report) -> tuple[Path, Path]:
+    """Writes a LittleDog run's ``out_dir/log.npz`` (t, x, position_names) and
+    ``out_dir/report.json``, each atomically; returns both paths."""
+    out = Path(out_dir)
+    log_path = save_npz(
+        out / "log.npz", t=t, x=x, position_names=np.array(position_names, dtype=str)
+    )
+    text = json.dumps(report, indent=2, sort_keys=True) + "\n"
+    return log_path, atomic_write(out / "report.json", text)
 
 
 def jsonable(obj):

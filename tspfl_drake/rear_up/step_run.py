@@ -17,7 +17,6 @@ The robot ends with its front feet on the step and its back feet on the ground i
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -26,7 +25,6 @@ import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.trajectories import PiecewisePolynomial
 
-from tspfl_drake.files import atomic_write, save_npz
 from tspfl_drake.rear_up.execution import (
     DesiredMotion,
     LittleDogExecution,
@@ -38,7 +36,7 @@ from tspfl_drake.rear_up.execution import (
     run_execution,
 )
 from tspfl_drake.rear_up.problem import RearUpPlan
-from tspfl_drake.rear_up.run import jsonable
+from tspfl_drake.rear_up.run import jsonable, save_run
 from tspfl_drake.rear_up.set_down import SetDownSettings
 from tspfl_drake.rear_up.step import landing_x
 from tspfl_drake.rear_up.step_config import StepUpConfig
@@ -119,15 +117,7 @@ class StepUpResult:
     def save(self, out_dir: str | Path) -> tuple[Path, Path]:
         """Writes ``out_dir/log.npz`` (t, x, position_names) and ``out_dir/report.json``, each
         atomically."""
-        out = Path(out_dir)
-        log_path = save_npz(
-            out / "log.npz",
-            t=self.t,
-            x=self.x,
-            position_names=np.array(self.position_names, dtype=str),
-        )
-        text = json.dumps(self.report, indent=2, sort_keys=True) + "\n"
-        return log_path, atomic_write(out / "report.json", text)
+        return save_run(out_dir, self.t, self.x, self.position_names, self.report)
 
 
 def build_step_up_execution(

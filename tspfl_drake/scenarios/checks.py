@@ -451,6 +451,7 @@ _STEP_FIELDS = {
 }
 
 
+_BOUND_FIELDS = {"planner.seed": "seed"}
 #: The step-up's parts the bound's config carries but does not read.
 _BOUND_UNUSED = ("step", "body_shift")
 
@@ -463,7 +464,7 @@ def validate_settings(e, bad) -> None:
         return
     step = isinstance(e, LittleDogStepExperiment)
     bound = isinstance(e, LittleDogBoundExperiment)
-    own = _STEP_FIELDS if step else {"planner.seed": "seed"} if bound else _EXPERIMENT_FIELDS
+    own = _STEP_FIELDS if step else _BOUND_FIELDS if bound else _EXPERIMENT_FIELDS
     for key in e.settings:
         if str(key) in own:
             field = own[str(key)]
