@@ -21,7 +21,7 @@ from tspfl_drake.dynamics import PlanarChainKernel
 from tspfl_drake.errors import ModelParameterError, ScenarioError
 from tspfl_drake.rear_up import BoundConfig, chain_points, make_sagittal_plant, run_bound
 from tspfl_drake.rear_up.execution import free_leg_mask, joint_map
-from tspfl_drake.rear_up.stride_shift import COM_INSET, chain_state, stance_shift
+from tspfl_drake.rear_up.stride_shift import chain_state, stance_shift
 from tspfl_drake.rear_up.template import FRONT_SHANK
 from tspfl_drake.rear_up.weight_shift import StanceKinematics
 from tspfl_drake.robots.littledog import LEGS, LITTLEDOG_MODEL_NAME, make_littledog_plant
@@ -93,6 +93,26 @@ def test_the_pairs_of_feet_lift_in_turn_and_the_pivot_stays_down(result, feet):
         assert pivot < 0.003, (half["pivot"], pivot)
 
 
+def test_every_half_ends_on_four_feet_with_the_com_inside_them(result):
+    """When a half ends (and the next shift starts), all four feet touch the ground (within
+    2 mm; the hovering feet of the fall below were 7-9 mm up) and the COM is at least 5 mm
+    inside both pairs of feet: the robot has rocked back onto the feet it set down instead of
+    balancing on the pivot pair (the set-down aims 8 mm above the ground), which is what
+    tipped seed 3 over when the shifts put the COM 2 mm inside the pivot feet."""
+    plant = make_littledog_plant().plant
+    inst = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
+    ctx = plant.CreateDefaultContext()
+    frames = [plant.GetFrameByName(f"{leg}_foot_center", inst) for leg in LEGS]
+    for half in result.report["halves"]:
+        i = int(np.searchsorted(result.t, half["end_s"] - 1e-9))
+        plant.SetPositions(ctx, result.x[i, : plant.num_positions()])
+        P = np.array([f.CalcPoseInWorld(ctx).translation() for f in frames])
+        assert np.all(np.abs(P[:, 2] - RADIUS) < 0.002), (half["end_s"], P[:, 2] - RADIUS)
+        com_x = plant.CalcCenterOfMassPositionInWorld(ctx, [inst])[0]
+        back, front = P[_pair("back"), 0].max(), P[_pair("front"), 0].min()
+        assert back + 0.005 < com_x < front - 0.005, (half["end_s"], back, com_x, front)
+
+
 def test_every_foot_and_the_body_move_forward(result, feet):
     """Over the three strides each foot ends at least 3 cm ahead of where it started, and the
     report's distance and speed are the logged ones."""
@@ -128,10 +148,10 @@ def test_the_report_splits_stepping_from_rolling_and_sliding(result, feet):
 
 
 def test_a_run_stops_at_a_fall_and_counts_only_the_strides_before_it():
-    """With the set-down aimed 3 mm up instead of 8, seed 0 tips over in its second stride:
-    the run stops after that half, reports when, counts one stride and measures the distance
-    and speed over it only."""
-    config = BoundConfig(strides=3)
+    """With the COM shifted only 2 mm inside the pivot feet and the set-down aimed 3 mm up
+    instead of 8, seed 0 tips over in its second stride: the run stops after that half,
+    reports when, counts one stride and measures the distance and speed over it only."""
+    config = BoundConfig(strides=3, com_inset=0.002)
     config.drop = dataclasses.replace(config.drop, clearance=0.003)
     result = run_bound(config)
     rep = result.report
@@ -188,7 +208,8 @@ def test_stance_shift_starts_where_the_robot_is_and_ends_over_the_pivot():
     shift = stance_shift(q0, config)
     np.testing.assert_allclose(shift.q[0], q0, atol=1e-12)
     assert np.all(shift.v[-1] == 0.0)
-    assert COM_INSET <= shift.com[-1, 0] <= COM_INSET + config.weight_shift.com_x + 1e-9
+    inset = config.com_inset
+    assert inset <= shift.com[-1, 0] <= inset + config.weight_shift.com_x + 1e-9
     kernel = PlanarChainKernel.from_plant(make_sagittal_plant())
     wide = StanceKinematics(kernel, front_foot=(0.28, 0.0)).q(np.array([[0.14, 0.10, 0.0]]))[0]
     with pytest.raises(ModelParameterError, match="free foot 0.280 m away.*shorter reach"):
@@ -202,6 +223,7 @@ def test_bad_bound_settings_are_refused_by_name(tmp_path):
         (dict(strides=0), "BoundConfig.strides"),
         (dict(strides=True), "BoundConfig.strides must be a whole number"),
         (dict(shift_speed=-1.0), "BoundConfig.shift_speed"),
+        (dict(com_inset=0.05), "BoundConfig.com_inset"),
         (dict(restarts=10), "BoundConfig.restarts must be at most 9"),
     ):
         with pytest.raises(ModelParameterError, match=field):
@@ -217,6 +239,7 @@ def test_bad_bound_settings_are_refused_by_name(tmp_path):
         ("reach: 0.02", "reach: 0.02\n  settings: {planner.seed: 3}", "experiment.settings"),
         ("reach: 0.02", "reach: 0.02\n  settings: {step.height: 0.1}", "does not use"),
         ("reach: 0.02", "reach: 0.02\n  shift_speed: 0", "experiment.shift_speed"),
+        ("reach: 0.02", "reach: 0.02\n  com_inset: 0.1", "experiment.com_inset"),
     ):
         path = tmp_path / "b.yaml"
         path.write_text(base.replace(old, new))

@@ -68,13 +68,22 @@ class BoundConfig(StepUpConfig):
     not used), ``strides`` (each a half on the back feet and one on the front feet), ``reach``
     (m: how far ahead of where they stood each lift carries the free feet; the spans it leaves
     must still let a four-foot shift bring the COM over the other feet, which limits it to
-    about 0.02-0.03 m) and ``shift_speed`` (m/s: the later weight shifts' pace in x and z, with
-    0.2 rad/s of pitch; they move the body about a body length). ``restarts``: seeds tried
-    after a half's own (``planner.seed`` + 10 k for half k)."""
+    about 0.02-0.03 m), ``shift_speed`` (m/s: the later weight shifts' pace in x and z, with
+    0.2 rad/s of pitch; they move the body about a body length; above about 0.15 m/s the pitch
+    rate and ``weight_shift.duration`` set the pace instead) and ``com_inset`` (m: how far
+    inside the new pivot feet, towards the other pair, the later weight shifts put the COM; the
+    window is ``weight_shift.com_x`` wide from there). ``restarts``: seeds tried after a half's
+    own (``planner.seed`` + 10 k for half k)."""
 
     strides: int = 3
     reach: float = 0.02
-    shift_speed: float = 0.066
+    # 0.066 m/s until 2026-12-25: at 0.12 the 3 strides take 16 s instead of 23 s, with the
+    # same seeds walking (docs/littledog.md, "Bounding").
+    shift_speed: float = 0.12
+    # A COM 2 mm inside the front feet left the robot balanced on them after the back feet
+    # were set down, and 1 of 10 seeds tipped over forward at the next shift; from 6 mm in, the
+    # robot rocks back onto the set-down feet (docs/littledog.md, "Bounding").
+    com_inset: float = 0.006
     # The foot ends within 1 cm of its target, at most 3 cm above the ground: on flat ground a
     # plan that only pitches the body up already hovers the foot inside the step-up's window.
     step_goal: StepGoal = field(default_factory=lambda: StepGoal(hover_max=0.03, x_tolerance=0.01))
@@ -86,7 +95,11 @@ class BoundConfig(StepUpConfig):
             raise ModelParameterError(f"BoundConfig.strides must be a whole number: {strides!r}")
         if not 1 <= strides <= 50:
             raise ModelParameterError(f"BoundConfig.strides must be 1..50: {int(strides)}")
-        for name, lo, hi in (("reach", 0.0, 0.06), ("shift_speed", 0.0, 1.0)):
+        for name, lo, hi in (
+            ("reach", 0.0, 0.06),
+            ("shift_speed", 0.0, 1.0),
+            ("com_inset", 0.0, 0.03),
+        ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real):
                 raise ModelParameterError(f"BoundConfig.{name} must be a number: {value!r}")

@@ -30,8 +30,6 @@ from tspfl_drake.robots.littledog import LITTLEDOG_MODEL_NAME
 from tspfl_drake.robots.littledog_poses import sagittal_from_littledog_joints
 from tspfl_drake.robots.littledog_sagittal import check_pivot, sagittal_parameters
 
-#: The COM's target window starts this far (m) inside the pivot feet.
-COM_INSET = 0.002
 #: The shift's end pitch (rad, nose-up in the pivot's template: the free end up) aimed at.
 PITCH_AIM = 0.1
 #: End poses whose straight paths are tried, best first.
@@ -110,8 +108,8 @@ class RollingStance(StanceKinematics):
 def stance_shift(q_start: np.ndarray, config) -> WeightShift:
     """A weight shift from the template pose ``q_start`` at rest (the measured pose, in the
     pivot's template) to a pose that puts the COM within ``weight_shift.com_x`` just inside the
-    pivot feet (from ``COM_INSET``), its pitch nearest ``PITCH_AIM`` (ties: the highest). The
-    path is a straight line in (x, z, pitch) timed by the quintic smoothstep over
+    pivot feet (from ``config.com_inset`` in), its pitch nearest ``PITCH_AIM`` (ties: the
+    highest). The path is a straight line in (x, z, pitch) timed by the quintic smoothstep over
     ``weight_shift.duration`` s, or longer at ``shift_speed`` m/s and ``SHIFT_PITCH_RATE``. If
     the straight paths to the ``MAX_GOALS`` best poses all break a margin, the height and pitch
     are set first, in place, and the body moved after. The IK's start is blended onto
@@ -135,7 +133,8 @@ def stance_shift(q_start: np.ndarray, config) -> WeightShift:
     body = np.column_stack([kin.stance_body[0] - D, kin.stance_body[1] + Z, P])
     q, ok = stance_margins(kin, plant, body, c)
     com = kernel.com(np.where(np.isfinite(q), q, 0.0))
-    inside = ok & (com[:, 0] >= COM_INSET) & (com[:, 0] <= COM_INSET + c.weight_shift.com_x)
+    inset = c.com_inset
+    inside = ok & (com[:, 0] >= inset) & (com[:, 0] <= inset + c.weight_shift.com_x)
     if not inside.any():
         reach = float(com[ok, 0].min()) if ok.any() else math.inf
         raise ModelParameterError(

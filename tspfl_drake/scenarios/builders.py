@@ -432,6 +432,7 @@ def _build_littledog_bound(sc, e: LittleDogBoundExperiment, meshcat) -> Built:
         strides=e.strides,
         reach=e.reach,
         shift_speed=e.shift_speed,
+        com_inset=e.com_inset,
         planner=dataclasses.replace(base.planner, seed=e.seed),
     )
     rear_up.apply_settings(config, e.settings)

@@ -422,6 +422,8 @@ def _validate_bound(e: LittleDogBoundExperiment, bad) -> None:
         bad("experiment.reach", f"must be in (0, 0.06] m, got {e.reach}")
     if not 0.0 < e.shift_speed <= 1.0:
         bad("experiment.shift_speed", f"must be in (0, 1] m/s, got {e.shift_speed}")
+    if not 0.0 < e.com_inset <= 0.03:
+        bad("experiment.com_inset", f"must be in (0, 0.03] m, got {e.com_inset}")
     if e.seed < 0:
         bad("experiment.seed", f"must not be negative, got {e.seed}")
 

@@ -262,6 +262,7 @@ class LittleDogBoundExperiment:
       strides: how many strides (a half on the back feet and one on the front feet each).
       reach: how far (m) each lift carries the free feet ahead of where they stood.
       shift_speed: the weight shifts' pace after the first (m/s).
+      com_inset: how far (m) inside the new pivot feet the later weight shifts put the COM.
       settings: any other number of :class:`~tspfl_drake.rear_up.BoundConfig` by
         ``part.field`` (``rear_up.apply_settings``; not ``step`` or ``body_shift``, which the
         bound does not use), applied after the fields above.
@@ -270,7 +271,8 @@ class LittleDogBoundExperiment:
     seed: int = 0
     strides: int = 3
     reach: float = 0.02
-    shift_speed: float = 0.066
+    shift_speed: float = 0.12
+    com_inset: float = 0.006
     settings: dict[str, float] = field(default_factory=dict)
 
 
