@@ -13,7 +13,7 @@ height. Writes the ``bench_littledog/rear_up`` and ``bench_littledog/rear_up/ste
     python benchmarks/bench_littledog.py --seeds 0,1,2 --set goal.rolling_feet=true \
         --set execution.pd_kd=1.5 --set drop.reach=0.1 --tag rolling   # any config field
     python benchmarks/bench_littledog.py --section bound --seeds 0,1,2,3,4 [--strides 3] \
-        [--reach 0.02]   # the rocking bound (bench_littledog/bound)
+        [--reach 0.02] [--shift-speed 0.12] [--com-inset 0.006]   # the rocking bound
 """
 
 from __future__ import annotations
@@ -373,7 +373,9 @@ def vary_section(
     )
 
 
-def bound_section(seeds, strides: int, reach: float, overrides) -> str:
+def bound_section(
+    seeds, strides: int, reach: float, overrides, *, shift_speed=None, com_inset=None
+) -> str:
     """The rocking bound per seed: strides done, fell, distance and speed, the servos' largest
     demand per phase over all halves, the lowest lift, planning and run wall time."""
     rows = [
@@ -384,6 +386,10 @@ def bound_section(seeds, strides: int, reach: float, overrides) -> str:
     ]
     for seed in seeds:
         config = BoundConfig(strides=strides, reach=reach)
+        if shift_speed is not None:
+            config.shift_speed = shift_speed
+        if com_inset is not None:
+            config.com_inset = com_inset
         config.planner = dataclasses.replace(config.planner, seed=seed)
         apply_settings(config, overrides)
         start = time.perf_counter()
@@ -411,8 +417,12 @@ def bound_section(seeds, strides: int, reach: float, overrides) -> str:
             + ", ".join(f"{d:.2f}" for d in demand)
             + f" | {1000 * lift:.1f} | {r['planning_wall_s']:.2f} | {wall:.1f} |"
         )
+    defaults = BoundConfig()
+    speed = defaults.shift_speed if shift_speed is None else shift_speed
+    inset = defaults.com_inset if com_inset is None else com_inset
     head = (
-        f"{strides} strides of the rocking bound (no flight phase), reach {reach} m. "
+        f"{strides} strides of the rocking bound (no flight phase), reach {reach} m, "
+        f"shift_speed {speed} m/s, com_inset {inset} m. "
         f"{settings_text(overrides)}Distance: the four feet's mean advance over the strides "
         "completed before any fall, of it stepped: while off the ground (the rest rolled or "
         "slid); body lengths from the body mesh's outline; demand: the servos' largest over "
@@ -427,6 +437,8 @@ def main(argv=None) -> None:
     ap.add_argument("--section", choices=("rear_up", "step", "bound", "all"), default="all")
     ap.add_argument("--strides", type=int, default=3, help="bound section: strides")
     ap.add_argument("--reach", type=float, default=0.02, help="bound section: reach, m")
+    ap.add_argument("--shift-speed", type=float, help="bound section: shift_speed, m/s")
+    ap.add_argument("--com-inset", type=float, help="bound section: com_inset, m")
     ap.add_argument(
         "--steps",
         default="0.06:0.24,0.08:0.24,0.10:0.24,0.12:0.26",
@@ -452,7 +464,14 @@ def main(argv=None) -> None:
     seeds = [int(v) for v in args.seeds.split(",")] if args.seeds else [args.seed]
     suffix = f"/{args.tag}" if args.tag else ""
     if args.section == "bound":
-        body = bound_section(seeds, args.strides, args.reach, overrides)
+        body = bound_section(
+            seeds,
+            args.strides,
+            args.reach,
+            overrides,
+            shift_speed=args.shift_speed,
+            com_inset=args.com_inset,
+        )
         print(body)
         title = "LittleDog's rocking bound" + (f" ({args.tag})" if args.tag else "")
         results.write_section(page, BOUND_SECTION + suffix, title, body)

@@ -3,16 +3,19 @@ asserts nothing).
 
 The rocking bound (``rear_up.run_bound``) keeps a pair of feet on the ground because its template
 has no floating base. Whether a flight phase is within the servos' torque at all is a question
-about the robot, not the template, and this measures it: LittleDog stands crouched (knee bend
-``crouch`` rad, the nominal stance's feet under the hips), then every joint is driven towards
-the stance of knee bend ``extend`` with a stiff PD saturated at the URDF's effort limits for
-``push`` s, then back to the crouch. Reported: how long all four feet are off the ground (foot
-spheres more than 0.5 mm up), the lowest foot's highest clearance, the body's rise, and the
-fastest joint rate, since the URDF gives no velocity limits and real servos have them.
+about the robot, not the template, and this measures it at the effort limits this project
+assumes (``robots.littledog.LITTLEDOG_EFFORT_LIMITS``: estimates, since the URDF carries no
+torque data). LittleDog stands crouched (knee bend ``crouch`` rad, the nominal stance's feet
+under the hips); then every joint is driven towards the stance of knee bend ``extend`` by a
+stiff PD clipped at the limits for ``drive`` s, then back to the crouch. Reported: when the feet
+leave the ground, the first flight (all four foot spheres more than 0.5 mm up) and all flights
+with the bounces, the body's rise, and the fastest joint rate while a foot still touches the
+ground, since the URDF gives no velocity limits and real servos have them.
 
 The table goes to ``bench_littledog/jump`` in ``docs/results.md``.
 
-Run: ``python benchmarks/bench_littledog_jump.py [--cases 1.2:0.4:0.15,1.2:0.9:0.05]``.
+Run: ``python benchmarks/bench_littledog_jump.py [--cases 1.2:0.4:0.15,1.2:0.9:0.05]``
+(crouch:extend:drive).
 """
 
 from __future__ import annotations
@@ -33,17 +36,17 @@ from tspfl_drake.robots.littledog_poses import (
 from tspfl_drake.robots.littledog_sagittal import sagittal_parameters
 
 SECTION = "bench_littledog/jump"
-#: Settle in the crouch, then push; the run ends ``T_END`` s after the start.
+#: Settle in the crouch, then the drive; the run ends ``T_END`` s after the start.
 T_SETTLE, T_END = 0.5, 1.5
 #: A foot counts as off the ground above this clearance (m).
 AIRBORNE = 5e-4
 
 
 class JumpServo(LeafSystem):
-    """State -> actuation: PD to the crouch, to the extended stance during the push, then to the
+    """State -> actuation: PD to the crouch, to the extended stance during the drive, then to the
     crouch again, clipped to the effort limits."""
 
-    def __init__(self, plant, crouch: float, extend: float, push: float):
+    def __init__(self, plant, crouch: float, extend: float, drive: float):
         super().__init__()
         acts = [plant.get_joint_actuator(a) for a in plant.GetJointActuatorIndices()]
         self._q = [a.joint().position_start() for a in acts]
@@ -56,7 +59,7 @@ class JumpServo(LeafSystem):
             angles = littledog_standing_joint_angles(bend)
             return np.array([angles[a.joint().name()] for a in acts])
 
-        self._crouch, self._extend, self._push = pose(crouch), pose(extend), push
+        self._crouch, self._extend, self._drive = pose(crouch), pose(extend), drive
         n = plant.num_positions() + plant.num_velocities()
         self.DeclareVectorInputPort("x", n)
         self.DeclareVectorOutputPort("u", len(acts), self._calc)
@@ -64,16 +67,16 @@ class JumpServo(LeafSystem):
     def _calc(self, context, out):
         x = self.get_input_port().Eval(context)
         t = context.get_time()
-        pushing = T_SETTLE <= t < T_SETTLE + self._push
-        target, kp = (self._extend, 200.0) if pushing else (self._crouch, 20.0)
+        driving = T_SETTLE <= t < T_SETTLE + self._drive
+        target, kp = (self._extend, 200.0) if driving else (self._crouch, 20.0)
         u = kp * (target - x[self._q]) - 0.5 * x[self._v]
         out.SetFromVector(np.clip(u, -self._limit, self._limit))
 
 
-def jump(crouch: float, extend: float, push: float) -> dict:
+def jump(crouch: float, extend: float, drive: float) -> dict:
     parts = make_littledog_plant(5e-4)
     builder, plant = parts.builder, parts.plant
-    servo = builder.AddSystem(JumpServo(plant, crouch, extend, push))
+    servo = builder.AddSystem(JumpServo(plant, crouch, extend, drive))
     builder.Connect(plant.get_state_output_port(), servo.get_input_port())
     builder.Connect(servo.get_output_port(), plant.get_actuation_input_port())
     n = plant.num_positions() + plant.num_velocities()
@@ -98,13 +101,21 @@ def jump(crouch: float, extend: float, push: float) -> dict:
         height.append(body.EvalPoseInWorld(ctx).translation()[2])
     clearance, height = np.array(clearance), np.array(height)
     stand = height[np.searchsorted(t, T_SETTLE) - 1]
-    rates = X[:, servo.rate_rows]  # the actuated joints' rates
-    push_rows = (t >= T_SETTLE) & (t <= T_SETTLE + push)
+    rates = np.abs(X[:, servo.rate_rows])  # the actuated joints' rates
+    up = clearance > AIRBORNE
+    if not up.any():
+        return dict(lift_off_ms=None, first_flight_s=0.0, flights_s=0.0, rise_cm=0.0,
+                    max_contact_rate=float(rates[t >= T_SETTLE].max()))  # fmt: skip
+    first = int(np.argmax(up))
+    down = np.flatnonzero(~up[first:])
+    last = first + (int(down[0]) if down.size else len(up) - first)
+    in_contact = (t >= T_SETTLE) & (np.arange(len(t)) < first)
     return dict(
-        airborne_s=float(np.count_nonzero(clearance > AIRBORNE) * 1e-3),
-        clearance_mm=float(1000 * clearance.max()),
+        lift_off_ms=float(1000 * (t[first] - T_SETTLE)),
+        first_flight_s=float(t[last - 1] - t[first] + 1e-3),
+        flights_s=float(np.count_nonzero(up) * 1e-3),
         rise_cm=float(100 * (height.max() - stand)),
-        max_rate=float(np.abs(rates[push_rows]).max()),
+        max_contact_rate=float(rates[in_contact].max()),
     )
 
 
@@ -113,43 +124,47 @@ def main(argv=None) -> None:
     ap.add_argument(
         "--cases",
         default="1.2:0.4:0.15,1.2:0.9:0.05,1.2:1.1:0.03",
-        help="comma-separated crouch:extend:push (knee bends in rad, push in s)",
+        help="comma-separated crouch:extend:drive (knee bends in rad, drive in s)",
     )
     results.add_arguments(ap)
     args = ap.parse_args(argv)
     page = results.page_from_args(ap, args)
     rows = []
     for case in args.cases.split(","):
-        crouch, extend, push = (float(v) for v in case.split(":"))
-        r = jump(crouch, extend, push)
+        crouch, extend, drive = (float(v) for v in case.split(":"))
+        r = jump(crouch, extend, drive)
         print(case, r, flush=True)
+        lift_off = "-" if r["lift_off_ms"] is None else f"{r['lift_off_ms']:.0f}"
         rows.append(
             [
                 f"{crouch}",
                 f"{extend}",
-                f"{1000 * push:.0f}",
-                f"{r['airborne_s']:.3f}",
-                f"{r['clearance_mm']:.1f}",
+                f"{1000 * drive:.0f}",
+                lift_off,
+                f"{r['first_flight_s']:.3f}",
+                f"{r['flights_s']:.3f}",
                 f"{r['rise_cm']:.1f}",
-                f"{r['max_rate']:.1f}",
+                f"{r['max_contact_rate']:.0f}",
             ]
         )
     body = (
         "A vertical jump on the 3-D LittleDog (discrete plant, contact): crouched at knee bend "
         "`crouch`, every joint driven towards the stance of knee bend `extend` by a PD clipped "
-        "to the URDF's effort limits (hip roll 2 N m, hip pitch and knee 3 N m) for `push` ms, "
-        "then back. Off the ground: all four foot spheres more than 0.5 mm up. The URDF has no "
-        "velocity limits, so nothing here slows a joint but its inertia and damping; the fastest "
-        "joint rate during the push is what a real servo would have to reach.\n\n"
+        "to the effort limits this project assumes (hip roll 2 N m, hip pitch and knee 3 N m; "
+        "estimates, the URDF has no torque data) for `drive` ms, then back to the crouch. Off "
+        "the ground: all four foot spheres more than 0.5 mm up; the first flight, and all "
+        "flights with the bounces after it. The URDF has no velocity limits: the fastest joint "
+        "rate while a foot still touches the ground is what a real servo would have to reach.\n\n"
         + results.table(
             [
                 "crouch, rad",
                 "extend, rad",
-                "push, ms",
-                "all feet off the ground, s (bounces included)",
-                "lowest foot's top clearance, mm",
+                "drive, ms",
+                "lift-off after the drive starts, ms",
+                "first flight, s",
+                "all flights, s",
                 "body rise, cm",
-                "fastest joint during the push, rad/s",
+                "fastest joint in contact, rad/s",
             ],
             rows,
         )

@@ -95,10 +95,11 @@ def test_the_pairs_of_feet_lift_in_turn_and_the_pivot_stays_down(result, feet):
 
 def test_every_half_ends_on_four_feet_with_the_com_inside_them(result):
     """When a half ends (and the next shift starts), all four feet touch the ground (within
-    2 mm; the hovering feet of the fall below were 7-9 mm up) and the COM is at least 5 mm
-    inside both pairs of feet: the robot has rocked back onto the feet it set down instead of
-    balancing on the pivot pair (the set-down aims 8 mm above the ground), which is what
-    tipped seed 3 over when the shifts put the COM 2 mm inside the pivot feet."""
+    2 mm) and the COM is at least 5 mm from either pair of feet: the robot has rocked back onto
+    the feet it set down (aimed 8 mm above the ground) instead of balancing on the pivot pair.
+    With the COM shifted 2 mm inside the pivot feet, seed 3 ended a half with its back feet
+    9 mm up and the COM 0.9 mm past the front feet, and fell in the next shift (seed 0 falls
+    in its fourth half at this shift_speed)."""
     plant = make_littledog_plant().plant
     inst = plant.GetModelInstanceByName(LITTLEDOG_MODEL_NAME)
     ctx = plant.CreateDefaultContext()

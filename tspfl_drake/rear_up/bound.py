@@ -77,8 +77,8 @@ class BoundConfig(StepUpConfig):
 
     strides: int = 3
     reach: float = 0.02
-    # 0.066 m/s until 2026-12-25: at 0.12 the 3 strides take 16 s instead of 23 s, with the
-    # same seeds walking (docs/littledog.md, "Bounding").
+    # 0.066 m/s until 2026-12-25: at 0.12 the 3 strides take 16 s instead of 23-24 s, with
+    # the same seeds walking (docs/littledog.md, "Bounding").
     shift_speed: float = 0.12
     # A COM 2 mm inside the front feet left the robot balanced on them after the back feet
     # were set down, and 1 of 10 seeds tipped over forward at the next shift; from 6 mm in, the
@@ -470,7 +470,12 @@ def bound_report(plant, config: BoundConfig, halves, t, X, demand) -> dict:
         max_demand_ratio=float(all_ratios.max()),
         min_body_height=float(B[:, 2].min()),
         max_abs_yaw=float(np.abs(rpy[:, 2]).max()),
-        config=dict(strides=config.strides, reach=config.reach, shift_speed=config.shift_speed),
+        config=dict(
+            strides=config.strides,
+            reach=config.reach,
+            shift_speed=config.shift_speed,
+            com_inset=config.com_inset,
+        ),
         seed=int(config.planner.seed),
         planning_wall_s=float(sum(h.plan.wall_s for h in halves)),
         note="no flight phase: a rocking gait, one pair of feet always down",
