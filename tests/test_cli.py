@@ -87,8 +87,22 @@ def test_a_rerun_replaces_all_outputs_and_a_failed_one_none(tmp_path, capsys):
     assert cli.main(failing + [str(cfg)]) == 1
     said = capsys.readouterr().out
     assert "no plan found for PAAAA" in said and f"nothing was written to {out}" in said
+    assert "try other seeds" in said and "three passive joints" not in said
     assert {p.name: p.read_bytes() for p in out.iterdir()} == second
     assert not [p for p in out.iterdir() if p.name.startswith(".staging")]
+
+
+def test_a_failed_papap_search_says_it_is_the_hard_case(tmp_path, capsys):
+    """With three passive joints the failure message points at the known limit, after the
+    seeds it tried (the default strategy's eight)."""
+    cfg = _write(tmp_path, "depth_limit: 2\n", "short.yaml")
+    out = tmp_path / "p"
+    args = ["swingup", "PAPAP", "--out", str(out), "--no-progress", "--config", str(cfg)]
+    assert cli.main(args) == 1
+    said = capsys.readouterr().out
+    assert "no plan found for PAPAP (seeds [0, 1, 2, 3, 4, 5, 6, 7])" in said
+    assert "try other seeds" in said and "three passive joints" in said
+    assert "docs/known_limits.md" in said and not out.exists()
 
 
 @pytest.mark.parametrize(

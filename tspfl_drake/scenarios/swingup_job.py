@@ -231,8 +231,15 @@ def swingup(
             resim=None,
             **({"polish": None} if polish else {}),
         )
+        hint = "try other seeds (--seed S, or --restarts N for more of them)"
+        if cfg.pattern.count("P") >= 3:  # e.g. PAPAP, the known hard case
+            hint += (
+                "; with three passive joints few seeds give a plan that Drake confirms (see "
+                "docs/known_limits.md)"
+            )
         print(
-            f"no plan found for {cfg.pattern} (seeds {tried}); nothing was written to {out}",
+            f"no plan found for {cfg.pattern} (seeds {tried}); nothing was written to {out}; "
+            f"{hint}",
             file=stream,
         )
         return report
