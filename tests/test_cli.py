@@ -13,7 +13,7 @@ import pytest
 
 from tspfl_drake import cli, robots
 from tspfl_drake.planning import MAX_SEED, Plan
-from tspfl_drake.planning.strategy import DEFAULT_GROWTH_MAX
+from tspfl_drake.planning.strategy import OPEN_LOOP_GROWTH_MAX
 
 ROOT = Path(__file__).resolve().parent.parent
 TSPFL = Path(sys.executable).with_name("tspfl")
@@ -49,8 +49,8 @@ def test_cli_swingup_writes_plan_report_and_figure(tmp_path):
     assert set(rep["resim"]["by_accuracy"]) == {"1e-08", "1e-10", "1e-12"}
     assert all(r["passed"] for r in rep["resim"]["by_accuracy"].values())
     assert rep["max_abs_torque"] <= 2.0 and rep["final_com_angle_error"] <= 0.1
-    # Within the default strategy's budget on error growth (this plan's G is a few hundred).
-    assert 1.0 < rep["path_growth"] <= DEFAULT_GROWTH_MAX
+    # The plan's open-loop growth of an error, measured for the report (a few hundred).
+    assert 1.0 < rep["path_growth"] <= OPEN_LOOP_GROWTH_MAX
     plan = Plan.load(tmp_path / "plan.npz")
     assert plan.meta["seed"] == rep["seed"] and plan.meta["planner"]["pattern"] == "PAAAA"
     assert (tmp_path / "com.png").stat().st_size > 10_000

@@ -1,6 +1,6 @@
 """A path's growth of a start-state error (SearchConfig.growth_max, planning/growth.py): it is
-the largest singular value of Drake's own transition matrix of the plan, the default strategy
-returns no plan beyond its budget, and on PAPAP it tells the plan Drake rejects."""
+the largest singular value of Drake's own transition matrix of the plan, the search returns no
+plan beyond a budget, and on PAPAP it tells the plan Drake's open-loop replay rejects."""
 
 from dataclasses import replace
 
@@ -13,14 +13,14 @@ from tspfl_drake.errors import NoPathFoundError
 from tspfl_drake.planning import PlannerConfig, plan_from_search, verify
 from tspfl_drake.planning.growth import path_growth
 from tspfl_drake.planning.resim import replay
-from tspfl_drake.planning.strategy import DEFAULT_GROWTH_MAX, default_portfolio
+from tspfl_drake.planning.strategy import OPEN_LOOP_GROWTH_MAX, default_portfolio
 from tspfl_drake.planning.swingup import plan_swingup
 
 
 @pytest.fixture(scope="module")
 def paaaa():
     plant = robots.make_pendulum_plant("PAAAA")
-    cfg = default_portfolio("PAAAA", 0, attempts=1)[0]
+    cfg = default_portfolio("PAAAA", 0, attempts=1, growth_max=OPEN_LOOP_GROWTH_MAX)[0]
     return plant, cfg, plan_swingup(plant, cfg)
 
 
@@ -72,7 +72,7 @@ def test_the_search_returns_no_plan_beyond_the_budget(paaaa):
     one within the budget or fails saying so; with the budget off it returns the same plan."""
     plant, cfg, res = paaaa
     g = res.stats["path_growth"]
-    assert cfg.growth_max == DEFAULT_GROWTH_MAX and g <= cfg.growth_max
+    assert cfg.growth_max == OPEN_LOOP_GROWTH_MAX and g <= cfg.growth_max
     off = plan_swingup(plant, replace(cfg, growth_max=0.0))
     assert np.array_equal(off.x, res.x) and np.array_equal(off.u, res.u)
     assert "path_growth" not in off.stats
@@ -87,7 +87,7 @@ def test_the_search_returns_no_plan_beyond_the_budget(paaaa):
         assert other.stats["growth_rejected"] >= 1
         assert other.stats["path_growth"] <= g / 2
     # The RRT applies the same budget to its goal paths.
-    rrt = PlannerConfig.preset("rrt", pattern="PAAAA", seed=0, growth_max=DEFAULT_GROWTH_MAX)
+    rrt = PlannerConfig.preset("rrt", pattern="PAAAA", seed=0, growth_max=OPEN_LOOP_GROWTH_MAX)
     found = plan_swingup(plant, rrt)
     assert found.stats["path_growth"] == pytest.approx(
         _growth(plant, found.x, found.u, found.durations), rel=1e-6
@@ -107,10 +107,10 @@ def test_growth_max_must_be_off_or_a_factor_above_one_on_held_torques(changes):
 
 def test_papap_knife_edge_plan_grows_a_start_error_a_billionfold(saved_plan):
     """The saved PAPAP plan (9.6 s), which Drake's replays at 1e-8 and 1e-12 end far apart on
-    (tests/test_swingup.py), has G > 1e8: the default strategy's budget rejects it."""
+    (tests/test_swingup.py), has G > 1e8: the open-loop budget rejects it."""
     plan = saved_plan("swingup_PAPAP")
     plant = plan.make_plant()
     g = _growth(plant, plan.x, plan.u, np.diff(plan.t))
-    verdict = verify(plant, plan, accuracies=(1e-8,))
-    assert g > 1e8 > DEFAULT_GROWTH_MAX and not verdict.passed
+    verdict = verify(plant, plan, accuracies=(1e-8,), feedback=False)
+    assert g > 1e8 > OPEN_LOOP_GROWTH_MAX and not verdict.passed
     assert verdict.runs[1e-8].max_state_deviation > 1.0

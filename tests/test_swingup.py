@@ -214,16 +214,17 @@ def test_bad_start_states_are_refused_by_name(plants):
 
 
 def test_verification_at_three_accuracies_rejects_a_knife_edge_plan(saved_plan):
-    """The saved PAPAP plan passes Drake's re-simulation at accuracy 1e-12 only: at 1e-10 and
-    1e-8 the same torques end elsewhere (a chaotic plan, lucky rather than feasible). A PAAAA
-    plan passes at all three, within 1e-4 rad of itself."""
+    """Replayed open loop, the saved PAPAP plan passes Drake's re-simulation at accuracy 1e-12
+    only: at 1e-10 and 1e-8 the same torques end elsewhere (a chaotic plan, whose open-loop end
+    rounding decides; tests/test_gains.py shows it passes stabilized). A PAAAA plan passes at
+    all three, within 1e-4 rad of itself."""
     from tspfl_drake.planning import VERIFY_ACCURACIES, verify
 
     papap = saved_plan("swingup_PAPAP")
-    v = verify(papap.make_plant(), papap)
+    v = verify(papap.make_plant(), papap, feedback=False)
     runs = v.summary()["by_accuracy"]
     assert set(runs) == {f"{a:.0e}" for a in VERIFY_ACCURACIES}
-    assert runs["1e-12"]["passed"] and not v.passed
+    assert runs["1e-12"]["passed"] and not v.passed and not v.feedback
     paaaa = saved_plan("swingup_PAAAA")
     v = verify(paaaa.make_plant(), paaaa)
     ends = [r.final_com_angle_error for r in v.runs.values()]

@@ -23,6 +23,9 @@ import math
 
 import numpy as np
 
+from tspfl_drake.dynamics import PlanarChainKernel
+from tspfl_drake.errors import NotPlanarChainError
+
 #: Length of the shadow offsets (state units: rad, rad/s).
 EPS = 1e-7
 #: RK4 steps per Δt of the shadows and their knot state (the offsets' stretch, not the path,
@@ -67,3 +70,18 @@ def path_growth(kernel, x, u, durations, dt: float, substeps: int = SUBSTEPS) ->
         basis, r = np.linalg.qr(((end[1:] - end[0]) / EPS).T)
         product = r @ product
     return float(np.linalg.norm(product, 2))
+
+
+def plan_growth(plant, plan, dt: float, known: float | None = None) -> float | None:
+    """G of a saved ``plan`` (its knots and held torques) on ``plant``'s kernel, or ``known``
+    if the search measured it already; None for a plan whose torque breaks are not all knots
+    (DirectCollocation's) or a plant the kernel cannot read."""
+    if known is not None:
+        return float(known)
+    if len(plan.t) != len(plan.t_u) or not np.allclose(plan.t, plan.t_u):
+        return None
+    try:
+        kernel = PlanarChainKernel.from_plant(plant)
+    except NotPlanarChainError:
+        return None
+    return path_growth(kernel, plan.x, plan.u, np.diff(plan.t_u), dt)

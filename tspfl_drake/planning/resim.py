@@ -1,8 +1,14 @@
-"""Drake's verdict on a plan: the open-loop replay of its torques in Drake's own Simulator.
+"""Drake's verdict on a plan: the replay of its torques in Drake's own Simulator.
 
 The re-simulation, not the planner's rollout, is the judge of feasibility: it replays ``u`` on
 the (continuous) MultibodyPlant with an error-controlled integrator and checks the torque
 limits, the joint limits (sampled, a continuous plant does not enforce them) and the goal.
+:func:`verify` replays *stabilized* by default: at every knot the torque gets the correction
+of the plan's own discrete TVLQR (:mod:`tspfl_drake.planning.gains`), and the plan passes only
+if those corrections stay below :data:`CORRECTION_MAX` of the effort limit. That separates
+"the plan is a trajectory of the plant" (corrections of the integration error's size) from
+"a chaotic chain amplifies the integration error" (which decides the open-loop replay of a
+PAPAP plan, ``feedback=False``).
 """
 
 from __future__ import annotations
@@ -16,7 +22,9 @@ import numpy as np
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 
 from tspfl_drake.control.task_space import ComAngleLength
+from tspfl_drake.dynamics import PlanarChainKernel
 from tspfl_drake.errors import PlanModelMismatchError
+from tspfl_drake.planning.gains import GainDesignError, design_plan_gains
 from tspfl_drake.planning.plan import Plan
 from tspfl_drake.robots.actuation import joint_pattern, require_plant
 from tspfl_drake.robots.chain import chain_pivot, read_planar_chain
@@ -38,6 +46,11 @@ class Resimulation:
     max_state_deviation: float  # max |q_resim - q_plan| at the knots (rad)
     t: np.ndarray
     x: np.ndarray
+    # Stabilized replay (verify's default): the largest |u_applied - u_plan| (N m) and whether
+    # it stayed within the bound; 0 and True for the open-loop replay.
+    feedback: bool = False
+    max_correction: float = 0.0
+    correction_ok: bool = True
 
     def summary(self) -> dict:
         return {
@@ -53,6 +66,11 @@ class Resimulation:
             why.append(f"torque {self.max_abs_torque:.3g} N m beyond the limit")
         if not self.joint_limits_ok:
             why.append(f"joint excursion {self.max_joint_excursion:.3g} rad beyond the limit")
+        if not self.correction_ok:
+            why.append(
+                f"feedback correction {self.max_correction:.3g} N m beyond the bound (the plan "
+                "is not a trajectory of this plant)"
+            )
         if not self.goal_reached:
             why.append(
                 f"goal missed (COM angle error {self.final_com_angle_error:.3g} rad, distance "
@@ -128,12 +146,15 @@ def pendulum_polar(plant, context, chain=None) -> tuple[float, float]:
     return float(math.atan2(d[0], d[2])), float(math.hypot(d[0], d[2]))
 
 
-def replay(plant, plan: Plan, accuracy: float = 1e-12, samples_per_step: int = 10):
-    """The open-loop replay behind :func:`resimulate`, without its judgement: ``(t, x, joint
-    limits kept, max |q_replay − q_plan| at the knots, the final context)``. A Simulator of
-    its own (error-controlled RK5 at ``accuracy``) from ``plan.x[0]``; ``u[i]`` held over each
-    interval, the state sampled ``samples_per_step`` times per interval. Safe to run in
-    several threads at once on one plant (each replay has its own Simulator and Context)."""
+def replay(plant, plan: Plan, accuracy: float = 1e-12, samples_per_step: int = 10, gains=None):
+    """The replay behind :func:`resimulate`, without its judgement: ``(t, x, joint limits
+    kept, max |q_replay − q_plan| at the knots, the final context)``, and with ``gains`` the
+    applied torques (pieces × actuators) as a sixth item. A Simulator of its own
+    (error-controlled RK5 at ``accuracy``) from ``plan.x[0]``; ``u[i]`` held over each
+    interval (open loop), or with ``gains`` (:class:`~tspfl_drake.planning.gains.PlanGains`)
+    ``u[i] + gains.correction(i, x(t_i))`` clipped to the effort limits, the state sampled
+    ``samples_per_step`` times per interval. Safe to run in several threads at once on one
+    plant (each replay has its own Simulator and Context)."""
     sim = Simulator(plant)
     ctx = sim.get_mutable_context()
     plant.SetPositionsAndVelocities(ctx, plan.x[0])
@@ -149,8 +170,14 @@ def replay(plant, plan: Plan, accuracy: float = 1e-12, samples_per_step: int = 1
     knots = {round(float(tk), 9): k for k, tk in enumerate(plan.t)}
     dev = 0.0
     nq = plant.num_positions()
+    limit = effort_limits(plant)
+    applied = []
     for i in range(len(plan.u)):
-        port.FixValue(ctx, plan.u[i])
+        u = plan.u[i]
+        if gains is not None:
+            u = np.clip(u + gains.correction(i, xs[-1]), -limit, limit)
+            applied.append(u)
+        port.FixValue(ctx, u)
         for tt in np.linspace(plan.t_u[i], plan.t_u[i + 1], samples_per_step + 1)[1:]:
             sim.AdvanceTo(float(tt))
             x = plant.GetPositionsAndVelocities(ctx)
@@ -161,7 +188,8 @@ def replay(plant, plan: Plan, accuracy: float = 1e-12, samples_per_step: int = 1
         k = knots.get(round(float(plan.t_u[i + 1]), 9))
         if k is not None:
             dev = max(dev, float(np.max(np.abs(xs[-1][:nq] - plan.x[k][:nq]))))
-    return np.array(ts), np.array(xs), bool(joint_ok), dev, ctx
+    out = np.array(ts), np.array(xs), bool(joint_ok), dev, ctx
+    return out if gains is None else (*out, np.array(applied).reshape(plan.u.shape))
 
 
 def resimulate(
@@ -172,8 +200,11 @@ def resimulate(
     samples_per_step: int = 10,
     goal_angle_tol: float | None = None,
     goal_distance_fraction: float | None = None,
+    gains=None,
 ) -> Resimulation:
-    """Replays the plan's torques open loop in Drake's Simulator and judges it.
+    """Replays the plan's torques in Drake's Simulator and judges it: open loop, or with
+    ``gains`` (:class:`~tspfl_drake.planning.gains.PlanGains`) stabilized, where the plan
+    passes only if no correction exceeds :data:`CORRECTION_MAX` of the effort limit.
 
     The plant must be continuous. ``u[i]`` is fixed on the actuation port over each interval and
     the Simulator (error-controlled, ``accuracy``) advances to the next break, so the
@@ -191,7 +222,7 @@ def resimulate(
     goal_angle_tol = recorded[0] if goal_angle_tol is None else float(goal_angle_tol)
     if goal_distance_fraction is None:
         goal_distance_fraction = recorded[1]
-    ts, X, joint_ok, dev, ctx = replay(plant, plan, accuracy, samples_per_step)
+    ts, X, joint_ok, dev, ctx, *applied = replay(plant, plan, accuracy, samples_per_step, gains)
     nq, hi = plant.num_positions(), plant.GetPositionUpperLimits()
     c0 = plant.CreateDefaultContext()
     chain = read_planar_chain(plant)
@@ -213,12 +244,19 @@ def resimulate(
         )
         in_box = True
     goal = ang <= goal_angle_tol and r >= goal_distance_fraction * r_max and in_box
-    max_tau = float(np.max(np.abs(plan.u))) if plan.u.size else 0.0
-    torque_ok = torques_within_limits(plant, plan.u)
+    u = applied[0] if applied else plan.u
+    max_tau = float(np.max(np.abs(u))) if u.size else 0.0
+    torque_ok = torques_within_limits(plant, plan.u) and torques_within_limits(plant, u)
+    correction, correction_ok = 0.0, True
+    if applied and u.size:
+        limit = effort_limits(plant)
+        bound = CORRECTION_MAX * np.where(np.isfinite(limit), limit, 1.0)
+        correction = float(np.max(np.abs(u - plan.u)))
+        correction_ok = bool(np.all(np.abs(u - plan.u) <= bound))
     limited = np.isfinite(hi)  # relative joints (the base joint is unlimited)
     exc = float(np.max(np.abs(X[:, :nq][:, limited]))) if limited.any() else 0.0
     return Resimulation(
-        passed=bool(goal and torque_ok and joint_ok),
+        passed=bool(goal and torque_ok and joint_ok and correction_ok),
         max_abs_torque=max_tau,
         torque_within_limits=torque_ok,
         max_joint_excursion=exc,
@@ -229,15 +267,29 @@ def resimulate(
         max_state_deviation=dev,
         t=ts,
         x=X,
+        feedback=gains is not None,
+        max_correction=correction,
+        correction_ok=correction_ok,
+    )
+
+
+def effort_limits(plant) -> np.ndarray:
+    """The actuators' effort limits (N m or N), in actuation-port order."""
+    return np.array(
+        [plant.get_joint_actuator(a).effort_limit() for a in plant.GetJointActuatorIndices()]
     )
 
 
 def torques_within_limits(plant, u: np.ndarray) -> bool:
     """Every held torque of ``u`` (pieces × actuators) within the actuators' effort limits."""
-    limits = np.array(
-        [plant.get_joint_actuator(a).effort_limit() for a in plant.GetJointActuatorIndices()]
-    )
-    return bool(np.all(np.abs(u) <= limits))
+    return bool(np.all(np.abs(u) <= effort_limits(plant)))
+
+
+#: The largest feedback correction a plan may need in the stabilized replay, as a fraction of
+#: each actuator's effort limit (of 1 N m for an unlimited one): 2e-4 N m at 2 N m. Plans of
+#: the planner need 1e-10 .. 1e-5 N m (integration error); a 1e-3 N m torque error, a 1 %
+#: mass error or a plan made on another model needs far more.
+CORRECTION_MAX = 1e-4
 
 
 #: Integrator accuracies a verified plan must pass at (error-controlled RK5): a chaotic plan
@@ -251,6 +303,11 @@ class Verification:
 
     passed: bool
     runs: dict  # accuracy -> Resimulation
+    # Stabilized by the plan's own gains (else open loop, and feedback_note says why when
+    # feedback was asked for), and the gains' design time.
+    feedback: bool = False
+    feedback_note: str = ""
+    gains_design_s: float = 0.0
 
     @property
     def strictest(self) -> Resimulation:
@@ -283,15 +340,32 @@ class Verification:
         out = self.deciding.summary()
         out["passed"] = bool(self.passed)
         out["accuracy"] = self.deciding_accuracy
+        out["feedback"] = bool(self.feedback)
+        if self.feedback_note:
+            out["feedback_note"] = self.feedback_note
         out["by_accuracy"] = {f"{a:.0e}": r.summary() for a, r in sorted(self.runs.items())}
         return out
 
 
 def verify(
-    plant, plan: Plan, *, accuracies=VERIFY_ACCURACIES, workers: int | None = None, **options
+    plant,
+    plan: Plan,
+    *,
+    accuracies=VERIFY_ACCURACIES,
+    workers: int | None = None,
+    feedback: bool = True,
+    **options,
 ) -> Verification:
     """:func:`resimulate` at every accuracy of ``accuracies``; the plan passes only if it passes
     at all of them (``options``: the goal tolerances and sampling of :func:`resimulate`).
+
+    With ``feedback`` (the default) every replay is stabilized by the plan's discrete TVLQR
+    (:func:`~tspfl_drake.planning.gains.design_plan_gains` on the plant's planar-chain kernel,
+    designed once) and a correction beyond :data:`CORRECTION_MAX` fails the plan: the verdict
+    is whether the plan is a trajectory of the plant within its limits, which integration error
+    cannot decide. A plan with torque pieces between its knots (DirectCollocation's) cannot
+    carry the gains and is replayed open loop, as with ``feedback=False``; the verification's
+    ``feedback_note`` says so.
 
     The replays are independent and run in ``workers`` threads (default: one per accuracy, at
     most one per core; Drake's Simulator releases the GIL while it integrates), the tightest
@@ -307,9 +381,24 @@ def verify(
     if not accuracies or not all(isinstance(a, float | int) and 0 < a < 1 for a in accuracies):
         raise ValueError(f"accuracies must be numbers in (0, 1), got {accuracies!r}")
     order = sorted({float(a) for a in accuracies})
-    done = in_threads(lambda a: resimulate(plant, plan, accuracy=a, **options), order, workers)
+    gains, note = None, ""
+    if feedback:
+        check_plant_matches(plant, plan)
+        try:
+            gains = design_plan_gains(PlanarChainKernel.from_plant(plant), plan)
+        except GainDesignError as e:
+            note = f"replayed open loop: {e}"
+    done = in_threads(
+        lambda a: resimulate(plant, plan, accuracy=a, gains=gains, **options), order, workers
+    )
     runs = dict(zip(order, done))
-    return Verification(passed=all(r.passed for r in runs.values()), runs=runs)
+    return Verification(
+        passed=all(r.passed for r in runs.values()),
+        runs=runs,
+        feedback=gains is not None,
+        feedback_note=note,
+        gains_design_s=gains.design_s if gains is not None else 0.0,
+    )
 
 
 def in_threads(fn, items, workers: int | None = None) -> list:

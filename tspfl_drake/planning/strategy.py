@@ -18,10 +18,15 @@ from tspfl_drake.robots.pendulum import validate_pattern
 
 #: Configs in the default portfolio (seeds ``seed`` .. ``seed + DEFAULT_ATTEMPTS - 1``).
 DEFAULT_ATTEMPTS = 8
-#: The default strategy's budget on a plan's growth of a start-state error (SearchConfig.
-#: growth_max): the strategy accepts a plan only when Drake's open-loop re-simulation confirms
-#: it, and Drake rejects PAPAP plans whose G is above about 1e7 (results.md ``bench_growth``).
-DEFAULT_GROWTH_MAX = 5e6
+#: A budget on a plan's growth of a start-state error (SearchConfig.growth_max) for plans that
+#: must pass Drake's *open-loop* replay: Drake's open-loop verdict on PAPAP plans with G above
+#: about 1e7 is decided by rounding (results.md ``bench_growth``). The default strategy does not
+#: apply it: its plans are verified stabilized by their own gains (resim.verify), which G does
+#: not decide, and the budget rejected most PAPAP goal paths.
+OPEN_LOOP_GROWTH_MAX = 5e6
+#: The default strategy's depth limit with three or more passive joints (16.5 s of motion): of
+#: PAPAP seeds 0-9 the ``papap`` preset's 65 find a goal path for 2, 110 for 8.
+DEFAULT_PAPAP_DEPTH = 110
 
 
 def default_preset(pattern: str, *, model_file: bool = False) -> str:
@@ -55,15 +60,17 @@ def default_portfolio(
       seed: the first seed; the portfolio tries ``seed`` .. ``seed + attempts - 1``.
       attempts: how many configs (at least 1).
       model_file: the chain comes from a user's model file (the ``model`` preset).
-      overrides: PlannerConfig fields over the chosen preset (e.g. from a config file);
-        ``growth_max`` defaults to :data:`DEFAULT_GROWTH_MAX` (0 turns the budget off).
+      overrides: PlannerConfig fields over the chosen preset (e.g. from a config file); with
+        the ``papap`` preset ``depth_limit`` defaults to :data:`DEFAULT_PAPAP_DEPTH`.
     Raises:
       ValueError: ``attempts`` below 1; PatternError: a bad pattern.
     """
     if not isinstance(attempts, int) or attempts < 1:
         raise ValueError(f"attempts must be a positive integer, got {attempts!r}")
     preset = default_preset(pattern, model_file=model_file)
-    overrides = {"growth_max": DEFAULT_GROWTH_MAX, **overrides, "pattern": pattern, "seed": seed}
+    if preset == "papap":
+        overrides = {"depth_limit": DEFAULT_PAPAP_DEPTH, **overrides}
+    overrides = {**overrides, "pattern": pattern, "seed": seed}
     base = PlannerConfig.preset(preset, **overrides)
     base.validate()
     return [replace(base, seed=seed + k) for k in range(attempts)]

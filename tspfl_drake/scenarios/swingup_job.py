@@ -35,6 +35,7 @@ from tspfl_drake.files import (
     write_json,
 )
 from tspfl_drake.planning.config import MAX_SEED, PlannerConfig
+from tspfl_drake.planning.growth import plan_growth
 from tspfl_drake.planning.polish import check_polish_options, polish_plan
 from tspfl_drake.planning.resim import pendulum_polar
 from tspfl_drake.planning.restarts import (
@@ -255,9 +256,9 @@ def swingup(
         ),
         planner_wall_s=float(result.stats["wall_s"]),
         depth=len(plan.u),
-        # How much the plan amplifies a start-state error (planning/growth.py); None when the
-        # search had no budget (growth_max 0, e.g. a preset's).
-        path_growth=result.stats.get("path_growth"),
+        # How much the plan amplifies a start-state error open loop (planning/growth.py): the
+        # search's figure if it had a budget, else measured here (tens of ms).
+        path_growth=plan_growth(plant, plan, cfg.dt, result.stats.get("path_growth")),
         duration_s=plan.duration,
         max_abs_torque=float(np.max(np.abs(plan.u))),
         final_com_angle_error=float(abs(yw[-1])),

@@ -1,0 +1,116 @@
+"""A plan's own gains (planning/gains.py) and the stabilized re-simulation verify runs with
+them: a chaotic plan that is a trajectory of the plant needs corrections of the integration
+error's size at every accuracy; a plan off the plant's dynamics needs corrections of its own
+size and fails."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from tspfl_drake import robots
+from tspfl_drake.dynamics import PlanarChainKernel
+from tspfl_drake.execution.robustness import scaled_masses
+from tspfl_drake.planning import VERIFY_ACCURACIES, verify
+from tspfl_drake.planning.gains import GainDesignError, design_plan_gains
+from tspfl_drake.planning.growth import path_growth
+from tspfl_drake.planning.resim import CORRECTION_MAX, resimulate
+
+
+def _closed_loop_growth(kernel, plan, gains) -> float:
+    """σ_max of Π (A_k − B_k K_k): the growth of a start error under the gains, from the same
+    finite differences the design uses (A, B recomputed here from the kernel)."""
+    n2 = plan.x.shape[1]
+    n = n2 // 2
+    eps, prod = 1e-6, np.eye(n2)
+    for k in range(len(plan.u)):
+        h = float(plan.t_u[k + 1] - plan.t_u[k])
+        rows = np.vstack([plan.x[k] + eps * np.eye(n2), plan.x[k] - eps * np.eye(n2)])
+        u = np.repeat(plan.u[k][None], 2 * n2, 0)
+        q1, v1, ok = kernel.integrate(rows[:, :n], rows[:, n:], u, h, 20)
+        end = np.hstack([q1, v1])
+        A = ((end[:n2] - end[n2:]) / (2 * eps)).T
+        Bu = np.vstack([plan.u[k] - eps * np.sign(plan.u[k]) * np.eye(len(plan.u[k]))])
+        qb, vb, _ = kernel.integrate(
+            np.repeat(plan.x[k][None, :n], len(Bu) + 1, 0),
+            np.repeat(plan.x[k][None, n:], len(Bu) + 1, 0),
+            np.vstack([plan.u[k][None], Bu]),
+            h,
+            20,
+        )
+        eb = np.hstack([qb, vb])
+        B = ((eb[1:] - eb[0]) / (-eps * np.sign(plan.u[k])[:, None])).T
+        prod = (A - B @ gains.K[k]) @ prod
+    return float(np.linalg.norm(prod, 2))
+
+
+def test_a_knife_edge_papap_plan_is_a_trajectory_of_the_plant(saved_plan):
+    """The saved PAPAP plan (9.6 s, G > 1e8) passes Drake's open-loop replay only at 1e-12; with
+    its gains it passes at 1e-8, 1e-10 and 1e-12, within 1e-4 rad of every knot and with
+    corrections below 1e-5 N m (the bound is 2e-4 N m). Under the gains a start error grows at
+    most 10-fold over the plan instead of 1e8-fold."""
+    plan = saved_plan("swingup_PAPAP")
+    plant = plan.make_plant()
+    open_loop = verify(plant, plan, feedback=False)
+    assert open_loop.runs[1e-12].passed and not open_loop.passed
+    v = verify(plant, plan)
+    assert v.passed and v.feedback and not v.feedback_note
+    for a in VERIFY_ACCURACIES:
+        run = v.runs[a]
+        assert run.feedback and run.correction_ok and run.goal_reached
+        assert 0 < run.max_correction < 1e-5 and run.max_state_deviation < 1e-4
+        assert run.max_abs_torque <= 2.0
+    summary = v.summary()
+    assert summary["feedback"] and summary["max_correction"] < 1e-5
+    kernel = PlanarChainKernel.from_plant(plant)
+    gains = design_plan_gains(kernel, plan)
+    assert gains.K.shape == (len(plan.u), 2, 10) and np.isfinite(gains.K).all()
+    assert np.array_equal(gains.x_nom, plan.x) and gains.design_s < 5.0
+    g = path_growth(kernel, plan.x, plan.u, np.diff(plan.t_u), 0.15)
+    assert g > 1e8 and _closed_loop_growth(kernel, plan, gains) < 10.0
+
+
+def test_a_plan_off_the_plants_dynamics_fails_the_stabilized_replay(saved_plan):
+    """A PAAAA plan passes either way. With one torque 5 mN m off its knots' near the end (the
+    states left as they are) the open-loop replay still reaches the goal, but the gains must
+    correct the difference and the plan fails on the correction; the same on a plant 1 %
+    heavier. (5 mN m early in the plan misses the goal open loop too.)"""
+    plan = saved_plan("swingup_PAAAA")
+    plant = plan.make_plant()
+    assert verify(plant, plan).passed and verify(plant, plan, feedback=False).passed
+    u = plan.u.copy()
+    k = len(u) - 5
+    u[k] -= 0.005 * np.sign(u[k])  # inwards: still within the limits
+    off = dataclasses.replace(plan, u=u)
+    assert verify(plant, off, feedback=False).passed
+    v = verify(plant, off)
+    assert not v.passed
+    run = v.deciding
+    assert not run.correction_ok and run.max_correction > CORRECTION_MAX * 2.0
+    assert "feedback correction" in v.failure_reason() and "not a trajectory" in v.failure_reason()
+    heavy = robots.make_pendulum_plant(scaled_masses(plan.pendulum_spec(), 1.01))
+    gains = design_plan_gains(PlanarChainKernel.from_plant(heavy), plan)
+    run = resimulate(heavy, plan, gains=gains)
+    assert not run.passed and not run.correction_ok
+
+
+def test_a_collocation_plan_is_replayed_open_loop_and_says_so(saved_plan):
+    """DirectCollocation's plans hold several torque pieces per knot interval, which gains
+    cannot follow: verify replays them open loop and its summary says why; the design itself
+    raises GainDesignError."""
+    plan = saved_plan("papap_seed12_bridge")
+    plant = plan.make_plant()
+    with pytest.raises(GainDesignError, match="torque pieces on .* knot intervals"):
+        design_plan_gains(PlanarChainKernel.from_plant(plant), plan)
+    v = verify(plant, plan, accuracies=(1e-8,))
+    assert not v.feedback and "replayed open loop" in v.summary()["feedback_note"]
+    assert not v.runs[1e-8].feedback and v.runs[1e-8].max_correction == 0.0
+
+
+@pytest.mark.parametrize("name", ["q_weight", "r_weight", "final_weight"])
+@pytest.mark.parametrize("value", [0.0, -1.0, float("nan"), float("inf"), "1"])
+def test_gain_weights_must_be_positive_numbers(saved_plan, name, value):
+    plan = saved_plan("swingup_AAAAA")
+    kernel = PlanarChainKernel.from_plant(plan.make_plant())
+    with pytest.raises(ValueError, match=f"{name} must be a positive finite number"):
+        design_plan_gains(kernel, plan, **{name: value})

@@ -1,0 +1,139 @@
+"""A plan's own feedback: a discrete time-varying LQR along its knots, designed in milliseconds
+from the planner's kernel, for Drake's stabilized re-simulation (resim.verify).
+
+A plan is a state sequence x_0 .. x_K joined by held torques. Whether those states are a
+trajectory of the plant is one question; whether the torques alone, open loop, lead a chaotic
+chain along it is another. On PAPAP a plan amplifies a start-state error 1e9-1e15-fold, so the
+open-loop replay ends where the integrator's rounding sends it whatever the plan is worth.
+The gains answer the first question: Drake replays the torques plus u_k - K_k (x(t_k) - x_k)
+at each knot, and a plan that is a trajectory of the plant needs only corrections of the size
+of the integration error (micro-newton-metres), where a plan off the plant's dynamics (a wrong
+model, a torque not applied, a mass error) needs corrections of its own size.
+
+Design: on every interval k the knot and its shadows (ε along every state and, inward from the
+limit, along every torque) are integrated under the held torque in one kernel call; central
+differences give A_k = ∂x_{k+1}/∂x_k and one-sided ones B_k = ∂x_{k+1}/∂u_k (a torque at its
+effort limit is only perturbed inwards; the kernel clamps it, as the plant does). The Riccati
+recursion S_k = Q + A_kᵀ S_{k+1} (A_k − B_k K_k), K_k = (R + B_kᵀ S_{k+1} B_k)⁻¹ B_kᵀ S_{k+1}
+A_k runs backwards from S_K = Q_f.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+#: State offset of the finite differences (rad, rad/s) and torque offset (N m).
+EPS = 1e-6
+#: Largest RK4 step of the design's integrations (s): 20 per the swing-up's Δt of 0.15 s.
+STEP = 0.0075
+
+
+class GainDesignError(ValueError):
+    """The plan cannot carry gains: torque breaks without a knot, or a knot whose own
+    interval the planner's kernel cannot integrate (it leaves the joint limits)."""
+
+
+@dataclass
+class PlanGains:
+    """Discrete TVLQR along a plan: at time ``t[k]`` apply ``u[k] - K[k] @ (x - x_nom[k])``."""
+
+    t: np.ndarray  # (K+1,) knot times (s)
+    x_nom: np.ndarray  # (K+1, 2n) knot states
+    u: np.ndarray  # (K, nu) held torques
+    K: np.ndarray  # (K, nu, 2n)
+    design_s: float  # wall seconds of the design
+
+    def correction(self, k: int, x: np.ndarray) -> np.ndarray:
+        """The feedback term at knot ``k`` for the measured state ``x``."""
+        return -self.K[k] @ (np.asarray(x, float) - self.x_nom[k])
+
+
+def knot_states(plan) -> np.ndarray:
+    """The plan's state at every torque break ``t_u`` (K+1 rows, the end included).
+
+    Raises:
+      GainDesignError: a break with no knot (DirectCollocation's plans hold several torque
+        pieces per knot interval).
+    """
+    index = {round(float(t), 9): k for k, t in enumerate(plan.t)}
+    rows = [index.get(round(float(t), 9)) for t in plan.t_u]
+    if any(r is None for r in rows):
+        raise GainDesignError(
+            f"the plan has {len(plan.t_u) - 1} torque pieces on {len(plan.t) - 1} knot "
+            "intervals: gains need a knot at every torque break"
+        )
+    return plan.x[rows]
+
+
+def design_plan_gains(
+    kernel,
+    plan,
+    *,
+    q_weight: float = 1.0,
+    r_weight: float = 1.0,
+    final_weight: float = 100.0,
+) -> PlanGains:
+    """The discrete TVLQR of ``plan`` on the planner's ``kernel``
+    (:class:`~tspfl_drake.dynamics.PlanarChainKernel` of the plan's plant), cost
+    Σ q_weight |δx|² + r_weight |δu|² plus final_weight |δx_K|².
+
+    Raises:
+      GainDesignError: see :class:`GainDesignError`.
+      ValueError: a weight that is not a positive finite number.
+    """
+    for name, w in (("q_weight", q_weight), ("r_weight", r_weight), ("final_weight", final_weight)):
+        if not (isinstance(w, float | int) and math.isfinite(w) and w > 0):
+            raise ValueError(f"{name} must be a positive finite number, got {w!r}")
+    t0 = time.perf_counter()
+    x = knot_states(plan)
+    u = np.asarray(plan.u, float)
+    n2, nu = x.shape[1], u.shape[1]
+    n = n2 // 2
+    limit = np.asarray(kernel.params.effort_limit, float)
+    A = np.empty((len(u), n2, n2))
+    B = np.empty((len(u), n2, nu))
+    eye = np.eye(n2)
+    for k in range(len(u)):
+        h = float(plan.t_u[k + 1] - plan.t_u[k])
+        steps = max(1, math.ceil(h / STEP - 1e-9))
+        inward = np.where(u[k] > 0, -1.0, 1.0)  # a torque at +limit only goes down
+        rows_x = np.vstack([x[k], x[k] + EPS * eye, x[k] - EPS * eye, np.repeat(x[k][None], nu, 0)])
+        rows_u = np.vstack([np.repeat(u[k][None], 1 + 2 * n2, 0), u[k] + EPS * np.diag(inward)])
+        rows_u[1 + 2 * n2 :] = np.clip(rows_u[1 + 2 * n2 :], -limit, limit)
+        q1, v1, ok = kernel.integrate(rows_x[:, :n], rows_x[:, n:], rows_u, h, steps)
+        end = np.hstack([q1, v1])
+        if not ok[0]:
+            raise GainDesignError(
+                f"the planner's kernel leaves the joint limits on interval {k} "
+                f"(t = {plan.t_u[k]:.3f} s) of the plan"
+            )
+        plus, minus = end[1 : 1 + n2], end[1 + n2 : 1 + 2 * n2]
+        ok_p, ok_m = ok[1 : 1 + n2], ok[1 + n2 : 1 + 2 * n2]
+        # Central differences; one-sided from the knot where a shadow leaves a joint limit.
+        A[k] = np.where(
+            (ok_p & ok_m)[:, None],
+            (plus - minus) / (2 * EPS),
+            np.where(ok_p[:, None], (plus - end[0]) / EPS, (end[0] - minus) / EPS),
+        ).T
+        B[k] = ((end[1 + 2 * n2 :] - end[0]) / (EPS * inward[:, None])).T
+    Q, R = q_weight * np.eye(n2), r_weight * np.eye(nu)
+    S = final_weight * np.eye(n2)
+    K = np.empty((len(u), nu, n2))
+    for k in range(len(u) - 1, -1, -1):
+        BS = B[k].T @ S
+        K[k] = np.linalg.solve(R + BS @ B[k], BS @ A[k])
+        S = Q + A[k].T @ S @ (A[k] - B[k] @ K[k])
+        S = 0.5 * (S + S.T)
+    if not np.isfinite(K).all():
+        raise GainDesignError("the Riccati recursion along the plan diverged (non-finite gains)")
+    return PlanGains(
+        t=np.asarray(plan.t_u, float).copy(),
+        x_nom=x.copy(),
+        u=u.copy(),
+        K=K,
+        design_s=time.perf_counter() - t0,
+    )
