@@ -235,8 +235,8 @@ def swingup(
         hint = "try other seeds (--seed S, or --restarts N for more of them)"
         if cfg.pattern.count("P") >= 3:  # e.g. PAPAP, the known hard case
             hint += (
-                "; with three passive joints few seeds give a plan that Drake confirms (see "
-                "docs/known_limits.md)"
+                "; with three passive joints 2 of 10 seeds find no path within the default "
+                "depth of 110 steps (see docs/known_limits.md)"
             )
         print(
             f"no plan found for {cfg.pattern} (seeds {tried}); nothing was written to {out}; "
