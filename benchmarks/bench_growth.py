@@ -60,7 +60,7 @@ def papap_rows(cases) -> list[list[str]]:
             continue
         wall = time.perf_counter() - t0
         plan = plan_from_search(plant, res, meta=swingup_meta(cfg, res))
-        ver = verify(plant, plan, goal_distance_fraction=frac)
+        ver = verify(plant, plan, goal_distance_fraction=frac, feedback=False)  # open loop
         g, g_wall = growth_of(plant, res, cfg)
         runs = [ver.runs[a] for a in (1e-8, 1e-10, 1e-12)]
         cell = [

@@ -200,7 +200,8 @@ def seeds_markdown(rows: dict, seeds: int, verify: bool = True) -> str:
         [
             "found = the search returned a plan; wall s and nodes are medians over the plans "
             "found; verified = the plan passes "
-            "Drake's open-loop re-simulation (torque and joint limits, goal) at accuracies "
+            "Drake's re-simulation, stabilized by the plan's gains (torque and joint limits, "
+            "corrections, goal) at accuracies "
             "1e-8, 1e-10 and 1e-12, as `tspfl swingup` checks it. A failure lists "
             "seed:closest wrapped COM angle (rad)/best COM distance fraction.",
             "",

@@ -5,7 +5,7 @@ For each pattern and seed 0..N-1:
 
 1. The search (``--search default``): the default strategy, as ``tspfl swingup PATTERN`` runs it:
    the pattern's preset at seeds s, s+1, ... (``default_portfolio``) until a plan passes
-   Drake's open-loop replay at the three accuracies of ``verify``; the time is that of all the
+   Drake's (stabilized) replay at the three accuracies of ``verify``; the time is that of all the
    attempts made. An attempt is the same search whichever benchmark seed reaches it, so each
    runs once and is charged to every seed that reaches it. ``--search preset``: the first
    attempt alone (one seed, no restarts). A seed without a verified plan counts as a failure

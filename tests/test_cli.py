@@ -102,6 +102,7 @@ def test_a_failed_papap_search_says_it_is_the_hard_case(tmp_path, capsys):
     said = capsys.readouterr().out
     assert "no plan found for PAPAP (seeds [0, 1, 2, 3, 4, 5, 6, 7])" in said
     assert "try other seeds" in said and "three passive joints" in said
+    assert "may need more than 2 steps" in said  # the depth limit the config set
     assert "docs/known_limits.md" in said and not out.exists()
 
 

@@ -14,7 +14,8 @@ from tspfl_drake.execution.robustness import scaled_masses
 from tspfl_drake.planning import VERIFY_ACCURACIES, verify
 from tspfl_drake.planning.gains import GainDesignError, design_plan_gains
 from tspfl_drake.planning.growth import path_growth
-from tspfl_drake.planning.resim import CORRECTION_MAX, resimulate
+from tspfl_drake.planning.resim import CORRECTION_MAX, correction_bound, resimulate
+from tspfl_drake.planning.strategy import DEFAULT_PAPAP_DEPTH, default_portfolio
 
 
 def _closed_loop_growth(kernel, plan, gains) -> float:
@@ -30,7 +31,8 @@ def _closed_loop_growth(kernel, plan, gains) -> float:
         q1, v1, ok = kernel.integrate(rows[:, :n], rows[:, n:], u, h, 20)
         end = np.hstack([q1, v1])
         A = ((end[:n2] - end[n2:]) / (2 * eps)).T
-        Bu = np.vstack([plan.u[k] - eps * np.sign(plan.u[k]) * np.eye(len(plan.u[k]))])
+        inward = np.where(plan.u[k] > 0, -1.0, 1.0)
+        Bu = plan.u[k] + eps * np.diag(inward)
         qb, vb, _ = kernel.integrate(
             np.repeat(plan.x[k][None, :n], len(Bu) + 1, 0),
             np.repeat(plan.x[k][None, n:], len(Bu) + 1, 0),
@@ -39,7 +41,7 @@ def _closed_loop_growth(kernel, plan, gains) -> float:
             20,
         )
         eb = np.hstack([qb, vb])
-        B = ((eb[1:] - eb[0]) / (-eps * np.sign(plan.u[k])[:, None])).T
+        B = ((eb[1:] - eb[0]) / (eps * inward[:, None])).T
         prod = (A - B @ gains.K[k]) @ prod
     return float(np.linalg.norm(prod, 2))
 
@@ -114,3 +116,38 @@ def test_gain_weights_must_be_positive_numbers(saved_plan, name, value):
     kernel = PlanarChainKernel.from_plant(plan.make_plant())
     with pytest.raises(ValueError, match=f"{name} must be a positive finite number"):
         design_plan_gains(kernel, plan, **{name: value})
+
+
+def test_a_plan_the_kernel_cannot_keep_within_the_joint_limits_fails(saved_plan):
+    """A knot moved to 2.59 rad on a 2.6 rad joint limit, turning outwards at 5 rad/s: the
+    gains' design leaves the limit on that interval, and verify fails the plan saying so (it
+    does not fall back to the open-loop replay's verdict)."""
+    plan = saved_plan("swingup_PAAAA")
+    plant = plan.make_plant()
+    x = plan.x.copy()
+    k = 10
+    x[k, 2], x[k, 5 + 2] = 2.59, 5.0
+    bad = dataclasses.replace(plan, x=x)
+    with pytest.raises(GainDesignError, match=f"leaves the joint limits on interval {k}"):
+        design_plan_gains(PlanarChainKernel.from_plant(plant), bad)
+    v = verify(plant, bad, accuracies=(1e-8,))
+    assert not v.passed and not v.feedback
+    assert f"leaves the joint limits on interval {k}" in v.failure_reason()
+    assert "design_failure" in v.summary()
+
+
+def test_the_correction_bound_has_a_floor_of_1e4_newton_metres():
+    """2e-4 N m at the paper's 2 N m, but 1e-4 N m (not 2e-5) at 0.2 N m: the integration
+    error's corrections do not shrink with the torque limit."""
+    for limit, bound in ((2.0, 2e-4), (0.2, 1e-4), (8.0, 8e-4)):
+        plant = robots.make_pendulum_plant(robots.paper_pendulum("PAAAA", limit))
+        assert correction_bound(plant) == pytest.approx([bound] * 4)
+
+
+def test_the_default_strategy_searches_papap_deeper_without_a_growth_budget():
+    papap = default_portfolio("PAPAP", 3, attempts=2)
+    assert [c.seed for c in papap] == [3, 4]
+    assert all(c.depth_limit == DEFAULT_PAPAP_DEPTH == 110 and c.growth_max == 0 for c in papap)
+    paaaa = default_portfolio("PAAAA", 0, attempts=1)[0]
+    assert paaaa.depth_limit == 65 and paaaa.growth_max == 0
+    assert default_portfolio("PAPAP", 0, attempts=1, depth_limit=70)[0].depth_limit == 70

@@ -72,7 +72,7 @@ def test_the_search_returns_no_plan_beyond_the_budget(paaaa):
     one within the budget or fails saying so; with the budget off it returns the same plan."""
     plant, cfg, res = paaaa
     g = res.stats["path_growth"]
-    assert cfg.growth_max == OPEN_LOOP_GROWTH_MAX and g <= cfg.growth_max
+    assert g <= cfg.growth_max
     off = plan_swingup(plant, replace(cfg, growth_max=0.0))
     assert np.array_equal(off.x, res.x) and np.array_equal(off.u, res.u)
     assert "path_growth" not in off.stats

@@ -12,10 +12,11 @@ model, a torque not applied, a mass error) needs corrections of its own size.
 
 Design: on every interval k the knot and its shadows (ε along every state and, inward from the
 limit, along every torque) are integrated under the held torque in one kernel call; central
-differences give A_k = ∂x_{k+1}/∂x_k and one-sided ones B_k = ∂x_{k+1}/∂u_k (a torque at its
-effort limit is only perturbed inwards; the kernel clamps it, as the plant does). The Riccati
-recursion S_k = Q + A_kᵀ S_{k+1} (A_k − B_k K_k), K_k = (R + B_kᵀ S_{k+1} B_k)⁻¹ B_kᵀ S_{k+1}
-A_k runs backwards from S_K = Q_f.
+differences give A_k = ∂x_{k+1}/∂x_k, and one-sided ones, every torque perturbed towards zero
+(inwards from its effort limit, which the kernel clamps as the plant does), B_k = ∂x_{k+1}/∂u_k.
+A state shadow that leaves a joint limit is replaced by the one-sided difference of the other.
+The Riccati recursion S_k = Q + A_kᵀ S_{k+1} (A_k − B_k K_k),
+K_k = (R + B_kᵀ S_{k+1} B_k)⁻¹ B_kᵀ S_{k+1} A_k runs backwards from S_K = Q_f.
 """
 
 from __future__ import annotations
@@ -33,8 +34,14 @@ STEP = 0.0075
 
 
 class GainDesignError(ValueError):
-    """The plan cannot carry gains: torque breaks without a knot, or a knot whose own
-    interval the planner's kernel cannot integrate (it leaves the joint limits)."""
+    """The gains cannot be designed along the plan: the planner's kernel leaves the joint
+    limits on one of its intervals (from the knot, or from both shadows of a coordinate), so
+    the plan is not a trajectory within the limits (verify fails it)."""
+
+
+class NoKnotsError(GainDesignError):
+    """The plan has torque breaks without a knot (DirectCollocation's plans hold several torque
+    pieces per knot interval): it cannot carry gains (verify replays it open loop)."""
 
 
 @dataclass
@@ -62,7 +69,7 @@ def knot_states(plan) -> np.ndarray:
     index = {round(float(t), 9): k for k, t in enumerate(plan.t)}
     rows = [index.get(round(float(t), 9)) for t in plan.t_u]
     if any(r is None for r in rows):
-        raise GainDesignError(
+        raise NoKnotsError(
             f"the plan has {len(plan.t_u) - 1} torque pieces on {len(plan.t) - 1} knot "
             "intervals: gains need a knot at every torque break"
         )
@@ -106,13 +113,13 @@ def design_plan_gains(
         rows_u[1 + 2 * n2 :] = np.clip(rows_u[1 + 2 * n2 :], -limit, limit)
         q1, v1, ok = kernel.integrate(rows_x[:, :n], rows_x[:, n:], rows_u, h, steps)
         end = np.hstack([q1, v1])
-        if not ok[0]:
-            raise GainDesignError(
-                f"the planner's kernel leaves the joint limits on interval {k} "
-                f"(t = {plan.t_u[k]:.3f} s) of the plan"
-            )
         plus, minus = end[1 : 1 + n2], end[1 + n2 : 1 + 2 * n2]
         ok_p, ok_m = ok[1 : 1 + n2], ok[1 + n2 : 1 + 2 * n2]
+        if not ok[0] or not (ok_p | ok_m).all() or not ok[1 + 2 * n2 :].all():
+            raise GainDesignError(
+                f"the planner's kernel leaves the joint limits on interval {k} "
+                f"(t = {plan.t_u[k]:.3f} s) of the plan" + ("" if ok[0] else " from its knot")
+            )
         # Central differences; one-sided from the knot where a shadow leaves a joint limit.
         A[k] = np.where(
             (ok_p & ok_m)[:, None],

@@ -1,5 +1,7 @@
-"""A plan as a reference to track: its dense open-loop re-simulation in Drake, with the task
-output, joint and state trajectories that the trackers and the time-varying LQR follow."""
+"""A plan as a reference to track: its dense re-simulation in Drake, stabilized by the plan's
+own gains where it can carry them (so a chaotic plan's reference follows its knots instead of
+the integrator's rounding), with the task output, joint and state trajectories that the trackers
+and the time-varying LQR follow."""
 
 from __future__ import annotations
 
@@ -10,12 +12,12 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from tspfl_drake.control.task_space import ComAngleLength
 from tspfl_drake.planning.plan import Plan
-from tspfl_drake.planning.resim import resimulate
+from tspfl_drake.planning.resim import plan_gains, resimulate
 
 
 @dataclass
 class PlanReference:
-    """A plan sampled densely by Drake's open-loop re-simulation (the reference to track).
+    """A plan sampled densely by Drake's re-simulation (the reference to track).
 
     Attributes:
       t: sample times (s), ``samples_per_step`` per plan interval.
@@ -66,10 +68,13 @@ class PlanReference:
 
 
 def plan_reference(plant, plan: Plan, *, samples_per_step: int = 10) -> PlanReference:
-    """Samples ``plan`` by re-simulating it open loop in Drake (:func:`resimulate`); ``y`` is
-    the plan's task (:meth:`Plan.task_matrix`, else ComAngleLength, its angle unwrapped along
-    the samples)."""
-    rs = resimulate(plant, plan, samples_per_step=samples_per_step)
+    """Samples ``plan`` by re-simulating it in Drake (:func:`resimulate`, accuracy 1e-12),
+    stabilized by its gains (:func:`plan_gains`; open loop for a plan with torque pieces between
+    its knots); ``y`` is the plan's task (:meth:`Plan.task_matrix`, else ComAngleLength, its
+    angle unwrapped along the samples). The corrections are at most CORRECTION_MAX of the effort
+    limit for a verified plan, so ``plan.u`` stays the feedforward."""
+    gains = plan_gains(plant, plan)[0]
+    rs = resimulate(plant, plan, samples_per_step=samples_per_step, gains=gains)
     n = plant.num_positions()
     C = plan.task_matrix()
     if C is not None:  # a linear task y = C q: ẏ = C v

@@ -24,7 +24,7 @@ from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from tspfl_drake.control.task_space import ComAngleLength
 from tspfl_drake.dynamics import PlanarChainKernel
 from tspfl_drake.errors import PlanModelMismatchError
-from tspfl_drake.planning.gains import GainDesignError, design_plan_gains
+from tspfl_drake.planning.gains import GainDesignError, NoKnotsError, design_plan_gains
 from tspfl_drake.planning.plan import Plan
 from tspfl_drake.robots.actuation import joint_pattern, require_plant
 from tspfl_drake.robots.chain import chain_pivot, read_planar_chain
@@ -32,7 +32,8 @@ from tspfl_drake.robots.chain import chain_pivot, read_planar_chain
 
 @dataclass
 class Resimulation:
-    """Drake's verdict on a plan (open-loop replay of ``u`` on the MultibodyPlant)."""
+    """Drake's verdict on a plan (the replay of ``u`` on the MultibodyPlant, open loop or
+    stabilized by the plan's gains)."""
 
     passed: bool
     max_abs_torque: float
@@ -149,12 +150,14 @@ def pendulum_polar(plant, context, chain=None) -> tuple[float, float]:
 def replay(plant, plan: Plan, accuracy: float = 1e-12, samples_per_step: int = 10, gains=None):
     """The replay behind :func:`resimulate`, without its judgement: ``(t, x, joint limits
     kept, max |q_replay − q_plan| at the knots, the final context)``, and with ``gains`` the
-    applied torques (pieces × actuators) as a sixth item. A Simulator of its own
-    (error-controlled RK5 at ``accuracy``) from ``plan.x[0]``; ``u[i]`` held over each
-    interval (open loop), or with ``gains`` (:class:`~tspfl_drake.planning.gains.PlanGains`)
-    ``u[i] + gains.correction(i, x(t_i))`` clipped to the effort limits, the state sampled
-    ``samples_per_step`` times per interval. Safe to run in several threads at once on one
-    plant (each replay has its own Simulator and Context)."""
+    corrections the gains asked for (pieces × actuators, before the clip) as a sixth item.
+
+    A Simulator of its own (error-controlled RK5 at ``accuracy``) from ``plan.x[0]``; ``u[i]``
+    held over each interval (open loop), or with ``gains``
+    (:class:`~tspfl_drake.planning.gains.PlanGains`) ``u[i] + gains.correction(i, x(t_i))``
+    clipped to the effort limits; the state sampled ``samples_per_step`` times per interval.
+    Safe to run in several threads at once on one plant (each replay has its own Simulator
+    and Context)."""
     sim = Simulator(plant)
     ctx = sim.get_mutable_context()
     plant.SetPositionsAndVelocities(ctx, plan.x[0])
@@ -175,8 +178,9 @@ def replay(plant, plan: Plan, accuracy: float = 1e-12, samples_per_step: int = 1
     for i in range(len(plan.u)):
         u = plan.u[i]
         if gains is not None:
-            u = np.clip(u + gains.correction(i, xs[-1]), -limit, limit)
-            applied.append(u)
+            du = gains.correction(i, xs[-1])
+            applied.append(du)  # as asked, before the clip to the limits
+            u = np.clip(u + du, -limit, limit)
         port.FixValue(ctx, u)
         for tt in np.linspace(plan.t_u[i], plan.t_u[i + 1], samples_per_step + 1)[1:]:
             sim.AdvanceTo(float(tt))
@@ -244,15 +248,14 @@ def resimulate(
         )
         in_box = True
     goal = ang <= goal_angle_tol and r >= goal_distance_fraction * r_max and in_box
-    u = applied[0] if applied else plan.u
-    max_tau = float(np.max(np.abs(u))) if u.size else 0.0
-    torque_ok = torques_within_limits(plant, plan.u) and torques_within_limits(plant, u)
+    # The plan's torques (the applied ones are clipped into the limits, so at most these).
+    max_tau = float(np.max(np.abs(plan.u))) if plan.u.size else 0.0
+    torque_ok = torques_within_limits(plant, plan.u)
     correction, correction_ok = 0.0, True
-    if applied and u.size:
-        limit = effort_limits(plant)
-        bound = CORRECTION_MAX * np.where(np.isfinite(limit), limit, 1.0)
-        correction = float(np.max(np.abs(u - plan.u)))
-        correction_ok = bool(np.all(np.abs(u - plan.u) <= bound))
+    if applied and plan.u.size:
+        du = np.abs(applied[0])
+        correction = float(np.max(du))
+        correction_ok = bool(np.all(du <= correction_bound(plant)))
     limited = np.isfinite(hi)  # relative joints (the base joint is unlimited)
     exc = float(np.max(np.abs(X[:, :nq][:, limited]))) if limited.any() else 0.0
     return Resimulation(
@@ -286,10 +289,18 @@ def torques_within_limits(plant, u: np.ndarray) -> bool:
 
 
 #: The largest feedback correction a plan may need in the stabilized replay, as a fraction of
-#: each actuator's effort limit (of 1 N m for an unlimited one): 2e-4 N m at 2 N m. Plans of
-#: the planner need 1e-10 .. 1e-5 N m (integration error); a 1e-3 N m torque error, a 1 %
-#: mass error or a plan made on another model needs far more.
+#: each actuator's effort limit, and at least that many N m (:func:`correction_bound`): 2e-4
+#: N m at 2 N m. Plans of the planner need 1e-10 .. 1e-5 N m (integration error, which does
+#: not shrink with the limit, hence the floor); a 5e-3 N m torque error or a 1 % mass error
+#: needs far more. A defect below the bound on an interval is not told from rounding.
 CORRECTION_MAX = 1e-4
+
+
+def correction_bound(plant) -> np.ndarray:
+    """Per actuator: :data:`CORRECTION_MAX` times its effort limit, at least
+    :data:`CORRECTION_MAX` N m (an unlimited actuator: that floor)."""
+    limit = effort_limits(plant)
+    return CORRECTION_MAX * np.maximum(np.where(np.isfinite(limit), limit, 1.0), 1.0)
 
 
 #: Integrator accuracies a verified plan must pass at (error-controlled RK5): a chaotic plan
@@ -308,6 +319,9 @@ class Verification:
     feedback: bool = False
     feedback_note: str = ""
     gains_design_s: float = 0.0
+    # Why the gains could not be designed when that fails the plan (it leaves the joint limits
+    # in the planner's own model), else "".
+    design_failure: str = ""
 
     @property
     def strictest(self) -> Resimulation:
@@ -329,9 +343,9 @@ class Verification:
     def failure_reason(self) -> str:
         """Why the plan failed, with the accuracies it failed at ("" if it passed)."""
         failed = sorted(a for a, r in self.runs.items() if not r.passed)
-        if not failed:
-            return ""
-        return "; ".join(f"at accuracy {a:g}: {self.runs[a].failure_reason()}" for a in failed)
+        why = [self.design_failure] if self.design_failure else []
+        why += [f"at accuracy {a:g}: {self.runs[a].failure_reason()}" for a in failed]
+        return "; ".join(why)
 
     def summary(self) -> dict:
         """The deciding run's summary (:attr:`deciding`, its ``accuracy``) with ``passed`` over
@@ -341,10 +355,33 @@ class Verification:
         out["passed"] = bool(self.passed)
         out["accuracy"] = self.deciding_accuracy
         out["feedback"] = bool(self.feedback)
+        # The largest correction of any accuracy's run (the loosest accuracy's, as a rule).
+        out["largest_correction"] = max(r.max_correction for r in self.runs.values())
         if self.feedback_note:
             out["feedback_note"] = self.feedback_note
+        if self.design_failure:
+            out["design_failure"] = self.design_failure
         out["by_accuracy"] = {f"{a:.0e}": r.summary() for a, r in sorted(self.runs.items())}
         return out
+
+
+def plan_gains(plant, plan: Plan):
+    """``(gains, note, failure)``: the plan's gains on ``plant``'s kernel
+    (:func:`~tspfl_drake.planning.gains.design_plan_gains`), or None with a note when the plan
+    cannot carry them (torque pieces between knots: replay it open loop), and with a failure
+    too when the kernel leaves the joint limits along the plan (it is no trajectory within
+    them).
+
+    Raises:
+      PlanModelMismatchError: as :func:`resimulate`.
+    """
+    check_plant_matches(plant, plan)
+    try:
+        return design_plan_gains(PlanarChainKernel.from_plant(plant), plan), "", ""
+    except NoKnotsError as e:
+        return None, f"replayed open loop: {e}", ""
+    except GainDesignError as e:
+        return None, f"replayed open loop: {e}", str(e)
 
 
 def verify(
@@ -381,23 +418,18 @@ def verify(
     if not accuracies or not all(isinstance(a, float | int) and 0 < a < 1 for a in accuracies):
         raise ValueError(f"accuracies must be numbers in (0, 1), got {accuracies!r}")
     order = sorted({float(a) for a in accuracies})
-    gains, note = None, ""
-    if feedback:
-        check_plant_matches(plant, plan)
-        try:
-            gains = design_plan_gains(PlanarChainKernel.from_plant(plant), plan)
-        except GainDesignError as e:
-            note = f"replayed open loop: {e}"
+    gains, note, broken = plan_gains(plant, plan) if feedback else (None, "", "")
     done = in_threads(
         lambda a: resimulate(plant, plan, accuracy=a, gains=gains, **options), order, workers
     )
     runs = dict(zip(order, done))
     return Verification(
-        passed=all(r.passed for r in runs.values()),
+        passed=all(r.passed for r in runs.values()) and not broken,
         runs=runs,
         feedback=gains is not None,
         feedback_note=note,
         gains_design_s=gains.design_s if gains is not None else 0.0,
+        design_failure=broken,
     )
 
 

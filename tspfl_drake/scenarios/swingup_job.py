@@ -235,8 +235,9 @@ def swingup(
         hint = "try other seeds (--seed S, or --restarts N for more of them)"
         if cfg.pattern.count("P") >= 3:  # e.g. PAPAP, the known hard case
             hint += (
-                "; with three passive joints 2 of 10 seeds find no path within the default "
-                "depth of 110 steps (see docs/known_limits.md)"
+                f"; with three passive joints a search may need more than {cfg.depth_limit} "
+                "steps (PAPAP: 2 of seeds 0-9 find no path within 110; see "
+                "docs/known_limits.md)"
             )
         print(
             f"no plan found for {cfg.pattern} (seeds {tried}); nothing was written to {out}; "

@@ -126,7 +126,7 @@ class Sweep:
       grid: planner fields swept (:class:`GridAxis`); empty = none.
       torque_limits: effort limits of every actuated joint, N m; empty = the paper's 2 N m.
       execution: the closed-loop run of each verified plan (:class:`SweepExecution`); None =
-        plan and Drake's open-loop re-simulation only.
+        plan and Drake's re-simulation (verify) only.
     """
 
     name: str = ""

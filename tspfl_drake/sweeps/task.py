@@ -8,11 +8,11 @@ it was raised, so one bad task never stops a sweep. A search that finds nothing 
 an error: status ``done``, ``found`` false, the search's closest approach in the row.
 
 The row's verdicts nest: ``found`` (the planner returned a plan), ``verified`` (Drake's
-open-loop re-simulation passed at every accuracy of ``VERIFY_ACCURACIES``, as ``tspfl swingup``
-requires: torque and joint limits, the plan's goal; :func:`~tspfl_drake.planning.resim.verify`),
-``success`` (verified and, with an execution block, caught: the COM stays
-within 0.1 rad of upright for the whole hold, or, with ``catch: none``, is within the goal's
-angle tolerance at the plan's end).
+re-simulation, stabilized by the plan's gains, passed at every accuracy of
+``VERIFY_ACCURACIES``, as ``tspfl swingup`` requires: torque and joint limits, the plan's
+goal; :func:`~tspfl_drake.planning.resim.verify`), ``success`` (verified and, with an
+execution block, caught: the COM stays within 0.1 rad of upright for the whole hold, or, with
+``catch: none``, is within the goal's angle tolerance at the plan's end).
 """
 
 from __future__ import annotations
