@@ -42,7 +42,7 @@ def test_reference_matches_plan_knots(paaaa):
         assert np.max(np.abs(drift)) < 1e-3 * np.ptp(ref.y[:, j]), (j, np.max(np.abs(drift)))
 
 
-@pytest.mark.parametrize("mode", ["open_loop", "joint", "task", "tvlqr"])
+@pytest.mark.parametrize("mode", ["open_loop", "joint", "task", "tvlqr", "gains"])
 def test_every_mode_reproduces_the_plan_on_the_nominal_model(paaaa, mode):
     plant, plan, ref = paaaa
     rs = resimulate(plant, plan)
@@ -174,3 +174,77 @@ def test_a_bad_duration_is_a_value_error_not_a_system_exit(paaaa, duration):
     systems = build_plan_tracking(plan=plan, mode="open_loop", reference=ref)
     with pytest.raises(ValueError, match="duration must be a positive number of seconds"):
         simulate_plan_tracking(systems, duration)
+
+
+def _knot_deviation(run, plan) -> float:
+    idx = [int(np.argmin(np.abs(run.t - tk))) for tk in plan.t]
+    n = plan.x.shape[1] // 2
+    return float(np.max(np.abs(run.x[idx, :n] - plan.x[:, :n])))
+
+
+@pytest.mark.parametrize("name", ["swingup_PAPAP", "swingup_PAPAA"])
+def test_the_gains_mode_holds_a_chaotic_plan_through_5_percent_mass_error(saved_plan, name):
+    """The plan's own sampled TVLQR (every 0.03 s, designed in milliseconds) keeps PAPAP's and
+    PAPAA's plans within 0.1 rad of every knot with links 5 % heavier, and the COM ends in
+    the goal; open loop the same plans end tens of radians away."""
+    plan = saved_plan(name)
+    gains = build_plan_tracking(plan=plan, mode="gains", mass_scale=1.05)
+    assert 0 < gains.gains_design_s < 5.0
+    run = simulate_plan_tracking(gains, plan.duration)
+    s = run.summary([2.0] * 2 if name.endswith("PAPAP") else [2.0] * 3, plan.duration)
+    assert _knot_deviation(run, plan) < 0.1
+    assert s["com_angle_error_at_plan_end"] < 0.1 and s["max_abs_torque"] <= 2.0
+    open_loop = simulate_plan_tracking(
+        build_plan_tracking(plan=plan, mode="open_loop", mass_scale=1.05), plan.duration
+    )
+    assert _knot_deviation(open_loop, plan) > 1.0
+
+
+def test_the_sampled_controller_applies_the_discrete_design_exactly(saved_plan):
+    """From every sample time t_j on, the demanded torque is u_j − K_j (x(t_j) − x_j) of the
+    design for the state the plant had at t_j (to 1e-9), held until the next sample. (A log
+    sample at t_j itself is published before the update at t_j, so it shows the torque of
+    the sample before.)"""
+    from tspfl_drake.dynamics import PlanarChainKernel
+    from tspfl_drake.planning.gains import design_plan_gains
+
+    plan = saved_plan("swingup_PAPAA")
+    systems = build_plan_tracking(plan=plan, mode="gains", mass_scale=1.05, publish_period=0.01)
+    run = simulate_plan_tracking(systems, 1.5)
+    g = design_plan_gains(PlanarChainKernel.from_plant(plan.make_plant()), plan, period=0.03)
+    assert len(g.u) == 5 * len(plan.u) and g.t[-1] == pytest.approx(plan.duration)
+    for j in range(0, 49):
+        i = int(np.argmin(np.abs(run.t - g.t[j])))
+        assert abs(run.t[i] - g.t[j]) < 1e-9
+        want = g.u[j] - g.K[j] @ (run.x[i] - g.x_nom[j])
+        for held in (1, 2):  # t_j + 0.01 and 0.02 (at t_(j+1) the rounding of the two clocks
+            # decides which comes first, the log or the next update)
+            np.testing.assert_allclose(run.u_demanded[i + held], want, atol=1e-9)
+    # The feedback is at work: with 5 % heavier links the torque is not the plan's.
+    assert np.abs(run.u_demanded[1:148] - np.repeat(g.u[:49], 3, axis=0)).max() > 1e-3
+
+
+def test_the_gains_mode_refuses_what_it_cannot_follow(saved_plan):
+    from tspfl_drake.control.sampled_lqr import SampledTvlqrController
+    from tspfl_drake.errors import NonFiniteStateError
+
+    bridged = saved_plan("papap_seed12_bridge")
+    with pytest.raises(ValueError, match="mode 'gains' needs a plan with a knot at every torque"):
+        build_plan_tracking(plan=bridged, mode="gains")
+    plan = saved_plan("swingup_AAAAA")
+    with pytest.raises(ValueError, match="period 0.04 s does not divide"):
+        build_plan_tracking(plan=plan, mode="gains", gains_period=0.04)
+    t, x, u, K = np.arange(4) * 0.1, np.zeros((4, 4)), np.zeros((3, 1)), np.zeros((3, 1, 4))
+    with pytest.raises(ValueError, match="needs t"):
+        SampledTvlqrController(t, x, u[:2], K)
+    with pytest.raises(ValueError, match="one period apart"):
+        SampledTvlqrController(np.array([0.0, 0.1, 0.3, 0.4]), x, u, K)
+    with pytest.raises(ValueError, match="non-finite"):
+        SampledTvlqrController(t, x, u, K * np.nan)
+    systems = build_plan_tracking(plan=plan, mode="gains")
+    bad = plan.x[0].copy()
+    bad[3] = np.nan
+    with pytest.raises(NonFiniteStateError, match="x0 has non-finite entries at indices \\[3\\]"):
+        simulate_plan_tracking(systems, 0.1, x0=bad)
+    with pytest.raises(ValueError, match="x0 must be a state"):
+        simulate_plan_tracking(systems, 0.1, x0=bad[:4])

@@ -555,3 +555,13 @@ def test_a_run_that_does_not_hold_upright_says_so(tmp_path, capsys):
     held = _with_saved_plan(ROOT / "diagrams" / "swingup_PAAAA.yaml", tmp_path / "h")
     assert cli.main(["run", str(held), "--out", str(tmp_path / "h" / "o")]) == 0
     assert json.loads((tmp_path / "h" / "o" / "report.json").read_text())["warnings"] == []
+
+
+def test_the_papap_gains_scenario_tracks_its_plan_through_5_percent_mass_error(tmp_path):
+    """diagrams/swingup_PAPAP_gains.yaml in full: the plan's sampled TVLQR brings the 5 %
+    heavier chain to the COM goal (0.1 rad) at the plan's end, through the 2 N m actuators."""
+    path = _with_saved_plan(ROOT / "diagrams" / "swingup_PAPAP_gains.yaml", tmp_path)
+    rep = scenarios.run(path, out=tmp_path / "out")
+    assert rep["mode"] == "gains" and rep["perturbation"]["mass_scale"] == 1.05
+    assert rep["plan_completed"] and rep["com_angle_error_at_plan_end"] < 0.1
+    assert rep["max_abs_torque"] <= 2.0 and 0 < rep["gains_design_s"] < 5.0

@@ -9,6 +9,11 @@ simulation. :func:`build_plan_tracking` follows the plan in one of four modes,
   - ``"tvlqr"``: time-varying LQR along the plan (:mod:`tspfl_drake.control.tvlqr`, Drake's
     ``FiniteHorizonLinearQuadraticRegulator``), the plan's torque plus K(t) times the state
     error;
+  - ``"gains"``: the plan's own discrete time-varying LQR sampled every ``gains_period``
+    (:func:`~tspfl_drake.planning.gains.design_plan_gains` on the planner's kernel, designed in
+    milliseconds; :class:`~tspfl_drake.control.sampled_lqr.SampledTvlqrController`), for a plan
+    with a knot at every torque break (a search plan): it holds chaotic plans (PAPAP) that no
+    other mode follows without a polish;
   - ``"replan"``: the ``"task"`` mode's controllers fed by a
     :class:`~tspfl_drake.execution.replan.Replanner`, which replans from the measured state
     when it leaves a tube around the plan and decides when the upright LQR takes over; with
@@ -53,6 +58,8 @@ from pydrake.systems.primitives import (
 from tspfl_drake.control.balance import BalanceController, TimeSwitch, hold_time, upright_lqr
 from tspfl_drake.control.pd import PosturePD, PostureTrackingPD, TaskSpacePD
 from tspfl_drake.control.pfl import TaskSpacePFL
+from tspfl_drake.control.sampled_lqr import SampledTvlqrController
+from tspfl_drake.control.scalars import check_finite
 from tspfl_drake.control.task_space import (
     ActuatedJoints,
     ComAngleLength,
@@ -61,6 +68,7 @@ from tspfl_drake.control.task_space import (
     TaskSpace,
 )
 from tspfl_drake.control.tvlqr import TvlqrController, plan_tvlqr
+from tspfl_drake.dynamics import PlanarChainKernel
 from tspfl_drake.execution.replan import (
     FlagSwitch,
     Replanner,
@@ -71,6 +79,7 @@ from tspfl_drake.execution.replan import (
 from tspfl_drake.execution.task_tracking import add_visualizer
 from tspfl_drake.execution.tvlqr_replan import TvlqrReplanner
 from tspfl_drake.planning.config import PlannerConfig
+from tspfl_drake.planning.gains import NoKnotsError, design_plan_gains
 from tspfl_drake.planning.plan import Plan
 from tspfl_drake.planning.reference import PlanReference, plan_reference
 from tspfl_drake.planning.resim import check_plant_matches
@@ -115,9 +124,12 @@ class PlanTracking:
     tvlqr: object | None = None  # the PlanTvlqr design in "tvlqr" mode (reusable)
     replanner: Replanner | None = None  # "replan" mode: its records are the run's searches
     mass_scale: float = 1.0  # the simulated plant's bodies, scaled in the simulation's context
+    gains_design_s: float = 0.0  # "gains" mode: wall seconds of the gains' design
 
 
-MODES = ("task", "joint", "open_loop", "tvlqr", "replan")
+MODES = ("task", "joint", "open_loop", "tvlqr", "gains", "replan")
+#: ``"gains"`` mode's default sampling period: Δt / 5 of the swing-up's 0.15 s.
+GAINS_PERIOD = 0.03
 
 
 def plan_task(plant, plan: Plan) -> TaskSpace:
@@ -158,13 +170,15 @@ def build_plan_tracking(
     planner: PlannerConfig | None = None,
     replan: ReplanSettings | None = None,
     mass_scale: float = 1.0,
+    gains_period: float = GAINS_PERIOD,
 ) -> PlanTracking:
-    """Tracks ``plan`` (see the module docstring for the four modes).
+    """Tracks ``plan`` (see the module docstring for the modes).
 
     Args:
       plan: the plan (its recorded pendulum or model file, :meth:`Plan.model_source`, is used
         unless ``spec`` is given).
-      mode: ``"task"``, ``"joint"``, ``"open_loop"`` or ``"tvlqr"``.
+      mode: ``"task"``, ``"joint"``, ``"open_loop"``, ``"tvlqr"``, ``"gains"`` or
+        ``"replan"``.
       spec: the controller's model (default: the plan's own); its effort limits must be the
         plan's (:class:`~tspfl_drake.errors.PlanModelMismatchError` otherwise).
       simulated_spec: the simulated plant (default: ``spec``); e.g. with perturbed masses.
@@ -191,6 +205,7 @@ def build_plan_tracking(
         ``"tvlqr"`` mode and ``"replan"`` mode's tvlqr tracking (designing one integrates the
         Riccati equation over the whole plan, so pass it in to reuse it across runs).
       tvlqr_weights: ``(q_weight, v_weight, r_weight)`` of that design when it is computed here.
+      gains_period: ``"gains"`` mode's sampling period (s); it must divide the plan's Δt.
       meshcat: if given, a MeshcatVisualizer is added.
       publish_period: logging period, in s.
       planner: ``"replan"`` mode: the planner settings of every replan (default: the preset
@@ -214,6 +229,7 @@ def build_plan_tracking(
         raise ValueError(f"plan is for {plan.pattern}, model is {joint_pattern(model)}")
     check_plant_matches(model, plan)  # an explicit spec with other limits would only saturate
     reference = reference or plan_reference(model, plan)
+    gains_design_s = 0.0
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
     add_source(plant, simulated_spec)
@@ -315,6 +331,22 @@ def build_plan_tracking(
             builder.Connect(measured, post.GetInputPort("state"))
             builder.Connect(post.GetOutputPort("q2dd_ref"), ctrl.GetInputPort("q2dd_ref"))
         command = ctrl.GetOutputPort("actuation")
+    elif mode == "gains":
+        try:
+            gains = design_plan_gains(
+                PlanarChainKernel.from_plant(model), plan, period=gains_period
+            )
+        except NoKnotsError as e:
+            raise ValueError(
+                f"mode 'gains' needs a plan with a knot at every torque break (a search "
+                f"plan): {e}; track a polished or bridged plan in mode 'tvlqr'"
+            ) from e
+        ctrl = builder.AddNamedSystem(
+            "sampled_tvlqr", SampledTvlqrController(gains.t, gains.x_nom, gains.u, gains.K)
+        )
+        builder.Connect(measured, ctrl.get_input_port())
+        command = ctrl.get_output_port()
+        gains_design_s = gains.design_s
     elif mode == "tvlqr":
         if tvlqr is None:
             qw, vw, rw = tvlqr_weights
@@ -394,6 +426,7 @@ def build_plan_tracking(
         tvlqr=tvlqr,
         replanner=replanner,
         mass_scale=mass_scale,
+        gains_design_s=gains_design_s,
         **logs,
     )
 
@@ -516,6 +549,12 @@ def simulate_plan_tracking(
         systems.plant, systems.plant.GetMyMutableContextFromRoot(ctx), systems.mass_scale
     )
     start = systems.reference.plan.x[0] if x0 is None else np.asarray(x0, float)
+    if start.shape != (systems.plant.num_multibody_states(),):
+        raise ValueError(
+            f"x0 must be a state [q, v] of {systems.plant.num_multibody_states()} entries, got "
+            f"shape {start.shape}"
+        )
+    check_finite(start, "x0")  # Drake's own check would end the process (SystemExit)
     systems.plant.SetPositionsAndVelocities(systems.plant.GetMyMutableContextFromRoot(ctx), start)
     if accuracy is None:
         accuracy = 1e-8 if systems.mode == "open_loop" else 1e-6

@@ -46,13 +46,15 @@ class NoKnotsError(GainDesignError):
 
 @dataclass
 class PlanGains:
-    """Discrete TVLQR along a plan: at time ``t[k]`` apply ``u[k] - K[k] @ (x - x_nom[k])``."""
+    """Discrete TVLQR along a plan: at time ``t[k]`` apply ``u[k] - K[k] @ (x - x_nom[k])``
+    until ``t[k + 1]`` (the plan's knots, or every ``period`` seconds)."""
 
     t: np.ndarray  # (K+1,) knot times (s)
     x_nom: np.ndarray  # (K+1, 2n) knot states
     u: np.ndarray  # (K, nu) held torques
     K: np.ndarray  # (K, nu, 2n)
     design_s: float  # wall seconds of the design
+    period: float | None = None  # the sampling period, None: at the plan's torque breaks
 
     def correction(self, k: int, x: np.ndarray) -> np.ndarray:
         """The feedback term at knot ``k`` for the measured state ``x``."""
@@ -76,6 +78,33 @@ def knot_states(plan) -> np.ndarray:
     return plan.x[rows]
 
 
+def _samples(plan, period: float | None):
+    """The sample instants of the design: ``(t, knot row or -1, piece)`` per sample start, the
+    end last. Without ``period`` the torque breaks; with it every multiple of ``period`` from 0
+    to the end (the breaks must be among them) and the end."""
+    t_u = np.asarray(plan.t_u, float)
+    if period is None:
+        return t_u, np.arange(len(t_u)), np.arange(len(t_u) - 1)
+    if not (isinstance(period, float | int) and math.isfinite(period) and period > 0):
+        raise ValueError(f"period must be a positive number of seconds, got {period!r}")
+    steps = t_u[:-1] / period
+    if not np.allclose(steps, np.round(steps), rtol=0.0, atol=1e-6):
+        raise ValueError(
+            f"period {period:g} s does not divide the plan's torque breaks (every "
+            f"{np.diff(t_u)[0]:g} s): choose Δt / m"
+        )
+    count = int(np.floor(t_u[-1] / period + 1e-9))
+    t = period * np.arange(count + 1)
+    if t_u[-1] - t[-1] > 1e-9:
+        t = np.append(t, t_u[-1])
+    else:
+        t[-1] = t_u[-1]
+    knot = {int(round(b)): k for k, b in enumerate(steps)}
+    rows = np.array([knot.get(j, -1) if j < len(t) - 1 else len(t_u) - 1 for j in range(len(t))])
+    piece = np.searchsorted(t_u, t[:-1] + 1e-9, side="right") - 1
+    return t, rows, piece
+
+
 def design_plan_gains(
     kernel,
     plan,
@@ -83,29 +112,39 @@ def design_plan_gains(
     q_weight: float = 1.0,
     r_weight: float = 1.0,
     final_weight: float = 100.0,
+    period: float | None = None,
 ) -> PlanGains:
     """The discrete TVLQR of ``plan`` on the planner's ``kernel``
     (:class:`~tspfl_drake.dynamics.PlanarChainKernel` of the plan's plant), cost
     Σ q_weight |δx|² + r_weight |δu|² plus final_weight |δx_K|².
 
+    Without ``period`` the gains act at the plan's knots (the stabilized replay's); with it
+    (e.g. 0.03 s, Δt/5) at every multiple of ``period``, for execution at a control rate: the
+    nominal states between knots come from the kernel, integrated from the last knot under its
+    held torque.
+
     Raises:
       GainDesignError: see :class:`GainDesignError`.
-      ValueError: a weight that is not a positive finite number.
+      ValueError: a weight that is not a positive finite number; a ``period`` that is not
+        positive or does not divide the plan's torque breaks.
     """
     for name, w in (("q_weight", q_weight), ("r_weight", r_weight), ("final_weight", final_weight)):
         if not (isinstance(w, float | int) and math.isfinite(w) and w > 0):
             raise ValueError(f"{name} must be a positive finite number, got {w!r}")
     t0 = time.perf_counter()
-    x = knot_states(plan)
-    u = np.asarray(plan.u, float)
-    n2, nu = x.shape[1], u.shape[1]
+    knots = knot_states(plan)
+    times, rows, piece = _samples(plan, period)
+    u = np.asarray(plan.u, float)[piece]
+    n2, nu = knots.shape[1], u.shape[1]
     n = n2 // 2
     limit = np.asarray(kernel.params.effort_limit, float)
     A = np.empty((len(u), n2, n2))
     B = np.empty((len(u), n2, nu))
+    x = np.empty((len(times), n2))
     eye = np.eye(n2)
     for k in range(len(u)):
-        h = float(plan.t_u[k + 1] - plan.t_u[k])
+        x[k] = knots[rows[k]] if rows[k] >= 0 else x[k]  # else set by the previous sample
+        h = float(times[k + 1] - times[k])
         steps = max(1, math.ceil(h / STEP - 1e-9))
         inward = np.where(u[k] > 0, -1.0, 1.0)  # a torque at +limit only goes down
         rows_x = np.vstack([x[k], x[k] + EPS * eye, x[k] - EPS * eye, np.repeat(x[k][None], nu, 0)])
@@ -117,8 +156,8 @@ def design_plan_gains(
         ok_p, ok_m = ok[1 : 1 + n2], ok[1 + n2 : 1 + 2 * n2]
         if not ok[0] or not (ok_p | ok_m).all() or not ok[1 + 2 * n2 :].all():
             raise GainDesignError(
-                f"the planner's kernel leaves the joint limits on interval {k} "
-                f"(t = {plan.t_u[k]:.3f} s) of the plan" + ("" if ok[0] else " from its knot")
+                f"the planner's kernel leaves the joint limits on interval {piece[k]} "
+                f"(t = {times[k]:.3f} s) of the plan" + ("" if ok[0] else " from its knot")
             )
         # Central differences; one-sided from the knot where a shadow leaves a joint limit.
         A[k] = np.where(
@@ -127,6 +166,8 @@ def design_plan_gains(
             np.where(ok_p[:, None], (plus - end[0]) / EPS, (end[0] - minus) / EPS),
         ).T
         B[k] = ((end[1 + 2 * n2 :] - end[0]) / (EPS * inward[:, None])).T
+        x[k + 1] = end[0]
+    x[-1] = knots[-1]
     Q, R = q_weight * np.eye(n2), r_weight * np.eye(nu)
     S = final_weight * np.eye(n2)
     K = np.empty((len(u), nu, n2))
@@ -138,9 +179,10 @@ def design_plan_gains(
     if not np.isfinite(K).all():
         raise GainDesignError("the Riccati recursion along the plan diverged (non-finite gains)")
     return PlanGains(
-        t=np.asarray(plan.t_u, float).copy(),
-        x_nom=x.copy(),
+        t=times.copy(),
+        x_nom=x,
         u=u.copy(),
         K=K,
         design_s=time.perf_counter() - t0,
+        period=period,
     )

@@ -162,8 +162,10 @@ class SwingupExperiment:
       start: the state [q, v] to plan from (empty = hanging at rest).
       mode: ``task`` (TS-PFL + task PD + the plan's posture in the null space), ``joint``
         (PD on the actuated joints + feedforward), ``open_loop``, ``tvlqr`` (time-varying
-        LQR along the plan, Drake's FiniteHorizonLinearQuadraticRegulator) or ``replan``
-        (``task`` fed by a Replanner that replans from the measured state, then the LQR).
+        LQR along the plan, Drake's FiniteHorizonLinearQuadraticRegulator), ``gains`` (the
+        plan's own discrete TVLQR sampled every 0.03 s, for a search plan; see
+        execution.plan_tracking) or ``replan`` (``task`` fed by a Replanner that replans from
+        the measured state, then the LQR).
       kp, kd: PD gains (empty = the mode's defaults, see diagrams.build_plan_tracking).
       balance: switch to the upright LQR when the plan ends.
       hold: simulated time after the plan ends, s.
