@@ -11,9 +11,9 @@ simulation. :func:`build_plan_tracking` follows the plan in one of four modes,
     error;
   - ``"gains"``: the plan's own discrete time-varying LQR sampled every ``gains_period``
     (:func:`~tspfl_drake.planning.gains.design_plan_gains` on the planner's kernel, designed in
-    milliseconds; :class:`~tspfl_drake.control.sampled_lqr.SampledTvlqrController`), for a plan
-    with a knot at every torque break (a search plan): it holds chaotic plans (PAPAP) that no
-    other mode follows without a polish;
+    milliseconds; :class:`~tspfl_drake.control.sampled_lqr.SampledTvlqrController`), for a
+    plan with a knot at every torque break (a search plan): it holds chaotic plans (PAPAP)
+    that open loop and task PD lose;
   - ``"replan"``: the ``"task"`` mode's controllers fed by a
     :class:`~tspfl_drake.execution.replan.Replanner`, which replans from the measured state
     when it leaves a tube around the plan and decides when the upright LQR takes over; with
@@ -79,7 +79,7 @@ from tspfl_drake.execution.replan import (
 from tspfl_drake.execution.task_tracking import add_visualizer
 from tspfl_drake.execution.tvlqr_replan import TvlqrReplanner
 from tspfl_drake.planning.config import PlannerConfig
-from tspfl_drake.planning.gains import NoKnotsError, design_plan_gains
+from tspfl_drake.planning.gains import NoKnotsError, design_plan_gains, divides, knot_states
 from tspfl_drake.planning.plan import Plan
 from tspfl_drake.planning.reference import PlanReference, plan_reference
 from tspfl_drake.planning.resim import check_plant_matches
@@ -132,6 +132,20 @@ MODES = ("task", "joint", "open_loop", "tvlqr", "gains", "replan")
 GAINS_PERIOD = 0.03
 
 
+def gains_period_for(plan: Plan, period: float | None = None) -> float:
+    """``"gains"`` mode's sampling period for ``plan``: ``period`` if given, else
+    :data:`GAINS_PERIOD` if it divides the plan's torque breaks, else the plan's shortest
+    torque piece if that does, else :data:`GAINS_PERIOD` (and the error of
+    :func:`~tspfl_drake.planning.gains.design_plan_gains` names the pieces)."""
+    if period is not None:
+        return period
+    shortest = float(np.min(np.diff(plan.t_u)))
+    for candidate in (GAINS_PERIOD, shortest):
+        if divides(candidate, plan.t_u):
+            return candidate
+    return GAINS_PERIOD
+
+
 def plan_task(plant, plan: Plan) -> TaskSpace:
     """The task space ``plan``'s search commanded, on ``plant``: ComAngleLength, or the
     actuated or passive joints of a linear task (``meta["problem"]["task"]``)."""
@@ -170,7 +184,7 @@ def build_plan_tracking(
     planner: PlannerConfig | None = None,
     replan: ReplanSettings | None = None,
     mass_scale: float = 1.0,
-    gains_period: float = GAINS_PERIOD,
+    gains_period: float | None = None,
 ) -> PlanTracking:
     """Tracks ``plan`` (see the module docstring for the modes).
 
@@ -205,7 +219,8 @@ def build_plan_tracking(
         ``"tvlqr"`` mode and ``"replan"`` mode's tvlqr tracking (designing one integrates the
         Riccati equation over the whole plan, so pass it in to reuse it across runs).
       tvlqr_weights: ``(q_weight, v_weight, r_weight)`` of that design when it is computed here.
-      gains_period: ``"gains"`` mode's sampling period (s); it must divide the plan's Δt.
+      gains_period: ``"gains"`` mode's sampling period (s), a divisor of the plan's torque
+        breaks; None: :func:`gains_period_for`.
       meshcat: if given, a MeshcatVisualizer is added.
       publish_period: logging period, in s.
       planner: ``"replan"`` mode: the planner settings of every replan (default: the preset
@@ -333,14 +348,15 @@ def build_plan_tracking(
         command = ctrl.GetOutputPort("actuation")
     elif mode == "gains":
         try:
-            gains = design_plan_gains(
-                PlanarChainKernel.from_plant(model), plan, period=gains_period
-            )
+            knot_states(plan)
         except NoKnotsError as e:
             raise ValueError(
                 f"mode 'gains' needs a plan with a knot at every torque break (a search "
                 f"plan): {e}; track a polished or bridged plan in mode 'tvlqr'"
             ) from e
+        gains = design_plan_gains(
+            PlanarChainKernel.from_plant(model), plan, period=gains_period_for(plan, gains_period)
+        )
         ctrl = builder.AddNamedSystem(
             "sampled_tvlqr", SampledTvlqrController(gains.t, gains.x_nom, gains.u, gains.K)
         )

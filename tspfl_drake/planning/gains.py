@@ -79,19 +79,22 @@ def knot_states(plan) -> np.ndarray:
 
 
 def _samples(plan, period: float | None):
-    """The sample instants of the design: ``(t, knot row or -1, piece)`` per sample start, the
-    end last. Without ``period`` the torque breaks; with it every multiple of ``period`` from 0
-    to the end (the breaks must be among them) and the end."""
+    """The sample instants of the design: ``(t, knot row or -1, piece)``, the end last.
+    Without ``period`` the torque breaks, each at a knot (:func:`knot_states`); with it every
+    multiple of ``period`` from 0 to the end (the breaks must be among them), anchored at the
+    plan's knots where a sample falls on one (row -1: the state comes from the kernel)."""
     t_u = np.asarray(plan.t_u, float)
     if period is None:
-        return t_u, np.arange(len(t_u)), np.arange(len(t_u) - 1)
+        knot_states(plan)  # raises NoKnotsError for a break without a knot
+        index = {round(float(t), 9): k for k, t in enumerate(plan.t)}
+        rows = np.array([index[round(float(t), 9)] for t in t_u])
+        return t_u, rows, np.arange(len(t_u) - 1)
     if not (isinstance(period, float | int) and math.isfinite(period) and period > 0):
         raise ValueError(f"period must be a positive number of seconds, got {period!r}")
-    steps = t_u[:-1] / period
-    if not np.allclose(steps, np.round(steps), rtol=0.0, atol=1e-6):
+    if not divides(period, t_u):
         raise ValueError(
-            f"period {period:g} s does not divide the plan's torque breaks (every "
-            f"{np.diff(t_u)[0]:g} s): choose Δt / m"
+            f"period {period:g} s does not divide the plan's torque breaks (pieces of "
+            f"{np.diff(t_u).min():g}-{np.diff(t_u).max():g} s): choose a divisor of them"
         )
     count = int(np.floor(t_u[-1] / period + 1e-9))
     t = period * np.arange(count + 1)
@@ -99,10 +102,17 @@ def _samples(plan, period: float | None):
         t = np.append(t, t_u[-1])
     else:
         t[-1] = t_u[-1]
-    knot = {int(round(b)): k for k, b in enumerate(steps)}
-    rows = np.array([knot.get(j, -1) if j < len(t) - 1 else len(t_u) - 1 for j in range(len(t))])
+    knot = {int(round(tk / period)): k for k, tk in enumerate(plan.t) if divides(period, [tk])}
+    rows = np.array([knot.get(j, -1) for j in range(len(t))])
+    rows[-1] = len(plan.t) - 1
     piece = np.searchsorted(t_u, t[:-1] + 1e-9, side="right") - 1
     return t, rows, piece
+
+
+def divides(period: float, times) -> bool:
+    """Every time of ``times`` but the last (a plan's end) a multiple of ``period``."""
+    steps = np.asarray(times, float)[:-1] / period if len(times) > 1 else np.asarray(times) / period
+    return bool(np.allclose(steps, np.round(steps), rtol=0.0, atol=1e-6))
 
 
 def design_plan_gains(
@@ -118,10 +128,12 @@ def design_plan_gains(
     (:class:`~tspfl_drake.dynamics.PlanarChainKernel` of the plan's plant), cost
     Σ q_weight |δx|² + r_weight |δu|² plus final_weight |δx_K|².
 
-    Without ``period`` the gains act at the plan's knots (the stabilized replay's); with it
-    (e.g. 0.03 s, Δt/5) at every multiple of ``period``, for execution at a control rate: the
-    nominal states between knots come from the kernel, integrated from the last knot under its
-    held torque.
+    Without ``period`` the gains act at the plan's torque breaks, each of which must be a knot
+    (the stabilized replay's); with it (e.g. 0.03 s, Δt/5) at every multiple of ``period``, for
+    execution at a control rate: the nominal state at a sample that is no knot comes from the
+    kernel, integrated from the sample before under its held torque, and a sample on a knot
+    takes the knot's state. (A bridged PAPAP plan, whose collocation knots are not states the kernel reaches
+    from the knot before under the held pieces, by up to 2 rad, cannot be followed this way.)
 
     Raises:
       GainDesignError: see :class:`GainDesignError`.
@@ -132,8 +144,8 @@ def design_plan_gains(
         if not (isinstance(w, float | int) and math.isfinite(w) and w > 0):
             raise ValueError(f"{name} must be a positive finite number, got {w!r}")
     t0 = time.perf_counter()
-    knots = knot_states(plan)
     times, rows, piece = _samples(plan, period)
+    knots = np.asarray(plan.x, float)
     u = np.asarray(plan.u, float)[piece]
     n2, nu = knots.shape[1], u.shape[1]
     n = n2 // 2
@@ -167,7 +179,7 @@ def design_plan_gains(
         ).T
         B[k] = ((end[1 + 2 * n2 :] - end[0]) / (EPS * inward[:, None])).T
         x[k + 1] = end[0]
-    x[-1] = knots[-1]
+    x[-1] = knots[rows[-1]]
     Q, R = q_weight * np.eye(n2), r_weight * np.eye(nu)
     S = final_weight * np.eye(n2)
     K = np.empty((len(u), nu, n2))
