@@ -132,8 +132,9 @@ def design_plan_gains(
     (the stabilized replay's); with it (e.g. 0.03 s, Δt/5) at every multiple of ``period``, for
     execution at a control rate: the nominal state at a sample that is no knot comes from the
     kernel, integrated from the sample before under its held torque, and a sample on a knot
-    takes the knot's state. (A bridged PAPAP plan, whose collocation knots are not states the kernel reaches
-    from the knot before under the held pieces, by up to 2 rad, cannot be followed this way.)
+    takes the knot's state. (A bridged PAPAP plan, whose collocation knots are up to 2 rad
+    from the states the kernel reaches from the knot before under its held pieces, cannot be
+    followed this way.)
 
     Raises:
       GainDesignError: see :class:`GainDesignError`.
