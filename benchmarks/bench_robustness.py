@@ -1,8 +1,9 @@
 """Robustness table: open-loop replay vs task-space vs joint-space tracking vs time-varying LQR
-along the plan.
+along the plan (Drake's continuous design) vs the plan's own sampled gains.
 
 For a PAAAA and a PAPAA plan (``--patterns``; tuned preset, first seed from ``--seed`` that
-plans), the simulated plant's link masses (and inertias) are scaled by each of ``--scales``
+plans; for three passive joints, which the tuned preset cannot plan, the default strategy's
+first config), the simulated plant's link masses (and inertias) are scaled by each of ``--scales``
 (default 1.00, 0.90, 0.95, 1.05, 1.10) while every controller keeps the nominal model;
 separately, Gaussian noise is added to the measured state (σ_q = 1e-3 rad, σ_v = 1e-2 rad/s,
 held at 200 Hz; a 12-bit encoder's quantization is 2π/4096 = 1.5e-3 rad, σ = 0.44e-3 rad, and
@@ -25,11 +26,18 @@ import results
 from tspfl_drake.control.tvlqr import plan_tvlqr
 from tspfl_drake.errors import NoPathFoundError
 from tspfl_drake.execution import StateNoise, evaluate
-from tspfl_drake.planning import PlannerConfig, plan_from_search, plan_reference, plan_swingup
+from tspfl_drake.planning import (
+    PlannerConfig,
+    default_portfolio,
+    plan_from_search,
+    plan_reference,
+    plan_swingup,
+    swingup_meta,
+)
 from tspfl_drake.robots import make_pendulum_plant
 
 SECTION = "bench_robustness/table"
-MODES = ("open_loop", "task", "joint", "tvlqr")
+MODES = ("open_loop", "task", "joint", "tvlqr", "gains")
 SCALES = (1.0, 0.90, 0.95, 1.05, 1.10)
 
 
@@ -37,11 +45,15 @@ def first_plan(pattern, seed, tries=10):
     """The plan of the first seed from ``seed`` that plans (tuned preset), and that seed."""
     plant = make_pendulum_plant(pattern)
     for s in range(seed, seed + tries):
+        if pattern.count("P") >= 3:
+            cfg = default_portfolio(pattern, s, attempts=1)[0]
+        else:
+            cfg = PlannerConfig.preset("tuned", pattern=pattern, seed=s)
         try:
-            res = plan_swingup(plant, PlannerConfig.preset("tuned", pattern=pattern, seed=s))
+            res = plan_swingup(plant, cfg)
         except NoPathFoundError:  # try the next seed
             continue
-        return plan_from_search(plant, res, meta=dict(seed=s)), s
+        return plan_from_search(plant, res, meta=swingup_meta(cfg, res)), s
     raise SystemExit(f"no {pattern} plan with seeds {seed}..{seed + tries - 1}")
 
 
@@ -88,8 +100,9 @@ def markdown(runs: dict) -> str:
     )
     return "\n".join(
         [
-            "Tuned-preset plans (" + plans + "). Link masses and inertias scaled on the "
-            "simulated plant only; noise σ_q = 1e-3 rad, σ_v = 1e-2 rad/s held at 200 Hz. "
+            "Tuned-preset plans, PAPAP the default strategy's (" + plans + "). Link masses and "
+            "inertias scaled on the simulated plant only; noise σ_q = 1e-3 rad, σ_v = 1e-2 "
+            "rad/s held at 200 Hz. "
             "Figures at the plan's end; max |τ| is the torque demanded (the plant applies at "
             "most the 2 N m limit).",
             "",
