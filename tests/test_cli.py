@@ -26,9 +26,12 @@ def _write(tmp_path, text, name):
     return path
 
 
-def test_cli_swingup_writes_plan_report_and_figure(tmp_path):
+def test_cli_swingup_writes_plan_report_and_figure(tmp_path, capsys):
     rc = cli.main(["swingup", "PAAAA", "--out", str(tmp_path), "--seed", "0", "--no-progress"])
     assert rc == 0
+    said = capsys.readouterr().out
+    assert "Drake re-simulation (stabilized by the plan's gains) at accuracies" in said
+    assert "amplifies a start-state error" not in said  # G is a few hundred
     rep = json.loads((tmp_path / "report.json").read_text())
     for key in (
         "pattern",
@@ -319,3 +322,14 @@ def test_cli_start_state_is_checked_before_planning(tmp_path, capsys):
     assert cli.main(["swingup", "PAAAA", "--start", "0", "0", "--out", str(out)]) == 2
     assert "has 2 entries; the PAAAA chain needs 10" in capsys.readouterr().err
     assert not out.exists()
+
+
+@pytest.mark.slow
+def test_cli_papap_swingup_says_its_plan_needs_feedback(tmp_path, capsys):
+    """The default PAPAP plan (seed 0) passes Drake's stabilized re-simulation, and the summary
+    says that open loop it amplifies a start error billions of times, so it needs feedback."""
+    assert cli.main(["swingup", "PAPAP", "--out", str(tmp_path), "--no-progress"]) == 0
+    said = capsys.readouterr().out
+    rep = json.loads((tmp_path / "report.json").read_text())
+    assert rep["resim"]["passed"] and rep["resim"]["feedback"] and rep["path_growth"] > 1e8
+    assert "amplifies a start-state error" in said and "mode: gains or tvlqr" in said

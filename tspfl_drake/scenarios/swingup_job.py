@@ -43,7 +43,12 @@ from tspfl_drake.planning.restarts import (
     drake_accept,
     plan_swingup_with_restarts,
 )
-from tspfl_drake.planning.strategy import DEFAULT_ATTEMPTS, default_portfolio, default_preset
+from tspfl_drake.planning.strategy import (
+    DEFAULT_ATTEMPTS,
+    OPEN_LOOP_GROWTH_MAX,
+    default_portfolio,
+    default_preset,
+)
 from tspfl_drake.planning.swingup import check_start
 from tspfl_drake.robots.actuation import joint_pattern, require_actuators
 from tspfl_drake.robots.chain import read_planar_chain
@@ -289,8 +294,9 @@ def swingup(
     print(
         f"{stem}: plan found (seed {cfg.seed}, depth {len(plan.u)}, "
         f"{plan.duration:.2f} s of motion, {report['nodes_simulated']} nodes, "
-        f"{report['wall_s']:.2f} s wall); Drake re-simulation at accuracies "
-        f"{', '.join(f'{a:g}' for a in sorted(verdict.runs, reverse=True))} "
+        f"{report['wall_s']:.2f} s wall); Drake re-simulation"
+        + (" (stabilized by the plan's gains)" if verdict.feedback else " (open loop)")
+        + f" at accuracies {', '.join(f'{a:g}' for a in sorted(verdict.runs, reverse=True))} "
         + (
             f"PASSED (final COM angle error {rs.final_com_angle_error:.3f} rad, max |tau| "
             f"{rs.max_abs_torque:.3f} N m)"
@@ -299,6 +305,13 @@ def swingup(
         ),
         file=stream,
     )
+    growth = report["path_growth"]
+    if verdict.passed and growth is not None and growth > OPEN_LOOP_GROWTH_MAX:
+        print(
+            f"  open loop this plan amplifies a start-state error {growth:.1e}-fold: execute it "
+            "with feedback along it (a scenario with mode: gains or tvlqr)",
+            file=stream,
+        )
     if polished is not None:
         p = report["polish"]
         print(
