@@ -151,3 +151,34 @@ def test_the_default_strategy_searches_papap_deeper_without_a_growth_budget():
     paaaa = default_portfolio("PAAAA", 0, attempts=1)[0]
     assert paaaa.depth_limit == 65 and paaaa.growth_max == 0
     assert default_portfolio("PAPAP", 0, attempts=1, depth_limit=70)[0].depth_limit == 70
+
+
+def test_gains_at_a_period_sample_the_plan_and_anchor_at_its_knots(saved_plan):
+    """Every 0.03 s on a 0.15 s plan: every 5th sample is a knot, with the knot's state
+    exactly; the pieces are the plan's; a period of Δt gives the knot design again; a plan
+    that does not start at 0, a period that does not divide Δt or that is not a number, and a
+    collocation plan are refused."""
+    from tspfl_drake.planning.gains import NoKnotsError, _samples
+
+    plan = saved_plan("swingup_PAPAA")
+    kernel = PlanarChainKernel.from_plant(plan.make_plant())
+    t, rows, piece = _samples(plan, 0.03)
+    assert len(t) == 5 * len(plan.u) + 1 and t[-1] == plan.t_u[-1]
+    assert np.array_equal(rows[::5], np.arange(len(plan.t))) and (rows[1::5] == -1).all()
+    assert np.array_equal(piece, np.arange(len(piece)) // 5)
+    g = design_plan_gains(kernel, plan, period=0.03)
+    assert np.array_equal(g.x_nom[::5], plan.x) and g.period == 0.03
+    assert np.array_equal(g.u, np.repeat(plan.u, 5, axis=0))
+    knots, same = design_plan_gains(kernel, plan), design_plan_gains(kernel, plan, period=0.15)
+    assert np.array_equal(knots.x_nom, same.x_nom)
+    np.testing.assert_allclose(same.K, knots.K, atol=1e-5)
+    late = dataclasses.replace(plan, t_u=plan.t_u + 0.3, t=plan.t + 0.3)
+    with pytest.raises(ValueError, match="starts at t = 0"):
+        design_plan_gains(kernel, late, period=0.03)
+    for bad, match in ((0.04, "does not divide"), (True, "positive number"), (-0.03, "positive")):
+        with pytest.raises(ValueError, match=match):
+            design_plan_gains(kernel, plan, period=bad)
+    assert design_plan_gains(kernel, plan, period=np.float64(0.03)).period == 0.03
+    bridged = saved_plan("papap_seed12_bridge")
+    with pytest.raises(NoKnotsError):
+        design_plan_gains(PlanarChainKernel.from_plant(bridged.make_plant()), bridged, period=0.025)

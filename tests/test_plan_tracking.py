@@ -193,7 +193,7 @@ def test_the_gains_mode_holds_a_chaotic_plan_through_5_percent_mass_error(saved_
     run = simulate_plan_tracking(gains, plan.duration)
     s = run.summary([2.0] * 2 if name.endswith("PAPAP") else [2.0] * 3, plan.duration)
     assert _knot_deviation(run, plan) < 0.1
-    assert s["com_angle_error_at_plan_end"] < 0.1 and s["max_abs_torque"] <= 2.0
+    assert s["com_angle_error_at_plan_end"] < 0.1 and s["max_demand_ratio"] < 1.25
     open_loop = simulate_plan_tracking(
         build_plan_tracking(plan=plan, mode="open_loop", mass_scale=1.05), plan.duration
     )
@@ -213,7 +213,7 @@ def test_the_sampled_controller_applies_the_discrete_design_exactly(saved_plan):
     run = simulate_plan_tracking(systems, 1.5)
     g = design_plan_gains(PlanarChainKernel.from_plant(plan.make_plant()), plan, period=0.03)
     assert len(g.u) == 5 * len(plan.u) and g.t[-1] == pytest.approx(plan.duration)
-    for j in range(0, 49):
+    for j in range(0, 49):  # the first 1.47 s of the plan's 6.9
         i = int(np.argmin(np.abs(run.t - g.t[j])))
         assert abs(run.t[i] - g.t[j]) < 1e-9
         want = g.u[j] - g.K[j] @ (run.x[i] - g.x_nom[j])
@@ -248,3 +248,23 @@ def test_the_gains_mode_refuses_what_it_cannot_follow(saved_plan):
         simulate_plan_tracking(systems, 0.1, x0=bad)
     with pytest.raises(ValueError, match="x0 must be a state"):
         simulate_plan_tracking(systems, 0.1, x0=bad[:4])
+
+
+def test_the_sampled_controller_starts_corrected_and_holds_its_last_torque(saved_plan):
+    """From a start 0.05 rad off the plan the first torque is u_0 − K_0 δx (the initialization
+    update, not the discrete state's default u_0); after the plan's end, with no balance
+    controller, the last sample's torque is held."""
+    from tspfl_drake.dynamics import PlanarChainKernel
+    from tspfl_drake.planning.gains import design_plan_gains
+
+    plan = saved_plan("swingup_AAAAA")
+    g = design_plan_gains(PlanarChainKernel.from_plant(plan.make_plant()), plan, period=0.03)
+    systems = build_plan_tracking(plan=plan, mode="gains")
+    assert systems.gains_period == 0.03
+    x0 = plan.x[0].copy()
+    x0[0] += 0.05
+    run = simulate_plan_tracking(systems, plan.duration + 0.1, x0=x0)
+    np.testing.assert_allclose(run.u_demanded[0], g.u[0] - g.K[0] @ (x0 - g.x_nom[0]), atol=1e-9)
+    assert np.abs(run.u_demanded[0] - g.u[0]).max() > 1e-3
+    after = run.t > plan.duration + 0.02
+    assert after.sum() >= 5 and np.ptp(run.u_demanded[after], axis=0).max() == 0.0

@@ -564,4 +564,5 @@ def test_the_papap_gains_scenario_tracks_its_plan_through_5_percent_mass_error(t
     rep = scenarios.run(path, out=tmp_path / "out")
     assert rep["mode"] == "gains" and rep["perturbation"]["mass_scale"] == 1.05
     assert rep["plan_completed"] and rep["com_angle_error_at_plan_end"] < 0.1
-    assert rep["max_abs_torque"] <= 2.0 and 0 < rep["gains_design_s"] < 5.0
+    assert rep["max_demand_ratio"] < 1.25 and 0 < rep["gains_design_s"] < 5.0
+    assert rep["gains_period_s"] == 0.03

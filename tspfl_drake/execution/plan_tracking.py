@@ -79,7 +79,7 @@ from tspfl_drake.execution.replan import (
 from tspfl_drake.execution.task_tracking import add_visualizer
 from tspfl_drake.execution.tvlqr_replan import TvlqrReplanner
 from tspfl_drake.planning.config import PlannerConfig
-from tspfl_drake.planning.gains import NoKnotsError, design_plan_gains, divides, knot_states
+from tspfl_drake.planning.gains import NoKnotsError, design_plan_gains, divides
 from tspfl_drake.planning.plan import Plan
 from tspfl_drake.planning.reference import PlanReference, plan_reference
 from tspfl_drake.planning.resim import check_plant_matches
@@ -125,6 +125,7 @@ class PlanTracking:
     replanner: Replanner | None = None  # "replan" mode: its records are the run's searches
     mass_scale: float = 1.0  # the simulated plant's bodies, scaled in the simulation's context
     gains_design_s: float = 0.0  # "gains" mode: wall seconds of the gains' design
+    gains_period: float | None = None  # "gains" mode: the sampling period used (s)
 
 
 MODES = ("task", "joint", "open_loop", "tvlqr", "gains", "replan")
@@ -135,12 +136,13 @@ GAINS_PERIOD = 0.03
 def gains_period_for(plan: Plan, period: float | None = None) -> float:
     """``"gains"`` mode's sampling period for ``plan``: ``period`` if given, else
     :data:`GAINS_PERIOD` if it divides the plan's torque breaks, else the plan's shortest
-    torque piece if that does, else :data:`GAINS_PERIOD` (and the error of
+    torque piece divided into pieces of at most :data:`GAINS_PERIOD` (0.025 s for Δt = 0.1,
+    0.02 for 0.04) if that divides them, else :data:`GAINS_PERIOD` (and the error of
     :func:`~tspfl_drake.planning.gains.design_plan_gains` names the pieces)."""
     if period is not None:
         return period
     shortest = float(np.min(np.diff(plan.t_u)))
-    for candidate in (GAINS_PERIOD, shortest):
+    for candidate in (GAINS_PERIOD, shortest / math.ceil(shortest / GAINS_PERIOD - 1e-9)):
         if divides(candidate, plan.t_u):
             return candidate
     return GAINS_PERIOD
@@ -244,7 +246,7 @@ def build_plan_tracking(
         raise ValueError(f"plan is for {plan.pattern}, model is {joint_pattern(model)}")
     check_plant_matches(model, plan)  # an explicit spec with other limits would only saturate
     reference = reference or plan_reference(model, plan)
-    gains_design_s = 0.0
+    gains_design_s, used_period = 0.0, None
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
     add_source(plant, simulated_spec)
@@ -348,21 +350,22 @@ def build_plan_tracking(
         command = ctrl.GetOutputPort("actuation")
     elif mode == "gains":
         try:
-            knot_states(plan)
+            gains = design_plan_gains(
+                PlanarChainKernel.from_plant(model),
+                plan,
+                period=gains_period_for(plan, gains_period),
+            )
         except NoKnotsError as e:
             raise ValueError(
                 f"mode 'gains' needs a plan with a knot at every torque break (a search "
                 f"plan): {e}; track a polished or bridged plan in mode 'tvlqr'"
             ) from e
-        gains = design_plan_gains(
-            PlanarChainKernel.from_plant(model), plan, period=gains_period_for(plan, gains_period)
-        )
         ctrl = builder.AddNamedSystem(
             "sampled_tvlqr", SampledTvlqrController(gains.t, gains.x_nom, gains.u, gains.K)
         )
         builder.Connect(measured, ctrl.get_input_port())
         command = ctrl.get_output_port()
-        gains_design_s = gains.design_s
+        gains_design_s, used_period = gains.design_s, gains.period
     elif mode == "tvlqr":
         if tvlqr is None:
             qw, vw, rw = tvlqr_weights
@@ -443,6 +446,7 @@ def build_plan_tracking(
         replanner=replanner,
         mass_scale=mass_scale,
         gains_design_s=gains_design_s,
+        gains_period=used_period,
         **logs,
     )
 

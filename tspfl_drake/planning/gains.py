@@ -22,6 +22,7 @@ K_k = (R + B_kᵀ S_{k+1} B_k)⁻¹ B_kᵀ S_{k+1} A_k runs backwards from S_K =
 from __future__ import annotations
 
 import math
+import numbers
 import time
 from dataclasses import dataclass
 
@@ -49,8 +50,8 @@ class PlanGains:
     """Discrete TVLQR along a plan: at time ``t[k]`` apply ``u[k] - K[k] @ (x - x_nom[k])``
     until ``t[k + 1]`` (the plan's knots, or every ``period`` seconds)."""
 
-    t: np.ndarray  # (K+1,) knot times (s)
-    x_nom: np.ndarray  # (K+1, 2n) knot states
+    t: np.ndarray  # (K+1,) sample times (s): the plan's torque breaks, or multiples of period
+    x_nom: np.ndarray  # (K+1, 2n) nominal states at the samples
     u: np.ndarray  # (K, nu) held torques
     K: np.ndarray  # (K, nu, 2n)
     design_s: float  # wall seconds of the design
@@ -84,21 +85,32 @@ def _samples(plan, period: float | None):
     multiple of ``period`` from 0 to the end (the breaks must be among them), anchored at the
     plan's knots where a sample falls on one (row -1: the state comes from the kernel)."""
     t_u = np.asarray(plan.t_u, float)
+    knot_states(plan)  # raises NoKnotsError for a break without a knot
     if period is None:
-        knot_states(plan)  # raises NoKnotsError for a break without a knot
         index = {round(float(t), 9): k for k, t in enumerate(plan.t)}
         rows = np.array([index[round(float(t), 9)] for t in t_u])
         return t_u, rows, np.arange(len(t_u) - 1)
-    if not (isinstance(period, float | int) and math.isfinite(period) and period > 0):
+    if not (
+        isinstance(period, numbers.Real)
+        and not isinstance(period, bool)
+        and math.isfinite(period)
+        and period > 0
+    ):
         raise ValueError(f"period must be a positive number of seconds, got {period!r}")
+    period = float(period)
+    if abs(t_u[0]) > 1e-9:
+        raise ValueError(
+            f"gains at a period need a plan that starts at t = 0, this one starts at {t_u[0]:g} s"
+        )
     if not divides(period, t_u):
         raise ValueError(
             f"period {period:g} s does not divide the plan's torque breaks (pieces of "
-            f"{np.diff(t_u).min():g}-{np.diff(t_u).max():g} s): choose a divisor of them"
+            f"{np.diff(t_u).min():g}-{np.diff(t_u).max():g} s): choose a divisor of them "
+            "(gains_period=)"
         )
-    count = int(np.floor(t_u[-1] / period + 1e-9))
+    count = int(np.floor(t_u[-1] / period + 1e-6))
     t = period * np.arange(count + 1)
-    if t_u[-1] - t[-1] > 1e-9:
+    if t_u[-1] - t[-1] > 1e-6 * period:
         t = np.append(t, t_u[-1])
     else:
         t[-1] = t_u[-1]
@@ -137,9 +149,11 @@ def design_plan_gains(
     followed this way.)
 
     Raises:
+      NoKnotsError: a torque break without a knot (a collocation plan).
       GainDesignError: see :class:`GainDesignError`.
       ValueError: a weight that is not a positive finite number; a ``period`` that is not
-        positive or does not divide the plan's torque breaks.
+        positive or does not divide the plan's torque breaks, or a plan that does not start
+        at t = 0.
     """
     for name, w in (("q_weight", q_weight), ("r_weight", r_weight), ("final_weight", final_weight)):
         if not (isinstance(w, float | int) and math.isfinite(w) and w > 0):

@@ -302,7 +302,11 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
         torque_limit=max(limits),
         mode=e.mode,
         # "gains" mode: wall seconds of its gains' design (plan_tracking).
-        **({"gains_design_s": systems.gains_design_s} if e.mode == "gains" else {}),
+        **(
+            {"gains_design_s": systems.gains_design_s, "gains_period_s": systems.gains_period}
+            if e.mode == "gains"
+            else {}
+        ),
         # The plan planned or loaded (what plan.npz keeps), and, if the scenario polished or
         # bridged it, the one executed.
         plan=dict(duration_s=planned.duration, depth=len(planned.u), **plan_info),
