@@ -102,11 +102,17 @@ def test_a_collocation_plan_is_replayed_open_loop_and_says_so(saved_plan):
     raises GainDesignError."""
     plan = saved_plan("papap_seed12_bridge")
     plant = plan.make_plant()
-    with pytest.raises(GainDesignError, match="torque pieces on .* knot intervals"):
+    with pytest.raises(GainDesignError, match="a collocation plan .meta 'bridge'"):
         design_plan_gains(PlanarChainKernel.from_plant(plant), plan)
     v = verify(plant, plan, accuracies=(1e-8,))
     assert not v.feedback and "replayed open loop" in v.summary()["feedback_note"]
     assert not v.runs[1e-8].feedback and v.runs[1e-8].max_correction == 0.0
+    # One torque piece per knot interval is no way round it: the knots are collocation points
+    # (marked by bridge.collocation_plan), so the plan is replayed open loop too.
+    search = saved_plan("swingup_PAAAA")
+    marked = dataclasses.replace(search, meta={**search.meta, "collocation": {"zoh": 1}})
+    v = verify(search.make_plant(), marked, accuracies=(1e-8,))
+    assert v.passed and not v.feedback and "collocation plan" in v.feedback_note
 
 
 @pytest.mark.parametrize("name", ["q_weight", "r_weight", "final_weight"])
@@ -182,3 +188,26 @@ def test_gains_at_a_period_sample_the_plan_and_anchor_at_its_knots(saved_plan):
     bridged = saved_plan("papap_seed12_bridge")
     with pytest.raises(NoKnotsError):
         design_plan_gains(PlanarChainKernel.from_plant(bridged.make_plant()), bridged, period=0.025)
+
+
+def test_a_plans_reference_is_its_open_loop_replay_unless_that_leaves_it(saved_plan, monkeypatch):
+    """The saved PAPAP plan's open-loop replay at 1e-12 stays within 0.009 rad of its knots, so
+    it is the plan's reference (as before the stabilized replay existed); a plan whose replay
+    leaves its knots by more than REFERENCE_DEVIATION_MAX gets the stabilized replay, which
+    follows them to 1e-6 (here the bound is lowered to make the saved plan one)."""
+    from tspfl_drake.planning import reference
+
+    plan = saved_plan("swingup_PAPAP")
+    plant = plan.make_plant()
+    idx = None
+
+    def distance(ref):
+        nonlocal idx
+        idx = [int(np.argmin(np.abs(ref.t - tk))) for tk in plan.t]
+        return float(np.max(np.abs(ref.x[idx, :5] - plan.x[:, :5])))
+
+    open_loop = resimulate(plant, plan).max_state_deviation
+    assert 1e-3 < open_loop < reference.REFERENCE_DEVIATION_MAX
+    assert distance(reference.plan_reference(plant, plan)) == pytest.approx(open_loop, rel=1e-9)
+    monkeypatch.setattr(reference, "REFERENCE_DEVIATION_MAX", 1e-3)
+    assert distance(reference.plan_reference(plant, plan)) < 1e-6

@@ -299,3 +299,12 @@ def test_papap_polish_is_never_worse_than_its_search_plan(saved_plan):
         assert "is not below the search plan's" in result.reason
     if result.polished:
         assert result.check.passed
+
+
+def test_a_polished_plan_is_marked_as_collocation_and_verified_open_loop(paaaa, polished):
+    """bridge.collocation_plan marks its knots as collocation points: verify replays the polished
+    plan open loop (its held pieces reach the next knot only approximately) and says why."""
+    model, _ = paaaa
+    assert polished.plan.meta["collocation"]["zoh"] >= 1
+    v = verify(model, polished.plan, accuracies=(1e-8,))
+    assert not v.feedback and "collocation plan" in v.feedback_note

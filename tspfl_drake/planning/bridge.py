@@ -271,7 +271,13 @@ def collocation_plan(model, h, X, utraj, zoh: int, meta: dict) -> Plan:
         x=np.array(X, dtype=float),
         y=y,
         v=np.zeros((len(u), y.shape[1])),
-        meta={**meta, "format_version": FORMAT_VERSION},
+        # Marks the knots as collocation points (planning.gains.knot_states: no gains along
+        # them; a held piece does not reach the next knot exactly).
+        meta={
+            **meta,
+            "format_version": FORMAT_VERSION,
+            "collocation": dict(knots=len(h), zoh=int(zoh)),
+        },
     ).validate("collocation plan")
 
 

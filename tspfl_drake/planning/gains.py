@@ -41,8 +41,9 @@ class GainDesignError(ValueError):
 
 
 class NoKnotsError(GainDesignError):
-    """The plan has torque breaks without a knot (DirectCollocation's plans hold several torque
-    pieces per knot interval): it cannot carry gains (verify replays it open loop)."""
+    """The plan's knots are not states its held torques lead through: it has torque breaks
+    without a knot, or it was made by DirectCollocation (collocation points). It cannot carry
+    gains (verify replays it open loop)."""
 
 
 @dataclass
@@ -62,13 +63,25 @@ class PlanGains:
         return -self.K[k] @ (np.asarray(x, float) - self.x_nom[k])
 
 
+#: Meta entries of plans made by DirectCollocation (bridge.collocation_plan, the bridge, the
+#: polish): their knots are collocation points.
+COLLOCATION_KEYS = ("collocation", "bridge", "polish")
+
+
 def knot_states(plan) -> np.ndarray:
     """The plan's state at every torque break ``t_u`` (K+1 rows, the end included).
 
     Raises:
-      GainDesignError: a break with no knot (DirectCollocation's plans hold several torque
-        pieces per knot interval).
+      NoKnotsError: a break with no knot, or a plan made by DirectCollocation
+        (:data:`COLLOCATION_KEYS` in its meta), whose knots are collocation points.
     """
+    made = [k for k in COLLOCATION_KEYS if isinstance(plan.meta, dict) and k in plan.meta]
+    if made:
+        raise NoKnotsError(
+            f"a collocation plan (meta {made[0]!r}): its knots are collocation points, which its "
+            "held torque pieces reach only approximately (by up to 2 rad on a bridged PAPAP "
+            "plan), not states of a trajectory the gains could follow"
+        )
     index = {round(float(t), 9): k for k, t in enumerate(plan.t)}
     rows = [index.get(round(float(t), 9)) for t in plan.t_u]
     if any(r is None for r in rows):

@@ -1,7 +1,6 @@
-"""A plan as a reference to track: its dense re-simulation in Drake, stabilized by the plan's
-own gains where it can carry them (so a chaotic plan's reference follows its knots instead of
-the integrator's rounding), with the task output, joint and state trajectories that the trackers
-and the time-varying LQR follow."""
+"""A plan as a reference to track: its dense re-simulation in Drake (open loop, or stabilized by
+the plan's own gains where the open-loop replay leaves a chaotic plan's knots), with the task
+output, joint and state trajectories that the trackers and the time-varying LQR follow."""
 
 from __future__ import annotations
 
@@ -13,6 +12,12 @@ from pydrake.trajectories import PiecewisePolynomial
 from tspfl_drake.control.task_space import ComAngleLength
 from tspfl_drake.planning.plan import Plan
 from tspfl_drake.planning.resim import plan_gains, resimulate
+
+#: The largest distance (rad, at the knots) of the open-loop replay from the plan for which
+#: :func:`plan_reference` keeps it; beyond, the stabilized replay follows the plan's knots.
+#: The saved PAPAP plan's open-loop replay at 1e-12 stays within 0.009 rad; the 12-16 s PAPAP
+#: plans leave theirs by radians.
+REFERENCE_DEVIATION_MAX = 0.01
 
 
 @dataclass
@@ -68,13 +73,17 @@ class PlanReference:
 
 
 def plan_reference(plant, plan: Plan, *, samples_per_step: int = 10) -> PlanReference:
-    """Samples ``plan`` by re-simulating it in Drake (:func:`resimulate`, accuracy 1e-12),
-    stabilized by its gains (:func:`plan_gains`; open loop for a plan with torque pieces between
-    its knots); ``y`` is the plan's task (:meth:`Plan.task_matrix`, else ComAngleLength, its
-    angle unwrapped along the samples). The corrections are at most CORRECTION_MAX of the effort
-    limit for a verified plan, so ``plan.u`` stays the feedforward."""
-    gains = plan_gains(plant, plan)[0]
-    rs = resimulate(plant, plan, samples_per_step=samples_per_step, gains=gains)
+    """Samples ``plan`` by re-simulating it in Drake (:func:`resimulate`, accuracy 1e-12): open
+    loop, or, if that replay leaves the plan's knots by more than
+    :data:`REFERENCE_DEVIATION_MAX` (a chaotic plan) and the plan can carry gains, stabilized by
+    them (:func:`plan_gains`; the corrections are at most CORRECTION_MAX of the effort limit
+    for a verified plan, so ``plan.u`` stays the feedforward). ``y`` is the plan's task
+    (:meth:`Plan.task_matrix`, else ComAngleLength, its angle unwrapped along the samples)."""
+    rs = resimulate(plant, plan, samples_per_step=samples_per_step)
+    if rs.max_state_deviation > REFERENCE_DEVIATION_MAX:  # open loop it leaves the plan
+        gains = plan_gains(plant, plan)[0]
+        if gains is not None:
+            rs = resimulate(plant, plan, samples_per_step=samples_per_step, gains=gains)
     n = plant.num_positions()
     C = plan.task_matrix()
     if C is not None:  # a linear task y = C q: ẏ = C v
