@@ -67,15 +67,13 @@ class SampledTvlqrController(LeafSystem):
                 "SampledTvlqrController: the sample times must start at 0 and be one period "
                 f"apart (the last step at most one), got steps {steps.min():g}..{steps.max():g} s"
             )
-        self._t, self._x, self._u, self._K = t, x_nom, u, K
+        self._x, self._u, self._K = x_nom, u, K
         self.period = period
-        nu = u.shape[1]
         self.DeclareVectorInputPort("state", x_nom.shape[1])
         index = self.DeclareDiscreteState(BasicVector(u[0].copy()))
         self.DeclareStateOutputPort("actuation", index)
         self.DeclareInitializationDiscreteUpdateEvent(self._sample)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._sample)
-        self._nu = nu
 
     def sample_index(self, time: float) -> int:
         """The sample whose torque holds at ``time`` (J: past the end)."""

@@ -75,6 +75,11 @@ def knot_states(plan) -> np.ndarray:
       NoKnotsError: a break with no knot, or a plan made by DirectCollocation
         (:data:`COLLOCATION_KEYS` in its meta), whose knots are collocation points.
     """
+    return plan.x[_knot_rows(plan)]
+
+
+def _knot_rows(plan) -> np.ndarray:
+    """The index into ``plan.x`` of every torque break's knot (:func:`knot_states`)."""
     made = [k for k in COLLOCATION_KEYS if isinstance(plan.meta, dict) and k in plan.meta]
     if made:
         raise NoKnotsError(
@@ -89,7 +94,7 @@ def knot_states(plan) -> np.ndarray:
             f"the plan has {len(plan.t_u) - 1} torque pieces on {len(plan.t) - 1} knot "
             "intervals: gains need a knot at every torque break"
         )
-    return plan.x[rows]
+    return np.array(rows)
 
 
 def _samples(plan, period: float | None):
@@ -98,10 +103,8 @@ def _samples(plan, period: float | None):
     multiple of ``period`` from 0 to the end (the breaks must be among them), anchored at the
     plan's knots where a sample falls on one (row -1: the state comes from the kernel)."""
     t_u = np.asarray(plan.t_u, float)
-    knot_states(plan)  # raises NoKnotsError for a break without a knot
+    rows = _knot_rows(plan)  # raises NoKnotsError for a break without a knot
     if period is None:
-        index = {round(float(t), 9): k for k, t in enumerate(plan.t)}
-        rows = np.array([index[round(float(t), 9)] for t in t_u])
         return t_u, rows, np.arange(len(t_u) - 1)
     if not (
         isinstance(period, numbers.Real)
@@ -127,17 +130,23 @@ def _samples(plan, period: float | None):
         t = np.append(t, t_u[-1])
     else:
         t[-1] = t_u[-1]
-    knot = {int(round(tk / period)): k for k, tk in enumerate(plan.t) if divides(period, [tk])}
+    on_grid = _multiples(plan.t, period)
+    knot = {int(round(tk / period)): k for k, tk in enumerate(plan.t) if on_grid[k]}
     rows = np.array([knot.get(j, -1) for j in range(len(t))])
     rows[-1] = len(plan.t) - 1
     piece = np.searchsorted(t_u, t[:-1] + 1e-9, side="right") - 1
     return t, rows, piece
 
 
+def _multiples(times, period: float) -> np.ndarray:
+    """Which of ``times`` are multiples of ``period`` (to 1e-6 of a period)."""
+    steps = np.asarray(times, float) / period
+    return np.abs(steps - np.round(steps)) <= 1e-6
+
+
 def divides(period: float, times) -> bool:
     """Every time of ``times`` but the last (a plan's end) a multiple of ``period``."""
-    steps = np.asarray(times, float)[:-1] / period if len(times) > 1 else np.asarray(times) / period
-    return bool(np.allclose(steps, np.round(steps), rtol=0.0, atol=1e-6))
+    return bool(_multiples(np.asarray(times, float)[:-1], period).all())
 
 
 def design_plan_gains(
@@ -183,7 +192,8 @@ def design_plan_gains(
     x = np.empty((len(times), n2))
     eye = np.eye(n2)
     for k in range(len(u)):
-        x[k] = knots[rows[k]] if rows[k] >= 0 else x[k]  # else set by the previous sample
+        if rows[k] >= 0:  # on a knot; else x[k] is the previous sample's integration
+            x[k] = knots[rows[k]]
         h = float(times[k + 1] - times[k])
         steps = max(1, math.ceil(h / STEP - 1e-9))
         inward = np.where(u[k] > 0, -1.0, 1.0)  # a torque at +limit only goes down

@@ -25,6 +25,7 @@ import numpy as np
 
 from tspfl_drake.dynamics import PlanarChainKernel
 from tspfl_drake.errors import NotPlanarChainError
+from tspfl_drake.planning.gains import NoKnotsError, knot_states
 
 #: Length of the shadow offsets (state units: rad, rad/s).
 EPS = 1e-7
@@ -74,14 +75,14 @@ def path_growth(kernel, x, u, durations, dt: float, substeps: int = SUBSTEPS) ->
 
 def plan_growth(plant, plan, dt: float, known: float | None = None) -> float | None:
     """G of a saved ``plan`` (its knots and held torques) on ``plant``'s kernel, or ``known``
-    if the search measured it already; None for a plan whose torque breaks are not all knots
-    (DirectCollocation's) or a plant the kernel cannot read."""
+    if the search measured it already; None for a plan whose knots are not states its held
+    torques lead through (:func:`~tspfl_drake.planning.gains.knot_states`: DirectCollocation's)
+    or a plant the kernel cannot read."""
     if known is not None:
         return float(known)
-    if len(plan.t) != len(plan.t_u) or not np.allclose(plan.t, plan.t_u):
-        return None
     try:
+        x = knot_states(plan)
         kernel = PlanarChainKernel.from_plant(plant)
-    except NotPlanarChainError:
+    except (NoKnotsError, NotPlanarChainError):
         return None
-    return path_growth(kernel, plan.x, plan.u, np.diff(plan.t_u), dt)
+    return path_growth(kernel, x, plan.u, np.diff(plan.t_u), dt)

@@ -47,8 +47,9 @@ class Resimulation:
     max_state_deviation: float  # max |q_resim - q_plan| at the knots (rad)
     t: np.ndarray
     x: np.ndarray
-    # Stabilized replay (verify's default): the largest |u_applied - u_plan| (N m) and whether
-    # it stayed within the bound; 0 and True for the open-loop replay.
+    # Stabilized replay (verify's default): the largest correction the gains asked for (N m,
+    # before the clip to the limits) and whether it stayed within the bound; 0 and True for
+    # the open-loop replay.
     feedback: bool = False
     max_correction: float = 0.0
     correction_ok: bool = True
@@ -174,12 +175,12 @@ def replay(plant, plan: Plan, accuracy: float = 1e-12, samples_per_step: int = 1
     dev = 0.0
     nq = plant.num_positions()
     limit = effort_limits(plant)
-    applied = []
+    asked = []
     for i in range(len(plan.u)):
         u = plan.u[i]
         if gains is not None:
             du = gains.correction(i, xs[-1])
-            applied.append(du)  # as asked, before the clip to the limits
+            asked.append(du)  # before the clip to the limits
             u = np.clip(u + du, -limit, limit)
         port.FixValue(ctx, u)
         for tt in np.linspace(plan.t_u[i], plan.t_u[i + 1], samples_per_step + 1)[1:]:
@@ -193,7 +194,7 @@ def replay(plant, plan: Plan, accuracy: float = 1e-12, samples_per_step: int = 1
         if k is not None:
             dev = max(dev, float(np.max(np.abs(xs[-1][:nq] - plan.x[k][:nq]))))
     out = np.array(ts), np.array(xs), bool(joint_ok), dev, ctx
-    return out if gains is None else (*out, np.array(applied).reshape(plan.u.shape))
+    return out if gains is None else (*out, np.array(asked).reshape(plan.u.shape))
 
 
 def resimulate(
@@ -226,7 +227,7 @@ def resimulate(
     goal_angle_tol = recorded[0] if goal_angle_tol is None else float(goal_angle_tol)
     if goal_distance_fraction is None:
         goal_distance_fraction = recorded[1]
-    ts, X, joint_ok, dev, ctx, *applied = replay(plant, plan, accuracy, samples_per_step, gains)
+    ts, X, joint_ok, dev, ctx, *asked = replay(plant, plan, accuracy, samples_per_step, gains)
     nq, hi = plant.num_positions(), plant.GetPositionUpperLimits()
     c0 = plant.CreateDefaultContext()
     chain = read_planar_chain(plant)
@@ -252,8 +253,8 @@ def resimulate(
     max_tau = float(np.max(np.abs(plan.u))) if plan.u.size else 0.0
     torque_ok = torques_within_limits(plant, plan.u)
     correction, correction_ok = 0.0, True
-    if applied and plan.u.size:
-        du = np.abs(applied[0])
+    if asked and plan.u.size:
+        du = np.abs(asked[0])
         correction = float(np.max(du))
         correction_ok = bool(np.all(du <= correction_bound(plant)))
     limited = np.isfinite(hi)  # relative joints (the base joint is unlimited)
@@ -277,10 +278,9 @@ def resimulate(
 
 
 def effort_limits(plant) -> np.ndarray:
-    """The actuators' effort limits (N m or N), in actuation-port order."""
-    return np.array(
-        [plant.get_joint_actuator(a).effort_limit() for a in plant.GetJointActuatorIndices()]
-    )
+    """The actuators' effort limits (N m or N), in actuation-port order (Drake's
+    ``GetEffortUpperLimits``, indexed by actuator)."""
+    return np.asarray(plant.GetEffortUpperLimits(), float)
 
 
 def torques_within_limits(plant, u: np.ndarray) -> bool:
@@ -300,7 +300,7 @@ def correction_bound(plant) -> np.ndarray:
     """Per actuator: :data:`CORRECTION_MAX` times its effort limit, at least
     :data:`CORRECTION_MAX` N m (an unlimited actuator: that floor)."""
     limit = effort_limits(plant)
-    return CORRECTION_MAX * np.maximum(np.where(np.isfinite(limit), limit, 1.0), 1.0)
+    return CORRECTION_MAX * np.where(np.isfinite(limit), np.maximum(limit, 1.0), 1.0)
 
 
 #: Integrator accuracies a verified plan must pass at (error-controlled RK5): a chaotic plan
@@ -368,7 +368,7 @@ class Verification:
 def plan_gains(plant, plan: Plan):
     """``(gains, note, failure)``: the plan's gains on ``plant``'s kernel
     (:func:`~tspfl_drake.planning.gains.design_plan_gains`), or None with a note when the plan
-    cannot carry them (torque pieces between knots: replay it open loop), and with a failure
+    cannot carry them (a collocation plan: replay it open loop), and with a failure
     too when the kernel leaves the joint limits along the plan (it is no trajectory within
     them).
 
@@ -400,9 +400,10 @@ def verify(
     (:func:`~tspfl_drake.planning.gains.design_plan_gains` on the plant's planar-chain kernel,
     designed once) and a correction beyond :data:`CORRECTION_MAX` fails the plan: the verdict
     is whether the plan is a trajectory of the plant within its limits, which integration error
-    cannot decide. A plan with torque pieces between its knots (DirectCollocation's) cannot
-    carry the gains and is replayed open loop, as with ``feedback=False``; the verification's
-    ``feedback_note`` says so.
+    cannot decide. A DirectCollocation plan (torque pieces between its knots, or marked as a
+    collocation: :func:`~tspfl_drake.planning.gains.knot_states`) cannot carry the gains and
+    is replayed open loop, as with ``feedback=False``; the verification's ``feedback_note``
+    says so.
 
     The replays are independent and run in ``workers`` threads (default: one per accuracy, at
     most one per core; Drake's Simulator releases the GIL while it integrates), the tightest
