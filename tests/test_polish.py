@@ -20,8 +20,10 @@ from tspfl_drake.planning import (
     resimulate,
     verify_pieces,
 )
+from tspfl_drake.planning.polish import CHAOTIC_SPACING, SPACING, default_spacing
 from tspfl_drake.planning.polish_check import _interval
 from tspfl_drake.planning.resim import VERIFY_ACCURACIES, verify
+from tspfl_drake.planning.strategy import OPEN_LOOP_GROWTH_MAX
 from tspfl_drake.scenarios.swingup_job import swingup
 
 
@@ -132,6 +134,21 @@ def test_report_block_is_json_with_the_issue_fields(polished):
     assert block["effort"] == pytest.approx(polished.candidate.effort)
     assert block["search"]["effort"] > block["effort"]
     assert polished.plan.meta["polish"]["cost"]["cost"] == pytest.approx(polished.candidate.cost)
+    assert block["knot_spacing"] == list(SPACING) == polished.plan.meta["polish"]["knot_spacing"]
+
+
+def test_default_spacing_follows_the_plans_growth(paaaa, saved_plan):
+    """The polish's coarse knots are finer for a plan that needs feedback to execute (PAPAP's
+    saved plan, G about 3e9) than for one that does not (PAAAA's); a plan whose growth cannot
+    be measured (no planner settings) gets the plain spacing."""
+    model, plan = paaaa
+    spacing, growth = default_spacing(model, plan)
+    assert spacing == SPACING and 1 < growth < OPEN_LOOP_GROWTH_MAX
+    papap = saved_plan("swingup_PAPAP")
+    spacing, growth = default_spacing(papap.make_plant(), papap)
+    assert spacing == CHAOTIC_SPACING and growth > 100 * OPEN_LOOP_GROWTH_MAX
+    bare = replace(plan, meta={k: v for k, v in plan.meta.items() if k != "planner"})
+    assert default_spacing(model, bare) == (SPACING, None)
 
 
 def test_optimizer_failure_keeps_the_search_plan(paaaa):
@@ -264,7 +281,8 @@ def test_catch_that_fails_says_why_and_cannot_be_executed(paaaa):
             "experiment.polish",
         ),
         ("  polish: {defect_tol: 0.0}\n", "experiment.polish.defect_tol"),
-        ("  polish: {knot_spacing: []}\n", "experiment.polish.knot_spacing"),
+        ("  polish: {knot_spacing: [0.3, -0.1]}\n", "experiment.polish.knot_spacing"),
+        ("  polish: {tail_s: 0}\n", "experiment.polish.tail_s"),
         ("  polish: {finish: best}\n", "experiment.polish.finish"),
         ("  polish: {knots: 5}\n", "experiment.polish.knots"),
     ],
@@ -286,19 +304,34 @@ def test_swingup_job_refuses_bad_polish_options_before_searching(tmp_path):
 
 
 @pytest.mark.slow
-def test_papap_polish_is_never_worse_than_its_search_plan(saved_plan):
-    """Three passive joints: whatever SNOPT finds from the search plan, the plan returned is
-    never worse than the search plan in J, and one that is not better is not returned."""
+def test_papap_plan_polishes_into_a_cheaper_verified_swing_up(saved_plan):
+    """Three passive joints: the saved 9.6 s PAPAP plan, polished with the defaults (0.3 s
+    coarse knots for its growth, a 2 s tail), verifies interval by interval and costs less in
+    J (measured: effort 21.7 -> 1.5, max |u| 1.98 -> 1.03 N m)."""
     plan = saved_plan("swingup_PAPAP")
     model = plan.make_plant()
     result = polish_plan(model, plan, open_loop=False)
+    assert result.status == "polished", result.reason
+    assert result.knot_spacing == CHAOTIC_SPACING and result.check.passed
+    w = result.time_weight
+    assert effort_and_cost(result.plan, w)[1] < effort_and_cost(plan, w)[1]
+    assert result.candidate.effort < 0.5 * result.search.effort
+    assert result.check.goal_reached and result.check.max_defect < result.check.defect_tol
+
+
+@pytest.mark.slow
+def test_papap_polish_is_never_worse_than_its_search_plan(saved_plan):
+    """Whatever SNOPT finds from the search plan (here on the 0.45 s knots, where it ends in a
+    dearer swing), the plan returned is never worse than the search plan in J, and one that is
+    not better is not returned."""
+    plan = saved_plan("swingup_PAPAP")
+    model = plan.make_plant()
+    result = polish_plan(model, plan, knot_spacing=SPACING, tail_s=0.5, open_loop=False)
     w = result.time_weight
     assert effort_and_cost(result.plan, w)[1] <= effort_and_cost(plan, w)[1] + 1e-12
-    if result.candidate is not None and result.candidate.cost >= result.search.cost:
-        assert result.status == "not_better" and result.plan is plan
-        assert "is not below the search plan's" in result.reason
-    if result.polished:
-        assert result.check.passed
+    assert result.candidate is not None and result.candidate.cost >= result.search.cost
+    assert result.status == "not_better" and result.plan is plan
+    assert "is not below the search plan's" in result.reason
 
 
 def test_a_polished_plan_is_marked_as_collocation_and_verified_open_loop(paaaa, polished):

@@ -4,17 +4,18 @@ The search finds a feasible swing-up quickly, but a poor one: it rides the torqu
 takes its time. Drake's ``DirectCollocation`` + SNOPT finds far better motions when it
 converges, but from a straight-line guess it is slow, and with passive joints it can fail.
 :func:`polish_plan` combines them: the search plan's knot states and held torques, followed by
-a short line into the upright equilibrium at rest, are the collocation's initial guess, under
-the same torque and joint limits as the search (:func:`~tspfl_drake.planning.bridge.
-collocation`), from the plan's start to the upright pose at rest
+a line of ``tail_s`` (2 s) into the upright equilibrium at rest, are the collocation's initial
+guess, under the same torque and joint limits as the search (:func:`~tspfl_drake.planning.
+bridge.collocation`), from the plan's start to the upright pose at rest
 (:func:`~tspfl_drake.planning.bridge.upright_bounds`, carts included), with the cost
 
     J = ∫ u'u dt + time_weight · T.
 
-The solve runs in stages of increasing knot density (``knot_spacing``): the first stages
-minimize J on coarse knots, where SNOPT converges in few, cheap iterations because the search
-has already found the swing; the last stage, on the fine knots, by default only restores
-feasibility near that optimum (``finish="feasible"``), which takes a handful of iterations
+The solve runs in stages of increasing knot density (``knot_spacing``; by default 0.45 s
+then 0.1 s, or 0.3 s then 0.1 s for a plan as chaotic as PAPAP's, :func:`default_spacing`): the
+first stages minimize J on coarse knots, where SNOPT converges in few, cheap iterations because
+the search has already found the swing; the last stage, on the fine knots, by default only
+restores feasibility near that optimum (``finish="feasible"``), which takes a handful of iterations
 where a full re-optimization takes hundreds (``finish="optimal"`` does it anyway).
 
 **Verification.** A collocation solution is a trajectory of the plant only up to the
@@ -46,11 +47,24 @@ from pydrake.trajectories import PiecewisePolynomial
 from tspfl_drake.control.task_space import ComAngleLength
 from tspfl_drake.control.tvlqr import PlanTvlqr, design_tvlqr
 from tspfl_drake.planning.bridge import collocation, collocation_plan, upright_bounds
+from tspfl_drake.planning.growth import plan_growth
 from tspfl_drake.planning.plan import FORMAT_VERSION, Plan
 from tspfl_drake.planning.polish_check import PieceCheck, verify_pieces
 from tspfl_drake.planning.reference import PlanReference
 from tspfl_drake.planning.resim import check_plant_matches, plan_goal
+from tspfl_drake.planning.strategy import OPEN_LOOP_GROWTH_MAX
 from tspfl_drake.values import is_int_like, is_real_number
+
+#: The polish's knot intervals (s), coarse to fine, for a plan that can be executed open loop.
+SPACING = (0.45, 0.1)
+#: ... and for a plan that amplifies a start error more than ``OPEN_LOOP_GROWTH_MAX``-fold
+#: (PAPAP's): on 0.45 s knots the collocation cannot stay near such a swing and SNOPT may end
+#: in a longer, dearer one; the 0.3 s stage costs several times the 0.45 s one on the other
+#: patterns' plans, so it is not used for them (docs/planner.md, "Polishing a plan").
+CHAOTIC_SPACING = (0.3, 0.1)
+#: The guess's line into the upright pose at rest (s): long enough for the collocation to
+#: bring a chain with three passive joints to rest (with 0.5 s no PAPAP plan polished).
+TAIL_S = 2.0
 
 #: The values of :attr:`PolishResult.status`.
 STATUSES = ("polished", "solver_failed", "not_better", "not_verified")
@@ -93,6 +107,7 @@ class PolishResult:
       check: the piecewise verification of the candidate (None if not reached).
       snopt_status: SNOPT's result of the last stage run (``SolutionResult`` name).
       stages: per stage: knots, whether it minimized J, SNOPT status and info, seconds.
+      knot_spacing: the stages' knot intervals used (s; given, or :func:`default_spacing`'s).
       x, u: the collocation's state (cubic) and input (first-order hold) trajectories, the
         nominal for a time-varying LQR (None if SNOPT gave no solution; they are the
         candidate's whatever the verdict).
@@ -109,6 +124,7 @@ class PolishResult:
     check: PieceCheck | None = None
     snopt_status: str = ""
     stages: list[dict] = field(default_factory=list)
+    knot_spacing: tuple[float, ...] = ()
     x: PiecewisePolynomial | None = None
     u: PiecewisePolynomial | None = None
     wall_s: float = 0.0
@@ -126,7 +142,7 @@ class PolishResult:
         """The JSON-ready ``polish`` block of a run's report: the candidate's duration_s,
         effort, max_abs_torque and cost (None without a solution), status, reason, verified,
         snopt_status, wall_s, cpu_s, time_weight, the search plan's figures, the stages and
-        the verification."""
+        the knot spacing and the verification."""
         cand = (
             self.candidate.summary()
             if self.candidate
@@ -144,6 +160,7 @@ class PolishResult:
             time_weight=self.time_weight,
             search=self.search.summary(),
             stages=[dict(s) for s in self.stages],
+            knot_spacing=list(self.knot_spacing),
             verification=self.check.summary() if self.check else None,
         )
 
@@ -153,12 +170,12 @@ def polish_plan(
     plan: Plan,
     *,
     time_weight: float = 1.0,
-    knot_spacing: tuple[float, ...] = (0.45, 0.1),
+    knot_spacing: tuple[float, ...] | None = None,
     finish: str = "feasible",
     duration: tuple[float, float] | None = None,
     torque_fraction: float = 1.0,
     joint_margin: float = 0.05,
-    tail_s: float = 0.5,
+    tail_s: float = TAIL_S,
     zoh: int = 10,
     defect_tol: float = 0.05,
     major_iterations_limit: int = 1000,
@@ -175,13 +192,16 @@ def polish_plan(
       time_weight: weight of the duration T in J = ∫ u'u dt + time_weight · T (1/s · N² m²).
       knot_spacing: one entry per stage, the knot interval (s) over the guess's duration
         (the plan's plus ``tail_s``); each stage starts from the previous stage's solution.
+        None: :func:`default_spacing` (:data:`SPACING`, or :data:`CHAOTIC_SPACING` for a plan
+        that amplifies a start error more than ``OPEN_LOOP_GROWTH_MAX``-fold).
       finish: ``"feasible"``: the last of several stages only restores feasibility on its
         knots; ``"optimal"``: it minimizes J as well (slower).
       duration: bounds on T (s); default (0.5, 2) times the plan's duration.
       torque_fraction: the torques stay within this fraction of the effort limits.
       joint_margin: the knots keep this much (rad) inside the joint limits (nothing is
         constrained between knots).
-      tail_s: the guess's line from the plan's end into the upright pose takes this long (s).
+      tail_s: the guess's line from the plan's end into the upright pose takes this long (s);
+        see :data:`TAIL_S`.
       zoh: torque pieces per knot interval in the polished Plan.
       defect_tol: the piecewise verification's tolerance on each interval's end (rad).
       major_iterations_limit: SNOPT's "Major iterations limit" per stage (a solve that hits
@@ -196,6 +216,9 @@ def polish_plan(
       ValueError: an argument out of range (named in the message).
     """
     wall0, cpu0 = time.perf_counter(), time.process_time()
+    growth = None
+    if knot_spacing is None:
+        knot_spacing, growth = default_spacing(model, plan)
     spacing = _check_arguments(
         time_weight,
         knot_spacing,
@@ -226,6 +249,7 @@ def polish_plan(
             reason=reason,
             search=search,
             time_weight=float(time_weight),
+            knot_spacing=spacing,
             wall_s=time.perf_counter() - wall0,
             cpu_s=time.process_time() - cpu0,
             **kw,
@@ -281,6 +305,9 @@ def polish_plan(
         method="DirectCollocation+SNOPT from the search plan",
         time_weight=float(time_weight),
         knots=[s["knots"] for s in stages],
+        knot_spacing=list(spacing),
+        tail_s=float(tail_s),
+        path_growth=growth,
         finish=finish,
         zoh=int(zoh),
         search=search.summary(),
@@ -510,6 +537,19 @@ def polish_tvlqr(model, result: PolishResult, **weights) -> PlanTvlqr:
     return design_tvlqr(model, result.x, result.u, **weights)
 
 
+def default_spacing(model, plan: Plan) -> tuple[tuple[float, ...], float | None]:
+    """The polish's knot intervals for ``plan`` and the path growth G that chose them:
+    :data:`CHAOTIC_SPACING` if G (:func:`~tspfl_drake.planning.growth.plan_growth`, at the
+    planner's ``dt``) exceeds ``OPEN_LOOP_GROWTH_MAX``, else :data:`SPACING` (also when G
+    cannot be measured: a plan without planner settings, collocation knots, a plant that is no
+    planar chain)."""
+    dt = (plan.meta.get("planner") or {}).get("dt")
+    growth = plan_growth(model, plan, float(dt)) if is_real_number(dt) and dt > 0 else None
+    if growth is not None and growth > OPEN_LOOP_GROWTH_MAX:
+        return CHAOTIC_SPACING, growth
+    return SPACING, growth
+
+
 def search_guess(plan: Plan, x_end, tail_s: float):
     """The initial guess from a plan: its knot states (first-order hold) and held torques,
     then a line of ``tail_s`` seconds with zero torque into ``x_end``."""
@@ -598,5 +638,7 @@ def check_polish_options(options: dict | None) -> dict:
     if not isinstance(values["open_loop"], bool):
         raise ValueError(f"open_loop must be true or false, got {values['open_loop']!r}")
     values.pop("open_loop")
+    if values["knot_spacing"] is None:  # chosen from the plan (default_spacing)
+        values["knot_spacing"] = SPACING
     _check_arguments(**values)
     return options
