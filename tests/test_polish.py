@@ -5,6 +5,7 @@ search plan when the optimizer fails, and a polished plan held upright closed lo
 import json
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,11 +21,19 @@ from tspfl_drake.planning import (
     resimulate,
     verify_pieces,
 )
-from tspfl_drake.planning.polish import CHAOTIC_SPACING, SPACING, default_spacing
+from tspfl_drake.planning.polish import (
+    CHAOTIC_SPACING,
+    CHAOTIC_TAIL_S,
+    SPACING,
+    TAIL_S,
+    polish_defaults,
+)
 from tspfl_drake.planning.polish_check import _interval
 from tspfl_drake.planning.resim import VERIFY_ACCURACIES, verify
 from tspfl_drake.planning.strategy import OPEN_LOOP_GROWTH_MAX
 from tspfl_drake.scenarios.swingup_job import swingup
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -137,18 +146,19 @@ def test_report_block_is_json_with_the_issue_fields(polished):
     assert block["knot_spacing"] == list(SPACING) == polished.plan.meta["polish"]["knot_spacing"]
 
 
-def test_default_spacing_follows_the_plans_growth(paaaa, saved_plan):
-    """The polish's coarse knots are finer for a plan that needs feedback to execute (PAPAP's
-    saved plan, G about 3e9) than for one that does not (PAAAA's); a plan whose growth cannot
-    be measured (no planner settings) gets the plain spacing."""
+def test_polish_defaults_follow_the_plans_growth(paaaa, saved_plan):
+    """The polish's coarse knots are finer and its tail longer for a plan that needs feedback
+    to execute (PAPAP's saved plan, G about 3e9) than for one that does not (PAAAA's); a plan
+    whose growth cannot be measured (no planner settings) gets the plain settings."""
     model, plan = paaaa
-    spacing, growth = default_spacing(model, plan)
-    assert spacing == SPACING and 1 < growth < OPEN_LOOP_GROWTH_MAX
+    spacing, tail, growth = polish_defaults(model, plan)
+    assert (spacing, tail) == (SPACING, TAIL_S) and 1 < growth < OPEN_LOOP_GROWTH_MAX
     papap = saved_plan("swingup_PAPAP")
-    spacing, growth = default_spacing(papap.make_plant(), papap)
-    assert spacing == CHAOTIC_SPACING and growth > 100 * OPEN_LOOP_GROWTH_MAX
+    spacing, tail, growth = polish_defaults(papap.make_plant(), papap)
+    assert (spacing, tail) == (CHAOTIC_SPACING, CHAOTIC_TAIL_S)
+    assert growth > 100 * OPEN_LOOP_GROWTH_MAX
     bare = replace(plan, meta={k: v for k, v in plan.meta.items() if k != "planner"})
-    assert default_spacing(model, bare) == (SPACING, None)
+    assert polish_defaults(model, bare) == (SPACING, TAIL_S, None)
 
 
 def test_optimizer_failure_keeps_the_search_plan(paaaa):
@@ -283,6 +293,7 @@ def test_catch_that_fails_says_why_and_cannot_be_executed(paaaa):
         ("  polish: {defect_tol: 0.0}\n", "experiment.polish.defect_tol"),
         ("  polish: {knot_spacing: [0.3, -0.1]}\n", "experiment.polish.knot_spacing"),
         ("  polish: {tail_s: 0}\n", "experiment.polish.tail_s"),
+        ("  polish: {tail_s: [1]}\n", "experiment.polish.tail_s"),
         ("  polish: {finish: best}\n", "experiment.polish.finish"),
         ("  polish: {knots: 5}\n", "experiment.polish.knots"),
     ],
@@ -293,6 +304,18 @@ def test_bad_polish_block_names_its_field(tmp_path, block, field):
     with pytest.raises(ScenarioError) as err:
         scenarios.load(path)
     assert f"'{field}'" in str(err.value) or field in str(err.value)
+
+
+def test_polish_block_leaves_knots_and_tail_to_the_plan_unless_given(tmp_path):
+    options = scenarios.load(ROOT / "diagrams" / "swingup_PAPAP_polish.yaml").experiment.polish
+    assert options.options()["knot_spacing"] is None and options.options()["tail_s"] is None
+    path = tmp_path / "given.yaml"
+    path.write_text(
+        "name: x\nexperiment: !SwingupExperiment\n  mode: tvlqr\n"
+        "  polish: {enabled: true, knot_spacing: [0.3, 0.1], tail_s: 1.5}\n"
+    )
+    given = scenarios.load(path).experiment.polish.options()
+    assert given["knot_spacing"] == (0.3, 0.1) and given["tail_s"] == 1.5
 
 
 def test_swingup_job_refuses_bad_polish_options_before_searching(tmp_path):
@@ -313,6 +336,7 @@ def test_papap_plan_polishes_into_a_cheaper_verified_swing_up(saved_plan):
     result = polish_plan(model, plan, open_loop=False)
     assert result.status == "polished", result.reason
     assert result.knot_spacing == CHAOTIC_SPACING and result.check.passed
+    assert result.plan.meta["polish"]["tail_s"] == CHAOTIC_TAIL_S
     w = result.time_weight
     assert effort_and_cost(result.plan, w)[1] < effort_and_cost(plan, w)[1]
     assert result.candidate.effort < 0.5 * result.search.effort

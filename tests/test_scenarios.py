@@ -36,7 +36,12 @@ def test_there_is_a_scenario_per_experiment():
 
 #: Scenarios whose setup takes over a minute (planning, SNOPT, Riccati design): run with -m slow,
 #: in full (they are the catches the README reports).
-SLOW_SCENARIOS = {"swingup_10link_tvlqr", "swingup_PAPAP_tvlqr", "swingup_PAPAA_tvlqr"}
+SLOW_SCENARIOS = {
+    "swingup_10link_tvlqr",
+    "swingup_PAPAP_tvlqr",
+    "swingup_PAPAA_tvlqr",
+    "swingup_PAPAP_polish",
+}
 #: Catches run in full in the default run: Drake's own Acrobot and cart-pole, the proof that a
 #: user's model file goes end to end (plan, bridge, TVLQR, 10 s held upright).
 FULL_SCENARIOS = SLOW_SCENARIOS | {"drake_acrobot", "drake_cart_pole"}

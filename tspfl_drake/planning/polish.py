@@ -4,19 +4,20 @@ The search finds a feasible swing-up quickly, but a poor one: it rides the torqu
 takes its time. Drake's ``DirectCollocation`` + SNOPT finds far better motions when it
 converges, but from a straight-line guess it is slow, and with passive joints it can fail.
 :func:`polish_plan` combines them: the search plan's knot states and held torques, followed by
-a line of ``tail_s`` (2 s) into the upright equilibrium at rest, are the collocation's initial
+a line of ``tail_s`` seconds into the upright equilibrium at rest, are the collocation's initial
 guess, under the same torque and joint limits as the search (:func:`~tspfl_drake.planning.
 bridge.collocation`), from the plan's start to the upright pose at rest
 (:func:`~tspfl_drake.planning.bridge.upright_bounds`, carts included), with the cost
 
     J = ∫ u'u dt + time_weight · T.
 
-The solve runs in stages of increasing knot density (``knot_spacing``; by default 0.45 s
-then 0.1 s, or 0.3 s then 0.1 s for a plan as chaotic as PAPAP's, :func:`default_spacing`): the
-first stages minimize J on coarse knots, where SNOPT converges in few, cheap iterations because
-the search has already found the swing; the last stage, on the fine knots, by default only
-restores feasibility near that optimum (``finish="feasible"``), which takes a handful of iterations
-where a full re-optimization takes hundreds (``finish="optimal"`` does it anyway).
+The solve runs in stages of increasing knot density (``knot_spacing``; by default 0.45 s then
+0.1 s after a 0.5 s tail, or 0.3 s then 0.1 s after a 2 s tail for a plan as chaotic as PAPAP's,
+:func:`polish_defaults`): the first stages minimize J on coarse knots, where SNOPT converges in
+few, cheap iterations because the search has already found the swing; the last stage, on the
+fine knots, by default only restores feasibility near that optimum (``finish="feasible"``),
+which takes a handful of iterations where a full re-optimization takes hundreds
+(``finish="optimal"`` does it anyway).
 
 **Verification.** A collocation solution is a trajectory of the plant only up to the
 collocation's discretization error, and the upright equilibrium it ends at is unstable, so its
@@ -55,16 +56,16 @@ from tspfl_drake.planning.resim import check_plant_matches, plan_goal
 from tspfl_drake.planning.strategy import OPEN_LOOP_GROWTH_MAX
 from tspfl_drake.values import is_int_like, is_real_number
 
-#: The polish's knot intervals (s), coarse to fine, for a plan that can be executed open loop.
-SPACING = (0.45, 0.1)
-#: ... and for a plan that amplifies a start error more than ``OPEN_LOOP_GROWTH_MAX``-fold
-#: (PAPAP's): on 0.45 s knots the collocation cannot stay near such a swing and SNOPT may end
-#: in a longer, dearer one; the 0.3 s stage costs several times the 0.45 s one on the other
-#: patterns' plans, so it is not used for them (docs/planner.md, "Polishing a plan").
-CHAOTIC_SPACING = (0.3, 0.1)
-#: The guess's line into the upright pose at rest (s): long enough for the collocation to
-#: bring a chain with three passive joints to rest (with 0.5 s no PAPAP plan polished).
-TAIL_S = 2.0
+#: The polish's knot intervals (s), coarse to fine, and the guess's line into the upright pose
+#: at rest (s), for a plan that can be executed open loop (path growth G at most
+#: ``OPEN_LOOP_GROWTH_MAX``: every AAAAA, PAAAA and PAPAA plan measured).
+SPACING, TAIL_S = (0.45, 0.1), 0.5
+#: ... and for a chaotic plan (G above it: PAPAP's). A 0.5 s line leaves the collocation too
+#: little time to bring three passive joints to rest, and 0.45 s knots cannot stay near a swing
+#: that amplifies errors 1e9-fold: SNOPT then ends in a longer, dearer swing. On the other
+#: patterns' plans these settings find lower costs too, but take about twice as long, which the
+#: polish's time target cannot afford (docs/planner.md, "Polishing a plan").
+CHAOTIC_SPACING, CHAOTIC_TAIL_S = (0.3, 0.1), 2.0
 
 #: The values of :attr:`PolishResult.status`.
 STATUSES = ("polished", "solver_failed", "not_better", "not_verified")
@@ -107,7 +108,7 @@ class PolishResult:
       check: the piecewise verification of the candidate (None if not reached).
       snopt_status: SNOPT's result of the last stage run (``SolutionResult`` name).
       stages: per stage: knots, whether it minimized J, SNOPT status and info, seconds.
-      knot_spacing: the stages' knot intervals used (s; given, or :func:`default_spacing`'s).
+      knot_spacing: the stages' knot intervals used (s; given, or :func:`polish_defaults`').
       x, u: the collocation's state (cubic) and input (first-order hold) trajectories, the
         nominal for a time-varying LQR (None if SNOPT gave no solution; they are the
         candidate's whatever the verdict).
@@ -175,7 +176,7 @@ def polish_plan(
     duration: tuple[float, float] | None = None,
     torque_fraction: float = 1.0,
     joint_margin: float = 0.05,
-    tail_s: float = TAIL_S,
+    tail_s: float | None = None,
     zoh: int = 10,
     defect_tol: float = 0.05,
     major_iterations_limit: int = 1000,
@@ -192,8 +193,7 @@ def polish_plan(
       time_weight: weight of the duration T in J = ∫ u'u dt + time_weight · T (1/s · N² m²).
       knot_spacing: one entry per stage, the knot interval (s) over the guess's duration
         (the plan's plus ``tail_s``); each stage starts from the previous stage's solution.
-        None: :func:`default_spacing` (:data:`SPACING`, or :data:`CHAOTIC_SPACING` for a plan
-        that amplifies a start error more than ``OPEN_LOOP_GROWTH_MAX``-fold).
+        None: chosen from the plan (:func:`polish_defaults`).
       finish: ``"feasible"``: the last of several stages only restores feasibility on its
         knots; ``"optimal"``: it minimizes J as well (slower).
       duration: bounds on T (s); default (0.5, 2) times the plan's duration.
@@ -201,7 +201,7 @@ def polish_plan(
       joint_margin: the knots keep this much (rad) inside the joint limits (nothing is
         constrained between knots).
       tail_s: the guess's line from the plan's end into the upright pose takes this long (s);
-        see :data:`TAIL_S`.
+        None: chosen from the plan (:func:`polish_defaults`).
       zoh: torque pieces per knot interval in the polished Plan.
       defect_tol: the piecewise verification's tolerance on each interval's end (rad).
       major_iterations_limit: SNOPT's "Major iterations limit" per stage (a solve that hits
@@ -217,8 +217,10 @@ def polish_plan(
     """
     wall0, cpu0 = time.perf_counter(), time.process_time()
     growth = None
-    if knot_spacing is None:
-        knot_spacing, growth = default_spacing(model, plan)
+    if knot_spacing is None or tail_s is None:
+        chosen_spacing, chosen_tail, growth = polish_defaults(model, plan)
+        knot_spacing = chosen_spacing if knot_spacing is None else knot_spacing
+        tail_s = chosen_tail if tail_s is None else tail_s
     spacing = _check_arguments(
         time_weight,
         knot_spacing,
@@ -537,17 +539,18 @@ def polish_tvlqr(model, result: PolishResult, **weights) -> PlanTvlqr:
     return design_tvlqr(model, result.x, result.u, **weights)
 
 
-def default_spacing(model, plan: Plan) -> tuple[tuple[float, ...], float | None]:
-    """The polish's knot intervals for ``plan`` and the path growth G that chose them:
-    :data:`CHAOTIC_SPACING` if G (:func:`~tspfl_drake.planning.growth.plan_growth`, at the
-    planner's ``dt``) exceeds ``OPEN_LOOP_GROWTH_MAX``, else :data:`SPACING` (also when G
-    cannot be measured: a plan without planner settings, collocation knots, a plant that is no
-    planar chain)."""
+def polish_defaults(model, plan: Plan) -> tuple[tuple[float, ...], float, float | None]:
+    """The polish's knot intervals and tail for ``plan``, and the path growth G that chose them:
+    :data:`CHAOTIC_SPACING` and :data:`CHAOTIC_TAIL_S` if G
+    (:func:`~tspfl_drake.planning.growth.plan_growth`, at the planner's ``dt``) exceeds
+    ``OPEN_LOOP_GROWTH_MAX``, else :data:`SPACING` and :data:`TAIL_S` (also when G cannot be
+    measured: a plan without planner settings, collocation knots, a plant that is no planar
+    chain)."""
     dt = (plan.meta.get("planner") or {}).get("dt")
     growth = plan_growth(model, plan, float(dt)) if is_real_number(dt) and dt > 0 else None
     if growth is not None and growth > OPEN_LOOP_GROWTH_MAX:
-        return CHAOTIC_SPACING, growth
-    return SPACING, growth
+        return CHAOTIC_SPACING, CHAOTIC_TAIL_S, growth
+    return SPACING, TAIL_S, growth
 
 
 def search_guess(plan: Plan, x_end, tail_s: float):
@@ -638,7 +641,9 @@ def check_polish_options(options: dict | None) -> dict:
     if not isinstance(values["open_loop"], bool):
         raise ValueError(f"open_loop must be true or false, got {values['open_loop']!r}")
     values.pop("open_loop")
-    if values["knot_spacing"] is None:  # chosen from the plan (default_spacing)
+    if values["knot_spacing"] is None:  # chosen from the plan (polish_defaults)
         values["knot_spacing"] = SPACING
+    if values["tail_s"] is None:
+        values["tail_s"] = TAIL_S
     _check_arguments(**values)
     return options

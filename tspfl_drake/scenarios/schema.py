@@ -75,10 +75,11 @@ class PolishSettings:
     Attributes:
       enabled: polish the plan.
       time_weight: weight of the duration T in the cost ∫ u'u dt + time_weight · T.
-      knot_spacing: the stages' knot intervals, s, coarse to fine; empty (the default): chosen
-        from the plan (``polish.default_spacing``: 0.45 then 0.1, or 0.3 then 0.1 for a plan
+      knot_spacing: the stages' knot intervals, s, coarse to fine; unset (the default): chosen
+        from the plan (``polish.polish_defaults``: 0.45 then 0.1, or 0.3 then 0.1 for a plan
         that needs feedback to execute, like PAPAP's).
-      tail_s: the initial guess's line from the plan's end into the upright pose, s.
+      tail_s: the initial guess's line from the plan's end into the upright pose, s; unset:
+        chosen from the plan (0.5, or 2.0 for a plan like PAPAP's).
       finish: ``feasible`` (the last stage only restores feasibility) or ``optimal``.
       torque_fraction: the torques stay within this fraction of the effort limits.
       joint_margin: the knots keep this much (rad) inside the joint limits.
@@ -88,8 +89,8 @@ class PolishSettings:
 
     enabled: bool = False
     time_weight: float = 1.0
-    knot_spacing: list[float] = field(default_factory=list)
-    tail_s: float = 2.0
+    knot_spacing: list[float] | None = None
+    tail_s: float | None = None
     finish: str = "feasible"
     torque_fraction: float = 1.0
     joint_margin: float = 0.05
@@ -99,7 +100,8 @@ class PolishSettings:
     def options(self) -> dict:
         """The keyword arguments of ``polish_plan``."""
         out = {k: v for k, v in self.__dict__.items() if k != "enabled"}
-        out["knot_spacing"] = tuple(out["knot_spacing"]) or None
+        if out["knot_spacing"] is not None:
+            out["knot_spacing"] = tuple(out["knot_spacing"])
         return out
 
 
