@@ -14,6 +14,7 @@ applies at most the 2 N m limit), max relative-joint excursion (rad). The table 
 
     python benchmarks/bench_robustness.py [--patterns PAAAA PAPAA] [--noise-seeds 3]
     python benchmarks/bench_robustness.py --patterns PAAAA --scales 1.05 --noise-seeds 0  # quick
+    python benchmarks/bench_robustness.py --modes gains --gains-final-weights 100 1000  # weights
 """
 
 from __future__ import annotations
@@ -38,6 +39,8 @@ from tspfl_drake.robots import make_pendulum_plant
 
 SECTION = "bench_robustness/table"
 MODES = ("open_loop", "task", "joint", "tvlqr", "gains")
+#: design_plan_gains' final_weight (build_plan_tracking's gains_weights default).
+DEFAULT_FINAL_WEIGHT = 100.0
 SCALES = (1.0, 0.90, 0.95, 1.05, 1.10)
 
 
@@ -57,27 +60,43 @@ def first_plan(pattern, seed, tries=10):
     raise SystemExit(f"no {pattern} plan with seeds {seed}..{seed + tries - 1}")
 
 
-def run_pattern(pattern: str, seed: int, scales, noise_seeds: int) -> dict:
+def runs_of(modes, final_weights) -> list[tuple[str, str, dict]]:
+    """(label, mode, options) per column: ``gains`` once per final weight (``gains Qf=W``
+    unless there is only the default one)."""
+    out = []
+    for mode in modes:
+        if mode == "gains" and list(final_weights) != [DEFAULT_FINAL_WEIGHT]:
+            for w in final_weights:
+                out.append((f"gains Qf={w:g}", mode, dict(gains_weights=(1.0, 1.0, w))))
+        else:
+            out.append((mode, mode, {}))
+    return out
+
+
+def run_pattern(
+    pattern: str, seed: int, scales, noise_seeds: int, modes=MODES, final_weights=(100.0,)
+) -> dict:
     """Every case x mode on one plan; prints a row each and returns the figures."""
     plan, s = first_plan(pattern, seed)
     model = make_pendulum_plant(pattern)
     ref = plan_reference(model, plan)
-    design = plan_tvlqr(model, ref)
+    design = plan_tvlqr(model, ref) if "tvlqr" in modes else None
+    design_s = design.wall_s if design is not None else float("nan")
     print(
         f"# {pattern}: plan seed {s}, {plan.duration:.2f} s; TVLQR design "
-        f"{design.wall_s:.1f} s (once, reused below)"
+        f"{design_s:.1f} s (once, reused below)"
     )
-    out = dict(seed=s, duration=plan.duration, design_s=design.wall_s, rows=[])
+    out = dict(seed=s, duration=plan.duration, design_s=design_s, rows=[])
     cases = [(f"mass x{k:.2f}", dict(mass_scale=k)) for k in scales]
     cases += [(f"noise #{i}", dict(noise=StateNoise(), seed=i)) for i in range(noise_seeds)]
     for label, kw in cases:
-        for mode in MODES:
+        for name, mode, options in runs_of(modes, final_weights):
             t0 = time.perf_counter()
-            extra = dict(tvlqr=design) if mode == "tvlqr" else {}
+            extra = dict(tvlqr=design) if mode == "tvlqr" else options
             r = evaluate(plan, mode, reference=ref, **kw, **extra)
             row = dict(
                 case=label,
-                mode=mode,
+                mode=name,
                 end_err=r["com_angle_error_at_plan_end"],
                 max_tau=r["max_abs_torque_demanded"],
                 excursion=r["max_joint_excursion"],
@@ -85,7 +104,7 @@ def run_pattern(pattern: str, seed: int, scales, noise_seeds: int) -> dict:
             )
             out["rows"].append(row)
             print(
-                f"{pattern:7s}  {label:11s}  {mode:9s}  {row['end_err']:7.3f}"
+                f"{pattern:7s}  {label:11s}  {name:14s}  {row['end_err']:7.3f}"
                 f"  {row['max_tau']:11.2f}  {row['excursion']:9.2f}  {row['wall_s']:6.1f}",
                 flush=True,
             )
@@ -95,7 +114,8 @@ def run_pattern(pattern: str, seed: int, scales, noise_seeds: int) -> dict:
 def markdown(runs: dict) -> str:
     """The section's plan list and table."""
     plans = "; ".join(
-        f"{p}: seed {r['seed']}, {r['duration']:.2f} s, TVLQR design {r['design_s']:.1f} s"
+        f"{p}: seed {r['seed']}, {r['duration']:.2f} s"
+        + (f", TVLQR design {r['design_s']:.1f} s" if r["design_s"] == r["design_s"] else "")
         for p, r in runs.items()
     )
     return "\n".join(
@@ -140,15 +160,30 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--scales", type=float, nargs="+", default=list(SCALES), help="mass scales")
     ap.add_argument("--noise-seeds", type=int, default=3)
+    ap.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES)
+    ap.add_argument(
+        "--gains-final-weights",
+        type=float,
+        nargs="+",
+        default=[DEFAULT_FINAL_WEIGHT],
+        help="final_weight of the gains mode's design, one column each",
+    )
+    ap.add_argument("--tag", default="", help="write the section bench_robustness/table/TAG")
     results.add_arguments(ap)
     args = ap.parse_args(argv)
     page = results.page_from_args(ap, args)
     print("pattern  case         mode       end_err  max|tau|dem  excursion  wall_s")
-    runs = {p: run_pattern(p, args.seed, args.scales, args.noise_seeds) for p in args.patterns}
+    runs = {
+        p: run_pattern(
+            p, args.seed, args.scales, args.noise_seeds, args.modes, args.gains_final_weights
+        )
+        for p in args.patterns
+    }
     results.write_section(
         page,
-        SECTION,
-        "Robustness: execution modes under mass error and sensor noise",
+        f"{SECTION}/{args.tag}" if args.tag else SECTION,
+        "Robustness: execution modes under mass error and sensor noise"
+        + (f" ({args.tag})" if args.tag else ""),
         markdown(runs),
     )
 

@@ -17,6 +17,5 @@ experiment: !SwingupExperiment
   hold: 3.0
   polish:
     enabled: true
-    time_weight: 1.0
-    knot_spacing: [0.45, 0.1]
+    time_weight: 1.0  # knot_spacing and tail_s unset: chosen from the plan (0.45 s, 0.5 s here)
 record: {publish_period: 0.01, plots: true}

@@ -268,3 +268,26 @@ def test_the_sampled_controller_starts_corrected_and_holds_its_last_torque(saved
     assert np.abs(run.u_demanded[0] - g.u[0]).max() > 1e-3
     after = run.t > plan.duration + 0.02
     assert after.sum() >= 5 and np.ptp(run.u_demanded[after], axis=0).max() == 0.0
+
+
+def test_the_gains_mode_designs_with_the_weights_it_is_given(saved_plan):
+    """gains_weights reach the design: with final_weight 1000 the first torque from a start
+    off the plan is that design's u_0 − K_0 δx, not the default's; a bad weight is named."""
+    from tspfl_drake.dynamics import PlanarChainKernel
+    from tspfl_drake.planning.gains import design_plan_gains
+
+    plan = saved_plan("swingup_AAAAA")
+    kernel = PlanarChainKernel.from_plant(plan.make_plant())
+    heavy = design_plan_gains(kernel, plan, final_weight=1000.0, period=0.03)
+    plain = design_plan_gains(kernel, plan, period=0.03)
+    x0 = plan.x[0].copy()
+    x0[0] += 0.05
+    systems = build_plan_tracking(plan=plan, mode="gains", gains_weights=(1.0, 1.0, 1000.0))
+    run = simulate_plan_tracking(systems, 0.05, x0=x0)
+    want = heavy.u[0] - heavy.K[0] @ (x0 - heavy.x_nom[0])
+    np.testing.assert_allclose(run.u_demanded[0], want, atol=1e-9)
+    assert np.abs(want - (plain.u[0] - plain.K[0] @ (x0 - plain.x_nom[0]))).max() > 1e-6
+    with pytest.raises(ValueError, match="final_weight"):
+        build_plan_tracking(plan=plan, mode="gains", gains_weights=(1.0, 1.0, -1.0))
+    with pytest.raises(ValueError, match="gains_weights must be"):
+        build_plan_tracking(plan=plan, mode="gains", gains_weights=(1.0, 1.0))

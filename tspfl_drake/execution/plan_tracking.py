@@ -187,6 +187,7 @@ def build_plan_tracking(
     replan: ReplanSettings | None = None,
     mass_scale: float = 1.0,
     gains_period: float | None = None,
+    gains_weights: tuple = (1.0, 1.0, 100.0),
 ) -> PlanTracking:
     """Tracks ``plan`` (see the module docstring for the modes).
 
@@ -223,6 +224,8 @@ def build_plan_tracking(
       tvlqr_weights: ``(q_weight, v_weight, r_weight)`` of that design when it is computed here.
       gains_period: ``"gains"`` mode's sampling period (s), a divisor of the plan's torque
         breaks; None: :func:`gains_period_for`.
+      gains_weights: ``(q_weight, r_weight, final_weight)`` of ``"gains"`` mode's design
+        (:func:`~tspfl_drake.planning.gains.design_plan_gains`).
       meshcat: if given, a MeshcatVisualizer is added.
       publish_period: logging period, in s.
       planner: ``"replan"`` mode: the planner settings of every replan (default: the preset
@@ -349,10 +352,18 @@ def build_plan_tracking(
             builder.Connect(post.GetOutputPort("q2dd_ref"), ctrl.GetInputPort("q2dd_ref"))
         command = ctrl.GetOutputPort("actuation")
     elif mode == "gains":
+        if len(gains_weights) != 3:
+            raise ValueError(
+                f"gains_weights must be (q_weight, r_weight, final_weight), got {gains_weights!r}"
+            )
+        qw, rw, fw = gains_weights
         try:
             gains = design_plan_gains(
                 PlanarChainKernel.from_plant(model),
                 plan,
+                q_weight=qw,
+                r_weight=rw,
+                final_weight=fw,
                 period=gains_period_for(plan, gains_period),
             )
         except NoKnotsError as e:

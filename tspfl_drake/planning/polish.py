@@ -108,7 +108,10 @@ class PolishResult:
       check: the piecewise verification of the candidate (None if not reached).
       snopt_status: SNOPT's result of the last stage run (``SolutionResult`` name).
       stages: per stage: knots, whether it minimized J, SNOPT status and info, seconds.
-      knot_spacing: the stages' knot intervals used (s; given, or :func:`polish_defaults`').
+      knot_spacing, tail_s: the stages' knot intervals and the guess's tail used (s; given,
+        or :func:`polish_defaults`').
+      path_growth: the plan's path growth G that :func:`polish_defaults` measured (None: not
+        measurable).
       x, u: the collocation's state (cubic) and input (first-order hold) trajectories, the
         nominal for a time-varying LQR (None if SNOPT gave no solution; they are the
         candidate's whatever the verdict).
@@ -126,6 +129,8 @@ class PolishResult:
     snopt_status: str = ""
     stages: list[dict] = field(default_factory=list)
     knot_spacing: tuple[float, ...] = ()
+    tail_s: float | None = None
+    path_growth: float | None = None
     x: PiecewisePolynomial | None = None
     u: PiecewisePolynomial | None = None
     wall_s: float = 0.0
@@ -143,7 +148,7 @@ class PolishResult:
         """The JSON-ready ``polish`` block of a run's report: the candidate's duration_s,
         effort, max_abs_torque and cost (None without a solution), status, reason, verified,
         snopt_status, wall_s, cpu_s, time_weight, the search plan's figures, the stages and
-        the knot spacing and the verification."""
+        the knot spacing, tail and path growth, and the verification."""
         cand = (
             self.candidate.summary()
             if self.candidate
@@ -162,6 +167,8 @@ class PolishResult:
             search=self.search.summary(),
             stages=[dict(s) for s in self.stages],
             knot_spacing=list(self.knot_spacing),
+            tail_s=self.tail_s,
+            path_growth=self.path_growth,
             verification=self.check.summary() if self.check else None,
         )
 
@@ -216,11 +223,10 @@ def polish_plan(
       ValueError: an argument out of range (named in the message).
     """
     wall0, cpu0 = time.perf_counter(), time.process_time()
-    growth = None
-    if knot_spacing is None or tail_s is None:
-        chosen_spacing, chosen_tail, growth = polish_defaults(model, plan)
-        knot_spacing = chosen_spacing if knot_spacing is None else knot_spacing
-        tail_s = chosen_tail if tail_s is None else tail_s
+    check_plant_matches(model, plan)
+    chosen_spacing, chosen_tail, growth = polish_defaults(model, plan)
+    knot_spacing = chosen_spacing if knot_spacing is None else knot_spacing
+    tail_s = chosen_tail if tail_s is None else tail_s
     spacing = _check_arguments(
         time_weight,
         knot_spacing,
@@ -235,7 +241,6 @@ def polish_plan(
         optimality_tolerance,
         time_limit_s,
     )
-    check_plant_matches(model, plan)
     T = plan.duration
     lo_T, hi_T = (0.5 * T, 2.0 * T) if duration is None else (float(d) for d in duration)
     problem = plan.meta.get("problem") if isinstance(plan.meta.get("problem"), dict) else {}
@@ -252,6 +257,8 @@ def polish_plan(
             search=search,
             time_weight=float(time_weight),
             knot_spacing=spacing,
+            tail_s=float(tail_s),
+            path_growth=growth,
             wall_s=time.perf_counter() - wall0,
             cpu_s=time.process_time() - cpu0,
             **kw,
@@ -544,10 +551,25 @@ def polish_defaults(model, plan: Plan) -> tuple[tuple[float, ...], float, float 
     :data:`CHAOTIC_SPACING` and :data:`CHAOTIC_TAIL_S` if G
     (:func:`~tspfl_drake.planning.growth.plan_growth`, at the planner's ``dt``) exceeds
     ``OPEN_LOOP_GROWTH_MAX``, else :data:`SPACING` and :data:`TAIL_S` (also when G cannot be
-    measured: a plan without planner settings, collocation knots, a plant that is no planar
-    chain)."""
-    dt = (plan.meta.get("planner") or {}).get("dt")
-    growth = plan_growth(model, plan, float(dt)) if is_real_number(dt) and dt > 0 else None
+    measured: a plan without planner settings, a plant that is no planar chain, or a path along
+    a joint limit, where G is infinite). A polished plan's knots are collocation points, so its
+    G is the one its polish recorded (``meta["polish"]["path_growth"]``).
+
+    Raises:
+      PlanModelMismatchError: ``model`` is not the plan's plant.
+    """
+    check_plant_matches(model, plan)
+    planner = plan.meta.get("planner") if isinstance(plan.meta.get("planner"), dict) else {}
+    polish = plan.meta.get("polish") if isinstance(plan.meta.get("polish"), dict) else {}
+    known, dt = polish.get("path_growth"), planner.get("dt")
+    if is_real_number(known):
+        growth = float(known)
+    elif is_real_number(dt) and dt > 0:
+        growth = plan_growth(model, plan, float(dt))
+    else:
+        growth = None
+    if growth is not None and not math.isfinite(growth):
+        growth = None
     if growth is not None and growth > OPEN_LOOP_GROWTH_MAX:
         return CHAOTIC_SPACING, CHAOTIC_TAIL_S, growth
     return SPACING, TAIL_S, growth
