@@ -27,6 +27,7 @@ import results
 from tspfl_drake.control.tvlqr import plan_tvlqr
 from tspfl_drake.errors import NoPathFoundError
 from tspfl_drake.execution import StateNoise, evaluate
+from tspfl_drake.execution.plan_tracking import GAINS_WEIGHTS
 from tspfl_drake.planning import (
     PlannerConfig,
     default_portfolio,
@@ -39,8 +40,8 @@ from tspfl_drake.robots import make_pendulum_plant
 
 SECTION = "bench_robustness/table"
 MODES = ("open_loop", "task", "joint", "tvlqr", "gains")
-#: design_plan_gains' final_weight (build_plan_tracking's gains_weights default).
-DEFAULT_FINAL_WEIGHT = 100.0
+#: The gains mode's final_weight by default (build_plan_tracking's GAINS_WEIGHTS).
+DEFAULT_FINAL_WEIGHT = GAINS_WEIGHTS[2]
 SCALES = (1.0, 0.90, 0.95, 1.05, 1.10)
 
 
@@ -74,7 +75,12 @@ def runs_of(modes, final_weights) -> list[tuple[str, str, dict]]:
 
 
 def run_pattern(
-    pattern: str, seed: int, scales, noise_seeds: int, modes=MODES, final_weights=(100.0,)
+    pattern: str,
+    seed: int,
+    scales,
+    noise_seeds: int,
+    modes=MODES,
+    final_weights=(DEFAULT_FINAL_WEIGHT,),
 ) -> dict:
     """Every case x mode on one plan; prints a row each and returns the figures."""
     plan, s = first_plan(pattern, seed)

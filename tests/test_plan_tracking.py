@@ -16,6 +16,7 @@ from tspfl_drake.execution import (
     scaled_masses,
     simulate_plan_tracking,
 )
+from tspfl_drake.execution.plan_tracking import GAINS_WEIGHTS
 from tspfl_drake.planning import PlannerConfig, plan_reference, resimulate, swingup_meta
 
 
@@ -182,6 +183,10 @@ def _knot_deviation(run, plan) -> float:
     return float(np.max(np.abs(run.x[idx, :n] - plan.x[:, :n])))
 
 
+#: The gains mode's final weight (build_plan_tracking's default design).
+FINAL = GAINS_WEIGHTS[2]
+
+
 @pytest.mark.parametrize("name", ["swingup_PAPAP", "swingup_PAPAA"])
 def test_the_gains_mode_holds_a_chaotic_plan_through_5_percent_mass_error(saved_plan, name):
     """The plan's own sampled TVLQR (every 0.03 s, designed in milliseconds) keeps PAPAP's and
@@ -211,7 +216,9 @@ def test_the_sampled_controller_applies_the_discrete_design_exactly(saved_plan):
     plan = saved_plan("swingup_PAPAA")
     systems = build_plan_tracking(plan=plan, mode="gains", mass_scale=1.05, publish_period=0.01)
     run = simulate_plan_tracking(systems, 1.5)
-    g = design_plan_gains(PlanarChainKernel.from_plant(plan.make_plant()), plan, period=0.03)
+    g = design_plan_gains(
+        PlanarChainKernel.from_plant(plan.make_plant()), plan, final_weight=FINAL, period=0.03
+    )
     assert len(g.u) == 5 * len(plan.u) and g.t[-1] == pytest.approx(plan.duration)
     for j in range(0, 49):  # the first 1.47 s of the plan's 6.9
         i = int(np.argmin(np.abs(run.t - g.t[j])))
@@ -258,7 +265,9 @@ def test_the_sampled_controller_starts_corrected_and_holds_its_last_torque(saved
     from tspfl_drake.planning.gains import design_plan_gains
 
     plan = saved_plan("swingup_AAAAA")
-    g = design_plan_gains(PlanarChainKernel.from_plant(plan.make_plant()), plan, period=0.03)
+    g = design_plan_gains(
+        PlanarChainKernel.from_plant(plan.make_plant()), plan, final_weight=FINAL, period=0.03
+    )
     systems = build_plan_tracking(plan=plan, mode="gains")
     assert systems.gains_period == 0.03
     x0 = plan.x[0].copy()
@@ -271,21 +280,25 @@ def test_the_sampled_controller_starts_corrected_and_holds_its_last_torque(saved
 
 
 def test_the_gains_mode_designs_with_the_weights_it_is_given(saved_plan):
-    """gains_weights reach the design: with final_weight 1000 the first torque from a start
-    off the plan is that design's u_0 − K_0 δx, not the default's; a bad weight is named."""
+    """gains_weights reach the design: with final_weight 1e4 the first torque from a start off
+    the plan is that design's u_0 − K_0 δx, not the default's (1000); a bad weight is named."""
     from tspfl_drake.dynamics import PlanarChainKernel
     from tspfl_drake.planning.gains import design_plan_gains
 
     plan = saved_plan("swingup_AAAAA")
     kernel = PlanarChainKernel.from_plant(plan.make_plant())
-    heavy = design_plan_gains(kernel, plan, final_weight=1000.0, period=0.03)
-    plain = design_plan_gains(kernel, plan, period=0.03)
+    heavy = design_plan_gains(kernel, plan, final_weight=1e4, period=0.03)
+    plain = design_plan_gains(kernel, plan, final_weight=1000.0, period=0.03)
     x0 = plan.x[0].copy()
     x0[0] += 0.05
-    systems = build_plan_tracking(plan=plan, mode="gains", gains_weights=(1.0, 1.0, 1000.0))
+    systems = build_plan_tracking(plan=plan, mode="gains", gains_weights=(1.0, 1.0, 1e4))
     run = simulate_plan_tracking(systems, 0.05, x0=x0)
     want = heavy.u[0] - heavy.K[0] @ (x0 - heavy.x_nom[0])
     np.testing.assert_allclose(run.u_demanded[0], want, atol=1e-9)
+    default = simulate_plan_tracking(build_plan_tracking(plan=plan, mode="gains"), 0.05, x0=x0)
+    np.testing.assert_allclose(
+        default.u_demanded[0], plain.u[0] - plain.K[0] @ (x0 - plain.x_nom[0]), atol=1e-9
+    )
     assert np.abs(want - (plain.u[0] - plain.K[0] @ (x0 - plain.x_nom[0]))).max() > 1e-6
     with pytest.raises(ValueError, match="final_weight"):
         build_plan_tracking(plan=plan, mode="gains", gains_weights=(1.0, 1.0, -1.0))

@@ -129,6 +129,11 @@ class PlanTracking:
 
 
 MODES = ("task", "joint", "open_loop", "tvlqr", "gains", "replan")
+#: ``"gains"`` mode's design weights (q_weight, r_weight, final_weight). The final weight is
+#: ten times that of the verification's design (which only has to absorb integration error):
+#: through ±10 % link mass it keeps the plan's end where the plan put it (PAAAA within 0.013
+#: rad instead of 0.049; docs/execution.md, results.md ``bench_robustness/table/gains_weights``).
+GAINS_WEIGHTS = (1.0, 1.0, 1000.0)
 #: ``"gains"`` mode's default sampling period: Δt / 5 of the swing-up's 0.15 s.
 GAINS_PERIOD = 0.03
 
@@ -187,7 +192,7 @@ def build_plan_tracking(
     replan: ReplanSettings | None = None,
     mass_scale: float = 1.0,
     gains_period: float | None = None,
-    gains_weights: tuple = (1.0, 1.0, 100.0),
+    gains_weights: tuple = GAINS_WEIGHTS,
 ) -> PlanTracking:
     """Tracks ``plan`` (see the module docstring for the modes).
 
@@ -225,7 +230,7 @@ def build_plan_tracking(
       gains_period: ``"gains"`` mode's sampling period (s), a divisor of the plan's torque
         breaks; None: :func:`gains_period_for`.
       gains_weights: ``(q_weight, r_weight, final_weight)`` of ``"gains"`` mode's design
-        (:func:`~tspfl_drake.planning.gains.design_plan_gains`).
+        (:func:`~tspfl_drake.planning.gains.design_plan_gains`); see :data:`GAINS_WEIGHTS`.
       meshcat: if given, a MeshcatVisualizer is added.
       publish_period: logging period, in s.
       planner: ``"replan"`` mode: the planner settings of every replan (default: the preset
