@@ -58,13 +58,14 @@ from tspfl_drake.values import is_int_like, is_real_number
 
 #: The polish's knot intervals (s), coarse to fine, and the guess's line into the upright pose
 #: at rest (s), for a plan that can be executed open loop (path growth G at most
-#: ``OPEN_LOOP_GROWTH_MAX``: every AAAAA, PAAAA and PAPAA plan measured).
+#: ``OPEN_LOOP_GROWTH_MAX``: AAAAA's, PAAAA's and most PAPAA plans).
 SPACING, TAIL_S = (0.45, 0.1), 0.5
-#: ... and for a chaotic plan (G above it: PAPAP's). A 0.5 s line leaves the collocation too
-#: little time to bring three passive joints to rest, and 0.45 s knots cannot stay near a swing
-#: that amplifies errors 1e9-fold: SNOPT then ends in a longer, dearer swing. On the other
-#: patterns' plans these settings find lower costs too, but take about twice as long, which the
-#: polish's time target cannot afford (docs/planner.md, "Polishing a plan").
+#: ... and for a chaotic plan (G above it: PAPAP's, and the odd PAPAA plan). A 0.5 s line
+#: leaves the collocation too little time to bring three passive joints to rest, and 0.45 s
+#: knots cannot stay near a swing that amplifies errors 1e9-fold: SNOPT then ends in a longer,
+#: dearer swing. On plans that are not chaotic these settings find lower costs too, but take
+#: about twice as long, which the polish's time target cannot afford (docs/planner.md,
+#: "Polishing a plan").
 CHAOTIC_SPACING, CHAOTIC_TAIL_S = (0.3, 0.1), 2.0
 
 #: The values of :attr:`PolishResult.status`.
