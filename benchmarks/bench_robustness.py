@@ -20,6 +20,7 @@ applies at most the 2 N m limit), max relative-joint excursion (rad). The table 
 from __future__ import annotations
 
 import argparse
+import math
 import time
 
 import results
@@ -68,7 +69,8 @@ def runs_of(modes, final_weights) -> list[tuple[str, str, dict]]:
     for mode in modes:
         if mode == "gains" and list(final_weights) != [DEFAULT_FINAL_WEIGHT]:
             for w in final_weights:
-                out.append((f"gains Qf={w:g}", mode, dict(gains_weights=(1.0, 1.0, w))))
+                weights = (*GAINS_WEIGHTS[:2], w)
+                out.append((f"gains Qf={w:g}", mode, dict(gains_weights=weights)))
         else:
             out.append((mode, mode, {}))
     return out
@@ -89,8 +91,8 @@ def run_pattern(
     design = plan_tvlqr(model, ref) if "tvlqr" in modes else None
     design_s = design.wall_s if design is not None else float("nan")
     print(
-        f"# {pattern}: plan seed {s}, {plan.duration:.2f} s; TVLQR design "
-        f"{design_s:.1f} s (once, reused below)"
+        f"# {pattern}: plan seed {s}, {plan.duration:.2f} s"
+        + (f"; TVLQR design {design_s:.1f} s (once, reused below)" if design else "")
     )
     out = dict(seed=s, duration=plan.duration, design_s=design_s, rows=[])
     cases = [(f"mass x{k:.2f}", dict(mass_scale=k)) for k in scales]
@@ -177,6 +179,11 @@ def main(argv=None):
     ap.add_argument("--tag", default="", help="write the section bench_robustness/table/TAG")
     results.add_arguments(ap)
     args = ap.parse_args(argv)
+    args.modes = list(dict.fromkeys(args.modes))
+    if not all(w > 0 and math.isfinite(w) for w in args.gains_final_weights):
+        ap.error(f"--gains-final-weights must be positive, got {args.gains_final_weights}")
+    if args.gains_final_weights != [DEFAULT_FINAL_WEIGHT] and "gains" not in args.modes:
+        ap.error("--gains-final-weights needs the gains mode in --modes")
     page = results.page_from_args(ap, args)
     print("pattern  case         mode       end_err  max|tau|dem  excursion  wall_s")
     runs = {

@@ -570,4 +570,4 @@ def test_the_papap_gains_scenario_tracks_its_plan_through_5_percent_mass_error(t
     assert rep["mode"] == "gains" and rep["perturbation"]["mass_scale"] == 1.05
     assert rep["plan_completed"] and rep["com_angle_error_at_plan_end"] < 0.1
     assert rep["max_demand_ratio"] < 1.25 and 0 < rep["gains_design_s"] < 5.0
-    assert rep["gains_period_s"] == 0.03
+    assert rep["gains_period_s"] == 0.03 and rep["gains_weights"] == [1.0, 1.0, 1000.0]

@@ -126,13 +126,15 @@ class PlanTracking:
     mass_scale: float = 1.0  # the simulated plant's bodies, scaled in the simulation's context
     gains_design_s: float = 0.0  # "gains" mode: wall seconds of the gains' design
     gains_period: float | None = None  # "gains" mode: the sampling period used (s)
+    gains_weights: tuple | None = None  # "gains" mode: (q_weight, r_weight, final_weight) used
 
 
 MODES = ("task", "joint", "open_loop", "tvlqr", "gains", "replan")
 #: ``"gains"`` mode's design weights (q_weight, r_weight, final_weight). The final weight is
 #: ten times that of the verification's design (which only has to absorb integration error):
-#: through ±10 % link mass it keeps the plan's end where the plan put it (PAAAA within 0.013
-#: rad instead of 0.049; docs/execution.md, results.md ``bench_robustness/table/gains_weights``).
+#: through ±10 % link mass it keeps the plan's end nearer where the plan put it (PAAAA within
+#: 0.014 rad instead of 0.049; docs/execution.md, results.md
+#: ``bench_robustness/table/gains_weights``).
 GAINS_WEIGHTS = (1.0, 1.0, 1000.0)
 #: ``"gains"`` mode's default sampling period: Δt / 5 of the swing-up's 0.15 s.
 GAINS_PERIOD = 0.03
@@ -254,7 +256,7 @@ def build_plan_tracking(
         raise ValueError(f"plan is for {plan.pattern}, model is {joint_pattern(model)}")
     check_plant_matches(model, plan)  # an explicit spec with other limits would only saturate
     reference = reference or plan_reference(model, plan)
-    gains_design_s, used_period = 0.0, None
+    gains_design_s, used_period, used_weights = 0.0, None, None
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
     add_source(plant, simulated_spec)
@@ -357,7 +359,7 @@ def build_plan_tracking(
             builder.Connect(post.GetOutputPort("q2dd_ref"), ctrl.GetInputPort("q2dd_ref"))
         command = ctrl.GetOutputPort("actuation")
     elif mode == "gains":
-        if len(gains_weights) != 3:
+        if not isinstance(gains_weights, tuple | list) or len(gains_weights) != 3:
             raise ValueError(
                 f"gains_weights must be (q_weight, r_weight, final_weight), got {gains_weights!r}"
             )
@@ -382,6 +384,7 @@ def build_plan_tracking(
         builder.Connect(measured, ctrl.get_input_port())
         command = ctrl.get_output_port()
         gains_design_s, used_period = gains.design_s, gains.period
+        used_weights = (float(qw), float(rw), float(fw))
     elif mode == "tvlqr":
         if tvlqr is None:
             qw, vw, rw = tvlqr_weights
@@ -462,6 +465,7 @@ def build_plan_tracking(
         replanner=replanner,
         mass_scale=mass_scale,
         gains_design_s=gains_design_s,
+        gains_weights=used_weights,
         gains_period=used_period,
         **logs,
     )

@@ -303,7 +303,11 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
         mode=e.mode,
         # "gains" mode: wall seconds of its gains' design (plan_tracking).
         **(
-            {"gains_design_s": systems.gains_design_s, "gains_period_s": systems.gains_period}
+            {
+                "gains_design_s": systems.gains_design_s,
+                "gains_period_s": systems.gains_period,
+                "gains_weights": list(systems.gains_weights),
+            }
             if e.mode == "gains"
             else {}
         ),
