@@ -292,6 +292,7 @@ def test_the_gains_mode_designs_with_the_weights_it_is_given(saved_plan):
     x0 = plan.x[0].copy()
     x0[0] += 0.05
     systems = build_plan_tracking(plan=plan, mode="gains", gains_weights=(1.0, 1.0, 1e4))
+    assert systems.gains_weights == (1.0, 1.0, 1e4) and systems.gains.K.shape == heavy.K.shape
     run = simulate_plan_tracking(systems, 0.05, x0=x0)
     want = heavy.u[0] - heavy.K[0] @ (x0 - heavy.x_nom[0])
     np.testing.assert_allclose(run.u_demanded[0], want, atol=1e-9)

@@ -79,7 +79,7 @@ from tspfl_drake.execution.replan import (
 from tspfl_drake.execution.task_tracking import add_visualizer
 from tspfl_drake.execution.tvlqr_replan import TvlqrReplanner
 from tspfl_drake.planning.config import PlannerConfig
-from tspfl_drake.planning.gains import NoKnotsError, design_plan_gains, divides
+from tspfl_drake.planning.gains import NoKnotsError, PlanGains, design_plan_gains, divides
 from tspfl_drake.planning.plan import Plan
 from tspfl_drake.planning.reference import PlanReference, plan_reference
 from tspfl_drake.planning.resim import check_plant_matches
@@ -124,9 +124,22 @@ class PlanTracking:
     tvlqr: object | None = None  # the PlanTvlqr design in "tvlqr" mode (reusable)
     replanner: Replanner | None = None  # "replan" mode: its records are the run's searches
     mass_scale: float = 1.0  # the simulated plant's bodies, scaled in the simulation's context
-    gains_design_s: float = 0.0  # "gains" mode: wall seconds of the gains' design
-    gains_period: float | None = None  # "gains" mode: the sampling period used (s)
-    gains_weights: tuple | None = None  # "gains" mode: (q_weight, r_weight, final_weight) used
+    gains: PlanGains | None = None  # "gains" mode: the sampled controller's design
+
+    @property
+    def gains_design_s(self) -> float:
+        """``"gains"`` mode: wall seconds of the gains' design (0 in other modes)."""
+        return self.gains.design_s if self.gains is not None else 0.0
+
+    @property
+    def gains_period(self) -> float | None:
+        """``"gains"`` mode: the sampling period used (s)."""
+        return self.gains.period if self.gains is not None else None
+
+    @property
+    def gains_weights(self) -> tuple | None:
+        """``"gains"`` mode: the design's (q_weight, r_weight, final_weight)."""
+        return self.gains.weights if self.gains is not None else None
 
 
 MODES = ("task", "joint", "open_loop", "tvlqr", "gains", "replan")
@@ -256,7 +269,7 @@ def build_plan_tracking(
         raise ValueError(f"plan is for {plan.pattern}, model is {joint_pattern(model)}")
     check_plant_matches(model, plan)  # an explicit spec with other limits would only saturate
     reference = reference or plan_reference(model, plan)
-    gains_design_s, used_period, used_weights = 0.0, None, None
+    sampled = None  # "gains" mode's design
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
     add_source(plant, simulated_spec)
@@ -365,7 +378,7 @@ def build_plan_tracking(
             )
         qw, rw, fw = gains_weights
         try:
-            gains = design_plan_gains(
+            sampled = design_plan_gains(
                 PlanarChainKernel.from_plant(model),
                 plan,
                 q_weight=qw,
@@ -379,12 +392,11 @@ def build_plan_tracking(
                 f"plan): {e}; track a polished or bridged plan in mode 'tvlqr'"
             ) from e
         ctrl = builder.AddNamedSystem(
-            "sampled_tvlqr", SampledTvlqrController(gains.t, gains.x_nom, gains.u, gains.K)
+            "sampled_tvlqr",
+            SampledTvlqrController(sampled.t, sampled.x_nom, sampled.u, sampled.K),
         )
         builder.Connect(measured, ctrl.get_input_port())
         command = ctrl.get_output_port()
-        gains_design_s, used_period = gains.design_s, gains.period
-        used_weights = (float(qw), float(rw), float(fw))
     elif mode == "tvlqr":
         if tvlqr is None:
             qw, vw, rw = tvlqr_weights
@@ -464,9 +476,7 @@ def build_plan_tracking(
         tvlqr=tvlqr,
         replanner=replanner,
         mass_scale=mass_scale,
-        gains_design_s=gains_design_s,
-        gains_weights=used_weights,
-        gains_period=used_period,
+        gains=sampled,
         **logs,
     )
 

@@ -57,6 +57,7 @@ class PlanGains:
     K: np.ndarray  # (K, nu, 2n)
     design_s: float  # wall seconds of the design
     period: float | None = None  # the sampling period, None: at the plan's torque breaks
+    weights: tuple = (1.0, 1.0, 100.0)  # the design's (q_weight, r_weight, final_weight)
 
     def correction(self, k: int, x: np.ndarray) -> np.ndarray:
         """The feedback term at knot ``k`` for the measured state ``x``."""
@@ -235,4 +236,5 @@ def design_plan_gains(
         K=K,
         design_s=time.perf_counter() - t0,
         period=period,
+        weights=(float(q_weight), float(r_weight), float(final_weight)),
     )

@@ -224,8 +224,7 @@ def polish_plan(
       ValueError: an argument out of range (named in the message).
     """
     wall0, cpu0 = time.perf_counter(), time.process_time()
-    check_plant_matches(model, plan)
-    chosen_spacing, chosen_tail, growth = polish_defaults(model, plan)
+    chosen_spacing, chosen_tail, growth = polish_defaults(model, plan)  # checks the plant first
     knot_spacing = chosen_spacing if knot_spacing is None else knot_spacing
     tail_s = chosen_tail if tail_s is None else tail_s
     spacing = _check_arguments(

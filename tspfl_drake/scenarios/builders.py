@@ -301,7 +301,7 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
         model=source.file if isinstance(source, ModelFile) else None,
         torque_limit=max(limits),
         mode=e.mode,
-        # "gains" mode: wall seconds of its gains' design (plan_tracking).
+        # "gains" mode: its design's wall seconds, sampling period and weights (plan_tracking).
         **(
             {
                 "gains_design_s": systems.gains_design_s,
