@@ -33,6 +33,7 @@ from tspfl_drake.dynamics.blocks import (
     _S,
     COM_RADIUS_EPS,
 )
+from tspfl_drake.dynamics.collocation import _hs_defect_rows
 from tspfl_drake.dynamics.general import (
     TASK_COM,
     TASK_LINEAR,
@@ -281,6 +282,27 @@ class PlanarChainKernel:
         else:
             run_rows(_forward_dynamics_rows, nb, q, v, u, self._prm, self._sc, *lim)
         return out
+
+    def collocation_defects(self, Z, fd: float = 6e-6) -> tuple[np.ndarray, np.ndarray]:
+        """Hermite-Simpson defects of knot intervals and their gradients, as Drake's
+        ``DirectCollocationConstraint`` on the plant (:mod:`~tspfl_drake.dynamics.collocation`).
+
+        Args:
+          Z: rows [h, q0, v0, q1, v1, u0, u1], shape (B, 1 + 4n + 2m); h > 0.
+          fd: central-difference step of ∂v̇/∂q and ∂v̇/∂v.
+        Returns:
+          (defects (B, 2n), gradients (B, 2n, 1 + 4n + 2m)).
+        """
+        n2, m = 2 * self.n, self.num_actuators
+        Z = _as_batch("Z", Z, 1 + 2 * n2 + 2 * m)
+        if np.any(Z[:, 0] <= 0.0):
+            raise ValueError("a knot interval's h must be positive")
+        nb = Z.shape[0]
+        D = np.empty((nb, n2))
+        G = np.empty((nb, n2, Z.shape[1]))
+        run_rows(_hs_defect_rows, nb, Z, self.general, self._prm, self._typ, self._sl, self._sc,
+                 self._bmat, self._elim, float(fd), D, G)  # fmt: skip
+        return D, G
 
     @staticmethod
     def _steps(dt, substeps) -> tuple[float, int]:

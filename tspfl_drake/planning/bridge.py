@@ -23,6 +23,7 @@ equilibrium is unstable), so execute it with ``mode="tvlqr"``.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from dataclasses import dataclass, field
@@ -32,7 +33,8 @@ from pydrake.planning import DirectCollocation
 from pydrake.solvers import SnoptSolver
 from pydrake.trajectories import PiecewisePolynomial
 
-from tspfl_drake.errors import TspflError
+from tspfl_drake.errors import NotPlanarChainError, TspflError
+from tspfl_drake.planning.collocation_kernel import use_kernel_dynamics
 from tspfl_drake.planning.plan import FORMAT_VERSION, Plan, task_outputs
 from tspfl_drake.planning.reference import plan_reference
 from tspfl_drake.planning.resim import check_plant_matches
@@ -100,13 +102,32 @@ def upright_bounds(model, x_end: np.ndarray, cart_box: float = math.inf):
     return lower, upper
 
 
+#: How :func:`collocation` evaluates its dynamics constraints.
+COLLOCATION_DYNAMICS = ("kernel", "drake")
+
+
 def collocation(
-    model, *, samples: int, duration, torque_fraction: float = 1.0, joint_margin: float = 0.05
+    model,
+    *,
+    samples: int,
+    duration,
+    torque_fraction: float = 1.0,
+    joint_margin: float = 0.05,
+    dynamics: str = "kernel",
 ):
     """Drake's ``DirectCollocation`` on ``model`` with equal steps, the duration bounds, the
     torques within ``torque_fraction`` of the effort limits and the limited joints within their
     limits less ``joint_margin`` at every knot (between knots nothing is constrained, hence the
-    margin). Boundary conditions and costs are the caller's."""
+    margin). Boundary conditions and costs are the caller's.
+
+    ``dynamics="kernel"`` (the default) evaluates the dynamics constraints on the batched kernel
+    (:func:`~tspfl_drake.planning.collocation_kernel.use_kernel_dynamics`: the same constraints,
+    equal to Drake's to 1e-9, 2-3x faster solves), or on the plant in AutoDiffXd as Drake does
+    where the kernel cannot read the plant; ``"drake"`` keeps Drake's own."""
+    if dynamics not in COLLOCATION_DYNAMICS:
+        raise ValueError(
+            f"dynamics must be one of {', '.join(COLLOCATION_DYNAMICS)}, got {dynamics!r}"
+        )
     lo_T, hi_T = duration
     dc = DirectCollocation(
         model,
@@ -132,6 +153,9 @@ def collocation(
         prog.AddBoundingBoxConstraint(
             lo[limited] + joint_margin, hi[limited] - joint_margin, dc.state(i)[:n][limited]
         )
+    if dynamics == "kernel":
+        with contextlib.suppress(NotPlanarChainError):
+            use_kernel_dynamics(dc, model)
     return dc
 
 

@@ -413,12 +413,14 @@ def solve_collocation(
     major_iterations_limit: int = 1000,
     optimality_tolerance: float | None = None,
     time_limit_s: float | None = None,
+    dynamics: str = "kernel",
 ) -> CollocationSolution:
     """DirectCollocation (:func:`~tspfl_drake.planning.bridge.collocation`) from ``x_start``
     to a final state within ``final_bounds`` (lower, upper), from the guess, solved with SNOPT.
     The cost is ∫ u'u dt + ``time_weight`` · T, or none (a feasibility problem) if
     ``time_weight`` is None. Shared by the polish and the cold-start benchmark, so both solve
-    the same problem.
+    the same problem. ``dynamics`` is :func:`~tspfl_drake.planning.bridge.collocation`'s (the
+    kernel's dynamics constraints by default).
 
     ``time_limit_s`` (wall seconds from the call, None: none) stops SNOPT mid-solve: a
     callback on every evaluation of the costs and constraints raises once the time is up, and
@@ -432,6 +434,7 @@ def solve_collocation(
         duration=duration,
         torque_fraction=torque_fraction,
         joint_margin=joint_margin,
+        dynamics=dynamics,
     )
     prog = dc.prog()
     x_start = np.asarray(x_start, dtype=float)
