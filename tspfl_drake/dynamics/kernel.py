@@ -283,13 +283,13 @@ class PlanarChainKernel:
             run_rows(_forward_dynamics_rows, nb, q, v, u, self._prm, self._sc, *lim)
         return out
 
-    def collocation_defects(self, Z, fd: float = 6e-6) -> tuple[np.ndarray, np.ndarray]:
+    def collocation_defects(self, Z, fd: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
         """Hermite-Simpson defects of knot intervals and their gradients, as Drake's
         ``DirectCollocationConstraint`` on the plant (:mod:`~tspfl_drake.dynamics.collocation`).
 
         Args:
           Z: rows [h, q0, v0, q1, v1, u0, u1], shape (B, 1 + 4n + 2m); h > 0.
-          fd: central-difference step of ∂v̇/∂q and ∂v̇/∂v.
+          fd: step of the fourth-order central differences for ∂v̇/∂q and ∂v̇/∂v.
         Returns:
           (defects (B, 2n), gradients (B, 2n, 1 + 4n + 2m)).
         """
