@@ -7,7 +7,16 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from tspfl_drake import robots
 from tspfl_drake.control import TvlqrController, balance, design_tvlqr, plan_tvlqr
-from tspfl_drake.control.tvlqr import QF_EIGENVALUE_FLOOR, _check_finite, _floored
+from tspfl_drake.control.tvlqr import (
+    QF_EIGENVALUE_FLOOR,
+    SAMPLE_PERIOD,
+    SAMPLE_SUBSTEPS,
+    _check_finite,
+    _floored,
+    riccati_recursion,
+    sampled_transitions,
+)
+from tspfl_drake.dynamics import PlanarChainKernel
 from tspfl_drake.errors import NoActuatorsError, NonFiniteStateError, TvlqrDesignError
 from tspfl_drake.execution import evaluate
 from tspfl_drake.planning import plan_reference
@@ -118,3 +127,121 @@ def test_tvlqr_tracks_the_papaa_plan_through_model_error(saved_plan):
         ends[mode] = r["com_angle_error_at_plan_end"]
     assert ends["tvlqr"] < 0.05, ends
     assert ends["task"] > 0.5, ends
+
+
+# -- the sampled design ---------------------------------------------------------------------
+
+
+def test_riccati_recursion_converges_to_drakes_discrete_riccati_solution():
+    """Time-invariant A, B over a long horizon: the recursion's S_0 and K_0 are Drake's
+    DiscreteAlgebraicRiccatiEquation solution and DiscreteTimeLinearQuadraticRegulator gain."""
+    from pydrake.math import DiscreteAlgebraicRiccatiEquation
+    from pydrake.systems.controllers import DiscreteTimeLinearQuadraticRegulator
+
+    rng = np.random.default_rng(0)
+    A = np.eye(4) + 0.05 * rng.normal(size=(4, 4))
+    B = 0.1 * rng.normal(size=(4, 2))
+    Q, R = np.diag([3.0, 2.0, 1.0, 0.5]), np.diag([1.0, 2.0])
+    N = 3000
+    K, S = riccati_recursion(np.repeat(A[None], N, 0), np.repeat(B[None], N, 0), Q, R, np.eye(4))
+    S_drake = DiscreteAlgebraicRiccatiEquation(A, B, Q, R)
+    K_drake, _ = DiscreteTimeLinearQuadraticRegulator(A, B, Q, R)
+    np.testing.assert_allclose(S[0], S_drake, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(K[0], K_drake, rtol=1e-9, atol=1e-9)
+    assert K.shape == (N, 2, 4) and S.shape == (N + 1, 4, 4)
+
+
+def test_sampled_transitions_are_drakes_flow_and_its_jacobian(saved_plan):
+    """The kernel's flow over one period from states along a plan, under the held torque, is
+    Drake's Simulator's on the plant (accuracy 1e-12), and its Jacobians are central
+    differences of Drake's flow."""
+    from pydrake.systems.analysis import Simulator
+
+    plan = saved_plan("swingup_PAPAA_tvlqr")
+    plant = robots.make_pendulum_plant(plan.pendulum_spec())
+    kernel = PlanarChainKernel.from_plant(plant)
+    X, U, h = plan.x[[3, 10, 20]], plan.u[[3, 10, 20]], SAMPLE_PERIOD
+    Phi, A, B = sampled_transitions(kernel, X, U, h, SAMPLE_SUBSTEPS)
+    ctx = plant.CreateDefaultContext()
+    sim = Simulator(plant, ctx)
+    sim.get_mutable_integrator().set_target_accuracy(1e-12)
+
+    def flow(x, u):
+        ctx.SetTime(0.0)
+        ctx.SetContinuousState(x)
+        plant.get_actuation_input_port().FixValue(ctx, u)
+        sim.Initialize()
+        sim.AdvanceTo(h)
+        return ctx.get_continuous_state_vector().CopyToVector()
+
+    eps = 1e-5
+    for k in range(len(X)):
+        np.testing.assert_allclose(Phi[k], flow(X[k], U[k]), rtol=0, atol=1e-9)
+        A_drake = np.column_stack(
+            [
+                (flow(X[k] + eps * e, U[k]) - flow(X[k] - eps * e, U[k])) / (2 * eps)
+                for e in np.eye(X.shape[1])
+            ]  # fmt: skip
+        )
+        B_drake = np.column_stack(
+            [
+                (flow(X[k], U[k] - eps * e) - flow(X[k], U[k] + eps * e)) / (-2 * eps)
+                for e in np.eye(U.shape[1])
+            ]  # fmt: skip
+        )
+        np.testing.assert_allclose(A[k], A_drake, rtol=0, atol=1e-6 * np.abs(A_drake).max())
+        np.testing.assert_allclose(B[k], B_drake, rtol=0, atol=1e-6 * np.abs(B_drake).max())
+
+
+def test_sampled_gains_converge_to_the_continuous_design(saved_plan):
+    """Along the PAPAA plan's first second, the sampled design's gains approach the continuous
+    (Riccati) design's as the period shrinks."""
+    plan = saved_plan("swingup_PAPAA_tvlqr")
+    plant = robots.make_pendulum_plant(plan.pendulum_spec())
+    ref = plan_reference(plant, plan)
+    x0, u0 = ref.state_trajectory(plant), ref.u_trajectory()
+    x0 = x0.slice(0, x0.get_segment_index(1.0) + 1)
+    u0 = u0.slice(0, u0.get_segment_index(x0.end_time()) + 1)
+    exact = design_tvlqr(plant, x0, u0)
+    t = np.linspace(exact.t0, exact.tf - 0.05, 150)
+    K = np.array([exact.gain(float(ti)) for ti in t])
+    errors = []
+    for period in (0.02, 0.01, 0.005):
+        d = design_tvlqr(plant, x0, u0, method="sampled", period=period)
+        assert (d.method, d.period) == ("sampled", period)
+        Ks = np.array([d.gain(float(ti)) for ti in t])
+        errors.append(np.median(np.abs(Ks - K).max(axis=(1, 2)) / np.abs(K).max(axis=(1, 2))))
+    # First order in the period: the median error about halves with it (0.39, 0.21, 0.12).
+    assert errors[0] > 1.5 * errors[1] > 2.25 * errors[2], errors
+    assert errors[2] < 0.15, errors
+
+
+def test_sampled_design_tracks_the_papaa_plan_through_model_error(saved_plan):
+    plan = saved_plan("swingup_PAPAA_tvlqr")
+    plant = robots.make_pendulum_plant(plan.pendulum_spec())
+    ref = plan_reference(plant, plan)
+    design = plan_tvlqr(plant, ref, method="sampled")
+    assert design.wall_s < 5.0  # one kernel call and a recursion, not a Riccati integration
+    for scale in (0.9, 1.1):
+        r = evaluate(plan, "tvlqr", reference=ref, tvlqr=design, mass_scale=scale)
+        assert r["final_com_angle_error"] < 0.1, (scale, r["final_com_angle_error"])
+
+
+def test_sampled_design_bad_input(saved_plan):
+    plan = saved_plan("swingup_AAAAA")
+    plant = robots.make_pendulum_plant(plan.pendulum_spec())
+    ref = plan_reference(plant, plan)
+    with pytest.raises(ValueError, match="method must be one of riccati, sampled"):
+        plan_tvlqr(plant, ref, method="discrete")
+    for period in (0.0, -0.01, float("nan"), "0.01"):
+        with pytest.raises(ValueError, match="period must be a positive number"):
+            plan_tvlqr(plant, ref, method="sampled", period=period)
+    # A nominal that leaves a joint limit within a period cannot be linearized there.
+    lo = plant.GetPositionUpperLimits()
+    x = np.zeros(10)
+    x[1] = lo[1] - 1e-9
+    x[6] = 5.0  # moving out through the limit
+    x0 = PiecewisePolynomial.FirstOrderHold([0.0, 0.1], np.column_stack([x, x]))
+    u0 = PiecewisePolynomial.ZeroOrderHold([0.0, 0.1], np.zeros((5, 2)))
+    with pytest.raises(TvlqrDesignError, match="leaves the joint limits within 0.01 s of sample 0"):
+        design_tvlqr(plant, x0, u0, method="sampled")

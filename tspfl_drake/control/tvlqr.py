@@ -51,6 +51,7 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from tspfl_drake.control.balance import revolute_positions, upright_lqr, wrapped_error
 from tspfl_drake.control.scalars import check_finite, default_instantiation, value_of
+from tspfl_drake.dynamics import PlanarChainKernel
 from tspfl_drake.errors import TvlqrDesignError
 from tspfl_drake.robots.actuation import require_actuators
 
@@ -69,9 +70,11 @@ class PlanTvlqr:
       t0, tf: the horizon (the plan's start and end).
       wall_s: time the Riccati integration took.
       angles: position indices of the revolute joints, whose errors are wrapped (None: all).
+      method: how it was designed (:data:`TVLQR_METHODS`); ``period`` the sampled design's
+        period (None for ``"riccati"``).
     """
 
-    result: FiniteHorizonLinearQuadraticRegulatorResult
+    result: FiniteHorizonLinearQuadraticRegulatorResult | SampledTvlqrResult
     Q: np.ndarray
     R: np.ndarray
     Qf: np.ndarray
@@ -79,6 +82,8 @@ class PlanTvlqr:
     tf: float
     wall_s: float
     angles: np.ndarray | None = None
+    method: str = "riccati"
+    period: float | None = None
 
     def gain(self, t: float) -> np.ndarray:
         """K(t), held at the horizon's ends outside [t0, tf]."""
@@ -276,6 +281,122 @@ def _weights(model, q_weight, v_weight, r_weight, final_cost):
     return Q, R, Qf
 
 
+#: How :func:`design_tvlqr` designs: ``"riccati"`` integrates the continuous Riccati equation
+#: (Drake's, on its autodiff linearization of the plant); ``"sampled"`` runs the discrete
+#: finite-horizon Riccati recursion of the plant sampled every ``period`` seconds, its
+#: transition Jacobians from the batched kernel (:func:`sampled_transitions`): on a 14 s PAPAP
+#: collocation 0.2 s instead of 12 s, where the continuous design's time goes into its dense
+#: output (1173 pieces of S multiplied out), not into the plant. Its gains are those of the
+#: sampled problem: their median distance from the continuous design's is 23 % of the gain at
+#: a 10 ms period and 12 % at 5 ms on that collocation, halving with the period. It has no
+#: affine term (k0 = 0).
+TVLQR_METHODS = ("riccati", "sampled")
+#: The sampled design's period (s) and RK4 substeps per period, and the state and torque
+#: offsets of its finite differences (rad, rad/s, N m).
+SAMPLE_PERIOD, SAMPLE_SUBSTEPS, SAMPLE_EPS = 0.01, 2, 1e-6
+
+
+@dataclass(frozen=True)
+class SampledTvlqrResult:
+    """The trajectories of a sampled design, as Drake's
+    ``FiniteHorizonLinearQuadraticRegulatorResult`` names them: ``K`` and ``S`` held over each
+    period (zero-order holds), ``k0`` zero, ``x0`` and ``u0`` the nominal as given (u0 within
+    the effort limits)."""
+
+    x0: PiecewisePolynomial
+    u0: PiecewisePolynomial
+    K: PiecewisePolynomial
+    S: PiecewisePolynomial
+    k0: PiecewisePolynomial
+
+
+def sampled_transitions(kernel, X: np.ndarray, U: np.ndarray, h: float, substeps: int):
+    """The plant's flow over ``h`` s from each state X[k] under the held torque U[k] and its
+    Jacobians, from one batched kernel call (RK4, ``substeps`` steps; the knot and its shadows
+    ± :data:`SAMPLE_EPS` along every state and, inward from the nearer effort limit, along
+    every torque). Returns (Φ (N, 2n), A = ∂Φ/∂x (N, 2n, 2n), B = ∂Φ/∂u (N, 2n, m)); a state
+    shadow that leaves a joint limit is replaced by the one-sided difference of the other.
+
+    Raises:
+      TvlqrDesignError: the flow from some X[k] itself, or both shadows of a coordinate, or a
+        torque shadow, leaves the joint limits.
+    """
+    N, n2 = X.shape
+    nu, n, eps = U.shape[1], n2 // 2, SAMPLE_EPS
+    limit = np.asarray(kernel.params.effort_limit, float)
+    inward = np.where(U > 0, -1.0, 1.0)
+    rows = 1 + 2 * n2 + nu
+    RX = np.repeat(X[:, None], rows, axis=1)
+    RX[:, 1 : 1 + n2] += eps * np.eye(n2)
+    RX[:, 1 + n2 : 1 + 2 * n2] -= eps * np.eye(n2)
+    RU = np.repeat(U[:, None], rows, axis=1)
+    RU[:, 1 + 2 * n2 :] += eps * inward[:, :, None] * np.eye(nu)
+    RU = np.clip(RU, -limit, limit)
+    RX, RU = RX.reshape(-1, n2), RU.reshape(-1, nu)
+    q1, v1, ok = kernel.integrate(RX[:, :n], RX[:, n:], RU, h, substeps)
+    E = np.hstack([q1, v1]).reshape(N, rows, n2)
+    ok = ok.reshape(N, rows)
+    ok_p, ok_m = ok[:, 1 : 1 + n2], ok[:, 1 + n2 : 1 + 2 * n2]
+    bad = ~ok[:, 0] | ~(ok_p | ok_m).all(axis=1) | ~ok[:, 1 + 2 * n2 :].all(axis=1)
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        raise TvlqrDesignError(
+            f"the nominal leaves the joint limits within {h:g} s of sample {k} "
+            f"(of {N}): the sampled design cannot linearize the plant there"
+        )
+    plus, minus, base = E[:, 1 : 1 + n2], E[:, 1 + n2 : 1 + 2 * n2], E[:, :1]
+    A = np.where(
+        (ok_p & ok_m)[:, :, None],
+        (plus - minus) / (2 * eps),
+        np.where(ok_p[:, :, None], (plus - base) / eps, (base - minus) / eps),
+    )
+    B = (E[:, 1 + 2 * n2 :] - base) / (eps * inward[:, :, None])
+    return E[:, 0], np.swapaxes(A, 1, 2), np.swapaxes(B, 1, 2)
+
+
+def _sampled_design(model, x0, u0, Q, R, Qf, period: float) -> SampledTvlqrResult:
+    """The discrete finite-horizon LQR of the plant sampled along the nominal (see
+    :data:`TVLQR_METHODS`): δx[k+1] = A_k δx[k] + B_k δu[k], cost Σ period (δx'Q δx +
+    δu'R δu) + δx_N' Qf δx_N, by the backward Riccati recursion
+    K_k = (R h + B_k' S_{k+1} B_k)⁻¹ B_k' S_{k+1} A_k, S_k = Q h + A_k' S_{k+1} (A_k − B_k K_k).
+    (Drake 1.51's discrete FiniteHorizonLinearQuadraticRegulator on the same matrices, as a
+    discrete TrajectoryAffineSystem, agrees on the last steps and then diverges, S reaching
+    1e120 on a PAAAA plan, so the recursion is done here; tests/test_tvlqr.py checks it
+    against Drake's DiscreteAlgebraicRiccatiEquation in the time-invariant limit.)"""
+    kernel = PlanarChainKernel.from_plant(model)
+    t0, tf = float(x0.start_time()), float(x0.end_time())
+    N = max(1, math.ceil((tf - t0) / period - 1e-9))
+    t = np.linspace(t0, tf, N + 1)
+    h = (tf - t0) / N
+    X = x0.vector_values(t).T
+    U = u0.vector_values(0.5 * (t[:-1] + t[1:])).T  # held: the piece's mean for a sloped one
+    _, A, B = sampled_transitions(kernel, X[:-1], U, h, SAMPLE_SUBSTEPS)
+    K, S = riccati_recursion(A, B, Q * h, R * h, Qf)
+    held = PiecewisePolynomial.ZeroOrderHold
+    return SampledTvlqrResult(
+        x0=x0,
+        u0=u0,
+        K=held(t, [*K, K[-1]]),
+        S=held(t, list(S)),
+        k0=held(t[[0, -1]], np.zeros((U.shape[1], 2))),
+    )
+
+
+def riccati_recursion(A, B, Q, R, Qf) -> tuple[np.ndarray, np.ndarray]:
+    """The finite-horizon discrete Riccati recursion backwards from S_N = Qf over A (N, nx, nx),
+    B (N, nx, nu): returns (K (N, nu, nx), S (N + 1, nx, nx)), S kept symmetric."""
+    N = A.shape[0]
+    K = np.empty((N, B.shape[2], A.shape[1]))
+    S = np.empty((N + 1, *A.shape[1:]))
+    S[N] = Qf
+    for k in range(N - 1, -1, -1):
+        BS = B[k].T @ S[k + 1]
+        K[k] = np.linalg.solve(R + BS @ B[k], BS @ A[k])
+        Sk = Q + A[k].T @ S[k + 1] @ (A[k] - B[k] @ K[k])
+        S[k] = 0.5 * (Sk + Sk.T)
+    return K, S
+
+
 #: The start of Drake's message when its error-controlled integrator cannot take a step (the
 #: plain Riccati form's failure where S grows fast).
 STEP_COLLAPSE = "Error control wants to select step smaller than minimum allowed"
@@ -293,6 +414,8 @@ def design_tvlqr(
     riccati_accuracy: float = 1e-2,
     riccati_scheme: str = RICCATI_SCHEMES[0],
     riccati_form: str = RICCATI_FORMS[0],
+    method: str = TVLQR_METHODS[0],
+    period: float = SAMPLE_PERIOD,
 ) -> PlanTvlqr:
     """Time-varying LQR along the nominal ``x0(t)``, ``u0(t)`` (Drake's Riccati integration, by
     default in its square-root form, which stays finite on the long, nearly uncontrollable
@@ -313,6 +436,10 @@ def design_tvlqr(
       riccati_form: ``"square_root"`` or ``"plain"`` (:data:`RICCATI_FORMS`: the plain form took
         0.31-0.79 of the square-root form's time where it worked, and raises TvlqrDesignError
         where it does not).
+      method: ``"riccati"`` (the continuous design; the ``riccati_*`` arguments apply) or
+        ``"sampled"`` (Drake's discrete design on the plant sampled every ``period`` s, with
+        the kernel's transition Jacobians: :data:`TVLQR_METHODS`); the plant must be one the
+        kernel reads.
     Returns:
       the design; its ``result.u0`` is ``u0`` moved onto the model's effort limits where it
       leaves them (the plant clamps it there anyway; :func:`_within_effort_limits`), else
@@ -339,6 +466,10 @@ def design_tvlqr(
         raise ValueError(
             f"riccati_form must be one of {', '.join(RICCATI_FORMS)}, got {riccati_form!r}"
         )
+    if method not in TVLQR_METHODS:
+        raise ValueError(f"method must be one of {', '.join(TVLQR_METHODS)}, got {method!r}")
+    if not (isinstance(period, float | int) and math.isfinite(period) and period > 0):
+        raise ValueError(f"period must be a positive number of seconds, got {period!r}")
     Q, R, Qf = _weights(model, q_weight, v_weight, r_weight, final_cost)
     if (x0.rows(), u0.rows()) != (model.num_multibody_states(), model.num_actuators()):
         raise ValueError(
@@ -347,6 +478,13 @@ def design_tvlqr(
         )
     _check_finite(("x0", x0), ("u0", u0))
     u0 = _within_effort_limits(model, u0)  # else Drake can segfault (docs/drake_bug_tvlqr.md)
+    if method == "sampled":
+        start = time.perf_counter()
+        result = _sampled_design(model, x0, u0, Q, R, Qf, float(period))
+        _check_finite(("the sampled design's gain K", result.K))
+        return PlanTvlqr(result, Q, R, Qf, float(x0.start_time()), float(x0.end_time()),
+                         time.perf_counter() - start, angles=revolute_positions(model),
+                         method=method, period=float(period))  # fmt: skip
     options = FiniteHorizonLinearQuadraticRegulatorOptions()
     options.x0 = x0
     options.u0 = u0

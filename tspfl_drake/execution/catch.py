@@ -133,13 +133,15 @@ def catch_plan(
       model: the (continuous, finalized) plant of ``plan``.
       polish: keyword arguments of :func:`~tspfl_drake.planning.polish.polish_plan`.
       bridge: keyword arguments of :func:`~tspfl_drake.planning.bridge.bridge_to_upright`.
-      weights: keyword arguments of :func:`~tspfl_drake.control.tvlqr.design_tvlqr`.
+      weights: keyword arguments of :func:`~tspfl_drake.control.tvlqr.design_tvlqr`; its
+        ``method`` is ``"sampled"`` unless given (the design takes 0.1-0.2 s, not the
+        continuous design's 7-17 s on a PAPAP collocation).
     Returns:
       a :class:`Catch`; ``method == "none"`` (with the reasons) if neither step worked.
     Raises:
       PlanModelMismatchError: ``model`` is not the plan's plant; ValueError: a bad option.
     """
-    weights = dict(weights or {})
+    weights = {"method": "sampled", **(weights or {})}
     pol = polish_plan(model, plan, **(polish or {}))
     polish_s, reasons = pol.wall_s, []
     usable, note = pol, ""

@@ -105,7 +105,7 @@ class TvlqrReplanner(_ReplanningBase):
       settings: :class:`~tspfl_drake.execution.replan.ReplanSettings` (``budget_s`` bounds each
         re-optimization; ``tube_cost`` adds the cost-to-go tube).
       weights: keyword arguments of :func:`~tspfl_drake.control.tvlqr.design_tvlqr` for the
-        new designs.
+        new designs (``method="sampled"`` unless given: milliseconds instead of seconds).
     """
 
     def __init__(
@@ -122,7 +122,7 @@ class TvlqrReplanner(_ReplanningBase):
         # a start is moved that much further in.
         self._setup(model, settings, extra_margin=0.05)
         self._lqr = lqr
-        self._weights = dict(weights or {})
+        self._weights = {"method": "sampled", **(weights or {})}
         self._angles = revolute_positions(model)
         self._schedule = self.DeclareAbstractState(
             AbstractValue.Make(_Schedule(_Nominal(design, 0.0)))

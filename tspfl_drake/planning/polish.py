@@ -539,14 +539,16 @@ def polish_tvlqr(model, result: PolishResult, **weights) -> PlanTvlqr:
     :attr:`PolishResult.u`), which end at the upright equilibrium where the upright LQR takes
     over: execute with ``build_plan_tracking(plan=result.plan, mode="tvlqr", tvlqr=...,
     reference=polish_reference(model, result), balance=True)``. ``weights``: the keyword
-    arguments of :func:`~tspfl_drake.control.tvlqr.design_tvlqr`.
+    arguments of :func:`~tspfl_drake.control.tvlqr.design_tvlqr`; its ``method`` is
+    ``"sampled"`` unless given (the discrete design on the kernel: 0.1-0.2 s where the
+    continuous Riccati integration takes 7-17 s on PAPAP's 14-19 s collocations).
 
     Raises:
       ValueError: ``result`` holds no polished plan.
     """
     if not result.polished or result.x is None or result.u is None:
         raise ValueError(f"result holds no polished plan (status {result.status!r})")
-    return design_tvlqr(model, result.x, result.u, **weights)
+    return design_tvlqr(model, result.x, result.u, **{"method": "sampled", **weights})
 
 
 def polish_defaults(model, plan: Plan) -> tuple[tuple[float, ...], float, float | None]:

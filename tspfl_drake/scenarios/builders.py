@@ -249,6 +249,7 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
             design = polish_tvlqr(model, polished)
             reference = polish_reference(model, polished)
             polish_info["tvlqr_design_s"] = design.wall_s
+            polish_info["tvlqr_method"] = design.method
         elif stream:
             print(f"polish: {polished.reason}", file=stream)
     if e.finish == "bridge":
