@@ -15,10 +15,13 @@ from tspfl_drake.errors import ScenarioError
 from tspfl_drake.execution import build_plan_tracking, catch_plan, evaluate, simulate_plan_tracking
 from tspfl_drake.planning import (
     PlanCost,
+    plan_from_search,
+    plan_swingup,
     polish_plan,
     polish_reference,
     polish_tvlqr,
     resimulate,
+    swingup_meta,
     verify_pieces,
 )
 from tspfl_drake.planning.polish import (
@@ -30,7 +33,9 @@ from tspfl_drake.planning.polish import (
 )
 from tspfl_drake.planning.polish_check import _interval
 from tspfl_drake.planning.resim import VERIFY_ACCURACIES, verify
-from tspfl_drake.planning.strategy import OPEN_LOOP_GROWTH_MAX
+from tspfl_drake.planning.strategy import OPEN_LOOP_GROWTH_MAX, default_portfolio
+from tspfl_drake.robots import make_pendulum_plant
+from tspfl_drake.robots.pendulum import paper_pendulum
 from tspfl_drake.scenarios.swingup_job import swingup
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -363,6 +368,29 @@ def test_papap_plan_polishes_into_a_cheaper_verified_swing_up(saved_plan):
     assert effort_and_cost(result.plan, w)[1] < effort_and_cost(plan, w)[1]
     assert result.candidate.effort < 0.5 * result.search.effort
     assert result.check.goal_reached and result.check.max_defect < result.check.defect_tol
+
+
+@pytest.mark.slow
+def test_sampled_design_holds_a_polished_papap_plan_through_its_defect():
+    """PAPAP preset seed 2's verified plan (the default strategy's plan for seeds 1 and 2),
+    polished, then tracked by the sampled TVLQR (polish_tvlqr's default): held upright for
+    10 s at nominal mass and with links 5 % heavier. Without the affine term for the
+    collocation's defect (k0 = 0) the same gains let the chain fall (measured: 2.8 and 0.06
+    rad off at the end, 0 s held), so this checks that term too."""
+    cfg = default_portfolio("PAPAP", seed=2)[0]
+    spec = paper_pendulum("PAPAP")
+    plant = make_pendulum_plant(spec)
+    result = plan_swingup(plant, cfg)
+    plan = plan_from_search(plant, result, meta=swingup_meta(cfg, result, spec))
+    polished = polish_plan(plant, plan, open_loop=False)
+    assert polished.status == "polished", polished.reason
+    design = polish_tvlqr(plant, polished)
+    assert design.method == "sampled"
+    assert np.abs(design.result.k0.vector_values(np.linspace(0, design.tf, 50))).max() > 0
+    for scale in (1.0, 1.05):
+        r = evaluate(polished.plan, "tvlqr", tvlqr=design, reference=polish_reference(
+            plant, polished), balance=True, extra_time=10.0, mass_scale=scale)  # fmt: skip
+        assert r["final_hold_s"] >= 10.0 - 1e-9, (scale, r["final_com_angle_error"])
 
 
 @pytest.mark.slow

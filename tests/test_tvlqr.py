@@ -143,12 +143,37 @@ def test_riccati_recursion_converges_to_drakes_discrete_riccati_solution():
     B = 0.1 * rng.normal(size=(4, 2))
     Q, R = np.diag([3.0, 2.0, 1.0, 0.5]), np.diag([1.0, 2.0])
     N = 3000
-    K, S = riccati_recursion(np.repeat(A[None], N, 0), np.repeat(B[None], N, 0), Q, R, np.eye(4))
+    K, S, k0 = riccati_recursion(
+        np.repeat(A[None], N, 0), np.repeat(B[None], N, 0), Q, R, np.eye(4)
+    )
     S_drake = DiscreteAlgebraicRiccatiEquation(A, B, Q, R)
     K_drake, _ = DiscreteTimeLinearQuadraticRegulator(A, B, Q, R)
     np.testing.assert_allclose(S[0], S_drake, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(K[0], K_drake, rtol=1e-9, atol=1e-9)
     assert K.shape == (N, 2, 4) and S.shape == (N + 1, 4, 4)
+    np.testing.assert_array_equal(k0, 0.0)  # no defects, no affine term
+
+
+def test_riccati_recursion_affine_term_is_the_augmented_systems_gain():
+    """With defects c_k, the affine term k0 is the last column of the gain of the augmented,
+    defect-free system [δx; 1] (A_aug = [[A, c], [0, 1]]), and K the others."""
+    rng = np.random.default_rng(1)
+    N, nx, nu = 40, 4, 2
+    A = np.eye(nx) + 0.1 * rng.normal(size=(N, nx, nx))
+    B = 0.2 * rng.normal(size=(N, nx, nu))
+    c = 0.05 * rng.normal(size=(N, nx))
+    Q, R, Qf = np.eye(nx), 0.5 * np.eye(nu), 10 * np.eye(nx)
+    K, S, k0 = riccati_recursion(A, B, Q, R, Qf, c=c)
+    Aa = np.zeros((N, nx + 1, nx + 1))
+    Aa[:, :nx, :nx], Aa[:, :nx, nx], Aa[:, nx, nx] = A, c, 1.0
+    Ba = np.concatenate([B, np.zeros((N, 1, nu))], axis=1)
+    pad = np.zeros((nx + 1, nx + 1))
+    Qa, Qfa = pad.copy(), pad.copy()
+    Qa[:nx, :nx], Qfa[:nx, :nx] = Q, Qf
+    Ka, Sa, _ = riccati_recursion(Aa, Ba, Qa, R, Qfa)
+    np.testing.assert_allclose(K, Ka[:, :, :nx], rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(k0, Ka[:, :, nx], rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(S, Sa[:, :nx, :nx], rtol=1e-10, atol=1e-12)
 
 
 def test_sampled_transitions_are_drakes_flow_and_its_jacobian(saved_plan):

@@ -288,8 +288,8 @@ def _weights(model, q_weight, v_weight, r_weight, final_cost):
 #: collocation 0.2 s instead of 12 s, where the continuous design's time goes into its dense
 #: output (1173 pieces of S multiplied out), not into the plant. Its gains are those of the
 #: sampled problem: their median distance from the continuous design's is 23 % of the gain at
-#: a 10 ms period and 12 % at 5 ms on that collocation, halving with the period. It has no
-#: affine term (k0 = 0).
+#: a 10 ms period and 12 % at 5 ms on that collocation, halving with the period. Like Drake's
+#: continuous design it has the affine term k0 for the nominal's defect (here over a period).
 TVLQR_METHODS = ("riccati", "sampled")
 #: The sampled design's period (s) and RK4 substeps per period, and the state and torque
 #: offsets of its finite differences (rad, rad/s, N m).
@@ -299,9 +299,9 @@ SAMPLE_PERIOD, SAMPLE_SUBSTEPS, SAMPLE_EPS = 0.01, 2, 1e-6
 @dataclass(frozen=True)
 class SampledTvlqrResult:
     """The trajectories of a sampled design, as Drake's
-    ``FiniteHorizonLinearQuadraticRegulatorResult`` names them: ``K`` and ``S`` held over each
-    period (zero-order holds), ``k0`` zero, ``x0`` and ``u0`` the nominal as given (u0 within
-    the effort limits)."""
+    ``FiniteHorizonLinearQuadraticRegulatorResult`` names them: ``K``, ``S`` and ``k0`` held
+    over each period (zero-order holds), ``x0`` and ``u0`` the nominal as given (u0 within the
+    effort limits)."""
 
     x0: PiecewisePolynomial
     u0: PiecewisePolynomial
@@ -356,9 +356,9 @@ def sampled_transitions(kernel, X: np.ndarray, U: np.ndarray, h: float, substeps
 
 def _sampled_design(model, x0, u0, Q, R, Qf, period: float) -> SampledTvlqrResult:
     """The discrete finite-horizon LQR of the plant sampled along the nominal (see
-    :data:`TVLQR_METHODS`): δx[k+1] = A_k δx[k] + B_k δu[k], cost Σ period (δx'Q δx +
-    δu'R δu) + δx_N' Qf δx_N, by the backward Riccati recursion
-    K_k = (R h + B_k' S_{k+1} B_k)⁻¹ B_k' S_{k+1} A_k, S_k = Q h + A_k' S_{k+1} (A_k − B_k K_k).
+    :data:`TVLQR_METHODS`): δx[k+1] = A_k δx[k] + B_k δu[k] + c_k (c_k the nominal's defect
+    over the period), cost Σ period (δx'Q δx + δu'R δu) + δx_N' Qf δx_N, by
+    :func:`riccati_recursion`.
     (Drake 1.51's discrete FiniteHorizonLinearQuadraticRegulator on the same matrices, as a
     discrete TrajectoryAffineSystem, agrees on the last steps and then diverges, S reaching
     1e120 on a PAAAA plan, so the recursion is done here; tests/test_tvlqr.py checks it
@@ -370,31 +370,49 @@ def _sampled_design(model, x0, u0, Q, R, Qf, period: float) -> SampledTvlqrResul
     h = (tf - t0) / N
     X = x0.vector_values(t).T
     U = u0.vector_values(0.5 * (t[:-1] + t[1:])).T  # held: the piece's mean for a sloped one
-    _, A, B = sampled_transitions(kernel, X[:-1], U, h, SAMPLE_SUBSTEPS)
-    K, S = riccati_recursion(A, B, Q * h, R * h, Qf)
+    Phi, A, B = sampled_transitions(kernel, X[:-1], U, h, SAMPLE_SUBSTEPS)
+    # The nominal is not exactly a flow of the sampled plant (a collocation between its
+    # collocation points, torques moved onto the limits): its defect over each period drives
+    # the affine term k0, without which a PAPAP collocation's gains (up to 4e3) fight the
+    # defect and the chain falls (measured on PAPAP seed 1's polished plan, at 2.5-10 ms).
+    K, S, k0 = riccati_recursion(A, B, Q * h, R * h, Qf, c=Phi - X[1:])
     held = PiecewisePolynomial.ZeroOrderHold
     return SampledTvlqrResult(
         x0=x0,
         u0=u0,
         K=held(t, [*K, K[-1]]),
         S=held(t, list(S)),
-        k0=held(t[[0, -1]], np.zeros((U.shape[1], 2))),
+        k0=held(t, [*k0[:, :, None], k0[-1][:, None]]),
     )
 
 
-def riccati_recursion(A, B, Q, R, Qf) -> tuple[np.ndarray, np.ndarray]:
-    """The finite-horizon discrete Riccati recursion backwards from S_N = Qf over A (N, nx, nx),
-    B (N, nx, nu): returns (K (N, nu, nx), S (N + 1, nx, nx)), S kept symmetric."""
-    N = A.shape[0]
-    K = np.empty((N, B.shape[2], A.shape[1]))
-    S = np.empty((N + 1, *A.shape[1:]))
-    S[N] = Qf
+def riccati_recursion(A, B, Q, R, Qf, c=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The finite-horizon discrete LQR of δx[k+1] = A_k δx[k] + B_k δu[k] + c_k (A (N, nx, nx),
+    B (N, nx, nu), the defects c (N, nx), default none), cost Σ δx'Q δx + δu'R δu + δx_N' Qf
+    δx_N, backwards from S_N = Qf, s_N = 0 (value δx'S_k δx + 2 s_k'δx + const):
+
+        G = R + B'S'B,  K = G⁻¹ B'S'A,  k0 = G⁻¹ B'(S'c + s'),
+        S = Q + A'S'(A − BK),  s = (A − BK)'(S'c + s'),
+
+    so that δu = −K δx − k0. Returns (K (N, nu, nx), S (N + 1, nx, nx), k0 (N, nu)); S is kept
+    symmetric."""
+    N, nx = A.shape[0], A.shape[1]
+    c = np.zeros((N, nx)) if c is None else c
+    K = np.empty((N, B.shape[2], nx))
+    k0 = np.empty((N, B.shape[2]))
+    S = np.empty((N + 1, nx, nx))
+    S[N], s = Qf, np.zeros(nx)
     for k in range(N - 1, -1, -1):
         BS = B[k].T @ S[k + 1]
-        K[k] = np.linalg.solve(R + BS @ B[k], BS @ A[k])
-        Sk = Q + A[k].T @ S[k + 1] @ (A[k] - B[k] @ K[k])
+        G = R + BS @ B[k]
+        w = S[k + 1] @ c[k] + s
+        K[k] = np.linalg.solve(G, BS @ A[k])
+        k0[k] = np.linalg.solve(G, B[k].T @ w)
+        closed = A[k] - B[k] @ K[k]
+        s = closed.T @ w
+        Sk = Q + A[k].T @ S[k + 1] @ closed
         S[k] = 0.5 * (Sk + Sk.T)
-    return K, S
+    return K, S, k0
 
 
 #: The start of Drake's message when its error-controlled integrator cannot take a step (the
