@@ -13,6 +13,7 @@ import pytest
 from tspfl_drake import scenarios
 from tspfl_drake.errors import ScenarioError
 from tspfl_drake.execution import build_plan_tracking, catch_plan, evaluate, simulate_plan_tracking
+from tspfl_drake.execution.catch import RETRY_JOINT_MARGIN
 from tspfl_drake.planning import (
     PlanCost,
     plan_from_search,
@@ -268,6 +269,35 @@ def test_catch_uses_the_polish_when_it_verifies(paaaa, polished):
     kw = catch.tracking()
     assert kw["mode"] == "tvlqr" and kw["balance"] and kw["plan"] is catch.plan
     np.testing.assert_allclose(kw["reference"].x[-1], polished.x.value(polished.plan.t[-1]).ravel())
+
+
+def test_catch_polishes_again_with_more_room_when_a_joint_left_its_limits(
+    paaaa, polished, monkeypatch
+):
+    """A polished plan whose Drake replay leaves a joint limit between knots (as PAPAP seed 3's
+    did with the 0.05 rad margin) is polished again with RETRY_JOINT_MARGIN; a caller's own
+    joint_margin is kept as given."""
+    import tspfl_drake.execution.catch as catch_module
+
+    model, plan = paaaa
+    left = replace(polished.check, joint_limits_ok=False, passed=False)
+    failed = replace(polished, plan=plan, status="not_verified", check=left, reason="left")
+    margins = []
+
+    def fake_polish(model, plan, **options):
+        margins.append(options.get("joint_margin"))
+        return polished if options.get("joint_margin") == RETRY_JOINT_MARGIN else failed
+
+    monkeypatch.setattr(catch_module, "polish_plan", fake_polish)
+    catch = catch_plan(model, plan)
+    assert margins == [None, RETRY_JOINT_MARGIN]
+    assert catch.method == "polish" and catch.polish is polished
+    assert "joint_margin 0.05 not verified: a joint leaves its limits" in catch.reason
+    assert catch.polish_s == pytest.approx(failed.wall_s + polished.wall_s)
+    margins.clear()
+    catch = catch_plan(model, plan, polish=dict(joint_margin=0.05),
+                       bridge=dict(lead_steps=(1,), torque_fraction=0.001))  # fmt: skip
+    assert margins == [0.05] and catch.method == "none"
 
 
 @pytest.mark.slow  # a bridge (SNOPT), a TVLQR design and a 3 s hold: ~26 s on 2 cores; the

@@ -44,6 +44,10 @@ def bridged_tvlqr(model, plan, reference=None, *, weights: dict | None = None, *
     return br, design_tvlqr(model, br.x, br.u, **(weights or {}))
 
 
+#: The polish's joint margin (rad) for a second attempt when its plan left a joint limit
+#: between knots in Drake's replay (:func:`catch_plan`).
+RETRY_JOINT_MARGIN = 0.15
+
 #: How a :class:`Catch` was made.
 CATCH_METHODS = ("polish", "bridge", "none")
 
@@ -61,7 +65,7 @@ class Catch:
         bridged plan's replay for a bridge).
       reason: why the polish was not used (empty when it was), or that its plan was used
         although it costs more than the search plan's (a feasible plan into upright at rest
-        is what a catch needs).
+        is what a catch needs), or why it was polished a second time.
       polish: the polish's result (its status, figures and stages).
       bridge: the bridge, if one was made.
       polish_s, bridge_s, design_s: wall seconds of each step (0 when not run).
@@ -124,8 +128,10 @@ def catch_plan(
     weights: dict | None = None,
 ) -> Catch:
     """A catch for ``plan``: polish it whole into the upright equilibrium at rest and design
-    the time-varying LQR along the collocation; if the polish does not verify (or its design
-    fails), bridge the plan's tail instead and design along plan + tail. A polished plan that
+    the time-varying LQR along the collocation; if the polished plan leaves a joint limit
+    between its knots, polish again with the knots :data:`RETRY_JOINT_MARGIN` inside the
+    limits (unless ``polish`` sets ``joint_margin``); if the polish does not verify (or its
+    design fails), bridge the plan's tail instead and design along plan + tail. A polished plan that
     costs more than the search plan (``not_better``) is still used if it verifies: it ends
     upright at rest, the search plan does not.
 
@@ -142,8 +148,20 @@ def catch_plan(
       PlanModelMismatchError: ``model`` is not the plan's plant; ValueError: a bad option.
     """
     weights = {"method": "sampled", **(weights or {})}
-    pol = polish_plan(model, plan, **(polish or {}))
+    polish = dict(polish or {})
+    pol = polish_plan(model, plan, **polish)
     polish_s, reasons = pol.wall_s, []
+    if (
+        pol.status == "not_verified"
+        and pol.check is not None
+        and not pol.check.joint_limits_ok
+        and "joint_margin" not in polish
+    ):
+        # The collocation keeps only its knots inside the limits; between them Drake's replay
+        # left one. Again with more room (PAPAP seed 3's plan: 0.05 rad failed so, 0.15 held).
+        reasons.append(f"polish with joint_margin 0.05 not verified: {pol.check.why()}")
+        pol = polish_plan(model, plan, **dict(polish, joint_margin=RETRY_JOINT_MARGIN))
+        polish_s += pol.wall_s
     usable, note = pol, ""
     if pol.status == "not_better":
         # Dearer than the search plan in the polish's cost, but it may still end upright at
@@ -168,7 +186,7 @@ def catch_plan(
                 usable.plan,
                 design,
                 polish_reference(model, usable),
-                note,
+                "; ".join(r for r in (*reasons, note) if r),
                 polish=pol,
                 polish_s=polish_s,
                 design_s=time.perf_counter() - t0,
