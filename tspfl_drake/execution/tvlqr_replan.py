@@ -12,7 +12,8 @@ catch.catch_plan`) with its time-varying LQR, u = u0(τ) − K(τ) (x − x0(τ)
   SNOPT (J minimized on coarse knots, then feasibility on fine ones, as the polish does) from
   the measured state into the upright equilibrium at rest, the rest of the nominal
   (its error to the measured state faded out) as the initial guess, the plant's torque and
-  joint limits, cost ∫ u'u dt + T; then a new TVLQR along it. The search is not used here: the
+  joint limits, cost ∫ u'u dt + T; then a new TVLQR along it (the sampled design unless the
+  ``weights`` say otherwise). The search is not used here: the
   nominal already knows how to swing up, and a state near it is swung up best by bending the
   nominal, not by searching again. A solve that fails is recorded and the current nominal
   kept; one still running when ``budget_s`` is up is stopped there, mid-solve
@@ -22,7 +23,7 @@ catch.catch_plan`) with its time-varying LQR, u = u0(τ) − K(τ) (x − x0(τ)
   COM falls more than ``fall_angle`` from upright (a straight line to upright as the guess).
 
 Simulated time stands still while it re-optimizes; each :class:`~tspfl_drake.execution.replan.
-ReplanRecord` has the wall seconds (solve plus Riccati design). A run is deterministic (SNOPT
+ReplanRecord` has the wall seconds (solve plus the design, sampled by default). A run is deterministic (SNOPT
 and the Riccati integration are), so the record's seed is the replan count.
 """
 
