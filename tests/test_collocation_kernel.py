@@ -19,7 +19,7 @@ from tspfl_drake.errors import NotPlanarChainError  # noqa: E402
 from tspfl_drake.planning.bridge import (  # noqa: E402
     COLLOCATION_DYNAMICS,
     collocation,
-    upright_bounds,  # noqa: E402
+    upright_bounds,
 )
 from tspfl_drake.planning.collocation_kernel import KernelDefect, use_kernel_dynamics  # noqa: E402
 from tspfl_drake.planning.polish import (  # noqa: E402
@@ -85,6 +85,10 @@ def test_torque_beyond_the_limit_is_clamped_as_the_plant_does():
     dc = collocation(plant, samples=3, duration=(0.1, 2.0), dynamics="drake")
     drake = dynamics_bindings(dc)[0].evaluator()
     z = next(interval_points(plant, np.random.default_rng(3), 1, u_scale=3.0))
+    effort = np.array(
+        [plant.get_joint_actuator(a).effort_limit() for a in plant.GetJointActuatorIndices()]
+    )
+    assert np.any(np.abs(z[-2 * plant.num_actuators() :]) > np.tile(effort, 2))  # clamped
     ours, theirs = KernelDefect(plant)(InitializeAutoDiff(z)), drake.Eval(InitializeAutoDiff(z))
     np.testing.assert_allclose(ExtractValue(ours), ExtractValue(theirs), rtol=1e-12, atol=1e-12)
     g, G = ExtractGradient(theirs), ExtractGradient(ours)

@@ -49,12 +49,18 @@ def _energy(root: Path, numba_cache: Path) -> dict:
 def test_the_kernel_modules_share_one_cache_stamp():
     """Importing the kernel installs the stamp (a numba without the locator API would leave
     numba's per-file stamps, and this fails)."""
-    from tspfl_drake.dynamics import blocks, rows
+    from tspfl_drake.dynamics import blocks, collocation, rows
 
     assert cache.INSTALLED
     stamps = {
         f._cache._impl.locator.get_source_stamp()
-        for f in (blocks._kinematics, blocks._pfl_solve, rows._integrate_rows, rows._pfl_rows)
+        for f in (
+            blocks._kinematics,
+            blocks._pfl_solve,
+            rows._integrate_rows,
+            rows._pfl_rows,
+            collocation._hs_defect_rows,
+        )
     }
     assert stamps == {("tspfl_drake kernel sources", cache.sources_digest())}
 

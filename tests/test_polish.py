@@ -292,7 +292,7 @@ def test_catch_polishes_again_with_more_room_when_a_joint_left_its_limits(
     catch = catch_plan(model, plan)
     assert margins == [None, RETRY_JOINT_MARGIN]
     assert catch.method == "polish" and catch.polish is polished
-    assert "joint_margin 0.05 not verified: a joint leaves its limits" in catch.reason
+    assert "default joint_margin not verified: a joint leaves its limits" in catch.reason
     assert catch.polish_s == pytest.approx(failed.wall_s + polished.wall_s)
     margins.clear()
     catch = catch_plan(model, plan, polish=dict(joint_margin=0.05),

@@ -1,6 +1,8 @@
 """The time-varying LQR along a plan (tspfl_drake.control.tvlqr): bad input, the final-cost
 floor that lets passive chains design, the Riccati integrators, and tracking through model error."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from pydrake.trajectories import PiecewisePolynomial
@@ -13,6 +15,7 @@ from tspfl_drake.control.tvlqr import (
     SAMPLE_SUBSTEPS,
     _check_finite,
     _floored,
+    _period_means,
     riccati_recursion,
     sampled_transitions,
 )
@@ -270,3 +273,68 @@ def test_sampled_design_bad_input(saved_plan):
     u0 = PiecewisePolynomial.ZeroOrderHold([0.0, 0.1], np.zeros((5, 2)))
     with pytest.raises(TvlqrDesignError, match="leaves the joint limits within 0.01 s of sample 0"):
         design_tvlqr(plant, x0, u0, method="sampled")
+
+
+def test_period_means_are_exact_across_the_torques_own_breaks():
+    held = PiecewisePolynomial.ZeroOrderHold([0, 1, 2], np.array([[1.0, 3.0, 99.0]]))
+    ramp = PiecewisePolynomial.FirstOrderHold([0, 1, 2], np.array([[0.0, 1.0, 0.0]]))
+    t = np.array([0.0, 0.5, 1.5, 2.0])
+    np.testing.assert_allclose(_period_means(held, t).ravel(), [1.0, 2.0, 3.0], atol=1e-14)
+    np.testing.assert_allclose(_period_means(ramp, t).ravel(), [0.25, 0.75, 0.25], atol=1e-14)
+
+
+def _track(spec, design, x_start, duration):
+    """A plant of ``spec`` + TvlqrController from x_start; the largest |x - x0(t)| over the
+    run."""
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import LogVectorOutput
+
+    builder = DiagramBuilder()
+    p = builder.AddSystem(robots.make_pendulum_plant(spec))
+    ctrl = builder.AddSystem(TvlqrController(design))
+    builder.Connect(p.get_state_output_port(), ctrl.get_input_port())
+    builder.Connect(ctrl.get_output_port(), p.get_actuation_input_port())
+    log = LogVectorOutput(p.get_state_output_port(), builder, 0.01)
+    diagram = builder.Build()
+    sim = Simulator(diagram)
+    ctx = sim.get_mutable_context()
+    p.SetPositionsAndVelocities(p.GetMyMutableContextFromRoot(ctx), x_start)
+    sim.get_mutable_integrator().set_target_accuracy(1e-8)
+    sim.AdvanceTo(duration)
+    data = log.FindLog(ctx)
+    x0 = design.result.x0.vector_values(data.sample_times()).T
+    return float(np.abs(data.data().T - x0).max())
+
+
+def test_sampled_affine_term_pulls_a_nominal_that_is_no_flow_back(saved_plan):
+    """A nominal whose torques are 20 % short of those that make it a trajectory: the sampled
+    design's affine term (from the defect over each period) keeps the plant near it; the same
+    gains without it, or with it negated, let it drift further. Beyond tf the design holds
+    the last gain with S = Qf and no affine term."""
+    plan = saved_plan("swingup_AAAAA")
+    plant = robots.make_pendulum_plant(plan.pendulum_spec())
+    ref = plan_reference(plant, plan)
+    x0, u0 = ref.state_trajectory(plant), ref.u_trajectory()
+    x0 = x0.slice(0, x0.get_segment_index(1.0) + 1)
+    u0 = u0.slice(0, u0.get_segment_index(x0.end_time()) + 1)
+    short = PiecewisePolynomial.ZeroOrderHold(
+        np.asarray(u0.get_segment_times()),
+        0.8 * u0.vector_values(np.asarray(u0.get_segment_times())),
+    )
+    design = design_tvlqr(plant, x0, short, method="sampled")
+    r = design.result
+    assert np.abs(r.k0.vector_values(np.linspace(0, design.tf - 0.01, 20))).max() > 0.1
+    for t in (design.tf, design.tf + 0.5 * design.period):
+        np.testing.assert_array_equal(r.k0.value(t), 0.0)
+        np.testing.assert_array_equal(r.S.value(t), design.Qf)
+    errors = {}
+    for sign in (1.0, 0.0, -1.0):
+        k0 = PiecewisePolynomial.ZeroOrderHold(
+            np.asarray(r.k0.get_segment_times()),
+            sign * r.k0.vector_values(np.asarray(r.k0.get_segment_times())),
+        )
+        d = replace(design, result=replace(r, k0=k0))
+        errors[sign] = _track(plan.pendulum_spec(), d, x0.value(0.0).ravel(), design.tf)
+    # Measured: 0.24 rad with it, 0.33 without, 0.46 negated.
+    assert errors[1.0] < 0.8 * errors[0.0] < 0.8**2 * errors[-1.0], errors

@@ -68,7 +68,7 @@ class PlanTvlqr:
       result: Drake's result (``K``, ``S``, ``k0``, ``x0``, ``u0`` trajectories).
       Q, R, Qf: the running state and input weights and the final cost.
       t0, tf: the horizon (the plan's start and end).
-      wall_s: time the Riccati integration took.
+      wall_s: time the design took (the Riccati integration, or the sampled recursion).
       angles: position indices of the revolute joints, whose errors are wrapped (None: all).
       method: how it was designed (:data:`TVLQR_METHODS`); ``period`` the sampled design's
         period (None for ``"riccati"``).
@@ -291,17 +291,18 @@ def _weights(model, q_weight, v_weight, r_weight, final_cost):
 #: a 10 ms period and 12 % at 5 ms on that collocation, halving with the period. Like Drake's
 #: continuous design it has the affine term k0 for the nominal's defect (here over a period).
 TVLQR_METHODS = ("riccati", "sampled")
-#: The sampled design's period (s) and RK4 substeps per period, and the state and torque
-#: offsets of its finite differences (rad, rad/s, N m).
-SAMPLE_PERIOD, SAMPLE_SUBSTEPS, SAMPLE_EPS = 0.01, 2, 1e-6
+#: The sampled design's period (s), its RK4 substeps per period (at least; more for a longer
+#: period, so that no step exceeds SAMPLE_MAX_STEP s), and the state and torque offsets of
+#: its finite differences (rad, rad/s, N m).
+SAMPLE_PERIOD, SAMPLE_SUBSTEPS, SAMPLE_MAX_STEP, SAMPLE_EPS = 0.01, 2, 0.005, 1e-6
 
 
 @dataclass(frozen=True)
 class SampledTvlqrResult:
     """The trajectories of a sampled design, as Drake's
     ``FiniteHorizonLinearQuadraticRegulatorResult`` names them: ``K``, ``S`` and ``k0`` held
-    over each period (zero-order holds), ``x0`` and ``u0`` the nominal as given (u0 within the
-    effort limits)."""
+    over each period (zero-order holds; at tf and one period beyond: the last K, S = Qf and
+    k0 = 0), ``x0`` and ``u0`` the nominal as given (u0 within the effort limits)."""
 
     x0: PiecewisePolynomial
     u0: PiecewisePolynomial
@@ -369,21 +370,42 @@ def _sampled_design(model, x0, u0, Q, R, Qf, period: float) -> SampledTvlqrResul
     t = np.linspace(t0, tf, N + 1)
     h = (tf - t0) / N
     X = x0.vector_values(t).T
-    U = u0.vector_values(0.5 * (t[:-1] + t[1:])).T  # held: the piece's mean for a sloped one
-    Phi, A, B = sampled_transitions(kernel, X[:-1], U, h, SAMPLE_SUBSTEPS)
+    # The held torque of each period is u0's mean over it, exact for any polynomial pieces
+    # (a break of u0 inside a period included), so that the defect below is the nominal's,
+    # not that of a torque the controller never applies.
+    U = _period_means(u0, t)
+    substeps = max(SAMPLE_SUBSTEPS, math.ceil(h / SAMPLE_MAX_STEP - 1e-9))
+    Phi, A, B = sampled_transitions(kernel, X[:-1], U, h, substeps)
     # The nominal is not exactly a flow of the sampled plant (a collocation between its
     # collocation points, torques moved onto the limits): its defect over each period drives
     # the affine term k0, without which a PAPAP collocation's gains (up to 4e3) fight the
     # defect and the chain falls (measured on PAPAP seed 1's polished plan, at 2.5-10 ms).
     K, S, k0 = riccati_recursion(A, B, Q * h, R * h, Qf, c=Phi - X[1:])
+    # Held over each period; from tf on (one more period, where the controller holds the
+    # design's end): the last gain, S = Qf and no affine term, as Drake's design ends.
+    t_ext = np.append(t, tf + h)
     held = PiecewisePolynomial.ZeroOrderHold
     return SampledTvlqrResult(
         x0=x0,
         u0=u0,
-        K=held(t, [*K, K[-1]]),
-        S=held(t, list(S)),
-        k0=held(t, [*k0[:, :, None], k0[-1][:, None]]),
+        K=held(t_ext, [*K, K[-1], K[-1]]),
+        S=held(t_ext, [*S, Qf]),
+        k0=held(t_ext, [*k0[:, :, None], np.zeros((k0.shape[1], 1)), np.zeros((k0.shape[1], 1))]),
     )
+
+
+def _period_means(u0: PiecewisePolynomial, t: np.ndarray) -> np.ndarray:
+    """u0's mean over each [t_k, t_{k+1}] (rows), by 3-point Gauss-Legendre quadrature on the
+    pieces between the t_k and u0's own breaks: exact for pieces of degree up to 5."""
+    breaks = np.asarray(u0.get_segment_times(), float)
+    grid = np.union1d(t, breaks[(breaks > t[0]) & (breaks < t[-1])])
+    nodes, weights = np.polynomial.legendre.leggauss(3)
+    mid, half = 0.5 * (grid[:-1] + grid[1:]), 0.5 * np.diff(grid)
+    values = u0.vector_values((mid[:, None] + half[:, None] * nodes).ravel()).T
+    pieces = half[:, None] * np.einsum("j,kju->ku", weights, values.reshape(len(mid), 3, -1))
+    cumulative = np.vstack([np.zeros((1, pieces.shape[1])), np.cumsum(pieces, axis=0)])
+    at_t = cumulative[np.searchsorted(grid, t)]
+    return np.diff(at_t, axis=0) / np.diff(t)[:, None]
 
 
 def riccati_recursion(A, B, Q, R, Qf, c=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -455,9 +477,10 @@ def design_tvlqr(
         0.31-0.79 of the square-root form's time where it worked, and raises TvlqrDesignError
         where it does not).
       method: ``"riccati"`` (the continuous design; the ``riccati_*`` arguments apply) or
-        ``"sampled"`` (Drake's discrete design on the plant sampled every ``period`` s, with
-        the kernel's transition Jacobians: :data:`TVLQR_METHODS`); the plant must be one the
-        kernel reads.
+        ``"sampled"`` (the discrete Riccati recursion of the plant sampled every ``period``
+        s, with the kernel's transition Jacobians: :data:`TVLQR_METHODS`); the plant must be
+        one the kernel reads. The controller applies either continuously, a sampled design's
+        K and k0 held over each period.
     Returns:
       the design; its ``result.u0`` is ``u0`` moved onto the model's effort limits where it
       leaves them (the plant clamps it there anyway; :func:`_within_effort_limits`), else
@@ -470,7 +493,9 @@ def design_tvlqr(
       TvlqrDesignError: for a nominal with NaN or inf, or a u0 piece of degree two or more
         beyond the effort limits (raised before Drake runs; Drake would crash the process);
         when the plain form's integration fails (its step size collapses: use the
-        square-root form); and when the gains come out non-finite.
+        square-root form); when the gains come out non-finite; for the sampled design, when
+        the nominal leaves a joint limit within a period;
+      NotPlanarChainError: the sampled design on a plant the kernel cannot read.
     """
     if not (riccati_accuracy > 0 and math.isfinite(riccati_accuracy)):
         raise ValueError(f"riccati_accuracy must be positive, got {riccati_accuracy!r}")
@@ -499,7 +524,11 @@ def design_tvlqr(
     if method == "sampled":
         start = time.perf_counter()
         result = _sampled_design(model, x0, u0, Q, R, Qf, float(period))
-        _check_finite(("the sampled design's gain K", result.K))
+        _check_finite(
+            ("the sampled design's gain K", result.K),
+            ("its affine term k0", result.k0),
+            ("its cost-to-go S", result.S),
+        )
         return PlanTvlqr(result, Q, R, Qf, float(x0.start_time()), float(x0.end_time()),
                          time.perf_counter() - start, angles=revolute_positions(model),
                          method=method, period=float(period))  # fmt: skip

@@ -25,7 +25,7 @@ from pathlib import Path
 from numba.core import caching, config
 
 #: The modules whose compiled functions call one another (in this directory).
-KERNEL_MODULES = ("blocks.py", "blocked.py", "rows.py", "general.py", "law.py")
+KERNEL_MODULES = ("blocks.py", "blocked.py", "rows.py", "general.py", "law.py", "collocation.py")
 
 _DIR = Path(__file__).resolve().parent
 

@@ -128,12 +128,13 @@ def catch_plan(
     weights: dict | None = None,
 ) -> Catch:
     """A catch for ``plan``: polish it whole into the upright equilibrium at rest and design
-    the time-varying LQR along the collocation; if the polished plan leaves a joint limit
-    between its knots, polish again with the knots :data:`RETRY_JOINT_MARGIN` inside the
-    limits (unless ``polish`` sets ``joint_margin``); if the polish does not verify (or its
-    design fails), bridge the plan's tail instead and design along plan + tail. A polished plan that
-    costs more than the search plan (``not_better``) is still used if it verifies: it ends
-    upright at rest, the search plan does not.
+    the time-varying LQR along the collocation; if the polish does not verify because its plan
+    leaves a joint limit between the knots (status ``not_verified``), polish again with the
+    knots :data:`RETRY_JOINT_MARGIN` inside the limits (unless ``polish`` sets
+    ``joint_margin``; :attr:`Catch.polish` is then the second polish); if the polish does
+    not verify (or its design fails), bridge the plan's tail instead and design along plan +
+    tail. A polished plan that costs more than the search plan (``not_better``) is still used
+    if it verifies: it ends upright at rest, the search plan does not.
 
     Args:
       model: the (continuous, finalized) plant of ``plan``.
@@ -159,7 +160,7 @@ def catch_plan(
     ):
         # The collocation keeps only its knots inside the limits; between them Drake's replay
         # left one. Again with more room (PAPAP seed 3's plan: 0.05 rad failed so, 0.15 held).
-        reasons.append(f"polish with joint_margin 0.05 not verified: {pol.check.why()}")
+        reasons.append(f"polish with the default joint_margin not verified: {pol.check.why()}")
         pol = polish_plan(model, plan, **dict(polish, joint_margin=RETRY_JOINT_MARGIN))
         polish_s += pol.wall_s
     usable, note = pol, ""

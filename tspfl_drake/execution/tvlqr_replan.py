@@ -23,8 +23,8 @@ catch.catch_plan`) with its time-varying LQR, u = u0(τ) − K(τ) (x − x0(τ)
   COM falls more than ``fall_angle`` from upright (a straight line to upright as the guess).
 
 Simulated time stands still while it re-optimizes; each :class:`~tspfl_drake.execution.replan.
-ReplanRecord` has the wall seconds (solve plus the design, sampled by default). A run is deterministic (SNOPT
-and the Riccati integration are), so the record's seed is the replan count.
+ReplanRecord` has the wall seconds (solve plus the design, sampled by default). A run is
+deterministic (SNOPT and the designs are), so the record's seed is the replan count.
 """
 
 import math

@@ -122,8 +122,9 @@ def collocation(
 
     ``dynamics="kernel"`` (the default) evaluates the dynamics constraints on the batched kernel
     (:func:`~tspfl_drake.planning.collocation_kernel.use_kernel_dynamics`: the same constraints,
-    equal to Drake's to 1e-9, 2-3x faster solves), or on the plant in AutoDiffXd as Drake does
-    where the kernel cannot read the plant; ``"drake"`` keeps Drake's own."""
+    values equal to Drake's to 1e-12 and gradients to 1e-8, relative; 2-3x faster solves),
+    or on the plant in AutoDiffXd as Drake does where the kernel cannot read the plant;
+    ``"drake"`` keeps Drake's own."""
     if dynamics not in COLLOCATION_DYNAMICS:
         raise ValueError(
             f"dynamics must be one of {', '.join(COLLOCATION_DYNAMICS)}, got {dynamics!r}"
