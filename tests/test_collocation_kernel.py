@@ -162,6 +162,17 @@ def test_unknown_dynamics_name_is_refused():
                           dynamics="x")  # fmt: skip
 
 
+def test_polish_refuses_an_unknown_dynamics_before_any_work(saved_plan):
+    from tspfl_drake.planning.polish import check_polish_options, polish_plan
+
+    plan = saved_plan("swingup_AAAAA")
+    with pytest.raises(ValueError, match="dynamics must be one of kernel, drake, got 'x'"):
+        polish_plan(plan.make_plant(), plan, dynamics="x")
+    with pytest.raises(ValueError, match="dynamics must be one of kernel, drake, got 'x'"):
+        check_polish_options({"dynamics": "x"})
+    assert check_polish_options({"dynamics": "drake"}) == {"dynamics": "drake"}
+
+
 def test_non_positive_interval_is_refused():
     kernel = KernelDefect(model("PAPAP")[0])
     z = np.zeros(kernel.size)

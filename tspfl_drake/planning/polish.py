@@ -47,7 +47,12 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from tspfl_drake.control.task_space import ComAngleLength
 from tspfl_drake.control.tvlqr import PlanTvlqr, design_tvlqr
-from tspfl_drake.planning.bridge import collocation, collocation_plan, upright_bounds
+from tspfl_drake.planning.bridge import (
+    COLLOCATION_DYNAMICS,
+    collocation,
+    collocation_plan,
+    upright_bounds,
+)
 from tspfl_drake.planning.growth import plan_growth
 from tspfl_drake.planning.plan import FORMAT_VERSION, Plan
 from tspfl_drake.planning.polish_check import PieceCheck, verify_pieces
@@ -191,6 +196,7 @@ def polish_plan(
     optimality_tolerance: float | None = None,
     open_loop: bool = True,
     time_limit_s: float | None = None,
+    dynamics: str = "kernel",
 ) -> PolishResult:
     """Re-optimizes the whole of ``plan`` with DirectCollocation + SNOPT (see the module
     docstring) and returns the polished plan, or the search plan with the reason.
@@ -219,11 +225,17 @@ def polish_plan(
       time_limit_s: wall seconds the SNOPT stages may take together (None: no limit); a
         stage still running then is stopped mid-solve (``solve_collocation``) and the search
         plan is kept (``solver_failed``, SNOPT status ``kTimeLimit``).
+      dynamics: how the collocation's dynamics constraints are evaluated
+        (:func:`~tspfl_drake.planning.bridge.collocation`): ``"kernel"`` or ``"drake"``.
     Raises:
       PlanModelMismatchError: ``model``'s effort limits are not the plan's.
       ValueError: an argument out of range (named in the message).
     """
     wall0, cpu0 = time.perf_counter(), time.process_time()
+    if dynamics not in COLLOCATION_DYNAMICS:
+        raise ValueError(
+            f"dynamics must be one of {', '.join(COLLOCATION_DYNAMICS)}, got {dynamics!r}"
+        )
     chosen_spacing, chosen_tail, growth = polish_defaults(model, plan)  # checks the plant first
     knot_spacing = chosen_spacing if knot_spacing is None else knot_spacing
     tail_s = chosen_tail if tail_s is None else tail_s
@@ -287,6 +299,7 @@ def polish_plan(
             major_iterations_limit=major_iterations_limit,
             optimality_tolerance=optimality_tolerance,
             time_limit_s=left(),
+            dynamics=dynamics,
         )
         stages.append(solution.record(optimize))
         if solution.timed_out:
@@ -668,6 +681,11 @@ def check_polish_options(options: dict | None) -> dict:
     if not isinstance(values["open_loop"], bool):
         raise ValueError(f"open_loop must be true or false, got {values['open_loop']!r}")
     values.pop("open_loop")
+    if values.pop("dynamics") not in COLLOCATION_DYNAMICS:
+        raise ValueError(
+            f"dynamics must be one of {', '.join(COLLOCATION_DYNAMICS)}, "
+            f"got {options['dynamics']!r}"
+        )
     if values["knot_spacing"] is None:  # chosen from the plan (polish_defaults)
         values["knot_spacing"] = SPACING
     if values["tail_s"] is None:
