@@ -34,7 +34,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from pydrake.autodiffutils import AutoDiffXd
@@ -315,13 +315,24 @@ def sampled_transitions(kernel, X: np.ndarray, U: np.ndarray, h: float, substeps
     """The plant's flow over ``h`` s from each state X[k] under the held torque U[k] and its
     Jacobians, from one batched kernel call (RK4, ``substeps`` steps; the knot and its shadows
     ± :data:`SAMPLE_EPS` along every state and, inward from the nearer effort limit, along
-    every torque). Returns (Φ (N, 2n), A = ∂Φ/∂x (N, 2n, 2n), B = ∂Φ/∂u (N, 2n, m)); a state
-    shadow that leaves a joint limit is replaced by the one-sided difference of the other.
+    every torque; central differences in the state, one-sided in the torque). Returns
+    (Φ (N, 2n), A = ∂Φ/∂x (N, 2n, 2n), B = ∂Φ/∂u (N, 2n, m)).
+
+    Joint limits play no part: Drake's continuous plant does not enforce them either, and a
+    nominal may touch one between its collocation knots (a re-optimized PAPAP swing-up did,
+    within 10 ms of its start). ``kernel`` is used without its position limits.
 
     Raises:
-      TvlqrDesignError: the flow from some X[k] itself, or both shadows of a coordinate, or a
-        torque shadow, leaves the joint limits.
+      TvlqrDesignError: the flow from some X[k] or a shadow is not finite.
     """
+    free = PlanarChainKernel(
+        replace(
+            kernel.params,
+            position_lower=np.full(kernel.n, -np.inf),
+            position_upper=np.full(kernel.n, np.inf),
+        ),
+        kernel.joint_names,
+    )
     N, n2 = X.shape
     nu, n, eps = U.shape[1], n2 // 2, SAMPLE_EPS
     limit = np.asarray(kernel.params.effort_limit, float)
@@ -334,24 +345,17 @@ def sampled_transitions(kernel, X: np.ndarray, U: np.ndarray, h: float, substeps
     RU[:, 1 + 2 * n2 :] += eps * inward[:, :, None] * np.eye(nu)
     RU = np.clip(RU, -limit, limit)
     RX, RU = RX.reshape(-1, n2), RU.reshape(-1, nu)
-    q1, v1, ok = kernel.integrate(RX[:, :n], RX[:, n:], RU, h, substeps)
+    q1, v1, ok = free.integrate(RX[:, :n], RX[:, n:], RU, h, substeps)
     E = np.hstack([q1, v1]).reshape(N, rows, n2)
-    ok = ok.reshape(N, rows)
-    ok_p, ok_m = ok[:, 1 : 1 + n2], ok[:, 1 + n2 : 1 + 2 * n2]
-    bad = ~ok[:, 0] | ~(ok_p | ok_m).all(axis=1) | ~ok[:, 1 + 2 * n2 :].all(axis=1)
+    bad = ~ok.reshape(N, rows).all(axis=1)
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
         raise TvlqrDesignError(
-            f"the nominal leaves the joint limits within {h:g} s of sample {k} "
-            f"(of {N}): the sampled design cannot linearize the plant there"
+            f"the plant's flow over {h:g} s from sample {k} (of {N}) of the nominal is not "
+            "finite: the sampled design cannot linearize the plant there"
         )
-    plus, minus, base = E[:, 1 : 1 + n2], E[:, 1 + n2 : 1 + 2 * n2], E[:, :1]
-    A = np.where(
-        (ok_p & ok_m)[:, :, None],
-        (plus - minus) / (2 * eps),
-        np.where(ok_p[:, :, None], (plus - base) / eps, (base - minus) / eps),
-    )
-    B = (E[:, 1 + 2 * n2 :] - base) / (eps * inward[:, :, None])
+    A = (E[:, 1 : 1 + n2] - E[:, 1 + n2 : 1 + 2 * n2]) / (2 * eps)
+    B = (E[:, 1 + 2 * n2 :] - E[:, :1]) / (eps * inward[:, :, None])
     return E[:, 0], np.swapaxes(A, 1, 2), np.swapaxes(B, 1, 2)
 
 
@@ -494,7 +498,7 @@ def design_tvlqr(
         beyond the effort limits (raised before Drake runs; Drake would crash the process);
         when the plain form's integration fails (its step size collapses: use the
         square-root form); when the gains come out non-finite; for the sampled design, when
-        the nominal leaves a joint limit within a period;
+        the plant's flow from the nominal is not finite;
       NotPlanarChainError: the sampled design on a plant the kernel cannot read.
     """
     if not (riccati_accuracy > 0 and math.isfinite(riccati_accuracy)):
