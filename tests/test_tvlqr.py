@@ -52,17 +52,23 @@ def test_tvlqr_bad_input(saved_plan):
         ctrl.get_output_port().Eval(ctx)
 
 
+def sliced_nominal(plan, seconds: float):
+    """(plant, x0, u0): the plan's nominal (its Drake replay and held torques) over its first
+    ``seconds``."""
+    plant = robots.make_pendulum_plant(plan.pendulum_spec())
+    ref = plan_reference(plant, plan)
+    x0, u0 = ref.state_trajectory(plant), ref.u_trajectory()
+    x0 = x0.slice(0, x0.get_segment_index(seconds) + 1)
+    u0 = u0.slice(0, u0.get_segment_index(x0.end_time()) + 1)
+    return plant, x0, u0
+
+
 def test_rk5_riccati_gains_are_rk3_gains(saved_plan):
     """The default Riccati integrator (RK5, fewer steps and so fewer dense-output pieces for
     Drake to multiply) gives the gains RK3 gives, to within 1 % of the largest gain, along the
     PAPAA plan's first half second, and so does the plain form of the Riccati equation
     (benchmarks/bench_tvlqr.py measures whole designs, Bogacki-Shampine 3's too)."""
-    plan = saved_plan("swingup_PAPAA_tvlqr")
-    plant = robots.make_pendulum_plant(plan.pendulum_spec())
-    ref = plan_reference(plant, plan)
-    x0, u0 = ref.state_trajectory(plant), ref.u_trajectory()
-    x0 = x0.slice(0, x0.get_segment_index(0.5) + 1)
-    u0 = u0.slice(0, u0.get_segment_index(x0.end_time()) + 1)
+    plant, x0, u0 = sliced_nominal(saved_plan("swingup_PAPAA_tvlqr"), 0.5)
     assert u0.end_time() < 1.0  # both sliced
     rk3 = design_tvlqr(plant, x0, u0, riccati_scheme="runge_kutta3")
     rk5 = design_tvlqr(plant, x0, u0)  # the default
@@ -224,12 +230,7 @@ def test_sampled_transitions_are_drakes_flow_and_its_jacobian(saved_plan):
 def test_sampled_gains_converge_to_the_continuous_design(saved_plan):
     """Along the PAPAA plan's first second, the sampled design's gains approach the continuous
     (Riccati) design's as the period shrinks."""
-    plan = saved_plan("swingup_PAPAA_tvlqr")
-    plant = robots.make_pendulum_plant(plan.pendulum_spec())
-    ref = plan_reference(plant, plan)
-    x0, u0 = ref.state_trajectory(plant), ref.u_trajectory()
-    x0 = x0.slice(0, x0.get_segment_index(1.0) + 1)
-    u0 = u0.slice(0, u0.get_segment_index(x0.end_time()) + 1)
+    plant, x0, u0 = sliced_nominal(saved_plan("swingup_PAPAA_tvlqr"), 1.0)
     exact = design_tvlqr(plant, x0, u0)
     t = np.linspace(exact.t0, exact.tf - 0.05, 150)
     K = np.array([exact.gain(float(ti)) for ti in t])
@@ -314,11 +315,7 @@ def test_sampled_affine_term_pulls_a_nominal_that_is_no_flow_back(saved_plan):
     gains without it, or with it negated, let it drift further. Beyond tf the design holds
     the last gain with S = Qf and no affine term."""
     plan = saved_plan("swingup_AAAAA")
-    plant = robots.make_pendulum_plant(plan.pendulum_spec())
-    ref = plan_reference(plant, plan)
-    x0, u0 = ref.state_trajectory(plant), ref.u_trajectory()
-    x0 = x0.slice(0, x0.get_segment_index(1.0) + 1)
-    u0 = u0.slice(0, u0.get_segment_index(x0.end_time()) + 1)
+    plant, x0, u0 = sliced_nominal(plan, 1.0)
     short = PiecewisePolynomial.ZeroOrderHold(
         np.asarray(u0.get_segment_times()),
         0.8 * u0.vector_values(np.asarray(u0.get_segment_times())),

@@ -385,6 +385,13 @@ def _sampled_design(model, x0, u0, Q, R, Qf, period: float) -> SampledTvlqrResul
     # the affine term k0, without which a PAPAP collocation's gains (up to 4e3) fight the
     # defect and the chain falls (measured on PAPAP seed 1's polished plan, at 2.5-10 ms).
     K, S, k0 = riccati_recursion(A, B, Q * h, R * h, Qf, c=Phi - X[1:])
+    for name, values in (("gain K", K), ("affine term k0", k0), ("cost-to-go S", S)):
+        bad = ~np.isfinite(values).reshape(len(values), -1).all(axis=1)
+        if bad.any():  # a controller with it would command NaN torques
+            raise TvlqrDesignError(
+                f"the sampled design's {name} is not finite at t = "
+                f"{np.round(t[np.flatnonzero(bad)][:5], 3).tolist()}"
+            )
     # Held over each period; from tf on (one more period, where the controller holds the
     # design's end): the last gain, S = Qf and no affine term, as Drake's design ends.
     t_ext = np.append(t, tf + h)
@@ -528,11 +535,6 @@ def design_tvlqr(
     if method == "sampled":
         start = time.perf_counter()
         result = _sampled_design(model, x0, u0, Q, R, Qf, float(period))
-        _check_finite(
-            ("the sampled design's gain K", result.K),
-            ("its affine term k0", result.k0),
-            ("its cost-to-go S", result.S),
-        )
         return PlanTvlqr(result, Q, R, Qf, float(x0.start_time()), float(x0.end_time()),
                          time.perf_counter() - start, angles=revolute_positions(model),
                          method=method, period=float(period))  # fmt: skip

@@ -33,7 +33,7 @@ from tspfl_drake.dynamics.blocks import (
     _S,
     COM_RADIUS_EPS,
 )
-from tspfl_drake.dynamics.collocation import _hs_defect_rows
+from tspfl_drake.dynamics.collocation import FD_STEP, _hs_defect_rows
 from tspfl_drake.dynamics.general import (
     TASK_COM,
     TASK_LINEAR,
@@ -283,7 +283,7 @@ class PlanarChainKernel:
             run_rows(_forward_dynamics_rows, nb, q, v, u, self._prm, self._sc, *lim)
         return out
 
-    def collocation_defects(self, Z, fd: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    def collocation_defects(self, Z, fd: float = FD_STEP) -> tuple[np.ndarray, np.ndarray]:
         """Hermite-Simpson defects of knot intervals and their gradients, as Drake's
         ``DirectCollocationConstraint`` on the plant (:mod:`~tspfl_drake.dynamics.collocation`).
 
@@ -303,6 +303,13 @@ class PlanarChainKernel:
         run_rows(_hs_defect_rows, nb, Z, self.general, self._prm, self._typ, self._sl, self._sc,
                  self._bmat, self._elim, float(fd), D, G)  # fmt: skip
         return D, G
+
+    def collocation_defect_into(self, z: np.ndarray, D: np.ndarray, G: np.ndarray) -> None:
+        """:meth:`collocation_defects` of one interval into preallocated D (1, 2n) and G
+        (1, 2n, 1 + 4n + 2m), ``z`` a (1, 1 + 4n + 2m) float64 row, without the batch checks:
+        SNOPT's hot loop (:class:`~tspfl_drake.planning.collocation_kernel.KernelDefect`)."""
+        _hs_defect_rows(0, 1, z, self.general, self._prm, self._typ, self._sl, self._sc,
+                        self._bmat, self._elim, FD_STEP, D, G)  # fmt: skip
 
     @staticmethod
     def _steps(dt, substeps) -> tuple[float, int]:

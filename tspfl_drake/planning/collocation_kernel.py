@@ -14,7 +14,8 @@ dynamics
     defect = −3/(2h) (x0 − x1) − (f(x0, u0) + f(x1, u1))/4 − f(x_c, u_c),
 
 with f(x, u) = [v; v̇(q, v, u)] and its derivatives by the chain rule from the Jacobians of f:
-∂v̇/∂q and ∂v̇/∂v by fourth-order central differences (step :data:`FD_STEP`), ∂v̇/∂u exactly
+∂v̇/∂q and ∂v̇/∂v by fourth-order central differences (step
+:data:`~tspfl_drake.dynamics.collocation.FD_STEP`), ∂v̇/∂u exactly
 (v̇ is affine in u inside the effort limits, so a one-sided difference is exact up to
 rounding).
 ``tests/test_collocation_kernel.py`` proves the values (to 1e-12) and gradients (to 1e-8)
@@ -31,13 +32,8 @@ import numpy as np
 from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoDiff
 
 from tspfl_drake.dynamics import PlanarChainKernel
-from tspfl_drake.dynamics.collocation import _hs_defect_rows
 from tspfl_drake.dynamics.threads import wait_for_compile
 from tspfl_drake.errors import NotPlanarChainError
-
-#: Step (rad, m, rad/s or m/s) of the fourth-order central differences for ∂v̇/∂q and ∂v̇/∂v:
-#: about the fifth root of the machine epsilon, where truncation and rounding errors balance.
-FD_STEP = 1e-3
 
 
 class KernelDefect:
@@ -63,20 +59,18 @@ class KernelDefect:
 
     def evaluate(self, z) -> tuple[np.ndarray, np.ndarray]:
         """(defect (2n,), gradient (2n, size)) at the float variables ``z`` (validated)."""
-        D, G = self.kernel.collocation_defects(np.reshape(z, (1, -1)), FD_STEP)
+        D, G = self.kernel.collocation_defects(np.reshape(z, (1, -1)))
         return D[0], G[0]
 
     def __call__(self, z):
         if z.dtype != object:
             return self.evaluate(np.asarray(z, dtype=float))[0]
-        # SNOPT's hot loop: the compiled rows called directly on this interval, without the
-        # kernel method's batch checks (SNOPT keeps h within its positive bounds).
+        # SNOPT's hot loop: the compiled rows on this interval, without the batch checks (SNOPT
+        # keeps h within its positive bounds).
         value, dz = ExtractValue(z).reshape(1, -1), ExtractGradient(z)
         if not value[0, 0] > 0.0:
             raise ValueError(f"a knot interval's h must be positive, got {value[0, 0]!r}")
-        k = self.kernel
-        _hs_defect_rows(0, 1, value, k.general, k._prm, k._typ, k._sl, k._sc, k._bmat, k._elim,
-                        FD_STEP, self._D, self._G)  # fmt: skip
+        self.kernel.collocation_defect_into(value, self._D, self._G)
         return InitializeAutoDiff(self._D[0], self._G[0] @ dz).ravel()
 
 
@@ -108,4 +102,4 @@ def use_kernel_dynamics(dc, model) -> int:
     return len(bindings)
 
 
-__all__ = ["FD_STEP", "KernelDefect", "use_kernel_dynamics"]
+__all__ = ["KernelDefect", "use_kernel_dynamics"]
