@@ -9,10 +9,12 @@ Per pattern and seed the plan is the ``catch`` preset's for one passive joint (i
 the upright LQR's region of attraction) and the default strategy's preset otherwise, planned
 from that seed (the next seeds if it finds nothing). Cases: link masses (and inertias) x0.9 and
 x1.1 on the simulated plant only; measurement noise (σ_q 1e-3 rad, σ_v 1e-2 rad/s at 200 Hz);
-a push of +0.5 rad/s on every joint velocity at 40 % of the plan. Each run lasts the plan plus
-``--hold`` seconds; "held" means the run ends with at least 10 s inside 0.1 rad of upright
-(``final_hold_s``), which a replanned run may reach later than the plan's end. The replanning
-columns give its searches and their wall seconds (simulated time stands still while it plans).
+a push of +0.5 rad/s on every joint velocity at 40 % of the plan; with ``--estimator`` also the
+noise read through the extended Kalman filter (``EstimatorSettings()``, docs/execution.md).
+Each run lasts the plan plus ``--hold`` seconds; "held" means the run ends with at least 10 s
+inside 0.1 rad of upright (``final_hold_s``), which a replanned run may reach later than the
+plan's end. The replanning columns give its searches and their wall seconds (simulated time
+stands still while it plans).
 
 Modes on the search plan: ``open_loop``, ``task``, ``tvlqr`` (the TVLQR along the search plan,
 which does not end at rest) and ``replan`` (task tracking, replanning by the search). Modes on
@@ -30,6 +32,7 @@ import time
 
 import results
 
+from tspfl_drake.control.estimation import EstimatorSettings
 from tspfl_drake.control.tvlqr import plan_tvlqr
 from tspfl_drake.errors import NoPathFoundError
 from tspfl_drake.execution import ReplanSettings, StateNoise, catch_plan, evaluate
@@ -61,13 +64,16 @@ def make_plan(pattern: str, seed: int, tries: int = 8):
     raise SystemExit(f"no {pattern} plan from seeds {seed}..{seed + tries - 1}")
 
 
-def cases(duration: float):
-    return [
+def cases(duration: float, estimator: bool = False):
+    out = [
         ("mass x0.9", dict(mass_scale=0.9)),
         ("mass x1.1", dict(mass_scale=1.1)),
         ("noise", dict(noise=StateNoise(), seed=0)),
         ("push 0.5 rad/s at 40 %", dict(pushes=[(0.4 * duration, 0.5)])),
     ]
+    if estimator:  # the same noise, the controllers reading the filter's estimate
+        out.append(("noise, EKF", dict(noise=StateNoise(), seed=0, estimator=EstimatorSettings())))
+    return out
 
 
 def main(argv=None) -> None:
@@ -78,6 +84,11 @@ def main(argv=None) -> None:
     ap.add_argument("--hold", type=float, default=15.0, help="simulated s after the plan")
     ap.add_argument(
         "--tag", default="", help="write the section bench_replan/table/TAG (one per study)"
+    )
+    ap.add_argument(
+        "--estimator",
+        action="store_true",
+        help="add the case 'noise, EKF': the noise read through the extended Kalman filter",
     )
     results.add_arguments(ap)
     args = ap.parse_args(argv)
@@ -95,7 +106,7 @@ def main(argv=None) -> None:
                 catch = catch_plan(model, plan)
                 print(f"# catch: {catch.summary()}", flush=True)
                 catches.append((pattern, s, catch))
-            for label, kw in cases(plan.duration):
+            for label, kw in cases(plan.duration, args.estimator):
                 for mode in args.modes:
                     t0 = time.perf_counter()
                     if mode in CAUGHT and not catch.caught:

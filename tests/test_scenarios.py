@@ -164,6 +164,14 @@ def _broken(tmp_path, text, name="broken.yaml"):
             "    pushes: [{t: -1.0, dv: 0.5}]\n",
             "experiment.perturbation.pushes",
         ),
+        (
+            "name: x\nexperiment: !SwingupExperiment\n  estimator: {accel_std: -1.0}\n",
+            "experiment.estimator.accel_std",
+        ),
+        (
+            "name: x\nexperiment: !SwingupExperiment\n  estimator: {enabled: true, rate: 5}\n",
+            "experiment.estimator.rate",
+        ),
         ("name: x\nexperiment: !Teleport {}\n", "experiment"),
         ("name: x\nrecord: {publish_period: -1}\n", "record.publish_period"),
         ("name: x\nbogus: 1\n", "bogus"),
@@ -571,3 +579,32 @@ def test_the_papap_gains_scenario_tracks_its_plan_through_5_percent_mass_error(t
     assert rep["plan_completed"] and rep["com_angle_error_at_plan_end"] < 0.1
     assert rep["max_demand_ratio"] < 1.25 and 0 < rep["gains_design_s"] < 5.0
     assert rep["gains_period_s"] == 0.03 and rep["gains_weights"] == [1.0, 1.0, 1000.0]
+
+
+def test_a_scenario_with_noise_can_track_through_the_state_estimator(tmp_path):
+    """``estimator: {enabled: true}``: the controllers read the extended Kalman filter's
+    estimate; report.json says so (its settings, no restarts), and the noisy PAAAA swing-up is
+    still tracked to the top. Its torques chatter less than on the raw measurement (mean change
+    between 10 ms log samples, measured: 0.079 against 0.119 N m)."""
+    reports = {}
+    for enabled in (False, True):
+        p = _broken(
+            tmp_path,
+            "name: noisy\nexperiment: !SwingupExperiment\n"
+            f"  plan_file: {DATA / 'swingup_PAAAA.plan.npz'}\n  mode: task\n  hold: 0.5\n"
+            "  perturbation: {noise: true}\n"
+            f"  estimator: {{enabled: {str(enabled).lower()}, accel_std: 0.1}}\n"
+            "record: {plots: false}\n",
+            f"noisy_{enabled}.yaml",
+        )
+        reports[enabled] = scenarios.run(p, out=tmp_path / f"o{enabled}")
+    raw, est = reports[False], reports[True]
+    assert raw["estimator"] is None and "estimator_restarts" not in raw
+    assert est["estimator"]["accel_std"] == 0.1 and est["estimator"]["period"] == 0.005
+    assert est["estimator_restarts"] == 0
+    assert est["com_angle_error_at_plan_end"] < 0.1
+    chatter = {
+        k: np.abs(np.diff(np.load(tmp_path / f"o{k}" / "log.npz")["u"], axis=0)).mean()
+        for k in (False, True)
+    }
+    assert chatter[True] < 0.8 * chatter[False], chatter

@@ -15,6 +15,7 @@ from tspfl_drake.control.balance import (
     controllability_rank,
     upright_lqr,
 )
+from tspfl_drake.control.estimation import EstimatorSettings, ExtendedKalmanFilter
 from tspfl_drake.control.pd import (
     PosturePD,
     PosturePD_,
@@ -34,6 +35,8 @@ from tspfl_drake.control.tvlqr import (
 )
 
 __all__ = [
+    "EstimatorSettings",
+    "ExtendedKalmanFilter",
     "BalanceController",
     "BalanceController_",
     "PlanTvlqr",

@@ -311,6 +311,18 @@ class SampledTvlqrResult:
     k0: PiecewisePolynomial
 
 
+def without_position_limits(kernel: PlanarChainKernel) -> PlanarChainKernel:
+    """``kernel`` itself if it has no finite joint position limits, else a copy without them
+    (the continuous plant does not enforce them)."""
+    p = kernel.params
+    if not (np.isfinite(p.position_lower).any() or np.isfinite(p.position_upper).any()):
+        return kernel
+    inf = np.full(kernel.n, np.inf)
+    return PlanarChainKernel(
+        replace(p, position_lower=-inf, position_upper=inf), kernel.joint_names
+    )
+
+
 def sampled_transitions(kernel, X: np.ndarray, U: np.ndarray, h: float, substeps: int):
     """The plant's flow over ``h`` s from each state X[k] under the held torque U[k] and its
     Jacobians, from one batched kernel call (RK4, ``substeps`` steps; the knot and its shadows
@@ -325,14 +337,7 @@ def sampled_transitions(kernel, X: np.ndarray, U: np.ndarray, h: float, substeps
     Raises:
       TvlqrDesignError: the flow from some X[k] or a shadow is not finite.
     """
-    free = PlanarChainKernel(
-        replace(
-            kernel.params,
-            position_lower=np.full(kernel.n, -np.inf),
-            position_upper=np.full(kernel.n, np.inf),
-        ),
-        kernel.joint_names,
-    )
+    free = without_position_limits(kernel)
     N, n2 = X.shape
     nu, n, eps = U.shape[1], n2 // 2, SAMPLE_EPS
     limit = np.asarray(kernel.params.effort_limit, float)

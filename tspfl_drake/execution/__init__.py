@@ -8,13 +8,13 @@ from tspfl_drake.execution.catch import Catch, bridged_tvlqr, catch_plan, simula
 from tspfl_drake.execution.plan_tracking import (
     MODES,
     PlanTracking,
-    StateNoise,
     TrackingRun,
     build_plan_tracking,
     simulate_plan_tracking,
 )
 from tspfl_drake.execution.replan import FlagSwitch, Replanner, ReplanRecord, ReplanSettings
 from tspfl_drake.execution.robustness import evaluate, scaled_masses
+from tspfl_drake.execution.sensing import StateNoise, add_measured_state
 from tspfl_drake.execution.task_tracking import (
     TrackingSystems,
     add_visualizer,
@@ -32,6 +32,7 @@ __all__ = [
     "StateNoise",
     "TrackingRun",
     "TrackingSystems",
+    "add_measured_state",
     "add_visualizer",
     "bridged_tvlqr",
     "build_plan_tracking",

@@ -38,7 +38,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.common import RandomDistribution, RandomGenerator
+from pydrake.common import RandomGenerator
 from pydrake.geometry import Meshcat
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.multibody.tree import BodyIndex, SpatialInertia
@@ -47,15 +47,14 @@ from pydrake.systems.controllers import PidController
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import (
     Adder,
-    Gain,
     LogVectorOutput,
-    RandomSource,
     Saturation,
     TrajectorySource,
     VectorLogSink,
 )
 
 from tspfl_drake.control.balance import BalanceController, TimeSwitch, hold_time, upright_lqr
+from tspfl_drake.control.estimation import EstimatorSettings
 from tspfl_drake.control.pd import PosturePD, PostureTrackingPD, TaskSpacePD
 from tspfl_drake.control.pfl import TaskSpacePFL
 from tspfl_drake.control.sampled_lqr import SampledTvlqrController
@@ -76,6 +75,7 @@ from tspfl_drake.execution.replan import (
     ReplanSettings,
     planner_of,
 )
+from tspfl_drake.execution.sensing import StateNoise, add_measured_state
 from tspfl_drake.execution.task_tracking import add_visualizer
 from tspfl_drake.execution.tvlqr_replan import TvlqrReplanner
 from tspfl_drake.planning.config import PlannerConfig
@@ -87,21 +87,6 @@ from tspfl_drake.robots.actuation import actuated_velocity_mask, joint_pattern
 from tspfl_drake.robots.chain import read_planar_chain
 from tspfl_drake.robots.model_file import ModelFile, add_source, plant_for
 from tspfl_drake.robots.pendulum import PendulumSpec
-
-
-@dataclass
-class StateNoise:
-    """Gaussian noise on the measured state, sampled and held at ``rate`` Hz.
-
-    Attributes:
-      q_std: standard deviation on every angle (rad).
-      v_std: standard deviation on every rate (rad/s).
-      rate: sampling rate (Hz).
-    """
-
-    q_std: float = 1e-3
-    v_std: float = 1e-2
-    rate: float = 200.0
 
 
 @dataclass
@@ -125,6 +110,7 @@ class PlanTracking:
     replanner: Replanner | None = None  # "replan" mode: its records are the run's searches
     mass_scale: float = 1.0  # the simulated plant's bodies, scaled in the simulation's context
     gains: PlanGains | None = None  # "gains" mode: the sampled controller's design
+    estimator: object | None = None  # the ExtendedKalmanFilter the controllers read, if any
 
     @property
     def gains_design_s(self) -> float:
@@ -197,6 +183,7 @@ def build_plan_tracking(
     balance: bool = False,
     balance_weights: tuple = (10.0, 1.0, 1.0),
     noise: StateNoise | None = None,
+    estimator: EstimatorSettings | None = None,
     reference: PlanReference | None = None,
     controller_options: dict | None = None,
     tvlqr=None,
@@ -236,6 +223,9 @@ def build_plan_tracking(
       balance_weights: ``(q_weight, v_weight, r_weight)`` of that LQR.
       noise: Gaussian state-measurement noise seen by every controller (not by the logs); seed
         it through ``diagram.SetRandomContext`` (see :func:`simulate_plan_tracking`).
+      estimator: every controller (and replanner) reads the estimate of an
+        :class:`~tspfl_drake.control.estimation.ExtendedKalmanFilter` on the controller's model
+        with these settings instead of the measured state.
       reference: a precomputed :func:`plan_reference` (it costs one re-simulation).
       controller_options: keyword options of :class:`TaskSpacePFL`.
       tvlqr: a precomputed :func:`~tspfl_drake.control.tvlqr.plan_tvlqr` design for
@@ -279,19 +269,7 @@ def build_plan_tracking(
     limits = np.array(
         [plant.get_joint_actuator(a).effort_limit() for a in plant.GetJointActuatorIndices()]
     )
-    measured = plant.get_state_output_port()
-    if noise is not None:
-        src = builder.AddNamedSystem(
-            "noise", RandomSource(RandomDistribution.kGaussian, nx, 1.0 / noise.rate)
-        )
-        scale = builder.AddNamedSystem(
-            "noise_std", Gain(np.r_[np.full(n, noise.q_std), np.full(n, noise.v_std)])
-        )
-        add = builder.AddNamedSystem("measured_state", Adder(2, nx))
-        builder.Connect(src.get_output_port(), scale.get_input_port())
-        builder.Connect(plant.get_state_output_port(), add.get_input_port(0))
-        builder.Connect(scale.get_output_port(), add.get_input_port(1))
-        measured = add.get_output_port()
+    measured, ekf = add_measured_state(builder, plant, model, noise, estimator)
     ctrl = replanner = lqr = None
     replan = (replan or ReplanSettings()).validate() if mode == "replan" else replan
     if mode == "replan" and replan.tracking == "tvlqr":
@@ -450,6 +428,8 @@ def build_plan_tracking(
     sat = builder.AddNamedSystem("effort_limits", Saturation(-limits, limits))
     builder.Connect(command, sat.get_input_port())
     builder.Connect(sat.get_output_port(), plant.get_actuation_input_port())
+    if ekf is not None:
+        builder.Connect(sat.get_output_port(), ekf.GetInputPort("actuation"))
     true_y = builder.AddNamedSystem("com_task_output", TaskOutput(plant, ComAngleLength(plant)))
     builder.Connect(plant.get_state_output_port(), true_y.get_input_port())
     logs = dict(
@@ -477,6 +457,7 @@ def build_plan_tracking(
         replanner=replanner,
         mass_scale=mass_scale,
         gains=sampled,
+        estimator=ekf,
         **logs,
     )
 
@@ -529,6 +510,8 @@ class TrackingRun:
     relative: np.ndarray | None = None
     # "replan" mode: the run's searches and the balance handover.
     replans: ReplanOutcome | None = None
+    # With a state estimator: how often it restarted from the measurement.
+    estimator_restarts: int | None = None
 
     def summary(self, effort_limits, t_plan_end: float) -> dict:
         """Figures over the plan window [0, t_plan_end] and the whole run.
@@ -563,6 +546,8 @@ class TrackingRun:
         )
         if self.replans is not None:
             out.update(self.replans.summary())
+        if self.estimator_restarts is not None:
+            out["estimator_restarts"] = self.estimator_restarts
         return out
 
 
@@ -642,6 +627,13 @@ def simulate_plan_tracking(
         com_angle_error=np.abs((y[:, 0] + np.pi) % (2 * np.pi) - np.pi),
         wall_s=wall,
         relative=relative_joints(systems.plant),
+        estimator_restarts=None
+        if systems.estimator is None
+        else int(
+            systems.estimator.GetOutputPort("restarts").Eval(
+                systems.estimator.GetMyContextFromRoot(ctx)
+            )[0]
+        ),
         replans=None
         if systems.replanner is None
         else ReplanOutcome(

@@ -292,6 +292,7 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
         publish_period=sc.record.publish_period,
         mass_scale=pt.mass_scale,
         noise=StateNoise() if pt.noise else None,
+        estimator=e.estimator.settings(),
         replan=e.replan,
     )
     pushes = [(p.t, p.dv) for p in pt.pushes]
@@ -332,6 +333,7 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
             noise_seed=int(pt.noise_seed) if pt.noise else None,
             pushes=pushes,
         ),
+        estimator=None if systems.estimator is None else dataclasses.asdict(e.estimator.settings()),
         balance=None
         if lqr is None
         else dict(

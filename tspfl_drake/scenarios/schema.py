@@ -8,6 +8,7 @@ tagged variants (YAML tag ``!ClassName``): :class:`TaskTrackingExperiment`,
 
 from dataclasses import dataclass, field
 
+from tspfl_drake.control.estimation import EstimatorSettings
 from tspfl_drake.execution.replan import ReplanSettings
 
 # No ``from __future__ import annotations`` here: yaml_load_typed reads the dataclass fields'
@@ -133,6 +134,32 @@ class Perturbation:
 
 
 @dataclass
+class EstimatorBlock:
+    """The ``estimator:`` block: the controllers read an extended Kalman filter's estimate
+    instead of the measured state (:class:`~tspfl_drake.control.estimation.
+    ExtendedKalmanFilter`, whose settings these are; for a planar chain the kernel reads).
+
+    Attributes:
+      enabled: estimate the state.
+      period: seconds between corrections (the noise's 200 Hz by default).
+      accel_std: the process noise, a white acceleration on every rate (rad/s²).
+      q_std, v_std: the measurement noise the filter assumes (rad, rad/s).
+    """
+
+    enabled: bool = False
+    period: float = 0.005
+    accel_std: float = 0.3
+    q_std: float = 1e-3
+    v_std: float = 1e-2
+
+    def settings(self):
+        """The :class:`~tspfl_drake.control.estimation.EstimatorSettings`, or None if off."""
+        if not self.enabled:
+            return None
+        return EstimatorSettings(self.period, self.accel_std, self.q_std, self.v_std)
+
+
+@dataclass
 class ModelFileSettings:
     """A user's planar chain for the swing-up (:class:`~tspfl_drake.robots.model_file.
     ModelFile`).
@@ -187,6 +214,7 @@ class SwingupExperiment:
         state (needs ``polish: {enabled: true}``).
       perturbation: mass error, noise and pushes on the simulated plant (:class:`Perturbation`;
         ``tspfl run --mass-scale S --push T:DV`` override it).
+      estimator: the controllers read a state estimate (:class:`EstimatorBlock`).
     """
 
     pattern: str = ""
@@ -208,6 +236,7 @@ class SwingupExperiment:
     polish: PolishSettings = field(default_factory=PolishSettings)
     replan: ReplanSettings = field(default_factory=ReplanSettings)
     perturbation: Perturbation = field(default_factory=Perturbation)
+    estimator: EstimatorBlock = field(default_factory=EstimatorBlock)
 
 
 @dataclass
