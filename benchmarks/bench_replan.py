@@ -90,6 +90,7 @@ def main(argv=None) -> None:
         action="store_true",
         help="add the case 'noise, EKF': the noise read through the extended Kalman filter",
     )
+    ap.add_argument("--cases", nargs="+", default=None, help="run only the cases with these labels")
     results.add_arguments(ap)
     args = ap.parse_args(argv)
     page = results.page_from_args(ap, args)
@@ -107,6 +108,8 @@ def main(argv=None) -> None:
                 print(f"# catch: {catch.summary()}", flush=True)
                 catches.append((pattern, s, catch))
             for label, kw in cases(plan.duration, args.estimator):
+                if args.cases and label not in args.cases:
+                    continue
                 for mode in args.modes:
                     t0 = time.perf_counter()
                     if mode in CAUGHT and not catch.caught:

@@ -6,11 +6,13 @@ robustness cases (σ_q 1e-3 rad, σ_v 1e-2 rad/s) alone demands torques of 13-20
 deviation from a 2 N m actuator, and no replanning can hold it. :class:`ExtendedKalmanFilter`
 gives the controllers an estimate instead of the raw measurement: every ``period`` seconds it
 
-- predicts with the controller's model: the estimate's flow over the period under the torque
-  the actuators applied (the ``actuation`` input, held), and its Jacobian A (one batched kernel
-  call, :func:`~tspfl_drake.control.tvlqr.sampled_transitions`, proven equal to Drake's
-  Simulator and its finite differences in tests/test_tvlqr.py): x⁻ = Φ(x̂, u),
-  P⁻ = A P A' + W;
+- predicts with the controller's model: between corrections the estimate is a continuous
+  state that Drake's integrator moves with the model's dynamics (the kernel's forward
+  dynamics) under the torque the actuators apply (the ``actuation`` input), so x⁻ is the
+  model's flow under the live torque; P⁻ = A P A' + W, A the flow's Jacobian from the last
+  correction under the period's mean torque (one batched kernel call,
+  :func:`~tspfl_drake.control.tvlqr.sampled_transitions`, proven equal to Drake's Simulator
+  and its finite differences in tests/test_tvlqr.py);
 - corrects with the measurement y (the full state, noise covariance V):
   G = P⁻ (P⁻ + V)⁻¹, x̂ = x⁻ + G (y − x⁻), P = (I − G) P⁻ (I − G)' + G V G'.
 
@@ -20,7 +22,8 @@ noise. Drake's own estimators (``LuenbergerObserver``, ``SteadyStateKalmanFilter
 gain for one linearization; a swing-up crosses the whole state space, so the gain here is
 re-computed along the estimate. Started at the first measurement (an initialization event);
 if the model's flow from the estimate is not finite, the filter restarts there from the
-measurement and counts the restart (``restarts`` output).
+measurement and counts the restart (``restarts`` output); if the flow is not finite from that
+measurement either, it raises ``TvlqrDesignError``.
 """
 
 from __future__ import annotations
@@ -53,7 +56,7 @@ class EstimatorSettings:
         default 0.3 lets PAPAP's upright LQR balance under the noise (at 1.0 it falls; at 0.01,
         which trusts the model most, it stays closest to upright: tests/test_estimation.py).
       q_std, v_std: the measurement noise the filter assumes on every angle (rad) and rate
-        (rad/s); the defaults are :class:`~tspfl_drake.execution.plan_tracking.StateNoise`'s.
+        (rad/s); the defaults are :class:`~tspfl_drake.execution.sensing.StateNoise`'s.
     """
 
     period: float = 0.005
@@ -78,22 +81,21 @@ class ExtendedKalmanFilter(LeafSystem):
 
     Input ports: ``measured_state`` (the noisy full state), ``actuation`` (the torques applied,
     after the effort limits). Output ports: ``estimated_state``; ``restarts`` (how often the
-    filter restarted from the measurement). The estimate depends on the filter's state and the
-    time only (no direct feedthrough), so the controllers may read it and drive ``actuation``
+    filter restarted from the measurement). The estimate depends on the filter's continuous
+    state only (no direct feedthrough), so the controllers may read it and drive ``actuation``
     without an algebraic loop.
 
-    The prediction over a period uses the mean torque applied over it (the filter integrates
-    ``actuation``): a controller's torque changes the moment the estimate is corrected, so the
-    torque read at a correction is not the one the next period will apply (with PAPAP's
-    balance gains of 1e3 the difference is up to 1 N m). Between corrections the estimate
-    moves along the model's flow from the last correction under the torque read then, so the
-    controllers see the present state, not one held for up to a period.
+    The estimate moves with the model under the torque actually applied (a continuous state,
+    integrated with the plant), so a controller that changes its torque the moment the estimate
+    is corrected (PAPAP's balance gains are 1e3) is predicted with the torque it applies; the
+    covariance's Jacobian uses the period's mean torque (the filter integrates ``actuation``).
 
     Raises:
       NotPlanarChainError: the kernel cannot read ``model``.
       NonFiniteStateError (from the simulation): the measured state has NaN or inf entries.
       TvlqrDesignError (from the simulation): the model's flow is not finite even from the
         measured state.
+      NonFiniteStateError (from the simulation): the actuation input is not finite.
     """
 
     def __init__(self, model, settings: EstimatorSettings | None = None):
@@ -106,33 +108,48 @@ class ExtendedKalmanFilter(LeafSystem):
         nx, nu = 2 * n, model.num_actuators()
         self._nx, self._nu = nx, nu
         self._substeps = max(SAMPLE_SUBSTEPS, math.ceil(s.period / SAMPLE_MAX_STEP - 1e-9))
-        h = s.period
-        # A white acceleration of std accel_std over each period: its effect on q and v.
-        g = np.r_[np.full(n, 0.5 * h * h), np.full(n, h)] * s.accel_std
-        self._W = np.outer(g, g) * np.kron(np.ones((2, 2)), np.eye(n))
         self._V = np.diag(np.r_[np.full(n, s.q_std**2), np.full(n, s.v_std**2)])
         self._y = self.DeclareVectorInputPort("measured_state", nx)
         self._u = self.DeclareVectorInputPort("actuation", nu)
-        self.DeclareContinuousState(nu)  # ∫ u dt
-        # [x̂ at the last correction, the flow from it one period on (under the torque read
-        #  then), P (row-major), ∫ u dt at the correction, its time, restarts]
-        self._index = self.DeclareDiscreteState(2 * nx + nx * nx + nu + 2)
-        ticket = {self.time_ticket(), self.discrete_state_ticket(self._index)}
-        self.DeclareVectorOutputPort(
-            "estimated_state", nx, self._calc_estimate, prerequisites_of_calc=ticket
+        # Continuous: [x̂ (moved by the model under the applied torque), ∫ u dt since the last
+        # correction]. Discrete: [x̂ at the last correction, P (row-major), its time, restarts].
+        self._x_index = self.DeclareContinuousState(nx + nu)
+        self._index = self.DeclareDiscreteState(nx + nx * nx + 3)  # ... + restarted flag
+        self.DeclareVectorOutputPort(  # the continuous state only: no direct feedthrough
+            "estimated_state",
+            nx,
+            self._calc_estimate,
+            prerequisites_of_calc={self.xc_ticket()},
         )
         self.DeclareVectorOutputPort(
-            "restarts", 1, self._calc_restarts, prerequisites_of_calc=ticket
+            "restarts",
+            1,
+            self._calc_restarts,
+            prerequisites_of_calc={self.discrete_state_ticket(self._index)},
         )
-        self.DeclareInitializationDiscreteUpdateEvent(self._start)
-        self.DeclarePeriodicDiscreteUpdateEvent(h, 0.0, self._update)
+        # Unrestricted updates: a correction changes the continuous estimate and resets the
+        # torque's integral.
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._start)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(s.period, 0.0, self._update)
 
     @property
     def settings(self) -> EstimatorSettings:
         return self._settings
 
     def DoCalcTimeDerivatives(self, context, derivatives):
-        derivatives.get_mutable_vector().SetFromVector(self._u.Eval(context))
+        z = context.get_continuous_state_vector().CopyToVector()
+        n = self._nx // 2
+        u = np.asarray(self._u.Eval(context), dtype=float)
+        check_finite(u, "actuation input")
+        vdot = self._kernel.forward_dynamics(z[None, :n], z[None, n : 2 * n], u[None])[0]
+        derivatives.get_mutable_vector().SetFromVector(np.concatenate([z[n : 2 * n], vdot, u]))
+
+    def _process_noise(self, h: float) -> np.ndarray:
+        """W over h s: a white acceleration of std accel_std, held over the period, acting on
+        every rate (and, integrated, on its angle)."""
+        n = self._nx // 2
+        g = np.r_[np.full(n, 0.5 * h * h), np.full(n, h)] * self._settings.accel_std
+        return np.outer(g, g) * np.kron(np.ones((2, 2)), np.eye(n))
 
     def _measured(self, context) -> np.ndarray:
         y = np.asarray(self._y.Eval(context), dtype=float)
@@ -140,53 +157,50 @@ class ExtendedKalmanFilter(LeafSystem):
         return y
 
     def _unpack(self, context):
-        nx, nu, z = self._nx, self._nu, context.get_discrete_state(self._index).value()
-        m = 2 * nx + nx * nx
-        return z[:nx], z[nx : 2 * nx], z[2 * nx : m].reshape(nx, nx), z[m : m + nu], z[-2], z[-1]
+        nx, z = self._nx, context.get_discrete_state(self._index).value()
+        return z[:nx], z[nx : nx + nx * nx].reshape(nx, nx), z[-3], z[-2], z[-1] > 0
 
-    def _start(self, context, discrete_state):
-        self._store(context, discrete_state, self._measured(context), self._V, 0.0)
+    def _start(self, context, state):
+        self._write(context, state, self._measured(context), self._V, 0.0, restarted=True)
 
-    def _update(self, context, discrete_state):
-        x, _, P, integral, t_last, restarts = self._unpack(context)
+    def _update(self, context, state):
+        x_last, P, t_last, restarts, restarted = self._unpack(context)
         elapsed = context.get_time() - t_last
-        if elapsed < 0.5 * self._settings.period:
-            return  # the periodic event at the initialization's instant
+        if elapsed <= 1e-12:  # the periodic event at the initialization's instant
+            return
         y = self._measured(context)
-        done = np.asarray(context.get_continuous_state_vector().CopyToVector())
-        u_mean = (done - integral) / elapsed
-        try:
-            phi, A, _ = sampled_transitions(
-                self._kernel, x[None], u_mean[None], elapsed, self._substeps
+        z = context.get_continuous_state_vector().CopyToVector()
+        xp, u_mean = z[: self._nx], z[self._nx :] / elapsed
+        check_finite(u_mean, "mean applied torque (actuation input)")
+        try:  # A: the flow's Jacobian from the last correction under the period's mean torque
+            if not np.all(np.isfinite(xp)):
+                raise TvlqrDesignError("the estimate is not finite")
+            _, A, _ = sampled_transitions(
+                self._kernel, x_last[None], u_mean[None], elapsed, self._substeps
             )
         except TvlqrDesignError:  # the estimate left the model's flow: start again from y
-            self._store(context, discrete_state, y, self._V, restarts + 1)
+            if restarted:  # ... which it did from the last measurement already
+                raise TvlqrDesignError(
+                    f"ExtendedKalmanFilter: the model's flow from the measured state "
+                    f"{x_last.tolist()} at t = {t_last:.6g} s is not finite over "
+                    f"{elapsed:g} s"
+                ) from None
+            self._write(context, state, y, self._V, restarts + 1, restarted=True)
             return
-        xp, A = phi[0], A[0]
-        Pp = A @ P @ A.T + self._W
+        Pp = A[0] @ P @ A[0].T + self._process_noise(elapsed)
         G = np.linalg.solve((Pp + self._V).T, Pp.T).T  # Pp (Pp + V)^-1
         IG = np.eye(self._nx) - G
         P = IG @ Pp @ IG.T + G @ self._V @ G.T  # Joseph form: stays symmetric positive
-        self._store(context, discrete_state, xp + G @ (y - xp), 0.5 * (P + P.T), restarts)
+        self._write(context, state, xp + G @ (y - xp), 0.5 * (P + P.T), restarts)
 
-    def _store(self, context, discrete_state, x, P, restarts):
-        """Stores the corrected x and P, and the flow from x over the next period under the
-        torque read now (what the estimate moves along until the next correction)."""
-        u = np.asarray(self._u.Eval(context), dtype=float)
-        n = self._nx // 2
-        q1, v1, ok = self._kernel.integrate(
-            x[None, :n], x[None, n:], u[None], self._settings.period, self._substeps
+    def _write(self, context, state, x, P, restarts, *, restarted=False):
+        state.get_mutable_discrete_state(self._index).SetFromVector(
+            np.concatenate([x, P.ravel(), [context.get_time(), restarts, float(restarted)]])
         )
-        ahead = np.r_[q1[0], v1[0]] if ok[0] else x  # not finite: held (restarts next)
-        integral = context.get_continuous_state_vector().CopyToVector()
-        discrete_state.get_mutable_vector(self._index).SetFromVector(
-            np.concatenate([x, ahead, P.ravel(), integral, [context.get_time(), restarts]])
-        )
+        state.get_mutable_continuous_state().SetFromVector(np.r_[x, np.zeros(self._nu)])
 
     def _calc_estimate(self, context, output: BasicVector):
-        x, ahead, _, _, t_last, _ = self._unpack(context)
-        s = min(max((context.get_time() - t_last) / self._settings.period, 0.0), 1.0)
-        output.SetFromVector(x + s * (ahead - x))
+        output.SetFromVector(context.get_continuous_state_vector().CopyToVector()[: self._nx])
 
     def _calc_restarts(self, context, output: BasicVector):
-        output.SetFromVector([self._unpack(context)[-1]])
+        output.SetFromVector([self._unpack(context)[3]])
