@@ -92,10 +92,10 @@ class ExtendedKalmanFilter(LeafSystem):
 
     Raises:
       NotPlanarChainError: the kernel cannot read ``model``.
-      NonFiniteStateError (from the simulation): the measured state has NaN or inf entries.
+      NonFiniteStateError (from the simulation): the measured state or the actuation input has
+        NaN or inf entries.
       TvlqrDesignError (from the simulation): the model's flow is not finite even from the
         measured state.
-      NonFiniteStateError (from the simulation): the actuation input is not finite.
     """
 
     def __init__(self, model, settings: EstimatorSettings | None = None):
@@ -113,7 +113,7 @@ class ExtendedKalmanFilter(LeafSystem):
         self._u = self.DeclareVectorInputPort("actuation", nu)
         # Continuous: [x̂ (moved by the model under the applied torque), ∫ u dt since the last
         # correction]. Discrete: [x̂ at the last correction, P (row-major), its time, restarts].
-        self._x_index = self.DeclareContinuousState(nx + nu)
+        self.DeclareContinuousState(nx + nu)
         self._index = self.DeclareDiscreteState(nx + nx * nx + 3)  # ... + restarted flag
         self.DeclareVectorOutputPort(  # the continuous state only: no direct feedthrough
             "estimated_state",
@@ -170,28 +170,31 @@ class ExtendedKalmanFilter(LeafSystem):
             return
         y = self._measured(context)
         z = context.get_continuous_state_vector().CopyToVector()
+        # The torque's integral is finite: every derivative evaluation checked the torque.
         xp, u_mean = z[: self._nx], z[self._nx :] / elapsed
-        check_finite(u_mean, "mean applied torque (actuation input)")
-        try:  # A: the flow's Jacobian from the last correction under the period's mean torque
-            if not np.all(np.isfinite(xp)):
-                raise TvlqrDesignError("the estimate is not finite")
-            _, A, _ = sampled_transitions(
-                self._kernel, x_last[None], u_mean[None], elapsed, self._substeps
-            )
-        except TvlqrDesignError:  # the estimate left the model's flow: start again from y
+        A = self._jacobian(x_last, u_mean, elapsed) if np.all(np.isfinite(xp)) else None
+        if A is None:  # the estimate left the model's flow: start again from y
             if restarted:  # ... which it did from the last measurement already
                 raise TvlqrDesignError(
                     f"ExtendedKalmanFilter: the model's flow from the measured state "
                     f"{x_last.tolist()} at t = {t_last:.6g} s is not finite over "
                     f"{elapsed:g} s"
-                ) from None
+                )
             self._write(context, state, y, self._V, restarts + 1, restarted=True)
             return
-        Pp = A[0] @ P @ A[0].T + self._process_noise(elapsed)
+        Pp = A @ P @ A.T + self._process_noise(elapsed)
         G = np.linalg.solve((Pp + self._V).T, Pp.T).T  # Pp (Pp + V)^-1
         IG = np.eye(self._nx) - G
         P = IG @ Pp @ IG.T + G @ self._V @ G.T  # Joseph form: stays symmetric positive
         self._write(context, state, xp + G @ (y - xp), 0.5 * (P + P.T), restarts)
+
+    def _jacobian(self, x, u, h):
+        """∂Φ/∂x of the model's flow over h s from x under u held, or None if that flow is not
+        finite."""
+        try:
+            return sampled_transitions(self._kernel, x[None], u[None], h, self._substeps)[1][0]
+        except TvlqrDesignError:
+            return None
 
     def _write(self, context, state, x, P, restarts, *, restarted=False):
         state.get_mutable_discrete_state(self._index).SetFromVector(

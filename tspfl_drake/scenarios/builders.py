@@ -333,7 +333,9 @@ def _build_swingup(sc, e: SwingupExperiment, path: Path, meshcat, stream) -> Bui
             noise_seed=int(pt.noise_seed) if pt.noise else None,
             pushes=pushes,
         ),
-        estimator=None if systems.estimator is None else dataclasses.asdict(e.estimator.settings()),
+        estimator=None
+        if systems.estimator is None
+        else dataclasses.asdict(systems.estimator.settings),
         balance=None
         if lqr is None
         else dict(

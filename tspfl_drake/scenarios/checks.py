@@ -16,7 +16,6 @@ from pathlib import Path
 import yaml
 from pydrake.common.yaml import yaml_load, yaml_load_typed
 
-from tspfl_drake.control.estimation import EstimatorSettings
 from tspfl_drake.errors import ModelParameterError, ScenarioError, TspflError
 from tspfl_drake.execution.plan_tracking import MODES, check_pushes
 from tspfl_drake.planning.config import PRESETS
@@ -396,9 +395,8 @@ def _validate(sc: Scenario, path: Path) -> None:
             name = str(err).split(" ", 1)[0].rsplit(".", 1)[-1]
             bad(f"experiment.replan.{name}", str(err))
         check_perturbation(e, bad)
-        est = e.estimator
         try:
-            EstimatorSettings(est.period, est.accel_std, est.q_std, est.v_std).validate()
+            e.estimator.filter_settings().validate()
         except ValueError as err:
             name = str(err).split(" ", 1)[0].rsplit(".", 1)[-1]
             bad(f"experiment.estimator.{name}", str(err))

@@ -147,16 +147,18 @@ class EstimatorBlock:
     """
 
     enabled: bool = False
-    period: float = 0.005
-    accel_std: float = 0.3
-    q_std: float = 1e-3
-    v_std: float = 1e-2
+    period: float = EstimatorSettings.period
+    accel_std: float = EstimatorSettings.accel_std
+    q_std: float = EstimatorSettings.q_std
+    v_std: float = EstimatorSettings.v_std
 
-    def settings(self):
-        """The :class:`~tspfl_drake.control.estimation.EstimatorSettings`, or None if off."""
-        if not self.enabled:
-            return None
+    def filter_settings(self) -> EstimatorSettings:
+        """These settings as :class:`~tspfl_drake.control.estimation.EstimatorSettings`."""
         return EstimatorSettings(self.period, self.accel_std, self.q_std, self.v_std)
+
+    def settings(self) -> EstimatorSettings | None:
+        """:meth:`filter_settings` if enabled, else None."""
+        return self.filter_settings() if self.enabled else None
 
 
 @dataclass
