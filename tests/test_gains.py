@@ -7,15 +7,20 @@ import dataclasses
 
 import numpy as np
 import pytest
+from pydrake.systems.analysis import Simulator
 
 from tspfl_drake import robots
 from tspfl_drake.dynamics import PlanarChainKernel
 from tspfl_drake.execution.robustness import scaled_masses
-from tspfl_drake.planning import VERIFY_ACCURACIES, verify
+from tspfl_drake.planning import VERIFY_ACCURACIES, PlannerConfig, verify
 from tspfl_drake.planning.gains import GainDesignError, design_plan_gains
 from tspfl_drake.planning.growth import path_growth
 from tspfl_drake.planning.resim import CORRECTION_MAX, correction_bound, resimulate
-from tspfl_drake.planning.strategy import DEFAULT_PAPAP_DEPTH, default_portfolio
+from tspfl_drake.planning.strategy import (
+    DEFAULT_PAPAP_DEPTH,
+    DEFAULT_PAPAP_INTEGRATION,
+    default_portfolio,
+)
 
 
 def _closed_loop_growth(kernel, plan, gains) -> float:
@@ -154,6 +159,13 @@ def test_the_default_strategy_searches_papap_deeper_without_a_growth_budget():
     papap = default_portfolio("PAPAP", 3, attempts=2)
     assert [c.seed for c in papap] == [3, 4]
     assert all(c.depth_limit == DEFAULT_PAPAP_DEPTH == 110 and c.growth_max == 0 for c in papap)
+    assert all(
+        (c.leaf_substeps, c.refine_substeps, c.substeps) == (25, 25, 5)
+        and c.branching == PlannerConfig.preset("papap").branching
+        for c in papap
+    )
+    assert default_portfolio("PAPAP", 0, attempts=1, leaf_substeps=200)[0].leaf_substeps == 200
+    assert set(DEFAULT_PAPAP_INTEGRATION) == {"leaf_substeps", "refine_substeps", "substeps"}
     paaaa = default_portfolio("PAAAA", 0, attempts=1)[0]
     assert paaaa.depth_limit == 65 and paaaa.growth_max == 0
     assert default_portfolio("PAPAP", 0, attempts=1, depth_limit=70)[0].depth_limit == 70
@@ -211,3 +223,42 @@ def test_a_plans_reference_is_its_open_loop_replay_unless_that_leaves_it(saved_p
     assert distance(reference.plan_reference(plant, plan)) == pytest.approx(open_loop, rel=1e-9)
     monkeypatch.setattr(reference, "REFERENCE_DEVIATION_MAX", 1e-3)
     assert distance(reference.plan_reference(plant, plan)) < 1e-6
+
+
+def test_the_default_papap_sub_steps_leave_corrections_far_below_the_bound(saved_plan):
+    """Why the default strategy re-integrates PAPAP's kept leaves with 25 RK4 sub-steps instead
+    of the papap preset's 200: from every knot of the saved PAPAP swing-up, one Δt under its
+    held torque at 25 sub-steps ends within 2e-6 of Drake's error-controlled RK5 at 1e-10, and
+    the plan's own gains (their largest row sum times that error: an upper bound) turn it into
+    corrections below a fifth of verify's bound. At 5 sub-steps (a child's screening) the same
+    estimate exceeds the bound a hundredfold."""
+    plan = saved_plan("swingup_PAPAP")
+    plant = plan.make_plant()
+    kernel = PlanarChainKernel.from_plant(plant)
+    n = kernel.n
+    sim = Simulator(plant)
+    sim.get_mutable_integrator().set_target_accuracy(1e-10)
+    ctx = sim.get_mutable_context()
+    drake = []
+    for k in range(len(plan.u)):
+        ctx.SetTime(0.0)
+        plant.SetPositions(ctx, plan.x[k, :n])
+        plant.SetVelocities(ctx, plan.x[k, n:])
+        plant.get_actuation_input_port().FixValue(ctx, plan.u[k])
+        sim.Initialize()
+        sim.AdvanceTo(plan.t_u[k + 1] - plan.t_u[k])
+        drake.append(plant.GetPositionsAndVelocities(ctx).copy())
+    drake = np.array(drake)
+    dur = np.diff(plan.t_u)
+    assert np.allclose(dur, 0.15)
+    gain = np.abs(design_plan_gains(kernel, plan).K).sum(axis=2).max()  # worst row, ∞-norm
+    bound = correction_bound(plant).min()
+    error = {}
+    for substeps in (DEFAULT_PAPAP_INTEGRATION["leaf_substeps"], 5):
+        q, v, ok = kernel.integrate(plan.x[:-1, :n], plan.x[:-1, n:], plan.u, 0.15, substeps)
+        assert ok.all()
+        error[substeps] = float(np.abs(np.hstack([q, v]) - drake).max())
+    print(f"max one-interval error by sub-steps {error}, gains' row sum {gain:.3g}")
+    assert error[25] < 2e-6
+    assert gain * error[25] < bound / 5
+    assert gain * error[5] > 100 * bound

@@ -57,12 +57,13 @@ def test_verified_swingups_over_a_window_of_seeds(preset, pattern, torque_limit,
 
 
 def test_the_default_strategys_first_papap_attempt_verifies_for_most_seeds():
-    """The default strategy's PAPAP config (the papap preset searched to depth 110) gives a plan
-    Drake verifies at the first attempt for 4 of seeds 0-4 (bench_default: 8 of 0-9)."""
+    """The default strategy's PAPAP config (the papap preset searched to depth 110, its leaves
+    re-integrated with 25 sub-steps) gives a plan Drake verifies at the first attempt for every
+    one of seeds 0-4 (bench_default: 10 of 0-9)."""
     good = verified(
         "papap", "PAPAP", None, range(5), lambda s: default_portfolio("PAPAP", s, attempts=1)[0]
     )
-    assert len(good) >= 3, f"verified for seeds {good}"
+    assert len(good) >= 4, f"verified for seeds {good}"
 
 
 def test_diversity_pruning_beats_the_tuned_tree_on_papaa():
