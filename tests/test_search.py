@@ -18,6 +18,7 @@ from tspfl_drake.planning import (
     plan_swingup_with_restarts,
     resimulate,
 )
+from tspfl_drake.planning.paths import goal_between_nodes
 from tspfl_drake.planning.search import _one_per_cell_first
 
 
@@ -108,6 +109,51 @@ class _FromState(ChainProblem):
 
     def start(self):
         return self._x0[: self.n].copy(), self._x0[self.n :].copy()
+
+
+def test_the_interval_screen_keeps_every_child_whose_interval_enters_the_goal(saved_plan):
+    """near_goal_interval screens the goal tests between nodes by a cubic Hermite of the COM
+    angle and distance from both ends of each interval. Children of the saved PAPAP swing-up's
+    upper knots under random torques, against a goal window widened to 0.3 rad and 0.8 of the
+    straight chain (so that many intervals enter it): the tests between nodes find exactly the
+    same hits among the screened children as among all near ones, and of the near children
+    whose interval misses the window the screen passes at most a fifth."""
+    saved = saved_plan("swingup_PAPAP")
+    plant = saved.make_plant()
+    cfg = PlannerConfig.preset(
+        "papap", pattern="PAPAP", goal_angle_tol=0.3, goal_distance_fraction=0.8, substeps=5
+    )
+    problem = ChainProblem(plant, cfg)
+    kernel = KernelRollout(plant, dt=cfg.dt, substeps=cfg.substeps).kernel
+    n = kernel.n
+    wrapped = (saved.y[:, 0] + math.pi) % (2 * math.pi) - math.pi  # the COM angle from up
+    upper = saved.x[np.abs(wrapped) < 1.2]
+    rng = np.random.default_rng(7)
+    per = 1000
+    q = np.repeat(upper[:, :n], per, axis=0)
+    v = np.repeat(upper[:, n:], per, axis=0) + rng.normal(0.0, 1.0, (len(upper) * per, n))
+    u = rng.uniform(-2.0, 2.0, (len(q), 2))
+    qc, vc, ok = kernel.integrate(q, v, u, cfg.dt, cfg.substeps)
+    keep = np.flatnonzero(ok)
+    parents = dict(q=q[keep], v=v[keep])
+    level = dict(
+        parent=np.arange(len(keep)), action=np.zeros(len(keep), dtype=int), u=u[keep],
+        q=qc[keep], v=vc[keep],
+    )  # fmt: skip
+    _, info = problem.assess(kernel, level["q"], level["v"])
+    near = problem.near_goal(info)
+    screened = problem.near_goal_interval(kernel, parents, level, info)
+    assert not (screened & ~near).any()
+
+    def hits(mask):
+        return sorted(int(one["parent"][0]) for one, _ in
+                      goal_between_nodes(kernel, problem, cfg, parents, level, mask))  # fmt: skip
+
+    every = hits(near)
+    print(f"{near.sum()} near children, {screened.sum()} screened in, {len(every)} hits")
+    assert len(every) >= 30
+    assert hits(screened) == every
+    assert screened.sum() - len(every) <= (near.sum() - len(every)) / 5
 
 
 def test_goal_between_nodes_catches_a_crossing_inside_one_step(plants):

@@ -25,6 +25,25 @@ def without_diverged(q, v, ok):
     return q, v, ok
 
 
+#: Points per interval (both ends included) at which :func:`hermite_samples` interpolates.
+HERMITE_SAMPLES = 21
+
+
+def hermite_samples(p0, m0, p1, m1, h: float, samples: int = HERMITE_SAMPLES) -> np.ndarray:
+    """(samples, B): the cubic Hermite interpolant of a quantity with values ``p0``, ``p1`` and
+    rates ``m0``, ``m1`` (B,) at the two ends of intervals of ``h`` seconds, at equally spaced
+    points from one end to the other. A screen, not a state: the interval's true motion
+    differs from it by O(h⁴) times the quantity's fourth derivative."""
+    s = np.linspace(0.0, 1.0, samples)[:, None]
+    s2, s3 = s * s, s * s * s
+    return (
+        (2 * s3 - 3 * s2 + 1) * p0
+        + (s3 - 2 * s2 + s) * (h * m0)
+        + (3 * s2 - 2 * s3) * p1
+        + (s3 - s2) * (h * m1)
+    )
+
+
 def goal_between_nodes(kernel, problem, config, parents, level, near_mask):
     """Children near the goal re-integrated in ``goal_substeps`` pieces; goal hits inside Δt.
 

@@ -72,6 +72,13 @@ class PlanningProblem:
         None tests none."""
         return None
 
+    def near_goal_interval(self, kernel, parents, level, info) -> np.ndarray | None:
+        """:meth:`near_goal` with the children's intervals at hand (``parents["q"]``, ``["v"]``
+        indexed by ``level["parent"]``; the children's ``level["q"]``, ``["v"]``), for a
+        problem that can rule out a crossing from both ends of an interval. The default is
+        :meth:`near_goal`."""
+        return self.near_goal(info)
+
     def action_spans(self, p: int):
         """Half-ranges (p,) of the discrete task commands, or None for the config's
         (``angle_accel_max``, ``distance_accel_max``)."""

@@ -373,7 +373,7 @@ class _Grower:
                 v=v,
             )
             parents = dict(q=tree["q"][par], v=tree["v"][par])
-            near = problem.near_goal(info)
+            near = problem.near_goal_interval(self.kern, parents, level, info)
             for one, last in goal_between_nodes(self.kern, problem, cfg, parents, level, near):
                 i = int(one["parent"][0])
                 hits.append((int(par[i]), (int(new[i]), one), last))

@@ -181,7 +181,12 @@ def plan(
             candidates = [
                 (levels + [one], 0, last)
                 for one, last in goal_between_nodes(
-                    kern, problem, config, levels[-1], level, problem.near_goal(info)
+                    kern,
+                    problem,
+                    config,
+                    levels[-1],
+                    level,
+                    problem.near_goal_interval(kern, levels[-1], level, info),
                 )
             ]
         if candidates:  # line 16: the first node that reaches the goal

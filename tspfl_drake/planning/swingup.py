@@ -21,6 +21,7 @@ from tspfl_drake.dynamics import PlanarChainKernel
 from tspfl_drake.errors import ModelParameterError, StartStateError
 from tspfl_drake.files import software
 from tspfl_drake.planning.config import PlannerConfig
+from tspfl_drake.planning.paths import hermite_samples
 from tspfl_drake.planning.problem import PlanningProblem, SearchResult
 from tspfl_drake.planning.rollout import KernelRollout, RolloutModel
 from tspfl_drake.planning.search import plan
@@ -218,6 +219,41 @@ class ChainProblem(PlanningProblem):
     def near_goal(self, info):
         return np.abs(info[1]) < 1.0
 
+    #: Margins of :meth:`near_goal_interval`'s screen: the interpolated COM angle within this
+    #: many rad of the goal's window and its distance within this fraction of the straight
+    #: chain's. Measured on PAPAP searches (seeds 0-4, goal windows widened to 0.3 rad and 0.8):
+    #: margins a tenth of these kept every one of 879 children whose interval enters the window.
+    NEAR_ANGLE_MARGIN = 0.1
+    NEAR_DISTANCE_MARGIN = 0.05
+
+    def near_goal_interval(self, kernel, parents, level, info):
+        """:meth:`near_goal`'s children (COM within 1 rad of upright) whose interval can enter
+        the goal window: the COM angle and distance, interpolated by a cubic Hermite from both
+        ends of the interval (values and rates), come within the margins above of the goal's
+        angle and distance at one of ``HERMITE_SAMPLES`` points. On PAPAP this screen keeps
+        about 1 % of the near children, whose goal tests between nodes otherwise took a fifth
+        of the search."""
+        near = self.near_goal(info)
+        idx = np.flatnonzero(near)
+        if len(idx) == 0:
+            return near
+        par = level["parent"][idx]
+        a = self.task_state(kernel, parents["q"][par], parents["v"][par])
+        b = self.task_state(kernel, level["q"][idx], level["v"][idx])
+        dt = self.config.dt
+        end = a[:, 0] + _wrap(b[:, 0] - a[:, 0])  # the angle unwrapped along the interval
+        angle = _wrap(hermite_samples(a[:, 0], a[:, 2], end, b[:, 2], dt))
+        r = hermite_samples(a[:, 1], a[:, 3], b[:, 1], b[:, 3], dt)
+        tol, fraction = self.goal_window()
+        may = np.any(
+            (np.abs(angle) <= tol + self.NEAR_ANGLE_MARGIN)
+            & (r >= (fraction - self.NEAR_DISTANCE_MARGIN) * self.r_max),
+            axis=0,
+        )
+        out = np.zeros(len(near), dtype=bool)
+        out[idx[may]] = True
+        return out
+
     task_state_names = ("COM angle (rad)", "COM distance (m)", "its rate (rad/s)", "rate (m/s)")
 
     def task_state(self, kernel, q, v):
@@ -299,14 +335,18 @@ class ChainProblem(PlanningProblem):
             )
         return text
 
-    def goal_reached(self, com_angle_wrapped: np.ndarray, r: np.ndarray) -> np.ndarray:
+    def goal_window(self) -> tuple[float, float]:
+        """The goal's COM angle tolerance (rad) and distance fraction, its margin applied."""
         c = self.config
         if c.goal_margin == 0:  # the paper's goal (as published, no margin arithmetic)
-            return (np.abs(com_angle_wrapped) <= c.goal_angle_tol) & (
-                r >= c.goal_distance_fraction * self.r_max
-            )
-        tol = c.goal_angle_tol * (1.0 - c.goal_margin)
-        fraction = c.goal_distance_fraction + c.goal_margin * (1.0 - c.goal_distance_fraction)
+            return c.goal_angle_tol, c.goal_distance_fraction
+        return (
+            c.goal_angle_tol * (1.0 - c.goal_margin),
+            c.goal_distance_fraction + c.goal_margin * (1.0 - c.goal_distance_fraction),
+        )
+
+    def goal_reached(self, com_angle_wrapped: np.ndarray, r: np.ndarray) -> np.ndarray:
+        tol, fraction = self.goal_window()
         return (np.abs(com_angle_wrapped) <= tol) & (r >= fraction * self.r_max)
 
     def energy_metric(self, energy: np.ndarray, q: np.ndarray, com=None) -> np.ndarray:
@@ -408,6 +448,10 @@ def com_task_state(kernel, q, v) -> np.ndarray:
 def com_angular_rate(kernel, q, v) -> np.ndarray:
     """d/dt of the COM angle about the pivot (rad/s) for a batch: ComAngleLength's ẏ[0]."""
     return com_task_state(kernel, q, v)[:, 2]
+
+
+def _wrap(angle):
+    return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
 def _energy_and_com(kernel, q, v):
