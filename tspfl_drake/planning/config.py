@@ -398,7 +398,8 @@ class PlannerConfig(SwingupGoal, SearchConfig):
 #: - ``long``: ``diverse`` with a stronger straightness penalty and 10 search sub-steps, for
 #:   chains of 7-10 links (``diverse`` folds them on the way up). Not for passive elbows.
 #: - ``papap``: ``diverse`` with K = 12, the COM-height term in the metric and 200
-#:   re-integration sub-steps, for the chaotic PAPAP chain.
+#:   re-integration sub-steps, for the chaotic PAPAP chain (the default strategy searches it
+#:   deeper and with 25: planning/strategy.py).
 PRESETS: dict[str, dict] = {
     "paper": {},
     "tuned": dict(
