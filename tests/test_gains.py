@@ -17,8 +17,8 @@ from tspfl_drake.planning.gains import GainDesignError, design_plan_gains
 from tspfl_drake.planning.growth import path_growth
 from tspfl_drake.planning.resim import CORRECTION_MAX, correction_bound, resimulate
 from tspfl_drake.planning.strategy import (
+    DEFAULT_INTEGRATION,
     DEFAULT_PAPAP_DEPTH,
-    DEFAULT_PAPAP_INTEGRATION,
     default_portfolio,
 )
 
@@ -165,7 +165,11 @@ def test_the_default_strategy_searches_papap_deeper_without_a_growth_budget():
         for c in papap
     )
     assert default_portfolio("PAPAP", 0, attempts=1, leaf_substeps=200)[0].leaf_substeps == 200
-    assert set(DEFAULT_PAPAP_INTEGRATION) == {"leaf_substeps", "refine_substeps", "substeps"}
+    papaa = default_portfolio("PAPAA", 0, attempts=1)[0]
+    assert (papaa.leaf_substeps, papaa.refine_substeps, papaa.substeps) == (25, 25, 3)
+    assert papaa.diversity_resolution == PlannerConfig.preset("diverse").diversity_resolution
+    model = default_portfolio("PA", 0, attempts=1, model_file=True)[0]  # a model file: as preset
+    assert (model.leaf_substeps, model.refine_substeps) == (50, 200)
     paaaa = default_portfolio("PAAAA", 0, attempts=1)[0]
     assert paaaa.depth_limit == 65 and paaaa.growth_max == 0
     assert default_portfolio("PAPAP", 0, attempts=1, depth_limit=70)[0].depth_limit == 70
@@ -254,7 +258,7 @@ def test_the_default_papap_sub_steps_leave_corrections_far_below_the_bound(saved
     gain = np.abs(design_plan_gains(kernel, plan).K).sum(axis=2).max()  # worst row, ∞-norm
     bound = correction_bound(plant).min()
     error = {}
-    for substeps in (DEFAULT_PAPAP_INTEGRATION["leaf_substeps"], 5):
+    for substeps in (DEFAULT_INTEGRATION["papap"]["leaf_substeps"], 5):
         q, v, ok = kernel.integrate(plan.x[:-1, :n], plan.x[:-1, n:], plan.u, 0.15, substeps)
         assert ok.all()
         error[substeps] = float(np.abs(np.hstack([q, v]) - drake).max())

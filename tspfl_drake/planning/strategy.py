@@ -27,16 +27,21 @@ OPEN_LOOP_GROWTH_MAX = 5e6
 #: The default strategy's depth limit with three or more passive joints (16.5 s of motion): of
 #: PAPAP seeds 0-9 the ``papap`` preset's 65 find a goal path for 2, 110 for 8.
 DEFAULT_PAPAP_DEPTH = 110
-#: The default strategy's integration with three or more passive joints, over the ``papap``
-#: preset's: the kept leaves and a found path re-integrated with 25 RK4 sub-steps per Δt (the
-#: preset's 200 and 200) and children screened with 5 (its 10). The preset's 200 date from when
-#: Drake replayed plans open loop, where a chaotic plan's knots had to be exact to the
-#: integrator's rounding; verify replays a plan stabilized by its own gains, and at 25 sub-steps
-#: the largest correction it asks of PAPAP seeds 0-9's plans is 2e-6 N m, against a bound of
-#: 2e-4 (10 sub-steps: 4.5e-5). Measured on PAPAP seeds 0-9 (docs/results.md
-#: ``bench_default/seeds/papap_substeps``): all ten verified at the first attempt, median wall
-#: time to a verified plan about 0.4 of the preset's settings.
-DEFAULT_PAPAP_INTEGRATION = dict(leaf_substeps=25, refine_substeps=25, substeps=5)
+#: The default strategy's integration with two passive joints (``diverse``) and with three or
+#: more (``papap``), over the presets': the kept leaves and a found path re-integrated with 25
+#: RK4 sub-steps per Δt (the presets' 50 and 200, 200 and 200) and children screened with 3
+#: and 5 (their 5 and 10). The presets' re-integration dates from when Drake replayed plans
+#: open loop, where a chaotic plan's knots had to be exact to the integrator's rounding; verify
+#: replays a plan stabilized by its own gains, and at 25 sub-steps the largest correction it
+#: asks of PAPAP seeds 0-9's plans is 2e-6 N m (PAPAA's 1.4e-6), against a bound of 2e-4 (10
+#: sub-steps: 4.5e-5). Measured on seeds 0-9 (docs/results.md ``bench_default/seeds/...``):
+#: PAPAP all ten verified at the first attempt (two took the next seed before), PAPAA too; the
+#: median wall time to a verified plan 0.32 (PAPAP, with the goal screen of
+#: ``ChainProblem.near_goal_interval``) and about 0.7 (PAPAA) of the presets' settings.
+DEFAULT_INTEGRATION = {
+    "diverse": dict(leaf_substeps=25, refine_substeps=25, substeps=3),
+    "papap": dict(leaf_substeps=25, refine_substeps=25, substeps=5),
+}
 
 
 def default_preset(pattern: str, *, model_file: bool = False) -> str:
@@ -71,16 +76,17 @@ def default_portfolio(
       attempts: how many configs (at least 1).
       model_file: the chain comes from a user's model file (the ``model`` preset).
       overrides: PlannerConfig fields over the chosen preset (e.g. from a config file); with
-        the ``papap`` preset ``depth_limit`` defaults to :data:`DEFAULT_PAPAP_DEPTH` and the
-        sub-steps to :data:`DEFAULT_PAPAP_INTEGRATION`.
+        the ``papap`` preset ``depth_limit`` defaults to :data:`DEFAULT_PAPAP_DEPTH`, and with
+        it and ``diverse`` the sub-steps to :data:`DEFAULT_INTEGRATION`'s.
     Raises:
       ValueError: ``attempts`` below 1; PatternError: a bad pattern.
     """
     if not isinstance(attempts, int) or attempts < 1:
         raise ValueError(f"attempts must be a positive integer, got {attempts!r}")
     preset = default_preset(pattern, model_file=model_file)
+    overrides = {**DEFAULT_INTEGRATION.get(preset, {}), **overrides}
     if preset == "papap":
-        overrides = {"depth_limit": DEFAULT_PAPAP_DEPTH, **DEFAULT_PAPAP_INTEGRATION, **overrides}
+        overrides = {"depth_limit": DEFAULT_PAPAP_DEPTH, **overrides}
     overrides = {**overrides, "pattern": pattern, "seed": seed}
     base = PlannerConfig.preset(preset, **overrides)
     base.validate()
