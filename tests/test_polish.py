@@ -16,6 +16,7 @@ from tspfl_drake.execution import build_plan_tracking, catch_plan, evaluate, sim
 from tspfl_drake.execution.catch import RETRY_JOINT_MARGIN
 from tspfl_drake.planning import (
     PlanCost,
+    PlannerConfig,
     plan_from_search,
     plan_swingup,
     polish_plan,
@@ -34,7 +35,7 @@ from tspfl_drake.planning.polish import (
 )
 from tspfl_drake.planning.polish_check import _interval
 from tspfl_drake.planning.resim import VERIFY_ACCURACIES, verify
-from tspfl_drake.planning.strategy import OPEN_LOOP_GROWTH_MAX, default_portfolio
+from tspfl_drake.planning.strategy import DEFAULT_PAPAP_DEPTH, OPEN_LOOP_GROWTH_MAX
 from tspfl_drake.robots import make_pendulum_plant
 from tspfl_drake.robots.pendulum import paper_pendulum
 from tspfl_drake.scenarios.swingup_job import swingup
@@ -402,12 +403,12 @@ def test_papap_plan_polishes_into_a_cheaper_verified_swing_up(saved_plan):
 
 @pytest.mark.slow
 def test_sampled_design_holds_a_polished_papap_plan_through_its_defect():
-    """PAPAP preset seed 2's verified plan (the default strategy's plan for seeds 1 and 2),
-    polished, then tracked by the sampled TVLQR (polish_tvlqr's default): held upright for
-    10 s at nominal mass and with links 5 % heavier. Without the affine term for the
-    collocation's defect (k0 = 0) the same gains let the chain fall (measured: 2.8 and 0.06
-    rad off at the end, 0 s held), so this checks that term too."""
-    cfg = default_portfolio("PAPAP", seed=2)[0]
+    """PAPAP preset seed 2's verified plan at depth 110 (the default strategy's plan for seeds 1
+    and 2 before its PAPAP sub-steps changed), polished, then tracked by the sampled TVLQR
+    (polish_tvlqr's default): held upright for 10 s at nominal mass and with links 5 % heavier.
+    Without the affine term for the collocation's defect (k0 = 0) the same gains let the chain
+    fall (measured: 2.8 and 0.06 rad off at the end, 0 s held), so this checks that term too."""
+    cfg = PlannerConfig.preset("papap", pattern="PAPAP", seed=2, depth_limit=DEFAULT_PAPAP_DEPTH)
     spec = paper_pendulum("PAPAP")
     plant = make_pendulum_plant(spec)
     result = plan_swingup(plant, cfg)
