@@ -168,6 +168,8 @@ def test_the_default_strategy_searches_papap_deeper_without_a_growth_budget():
     papaa = default_portfolio("PAPAA", 0, attempts=1)[0]
     assert (papaa.leaf_substeps, papaa.refine_substeps, papaa.substeps) == (25, 25, 3)
     assert papaa.diversity_resolution == PlannerConfig.preset("diverse").diversity_resolution
+    long = default_portfolio("PAAAAAA", 0, attempts=1)[0]
+    assert (long.leaf_substeps, long.refine_substeps, long.substeps) == (25, 25, 5)
     model = default_portfolio("PA", 0, attempts=1, model_file=True)[0]  # a model file: as preset
     assert (model.leaf_substeps, model.refine_substeps) == (50, 200)
     paaaa = default_portfolio("PAAAA", 0, attempts=1)[0]

@@ -27,20 +27,22 @@ OPEN_LOOP_GROWTH_MAX = 5e6
 #: The default strategy's depth limit with three or more passive joints (16.5 s of motion): of
 #: PAPAP seeds 0-9 the ``papap`` preset's 65 find a goal path for 2, 110 for 8.
 DEFAULT_PAPAP_DEPTH = 110
-#: The default strategy's integration with two passive joints (``diverse``) and with three or
-#: more (``papap``), over the presets': the kept leaves and a found path re-integrated with 25
-#: RK4 sub-steps per Δt (the presets' 50 and 200, 200 and 200) and children screened with 3
-#: and 5 (their 5 and 10). The presets' re-integration dates from when Drake replayed plans
-#: open loop, where a chaotic plan's knots had to be exact to the integrator's rounding; verify
-#: replays a plan stabilized by its own gains, and at 25 sub-steps the largest correction it
-#: asks of PAPAP seeds 0-9's plans is 2e-6 N m (PAPAA's 1.4e-6), against a bound of 2e-4 (10
-#: sub-steps: 4.5e-5). Measured on seeds 0-9 (docs/results.md ``bench_default/seeds/...``):
-#: PAPAP all ten verified at the first attempt (two took the next seed before), PAPAA too; the
-#: median wall time to a verified plan 0.32 (PAPAP, with the goal screen of
-#: ``ChainProblem.near_goal_interval``) and about 0.7 (PAPAA) of the presets' settings.
+#: The default strategy's integration with two passive joints (``diverse``), with three or
+#: more (``papap``) and for 7 links or more (``long``), over the presets': the kept leaves and a
+#: found path re-integrated with 25 RK4 sub-steps per Δt (the presets' 50 or 200, and 200) and
+#: children screened with 3, 5 and 5 (their 5, 10 and 10). The presets' re-integration dates
+#: from when Drake replayed plans open loop, where a chaotic plan's knots had to be exact to the
+#: integrator's rounding; verify replays a plan stabilized by its own gains, and at 25 sub-steps
+#: the largest correction it asks of PAPAP seeds 0-9's plans is 2e-6 N m (PAPAA's 1.4e-6, 10
+#: links' 8e-6 of a bound of 8e-4), against a bound of 2e-4 (10 sub-steps: 4.5e-5). Measured on
+#: seeds 0-9 (docs/results.md ``bench_default/seeds/...``): PAPAP and PAPAA all ten verified at
+#: the first attempt (two PAPAP seeds took the next seed before); the median wall time to a
+#: verified plan 0.36 (PAPAP, with the goal screen of ``ChainProblem.near_goal_interval``) and
+#: 0.68 (PAPAA) of the presets' settings.
 DEFAULT_INTEGRATION = {
     "diverse": dict(leaf_substeps=25, refine_substeps=25, substeps=3),
     "papap": dict(leaf_substeps=25, refine_substeps=25, substeps=5),
+    "long": dict(leaf_substeps=25, refine_substeps=25, substeps=5),
 }
 
 
@@ -77,7 +79,7 @@ def default_portfolio(
       model_file: the chain comes from a user's model file (the ``model`` preset).
       overrides: PlannerConfig fields over the chosen preset (e.g. from a config file); with
         the ``papap`` preset ``depth_limit`` defaults to :data:`DEFAULT_PAPAP_DEPTH`, and with
-        it and ``diverse`` the sub-steps to :data:`DEFAULT_INTEGRATION`'s.
+        it, ``diverse`` and ``long`` the sub-steps to :data:`DEFAULT_INTEGRATION`'s.
     Raises:
       ValueError: ``attempts`` below 1; PatternError: a bad pattern.
     """
