@@ -20,6 +20,7 @@ from tspfl_drake.planning import (
     resimulate,
 )
 from tspfl_drake.planning.swingup import _energy_and_com, com_angular_rate
+from tspfl_drake.robots import ModelFile, load_model
 from tspfl_drake.task_space import ComAngleLength
 
 
@@ -66,7 +67,7 @@ def test_metric_energy_and_com_match_the_plant(plants):
     kern = KernelRollout(plant, dt=0.15, substeps=1).kernel
     rng = np.random.default_rng(11)
     q, v = rng.uniform(-2, 2, (6, 5)), rng.uniform(-2, 2, (6, 5))
-    energy, angle, r = _energy_and_com(kern, q, v)
+    energy, angle, r, _ = _energy_and_com(kern, q, v)
     ctx = plant.CreateDefaultContext()
     task = ComAngleLength(plant)
     for i in range(6):
@@ -308,3 +309,25 @@ def test_a_saved_plan_is_judged_against_the_goal_it_records(saved_plan):
     plan.meta = tight
     assert not resimulate(plant, plan).goal_reached
     assert resimulate(plant, plan, goal_angle_tol=0.1).goal_reached
+
+
+@pytest.mark.parametrize("which", ["PAPAA", "cart_pole"])
+def test_the_task_state_from_the_assessment_is_the_task_state(which):
+    """The diversity cells and the goal screen read the task state from assess's info (the
+    COM pass it already made); that is the task state, bit for bit, on the kernel's O(n) path
+    and on the general one (a cart-pole: a prismatic joint)."""
+    if which == "cart_pole":
+        plant = load_model(
+            ModelFile("package://drake/examples/multibody/cart_pole/cart_pole.sdf", 30.0)
+        )
+    else:
+        plant = robots.make_pendulum_plant(which)
+    pattern = robots.joint_pattern(plant)
+    problem = ChainProblem(plant, PlannerConfig.preset("diverse", pattern=pattern))
+    kern = KernelRollout(plant, dt=0.15, substeps=1).kernel
+    rng = np.random.default_rng(3)
+    n = kern.n
+    q, v = rng.uniform(-0.5, 0.5, (40, n)), rng.uniform(-2, 2, (40, n))
+    assert problem.general == (which == "cart_pole")
+    _, info = problem.assess(kern, q, v)
+    assert np.array_equal(problem.task_state_of(kern, q, v, info), problem.task_state(kern, q, v))

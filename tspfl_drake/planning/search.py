@@ -139,7 +139,8 @@ def plan(
     q = np.asarray(q0, dtype=float).reshape(1, -1)
     v = np.asarray(v0, dtype=float).reshape(1, -1)
     if config.diversity_resolution:
-        _cells(problem, kern, dict(q=q, v=v), config)  # a bad setting fails before the search
+        # A bad setting fails before the search.
+        _cells(problem, kern, dict(q=q, v=v), config, problem.assess(kern, q, v)[1])
     # Tree, one level per depth: parent index into the previous level, action, torque, state.
     levels = [
         dict(parent=np.array([-1]), action=np.array([-1]), u=np.zeros((1, len(limits))), q=q, v=v)
@@ -217,7 +218,7 @@ def plan(
             score = (config.alpha * (H / 2.0) + (1.0 - config.alpha)) * rng.random(len(qc))
             order = np.argsort(-score, kind="stable")
             if config.diversity_resolution:
-                order = _one_per_cell_first(order, _cells(problem, kern, level, config))
+                order = _one_per_cell_first(order, _cells(problem, kern, level, config, info))
             best = np.sort(order[:B])
             level = {k: a[best] for k, a in level.items()}
         if config.leaf_substeps > 0:  # torque_mode "hold" (validated)
@@ -271,9 +272,10 @@ def _summary(problem, stats) -> str:
     return f"; {text}" if text else ""
 
 
-def _cells(problem, kernel, level, config) -> np.ndarray:
-    """Cell index per child of ``level`` on the problem's task-state grid."""
-    ts = problem.task_state(kernel, level["q"], level["v"])
+def _cells(problem, kernel, level, config, info) -> np.ndarray:
+    """Cell index per child of ``level`` (``info``: the problem's assessment of it) on the
+    problem's task-state grid."""
+    ts = problem.task_state_of(kernel, level["q"], level["v"], info)
     if ts is None:
         raise ValueError(
             f"SearchConfig.diversity_resolution is set but {type(problem).__name__} defines no "

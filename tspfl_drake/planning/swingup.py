@@ -156,8 +156,8 @@ class ChainProblem(PlanningProblem):
         return ke + pe
 
     def _general_info(self, kernel, q, v):
-        angle, r, _, _ = self.pendulum_state(q, v)
-        return self.pendulum_energy(q, v), angle, r
+        state = self.pendulum_state(q, v)
+        return self.pendulum_energy(q, v), state[0], state[1], state
 
     def start(self):
         if self._start is not None:
@@ -173,9 +173,9 @@ class ChainProblem(PlanningProblem):
 
     def assess(self, kernel, q, v):
         if self.general:
-            energy, angle, r = self._general_info(kernel, q, v)
+            energy, angle, r, extra = self._general_info(kernel, q, v)
         else:
-            energy, angle, r = _energy_and_com(kernel, q, v)
+            energy, angle, r, extra = _energy_and_com(kernel, q, v)
         goal = self.goal_reached(angle, r)
         if self.cart.size and goal.any():
             goal &= np.all(np.abs(q[:, self.cart]) <= self.config.cart_box, axis=1)
@@ -189,7 +189,9 @@ class ChainProblem(PlanningProblem):
         if self.config.goal_lqr_cost_max > 0 and goal.any():
             hit = np.flatnonzero(goal)
             goal[hit[self.lqr_cost(q[hit], v[hit]) > self.config.goal_lqr_cost_max]] = False
-        return goal, (energy, angle, r)
+        # info: energy, COM angle, COM distance, and what task_state_of builds the task state
+        # from (the COM's position and velocity, or the general path's pendulum state).
+        return goal, (energy, angle, r, extra)
 
     def q2dd_ref(self, q, v):
         c = self.config
@@ -208,7 +210,7 @@ class ChainProblem(PlanningProblem):
         return np.einsum("bi,ij,bj->b", e, self._lqr.S, e)
 
     def record(self, stats, info):
-        _, angle, r = info
+        angle, r = info[1], info[2]
         stats["min_angle_error"] = min(stats["min_angle_error"], float(np.min(np.abs(angle))))
         up = np.abs(angle) <= self.config.goal_angle_tol
         if up.any():
@@ -239,7 +241,7 @@ class ChainProblem(PlanningProblem):
             return near
         par = level["parent"][idx]
         a = self.task_state(kernel, parents["q"][par], parents["v"][par])
-        b = self.task_state(kernel, level["q"][idx], level["v"][idx])
+        b = self.task_state_of(kernel, level["q"], level["v"], info)[idx]
         dt = self.config.dt
         end = a[:, 0] + _wrap(b[:, 0] - a[:, 0])  # the angle unwrapped along the interval
         angle = _wrap(hermite_samples(a[:, 0], a[:, 2], end, b[:, 2], dt))
@@ -261,11 +263,17 @@ class ChainProblem(PlanningProblem):
             return np.column_stack(self.pendulum_state(q, v))
         return com_task_state(kernel, q, v)
 
+    def task_state_of(self, kernel, q, v, info):
+        """:meth:`task_state` from :meth:`assess`'s ``info`` (no second pass over the chain)."""
+        if self.general:
+            return np.column_stack(info[3])
+        return _task_from_com(kernel, *info[3])
+
     def metric(self, q, v, info, stats):
         energy = info[0]
         cost_raw = np.abs(energy - self.energy_goal) / self.energy_span
         stats["best_metric_cost"] = min(stats["best_metric_cost"], float(cost_raw.min()))
-        return self.energy_metric(energy, q, com=info[1:])
+        return self.energy_metric(energy, q, com=info[1:3])
 
     def _paper_links(self) -> bool:
         """Whether the chain's links have the paper pendulum's masses and joint-to-joint
@@ -437,6 +445,11 @@ def com_task_state(kernel, q, v) -> np.ndarray:
     ComAngleLength's y (angle wrapped to (-π, π]) and ẏ = J q̇ (the tests check both against
     the plant)."""
     _, com, dd = kernel.energy_and_com(q, v)
+    return _task_from_com(kernel, com, dd)
+
+
+def _task_from_com(kernel, com, dd) -> np.ndarray:
+    """:func:`com_task_state` from the COM's position and velocity (B, 2)."""
     d = com - kernel.params.joint_origin
     r2 = np.maximum(np.sum(d * d, axis=1), 1e-300)
     r = np.sqrt(r2)
@@ -455,12 +468,13 @@ def _wrap(angle):
 
 
 def _energy_and_com(kernel, q, v):
-    """Total energy (J) and COM polar coordinates [wrapped angle from up, distance] of a batch."""
-    energy, com, _ = kernel.energy_and_com(q, v)
+    """Total energy (J) and COM polar coordinates [wrapped angle from up, distance] of a batch,
+    and the COM's position and velocity."""
+    energy, com, dd = kernel.energy_and_com(q, v)
     d = com - kernel.params.joint_origin
     angle = np.arctan2(-d[:, 0], -d[:, 1]) - math.pi
     angle = (angle + math.pi) % (2 * math.pi) - math.pi
-    return energy, angle, np.hypot(d[:, 0], d[:, 1])
+    return energy, angle, np.hypot(d[:, 0], d[:, 1]), (com, dd)
 
 
 def plan_swingup(
