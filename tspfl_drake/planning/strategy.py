@@ -35,10 +35,10 @@ DEFAULT_PAPAP_DEPTH = 110
 #: integrator's rounding; verify replays a plan stabilized by its own gains, and at 25 sub-steps
 #: the largest correction it asks of PAPAP seeds 0-9's plans is 2e-6 N m (PAPAA's 1.4e-6, 10
 #: links' 8e-6 of a bound of 8e-4), against a bound of 2e-4 (10 sub-steps: 4.5e-5). Measured on
-#: seeds 0-9 (docs/results.md ``bench_default/seeds/...``): PAPAP and PAPAA all ten verified at
-#: the first attempt (two PAPAP seeds took the next seed before); the median wall time to a
-#: verified plan 0.36 (PAPAP, with the goal screen of ``ChainProblem.near_goal_interval``) and
-#: 0.68 (PAPAA) of the presets' settings.
+#: seeds 0-9: all verified, PAPAP and PAPAA every seed at the first attempt (two PAPAP seeds
+#: took the next seed before), in less time (with the goal screen of
+#: ``ChainProblem.near_goal_interval``; wall times on docs/results.md,
+#: ``bench_default/seeds/session39``).
 DEFAULT_INTEGRATION = {
     "diverse": dict(leaf_substeps=25, refine_substeps=25, substeps=3),
     "papap": dict(leaf_substeps=25, refine_substeps=25, substeps=5),

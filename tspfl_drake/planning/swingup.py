@@ -232,9 +232,8 @@ class ChainProblem(PlanningProblem):
         """:meth:`near_goal`'s children (COM within 1 rad of upright) whose interval can enter
         the goal window: the COM angle and distance, interpolated by a cubic Hermite from both
         ends of the interval (values and rates), come within the margins above of the goal's
-        angle and distance at one of ``HERMITE_SAMPLES`` points. On PAPAP this screen keeps
-        about 1 % of the near children, whose goal tests between nodes otherwise took a fifth
-        of the search."""
+        angle and distance at one of ``HERMITE_SAMPLES`` points. On PAPAP searches this screen
+        keeps about 1 % of the near children (docs/planner.md)."""
         near = self.near_goal(info)
         idx = np.flatnonzero(near)
         if len(idx) == 0:
