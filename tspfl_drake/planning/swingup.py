@@ -224,7 +224,7 @@ class ChainProblem(PlanningProblem):
     #: Margins of :meth:`near_goal_interval`'s screen: the interpolated COM angle within this
     #: many rad of the goal's window and its distance within this fraction of the straight
     #: chain's. Measured on PAPAP searches (seeds 0-4, goal windows widened to 0.3 rad and 0.8):
-    #: margins a tenth of these kept every one of 879 children whose interval enters the window.
+    #: margins a tenth of these kept every one of 2365 children whose interval enters it.
     NEAR_ANGLE_MARGIN = 0.1
     NEAR_DISTANCE_MARGIN = 0.05
 
