@@ -18,8 +18,8 @@ from tspfl_drake.planning import (
     plan_swingup_with_restarts,
     resimulate,
 )
-from tspfl_drake.planning.paths import goal_between_nodes
-from tspfl_drake.planning.search import _one_per_cell_first
+from tspfl_drake.planning.paths import _finite_rows, goal_between_nodes
+from tspfl_drake.planning.search import _one_per_cell_first, _within_limits
 
 
 @pytest.fixture(scope="module")
@@ -278,3 +278,19 @@ def test_goal_paths_refined_together_are_refined_as_alone(plants):
         if kept is not None:
             np.testing.assert_array_equal(kept.u, serial.u)
             np.testing.assert_array_equal(kept.x, serial.x)
+
+
+@pytest.mark.parametrize("nu", [1, 2, 4])
+def test_the_column_at_a_time_tests_are_numpys(nu):
+    """The expansion's torque test and the diverged-row test run one column at a time; they
+    answer what np.all over the last axis answers, NaN and inf included."""
+    rng = np.random.default_rng(nu)
+    tau = rng.uniform(-3, 3, (40, 9, nu))
+    tau[rng.random(tau.shape) < 0.05] = np.nan
+    tau[0, 0, 0] = np.inf
+    limits = rng.uniform(1, 2, nu)
+    assert np.array_equal(_within_limits(tau, limits), np.all(np.abs(tau) < limits, axis=2))
+    x = rng.normal(size=(60, nu + 3))
+    x[rng.random(x.shape) < 0.03] = np.nan
+    x[1, -1], x[2, 0] = np.inf, -np.inf
+    assert np.array_equal(_finite_rows(x), np.isfinite(x).all(axis=1))

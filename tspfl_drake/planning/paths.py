@@ -17,12 +17,21 @@ def without_diverged(q, v, ok):
     """Rows whose rollout diverged (NaN/inf; the rollout already flags them) set to 0, so the
     batch evaluations that follow (goal tests, constraints, the next piece), which refuse
     non-finite input, stay finite; the rows stay rejected (``ok`` False)."""
-    bad = ~(np.isfinite(q).all(axis=1) & np.isfinite(v).all(axis=1))
+    bad = ~(_finite_rows(q) & _finite_rows(v))
     if bad.any():
         q, v = q.copy(), v.copy()
         q[bad], v[bad] = 0.0, 0.0
         ok = ok & ~bad
     return q, v, ok
+
+
+def _finite_rows(a) -> np.ndarray:
+    """``np.isfinite(a).all(axis=1)``, one column at a time (a reduction over a short last axis
+    costs numpy more than the tests themselves)."""
+    ok = np.isfinite(a[:, 0])
+    for j in range(1, a.shape[1]):
+        ok &= np.isfinite(a[:, j])
+    return ok
 
 
 #: Points per interval (both ends included) at which :func:`hermite_samples` interpolates.

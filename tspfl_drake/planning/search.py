@@ -51,7 +51,7 @@ def _expand(rollout, kernel, problem, config, q, v, V, limits, stats, depth, t0)
             tau, _sigma = rollout.torques(qs, vs, V)  # line 6: (nodes, A, nu)
         else:
             tau, _sigma = rollout.torques(qs, vs, V, q2dd_ref=ref)
-        within = np.all(np.abs(tau) < limits, axis=2)  # line 7
+        within = _within_limits(tau, limits)  # line 7
         stats["rejected_torque"] += int(within.size - within.sum())
         nodes, acts = np.nonzero(within)
         u_child = tau[nodes, acts]
@@ -234,6 +234,16 @@ def plan(
         f"{problem.failure_summary(stats)}",
         stats,
     )
+
+
+def _within_limits(tau, limits) -> np.ndarray:
+    """``np.all(np.abs(tau) < limits, axis=2)`` for torques (nodes, actions, actuators), one
+    actuator at a time: numpy's reduction over a last axis of one to a few entries costs many
+    times these comparisons, and this runs on every child of every depth."""
+    within = np.abs(tau[..., 0]) < limits[0]
+    for j in range(1, tau.shape[2]):
+        within &= np.abs(tau[..., j]) < limits[j]
+    return within
 
 
 def _reintegrate(kernel, problem, config, parents, level, stats, depth):
