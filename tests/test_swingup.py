@@ -331,3 +331,7 @@ def test_the_task_state_from_the_assessment_is_the_task_state(which):
     assert problem.general == (which == "cart_pole")
     _, info = problem.assess(kern, q, v)
     assert np.array_equal(problem.task_state_of(kern, q, v, info), problem.task_state(kern, q, v))
+    rows = np.array([3, 7, 31])
+    assert np.array_equal(
+        problem.task_state_of(kern, q, v, info, rows), problem.task_state(kern, q[rows], v[rows])
+    )

@@ -67,11 +67,11 @@ class PlanningProblem:
         children by, or None (the problem does not support diversity pruning)."""
         return None
 
-    def task_state_of(self, kernel, q, v, info) -> np.ndarray | None:
-        """:meth:`task_state` of children :meth:`assess` has just judged (``info`` is what it
-        returned for the same ``q``, ``v``), for a problem whose assessment already computed
-        the ingredients. The default is :meth:`task_state`."""
-        return self.task_state(kernel, q, v)
+    def task_state_of(self, kernel, q, v, info, rows=slice(None)) -> np.ndarray | None:
+        """:meth:`task_state` of the ``rows`` of children :meth:`assess` has just judged
+        (``info`` is what it returned for the same ``q``, ``v``), for a problem whose
+        assessment already computed the ingredients. The default is :meth:`task_state`."""
+        return self.task_state(kernel, q[rows], v[rows])
 
     def near_goal(self, info) -> np.ndarray | None:
         """Mask of the children worth a goal test between nodes (``SearchConfig.goal_substeps``);

@@ -206,7 +206,7 @@ class ChainProblem(PlanningProblem):
             self._lqr = upright_lqr(self._plant)
         e = np.hstack([q, v]) - self._lqr.x_star
         angles = np.flatnonzero(self.chain.joint_type == REVOLUTE)
-        e[:, angles] = (e[:, angles] + math.pi) % (2 * math.pi) - math.pi
+        e[:, angles] = _wrap(e[:, angles])
         return np.einsum("bi,ij,bj->b", e, self._lqr.S, e)
 
     def record(self, stats, info):
@@ -240,7 +240,7 @@ class ChainProblem(PlanningProblem):
             return near
         par = level["parent"][idx]
         a = self.task_state(kernel, parents["q"][par], parents["v"][par])
-        b = self.task_state_of(kernel, level["q"], level["v"], info)[idx]
+        b = self.task_state_of(kernel, level["q"], level["v"], info, idx)
         dt = self.config.dt
         end = a[:, 0] + _wrap(b[:, 0] - a[:, 0])  # the angle unwrapped along the interval
         angle = _wrap(hermite_samples(a[:, 0], a[:, 2], end, b[:, 2], dt))
@@ -262,11 +262,12 @@ class ChainProblem(PlanningProblem):
             return np.column_stack(self.pendulum_state(q, v))
         return com_task_state(kernel, q, v)
 
-    def task_state_of(self, kernel, q, v, info):
+    def task_state_of(self, kernel, q, v, info, rows=slice(None)):
         """:meth:`task_state` from :meth:`assess`'s ``info`` (no second pass over the chain)."""
         if self.general:
-            return np.column_stack(info[3])
-        return _task_from_com(kernel, *info[3])
+            return np.column_stack([a[rows] for a in info[3]])
+        com, dd = info[3]
+        return _task_from_com(kernel, com[rows], dd[rows])
 
     def metric(self, q, v, info, stats):
         energy = info[0]
@@ -471,8 +472,7 @@ def _energy_and_com(kernel, q, v):
     and the COM's position and velocity."""
     energy, com, dd = kernel.energy_and_com(q, v)
     d = com - kernel.params.joint_origin
-    angle = np.arctan2(-d[:, 0], -d[:, 1]) - math.pi
-    angle = (angle + math.pi) % (2 * math.pi) - math.pi
+    angle = _wrap(np.arctan2(-d[:, 0], -d[:, 1]) - math.pi)
     return energy, angle, np.hypot(d[:, 0], d[:, 1]), (com, dd)
 
 
