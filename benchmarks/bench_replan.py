@@ -6,15 +6,15 @@ Writes ``bench_replan/table`` of ``docs/results.md``.
     python benchmarks/bench_replan.py --patterns PAAAA PAPAA --seeds 0 1 --modes task replan
 
 Per pattern and seed the plan is the ``catch`` preset's for one passive joint (it ends inside
-the upright LQR's region of attraction) and the default strategy's preset otherwise, planned
-from that seed (the next seeds if it finds nothing). Cases: link masses (and inertias) x0.9 and
-x1.1 on the simulated plant only; measurement noise (σ_q 1e-3 rad, σ_v 1e-2 rad/s at 200 Hz);
-a push of +0.5 rad/s on every joint velocity at 40 % of the plan; with ``--estimator`` also the
-noise read through the extended Kalman filter (``EstimatorSettings()``, docs/execution.md).
-Each run lasts the plan plus ``--hold`` seconds; "held" means the run ends with at least 10 s
-inside 0.1 rad of upright (``final_hold_s``), which a replanned run may reach later than the
-plan's end. The replanning columns give its searches and their wall seconds (simulated time
-stands still while it plans).
+the upright LQR's region of attraction; the next seeds if it finds nothing) and otherwise the
+default strategy's from that seed (``tspfl swingup PATTERN``: verified by Drake). Cases: link
+masses (and inertias) x0.9 and x1.1 on the simulated plant only; measurement noise (σ_q 1e-3
+rad, σ_v 1e-2 rad/s at 200 Hz); a push of +0.5 rad/s on every joint velocity at 40 % of the
+plan; with ``--estimator`` also the noise read through the extended Kalman filter
+(``EstimatorSettings()``, docs/execution.md). Each run lasts the plan plus ``--hold`` seconds;
+"held" means the run ends with at least 10 s inside 0.1 rad of upright (``final_hold_s``),
+which a replanned run may reach later than the plan's end. The replanning columns give its
+searches and their wall seconds (simulated time stands still while it plans).
 
 Modes on the search plan: ``open_loop``, ``task``, ``tvlqr`` (the TVLQR along the search plan,
 which does not end at rest) and ``replan`` (task tracking, replanning by the search). Modes on
@@ -37,9 +37,11 @@ from tspfl_drake.control.tvlqr import plan_tvlqr
 from tspfl_drake.errors import NoPathFoundError
 from tspfl_drake.execution import ReplanSettings, StateNoise, catch_plan, evaluate
 from tspfl_drake.planning import PlannerConfig, plan_from_search, plan_reference, plan_swingup
-from tspfl_drake.planning.strategy import default_preset
+from tspfl_drake.planning.restarts import drake_accept, plan_swingup_portfolio
+from tspfl_drake.planning.strategy import default_portfolio, default_preset
 from tspfl_drake.planning.swingup import swingup_meta
 from tspfl_drake.robots import make_pendulum_plant
+from tspfl_drake.robots.pendulum import paper_pendulum
 
 SECTION = "bench_replan/table"
 MODES = ("open_loop", "task", "tvlqr", "replan", "caught", "replan_tvlqr")
@@ -52,15 +54,25 @@ HELD_S = 10.0
 
 
 def make_plan(pattern: str, seed: int, tries: int = 8):
-    preset = "catch" if pattern.count("P") == 1 else default_preset(pattern)
+    """The plan of ``seed`` (the next seeds if it finds nothing): the ``catch`` preset's for one
+    passive joint, else the default strategy's (``tspfl swingup PATTERN``: its portfolio from
+    ``seed``, the first plan Drake verifies), so that every seed has a plan of its own."""
     plant = make_pendulum_plant(pattern)
+    if pattern.count("P") != 1:
+        accept, judged = drake_accept(plant, spec=paper_pendulum(pattern))
+        res, cfg, _ = plan_swingup_portfolio(
+            plant, default_portfolio(pattern, seed, attempts=tries), accept=accept
+        )
+        if res is None or not judged[cfg.seed][1].passed:
+            raise SystemExit(f"no verified {pattern} plan from seeds {seed}..{seed + tries - 1}")
+        return judged[cfg.seed][0], default_preset(pattern), cfg.seed
     for s in range(seed, seed + tries):
-        cfg = PlannerConfig.preset(preset, pattern=pattern, seed=s)
+        cfg = PlannerConfig.preset("catch", pattern=pattern, seed=s)
         try:
             res = plan_swingup(plant, cfg)
         except NoPathFoundError:
             continue
-        return plan_from_search(plant, res, meta=swingup_meta(cfg, res)), preset, s
+        return plan_from_search(plant, res, meta=swingup_meta(cfg, res)), "catch", s
     raise SystemExit(f"no {pattern} plan from seeds {seed}..{seed + tries - 1}")
 
 
