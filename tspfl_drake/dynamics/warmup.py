@@ -10,16 +10,16 @@ caller goes on loading Drake and building its plant. The kernel's first call, or
 :meth:`CompileJob.wait`, then waits for the helpers and loads the kernels from the cache.
 
 The helpers import only numba and the compiled modules (:mod:`~tspfl_drake.dynamics.blocks`,
-``rows``, ``general``, ``law``), never pydrake or the package's ``__init__``, so they start
-compiling within a second. The largest kernel, the TS-PFL map (``com_task``), is split between
-them: one helper compiles its TS-PFL solve (:data:`PARTS`) while the other compiles a node's
-terms (kinematics, mass matrix, forces and task Jacobian) and the rollout; the first then
-compiles the map itself, which loads the terms from the cache once they are there. Kernels
-that share callees compile in the same helper or wait for them, so the swing-up's kernels
-compile each function once (a test checks it through :attr:`CompileReport.functions`; with
-every kernel, the controllers' laws may compile the solve again beside the map). A compiled
-function gives the same results whichever process compiled it: the machine code depends only
-on the source and the CPU.
+``rows``, ``general``, ``law``, ``groups``), never pydrake or the package's ``__init__``, so
+they start compiling within a second. The largest kernel, the TS-PFL map (``com_task``), is
+split between them: one helper compiles its TS-PFL solve (:data:`PARTS`) while the other
+compiles a node's terms (kinematics, mass matrix, forces and task Jacobian) and the rollout;
+the first then compiles the map itself, which loads the terms from the cache once they are
+there. Kernels that share callees compile in the same helper or wait for them, so the
+swing-up's kernels compile each function once (a test checks it through
+:attr:`CompileReport.functions`; with every kernel, the controllers' laws may compile the solve
+again beside the map). A compiled function gives the same results whichever process compiled
+it: the machine code depends only on the source and the CPU.
 
 If a helper cannot start or fails, the kernel compiles in the caller on first use, as it does
 without a warm-up; :attr:`CompileReport.error` says why.
@@ -46,7 +46,7 @@ from tspfl_drake.dynamics import threads
 #: What a program prints while its user waits for the first compilation.
 COMPILE_MESSAGE = "compiling the dynamics kernel, first run only"
 #: The kernels the swing-up planner calls (``tspfl`` and ``tspfl swingup``).
-SWINGUP_KERNELS = ("com_task", "integrate", "energy")
+SWINGUP_KERNELS = ("com_task", "integrate", "energy", "groups", "lead")
 #: A helper that has not finished after this long is stopped (the caller then compiles).
 TIMEOUT_S = 900.0
 
@@ -85,6 +85,10 @@ def _example_args(name: str) -> tuple:
                      z((1, 2, 2)))  # fmt: skip
     if name == "forward":
         return _rows(q, q.copy(), z((1, 1)), prm, sc, z((2, 1)), z(1), z((1, 2)))
+    if name == "groups":  # rows, spread, label, first
+        return (z((0, 2), dtype=_I), True, z(0, dtype=_I), z(0, dtype=np.bool_))
+    if name == "lead":  # order, label, groups, lead
+        return (z(0, dtype=_I), z(0, dtype=_I), 0, z(0, dtype=np.bool_))
     if name in ("controller", "controller_general"):  # a NaN state returns at once
         return (np.full(4, np.nan), z(2), z(1), z(40), z(12, dtype=_I), z(12), 1)
     raise KeyError(name)
@@ -100,6 +104,8 @@ KERNELS = {
     "energy": ("rows", "_com_state_rows", 0),
     "forward": ("rows", "_forward_dynamics_rows", 1),
     "controller_general": ("law", "_law_general", 1),
+    "groups": ("groups", "_group_rows", 0),
+    "lead": ("groups", "_lead_in_order", 1),
 }
 
 #: Callees compiled on their own, for the signature their kernels call them with, before the

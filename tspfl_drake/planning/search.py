@@ -24,7 +24,7 @@ import numpy as np
 
 from tspfl_drake.errors import NoPathFoundError
 from tspfl_drake.planning import rrt  # SearchConfig.algorithm "rrt"
-from tspfl_drake.planning.cells import first_of_each, labels
+from tspfl_drake.planning.cells import first_in_order, first_of_each, labels
 from tspfl_drake.planning.config import SearchConfig
 from tspfl_drake.planning.paths import first_robust, goal_between_nodes, without_diverged
 from tspfl_drake.planning.problem import PlanningProblem, SearchResult
@@ -302,10 +302,9 @@ def _cells(problem, kernel, level, config, info) -> np.ndarray:
 
 def _one_per_cell_first(order: np.ndarray, cell: np.ndarray) -> np.ndarray:
     """``order`` (children, best first) with every child but the best of its cell moved behind
-    all the cells' best ones (keeping score order within both groups)."""
-    _, first = np.unique(cell[order], return_index=True)  # first = best in each cell
-    lead = np.zeros(len(order), dtype=bool)
-    lead[first] = True
+    all the cells' best ones (keeping score order within both groups); ``cell`` as
+    :func:`~tspfl_drake.planning.cells.labels` numbers them."""
+    lead = first_in_order(order, cell)
     return np.concatenate([order[lead], order[~lead]])
 
 
