@@ -55,15 +55,16 @@ def _expand(rollout, kernel, problem, config, q, v, V, limits, stats, depth, t0)
         stats["rejected_torque"] += int(within.size - within.sum())
         nodes, acts = np.nonzero(within)
         u_child = tau[nodes, acts]
+        qn, vn = qs[nodes], vs[nodes]  # each child's parent state
         if config.torque_mode == "hold":  # line 8: torque held over Δt
-            qc, vc, ok = rollout.step(qs[nodes], vs[nodes], u_child)
+            qc, vc, ok = rollout.step(qn, vn, u_child)
         else:  # TS-PFL re-evaluated at every stage, v held
-            qc, vc, ok, ratio = rollout.step_pfl(qs[nodes], vs[nodes], V[acts])
+            qc, vc, ok, ratio = rollout.step_pfl(qn, vn, V[acts])
             ok = ok & (ratio < 1.0)
         qc, vc, ok = without_diverged(qc, vc, ok)
         stats["nodes_simulated"] += len(nodes)
         stats["rejected_joint_limit"] += int(len(ok) - ok.sum())  # line 9
-        extra = problem.admissible(kernel, qs[nodes], vs[nodes], u_child, qc, vc)
+        extra = problem.admissible(kernel, qn, vn, u_child, qc, vc)
         if extra is not None:
             stats["rejected_constraint"] = stats.get("rejected_constraint", 0) + int(
                 (ok & ~extra).sum()
@@ -85,6 +86,8 @@ def _expand(rollout, kernel, problem, config, q, v, V, limits, stats, depth, t0)
             + _summary(problem, stats),
             stats,
         )
+    if len(out) == 1:  # one chunk (the rule): its arrays as they are, not copies
+        return out[0]
     return tuple(np.concatenate([o[i] for o in out]) for i in range(6))
 
 

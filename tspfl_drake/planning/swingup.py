@@ -239,7 +239,10 @@ class ChainProblem(PlanningProblem):
         if len(idx) == 0:
             return near
         par = level["parent"][idx]
-        a = self.task_state(kernel, parents["q"][par], parents["v"][par])
+        if len(idx) > len(parents["q"]):  # fewer parents than children: each parent once
+            a = self.task_state(kernel, parents["q"], parents["v"])[par]
+        else:
+            a = self.task_state(kernel, parents["q"][par], parents["v"][par])
         b = self.task_state_of(kernel, level["q"], level["v"], info, idx)
         dt = self.config.dt
         end = a[:, 0] + _wrap(b[:, 0] - a[:, 0])  # the angle unwrapped along the interval
