@@ -13,7 +13,7 @@ import pytest
 from tspfl_drake import scenarios
 from tspfl_drake.errors import ScenarioError
 from tspfl_drake.execution import build_plan_tracking, catch_plan, evaluate, simulate_plan_tracking
-from tspfl_drake.execution.catch import RETRY_JOINT_MARGIN
+from tspfl_drake.execution.catch import RETRY_JOINT_MARGIN, RETRY_TORQUE_FRACTION
 from tspfl_drake.planning import (
     PlanCost,
     PlannerConfig,
@@ -299,6 +299,45 @@ def test_catch_polishes_again_with_more_room_when_a_joint_left_its_limits(
     catch = catch_plan(model, plan, polish=dict(joint_margin=0.05),
                        bridge=dict(lead_steps=(1,), torque_fraction=0.001))  # fmt: skip
     assert margins == [0.05] and catch.method == "none"
+
+
+def test_catch_polishes_again_when_a_dearer_polish_left_a_limit(paaaa, polished, monkeypatch):
+    """A polish dearer than the search plan (not_better) whose plan the catch's own check finds
+    leaving a joint limit between knots (PAPAP seed 0's default plan, 2026-12-25) is polished
+    again with RETRY_JOINT_MARGIN, as a not_verified one is; one with a torque over its limit
+    (seed 6's) with RETRY_TORQUE_FRACTION; a check that fails otherwise is not retried."""
+    import tspfl_drake.execution.catch as catch_module
+
+    model, plan = paaaa
+    dearer = replace(polished, plan=plan, status="not_better", check=None, reason="dearer: J")
+    calls, checked = [], []
+
+    def fake_polish(model, plan, **options):
+        calls.append(options)
+        return polished if options.get("joint_margin") == RETRY_JOINT_MARGIN else dearer
+
+    def fake_check(model, candidate, **goal):
+        checked.append(candidate)
+        return failing
+
+    monkeypatch.setattr(catch_module, "polish_plan", fake_polish)
+    monkeypatch.setattr(catch_module, "verify_pieces", fake_check)
+    failing = replace(polished.check, joint_limits_ok=False, passed=False)
+    catch = catch_plan(model, plan)
+    assert calls == [{}, {"joint_margin": RETRY_JOINT_MARGIN}]
+    assert len(checked) == 1 and checked[0] is dearer.candidate_plan
+    assert catch.method == "polish" and catch.polish is polished
+    assert "default joint_margin not verified: a joint leaves its limits" in catch.reason
+    no_bridge = dict(lead_steps=(1,), torque_fraction=0.001)
+    for check, again in (
+        (dict(torque_within_limits=False), [{"torque_fraction": RETRY_TORQUE_FRACTION}]),
+        (dict(max_defect=1.0, defect_tol=0.05), []),
+    ):
+        calls.clear()
+        failing = replace(polished.check, passed=False, **check)
+        catch = catch_plan(model, plan, bridge=no_bridge)
+        assert calls == [{}, *again] and catch.method == "none"
+        assert "polish not_better and not verified" in catch.reason
 
 
 @pytest.mark.slow  # a bridge (SNOPT), a TVLQR design and a 3 s hold: ~26 s on 2 cores; the

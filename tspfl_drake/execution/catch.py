@@ -47,6 +47,9 @@ def bridged_tvlqr(model, plan, reference=None, *, weights: dict | None = None, *
 #: The polish's joint margin (rad) for a second attempt when its plan left a joint limit
 #: between knots in Drake's replay (:func:`catch_plan`).
 RETRY_JOINT_MARGIN = 0.15
+#: The torque fraction of the effort limits a catch's second polish keeps to when the first
+#: one's plan had a torque over the limit (by SNOPT's feasibility tolerance).
+RETRY_TORQUE_FRACTION = 0.98
 
 #: How a :class:`Catch` was made.
 CATCH_METHODS = ("polish", "bridge", "none")
@@ -129,9 +132,12 @@ def catch_plan(
 ) -> Catch:
     """A catch for ``plan``: polish it whole into the upright equilibrium at rest and design
     the time-varying LQR along the collocation; if the polish does not verify because its plan
-    leaves a joint limit between the knots (status ``not_verified``), polish again with the
-    knots :data:`RETRY_JOINT_MARGIN` inside the limits (unless ``polish`` sets
-    ``joint_margin``; :attr:`Catch.polish` is then the second polish); if the polish does
+    leaves a joint limit between the knots (status ``not_verified``, or a ``not_better`` plan
+    that fails the catch's own check so), polish again with the knots
+    :data:`RETRY_JOINT_MARGIN` inside the limits, and if a torque was over its limit, with
+    the torques within :data:`RETRY_TORQUE_FRACTION` of them (unless ``polish`` sets
+    ``joint_margin`` or ``torque_fraction``; :attr:`Catch.polish` is then the second polish);
+    if the polish does
     not verify (or its design fails), bridge the plan's tail instead and design along plan +
     tail. A polished plan that costs more than the search plan (``not_better``) is still used
     if it verifies: it ends upright at rest, the search plan does not.
@@ -151,30 +157,23 @@ def catch_plan(
     weights = {"method": "sampled", **(weights or {})}
     polish = dict(polish or {})
     pol = polish_plan(model, plan, **polish)
-    polish_s, reasons = pol.wall_s, []
-    if (
-        pol.status == "not_verified"
-        and pol.check is not None
-        and not pol.check.joint_limits_ok
-        and "joint_margin" not in polish
-    ):
-        # The collocation keeps only its knots inside the limits; between them Drake's replay
-        # left one. Again with more room (PAPAP seed 3's plan: 0.05 rad failed so, 0.15 held).
-        reasons.append(f"polish with the default joint_margin not verified: {pol.check.why()}")
-        pol = polish_plan(model, plan, **dict(polish, joint_margin=RETRY_JOINT_MARGIN))
-        polish_s += pol.wall_s
-    usable, note = pol, ""
-    if pol.status == "not_better":
-        # Dearer than the search plan in the polish's cost, but it may still end upright at
-        # rest where the search plan does not: for a catch, feasibility is what counts.
-        t0 = time.perf_counter()
-        check = verify_pieces(model, pol.candidate_plan, **_goal_of(plan))
-        polish_s += time.perf_counter() - t0
-        if check.passed:
-            usable = replace(pol, plan=pol.candidate_plan, status="polished", check=check)
-            note = f"the polish's plan was used although {pol.reason.split(':')[0]}"
-        else:
-            reasons.append(f"polish not_better and not verified: {check.why()}")
+    usable, note, check, polish_s = _usable_polish(model, plan, pol)
+    reasons = []
+    room = _more_room(check, polish) if usable is None else {}
+    if room:
+        # The collocation keeps only its knots inside the joint limits, and its torques within
+        # the limits to SNOPT's tolerance; Drake's replay left a joint limit between knots, or
+        # a torque was over by that tolerance. Again with more room (PAPAP seed 3's plan: 0.05
+        # rad failed so, 0.15 held), whether the polish verified it (not_verified) or the
+        # catch did (not_better).
+        reasons.append(f"polish with the default {' and '.join(room)} not verified: {check.why()}")
+        pol = polish_plan(model, plan, **dict(polish, **room))
+        usable, note, check, again_s = _usable_polish(model, plan, pol)
+        polish_s += again_s
+    if usable is None and pol.status == "not_better":
+        reasons.append(f"polish not_better and not verified: {check.why()}")
+    if usable is None:
+        usable = pol
     if usable.polished:
         t0 = time.perf_counter()
         try:
@@ -221,6 +220,44 @@ def catch_plan(
         polish_s=polish_s,
         bridge_s=bridge_s,
         design_s=time.perf_counter() - t0,
+    )
+
+
+def _more_room(check, polish: dict) -> dict:
+    """The polish options to try again with when ``check`` failed on a joint limit
+    (:data:`RETRY_JOINT_MARGIN`) or a torque limit (:data:`RETRY_TORQUE_FRACTION`), leaving
+    alone what the caller set; empty if neither applies."""
+    if check is None:
+        return {}
+    room = {}
+    if not check.joint_limits_ok and "joint_margin" not in polish:
+        room["joint_margin"] = RETRY_JOINT_MARGIN
+    if not check.torque_within_limits and "torque_fraction" not in polish:
+        room["torque_fraction"] = RETRY_TORQUE_FRACTION
+    return room
+
+
+def _usable_polish(model, plan: Plan, pol: PolishResult):
+    """``(usable, note, check, seconds)``: ``pol`` if it polished; a ``not_better`` polish's
+    plan if it verifies (dearer than the search plan in the polish's cost, but it may still
+    end upright at rest where the search plan does not: for a catch, feasibility is what
+    counts), with a note saying so; else None. ``check``: the verification that decided,
+    ``seconds``: the polish's and that verification's."""
+    if pol.polished:
+        return pol, "", pol.check, pol.wall_s
+    if pol.status != "not_better":
+        return None, "", pol.check, pol.wall_s
+    t0 = time.perf_counter()
+    check = verify_pieces(model, pol.candidate_plan, **_goal_of(plan))
+    seconds = pol.wall_s + time.perf_counter() - t0
+    if not check.passed:
+        return None, "", check, seconds
+    note = f"the polish's plan was used although {pol.reason.split(':')[0]}"
+    return (
+        replace(pol, plan=pol.candidate_plan, status="polished", check=check),
+        note,
+        check,
+        seconds,
     )
 
 
