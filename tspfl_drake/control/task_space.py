@@ -48,6 +48,7 @@ from tspfl_drake.control.scalars import default_instantiation, scalar_type, valu
 from tspfl_drake.errors import NonFiniteStateError, NonFiniteTaskError
 from tspfl_drake.robots.actuation import actuated_velocity_mask, find_frame
 from tspfl_drake.robots.chain import read_planar_chain
+from tspfl_drake.values import wrap_angle
 
 #: This module, for TemplateSystem.define: without it pydrake looks the module up through
 #: inspect.stack(), which took most of the package's import time.
@@ -58,11 +59,6 @@ _KV = JacobianWrtVariable.kV
 #: Below this squared distance (m²) of the point from the pivot a polar task's angle is
 #: undefined: J and J̇v are zeros there (rank loss, never NaN).
 _POLAR_R2_EPS = 1e-24
-
-
-def _wrap(a: float) -> float:
-    """Wraps an angle to [-π, π)."""
-    return (a + math.pi) % _TWO_PI - math.pi
 
 
 def _as_array(values, plant, shape) -> np.ndarray:
@@ -201,7 +197,7 @@ def _polar(x: float, z: float, J_d, b_d, v: list, *, up: bool, reference: float,
     """
     r2 = x * x + z * z
     r = math.sqrt(r2)
-    theta = reference + _wrap(math.atan2(-x, -z) - reference)
+    theta = reference + wrap_angle(math.atan2(-x, -z) - reference)
     if up:
         theta -= math.pi
     if r2 < _POLAR_R2_EPS:

@@ -54,7 +54,7 @@ from tspfl_drake.planning.reference import PlanReference, plan_reference
 from tspfl_drake.planning.swingup import plan_swingup, swingup_meta
 from tspfl_drake.robots.actuation import actuated_velocity_mask
 from tspfl_drake.robots.model_file import ModelFile
-from tspfl_drake.values import is_int_like, is_real_number
+from tspfl_drake.values import is_int_like, is_real_number, wrap_angle
 
 #: How a replanning run tracks its plan (``ReplanSettings.tracking``).
 TRACKINGS = ("task", "tvlqr")
@@ -276,7 +276,7 @@ class _ReplanningBase(LeafSystem):
         inside it; and how far they moved."""
         q = x[: self._n].copy()
         rev = q[self._revolute]
-        q[self._revolute] = np.where(np.abs(rev) > math.pi, _wrap_all(rev), rev)
+        q[self._revolute] = np.where(np.abs(rev) > math.pi, wrap_angle(rev), rev)
         clipped = np.clip(q, self._lo, self._hi)
         moved = float(np.max(np.abs(clipped - q), initial=0.0))
         return np.concatenate([clipped, x[self._n :]]), moved
@@ -359,7 +359,7 @@ class Replanner(_ReplanningBase):
         cfg = self._settings
         y = self._polar(x)
         if s.balancing:
-            if abs(_wrap(y[0])) > cfg.fall_angle:
+            if abs(wrap_angle(y[0])) > cfg.fall_angle:
                 self._replan(s, state, t, x, "fall")
             return
         seg = s.segment
@@ -373,9 +373,9 @@ class Replanner(_ReplanningBase):
             state.get_mutable_abstract_state(0).set_value(replace(s, balancing=True, handover_t=t))
             return
         yd = seg.y_at(t)[: self._task.p]
-        dq = np.abs(_wrap_all(x[: self._n] - seg.q_at(t)[: self._n]))
+        dq = np.abs(wrap_angle(x[: self._n] - seg.q_at(t)[: self._n]))
         if (
-            abs(_wrap(y[0] - yd[0])) > cfg.tube_angle
+            abs(wrap_angle(y[0] - yd[0])) > cfg.tube_angle
             or abs(y[1] - yd[1]) > cfg.tube_distance
             or (cfg.tube_joint > 0 and float(dq.max()) > cfg.tube_joint)
         ):
@@ -444,14 +444,6 @@ def planner_of(plan: Plan) -> PlannerConfig:
         )
     names = {f.name for f in fields(PlannerConfig)}
     return PlannerConfig(**{k: v for k, v in recorded.items() if k in names}).validate()
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
-def _wrap_all(a: np.ndarray) -> np.ndarray:
-    return (np.asarray(a, dtype=float) + math.pi) % (2 * math.pi) - math.pi
 
 
 class FlagSwitch(LeafSystem):

@@ -27,7 +27,6 @@ ReplanRecord` has the wall seconds (solve plus the design, sampled by default). 
 deterministic (SNOPT and the designs are), so the record's seed is the replan count.
 """
 
-import math
 import time
 from dataclasses import dataclass, replace
 
@@ -43,6 +42,7 @@ from tspfl_drake.errors import TvlqrDesignError
 from tspfl_drake.execution.replan import ReplanRecord, ReplanSettings, _ReplanningBase
 from tspfl_drake.planning.bridge import upright_bounds
 from tspfl_drake.planning.polish import solve_collocation
+from tspfl_drake.values import wrap_angle
 
 #: Knot spacing (s) of a re-optimization, and its bounds on the number of knots.
 REOPT_SPACING, REOPT_MIN_KNOTS, REOPT_MAX_KNOTS = 0.15, 8, 60
@@ -165,7 +165,7 @@ class TvlqrReplanner(_ReplanningBase):
         cfg = self._settings
         y = self._polar(x)
         if s.balancing:
-            if abs(_wrap(y[0])) > cfg.fall_angle:
+            if abs(wrap_angle(y[0])) > cfg.fall_angle:
                 self._reoptimize(s, state, t, x, "fall")
             return
         nom = s.nominal
@@ -183,7 +183,7 @@ class TvlqrReplanner(_ReplanningBase):
         e = wrapped_error(x, x0, self._angles)
         cost = float(e @ nom.design.result.S.value(nom.tau(t)) @ e)
         if (
-            abs(_wrap(y[0] - yd[0])) > cfg.tube_angle
+            abs(wrap_angle(y[0] - yd[0])) > cfg.tube_angle
             or abs(y[1] - yd[1]) > cfg.tube_distance
             or (cfg.tube_cost > 0 and cost > cfg.tube_cost)
         ):
@@ -220,7 +220,7 @@ class TvlqrReplanner(_ReplanningBase):
         x_end = r.x0.value(nom.design.tf).ravel()
         if trigger == "fall" or remaining < REOPT_SPACING:
             x_end = self._lqr.x_star.copy()
-            x_end[0] = x[0] + _wrap(x_end[0] - x[0])  # the upright pose nearest the base angle
+            x_end[0] = x[0] + wrap_angle(x_end[0] - x[0])  # the upright pose nearest the base angle
             remaining = 2.0
             times = np.array([0.0, remaining])
             xg = PiecewisePolynomial.FirstOrderHold(times, np.column_stack([x, x_end]))
@@ -278,7 +278,3 @@ class TvlqrReplanner(_ReplanningBase):
 
 class _ReoptFailed(Exception):
     pass
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi

@@ -305,8 +305,8 @@ def _cells(problem, kernel, level, config, info) -> np.ndarray:
 
 def _one_per_cell_first(order: np.ndarray, cell: np.ndarray) -> np.ndarray:
     """``order`` (children, best first) with every child but the best of its cell moved behind
-    all the cells' best ones (keeping score order within both groups); ``cell`` as
-    :func:`~tspfl_drake.planning.cells.labels` numbers them."""
+    all the cells' best ones (keeping score order within both groups); ``cell``: each
+    child's cell, any integer label."""
     lead = first_in_order(order, cell)
     return np.concatenate([order[lead], order[~lead]])
 

@@ -37,6 +37,7 @@ from tspfl_drake.robots.loading import make_pendulum_plant
 from tspfl_drake.robots.model_file import recorded_file
 from tspfl_drake.robots.model_file import sha256 as model_sha256
 from tspfl_drake.robots.pendulum import PendulumSpec, paper_pendulum
+from tspfl_drake.values import wrap_angle
 
 
 class ChainProblem(PlanningProblem):
@@ -206,7 +207,7 @@ class ChainProblem(PlanningProblem):
             self._lqr = upright_lqr(self._plant)
         e = np.hstack([q, v]) - self._lqr.x_star
         angles = np.flatnonzero(self.chain.joint_type == REVOLUTE)
-        e[:, angles] = _wrap(e[:, angles])
+        e[:, angles] = wrap_angle(e[:, angles])
         return np.einsum("bi,ij,bj->b", e, self._lqr.S, e)
 
     def record(self, stats, info):
@@ -245,8 +246,8 @@ class ChainProblem(PlanningProblem):
             a = self.task_state(kernel, parents["q"][par], parents["v"][par])
         b = self.task_state_of(kernel, level["q"], level["v"], info, idx)
         dt = self.config.dt
-        end = a[:, 0] + _wrap(b[:, 0] - a[:, 0])  # the angle unwrapped along the interval
-        angle = _wrap(hermite_samples(a[:, 0], a[:, 2], end, b[:, 2], dt))
+        end = a[:, 0] + wrap_angle(b[:, 0] - a[:, 0])  # the angle unwrapped along the interval
+        angle = wrap_angle(hermite_samples(a[:, 0], a[:, 2], end, b[:, 2], dt))
         r = hermite_samples(a[:, 1], a[:, 3], b[:, 1], b[:, 3], dt)
         tol, fraction = self.goal_window()
         may = np.any(
@@ -466,16 +467,12 @@ def com_angular_rate(kernel, q, v) -> np.ndarray:
     return com_task_state(kernel, q, v)[:, 2]
 
 
-def _wrap(angle):
-    return (angle + math.pi) % (2 * math.pi) - math.pi
-
-
 def _energy_and_com(kernel, q, v):
     """Total energy (J) and COM polar coordinates [wrapped angle from up, distance] of a batch,
     and the COM's position and velocity."""
     energy, com, dd = kernel.energy_and_com(q, v)
     d = com - kernel.params.joint_origin
-    angle = _wrap(np.arctan2(-d[:, 0], -d[:, 1]) - math.pi)
+    angle = wrap_angle(np.arctan2(-d[:, 0], -d[:, 1]) - math.pi)
     return energy, angle, np.hypot(d[:, 0], d[:, 1]), (com, dd)
 
 

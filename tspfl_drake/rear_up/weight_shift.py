@@ -30,10 +30,7 @@ from tspfl_drake.robots.littledog_poses import (
     sagittal_standing_pose,
 )
 from tspfl_drake.robots.littledog_sagittal import sagittal_parameters
-
-
-def _wrap(a):
-    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
+from tspfl_drake.values import wrap_angle
 
 
 def leg_ik(p_HF: np.ndarray, p_HK, p_KF, knee_ref: float) -> tuple[np.ndarray, np.ndarray]:
@@ -60,12 +57,12 @@ def leg_ik(p_HF: np.ndarray, p_HK, p_KF, knee_ref: float) -> tuple[np.ndarray, n
     C = (np.sum(p_HF**2, axis=1) - t @ t - s @ s) / 2.0
     with np.errstate(invalid="ignore"):
         d = np.arccos(C / rho)  # NaN out of reach
-    k = np.stack([_wrap(beta + d), _wrap(beta - d)], axis=1)
+    k = np.stack([wrap_angle(beta + d), wrap_angle(beta - d)], axis=1)
     knee = k[np.arange(len(k)), np.argmin(np.abs(k - knee_ref), axis=1)]
     w = t[:, None] + np.stack(
         [np.cos(knee) * s[0] + np.sin(knee) * s[1], -np.sin(knee) * s[0] + np.cos(knee) * s[1]]
     )
-    hip = _wrap(np.arctan2(w[0], -w[1]) - np.arctan2(p_HF[:, 0], -p_HF[:, 1]))
+    hip = wrap_angle(np.arctan2(w[0], -w[1]) - np.arctan2(p_HF[:, 0], -p_HF[:, 1]))
     return hip, knee
 
 
